@@ -1,0 +1,49 @@
+"""Options every command shares, and the guard that turns user errors into one line + exit 2."""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+from typing import Annotated, Any, Callable, Optional
+
+import typer
+
+from sepsis_rl.errors import UserInputError
+
+RunOption = Annotated[Path, typer.Option("--run", help="Run folder that this command reads and writes.")]
+SeedOption = Annotated[Optional[int], typer.Option("--seed", help="Random seed (same seed, same numbers).")]
+DeviceOption = Annotated[
+    Optional[str], typer.Option("--device", help="auto (CUDA when present), cpu, cuda or cuda:N.")
+]
+ConfigOption = Annotated[
+    Optional[Path], typer.Option("--config", help="TOML file of config values; flags override them.")
+]
+QuietOption = Annotated[bool, typer.Option("--quiet", help="No progress bars, only the summary.")]
+
+
+def guarded(command: Callable[..., Any]) -> Callable[..., Any]:
+    """Run a command; a UserInputError becomes `error: <message>` on stderr and exit code 2."""
+
+    @functools.wraps(command)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return command(*args, **kwargs)
+        except UserInputError as error:
+            typer.echo(f"error: {error}", err=True)
+            raise typer.Exit(code=2) from None
+
+    return wrapper
+
+
+def not_implemented(command: str) -> None:
+    typer.echo(f"error: `sepsis-rl {command}` is not implemented yet", err=True)
+    raise typer.Exit(code=2)
+
+
+def echo_summary(lines: dict[str, Any] | str) -> None:
+    """The short summary a command prints at the end (stdout, so it can be piped)."""
+    if isinstance(lines, str):
+        typer.echo(lines)
+        return
+    for key, value in lines.items():
+        typer.echo(f"{key}: {value}")

@@ -1,0 +1,30 @@
+"""`sepsis-rl`: the command-line entry point. Each command lives in its own module of `cli/`."""
+
+from __future__ import annotations
+
+import typer
+
+from cli import cohort, demo, evaluate, fit_reward, maze, preprocess, recommend, relabel, simulate, train_policy
+
+app = typer.Typer(
+    name="sepsis-rl",
+    help="Offline clinical RL with trajectory-preference credit assignment (sepsis, PointMaze).",
+    rich_markup_mode="rich",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    add_completion=False,
+)
+
+app.command("preprocess")(preprocess.preprocess)
+app.command("fit-reward")(fit_reward.fit_reward)
+app.command("relabel")(relabel.relabel)
+app.command("train-policy")(train_policy.train_policy)
+app.command("evaluate")(evaluate.evaluate)
+app.command("maze")(maze.maze)
+app.command("demo")(demo.demo)
+app.command("cohort")(cohort.cohort)
+app.command("simulate")(simulate.simulate)
+app.command("recommend")(recommend.recommend)
+
+if __name__ == "__main__":
+    app()

@@ -1,0 +1,42 @@
+"""Seeding and device selection shared by every torch-using module."""
+
+from __future__ import annotations
+
+import os
+import random
+
+import numpy as np
+import torch
+
+from sepsis_rl.errors import UserInputError
+
+
+def seed_everything(seed: int) -> np.random.Generator:
+    """Seed python, numpy and torch; return a numpy Generator for code that takes one.
+
+    Same seed, same machine: same numbers. Deterministic torch kernels are requested where they
+    exist (warn_only, since a few CUDA kernels have no deterministic variant).
+    """
+    if seed < 0:
+        raise UserInputError(f"--seed: must be >= 0, got {seed}")
+    random.seed(seed)
+    np.random.seed(seed % 2**32)
+    torch.manual_seed(seed)
+    torch.use_deterministic_algorithms(True, warn_only=True)
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    return np.random.default_rng(seed)
+
+
+def resolve_device(name: str = "auto") -> torch.device:
+    """`auto` picks CUDA when present; `cpu`, `cuda` and `cuda:N` are taken as asked."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        device = torch.device(name)
+    except RuntimeError:
+        raise UserInputError(f"--device: unknown device {name!r} (use auto, cpu or cuda)") from None
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise UserInputError("--device: cuda asked for but no CUDA device is available")
+    if device.type not in {"cpu", "cuda"}:
+        raise UserInputError(f"--device: unsupported device {name!r} (use auto, cpu or cuda)")
+    return device
