@@ -2,19 +2,34 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from typing import Annotated, Optional
 
-from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, guarded, not_implemented
-from pipelines.artifacts import DEFAULT_RUN
+import typer
+
+from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
+from pipelines.artifacts import DEFAULT_RUN, RunFolder
+from pipelines.fit_reward import FitRewardConfig, run_fit_reward
+from sepsis_rl.config import build_config
 
 
 @guarded
 def fit_reward(
+    method: Annotated[Optional[str], typer.Option("--method", help="preference (default), rrd-biased or rrd-unbiased.")] = None,
+    episodic: Annotated[Optional[str], typer.Option("--episodic", help="R_ep: terminal (default) or hand-sum.")] = None,
+    noise: Annotated[Optional[float], typer.Option("--noise", help="Add Uniform(-n, n) to training R_ep, rescale to [-15, 15] (default 0).")] = None,
+    eta1: Annotated[Optional[float], typer.Option("--eta1", help="z below eta1 is bad (default 0.3).")] = None,
+    eta2: Annotated[Optional[float], typer.Option("--eta2", help="z above eta2 is good (default 0.7).")] = None,
+    steps: Annotated[Optional[int], typer.Option("--steps", help="Gradient steps (default 30000).")] = None,
+    class_weights: Annotated[Optional[str], typer.Option("--class-weights", help="inverse (default) or paper (eq. 9 as printed).")] = None,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,
     device: DeviceOption = None,
     config: ConfigOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Fit the reward model: the preference transformer (eqs. 6-10) or RRD."""
-    not_implemented("fit-reward")
+    """Fit the reward model on DIR/data/train.parquet (early stopping on val): the preference
+    transformer (eqs. 6-10) or RRD. Writes DIR/reward/<method>/."""
+    settings = build_config(FitRewardConfig, config, section="fit_reward", method=method, episodic=episodic,
+                            noise=noise, eta1=eta1, eta2=eta2, steps=steps, class_weights=class_weights,
+                            seed=seed, device=device)
+    echo_summary(run_fit_reward(settings, RunFolder(run), quiet=quiet))

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
-from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, guarded, not_implemented
-from pipelines.artifacts import DEFAULT_RUN
+from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
+from pipelines.artifacts import DEFAULT_RUN, RunFolder
+from pipelines.relabel import RelabelConfig, run_relabel
+from sepsis_rl.config import build_config
 
 
 @guarded
@@ -16,5 +16,8 @@ def relabel(
     config: ConfigOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Relabel every step's reward with the fitted reward model (eq. 11), IRCR and RRD."""
-    not_implemented("relabel")
+    """Write DIR/data/relabelled/{train,val,test}.parquet: every step's reward from each fitted
+    model (eq. 11 for the preference model, RRD), IRCR and R_ep / T, plus the preference labels.
+    R_ep, its noise and seed are those the models were fitted with; --seed is not used."""
+    settings = build_config(RelabelConfig, config, section="relabel", device=device)
+    echo_summary(run_relabel(settings, RunFolder(run), quiet=quiet))

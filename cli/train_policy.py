@@ -3,18 +3,45 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated, Optional
 
-from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, guarded, not_implemented
-from pipelines.artifacts import DEFAULT_RUN
+import typer
+
+from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
+from pipelines.artifacts import DEFAULT_RUN, RunFolder
+from pipelines.train_policy import TrainPolicyConfig, run_train_policy
+from sepsis_rl.config import build_config
+from sepsis_rl.errors import UserInputError
 
 
 @guarded
 def train_policy(
+    algo: Annotated[Optional[str], typer.Option("--algo", help="d3qn-ec (default), d3qn, cql, bcq, fqi-rf, tabular-q or bc.")] = None,
+    reward: Annotated[Optional[str], typer.Option("--reward", help="terminal, hand, preference (default), ircr, rrd-biased, rrd-unbiased or uniform.")] = None,
+    steps: Annotated[Optional[int], typer.Option("--steps", help="Gradient steps (fqi-rf: iterations). Default: the algorithm's (70,000).")] = None,
+    seeds: Annotated[Optional[str], typer.Option("--seeds", help="Comma-separated seeds, one policy each, trained together: 0,1,2.")] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue from the last checkpoint of the same settings.")] = False,
+    data: Annotated[Optional[Path], typer.Option("--data", help="Trajectory table to train on (default: the run's).")] = None,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,
     device: DeviceOption = None,
     config: ConfigOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Learn a treatment policy offline (d3qn-ec, d3qn, cql, bcq, fqi-rf, tabular-q, bc)."""
-    not_implemented("train-policy")
+    """Learn a treatment policy offline (d3qn-ec, d3qn, cql, bcq, fqi-rf, tabular-q, bc).
+
+    Writes DIR/policies/<algo>-<reward>-s<seed>/ (weights.pt, config.json, training.json, curve.csv, curve.png).
+    """
+    if seeds is not None and seed is not None:
+        raise UserInputError("--seed and --seeds: give one of them")
+    seed_list = _parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else None
+    settings = build_config(TrainPolicyConfig, config, section="train_policy", algo=algo, reward=reward, steps=steps,
+                            seeds=seed_list, resume=resume or None, data=data, device=device)
+    echo_summary(run_train_policy(settings, RunFolder(run), quiet=quiet))
+
+
+def _parse_seeds(text: str) -> list[int]:
+    try:
+        return [int(part) for part in text.split(",") if part.strip()]
+    except ValueError:
+        raise UserInputError(f"--seeds {text!r}: expected comma-separated integers, e.g. 0,1,2") from None

@@ -1,1 +1,43 @@
-"""policy"""
+"""Offline policy learning: d3qn-ec (the paper's learner), d3qn, cql, bcq, fqi-rf, tabular-q, bc.
+
+Every algorithm implements `sepsis_rl.policy.base.Policy`; `policy.save(folder)` writes a policy
+folder and `load_policy(folder)` reads one back with no code from the run.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.policy.base import Policy
+from sepsis_rl.policy.bc import BehaviourCloning
+from sepsis_rl.policy.bcq import BCQ
+from sepsis_rl.policy.cql import CQL
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn_ec import D3QNEC
+from sepsis_rl.policy.fqi_rf import FittedQIterationForest
+from sepsis_rl.policy.replay import REWARD_NAMES, Transitions, reward_column, transitions_from_table
+from sepsis_rl.policy.storage import read_policy_files
+from sepsis_rl.policy.tabular_q import TabularQ
+
+ALGORITHMS = {cls.algo: cls for cls in (D3QNEC, D3QN, CQL, BCQ, FittedQIterationForest, TabularQ,
+                                        BehaviourCloning)}
+
+
+def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
+    """The policy saved in `folder` (config.json + weights.pt)."""
+    folder = Path(folder)
+    for name in ("config.json", "weights.pt"):
+        if not (folder / name).is_file():
+            raise UserInputError(f"--policy {folder}: no {name}; is it a policy folder from `sepsis-rl train-policy`?")
+    description, weights = read_policy_files(folder)
+    if description.get("algo") not in ALGORITHMS:
+        raise UserInputError(f"--policy {folder}: config.json names unknown algorithm {description.get('algo')!r}")
+    cls = ALGORITHMS[description["algo"]]
+    config = cls.config_class.model_validate(description["config"])
+    return cls.from_weights(config, description["seed"], description["state_dim"], description["n_actions"],
+                            weights, device)
+
+
+__all__ = ["ALGORITHMS", "REWARD_NAMES", "Policy", "Transitions", "load_policy", "reward_column",
+           "transitions_from_table", *(cls.__name__ for cls in ALGORITHMS.values())]

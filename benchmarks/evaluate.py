@@ -1,0 +1,111 @@
+"""Benchmark of `sepsis-rl evaluate` at the paper's scale (~200k train / ~50k test transitions).
+
+Synthetic arrays shaped like the design's trajectory table (45 state columns, stays of 1..18
+four-hour steps, 25 actions that depend on the state). Times, in one run: the KNN physician
+policy (k = 300, fit + probabilities of every test state), the 1,000-resample patient bootstrap of
+WDR, and the whole `run_evaluate` of one saved D3QN policy (KNN, FQE, bootstrap, figures, report).
+Prints a table and writes reports/benchmarks/evaluate.md.
+
+    .venv/bin/python benchmarks/evaluate.py
+"""
+
+from __future__ import annotations
+
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+
+from pipelines.artifacts import RunFolder, write_text
+from pipelines.evaluate import EvaluateConfig, run_evaluate
+from sepsis_rl.evaluation.behaviour import KNNBehaviourPolicy
+from sepsis_rl.evaluation.bootstrap import bootstrap
+from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
+from sepsis_rl.policy import D3QN, transitions_from_table
+from sepsis_rl.policy.d3qn import D3QNConfig
+
+N_STATES = 45
+TARGETS = {"knn": 30.0, "bootstrap": 10.0, "evaluate": 120.0}  # seconds, from issue 6
+
+
+def trajectory_table(n_transitions: int, seed: int, first_stay: int) -> pd.DataFrame:
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(1, 19, size=n_transitions // 9)
+    lengths = lengths[np.cumsum(lengths) <= n_transitions]
+    stay = np.repeat(np.arange(len(lengths)) + first_stay, lengths)
+    states = rng.normal(size=(len(stay), N_STATES)).astype(np.float32)
+    iv_bin = np.clip((states[:, 0] + 2).astype(int) + rng.integers(-1, 2, size=len(stay)), 0, 4)
+    vaso_bin = np.clip((states[:, 1] + 1).astype(int) + rng.integers(-1, 2, size=len(stay)), 0, 4)
+    done = np.r_[stay[1:] != stay[:-1], True]
+    died = np.repeat(rng.random(len(lengths)) < 0.2, lengths)
+    terminal = np.where(done, np.where(died, -15.0, 15.0), 0.0)
+    return pd.DataFrame({
+        "icustayid": stay, "step": np.concatenate([np.arange(length) for length in lengths]),
+        **{f"s_f{index}": states[:, index] for index in range(N_STATES)},
+        "action": 5 * iv_bin + vaso_bin, "done": done, "died": died,
+        "reward_terminal": terminal, "reward_hand": terminal,
+    })
+
+
+def timed(work):
+    start = time.perf_counter()
+    result = work()
+    return time.perf_counter() - start, result
+
+
+def main() -> None:
+    torch.set_num_threads(1)
+    train = trajectory_table(200_000, seed=0, first_stay=0)
+    test = trajectory_table(50_000, seed=1, first_stay=10**6)
+    state_columns = [column for column in train.columns if column.startswith("s_")]
+    train_states, test_states = train[state_columns].to_numpy(), test[state_columns].to_numpy()
+    rows = np.arange(len(test))
+
+    knn_seconds, pi_b_all = timed(lambda: KNNBehaviourPolicy().fit(train_states, train["action"].to_numpy())
+                                  .action_probabilities(test_states))
+    pi_b = pi_b_all[rows, test["action"].to_numpy()]
+    layout = StepLayout.from_episode_ids(test["icustayid"].to_numpy())
+    rng = np.random.default_rng(2)
+    terms = OffPolicyTerms.from_rows(layout, test["reward_terminal"].to_numpy(), rng.uniform(0.01, 1, len(test)),
+                                     pi_b, rng.normal(size=len(test)), rng.normal(size=len(test)))
+    bootstrap_seconds, _ = timed(lambda: bootstrap(lambda counts: wdr(terms, counts), layout.shape[0], 1000))
+
+    with tempfile.TemporaryDirectory() as root:
+        run = RunFolder(Path(root))
+        run.data.mkdir(parents=True)
+        train.to_parquet(run.split("train"))
+        test.to_parquet(run.split("test"))
+        learner = D3QN(D3QNConfig(steps=200, checkpoint_every=0))
+        learner.fit(transitions_from_table(train, state_columns, "terminal"))
+        learner.split()[0].save(run.policies / "d3qn-terminal-s0")
+        config = EvaluateConfig(policies=["d3qn-terminal-s0"], device="cpu")
+        evaluate_seconds, _ = timed(lambda: run_evaluate(config, run, quiet=True))
+
+    measured = {"knn": knn_seconds, "bootstrap": bootstrap_seconds, "evaluate": evaluate_seconds}
+    labels = {
+        "knn": "KNN physician policy (k = 300): fit on train, pi_b of every test state",
+        "bootstrap": f"patient bootstrap of WDR, 1,000 resamples of {layout.shape[0]} test stays",
+        "evaluate": "whole run_evaluate, one D3QN policy (KNN + FQE + bootstrap + figures + report)",
+    }
+    table = ["| what | seconds | target | ratio to target |", "| --- | --- | --- | --- |"]
+    table += [f"| {labels[key]} | {measured[key]:.1f} | < {TARGETS[key]:.0f} | {measured[key] / TARGETS[key]:.2f} |"
+              for key in measured]
+    text = "\n".join([
+        "# Benchmark: evaluate", "",
+        f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
+        f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
+        f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
+        "Measured while five other engineers shared the same 2 CPU cores, so the times are pessimistic.", "",
+        *table, "", "Regenerate: `.venv/bin/python benchmarks/evaluate.py`", "",
+    ])
+    print(text)
+    write_text(Path("reports/benchmarks/evaluate.md"), text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,166 @@
+"""Gradient steps per second of d3qn and d3qn-ec beside a plain PyTorch double-DQN loop and, where
+installed in a separate virtualenv, d3rlpy's DoubleDQN, on the same 250,000 transitions (48
+features, 25 actions), network width (128) and batch (32); and 10 vectorised seeds against one.
+
+    .venv/bin/python benchmarks/policy.py [--steps 3000] [--d3rlpy-python /tmp/d3rlpy-venv/bin/python]
+                                          [--full-run]   # also times the full 70,000 steps of d3qn-ec
+
+Prints a table and writes it to reports/benchmarks/policy.md. One torch thread throughout.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from sepsis_rl.policy import D3QN, D3QNEC
+from sepsis_rl.policy.d3qn_ec import episodic_memory_values
+from sepsis_rl.policy.replay import Transitions
+
+N_TRANSITIONS, STATE_DIM, N_ACTIONS, HIDDEN, BATCH, STAY_LENGTH = 250_000, 48, 25, 128, 32, 18
+REPORT = Path("reports/benchmarks/policy.md")
+
+D3RLPY_SCRIPT = """
+import sys, time, numpy as np, torch, d3rlpy
+torch.set_num_threads(1)
+n, dim, actions, steps, repeats = 250_000, 48, 25, int(sys.argv[1]), int(sys.argv[2])
+rng = np.random.default_rng(0)
+terminals = (np.arange(n) % 18 == 17).astype(np.float32)
+dataset = d3rlpy.dataset.MDPDataset(
+    rng.normal(size=(n, dim)).astype(np.float32), rng.integers(0, actions, n),
+    (terminals * rng.choice([-15.0, 15.0], n)).astype(np.float32), terminals,
+    action_space=d3rlpy.ActionSpace.DISCRETE)
+encoder = d3rlpy.models.VectorEncoderFactory(hidden_units=[128, 128])
+rates = []
+for _ in range(repeats):
+    algo = d3rlpy.algos.DoubleDQNConfig(batch_size=32, learning_rate=1e-4, gamma=0.99,
+                                        encoder_factory=encoder, target_update_interval=1000).create(device="cpu:0")
+    algo.build_with_dataset(dataset)
+    start = time.process_time()
+    for _ in range(steps):
+        algo.update(dataset.sample_transition_batch(32))
+    rates.append(steps / (time.process_time() - start))
+print(" ".join(f"{rate:.3f}" for rate in rates))
+"""
+
+
+def synthetic_transitions(seed: int = 0) -> Transitions:
+    rng = np.random.default_rng(seed)
+    states = rng.normal(size=(N_TRANSITIONS, STATE_DIM)).astype(np.float32)
+    dones = (np.arange(N_TRANSITIONS) % STAY_LENGTH == STAY_LENGTH - 1).astype(np.float32)
+    rewards = (dones * rng.choice([-15.0, 15.0], N_TRANSITIONS)).astype(np.float32)
+    next_states = np.roll(states, -1, axis=0)
+    next_states[dones > 0] = states[dones > 0]
+    return Transitions(states, rng.integers(0, N_ACTIONS, N_TRANSITIONS), rewards, next_states, dones,
+                       np.arange(N_TRANSITIONS) // STAY_LENGTH)
+
+
+def plain_double_dqn(transitions: Transitions, steps: int) -> float:
+    """The textbook loop: MLP, uniform batches, double-DQN target, Adam, hard target copy."""
+    torch.manual_seed(0)
+    network = nn.Sequential(nn.Linear(STATE_DIM, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(),
+                            nn.Linear(HIDDEN, N_ACTIONS))
+    target = copy.deepcopy(network)
+    optimiser = torch.optim.Adam(network.parameters(), lr=1e-4)
+    states, next_states = torch.from_numpy(transitions.states), torch.from_numpy(transitions.next_states)
+    actions, rewards = torch.from_numpy(transitions.actions), torch.from_numpy(transitions.rewards)
+    dones = torch.from_numpy(transitions.dones)
+    start = time.process_time()
+    for step in range(steps):
+        index = torch.randint(0, len(transitions), (BATCH,))
+        with torch.no_grad():
+            next_action = network(next_states[index]).argmax(1, keepdim=True)
+            y = rewards[index] + 0.99 * (1 - dones[index]) * target(next_states[index]).gather(1, next_action)[:, 0]
+        q = network(states[index]).gather(1, actions[index][:, None])[:, 0]
+        loss = (y - q).pow(2).mean()
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        if step % 1000 == 0:
+            target.load_state_dict(network.state_dict())
+    return steps / (time.process_time() - start)
+
+
+def timed_fit(cls, transitions: Transitions, steps: int, seeds: list[int]) -> float:
+    """Gradient steps per second of `fit`, timing only the steps: from the first point of the training
+    curve (step 100, after the set-up and the episodic memory) to the last, with the default logging."""
+    marks: list[float] = []
+    config = cls.config_class(steps=steps + 100, log_every=100, checkpoint_every=0)
+    cls(config, seeds=seeds).fit(transitions, progress=lambda done, total, **metrics: marks.append(time.process_time()))
+    return steps / (marks[-1] - marks[0])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--steps", type=int, default=3000, help="gradient steps per measurement")
+    parser.add_argument("--repeats", type=int, default=3, help="measurements per method (median reported)")
+    parser.add_argument("--d3rlpy-python", default=None, help="python of a venv with d3rlpy 2.8.1 + torch 2.13")
+    parser.add_argument("--full-run", action="store_true", help="also time 70,000 steps of d3qn-ec end to end")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    transitions = synthetic_transitions()
+    rates: dict[str, list[float]] = {"plain PyTorch double DQN": [], "d3qn": [], "d3qn-ec": []}
+    d3rlpy_rates: list[float] = []
+    for _ in range(args.repeats):  # interleaved, so a burst of load from other users hits every method
+        rates["plain PyTorch double DQN"].append(plain_double_dqn(transitions, args.steps))
+        rates["d3qn"].append(timed_fit(D3QN, transitions, args.steps, [0]))
+        rates["d3qn-ec"].append(timed_fit(D3QNEC, transitions, args.steps, [0]))
+        if args.d3rlpy_python:
+            output = subprocess.run([args.d3rlpy_python, "-c", D3RLPY_SCRIPT, str(args.steps), "1"],
+                                    capture_output=True, text=True, check=True).stdout
+            d3rlpy_rates += [float(value) for value in output.split()]
+    if d3rlpy_rates:
+        rates["d3rlpy 2.8.1 DoubleDQN"] = d3rlpy_rates
+    medians = {name: statistics.median(values) for name, values in rates.items()}
+
+    start = time.process_time()
+    episodic_memory_values(transitions, 0.99, 16, 5, 0, N_ACTIONS)
+    memory_seconds = time.process_time() - start
+    seed_steps = max(args.steps // 3, 200)
+    one_seed = statistics.median(timed_fit(D3QNEC, transitions, seed_steps, [0]) for _ in range(args.repeats))
+    ten_seeds = statistics.median(timed_fit(D3QNEC, transitions, seed_steps, list(range(10)))
+                                  for _ in range(args.repeats))
+    full_run = None
+    if args.full_run:
+        start = time.process_time()
+        D3QNEC(D3QNEC.config_class(checkpoint_every=0), seeds=[0]).fit(transitions)
+        full_run = time.process_time() - start
+
+    reference = medians.get("d3rlpy 2.8.1 DoubleDQN", medians["plain PyTorch double DQN"])
+    reference_name = "d3rlpy" if "d3rlpy 2.8.1 DoubleDQN" in medians else "plain loop"
+    lines = [
+        "# Policy learning benchmark", "",
+        f"`.venv/bin/python benchmarks/policy.py {' '.join(sys.argv[1:])}` on {platform.machine()}, "
+        f"torch {torch.__version__}, one torch thread, {N_TRANSITIONS:,} transitions x {STATE_DIM} features, "
+        f"{N_ACTIONS} actions, hidden {HIDDEN}, batch {BATCH}; median of {args.repeats} interleaved runs of "
+        f"{args.steps:,} steps.",
+        "Measured on the 2 shared cores while other engineers were running their own work: absolute",
+        "numbers are pessimistic and noisy; the ratios, measured side by side in one run, are what to read.", "",
+        f"| method | gradient steps/s | ratio to {reference_name} |", "| --- | ---: | ---: |",
+        *[f"| {name} | {rate:,.0f} | {rate / reference:.2f} |" for name, rate in medians.items()], "",
+        "| measurement | value |", "| --- | ---: |",
+        f"| d3qn-ec episodic memory build (k-NN, once per fit) | {memory_seconds:.1f} s |",
+        f"| 70,000 steps of d3qn-ec at the median rate (extrapolated) | {70_000 / medians['d3qn-ec'] / 60:.2f} min |",
+        *([f"| 70,000 steps of d3qn-ec, timed end to end | {full_run / 60:.2f} min |"] if full_run else []),
+        f"| d3qn-ec, 1 seed ({seed_steps:,} steps) | {one_seed:,.0f} steps/s |",
+        f"| d3qn-ec, 10 vectorised seeds ({seed_steps:,} steps) | {ten_seeds:,.0f} steps/s |",
+        f"| time of 10 vectorised seeds / time of 1 seed | {one_seed / ten_seeds:.2f}x |",
+    ]
+    text = "\n".join(lines) + "\n"
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,199 @@
+"""Stage `fit-reward`: DIR/data/{train,val}.parquet -> DIR/reward/<method>/ (model.pt, config.json,
+metrics.csv, metrics.json, training_curve.png).
+
+The episodic return R_ep of a stay is its terminal reward (`terminal`) or the sum of its
+hand-designed rewards clipped to [-15, 15] (`hand-sum`). With `noise` n > 0 the training returns
+get xi ~ Uniform(-n, n) each and are rescaled to [-15, 15] (Table 1); val and test stay clean. The
+relabel stage recomputes the same returns from the saved config.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pydantic
+import torch
+from sklearn.metrics import f1_score
+
+from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table
+from pipelines.progress import progress_bar
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.features.transform import N_ACTIONS
+from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.labels import LABEL_NAMES
+from sepsis_rl.reward.noise import noisy_episodic_return
+from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
+from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
+from sepsis_rl.runtime import resolve_device, seed_everything
+
+METHODS = ("preference", "rrd-biased", "rrd-unbiased")
+RETURN_BOUND = 15.0  # the terminal reward is +-15; hand-sum returns are clipped to this
+
+
+class FitRewardConfig(PreferenceConfig, RRDConfig):
+    """fit-reward: the method, the episodic return and its noise, and the model's fields (flat,
+    so one TOML section and the flags set them all; each model takes the fields it knows)."""
+
+    method: Literal["preference", "rrd-biased", "rrd-unbiased"] = pydantic.Field(
+        "preference", description="the preference transformer (eqs. 6-10) or RRD")
+    episodic: Literal["terminal", "hand-sum"] = pydantic.Field(
+        "terminal", description="R_ep: the terminal reward, or the clipped sum of reward_hand")
+    noise: float = pydantic.Field(0.0, ge=0, description="n of xi ~ Uniform(-n, n) added to training R_ep")
+    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
+
+    def reward_model_config(self) -> PreferenceConfig | RRDConfig:
+        model_class = PreferenceConfig if self.method == "preference" else RRDConfig
+        return model_class(**self.model_dump(include=set(model_class.model_fields)))
+
+
+# ---- the trajectory table -> TrajectoryBatch and R_ep (shared with the relabel stage) ------------
+def read_trajectories(path: Path, episodic: str) -> pd.DataFrame:
+    """Read a trajectory table and check what the reward core needs, naming the first bad row."""
+    frame = pd.read_parquet(path)
+    needed = ["icustayid", "step", "action", "reward_hand" if episodic == "hand-sum" else "reward_terminal"]
+    missing = [column for column in needed if column not in frame.columns]
+    if missing:
+        raise UserInputError(f"{path}: missing column(s) {', '.join(missing)}")
+    if frame.empty:
+        raise UserInputError(f"{path}: no rows")
+    if not state_columns(frame):
+        raise UserInputError(f"{path}: no state columns (s_<feature>)")
+    expected_step = frame.groupby("icustayid", sort=False).cumcount().to_numpy()
+    stay_order_ok = np.r_[True, np.diff(frame["icustayid"].to_numpy()) >= 0]
+    bad = np.flatnonzero((frame["step"].to_numpy() != expected_step) | ~stay_order_ok)
+    if len(bad):
+        raise UserInputError(f"{path}: row {bad[0]}: rows must be sorted by (icustayid, step) with steps 0, 1, ...")
+    for column in [*state_columns(frame), "action", needed[-1]]:
+        bad = np.flatnonzero(frame[column].isna().to_numpy())
+        if len(bad):
+            raise UserInputError(f"{path}: column {column}: missing value at row {bad[0]}")
+    bad = np.flatnonzero(~frame["action"].between(0, N_ACTIONS - 1).to_numpy())
+    if len(bad):
+        raise UserInputError(f"{path}: column action: {frame['action'].iloc[bad[0]]} at row {bad[0]} "
+                             f"is outside 0..{N_ACTIONS - 1}")
+    return frame
+
+
+def state_columns(frame: pd.DataFrame) -> list[str]:
+    return [column for column in frame.columns if column.startswith("s_")]
+
+
+def trajectory_batch(frame: pd.DataFrame, states: list[str]) -> TrajectoryBatch:
+    return TrajectoryBatch.from_flat(frame["icustayid"].to_numpy(), frame[states].to_numpy(np.float32),
+                                     frame["action"].to_numpy(np.int64))
+
+
+def episodic_return(frame: pd.DataFrame, episodic: str) -> np.ndarray:
+    """R_ep per stay, in the stays' order in the table."""
+    column = "reward_hand" if episodic == "hand-sum" else "reward_terminal"
+    per_stay = frame.groupby("icustayid", sort=False)[column].sum().to_numpy(np.float64)
+    return np.clip(per_stay, -RETURN_BOUND, RETURN_BOUND) if episodic == "hand-sum" else per_stay
+
+
+def training_return(frame: pd.DataFrame, episodic: str, noise: float, seed: int) -> np.ndarray:
+    """R_ep of the training stays with the seeded noise: what every reward method is fit on."""
+    rng = np.random.default_rng(seed)
+    return noisy_episodic_return(episodic_return(frame, episodic), noise, rng, -RETURN_BOUND, RETURN_BOUND)
+
+
+def build_model(config: FitRewardConfig, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
+    if config.method == "preference":
+        return PreferenceRewardModel(config.reward_model_config(), N_ACTIONS, discrete=True, device=device)
+    return RRDRewardModel(config.reward_model_config(), N_ACTIONS, discrete=True,
+                          unbiased=config.method == "rrd-unbiased", device=device)
+
+
+def load_model(folder: Path, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
+    state = torch.load(folder / "model.pt", map_location=device, weights_only=True)
+    model_class = PreferenceRewardModel if folder.name == "preference" else RRDRewardModel
+    return model_class.from_state_dict(state, device=device)
+
+
+# ---- the stage -----------------------------------------------------------------------------------
+def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
+    """Fit the chosen reward model on train, validate and stop early on val, write DIR/reward/<method>/."""
+    seed_everything(config.seed)
+    device = resolve_device(config.device)
+    if device.type == "cpu":
+        torch.set_num_threads(1)  # these models are small: more threads only contend (and far worse under load)
+    train_path = run.require(run.split("train"), "preprocess")
+    val_path = run.require(run.split("val"), "preprocess")
+    train_frame = read_trajectories(train_path, config.episodic)
+    val_frame = read_trajectories(val_path, config.episodic)
+    states = state_columns(train_frame)
+    if state_columns(val_frame) != states:
+        raise UserInputError(f"{val_path}: state columns differ from {train_path}")
+    train, val = trajectory_batch(train_frame, states), trajectory_batch(val_frame, states)
+    train_return = training_return(train_frame, config.episodic, config.noise, config.seed)
+    val_return = episodic_return(val_frame, config.episodic)
+
+    model = build_model(config, device)
+    with progress_bar(f"fit-reward {config.method}", total=config.steps, quiet=quiet) as progress:
+        model.fit(train, train_return, val=(val, val_return), progress=progress)
+
+    folder = run.reward / config.method
+    history = pd.DataFrame(model.history_)
+    summary: dict[str, Any] = {
+        "method": config.method, "train_stays": train.n_trajectories, "val_stays": val.n_trajectories,
+        "steps_run": int(history["step"].iloc[-1]), "best_val_loss": float(history["val_loss"].min()),
+    }
+    if config.method == "preference":
+        summary.update(label_metrics(model, val, val_return, model.labels(train_return)))
+    weights_path = folder / "model.pt"
+    with atomic_path(weights_path) as temporary:
+        torch.save(model.state_dict(), temporary)
+    outputs = [
+        weights_path,
+        write_json(folder / "config.json", config.model_dump(mode="json")),
+        write_table(folder / "metrics.csv", history),
+        write_json(folder / "metrics.json", summary),
+        save_figure(folder / "training_curve.png", training_curve(history, config.method)),
+    ]
+    record_stage(run, "fit-reward", config, config.seed, inputs=[train_path, val_path], outputs=outputs)
+    return {**summary, "written": str(folder)}
+
+
+def label_metrics(model: PreferenceRewardModel, val: TrajectoryBatch, val_return: np.ndarray,
+                  train_labels: np.ndarray) -> dict[str, Any]:
+    """Trajectory-label accuracy and macro-F1 on val against always predicting train's majority
+    label; calibration as the expected calibration error (10 bins of the top probability)."""
+    labels = model.labels(val_return)
+    probabilities = model.predict_trajectory_proba(val)
+    predicted = probabilities.argmax(axis=1)
+    majority = np.bincount(train_labels, minlength=3).argmax()
+    present = sorted(set(labels.tolist()) | set(predicted.tolist()))
+    confidence = probabilities.max(axis=1)
+    bins = np.minimum((confidence * 10).astype(int), 9)
+    correct = predicted == labels
+    calibration_error = sum(
+        np.mean(bins == b) * abs(correct[bins == b].mean() - confidence[bins == b].mean())
+        for b in range(10) if (bins == b).any())
+    return {
+        "val_accuracy": float(correct.mean()),
+        "val_macro_f1": float(f1_score(labels, predicted, labels=present, average="macro", zero_division=0)),
+        "majority_label": LABEL_NAMES[majority],
+        "majority_accuracy": float(np.mean(labels == majority)),
+        "majority_macro_f1": float(f1_score(labels, np.full_like(labels, majority), labels=present,
+                                            average="macro", zero_division=0)),
+        "val_calibration_error": float(calibration_error),
+        "val_label_counts": {name: int(np.sum(labels == i)) for i, name in enumerate(LABEL_NAMES)},
+    }
+
+
+def training_curve(history: pd.DataFrame, method: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    axis.plot(history["step"], history["train_loss"], label="train (sampled prefixes)")
+    axis.plot(history["step"], history["val_loss"], label="val (whole stays)")
+    axis.set_xlabel("gradient step")
+    axis.set_ylabel("loss (eq. 10)" if method == "preference" else "RRD loss")
+    axis.set_title(f"fit-reward {method}")
+    axis.legend()
+    return figure

@@ -1,0 +1,361 @@
+"""The synthetic MIMIC-style cohort and its ground truth: one closed loop for every treating policy.
+
+A stay is simulated hour by hour (physiology.py) for at most 72 hours and is cut short by death or
+discharge. Every 4 hours the treating policy decides the doses of the next window from what it
+knows; `generate_cohort` is that loop run with the physician and logged in the `hourly` format,
+`rollout` is the same loop run with any other policy and scored on the hidden outcome.
+
+Timing convention (the AI Clinician table's, and the trajectory table's):
+- window t covers hours 4t .. 4t+3; the logged step t has state = mean of the observations of
+  window t and action = the doses given in window t (fluid summed, vasopressor maximum);
+- the observation of hour h is taken at the start of the hour, before that hour's fluid acts,
+  with the vasopressor infusion that is running (the previous hour's rate);
+- the doses of window t are decided at the start of window t from the observations of the
+  completed windows 0 .. t-1 (a learned policy sees the state of step t-1);
+- step 0: nothing is complete yet, so the doses of window 0 are decided from the admission hour
+  alone (hour 0, taken before any treatment; a learned policy sees step 0 built from that hour).
+So a learned policy acts one window after the state it reads, as a physician acting on charted
+values does.
+
+Missingness: vitals hourly (3% missing), temperature and GCS every 2-6 h, FiO2 hourly on the
+ventilator, blood gases every 4-12 h, chemistry, blood count, coagulation and liver panels every
+4-24 h; derived columns as the extraction computes them (Shock_Index = HR / SysBP, PaO2_FiO2 =
+paO2 / the last FiO2, output_total and cumulated_balance summed since admission).
+
+Outcome: `died_in_hosp` is death in the ICU window (P14) or, for stays that leave it alive, a draw
+from the final hidden state (P15); `mortality_90d` adds later deaths. Neither is visible in the
+observations. Common random numbers: the patients and the process noise depend on the seed only,
+so two policies rolled out with one seed treat the same patients under the same luck.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from sepsis_rl.cohort import physiology
+from sepsis_rl.cohort.physician import (
+    DEFAULT_IV_BIN_MEDIAN, DEFAULT_VASO_BIN_MEDIAN, N_ACTIONS, N_BINS, NoTreatment, Oracle, Physician,
+    RandomTreatment, WindowView,
+)
+from sepsis_rl.cohort.physiology import HourNoise
+from sepsis_rl.cohort.schema import (
+    FEATURE_COLUMNS, HOURLY_COLUMNS, HOURLY_DOSE_COLUMNS, HOURS_PER_STEP, MAX_HOURS, MAX_STEPS, STAY_COLUMN,
+    TIME_COLUMN,
+)
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.policy.base import Policy
+
+REFERENCE_POLICIES = ("physician", "no-treatment", "random", "oracle")
+FIRST_STAY_ID = 200001
+ADMISSION_EPOCH = np.datetime64("2100-01-01T00:00:00", "s")
+# charted every hour of the stay; vitals hourly with some gaps; the lab panels below
+ALWAYS_CHARTED = ("gender", "age", "elixhauser", "re_admission", "Weight_kg", "mechvent")
+VITAL_COLUMNS = ("HR", "SysBP", "MeanBP", "DiaBP", "RR", "SpO2")
+VITAL_MISSING = 0.03
+DERIVED = ("Shock_Index", "PaO2_FiO2")
+CHARTED_COLUMNS = (*FEATURE_COLUMNS, "output_hourly")
+DECIMALS = {"Arterial_pH": 3, "Shock_Index": 3, "max_dose_vaso": 3, "Ionised_Ca": 3, "PaO2_FiO2": 1}
+# panel: (columns, shortest and longest hours between two measurements)
+LAB_PANELS = {
+    "bedside": (("Temp_C", "GCS"), 2, 6),
+    "blood_gas": (("Arterial_pH", "paO2", "paCO2", "Arterial_BE", "HCO3", "Arterial_lactate", "Ionised_Ca"), 4, 12),
+    "chemistry": (("Potassium", "Sodium", "Chloride", "Glucose", "BUN", "Creatinine", "Magnesium", "Calcium",
+                   "CO2_mEqL"), 4, 24),
+    "blood_count": (("Hb", "WBC_count", "Platelets_count"), 6, 24),
+    "coagulation": (("PTT", "PT", "INR"), 8, 24),
+    "liver": (("SGOT", "SGPT", "Total_bili", "Albumin"), 12, 24),
+}
+FIO2_INTERVAL_OFF_VENT = (4, 12)
+Z_95 = 1.959963984540054
+
+
+@dataclass(frozen=True)
+class RolloutResult:
+    """True outcome of a policy on simulated patients (the ground truth that OPE estimates)."""
+
+    policy: str
+    n_patients: int
+    mortality: float  # died_in_hosp
+    mortality_ci: tuple[float, float]  # 95% Wilson interval
+    mortality_90d: float
+    mean_return: float  # mean of gamma^(T-1) * (+15 survived / -15 died), comparable with WDR
+    return_ci: tuple[float, float]  # 95% normal interval
+    mean_steps: float
+
+    def to_dict(self) -> dict:
+        return {
+            "policy": self.policy, "n_patients": self.n_patients, "mortality": round(self.mortality, 5),
+            "mortality_ci": [round(bound, 5) for bound in self.mortality_ci],
+            "mortality_90d": round(self.mortality_90d, 5), "mean_return": round(self.mean_return, 4),
+            "return_ci": [round(bound, 4) for bound in self.return_ci], "mean_steps": round(self.mean_steps, 3),
+        }
+
+
+def generate_cohort(n_patients: int, seed: int, progress: Callable | None = None) -> pd.DataFrame:
+    """The physician-treated cohort in the `hourly` format, sorted by (icustayid, charttime)."""
+    return _simulate(n_patients, seed, "physician", None, progress).hourly
+
+
+def rollout(
+    policy: str | Policy, n_patients: int, seed: int, transform=None, gamma: float = 0.99,
+    progress: Callable | None = None,
+) -> RolloutResult:
+    """Run `policy` in closed loop on `n_patients` new patients and score the hidden outcome.
+
+    `policy` is a reference name (physician, no-treatment, random, oracle) or a fitted `Policy`,
+    which then needs the run's fitted `transform` (CohortTransform): its states are built from the
+    hourly observations with `aggregate_to_steps` + `transform.transform`, and its bins are given
+    at `transform.iv_bin_median` / `vaso_bin_median`. The reference policies use those medians
+    too when a transform is given, else the physician's (DEFAULT_*_BIN_MEDIAN)."""
+    if not 0 < gamma <= 1:
+        raise UserInputError(f"--gamma: must be in (0, 1], got {gamma}")
+    name = policy if isinstance(policy, str) else type(policy).__name__
+    outcome = _simulate(n_patients, seed, policy, transform, progress)
+    died = outcome.died_in_hosp.astype(np.float64)
+    returns = gamma ** (outcome.n_steps - 1) * 15.0 * (1.0 - 2.0 * died)
+    half_width = Z_95 * returns.std(ddof=1) / np.sqrt(n_patients) if n_patients > 1 else np.inf
+    return RolloutResult(
+        policy=name, n_patients=n_patients, mortality=float(died.mean()),
+        mortality_ci=wilson_interval(int(died.sum()), n_patients),
+        mortality_90d=float(outcome.mortality_90d.mean()), mean_return=float(returns.mean()),
+        return_ci=(float(returns.mean() - half_width), float(returns.mean() + half_width)),
+        mean_steps=float(outcome.n_steps.mean()),
+    )
+
+
+def wilson_interval(successes: int, n: int, z: float = Z_95) -> tuple[float, float]:
+    """95% Wilson score interval of a proportion (well-behaved near 0 and 1)."""
+    p = successes / n
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z * np.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / (1 + z**2 / n)
+    return float(centre - half), float(centre + half)
+
+
+@dataclass(frozen=True)
+class _Simulation:
+    hourly: pd.DataFrame
+    died_in_hosp: np.ndarray
+    mortality_90d: np.ndarray
+    n_steps: np.ndarray
+
+
+class _LearnedPolicy:
+    """A fitted Policy in the loop: hourly history -> aggregate_to_steps -> transform -> state of
+    the latest step -> greedy bin -> the bin's median doses."""
+
+    def __init__(self, policy: Policy, transform) -> None:
+        from sepsis_rl.features.aggregation import aggregate_to_steps
+
+        self.policy, self.transform, self.aggregate_to_steps = policy, transform, aggregate_to_steps
+
+    def doses(self, view: WindowView) -> tuple[np.ndarray, np.ndarray]:
+        trajectories = self.transform.transform(self.aggregate_to_steps(view.history()))
+        latest = trajectories.groupby(STAY_COLUMN, sort=True).tail(1)
+        states = latest[self.transform.state_columns].to_numpy(np.float32)
+        action = np.asarray(self.policy.greedy_action(states), dtype=np.int64)
+        if action.shape != (view.stay_index.shape[0],) or action.min() < 0 or action.max() >= N_ACTIONS:
+            raise UserInputError(f"policy {type(self.policy).__name__}: greedy_action must give one bin 0..24 per state")
+        return self.transform.iv_bin_median[action // N_BINS], self.transform.vaso_bin_median[action % N_BINS]
+
+
+def _treating_policy(policy: str | Policy, n_patients: int, seed: int, transform):
+    iv_median = DEFAULT_IV_BIN_MEDIAN if transform is None else np.asarray(transform.iv_bin_median)
+    vaso_median = DEFAULT_VASO_BIN_MEDIAN if transform is None else np.asarray(transform.vaso_bin_median)
+    rng = np.random.default_rng([seed, 4])
+    if isinstance(policy, str):
+        if policy == "physician":
+            return Physician(n_patients, rng)
+        if policy == "no-treatment":
+            return NoTreatment()
+        if policy == "random":
+            return RandomTreatment(iv_median, vaso_median, rng)
+        if policy == "oracle":
+            return Oracle(iv_median, vaso_median)
+        raise UserInputError(f"--policy: unknown policy {policy!r} (use {', '.join(REFERENCE_POLICIES)} or a policy folder)")
+    if not isinstance(policy, Policy):
+        raise UserInputError(f"--policy: {type(policy).__name__} is not a Policy")
+    if transform is None:
+        raise UserInputError("--policy: a learned policy needs the run's data/transform.json (run preprocess first)")
+    return _LearnedPolicy(policy, transform)
+
+
+def _check_counts(n_patients: int, seed: int) -> None:
+    if isinstance(n_patients, bool) or not isinstance(n_patients, (int, np.integer)) or n_patients < 1:
+        raise UserInputError(f"--patients: must be a whole number >= 1, got {n_patients!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise UserInputError(f"--seed: must be a whole number >= 0, got {seed!r}")
+
+
+def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progress: Callable | None) -> _Simulation:
+    _check_counts(n_patients, seed)
+    n = int(n_patients)
+    treating = _treating_policy(policy, n, seed, transform)
+    cohort_rng = np.random.default_rng([seed, 0])
+    patients = physiology.sample_patients(n, cohort_rng)
+    state = physiology.initial_state(patients, cohort_rng)
+    chart = _Chart(n, np.random.default_rng([seed, 3]))
+    in_icu = np.ones(n, dtype=bool)
+    last_hour = np.full(n, MAX_HOURS - 1)
+    died_in_icu = np.zeros(n, dtype=bool)
+    post_stay_death, later_death = np.zeros(n), np.zeros(n)
+    window_fluid, window_vaso, running_vaso = np.zeros(n), np.zeros(n), np.zeros(n)
+
+    for window in range(MAX_STEPS):
+        active = np.flatnonzero(in_icu)
+        if active.size == 0:
+            break
+        if window == 0:  # the admission hour, charted before any treatment
+            chart.record(0, active, state, patients, running_vaso, np.random.default_rng([seed, 2, 0]))
+        view = WindowView(
+            step=window, stay_index=active, patients=physiology.take(patients, active),
+            state=physiology.take(state, active), recent=chart.recent(active), last_known=chart.last_known(active),
+            previous_fluid_ml=window_fluid[active], previous_vaso_dose=window_vaso[active],
+            history=lambda active=active: chart.history(active),
+        )
+        fluid_4h, vaso = treating.doses(view)
+        window_fluid, window_vaso = np.zeros(n), np.zeros(n)
+        window_fluid[active], window_vaso[active] = fluid_4h, vaso
+        for hour in range(window * HOURS_PER_STEP, (window + 1) * HOURS_PER_STEP):
+            hour_rng = np.random.default_rng([seed, 1, hour])  # drawn for all n: common random numbers
+            noise = HourNoise.draw(n, hour_rng)
+            leave_draws = hour_rng.random((2, n))
+            active = np.flatnonzero(in_icu)
+            if active.size == 0:
+                break
+            if hour > 0:
+                chart.record(hour, active, state, patients, running_vaso, np.random.default_rng([seed, 2, hour]))
+            fluid_ml = np.where(in_icu, window_fluid / HOURS_PER_STEP, 0.0)
+            vaso_dose = np.where(in_icu, window_vaso, 0.0)
+            mean_bp = physiology.mean_arterial_pressure(state, patients, vaso_dose)
+            state, urine_ml = physiology.step_hour(state, patients, fluid_ml, vaso_dose, noise)
+            chart.close_hour(active, fluid_ml[active], vaso_dose[active], urine_ml[active])
+            running_vaso = vaso_dose
+            dies = in_icu & (leave_draws[0] < physiology.death_hazard(state, patients))
+            discharged = in_icu & ~dies & (leave_draws[1] < physiology.discharge_hazard(state, mean_bp, vaso_dose, hour))
+            leaving = dies | discharged | (in_icu & (hour == MAX_HOURS - 1))
+            last_hour[leaving] = hour
+            died_in_icu |= dies
+            post_stay_death[leaving] = physiology.post_stay_death_probability(state, patients)[leaving]
+            later_death[leaving] = physiology.later_death_probability(state, patients)[leaving]
+            in_icu &= ~leaving
+        chart.close_window()
+        if progress is not None:
+            progress(window + 1, MAX_STEPS)
+
+    outcome_rng = np.random.default_rng([seed, 5])
+    died_in_hosp = died_in_icu | (outcome_rng.random(n) < post_stay_death)
+    mortality_90d = died_in_hosp | (outcome_rng.random(n) < later_death)
+    admission = ADMISSION_EPOCH + np.random.default_rng([seed, 6]).integers(0, 60 * 365 * 24, n) * np.timedelta64(1, "h")
+    hourly = chart.table(admission, {"died_in_hosp": died_in_hosp, "mortality_90d": mortality_90d})
+    return _Simulation(hourly, died_in_hosp, mortality_90d, last_hour // HOURS_PER_STEP + 1)
+
+
+class _Chart:
+    """The hourly chart of the stays in the ICU: which columns are measured when (labs are sparse),
+    the derived columns, the last known values and each window's means (what the physician reads)."""
+
+    def __init__(self, n: int, rng: np.random.Generator) -> None:
+        self.rng = rng
+        admission_drawn = rng.random((len(LAB_PANELS), n)) < 0.85
+        self.next_lab = np.where(admission_drawn, 0, rng.integers(1, 7, (len(LAB_PANELS), n)))
+        self.next_fio2 = np.zeros(n, dtype=np.int64)
+        self.rows: list[dict[str, np.ndarray]] = []  # one per hour: "stay", "hour" and the columns
+        self.known = {column: np.full(n, np.nan) for column in CHARTED_COLUMNS}
+        self.window_sum = {column: np.zeros(n) for column in CHARTED_COLUMNS}
+        self.window_count = {column: np.zeros(n) for column in CHARTED_COLUMNS}
+        self.previous_window: dict[str, np.ndarray] | None = None
+        self.fluid_total, self.urine_total = np.zeros(n), np.zeros(n)
+
+    def _measured(self, hour: int, active: np.ndarray, mechvent: np.ndarray) -> dict[str, np.ndarray]:
+        masks = {column: np.ones(active.size, dtype=bool) for column in ALWAYS_CHARTED}
+        for column in VITAL_COLUMNS:
+            masks[column] = self.rng.random(active.size) >= VITAL_MISSING
+        for panel, (columns, shortest, longest) in enumerate(LAB_PANELS.values()):
+            due = self.next_lab[panel, active] <= hour
+            self.next_lab[panel, active[due]] = hour + self.rng.integers(shortest, longest + 1, int(due.sum()))
+            masks.update(dict.fromkeys(columns, due))
+        fio2_due = mechvent | (self.next_fio2[active] <= hour)
+        self.next_fio2[active[fio2_due]] = hour + self.rng.integers(*FIO2_INTERVAL_OFF_VENT, int(fio2_due.sum()))
+        masks["FiO2_1"] = fio2_due
+        return masks
+
+    def record(self, hour, active, state, patients, running_vaso, rng) -> None:
+        """Chart the start of `hour` for the `active` stays (doses and urine come at its end)."""
+        sub_state = physiology.take(state, active)
+        values = physiology.observe(sub_state, physiology.take(patients, active), running_vaso[active], rng)
+        masks = self._measured(hour, active, sub_state.mechvent)
+        row = {"stay": active, "hour": np.full(active.size, hour)}
+        row.update({column: np.where(masks[column], values[column], np.nan) for column in values})
+        fio2 = np.where(masks["FiO2_1"], row["FiO2_1"], self.known["FiO2_1"][active])
+        row["Shock_Index"] = row["HR"] / row["SysBP"]
+        row["PaO2_FiO2"] = row["paO2"] / fio2  # with the last charted FiO2, as the extraction does
+        row.update({column: np.zeros(active.size) for column in HOURLY_DOSE_COLUMNS})
+        row.update(output_total=self.urine_total[active].copy(),
+                   cumulated_balance=self.fluid_total[active] - self.urine_total[active])
+        self.rows.append(row)
+        self._note(active, row, [column for column in CHARTED_COLUMNS if column in values or column in DERIVED])
+
+    def close_hour(self, active, fluid_ml, vaso_dose, urine_ml) -> None:
+        """The hour's doses and urine; the running totals include this hour."""
+        self.fluid_total[active] += fluid_ml
+        self.urine_total[active] += urine_ml
+        row = self.rows[-1]
+        row.update(input_hourly=fluid_ml, max_dose_vaso=vaso_dose, output_hourly=urine_ml,
+                   output_total=self.urine_total[active].copy(),
+                   cumulated_balance=self.fluid_total[active] - self.urine_total[active])
+        self._note(active, row, ["output_hourly", "output_total", "cumulated_balance"])
+
+    def _note(self, active, row, columns) -> None:
+        for column in columns:
+            values = row[column]
+            seen = ~np.isnan(values)
+            self.known[column][active[seen]] = values[seen]
+            self.window_sum[column][active[seen]] += values[seen]
+            self.window_count[column][active[seen]] += 1
+
+    def close_window(self) -> None:
+        with np.errstate(invalid="ignore", divide="ignore"):
+            self.previous_window = {c: self.window_sum[c] / self.window_count[c] for c in CHARTED_COLUMNS}
+        for column in CHARTED_COLUMNS:
+            self.window_sum[column][:] = 0.0
+            self.window_count[column][:] = 0.0
+
+    def recent(self, active) -> dict[str, np.ndarray]:
+        """Means over the previous window (before the first one closes: over the admission hour)."""
+        if self.previous_window is None:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                return {c: self.window_sum[c][active] / self.window_count[c][active] for c in CHARTED_COLUMNS}
+        return {column: means[active] for column, means in self.previous_window.items()}
+
+    def last_known(self, active) -> dict[str, np.ndarray]:
+        return {column: values[active] for column, values in self.known.items()}
+
+    def history(self, active) -> pd.DataFrame:
+        """The chart so far of the `active` stays in the hourly format (no outcome columns)."""
+        return self._frame(np.isin(np.concatenate([row["stay"] for row in self.rows]), active), None, {})
+
+    def table(self, admission: np.ndarray, outcomes: dict[str, np.ndarray]) -> pd.DataFrame:
+        """The whole chart in the hourly format with the outcome of each stay."""
+        return self._frame(None, admission, outcomes)
+
+    def _frame(self, keep, admission, outcomes) -> pd.DataFrame:
+        stay = np.concatenate([row["stay"] for row in self.rows])
+        hour = np.concatenate([row["hour"] for row in self.rows])
+        order = np.lexsort((hour, stay))
+        if keep is not None:
+            order = order[keep[order]]
+        stay, hour = stay[order], hour[order]
+        if admission is None:  # the closed loop: any fixed admission time will do
+            admission = np.full(stay.max() + 1, ADMISSION_EPOCH)
+        frame = {STAY_COLUMN: (FIRST_STAY_ID + stay).astype(np.int64),
+                 TIME_COLUMN: (admission[stay] + hour * np.timedelta64(1, "h")).astype("datetime64[ns]")}
+        for column in HOURLY_COLUMNS[2:]:
+            values = np.concatenate([row[column] for row in self.rows])[order]
+            frame[column] = np.round(values, DECIMALS.get(column, 2)).astype(np.float32)
+        for column, per_stay in outcomes.items():
+            frame[column] = per_stay[stay].astype(np.int64)
+        return pd.DataFrame(frame)

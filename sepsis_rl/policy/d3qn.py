@@ -1,0 +1,132 @@
+"""D3QN: dueling double DQN with prioritised replay (Raghu et al. 2017), offline.
+
+    Q(s, a)  = V(s) + A(s, a) - mean_a' A(s, a')                       dueling head (networks.py)
+    y        = r + gamma (1 - done) Q_target(s', argmax_a' Q(s', a'))  double-DQN target
+    loss     = mean_i w_i (y_i - Q(s_i, a_i))^2                         w_i: importance weights
+             + lambda sum_i max(|Q(s_i, a_i)| - Q_max, 0)               Table 5's regularisation
+    theta'  <- (1 - tau) theta' + tau theta                              soft target, every step
+
+Both TD terms come from one pass of the online network over [s; s'] (the s' half detached), so
+the two halves share batch-norm statistics and cost one forward; the target network is always
+evaluated with batch statistics, so its running statistics are never used. Variants (d3qn-ec,
+cql, bcq) override `_extra_loss` or `_next_actions` only.
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+import numpy as np
+import pydantic
+import torch
+from torch import nn
+
+from sepsis_rl.policy.networks import DuelingQNetwork, seed_generators
+from sepsis_rl.policy.replay import PrioritisedReplay, Transitions
+from sepsis_rl.policy.trainer import GradientConfig, GradientLearner
+
+
+class D3QNConfig(GradientConfig):
+    gamma: float = pydantic.Field(0.99, gt=0, le=1, description="discount factor")
+    tau: float = pydantic.Field(0.001, gt=0, le=1, description="soft target update rate, every step")
+    priority_alpha: float = pydantic.Field(0.6, ge=0, description="prioritisation exponent alpha")
+    priority_beta: float = pydantic.Field(0.9, ge=0, le=1, description="importance-weight exponent beta")
+    priority_eps: float = pydantic.Field(0.01, gt=0, description="added to |TD| so no priority is 0")
+    reg_lambda: float = pydantic.Field(5.0, ge=0, description="weight of the penalty on |Q| above q_max")
+    q_max: float = pydantic.Field(20.0, gt=0, description="Q bound of the penalty (terminal reward is +-15)")
+
+
+def double_dqn_target(rewards: torch.Tensor, dones: torch.Tensor, next_q_online: torch.Tensor,
+                      next_q_target: torch.Tensor, gamma: float,
+                      next_actions: torch.Tensor | None = None) -> torch.Tensor:
+    """y = r + gamma (1 - done) Q_target(s', a*), a* = argmax Q_online(s') unless given."""
+    if next_actions is None:
+        next_actions = next_q_online.argmax(dim=-1, keepdim=True)
+    return rewards + gamma * (1.0 - dones) * next_q_target.gather(-1, next_actions).squeeze(-1)
+
+
+def q_bound_penalty(q_taken: torch.Tensor, q_max: float) -> torch.Tensor:
+    """sum_i max(|Q(s_i, a_i)| - Q_max, 0) per seed: keeps offline Q-values in the reward's range."""
+    return torch.relu(q_taken.abs() - q_max).sum(dim=-1)
+
+
+class D3QN(GradientLearner):
+    algo = "d3qn"
+    config_class = D3QNConfig
+
+    def _build(self, state_dim: int, n_actions: int) -> None:
+        config = self.config
+        self.online = DuelingQNetwork(seed_generators(self.seeds), state_dim, n_actions, config.hidden,
+                                      config.n_hidden).to(self.device)
+        self.target = copy.deepcopy(self.online)
+
+    def _policy_modules(self) -> dict[str, nn.Module]:
+        return {"online": self.online}
+
+    def _training_modules(self) -> dict[str, nn.Module]:
+        return {**self._policy_modules(), "target": self.target}
+
+    def _start(self, transitions: Transitions) -> None:
+        config = self.config
+        # one gather per step: (s, s') side by side, and (r, done) side by side
+        self.state_pairs_ = torch.from_numpy(np.stack([transitions.states, transitions.next_states], axis=1))
+        self.rewards_dones_ = torch.from_numpy(np.stack([transitions.rewards, transitions.dones], axis=1))
+        self.actions_ = torch.from_numpy(transitions.actions.copy())
+        for name in ("state_pairs_", "rewards_dones_", "actions_"):
+            setattr(self, name, getattr(self, name).to(self.device))
+        self.replay_ = PrioritisedReplay(len(transitions), self.rngs_, config.priority_alpha,
+                                         config.priority_beta, config.priority_eps)
+        self.online_parameters_ = list(self.online.parameters())
+        self.target_parameters_ = list(self.target.parameters())
+        self.online.train()
+        self.target.train()
+
+    def _sampler_state(self) -> dict[str, Any]:
+        state = self.replay_.state_dict()
+        return {"tree": torch.from_numpy(state["tree"]), "rngs": state["rngs"]}
+
+    def _load_sampler_state(self, state: dict[str, Any]) -> None:
+        self.replay_.load_state_dict({"tree": state["tree"].numpy(), "rngs": state["rngs"]})
+
+    def _update(self) -> dict[str, torch.Tensor]:
+        config = self.config
+        indices, weights = self.replay_.sample(config.batch_size)
+        index = torch.from_numpy(indices).to(self.device)
+        weights = torch.from_numpy(weights).to(self.device)
+        pairs, actions, rewards_dones = self.state_pairs_[index], self.actions_[index], self.rewards_dones_[index]
+        states, next_states = pairs[:, :, 0], pairs[:, :, 1]
+
+        q_both = self.online(pairs.flatten(1, 2))  # rows s_0, s'_0, s_1, s'_1, ...: one pass, one batch norm
+        q, next_q_online = q_both[:, 0::2], q_both[:, 1::2].detach()
+        with torch.no_grad():
+            next_q_target = self.target(next_states)
+            next_actions = self._next_actions(next_q_online, next_states)
+            y = double_dqn_target(rewards_dones[..., 0], rewards_dones[..., 1], next_q_online, next_q_target,
+                                  config.gamma, next_actions)
+        q_taken = q.gather(-1, actions[..., None]).squeeze(-1)
+        td_error = y - q_taken
+        loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(q_taken, config.q_max)
+        extra = self._extra_loss(q, q_taken, states, actions, index)
+        if extra is not None:
+            loss = loss + extra
+
+        self.optimiser_.zero_grad(set_to_none=True)
+        loss.sum().backward()  # seeds share no parameters, so the sum trains each on its own loss
+        self.optimiser_.step()
+        with torch.no_grad():
+            torch._foreach_lerp_(self.target_parameters_, self.online_parameters_, config.tau)
+        self.replay_.update(indices, td_error.detach().cpu().numpy())
+        return {"loss": loss.detach(), "mean_q": q_taken.detach().mean(dim=1)}
+
+    def _next_actions(self, next_q_online: torch.Tensor, next_states: torch.Tensor) -> torch.Tensor | None:
+        """The action a* of the target (None: argmax of the online Q); bcq restricts it."""
+        return None
+
+    def _extra_loss(self, q: torch.Tensor, q_taken: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
+                    index: torch.Tensor) -> torch.Tensor | None:
+        """A variant's additional loss per seed [S] (None: plain d3qn)."""
+        return None
+
+    def q_values(self, states: np.ndarray) -> np.ndarray:
+        return self._predict(self.online, states)

@@ -1,0 +1,124 @@
+"""Fitted Q iteration with a random forest (Ernst et al. 2005; Raghu et al. 2018 for sepsis).
+
+    Q_0 = 0,   Q_k = forest fitted to  y = r + gamma (1 - done) max_a' Q_{k-1}(s', a')   on x = [s, onehot(a)]
+
+80 trees (Table 5). The fitted forest is kept as plain node arrays (children, feature, threshold,
+leaf value) and predicted by a vectorised walk, so a saved policy is tensors, never a pickle;
+`tests/policy/test_fqi_rf.py` checks the walk against scikit-learn's own predict.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pydantic
+import torch
+from sklearn.ensemble import RandomForestRegressor
+
+from sepsis_rl.config import StrictConfig
+from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.policy.storage import SavedPolicy
+
+TREE_ARRAYS = ("children_left", "children_right", "feature", "threshold", "value")
+
+
+class FQIForestConfig(StrictConfig):
+    n_trees: int = pydantic.Field(80, gt=0, description="trees of the forest (Table 5: 80)")
+    iterations: int = pydantic.Field(10, gt=0, description="fitted-Q iterations (Bellman backups)")
+    gamma: float = pydantic.Field(0.99, gt=0, le=1, description="discount factor")
+    min_samples_leaf: int = pydantic.Field(20, gt=0, description="smallest leaf of a tree")
+    max_samples: float = pydantic.Field(0.5, gt=0, le=1, description="bootstrap fraction per tree")
+
+
+def forest_arrays(forest: RandomForestRegressor) -> dict[str, torch.Tensor]:
+    """All trees' nodes concatenated; children are global node indices, -1 at leaves."""
+    parts: dict[str, list[np.ndarray]] = {name: [] for name in TREE_ARRAYS}
+    roots, offset = [], 0
+    for estimator in forest.estimators_:
+        tree = estimator.tree_
+        roots.append(offset)
+        for name in ("children_left", "children_right"):
+            children = getattr(tree, name).astype(np.int64)
+            parts[name].append(np.where(children >= 0, children + offset, -1))
+        parts["feature"].append(tree.feature.astype(np.int64))
+        parts["threshold"].append(tree.threshold.astype(np.float64))
+        parts["value"].append(tree.value[:, 0, 0].astype(np.float64))
+        offset += tree.node_count
+    arrays = {name: torch.from_numpy(np.concatenate(values)) for name, values in parts.items()}
+    arrays["roots"] = torch.tensor(roots, dtype=torch.int64)
+    return arrays
+
+
+def predict_forest(arrays: dict[str, np.ndarray], inputs: np.ndarray) -> np.ndarray:
+    """Mean over trees of each tree's leaf value; goes left where x <= threshold, as scikit-learn
+    does (inputs cast to float32 first, compared in float64)."""
+    inputs = np.asarray(inputs, dtype=np.float32).astype(np.float64)
+    left, right = arrays["children_left"], arrays["children_right"]
+    feature, threshold, rows = arrays["feature"], arrays["threshold"], np.arange(len(inputs))
+    total = np.zeros(len(inputs))
+    for root in arrays["roots"]:
+        node = np.full(len(inputs), root, dtype=np.int64)
+        active = left[node] >= 0
+        while active.any():
+            at = node[active]
+            goes_left = inputs[rows[active], feature[at]] <= threshold[at]
+            node[active] = np.where(goes_left, left[at], right[at])
+            active = left[node] >= 0
+        total += arrays["value"][node]
+    return total / len(arrays["roots"])
+
+
+class FittedQIterationForest(SavedPolicy):
+    algo = "fqi-rf"
+    config_class = FQIForestConfig
+
+    def __init__(self, config: FQIForestConfig | None = None, seeds: list[int] | tuple[int, ...] = (0,),
+                 device: str = "cpu"):
+        if len(seeds) != 1:
+            raise ValueError("fqi-rf fits one seed at a time")
+        self.config = config if config is not None else FQIForestConfig()
+        self.seed = seeds[0]
+        self.curve_: list[dict[str, float]] = []
+
+    def _inputs(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        return np.concatenate([states, np.eye(self.n_actions, dtype=np.float32)[actions]], axis=1)
+
+    def _q_all(self, predict, states: np.ndarray) -> np.ndarray:
+        """[N, A] by predicting every (state, action) pair."""
+        n = len(states)
+        repeated = np.repeat(states, self.n_actions, axis=0)
+        actions = np.tile(np.arange(self.n_actions), n)
+        return predict(self._inputs(repeated, actions)).reshape(n, self.n_actions)
+
+    def fit(self, transitions: Transitions, n_actions: int = 25, progress=None) -> "FittedQIterationForest":
+        config = self.config
+        self.state_dim_, self.n_actions = transitions.state_dim, n_actions
+        inputs = self._inputs(transitions.states, transitions.actions)
+        targets = transitions.rewards.astype(np.float64)
+        for iteration in range(config.iterations):
+            forest = RandomForestRegressor(n_estimators=config.n_trees, min_samples_leaf=config.min_samples_leaf,
+                                           max_samples=config.max_samples, random_state=self.seed + iteration,
+                                           n_jobs=1)
+            forest.fit(inputs, targets)
+            next_q = self._q_all(forest.predict, transitions.next_states).max(axis=1)
+            new_targets = transitions.rewards + config.gamma * (1.0 - transitions.dones) * next_q
+            change = float(np.abs(new_targets - targets).mean())
+            targets = new_targets
+            self.curve_.append({"step": iteration + 1, "seed": self.seed, "mean_target_change": change,
+                                "mean_q": float(forest.predict(inputs).mean())})
+            if progress is not None:
+                progress(iteration + 1, config.iterations, change=change)
+        self.arrays_ = {name: tensor.numpy() for name, tensor in forest_arrays(forest).items()}
+        return self
+
+    def weights(self) -> dict[str, torch.Tensor]:
+        return {name: torch.from_numpy(array) for name, array in self.arrays_.items()}
+
+    @classmethod
+    def from_weights(cls, config, seed, state_dim, n_actions, weights, device="cpu"):
+        policy = cls(config, seeds=[seed])
+        policy.state_dim_, policy.n_actions = state_dim, n_actions
+        policy.arrays_ = {name: tensor.numpy() for name, tensor in weights.items()}
+        return policy
+
+    def q_values(self, states: np.ndarray) -> np.ndarray:
+        return self._q_all(lambda inputs: predict_forest(self.arrays_, inputs), np.asarray(states, np.float32))

@@ -1,0 +1,170 @@
+"""Transitions from the trajectory table, and the one prioritised replay buffer.
+
+The replay buffer is a sum-tree (Schaul et al. 2016) held in numpy and vectorised over stacked
+seeds and over the batch: sampling descends the tree one level at a time for all S x B draws at
+once, so a batch costs ~log2(N) numpy calls, not B Python calls. Table 5 fixes alpha 0.6,
+beta 0.9 (not annealed) and eps 0.01.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+
+from sepsis_rl.errors import UserInputError
+
+REWARD_NAMES = ("terminal", "hand", "preference", "ircr", "rrd-biased", "rrd-unbiased", "uniform")
+
+
+def reward_column(reward: str) -> str:
+    """`--reward rrd-biased` -> the trajectory table's column `reward_rrd_biased`."""
+    if reward not in REWARD_NAMES:
+        raise UserInputError(f"--reward: unknown reward {reward!r} (use {', '.join(REWARD_NAMES)})")
+    return "reward_" + reward.replace("-", "_")
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """(s, a, r, s', done) rows in trajectory order; `episode_start[i]` is the row where i's stay begins."""
+
+    states: np.ndarray  # float32 [N, D], normalised
+    actions: np.ndarray  # int64 [N], 0 .. n_actions-1
+    rewards: np.ndarray  # float32 [N]
+    next_states: np.ndarray  # float32 [N, D]; a copy of `states` on terminal rows (masked by done)
+    dones: np.ndarray  # float32 [N], 1 on the last step of a stay
+    episode_ids: np.ndarray  # int64 [N]
+
+    def __len__(self) -> int:
+        return len(self.actions)
+
+    @property
+    def state_dim(self) -> int:
+        return self.states.shape[1]
+
+    def discounted_returns(self, gamma: float) -> np.ndarray:
+        """G_t = sum_k gamma^k r_{t+k} to the end of each stay (a backward pass, float64)."""
+        returns = np.zeros(len(self), dtype=np.float64)
+        running = 0.0
+        for row in range(len(self) - 1, -1, -1):
+            running = self.rewards[row] + (0.0 if self.dones[row] else gamma * running)
+            returns[row] = running
+        return returns
+
+
+def transitions_from_table(
+    frame: pd.DataFrame, state_columns: list[str], reward: str, n_actions: int = 25, source: str = "trajectories"
+) -> Transitions:
+    """Build transitions from the design's trajectory table; every defect is a UserInputError."""
+    column = reward_column(reward)
+    required = ["icustayid", "step", "action", "done", column, *state_columns]
+    missing = [name for name in required if name not in frame.columns]
+    if missing:
+        raise UserInputError(f"{source}: missing column(s) {', '.join(missing)}")
+    if len(frame) == 0:
+        raise UserInputError(f"{source}: no rows")
+    _first_bad(source, "icustayid, step", _unsorted_rows(frame), "rows not sorted by (icustayid, step)")
+    for name in [column, *state_columns]:
+        _first_bad(source, name, ~np.isfinite(frame[name].to_numpy(dtype=np.float64)), "not a finite number")
+    actions = frame["action"].to_numpy()
+    _first_bad(source, "action", (actions < 0) | (actions >= n_actions) | (actions != np.round(actions)),
+               f"not an integer in 0..{n_actions - 1}")
+    episode_ids = frame["icustayid"].to_numpy(dtype=np.int64)
+    dones = frame["done"].to_numpy().astype(bool)
+    last_of_stay = np.append(episode_ids[1:] != episode_ids[:-1], True)
+    _first_bad(source, "done", dones != last_of_stay, "must be true exactly on the last step of each stay")
+    states = frame[state_columns].to_numpy(dtype=np.float32)
+    next_states = states.copy()
+    next_states[:-1][~dones[:-1]] = states[1:][~dones[:-1]]
+    return Transitions(
+        states=states, actions=actions.astype(np.int64), rewards=frame[column].to_numpy(dtype=np.float32),
+        next_states=next_states, dones=dones.astype(np.float32), episode_ids=episode_ids,
+    )
+
+
+def _unsorted_rows(frame: pd.DataFrame) -> np.ndarray:
+    stays, steps = frame["icustayid"].to_numpy(), frame["step"].to_numpy()
+    same_stay = stays[1:] == stays[:-1]
+    bad = (stays[1:] < stays[:-1]) | (same_stay & (steps[1:] != steps[:-1] + 1))
+    return np.append(False, bad)
+
+
+def _first_bad(source: str, column: str, bad: np.ndarray, problem: str) -> None:
+    if bad.any():
+        row = int(np.flatnonzero(bad)[0])
+        raise UserInputError(f"{source}: column {column}: {problem} (first bad row {row}, {int(bad.sum())} in all)")
+
+
+class PrioritisedReplay:
+    """Proportional prioritised sampling over a fixed offline data set, one sum-tree per stacked seed.
+
+    P(i) = p_i / sum_j p_j with p_i = (|delta_i| + eps)^alpha; importance weight
+    w_i = (N P(i))^-beta / max_batch w. Every transition starts at priority 1 (the usual "max priority
+    for unseen data"). Draws are stratified: the total mass is cut into B equal segments, one draw each.
+
+    `tree[s]` is seed s's binary sum-tree: node 1 the root, node i the sum of nodes 2i and 2i + 1, the
+    leaves (priorities) from `n_leaves` on. All S x B draws descend together on the flattened trees
+    (one gather per level: a fan-out of 64 or 8 measured slower here, for one seed and for ten).
+    """
+
+    def __init__(self, size: int, rngs: list[np.random.Generator], alpha: float = 0.6, beta: float = 0.9,
+                 eps: float = 0.01):
+        self.size, self.rngs, self.alpha, self.beta, self.eps = size, rngs, alpha, beta, eps
+        self.depth = max(1, int(np.ceil(np.log2(size))))
+        self.n_leaves = 1 << self.depth
+        self.tree = np.zeros((len(rngs), 2 * self.n_leaves))
+        self.tree[:, self.n_leaves:self.n_leaves + size] = 1.0
+        for level in range(self.depth - 1, -1, -1):
+            first, last = 1 << level, 2 << level
+            self.tree[:, first:last] = self.tree[:, 2 * first:2 * last:2] + self.tree[:, 2 * first + 1:2 * last:2]
+        self._row_offsets = (np.arange(len(rngs)) * 2 * self.n_leaves)[:, None]  # rows of the flat trees
+
+    def total(self) -> np.ndarray:
+        """sum_j p_j per seed, [S, 1]."""
+        return self.tree[:, 1:2]
+
+    def probabilities(self) -> np.ndarray:
+        """P(i) for every transition, [S, N]."""
+        return self.tree[:, self.n_leaves:self.n_leaves + self.size] / self.total()
+
+    def index_of_mass(self, mass: np.ndarray) -> np.ndarray:
+        """The transition whose cumulative-priority interval holds `mass` ([S, B] in [0, total))."""
+        flat, offsets = self.tree.reshape(-1), self._row_offsets
+        node = np.ones(mass.shape, dtype=np.int64)
+        for _ in range(self.depth):  # go right iff the mass is past the left subtree's sum
+            left = 2 * node
+            left_sum = flat[offsets + left]
+            go_right = mass >= left_sum
+            mass = mass - left_sum * go_right
+            node = left + go_right
+        # rounding in the subtractions can push a draw into the zero-priority padding past the data
+        return np.minimum(node - self.n_leaves, self.size - 1)
+
+    def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """Indices [S, B] and importance weights [S, B] (float32)."""
+        total = self.total()
+        offsets = np.stack([rng.random(batch_size) for rng in self.rngs])
+        indices = self.index_of_mass((np.arange(batch_size) + offsets) / batch_size * total)
+        probability = self.tree.reshape(-1)[self._row_offsets + self.n_leaves + indices] / total
+        weights = (self.size * probability) ** -self.beta
+        return indices, (weights / weights.max(axis=1, keepdims=True)).astype(np.float32)
+
+    def update(self, indices: np.ndarray, td_errors: np.ndarray) -> None:
+        """p_i = (|delta_i| + eps)^alpha for the sampled transitions, then re-sum their ancestors."""
+        flat = self.tree.reshape(-1)
+        node = self._row_offsets + self.n_leaves + indices  # flat positions; a row's offset is even
+        flat[node] = (np.abs(td_errors) + self.eps) ** self.alpha
+        node = node - self._row_offsets
+        for _ in range(self.depth):
+            node = node >> 1
+            position = self._row_offsets + node
+            flat[position] = flat[position + node] + flat[position + node + 1]
+
+    def state_dict(self) -> dict:
+        return {"tree": self.tree.copy(), "rngs": [rng.bit_generator.state for rng in self.rngs]}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.tree = np.array(state["tree"], dtype=np.float64)
+        for rng, rng_state in zip(self.rngs, state["rngs"]):
+            rng.bit_generator.state = rng_state

@@ -1,0 +1,83 @@
+"""Saving and loading a fitted policy: `config.json` (algorithm, shapes, config) + `weights.pt`.
+
+`weights.pt` is a flat dict of tensors written with torch.save and read with weights_only=True,
+for every algorithm (the random forest and the tabular Q are arrays too), so loading needs no code
+from the run and no pickle. Files are written to a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, ClassVar
+
+import numpy as np
+import torch
+
+from sepsis_rl.config import StrictConfig
+
+
+class SavedPolicy:
+    """Mixin of every policy: save(folder), and the Q-based defaults of the Policy protocol."""
+
+    algo: ClassVar[str]
+    config_class: ClassVar[type[StrictConfig]]
+    config: StrictConfig
+    seed: int
+    state_dim_: int
+    n_actions: int
+
+    def weights(self) -> dict[str, torch.Tensor]:
+        raise NotImplementedError
+
+    @classmethod
+    def from_weights(cls, config: Any, seed: int, state_dim: int, n_actions: int,
+                     weights: dict[str, torch.Tensor], device: str = "cpu") -> "SavedPolicy":
+        raise NotImplementedError
+
+    def q_values(self, states: np.ndarray) -> np.ndarray | None:
+        raise NotImplementedError
+
+    def action_probabilities(self, states: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+        """softmax(Q / temperature) over the actions."""
+        return softmax(self.q_values(states), temperature)
+
+    def greedy_action(self, states: np.ndarray) -> np.ndarray:
+        return np.argmax(self.q_values(states), axis=1).astype(np.int64)
+
+    def save(self, folder: Path | str) -> Path:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        description = {"algo": self.algo, "seed": self.seed, "state_dim": self.state_dim_,
+                       "n_actions": self.n_actions, "config": self.config.model_dump(mode="json")}
+        weights = {name: tensor.detach().cpu().contiguous() for name, tensor in self.weights().items()}
+        _replace_atomically(folder / "weights.pt", lambda path: torch.save(weights, path))
+        _replace_atomically(folder / "config.json", lambda path: path.write_text(json.dumps(description, indent=2)))
+        return folder
+
+
+def read_policy_files(folder: Path | str) -> tuple[dict[str, Any], dict[str, torch.Tensor]]:
+    folder = Path(folder)
+    description = json.loads((folder / "config.json").read_text())
+    weights = torch.load(folder / "weights.pt", map_location="cpu", weights_only=True)
+    return description, weights
+
+
+def softmax(values: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+    if temperature <= 0:
+        raise ValueError(f"temperature must be > 0, got {temperature}")
+    scaled = values / temperature
+    scaled = np.exp(scaled - scaled.max(axis=1, keepdims=True))
+    return scaled / scaled.sum(axis=1, keepdims=True)
+
+
+def _replace_atomically(path: Path, write: Any) -> None:
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(handle)
+    try:
+        write(Path(temporary))
+        os.replace(temporary, path)
+    finally:
+        Path(temporary).unlink(missing_ok=True)

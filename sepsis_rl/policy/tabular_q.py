@@ -1,0 +1,104 @@
+"""Tabular Q on k-means clusters of the state (the AI Clinician, Komorowski et al. 2018).
+
+The states are clustered (k-means, 750 clusters); the empirical MDP over (cluster, action) is
+solved by value iteration:
+
+    Q(c, a) = mean over the transitions i with (c_i, a_i) = (c, a) of  r_i + gamma (1 - done_i) V(c'_i)
+    V(c)    = max over the actions seen in c of Q(c, a)
+
+which is exactly the Bellman equation of the estimated transition and reward model (one bincount
+per sweep, no dense [K, A, K] table). Pairs never seen in training get the table's lowest Q minus 1,
+so the greedy policy stays on actions the physicians took there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pydantic
+import torch
+from sklearn.cluster import KMeans
+
+from sepsis_rl.config import StrictConfig
+from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.policy.storage import SavedPolicy
+
+
+class TabularQConfig(StrictConfig):
+    n_clusters: int = pydantic.Field(750, gt=1, description="k-means clusters of the state (AI Clinician: 750)")
+    gamma: float = pydantic.Field(0.99, gt=0, lt=1, description="discount factor")
+    kmeans_iterations: int = pydantic.Field(100, gt=0, description="most Lloyd iterations of k-means")
+    tolerance: float = pydantic.Field(1e-6, gt=0, description="value iteration stops when max |dQ| is below")
+    max_sweeps: int = pydantic.Field(10_000, gt=0, description="most value-iteration sweeps")
+
+
+def nearest_centre(states: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    distances = (states ** 2).sum(1, keepdims=True) - 2 * states @ centres.T + (centres ** 2).sum(1)
+    return np.argmin(distances, axis=1)
+
+
+def value_iteration(clusters: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_clusters: np.ndarray,
+                    dones: np.ndarray, n_clusters: int, n_actions: int, gamma: float, tolerance: float,
+                    max_sweeps: int) -> tuple[np.ndarray, int]:
+    """Q [K, A] of the empirical MDP (NaN where (c, a) was never seen), and the sweeps it took."""
+    pair = clusters * n_actions + actions
+    counts = np.bincount(pair, minlength=n_clusters * n_actions)
+    seen = counts > 0
+    mean_reward = np.bincount(pair, weights=rewards, minlength=counts.size)[seen] / counts[seen]
+    q = np.zeros(counts.size)
+    for sweep in range(1, max_sweeps + 1):
+        value = np.max(np.where(seen, q, -np.inf).reshape(n_clusters, n_actions), axis=1)
+        future = np.bincount(pair, weights=(1.0 - dones) * value[next_clusters], minlength=counts.size)
+        new_q = np.zeros(counts.size)
+        new_q[seen] = mean_reward + gamma * future[seen] / counts[seen]
+        change = np.max(np.abs(new_q - q))
+        q = new_q
+        if change < tolerance:
+            break
+    return np.where(seen, q, np.nan).reshape(n_clusters, n_actions), sweep
+
+
+class TabularQ(SavedPolicy):
+    algo = "tabular-q"
+    config_class = TabularQConfig
+
+    def __init__(self, config: TabularQConfig | None = None, seeds: list[int] | tuple[int, ...] = (0,),
+                 device: str = "cpu"):
+        if len(seeds) != 1:
+            raise ValueError("tabular-q fits one seed at a time")
+        self.config = config if config is not None else TabularQConfig()
+        self.seed = seeds[0]
+        self.curve_: list[dict[str, float]] = []
+
+    def fit(self, transitions: Transitions, n_actions: int = 25, progress=None) -> "TabularQ":
+        config = self.config
+        self.state_dim_, self.n_actions = transitions.state_dim, n_actions
+        n_clusters = min(config.n_clusters, len(transitions))
+        kmeans = KMeans(n_clusters=n_clusters, n_init=1, max_iter=config.kmeans_iterations, random_state=self.seed)
+        clusters = kmeans.fit_predict(transitions.states.astype(np.float64))
+        if progress is not None:
+            progress(1, 2)
+        self.centres_ = kmeans.cluster_centers_.astype(np.float32)
+        next_clusters = nearest_centre(transitions.next_states.astype(np.float64), kmeans.cluster_centers_)
+        q, sweeps = value_iteration(clusters, transitions.actions, transitions.rewards.astype(np.float64),
+                                    next_clusters, transitions.dones, n_clusters, n_actions, config.gamma,
+                                    config.tolerance, config.max_sweeps)
+        self.q_table_ = np.where(np.isnan(q), np.nanmin(q) - 1.0, q)
+        self.curve_ = [{"step": sweeps, "seed": self.seed, "mean_q": float(np.nanmean(q)),
+                        "seen_pairs": float(np.isfinite(q).mean())}]
+        if progress is not None:
+            progress(2, 2)
+        return self
+
+    def weights(self) -> dict[str, torch.Tensor]:
+        return {"centres": torch.from_numpy(self.centres_), "q_table": torch.from_numpy(self.q_table_)}
+
+    @classmethod
+    def from_weights(cls, config, seed, state_dim, n_actions, weights, device="cpu"):
+        policy = cls(config, seeds=[seed])
+        policy.state_dim_, policy.n_actions = state_dim, n_actions
+        policy.centres_, policy.q_table_ = weights["centres"].numpy(), weights["q_table"].numpy()
+        return policy
+
+    def q_values(self, states: np.ndarray) -> np.ndarray:
+        states = np.asarray(states, dtype=np.float64)
+        return self.q_table_[nearest_centre(states, self.centres_.astype(np.float64))]

@@ -1,0 +1,247 @@
+"""The causal preference transformer and its estimator (paper sections 4.1-4.3, appendix B,
+Algorithm 1): global preference labels, P(p_y | s_t, a_t, tau_1:t-1) per step, the trajectory
+prediction as the mean of the steps (eq. 8), the class-weighted loss (eqs. 9-10) on random
+prefixes, and the relabelled reward r_t = R_ep * P(y | tau_1:t) (eq. 11).
+
+Read top to bottom: config, network, estimator (labels -> training -> prediction -> relabelling).
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Literal
+
+import numpy as np
+import pydantic
+import torch
+from torch import nn
+
+from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.labels import check_thresholds, class_weights, preference_labels
+from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping, in_chunks, sequence_mask
+
+INFERENCE_CHUNK = 2048  # trajectories per forward pass when predicting
+
+
+class PreferenceConfig(RewardTrainingConfig):
+    """The preference model (Tables 2 and 5) and its labels."""
+
+    eta1: float = pydantic.Field(0.3, description="z below eta1 is bad (eq. 7)")
+    eta2: float = pydantic.Field(0.7, description="z above eta2 is good (eq. 7)")
+    embed_dim: int = pydantic.Field(32, gt=0, description="token embedding size (Table 5: 32)")
+    feedforward_dim: int = pydantic.Field(128, gt=0, description="transformer feed-forward size (Table 5: 128)")
+    n_heads: int = pydantic.Field(2, gt=0, description="attention heads (Table 5: 2)")
+    n_layers: int = pydantic.Field(3, gt=0, description="transformer layers (Table 5: 3)")
+    dropout: float = pydantic.Field(0.1, ge=0, lt=1, description="embedding, attention, residual dropout")
+    max_length: int = pydantic.Field(256, gt=0, description="longest trajectory (positional encoding size)")
+    class_weights: Literal["inverse", "paper"] = pydantic.Field(
+        "inverse", description="w(x) of eq. 9: 1/count normalised, or the printed softmax of 1/count")
+    sampling: Literal["weighted", "uniform"] = pydantic.Field(
+        "weighted", description="draw training trajectories with probability w(y) (Algorithm 1) or uniformly")
+
+    @pydantic.model_validator(mode="after")
+    def _thresholds_ordered(self) -> PreferenceConfig:
+        check_thresholds(self.eta1, self.eta2)
+        if self.embed_dim % self.n_heads:
+            raise ValueError(f"embed_dim {self.embed_dim} must be a multiple of n_heads {self.n_heads}")
+        return self
+
+
+class CausalPreferenceTransformer(nn.Module):
+    """Tokens s_1, a_1, ..., s_T, a_T through a causal transformer; the output at each a_t token,
+    which has seen tau_1:t and nothing later, gives the logits of [good, neutral, bad]."""
+
+    def __init__(self, state_dim: int, action_size: int, discrete: bool, config: PreferenceConfig):
+        super().__init__()
+        width = config.embed_dim
+        self.state_embedding = nn.Sequential(nn.Linear(state_dim, width), nn.LayerNorm(width))
+        # a discrete action is a one-hot vector; an embedding table is the same linear layer, indexed
+        action_layer = nn.Embedding(action_size, width) if discrete else nn.Linear(action_size, width)
+        self.action_embedding = nn.Sequential(action_layer, nn.LayerNorm(width))
+        self.position_embedding = nn.Embedding(config.max_length, width)  # one per step, shared by s_t and a_t
+        self.embedding_dropout = nn.Dropout(config.dropout)
+        layer = nn.TransformerEncoderLayer(
+            width, config.n_heads, config.feedforward_dim, config.dropout, activation="gelu",
+            batch_first=True, norm_first=True,
+        )
+        self.transformer = nn.TransformerEncoder(layer, config.n_layers, enable_nested_tensor=False)
+        self.head = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(), nn.Linear(width, 3))
+
+    def forward(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """states [N,T,D], actions [N,T] or [N,T,A] -> logits [N,T,3]. Padding after a trajectory's
+        end never reaches its real steps: the mask lets token i attend to tokens <= i only."""
+        n_trajectories, length = states.shape[:2]
+        position = self.position_embedding(torch.arange(length, device=states.device))
+        state_tokens = self.state_embedding(states) + position
+        action_tokens = self.action_embedding(actions) + position
+        tokens = torch.stack([state_tokens, action_tokens], dim=2).reshape(n_trajectories, 2 * length, -1)
+        causal_mask = nn.Transformer.generate_square_subsequent_mask(2 * length, device=states.device)
+        hidden = self.transformer(self.embedding_dropout(tokens), mask=causal_mask, is_causal=True)
+        return self.head(hidden[:, 1::2])  # the a_t tokens
+
+
+class PreferenceRewardModel:
+    """scikit-learn-style estimator on TrajectoryBatch; no file IO (see state_dict)."""
+
+    def __init__(self, config: PreferenceConfig, action_size: int, discrete: bool = True,
+                 device: str | torch.device = "cpu"):
+        self.config = config
+        self.action_size = action_size  # number of actions (discrete) or action dimension (continuous)
+        self.discrete = discrete
+        self.device = torch.device(device)
+        self.network_: CausalPreferenceTransformer | None = None
+        self.optimizer_: torch.optim.Adam | None = None
+        self.history_: list[dict[str, float]] = []
+
+    # ---- labels (eqs. 6-7) -------------------------------------------------------------
+    def labels(self, episodic_return: np.ndarray) -> np.ndarray:
+        """Preference labels against the fitted trajectory space [low_, high_]."""
+        return preference_labels(episodic_return, self.config.eta1, self.config.eta2, self.low_, self.high_)
+
+    # ---- training (eqs. 8-10, appendix B) -----------------------------------------------
+    def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray,
+            val: tuple[TrajectoryBatch, np.ndarray] | None = None,
+            progress: Callable[..., None] | None = None) -> PreferenceRewardModel:
+        """Train from scratch on `batch` (its returns span the trajectory space); validate on `val`
+        every `eval_every` steps, stop early on its loss and keep the best weights."""
+        self._start(batch)
+        episodic_return = np.asarray(episodic_return, dtype=np.float64)
+        self.low_, self.high_ = float(episodic_return.min()), float(episodic_return.max())
+        train = self._training_data(batch, self.labels(episodic_return))
+        validation_loss = None
+        if val is not None:
+            val_batch, val_return = val
+            val_data = self._training_data(val_batch, self.labels(val_return), train["class_weights"])
+            validation_loss = lambda: self._validation_loss(val_data)  # noqa: E731
+        self.history_ = fit_with_early_stopping(
+            self.network_, lambda n_steps: self._train_steps(train, n_steps), validation_loss, self.config, progress)
+        return self
+
+    def partial_fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int,
+                    low: float | None = None, high: float | None = None) -> PreferenceRewardModel:
+        """Algorithm 1, online: continue training for `n_steps` on the current replay buffer, with
+        labels against its trajectory space [low, high] (default: the returns given)."""
+        if self.network_ is None:
+            self._start(batch)
+        elif self.optimizer_ is None:  # loaded from a state dict: continue from its weights
+            self._start_optimiser()
+        episodic_return = np.asarray(episodic_return, dtype=np.float64)
+        self.low_ = float(episodic_return.min()) if low is None else float(low)
+        self.high_ = float(episodic_return.max()) if high is None else float(high)
+        self._train_steps(self._training_data(batch, self.labels(episodic_return)), n_steps)
+        return self
+
+    def _start(self, batch: TrajectoryBatch) -> None:
+        if batch.max_length > self.config.max_length:
+            raise ValueError(f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}")
+        torch.manual_seed(self.config.seed)
+        self.state_dim_ = batch.states.shape[2]
+        self.network_ = CausalPreferenceTransformer(self.state_dim_, self.action_size, self.discrete, self.config)
+        self.network_.to(self.device)
+        self._start_optimiser()
+
+    def _start_optimiser(self) -> None:
+        self.rng_ = np.random.default_rng(self.config.seed)
+        self.optimizer_ = torch.optim.Adam(self.network_.parameters(), lr=self.config.learning_rate, foreach=True)
+
+    def _training_data(self, batch: TrajectoryBatch, labels: np.ndarray,
+                       weights: np.ndarray | None = None) -> dict:
+        weights = class_weights(labels, self.config.class_weights) if weights is None else weights
+        if self.config.sampling == "weighted":
+            sampling = weights[labels] / weights[labels].sum()
+        else:
+            sampling = np.full(len(labels), 1.0 / len(labels))
+        return {
+            **self._tensors(batch), "lengths_numpy": batch.lengths, "class_weights": weights, "sampling": sampling,
+            "labels": torch.as_tensor(labels, device=self.device),
+            "weights": torch.as_tensor(weights, dtype=torch.float32, device=self.device),
+        }
+
+    def _tensors(self, batch: TrajectoryBatch) -> dict[str, torch.Tensor]:
+        return {
+            "states": torch.as_tensor(batch.states, device=self.device),
+            "actions": torch.as_tensor(batch.actions, device=self.device),
+            "lengths": torch.as_tensor(batch.lengths, device=self.device),
+        }
+
+    def _loss(self, data: dict, indices: torch.Tensor, prefix_lengths: torch.Tensor) -> torch.Tensor:
+        width = int(prefix_lengths.max())
+        logits = self.network_(data["states"][indices, :width], data["actions"][indices, :width])
+        step_probabilities = torch.softmax(logits, dim=-1)
+        mask = sequence_mask(prefix_lengths, width).unsqueeze(-1)
+        # eq. 8: the prediction for tau_1:n is the mean of its n per-step probabilities
+        trajectory_probabilities = (step_probabilities * mask).sum(dim=1) / prefix_lengths[:, None]
+        labels = data["labels"][indices]
+        probability_of_label = trajectory_probabilities.gather(1, labels[:, None]).squeeze(1)
+        # eq. 10: -E[w(y) log P_traj(p_y | tau)], w from eq. 9
+        return -(data["weights"][labels] * torch.log(probability_of_label.clamp_min(1e-12))).mean()
+
+    def _train_steps(self, data: dict, n_steps: int) -> float:
+        """Algorithm 1's inner loop: H trajectories drawn by w(y), one random prefix tau_1:n each
+        (n uniform in 1..T, appendix B), one Adam step on eq. 10."""
+        self.network_.train()
+        total = 0.0
+        for _ in range(n_steps):
+            chosen = self.rng_.choice(len(data["sampling"]), size=self.config.batch_size, p=data["sampling"])
+            prefix_lengths = self.rng_.integers(1, data["lengths_numpy"][chosen] + 1)
+            loss = self._loss(data, torch.as_tensor(chosen, device=self.device),
+                              torch.as_tensor(prefix_lengths, device=self.device))
+            self.optimizer_.zero_grad(set_to_none=True)
+            loss.backward()
+            self.optimizer_.step()
+            total += loss.item()
+        return total / n_steps
+
+    @torch.no_grad()
+    def _validation_loss(self, data: dict) -> float:
+        """eq. 10 on whole validation trajectories, no dropout."""
+        self.network_.eval()
+        n_trajectories = len(data["lengths"])
+        total = 0.0
+        for rows in in_chunks(n_trajectories, INFERENCE_CHUNK):
+            indices = torch.arange(rows.start, rows.stop, device=self.device)
+            total += self._loss(data, indices, data["lengths"][rows]).item() * (rows.stop - rows.start)
+        return total / n_trajectories
+
+    # ---- prediction and relabelling (eqs. 8, 11) -----------------------------------------
+    @torch.no_grad()
+    def predict_proba(self, batch: TrajectoryBatch) -> np.ndarray:
+        """[N,T,3] P(good, neutral, bad | tau_1:t) for every step, one causal pass per trajectory
+        (every prefix's prediction at once); 0 on padding."""
+        self.network_.eval()
+        tensors = self._tensors(batch)
+        probabilities = np.zeros((batch.n_trajectories, batch.max_length, 3), dtype=np.float32)
+        for rows in in_chunks(batch.n_trajectories, INFERENCE_CHUNK):
+            width = int(batch.lengths[rows].max())
+            logits = self.network_(tensors["states"][rows, :width], tensors["actions"][rows, :width])
+            probabilities[rows, :width] = torch.softmax(logits, dim=-1).cpu().numpy()
+        return probabilities * batch.mask[..., None]
+
+    def predict_trajectory_proba(self, batch: TrajectoryBatch) -> np.ndarray:
+        """eq. 8 on whole trajectories: [N,3], the mean of the per-step probabilities."""
+        return self.predict_proba(batch).sum(axis=1) / batch.lengths[:, None]
+
+    def relabel(self, batch: TrajectoryBatch, episodic_return: np.ndarray) -> np.ndarray:
+        """eq. 11: r_t = R_ep * P(y | tau_1:t), y the trajectory's own label; [N,T], 0 on padding.
+        The probability is in (0, 1), so r_t has R_ep's sign and |r_t| <= |R_ep|."""
+        episodic_return = np.asarray(episodic_return, dtype=np.float64)
+        probabilities = self.predict_proba(batch).astype(np.float64)
+        probability_of_label = np.take_along_axis(
+            probabilities, self.labels(episodic_return)[:, None, None], axis=2)[..., 0]
+        return episodic_return[:, None] * probability_of_label
+
+    # ---- saving (the pipelines write it with torch.save; load with weights_only=True) ------
+    def state_dict(self) -> dict:
+        return {
+            "config": self.config.model_dump(), "action_size": self.action_size, "discrete": self.discrete,
+            "state_dim": self.state_dim_, "low": self.low_, "high": self.high_,
+            "network": self.network_.state_dict(),
+        }
+
+    @classmethod
+    def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> PreferenceRewardModel:
+        model = cls(PreferenceConfig(**state["config"]), state["action_size"], state["discrete"], device)
+        model.state_dim_, model.low_, model.high_ = state["state_dim"], state["low"], state["high"]
+        model.network_ = CausalPreferenceTransformer(model.state_dim_, model.action_size, model.discrete, model.config)
+        model.network_.load_state_dict(state["network"])
+        model.network_.to(model.device)
+        return model

@@ -1,0 +1,53 @@
+"""The patient-level bootstrap on the hand-computed two-trajectory case, and its count matrices."""
+
+import numpy as np
+import pytest
+
+from sepsis_rl.evaluation.bootstrap import bootstrap, resample_counts
+from sepsis_rl.evaluation.estimators import wdr
+
+GAMMA = 0.5  # as in the hand computation of test_estimators
+
+
+
+def test_resample_counts_draw_n_patients_uniformly():
+    counts = resample_counts(5, 4000, np.random.default_rng(0))
+    assert counts.shape == (4000, 5)
+    assert np.all(counts.sum(axis=1) == 5)
+    assert counts.mean(axis=0) == pytest.approx(np.ones(5), abs=0.05)
+
+
+def test_bootstrap_of_two_patients_by_hand(two_trajectories):
+    # resamples of {A, B}: AA (1/4) -> 10.5, BB (1/4) -> -14, AB or BA (1/2) -> 6.5 (see test_estimators)
+    terms = two_trajectories
+    values_seen = []
+
+    def statistic(counts):
+        values = wdr(terms, counts, gamma=GAMMA)
+        values_seen.append(values)
+        return values
+
+    result = bootstrap(statistic, n_patients=2, n_resamples=4000, seed=0)
+    values = np.concatenate(values_seen[1:])  # the first call is the point estimate
+    assert result.estimate == pytest.approx(6.5)
+    assert set(np.round(values, 9)) == {10.5, -14.0, 6.5}
+    assert np.mean(values == 10.5) == pytest.approx(0.25, abs=0.03)
+    assert np.mean(np.isclose(values, 6.5)) == pytest.approx(0.5, abs=0.03)
+    assert (result.low, result.high) == pytest.approx((-14.0, 10.5))
+    # sd of the three-point distribution: mean 2.375, E[x^2] = (110.25 + 196) / 4 + 42.25 / 2
+    assert result.sd == pytest.approx(np.sqrt((110.25 + 196) / 4 + 42.25 / 2 - 2.375**2), rel=0.05)
+
+
+def test_bootstrap_interval_covers_the_mean_and_is_reproducible():
+    rng = np.random.default_rng(3)
+    returns = rng.normal(2.0, 5.0, size=400)
+
+    def mean_return(counts):
+        return counts @ returns / counts.sum(axis=1)
+
+    first = bootstrap(mean_return, 400, n_resamples=1000, seed=11)
+    again = bootstrap(mean_return, 400, n_resamples=1000, seed=11)
+    assert first == again
+    assert first.low < returns.mean() < first.high
+    # the bootstrap standard error of a mean is sd / sqrt(N)
+    assert first.sd == pytest.approx(returns.std() / np.sqrt(400), rel=0.1)

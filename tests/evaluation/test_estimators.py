@@ -1,0 +1,96 @@
+"""WIS, per-horizon WIS and WDR (eq. 14) on a hand-computed two-trajectory case, and their properties."""
+
+import numpy as np
+import pytest
+
+from sepsis_rl.evaluation.estimators import (
+    OffPolicyTerms, StepLayout, effective_sample_size, observed_value, per_horizon_wis, trajectory_weights, wdr, wis,
+)
+
+GAMMA = 0.5  # a round discount keeps the hand computation short (see conftest.two_trajectories)
+
+
+def test_layout_pads_and_flattens_back():
+    layout = StepLayout.from_episode_ids(np.array([7, 7, 9, 4, 4, 4]))
+    assert layout.lengths.tolist() == [2, 1, 3]
+    values = np.arange(6.0)
+    padded = layout.pad(values, fill=-1.0)
+    assert padded.tolist() == [[0, 1, -1], [2, -1, -1], [3, 4, 5]]
+    assert np.array_equal(layout.flatten(padded), values)
+    with pytest.raises(ValueError, match="contiguous"):
+        StepLayout.from_episode_ids(np.array([1, 2, 1]))
+
+
+def test_finished_trajectory_keeps_its_last_ratio(two_trajectories):
+    terms = two_trajectories
+    assert terms.ratios.tolist() == [[2.0, 1.0], [0.5, 1.0]]  # B's padded step has ratio 1
+    assert terms.rewards[1, 1] == terms.q_logged[1, 1] == terms.v[1, 1] == 0.0
+
+
+def test_wis_by_hand(two_trajectories):
+    # rho_A = 2, rho_B = 0.5; G_A = 0.5 * 15 = 7.5, G_B = -15: (2 * 7.5 - 0.5 * 15) / 2.5 = 3
+    assert wis(two_trajectories, gamma=GAMMA) == pytest.approx([3.0])
+
+
+def test_per_horizon_wis_by_hand(two_trajectories):
+    # one stay per horizon: WIS_2 = 7.5, WIS_1 = -15, each with share 1/2
+    assert per_horizon_wis(two_trajectories, gamma=GAMMA) == pytest.approx([-3.75])
+
+
+def test_wdr_by_hand(two_trajectories):
+    # w_0 = w_1 = (0.8, 0.2) (B keeps its weight after it ends), w_-1 = (0.5, 0.5)
+    # t=0: 0.8 * (0 - 1) + 0.2 * (-15 - 5) + 0.5 * 3 + 0.5 * 6 = -0.3
+    # t=1: 0.8 * (15 - 2) + 0.8 * 4 = 13.6, discounted 6.8
+    assert wdr(two_trajectories, gamma=GAMMA) == pytest.approx([6.5])
+
+
+def test_wdr_without_model_is_per_decision_wis(two_trajectories):
+    terms = two_trajectories
+    no_model = OffPolicyTerms(terms.rewards, terms.ratios, np.zeros_like(terms.v), np.zeros_like(terms.v), terms.lengths)
+    # t=0: 0.2 * -15 = -3; t=1: 0.5 * 0.8 * 15 = 6
+    assert wdr(no_model, gamma=GAMMA) == pytest.approx([3.0])
+
+
+def test_counts_weigh_patients(two_trajectories):
+    terms = two_trajectories
+    counts = np.array([[2.0, 0.0], [0.0, 2.0], [1.0, 1.0]])
+    # only A: t0 (0 - 1) + 3 = 2, t1 (15 - 2) + 4 = 17 -> 2 + 8.5; only B: -15 - 5 + 6 = -14
+    assert wdr(terms, counts, gamma=GAMMA) == pytest.approx([10.5, -14.0, 6.5])
+    assert wis(terms, counts, gamma=GAMMA) == pytest.approx([7.5, -15.0, 3.0])
+    assert observed_value(terms, counts, gamma=GAMMA) == pytest.approx([7.5, -15.0, -3.75])
+
+
+def random_terms(lengths, ratio_scale=1.0, seed=0):
+    rng = np.random.default_rng(seed)
+    layout = StepLayout.from_episode_ids(np.repeat(np.arange(len(lengths)), lengths))
+    rows = len(layout.row_step)
+    rewards, q, v = rng.normal(size=rows), rng.normal(size=rows), rng.normal(size=rows)
+    pi_b, pi_e = rng.uniform(0.05, 1, size=rows), rng.uniform(0.05, 1, size=rows)
+    return OffPolicyTerms.from_rows(layout, rewards, pi_e * ratio_scale, pi_b, q, v)
+
+
+def test_weighted_estimators_ignore_a_common_scale_and_survive_huge_products():
+    # equal lengths: scaling every ratio by 1e3 scales each step's weights by a common 1e3^t
+    # (products up to 1e54, which the log-space weights handle) and must change nothing
+    equal = [18] * 30
+    for estimator in (wis, per_horizon_wis, wdr):
+        assert estimator(random_terms(equal, 1e3)) == pytest.approx(estimator(random_terms(equal)), rel=1e-9)
+    # unequal lengths: only per-horizon WIS normalises within stays of one length
+    unequal = np.random.default_rng(1).integers(1, 19, size=40)
+    assert per_horizon_wis(random_terms(unequal, 1e3)) == pytest.approx(per_horizon_wis(random_terms(unequal)))
+    assert wis(random_terms(unequal, 1e3)) != pytest.approx(wis(random_terms(unequal)))
+
+
+def test_equal_weights_give_the_observed_value_and_full_ess():
+    layout = StepLayout.from_episode_ids(np.array([1, 1, 1, 2, 2, 3]))
+    rewards = np.array([0, 0, 15.0, 0, -15.0, 15.0])
+    same = np.full(6, 0.3)
+    terms = OffPolicyTerms.from_rows(layout, rewards, same, same)
+    assert wis(terms) == pytest.approx(observed_value(terms))
+    assert wdr(terms) == pytest.approx(observed_value(terms))
+    assert effective_sample_size(trajectory_weights(terms)) == pytest.approx(3.0)
+
+
+def test_effective_sample_size():
+    assert effective_sample_size(np.array([1.0, 0.0, 0.0])) == pytest.approx(1.0)
+    assert effective_sample_size(np.array([0.5, 0.5, 0.0, 0.0])) == pytest.approx(2.0)

@@ -1,0 +1,41 @@
+"""Fitted Q evaluation recovers a Q-function known by hand."""
+
+import numpy as np
+import pytest
+
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig
+
+
+def two_step_stays(n_stays, seed=0):
+    """Stays of 2 steps; the state is (noise, step). Step 1 pays 1 for action 0, else 0; step 0 pays 0.
+    Under pi_e = always action 0: Q(s_1, a) = [a == 0] and Q(s_0, a) = gamma * 1 for every a."""
+    rng = np.random.default_rng(seed)
+    step = np.tile([0.0, 1.0], n_stays)
+    states = np.column_stack([rng.normal(size=2 * n_stays), step]).astype(np.float32)
+    actions = rng.integers(0, 25, size=2 * n_stays)
+    actions[::4] = 0  # a quarter of the logged actions are 0, so Q(s, 0) is well covered
+    rewards = np.where((step == 1) & (actions == 0), 1.0, 0.0)
+    done = step == 1
+    always_zero = np.zeros((2 * n_stays, 25))
+    always_zero[:, 0] = 1.0
+    return states, actions, rewards, done, always_zero
+
+
+def test_fqe_recovers_the_hand_computed_q():
+    states, actions, rewards, done, pi_e = two_step_stays(2000)
+    config = FQEConfig(n_iterations=4, steps_per_iteration=150, hidden=32, batch_size=256, gamma=0.9)
+    fqe = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e)
+    probe = np.array([[0.0, 0.0], [0.0, 1.0]], dtype=np.float32)
+    q = fqe.q_values(probe)
+    assert q.shape == (2, 25)
+    assert q[0].mean() == pytest.approx(0.9, abs=0.1)  # gamma * V(s_1), whatever a_0 was
+    assert q[1, 0] == pytest.approx(1.0, abs=0.1)
+    assert np.abs(q[1, 1:]).mean() < 0.1
+
+
+def test_fqe_is_reproducible():
+    states, actions, rewards, done, pi_e = two_step_stays(300)
+    config = FQEConfig(n_iterations=2, steps_per_iteration=10, hidden=16, batch_size=128)
+    first = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
+    again = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
+    assert np.array_equal(first, again)

@@ -1,0 +1,75 @@
+"""Whole off-policy evaluations on small logged cohorts: the physician's own policy and a copying policy."""
+
+import numpy as np
+import pytest
+
+from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
+from sepsis_rl.evaluation.bootstrap import bootstrap
+from sepsis_rl.evaluation.estimators import effective_sample_size, observed_value, trajectory_weights, wdr, wis
+from sepsis_rl.evaluation.fqe import FQEConfig
+from sepsis_rl.evaluation.off_policy import evaluate_policy
+
+from tests.evaluation.conftest import CLUSTER_ACTIONS, cluster_of, logged_stays
+
+SMALL_FQE = FQEConfig(n_iterations=10, steps_per_iteration=100, hidden=32, batch_size=256)
+
+
+def behaviour_probabilities(physician, steps):
+    return physician.action_probabilities(steps.states)[np.arange(len(steps.actions)), steps.actions]
+
+
+def test_physician_policy_recovers_the_observed_return():
+    train, _ = logged_stays(500, seed=0)
+    test, _ = logged_stays(300, seed=1)
+    physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=100)).fit(train.states, train.actions)
+    pi_b = behaviour_probabilities(physician, test)
+    result = evaluate_policy(physician, train, test, pi_b, fqe_config=SMALL_FQE)
+    terms = result.terms
+    observed = observed_value(terms)[0]
+    assert np.allclose(terms.ratios, 1.0)  # pi_e is pi_b: every importance ratio is 1
+    assert wis(terms)[0] == pytest.approx(observed)
+    interval = bootstrap(lambda counts: wdr(terms, counts), terms.n_patients, n_resamples=1000, seed=0)
+    assert interval.low < observed < interval.high
+    # FQE learned the value: at the first step, V ~ 0.99^(T-1) * 15 * (1 - 2 p_died), about
+    # 11 in cluster 0 (p = 0.1) and -3 in cluster 3 (p = 0.6)
+    first = test.layout.row_step == 0
+    cluster = cluster_of(test.states[first])
+    v_first = result.v_hat[first]
+    assert v_first[cluster == 0].mean() - v_first[cluster == 3].mean() > 8
+
+
+def test_policy_copying_the_physician_has_weights_near_one():
+    train, _ = logged_stays(400, seed=2, deterministic_physician=True)
+    test, _ = logged_stays(200, seed=3, deterministic_physician=True, fixed_length=6)
+
+    class CopyPhysician:
+        """Puts all probability on the cluster's action, as the physician always does here."""
+
+        n_actions = 25
+
+        def action_probabilities(self, states, temperature=1.0):
+            return np.eye(25)[self.greedy_action(states)]
+
+        def q_values(self, states):
+            return None
+
+        def greedy_action(self, states):
+            return CLUSTER_ACTIONS[cluster_of(states)]
+
+    physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=50)).fit(train.states, train.actions)
+    pi_b = behaviour_probabilities(physician, test)
+    result = evaluate_policy(CopyPhysician(), train, test, pi_b, q_model="none")
+    assert np.array_equal(result.greedy_action, test.actions)
+    real = result.terms.ratios[result.terms.ratios != 1.0]
+    assert real == pytest.approx(1.0, abs=0.03)  # pi_b = 1 / (1 + 24 * floor) on the logged action
+    weights = trajectory_weights(result.terms) * result.terms.n_patients
+    assert weights == pytest.approx(1.0, abs=0.01)
+    assert effective_sample_size(weights) == pytest.approx(200, rel=0.01)
+    assert wdr(result.terms)[0] == pytest.approx(observed_value(result.terms)[0], abs=1e-6)
+
+
+def test_own_q_model_needs_a_q_function():
+    train, _ = logged_stays(50, seed=4)
+    physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=10)).fit(train.states, train.actions)
+    with pytest.raises(ValueError, match="Q-function"):
+        evaluate_policy(physician, train, train, np.ones(len(train.actions)), q_model="own")

@@ -1,0 +1,55 @@
+"""The episode replay: trajectories out, rewards back in, whole-episode FIFO."""
+
+import numpy as np
+
+from sepsis_rl.maze.replay import EpisodeReplay
+
+
+def add(replay, episode_id, length, terminated=True):
+    """An episode whose observations carry (episode_id, step) so rows can be traced."""
+    steps = np.arange(length, dtype=np.float32)
+    observations = np.stack([np.full(length, episode_id, np.float32), steps], axis=1)
+    actions = np.stack([steps / 10, -steps / 10], axis=1)
+    rewards = np.zeros(length, np.float32)
+    rewards[-1] = -episode_id
+    return replay.add_episode(observations, actions, rewards, observations + 1, terminated, float(-episode_id))
+
+
+def test_trajectories_and_rewards_round_trip():
+    replay = EpisodeReplay(capacity=100, obs_dim=2, action_dim=2)
+    add(replay, 1, 3)
+    add(replay, 2, 5, terminated=False)
+    batch = replay.trajectories()
+    assert batch.lengths.tolist() == [3, 5] and batch.states.shape == (2, 5, 2) and not batch.discrete
+    np.testing.assert_array_equal(batch.states[0, :3, 1], [0, 1, 2])
+    np.testing.assert_array_equal(batch.states[0, 3:], 0)  # padding
+    np.testing.assert_array_equal(batch.actions[1, :, 0], np.arange(5, dtype=np.float32) / 10)
+    # terminal only on the last step of an episode that ended at the goal, never on a time-out
+    np.testing.assert_array_equal(replay.terminals[:8], [0, 0, 1, 0, 0, 0, 0, 0])
+    replay.set_rewards(np.arange(10, dtype=np.float32).reshape(2, 5), episodes=np.array([0, 1]))
+    np.testing.assert_array_equal(replay.rewards[:8], [0, 1, 2, 5, 6, 7, 8, 9])  # padding not written
+    replay.set_rewards(np.full((1, 3), -1.0), episodes=np.array([0]))
+    np.testing.assert_array_equal(replay.rewards[:8], [-1, -1, -1, 5, 6, 7, 8, 9])
+
+
+def test_full_buffer_drops_the_oldest_whole_episodes():
+    replay = EpisodeReplay(capacity=20, obs_dim=2, action_dim=2)
+    for episode_id in range(1, 6):
+        add(replay, episode_id, 4)  # 5 episodes fill the 20 rows exactly
+    add(replay, 6, 3)
+    assert replay.size <= 20
+    batch = replay.trajectories()
+    kept_ids = batch.states[:, 0, 0].tolist()
+    assert kept_ids == sorted(kept_ids) and kept_ids[-1] == 6 and 1 not in kept_ids
+    for index, episode_id in enumerate(kept_ids):  # every kept episode is intact
+        np.testing.assert_array_equal(batch.states[index, : batch.lengths[index], 0], episode_id)
+        assert replay.episodic_returns[index] == -episode_id
+
+
+def test_sample_draws_stored_transitions_only():
+    replay = EpisodeReplay(capacity=1000, obs_dim=2, action_dim=2)
+    add(replay, 7, 4)
+    obs, actions, rewards, next_obs, terminals = replay.sample(256, np.random.default_rng(0))
+    assert (obs[:, 0] == 7).all() and set(obs[:, 1].tolist()) == {0, 1, 2, 3}
+    np.testing.assert_array_equal(next_obs, obs + 1)
+    np.testing.assert_array_equal(terminals, obs[:, 1] == 3)

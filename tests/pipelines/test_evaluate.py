@@ -1,0 +1,149 @@
+"""`sepsis-rl evaluate` end to end on a small hand-made run folder, with stand-in policies."""
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+import pipelines.evaluate as evaluate_stage
+from cli.main import app
+from pipelines.artifacts import RunFolder, write_json
+from pipelines.evaluate import EvaluateConfig, group_by_seed, run_evaluate
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
+
+SMALL = dict(behaviour={"n_neighbors": 40}, fqe={"n_iterations": 9, "steps_per_iteration": 40, "hidden": 16},
+             bootstrap=200)
+
+
+def trajectory_table(n_stays, seed):
+    """The design's trajectory table: 3 state columns, 2..8 steps per stay, terminal and hand rewards."""
+    rng = np.random.default_rng(seed)
+    lengths = rng.integers(2, 9, size=n_stays)
+    stay = np.repeat(np.arange(n_stays) + 1000 * seed, lengths)
+    step = np.concatenate([np.arange(length) for length in lengths])
+    states = rng.normal(size=(len(stay), 3)).astype(np.float32)
+    died = np.repeat(rng.random(n_stays) < 0.3, lengths)
+    done = np.r_[stay[1:] != stay[:-1], True]
+    terminal = np.where(done, np.where(died, -15.0, 15.0), 0.0)
+    return pd.DataFrame({
+        "icustayid": stay, "step": step, **{f"s_x{index}": states[:, index] for index in range(3)},
+        "action": np.where(states[:, 0] > 0, 6, 0) + rng.integers(0, 2, size=len(stay)),
+        "done": done, "died": died, "reward_terminal": terminal, "reward_hand": terminal + rng.normal(size=len(stay)),
+    })
+
+
+class LinearPolicy:
+    """Stand-in for a trained policy: Q(s, .) = s @ W."""
+
+    n_actions = 25
+
+    def __init__(self, seed):
+        self.weights = np.random.default_rng(seed).normal(size=(3, 25))
+
+    def q_values(self, states):
+        return states @ self.weights
+
+    def action_probabilities(self, states, temperature=1.0):
+        q = self.q_values(states) / temperature
+        q = np.exp(q - q.max(axis=1, keepdims=True))
+        return q / q.sum(axis=1, keepdims=True)
+
+    def greedy_action(self, states):
+        return self.q_values(states).argmax(axis=1)
+
+
+@pytest.fixture
+def run_folder(tmp_path, monkeypatch):
+    run = RunFolder(tmp_path / "run")
+    run.data.mkdir(parents=True)
+    trajectory_table(300, seed=1).to_parquet(run.split("train"))
+    trajectory_table(120, seed=2).to_parquet(run.split("test"))
+    for name in ("linear-terminal-s0", "linear-terminal-s1", "other-hand-s3"):
+        (run.policies / name).mkdir(parents=True)
+    monkeypatch.setattr(evaluate_stage, "load_policy",
+                        lambda folder, device="cpu": LinearPolicy(int(folder.name[-1])))
+    return run
+
+
+def test_evaluate_writes_a_report_that_the_steps_table_reproduces(run_folder):
+    config = EvaluateConfig(policies=["linear-*", "other-hand-s3"], name="compare", **SMALL)
+    summary = run_evaluate(config, run_folder, quiet=True)
+    out = run_folder.eval / "compare"
+    assert summary["report"] == str(out / "report.md")
+    report = json.loads((out / "report.json").read_text())
+    rows = {row["policy"]: row for row in report["rows"]}
+    assert list(rows) == ["physician", "linear-terminal", "other-hand"]
+    assert rows["linear-terminal"]["seeds"] == 2 and rows["linear-terminal"]["value_sd"] > 0
+    physician = rows["physician"]
+    assert physician["interval"][0] < physician["value"] < physician["interval"][1]
+    assert 0 <= rows["other-hand"]["estimated_mortality"] <= 1
+
+    steps = pd.read_parquet(out / "steps.parquet")
+    test = pd.read_parquet(run_folder.split("test"))
+    assert len(steps) == 3 * len(test)
+    assert set(steps.columns) >= {"icustayid", "step", "action", "reward", "pi_b", "pi_e", "q_hat", "v_hat", "greedy_action"}
+    # audit: the single-seed group's WDR is recomputed from its rows of steps.parquet alone
+    one = steps.loc[steps["policy"] == "other-hand-s3"]
+    layout = StepLayout.from_episode_ids(one["icustayid"].to_numpy())
+    terms = OffPolicyTerms.from_rows(layout, one["reward"].to_numpy(), one["pi_e"].to_numpy(), one["pi_b"].to_numpy(),
+                                     one["q_hat"].to_numpy(), one["v_hat"].to_numpy())
+    assert wdr(terms)[0] == pytest.approx(rows["other-hand"]["value"])
+    for figure in report["figures"]:
+        assert (out / figure).read_bytes()[:4] == b"\x89PNG"
+    markdown = (out / "report.md").read_text()
+    assert "| linear-terminal | 2 |" in markdown and "figures/actions.png" in markdown
+    manifest = json.loads(run_folder.manifest.read_text())
+    assert manifest["stages"][-1]["stage"] == "evaluate"
+
+
+def test_hand_reward_and_wis_only(run_folder):
+    config = EvaluateConfig(policies=["other-hand-s3"], eval_reward="hand", wdr=False, **SMALL)
+    run_evaluate(config, run_folder, quiet=True)
+    report = json.loads((run_folder.eval / "default" / "report.json").read_text())
+    assert report["estimator"] == "wis" and report["eval_reward"] == "reward_hand"
+    assert report["rows"][1]["value"] == pytest.approx(report["rows"][1]["wis"])
+
+
+def test_group_by_seed(tmp_path):
+    folders = [tmp_path / name for name in ("d3qn-ec-preference-s0", "d3qn-ec-preference-s12", "bc-hand", "x-s1")]
+    assert {group: len(members) for group, members in group_by_seed(folders).items()} == {
+        "d3qn-ec-preference": 2, "bc-hand": 1, "x": 1}
+
+
+@pytest.mark.parametrize("change, message", [
+    (lambda frame: frame.drop(columns="done"), "missing column(s) done"),
+    (lambda frame: frame.iloc[::-1], "not sorted by (icustayid, step)"),
+    (lambda frame: frame.assign(action=frame["action"] + 30), "column action must be 0..24"),
+    (lambda frame: frame.assign(reward_terminal=np.nan), "reward_terminal has missing values (row 0)"),
+])
+def test_bad_test_split_is_one_line_naming_file_and_column(run_folder, change, message):
+    change(pd.read_parquet(run_folder.split("test"))).to_parquet(run_folder.split("test"))
+    with pytest.raises(UserInputError, match="test.parquet") as error:
+        run_evaluate(EvaluateConfig(policies=[], **SMALL), run_folder, quiet=True)
+    assert message in str(error.value)
+
+
+def test_ground_truth_needs_simulated_data(run_folder):
+    write_json(run_folder.manifest, {"stages": [{"stage": "preprocess", "config": {"input": "mimic.csv"}}]})
+    with pytest.raises(UserInputError, match="came from mimic.csv, not the simulator"):
+        run_evaluate(EvaluateConfig(ground_truth=True, **SMALL), run_folder, quiet=True)
+
+
+def test_cli_turns_user_errors_into_one_line_and_exit_2(run_folder):
+    result = CliRunner().invoke(app, ["evaluate", "--run", str(run_folder.root), "--policy", "missing-s0", "--quiet"])
+    assert result.exit_code == 2
+    assert "--policy missing-s0: no policy folder" in result.output
+    assert "Traceback" not in result.output
+
+
+def test_cli_runs_with_a_config_file(run_folder, tmp_path):
+    config_file = tmp_path / "evaluate.toml"
+    config_file.write_text("[evaluate]\nbootstrap = 50\n[evaluate.behaviour]\nn_neighbors = 40\n"
+                           "[evaluate.fqe]\nn_iterations = 9\nsteps_per_iteration = 20\nhidden = 8\n")
+    result = CliRunner().invoke(app, ["evaluate", "--run", str(run_folder.root), "--policy", "other-hand-s3",
+                                      "--config", str(config_file), "--name", "cli", "--quiet"])
+    assert result.exit_code == 0, result.output
+    assert "report:" in result.output and (run_folder.eval / "cli" / "report.md").is_file()

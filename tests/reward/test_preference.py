@@ -1,0 +1,136 @@
+import io
+
+import numpy as np
+import pytest
+import torch
+
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.config import build_config
+from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.labels import BAD, GOOD
+from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
+
+SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2)
+
+
+def random_batch(rng, n_trajectories, max_length, state_dim=3, n_actions=5, min_length=1):
+    lengths = rng.integers(min_length, max_length + 1, n_trajectories)
+    mask = np.arange(max_length)[None, :] < lengths[:, None]
+    states = (rng.normal(size=(n_trajectories, max_length, state_dim)) * mask[..., None]).astype(np.float32)
+    actions = rng.integers(0, n_actions, (n_trajectories, max_length)) * mask
+    return TrajectoryBatch(states, actions, lengths)
+
+
+def untrained_model(batch, seed=0, **config):
+    """A model with random weights: fit for one step so the network and trajectory space exist."""
+    model = PreferenceRewardModel(PreferenceConfig(steps=1, seed=seed, **{**SMALL, **config}), 5)
+    return model.fit(batch, np.linspace(-15, 15, batch.n_trajectories))
+
+
+def test_relabel_is_eq_11_on_a_hand_case():
+    batch = TrajectoryBatch(np.zeros((2, 2, 1), np.float32), np.zeros((2, 2), np.int64), np.array([2, 1]))
+    model = untrained_model(batch)
+    probabilities = np.array([[[0.5, 0.3, 0.2], [0.9, 0.05, 0.05]], [[0.1, 0.1, 0.8], [0, 0, 0]]])
+    model.predict_proba = lambda _: probabilities
+    # returns 15 (good) and -15 (bad) in the space [-15, 15]: r_t = R_ep * P(y | tau_1:t)
+    assert model.labels(np.array([15.0, -15.0])).tolist() == [GOOD, BAD]
+    np.testing.assert_allclose(model.relabel(batch, np.array([15.0, -15.0])), [[7.5, 13.5], [-12.0, 0.0]])
+
+
+def test_causality_later_steps_never_change_earlier_rewards():
+    rng = np.random.default_rng(0)
+    batch = random_batch(rng, 4, 8, min_length=8)
+    model = untrained_model(batch)
+    returns = np.array([15.0, -15.0, 3.0, -2.0])
+    before = model.relabel(batch, returns)
+    for t in range(7):
+        states, actions = batch.states.copy(), batch.actions.copy()
+        states[:, t + 1:] = rng.normal(size=states[:, t + 1:].shape)
+        actions[:, t + 1:] = (actions[:, t + 1:] + 1) % 5
+        after = model.relabel(TrajectoryBatch(states, actions, batch.lengths), returns)
+        np.testing.assert_allclose(after[:, : t + 1], before[:, : t + 1], atol=1e-6)
+        assert not np.allclose(after[:, t + 1:], before[:, t + 1:], atol=1e-6)
+
+
+def test_relabel_alone_or_in_a_padded_batch_is_the_same():
+    rng = np.random.default_rng(1)
+    batch = random_batch(rng, 9, 12)
+    model = untrained_model(batch)
+    returns = rng.uniform(-15, 15, 9)
+    together = model.relabel(batch, returns)
+    for i in range(9):
+        alone = model.relabel(batch.subset(np.array([i])), returns[i: i + 1])
+        np.testing.assert_allclose(alone[0], together[i, : batch.lengths[i]], atol=1e-6)
+    assert (together[~batch.mask] == 0).all()
+
+
+def test_rewards_have_the_sign_of_the_return_and_are_bounded_by_it():
+    rng = np.random.default_rng(2)
+    batch = random_batch(rng, 50, 6)
+    model = untrained_model(batch)
+    returns = rng.uniform(-15, 15, 50)
+    rewards = model.relabel(batch, returns)
+    real = batch.mask
+    assert (np.sign(rewards[real]) == np.sign(np.broadcast_to(returns[:, None], rewards.shape)[real])).all()
+    assert (np.abs(rewards) <= np.abs(returns)[:, None]).all()
+
+
+def early_action_data(seed, n_trajectories):
+    """The label is decided by the action at step 1 alone: action 0 there -> survived (+15)."""
+    rng = np.random.default_rng(seed)
+    batch = random_batch(rng, n_trajectories, 8, min_length=3)
+    returns = np.where(batch.actions[:, 1] == 0, 15.0, -15.0)
+    return batch, returns
+
+
+def test_learns_the_deciding_early_action_and_credits_that_step():
+    train, train_returns = early_action_data(0, 300)
+    val, val_returns = early_action_data(1, 200)
+    config = PreferenceConfig(steps=300, eval_every=100, learning_rate=3e-3, seed=0, **SMALL)
+    model = PreferenceRewardModel(config, 5).fit(train, train_returns, val=(val, val_returns))
+    val_labels = model.labels(val_returns)
+    majority = max(np.mean(val_labels == GOOD), np.mean(val_labels == BAD))
+    accuracy = np.mean(model.predict_trajectory_proba(val).argmax(axis=1) == val_labels)
+    assert majority < 0.85 and accuracy > majority + 0.1
+    # P(y | tau_1:t) rises most at the deciding step t = 1 (index 1)
+    probability_of_label = np.take_along_axis(model.predict_proba(val), val_labels[:, None, None], 2)[..., 0]
+    rise = np.diff(probability_of_label[:, :3], axis=1).mean(axis=0)
+    assert rise[0] > 0.2 and rise[0] > 5 * abs(rise[1])
+    assert model.history_[-1]["val_loss"] < model.history_[0]["val_loss"]
+
+
+def test_same_seed_same_numbers_and_state_dict_round_trip():
+    train, returns = early_action_data(0, 60)
+    config = PreferenceConfig(steps=20, eval_every=10, seed=3, **SMALL)
+    first = PreferenceRewardModel(config, 5).fit(train, returns, val=(train, returns))
+    second = PreferenceRewardModel(config, 5).fit(train, returns, val=(train, returns))
+    assert first.history_ == second.history_
+    buffer = io.BytesIO()
+    torch.save(first.state_dict(), buffer)
+    buffer.seek(0)
+    loaded = PreferenceRewardModel.from_state_dict(torch.load(buffer, weights_only=True))
+    np.testing.assert_allclose(loaded.relabel(train, returns), first.relabel(train, returns), atol=1e-6)
+
+
+def test_partial_fit_continues_where_it_stopped_and_labels_against_the_given_space():
+    train, returns = early_action_data(0, 100)
+    config = PreferenceConfig(steps=1, seed=0, **SMALL)
+    in_two = PreferenceRewardModel(config, 5).partial_fit(train, returns, 5).partial_fit(train, returns, 5)
+    in_one = PreferenceRewardModel(config, 5).partial_fit(train, returns, 10)
+    np.testing.assert_allclose(in_two.predict_proba(train), in_one.predict_proba(train), atol=1e-6)
+    in_two.partial_fit(train, returns, 1, low=-45.0, high=45.0)
+    assert in_two.labels(np.array([15.0, -15.0, 40.0])).tolist() == [1, 1, GOOD]  # z = 2/3, 1/3, 17/18
+
+
+def test_continuous_actions():
+    rng = np.random.default_rng(0)
+    batch = TrajectoryBatch(rng.normal(size=(6, 5, 4)).astype(np.float32),
+                            rng.normal(size=(6, 5, 2)).astype(np.float32), np.array([5, 4, 3, 2, 1, 5]))
+    model = PreferenceRewardModel(PreferenceConfig(steps=3, **SMALL), 2, discrete=False)
+    rewards = model.fit(batch, np.linspace(-1, 1, 6)).relabel(batch, np.linspace(-1, 1, 6))
+    assert rewards.shape == (6, 5) and (rewards[~batch.mask] == 0).all()
+
+
+def test_config_rejects_unordered_thresholds_as_one_line():
+    with pytest.raises(UserInputError, match="eta1 0.8 / --eta2 0.55"):
+        build_config(PreferenceConfig, eta1=0.8, eta2=0.55)
