@@ -50,7 +50,7 @@ for _ in range(repeats):
     for _ in range(steps):
         algo.update(dataset.sample_transition_batch(32))
     rates.append(steps / (time.process_time() - start))
-print(" ".join(f"{rate:.3f}" for rate in rates))
+print("RATES", " ".join(f"{rate:.3f}" for rate in rates))
 """
 
 
@@ -118,23 +118,26 @@ def main() -> None:
         if args.d3rlpy_python:
             output = subprocess.run([args.d3rlpy_python, "-c", D3RLPY_SCRIPT, str(args.steps), "1"],
                                     capture_output=True, text=True, check=True).stdout
-            d3rlpy_rates += [float(value) for value in output.split()]
+            rates_line = [line for line in output.splitlines() if line.startswith("RATES ")][-1]
+            d3rlpy_rates += [float(value) for value in rates_line.split()[1:]]
     if d3rlpy_rates:
         rates["d3rlpy 2.8.1 DoubleDQN"] = d3rlpy_rates
     medians = {name: statistics.median(values) for name, values in rates.items()}
 
     start = time.process_time()
-    episodic_memory_values(transitions, 0.99, 16, 5, 0, N_ACTIONS)
+    config = D3QNEC.config_class()
+    episodic_memory_values(transitions, config.gamma, config.key_dim, config.n_neighbours, config.projection_seed,
+                           N_ACTIONS)
     memory_seconds = time.process_time() - start
     seed_steps = max(args.steps // 3, 200)
     one_seed = statistics.median(timed_fit(D3QNEC, transitions, seed_steps, [0]) for _ in range(args.repeats))
     ten_seeds = statistics.median(timed_fit(D3QNEC, transitions, seed_steps, list(range(10)))
                                   for _ in range(args.repeats))
     full_run = None
-    if args.full_run:
-        start = time.process_time()
+    if args.full_run:  # wall clock, set-up and episodic memory included
+        start = time.perf_counter()
         D3QNEC(D3QNEC.config_class(checkpoint_every=0), seeds=[0]).fit(transitions)
-        full_run = time.process_time() - start
+        full_run = time.perf_counter() - start
 
     reference = medians.get("d3rlpy 2.8.1 DoubleDQN", medians["plain PyTorch double DQN"])
     reference_name = "d3rlpy" if "d3rlpy 2.8.1 DoubleDQN" in medians else "plain loop"

@@ -83,7 +83,8 @@ def main() -> None:
         ("process wall time incl. imports (s)", f"{process_seconds:.1f}"),
         ("hourly rows / s", f"{rows / preprocess_seconds:,.0f}"),
         ("peak memory, max RSS (GB)", f"{peak_kib / 2**20:.2f}"),
-        ("target", "< 60 s and < 3 GB"),
+        ("wall time / 60 s target", f"{preprocess_seconds / 60:.2f}"),
+        ("peak memory / 3 GB target", f"{peak_kib / 2**20 / 3:.2f}"),
     ]
     text = "\n".join([
         "# Benchmark: preprocess", "",

@@ -2,19 +2,30 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from typing import Annotated
 
-from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, guarded, not_implemented
-from pipelines.artifacts import DEFAULT_RUN
+import typer
+
+from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
+from pipelines.artifacts import DEFAULT_RUN, RunFolder
+from pipelines.demo import DEMO_CONFIG, QUICK_CONFIG, DemoConfig, run_demo
+from sepsis_rl.config import build_config
 
 
 @guarded
 def demo(
+    quick: Annotated[bool, typer.Option("--quick", help="A first look in under 3 minutes (small cohort, short training).")] = False,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,
     device: DeviceOption = None,
     config: ConfigOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """The whole pipeline on the synthetic cohort, ending in a report."""
-    not_implemented("demo")
+    """The whole pipeline on the synthetic cohort, ending in a report: preprocess, fit-reward, relabel,
+    train-policy d3qn-ec (preference and hand rewards), evaluate with WDR and ground truth.
+
+    Stage settings come from pipelines/configs/demo.toml (demo_quick.toml with --quick), or --config.
+    """
+    config_file = config if config is not None else (QUICK_CONFIG if quick else DEMO_CONFIG)
+    settings = build_config(DemoConfig, config_file, seed=seed, device=device)
+    echo_summary(run_demo(settings, RunFolder(run), quiet=quiet))

@@ -21,6 +21,7 @@ def fit_reward(
     eta2: Annotated[Optional[float], typer.Option("--eta2", help="z above eta2 is good (default 0.7).")] = None,
     steps: Annotated[Optional[int], typer.Option("--steps", help="Gradient steps (default 30000).")] = None,
     class_weights: Annotated[Optional[str], typer.Option("--class-weights", help="inverse (default) or paper (eq. 9 as printed).")] = None,
+    sampling: Annotated[Optional[str], typer.Option("--sampling", help="Training stays drawn by label weight: weighted (default, Algorithm 1) or uniform.")] = None,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,
     device: DeviceOption = None,
@@ -31,5 +32,5 @@ def fit_reward(
     transformer (eqs. 6-10) or RRD. Writes DIR/reward/<method>/."""
     settings = build_config(FitRewardConfig, config, section="fit_reward", method=method, episodic=episodic,
                             noise=noise, eta1=eta1, eta2=eta2, steps=steps, class_weights=class_weights,
-                            seed=seed, device=device)
+                            sampling=sampling, seed=seed, device=device)
     echo_summary(run_fit_reward(settings, RunFolder(run), quiet=quiet))

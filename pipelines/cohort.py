@@ -75,9 +75,11 @@ def to_mimictable(hourly: pd.DataFrame) -> pd.DataFrame:
         BLOC_COLUMN: steps[STEP_COLUMN].to_numpy() + 1, STAY_COLUMN: steps[STAY_COLUMN].to_numpy(),
         TIME_COLUMN: start.astype("datetime64[s]").astype(np.int64),
     }
-    table.update({column: steps[column].to_numpy() for column in FEATURE_COLUMNS})
-    table.update(input_4hourly=steps[IV_FLUID_COLUMN].to_numpy(), max_dose_vaso=steps[VASO_DOSE_COLUMN].to_numpy(),
-                 output_4hourly=steps[URINE_COLUMN].to_numpy())
+    # means of float32 charted values: rounded so that the file shows 67.7, not 67.69999694824219
+    rounded = lambda column: np.round(steps[column].to_numpy(np.float64), 4)
+    table.update({column: rounded(column) for column in FEATURE_COLUMNS})
+    table.update(input_4hourly=rounded(IV_FLUID_COLUMN), max_dose_vaso=rounded(VASO_DOSE_COLUMN),
+                 output_4hourly=rounded(URINE_COLUMN))
     table.update({column: steps[column].to_numpy() for column in OUTCOME_COLUMNS})
     return pd.DataFrame(table)
 

@@ -68,9 +68,13 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     test_path = run.require(run.split("test"), "preprocess")
     train_frame, test_frame = pd.read_parquet(train_path), pd.read_parquet(test_path)
     state_columns = [column for column in train_frame.columns if column.startswith("s_")]
+    if [column for column in test_frame.columns if column.startswith("s_")] != state_columns:
+        raise UserInputError(f"{test_path}: state columns (s_*) differ from those of {train_path}")
     train = logged_steps(train_frame, train_path, state_columns, reward)
     test = logged_steps(test_frame, test_path, state_columns, reward)
     folders = resolve_policy_folders(config.policies, run)
+    for folder in folders:
+        _check_state_columns(folder, state_columns, test_path)
     policies = {folder: load_policy(folder, device=device) for folder in folders}
     transform = _simulator_transform(run) if config.ground_truth else None
     out = run.eval / config.name
@@ -181,6 +185,14 @@ def resolve_policy_folders(specs: list[str], run: RunFolder) -> list[Path]:
     return folders
 
 
+def _check_state_columns(folder: Path, state_columns: list[str], test_path: Path) -> None:
+    """A policy reads states by position: it must have been trained on the same columns in the same order."""
+    training = folder / "training.json"
+    trained_on = json.loads(training.read_text()).get("state_columns") if training.is_file() else None
+    if trained_on is not None and trained_on != state_columns:
+        raise UserInputError(f"--policy {folder}: trained on state columns other than those of {test_path}")
+
+
 def group_by_seed(folders: list[Path]) -> dict[str, list[Path]]:
     """`d3qn-ec-preference-s0`, `...-s1` -> one group `d3qn-ec-preference`; other names stand alone."""
     groups: dict[str, list[Path]] = {}
@@ -279,8 +291,13 @@ def _percent(value: float | None) -> str:
     return "n/a" if value is None or not np.isfinite(value) else f"{100 * value:.1f}%"
 
 
+def _spread(row: dict[str, Any]) -> str:
+    """` +- sd` over seeds where there are several."""
+    return f" +- {row['value_sd']:.2f}" if row["seeds"] > 1 else ""
+
+
 def _summary_line(row: dict[str, Any], estimator: str) -> str:
-    spread = "" if not row["value_sd"] else f" +- {row['value_sd']:.2f}"
+    spread = _spread(row)
     low, high = row["interval"]
     text = f"{estimator} {row['value']:.2f}{spread} [{low:.2f}, {high:.2f}], est. mortality {_percent(row['estimated_mortality'])}"
     if "true_mortality" in row:
@@ -302,8 +319,7 @@ def _markdown(report: dict[str, Any]) -> str:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     warnings = []
     for row in report["rows"]:
-        spread = "" if row["value_sd"] is None else f" +- {row['value_sd']:.2f}"
-        cells = [row["policy"], str(row["seeds"]), f"{row['value']:.2f}{spread}",
+        cells = [row["policy"], str(row["seeds"]), f"{row['value']:.2f}{_spread(row)}",
                  f"[{row['interval'][0]:.2f}, {row['interval'][1]:.2f}]", f"{row['wis']:.2f}",
                  f"{row['per_horizon_wis']:.2f}", f"{row['ess']:.1f}", _percent(row["estimated_mortality"])]
         if truth:

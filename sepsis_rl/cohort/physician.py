@@ -29,9 +29,10 @@ N_ACTIONS = N_BINS * N_BINS
 STEP_HOURS = 4
 # Bin medians of the physician's doses (bin 0 = none, 1..4 = quartiles of the non-zero doses):
 # fluid in mL per 4 h, vasopressor in mcg/kg/min. Used by the reference policies when no fitted
-# transform is given; tests/cohort/test_sim_physician.py checks they match a generated cohort.
-DEFAULT_IV_BIN_MEDIAN = np.array([0.0, 35.0, 86.0, 285.0, 760.0])
-DEFAULT_VASO_BIN_MEDIAN = np.array([0.0, 0.047, 0.087, 0.153, 0.463])
+# transform is given: the bins fitted on generate_cohort(10000, seed=0) (as preprocess fits them);
+# tests/cohort/test_sim_physician.py checks them against another cohort.
+DEFAULT_IV_BIN_MEDIAN = np.array([0.0, 32.0, 64.0, 220.0, 680.0])
+DEFAULT_VASO_BIN_MEDIAN = np.array([0.0, 0.047, 0.086, 0.153, 0.462])
 
 
 @dataclass(frozen=True)
@@ -88,7 +89,7 @@ class Physician:
         bolus_ml = self.rng.lognormal(np.log(300.0), 0.75, n) * self.volume_habit[view.stay_index] * np.exp(
             0.35 * np.clip(shock, 0, 3) + 0.1 * np.clip(lactate - 2.0, 0, 5)
         )
-        maintenance = ~bolus & (self.rng.random(n) < 0.3)
+        maintenance = ~bolus & (self.rng.random(n) < 0.45)
         maintenance_ml = self.rng.lognormal(np.log(45.0), 0.5, n)
         fluid_ml = np.where(bolus, bolus_ml, np.where(maintenance, maintenance_ml, 0.0))
 

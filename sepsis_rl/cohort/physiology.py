@@ -23,7 +23,7 @@ and deliberately mechanistic, so that treatment matters in the ways the clinical
   (P12) lactate            L' = L + 0.5 H + 1.5 max(d - 0.15, 0) - 0.12 (L - 1) (1 - D_hepatic / 6)
   (P13) what labs show     D_lab' = D_lab + (D - D_lab) / tau_k   damage surfaces hours later
   (P14) death hazard/hour  exp(-10.6 + 0.42 sum_k D_k + 0.15 max(L - 2, 0) + frailty)
-  (P15) after the stay     P(death) = sigmoid(-5.45 + 0.5 sum_k D_k + 0.2 I + frailty)
+  (P15) after the stay     P(death) = sigmoid(-5.5 + 0.5 sum_k D_k + 0.2 I + frailty)
   (P16) within 90 days     P(later death) = sigmoid(-5 + 0.25 sum_k D_k + 1.2 frailty)
 
 Damage D_k is on the SOFA scale (0..4 per organ). Doses: fluid in mL per hour, vasopressor in
@@ -235,7 +235,7 @@ def discharge_hazard(state: HiddenState, mean_bp: np.ndarray, vaso_dose: np.ndar
 
 def post_stay_death_probability(state: HiddenState, patients: Patients) -> np.ndarray:
     """Death in hospital after the 72-hour window (or after ICU discharge), from the final state."""
-    logit = -5.45 + 0.5 * state.total_damage + 0.2 * state.infection + patients.frailty  # (P15)
+    logit = -5.5 + 0.5 * state.total_damage + 0.2 * state.infection + patients.frailty  # (P15)
     return 1.0 / (1.0 + np.exp(-logit))
 
 

@@ -148,6 +148,7 @@ class _LearnedPolicy:
     the latest step -> greedy bin -> the bin's median doses."""
 
     def __init__(self, policy: Policy, transform) -> None:
+        # features sits above cohort (it reads cohort.schema): imported only when a learned policy runs
         from sepsis_rl.features.aggregation import aggregate_to_steps
 
         self.policy, self.transform, self.aggregate_to_steps = policy, transform, aggregate_to_steps

@@ -97,5 +97,5 @@ class FittedQEvaluation:
         """Q-hat^{pi_e}(s, .) as [N, n_actions] float64."""
         device = next(self.network_.parameters()).device
         with torch.no_grad():
-            q = self.network_(torch.as_tensor(states, dtype=torch.float32, device=device))
+            q = self.network_(torch.tensor(states, dtype=torch.float32, device=device))
         return q.cpu().numpy().astype(np.float64) * self.reward_scale_

@@ -22,7 +22,7 @@ def action_counts(actions: np.ndarray, n_actions: int = N_BINS * N_BINS) -> np.n
 
 def action_bar_chart(counts_by_policy: dict[str, np.ndarray]) -> Figure:
     """Figure 4, upper: grouped bars of the 25 actions' counts, one colour per policy (one axes)."""
-    figure = Figure(figsize=(12, 4))
+    figure = Figure(figsize=(12, 4), layout="constrained")
     axes = figure.add_subplot()
     width = 0.8 / len(counts_by_policy)
     positions = np.arange(N_BINS * N_BINS)
@@ -39,12 +39,12 @@ def action_bar_chart(counts_by_policy: dict[str, np.ndarray]) -> Figure:
 def action_heatmaps(counts_by_policy: dict[str, np.ndarray]) -> Figure:
     """Figure 4, lower: one 5 x 5 IV x vasopressor heatmap per policy, each with its colour bar
     (so 2 axes per policy)."""
-    figure = Figure(figsize=(4.2 * len(counts_by_policy), 3.8))
+    figure = Figure(figsize=(4.6 * len(counts_by_policy), 3.8), layout="constrained")
     panels = figure.subplots(1, len(counts_by_policy), squeeze=False)[0]
     for axes, (name, counts) in zip(panels, counts_by_policy.items()):
         grid = np.asarray(counts).reshape(N_BINS, N_BINS)  # row = iv_bin, column = vaso_bin
         image = axes.imshow(grid, origin="lower", cmap="viridis")
-        figure.colorbar(image, ax=axes, fraction=0.046, pad=0.04)
+        figure.colorbar(image, ax=axes, fraction=0.046)
         axes.set_xticks(range(N_BINS))
         axes.set_yticks(range(N_BINS))
         axes.set_xlabel("vasopressor bin")
@@ -55,7 +55,7 @@ def action_heatmaps(counts_by_policy: dict[str, np.ndarray]) -> Figure:
 
 def mortality_curve_plot(curve: MortalityCurve, values_by_policy: dict[str, float]) -> Figure:
     """Figure 6: real mortality per return bin, with each policy's estimated value marked (one axes)."""
-    figure = Figure(figsize=(6, 4))
+    figure = Figure(figsize=(6, 4), layout="constrained")
     axes = figure.add_subplot()
     filled = curve.patients > 0
     axes.plot(curve.bin_centres[filled], curve.mortality[filled], marker="o", color="black", label="test stays")

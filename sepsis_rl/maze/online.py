@@ -47,6 +47,9 @@ Maze = Literal["umaze", "open", "medium", "large"]
 DENSE_SHIFT = -1.0
 RELABEL_CHUNK = 256  # trajectories per causal pass when the whole buffer is relabelled
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes come from their own stream, the same at every evaluation
+# section 5.1 prints (eta1, eta2) = (0.8, 0.55); eq. 7 needs eta1 < eta2, so (0.55, 0.8). Batches of
+# 16 trajectories keep the transformer's share of a CPU run near a third (benchmarks/maze.py).
+ONLINE_PREFERENCE = {"eta1": 0.55, "eta2": 0.8, "batch_size": 16}
 
 
 class OnlineConfig(StrictConfig):
@@ -67,10 +70,16 @@ class OnlineConfig(StrictConfig):
     device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N (SAC and reward models)")
     sac: SACConfig = pydantic.Field(default_factory=SACConfig, description="SAC (Table 2)")
     preference: PreferenceConfig = pydantic.Field(
-        # section 5.1 prints (eta1, eta2) = (0.8, 0.55); eq. 7 needs eta1 < eta2, so (0.55, 0.8)
-        default_factory=lambda: PreferenceConfig(eta1=0.55, eta2=0.8, batch_size=16),
-        description="preference model; `steps`/`eval_every` unused online")
-    rrd: RRDConfig = pydantic.Field(default_factory=RRDConfig, description="RRD model; `steps` unused online")
+        default_factory=lambda: PreferenceConfig(**ONLINE_PREFERENCE),
+        description="preference model; fields not given take ONLINE_PREFERENCE, then PreferenceConfig's; "
+                    "`steps`, `eval_every`, `patience` and `seed` (the run's seed) unused")
+    rrd: RRDConfig = pydantic.Field(default_factory=RRDConfig,
+                                    description="RRD model; `steps`, `eval_every`, `patience`, `seed` unused")
+
+    @pydantic.field_validator("preference", mode="before")
+    @classmethod
+    def _online_preference_defaults(cls, value):
+        return {**ONLINE_PREFERENCE, **value} if isinstance(value, dict) else value
 
 
 class CreditAssignment(Protocol):
@@ -119,15 +128,17 @@ class RRDCredit:
         return self.model.predict(batch)
 
 
-def make_credit_assignment(method: str, config: OnlineConfig, action_dim: int,
+def make_credit_assignment(method: str, config: OnlineConfig, action_dim: int, seed: int,
                            device: torch.device) -> CreditAssignment | None:
-    """None for the methods whose rewards are fixed when the episode is stored (sac, sac-dense)."""
+    """None for the methods whose rewards are fixed when the episode is stored (sac, sac-dense).
+    The reward model is seeded with the run's seed."""
     if method == "preference":
-        return PreferenceCredit(config.preference, action_dim, device)
+        return PreferenceCredit(config.preference.model_copy(update={"seed": seed}), action_dim, device)
     if method == "ircr":
         return IRCRCredit()
     if method in ("rrd-biased", "rrd-unbiased"):
-        return RRDCredit(config.rrd, action_dim, unbiased=method == "rrd-unbiased", device=device)
+        return RRDCredit(config.rrd.model_copy(update={"seed": seed}), action_dim,
+                         unbiased=method == "rrd-unbiased", device=device)
     return None
 
 
@@ -175,7 +186,7 @@ def run_online(config: OnlineConfig, method: str, seed: int,
     obs_dim, action_dim = env.observation_space.shape[0], env.action_space.shape[0]
     agent = SAC(config.sac, obs_dim, action_dim, device)
     replay = EpisodeReplay(config.sac.buffer_size, obs_dim, action_dim)
-    credit = make_credit_assignment(method, config, action_dim, device)
+    credit = make_credit_assignment(method, config, action_dim, seed, device)
     warmup = config.sac.warmup_steps
     credit_fitted, relabel_cursor = False, 0
 

@@ -39,5 +39,5 @@ def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
                             weights, device)
 
 
-__all__ = ["ALGORITHMS", "REWARD_NAMES", "Policy", "Transitions", "load_policy", "reward_column",
-           "transitions_from_table", *(cls.__name__ for cls in ALGORITHMS.values())]
+__all__ = ["ALGORITHMS", "BCQ", "CQL", "D3QN", "D3QNEC", "REWARD_NAMES", "BehaviourCloning", "FittedQIterationForest",
+           "Policy", "TabularQ", "Transitions", "load_policy", "reward_column", "transitions_from_table"]

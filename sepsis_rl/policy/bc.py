@@ -31,8 +31,8 @@ class BehaviourCloning(GradientLearner):
         return {"classifier": self.classifier}
 
     def _start(self, transitions: Transitions) -> None:
-        self.states_ = torch.from_numpy(transitions.states).to(self.device)
-        self.actions_ = torch.from_numpy(transitions.actions).to(self.device)
+        self.states_ = torch.tensor(transitions.states, device=self.device)
+        self.actions_ = torch.tensor(transitions.actions, device=self.device)
         self.classifier.train()
 
     def _update(self) -> dict[str, torch.Tensor]:

@@ -87,7 +87,7 @@ class D3QN(GradientLearner):
         return {"tree": torch.from_numpy(state["tree"]), "rngs": state["rngs"]}
 
     def _load_sampler_state(self, state: dict[str, Any]) -> None:
-        self.replay_.load_state_dict({"tree": state["tree"].numpy(), "rngs": state["rngs"]})
+        self.replay_.load_state_dict({"tree": state["tree"].cpu().numpy(), "rngs": state["rngs"]})
 
     def _update(self) -> dict[str, torch.Tensor]:
         config = self.config

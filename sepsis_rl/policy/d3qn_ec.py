@@ -32,7 +32,7 @@ from sepsis_rl.policy.replay import Transitions
 
 class D3QNECConfig(D3QNConfig):
     mu: float = pydantic.Field(0.3, ge=0, description="weight of the episodic-memory term (Table 5)")
-    key_dim: int = pydantic.Field(16, gt=0, description="dimensions of the random-projection key")
+    key_dim: int = pydantic.Field(8, gt=0, description="dimensions of the random-projection key (8: k-d trees stay fast)")
     n_neighbours: int = pydantic.Field(5, gt=0, description="k nearest keys whose best return is H(s, a)")
     projection_seed: int = pydantic.Field(0, ge=0, description="seed of the random projection")
 

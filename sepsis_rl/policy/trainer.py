@@ -11,6 +11,7 @@ states) and the curve so far, so a resumed run takes exactly the steps an uninte
 
 from __future__ import annotations
 
+import copy
 from typing import Any, Callable
 
 import numpy as np
@@ -120,12 +121,13 @@ class GradientLearner(SavedPolicy):
             self.curve_.append({"step": step, "seed": seed, **{name: float(v[index]) for name, v in means.items()}})
 
     def training_state(self, step: int) -> dict[str, Any]:
-        """Everything a resumed fit needs (tensors, numbers and strings only: weights_only loads it)."""
-        return {
+        """Everything a resumed fit needs (tensors, numbers and strings only: weights_only loads it),
+        copied, so that training on does not change a checkpoint held in memory."""
+        return copy.deepcopy({
             "step": step, "seeds": self.seeds, "curve": list(self.curve_), "window": dict(self.window_),
             "modules": {name: module.state_dict() for name, module in self._training_modules().items()},
             "optimiser": self.optimiser_.state_dict(), "sampler": self._sampler_state(),
-        }
+        })
 
     def _load_training_state(self, state: dict[str, Any]) -> int:
         if list(state["seeds"]) != self.seeds:
@@ -176,7 +178,7 @@ class GradientLearner(SavedPolicy):
         states = np.asarray(states, dtype=np.float32)
         if states.ndim != 2 or states.shape[1] != self.state_dim_:
             raise ValueError(f"states must be [N, {self.state_dim_}], got {list(states.shape)}")
-        outputs = [module(torch.from_numpy(states[start:start + PREDICT_CHUNK]).to(self.device)[None])[0]
+        outputs = [module(torch.tensor(states[start:start + PREDICT_CHUNK], device=self.device)[None])[0]
                    for start in range(0, len(states), PREDICT_CHUNK)]
         if not outputs:
             return np.zeros((0, self.n_actions))

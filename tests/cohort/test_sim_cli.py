@@ -2,6 +2,8 @@
 
 import json
 
+import numpy as np
+
 import pandas as pd
 from typer.testing import CliRunner
 
@@ -69,3 +71,36 @@ def test_simulate_a_policy_folder_needs_the_runs_transform(tmp_path, monkeypatch
     monkeypatch.setattr(sepsis_rl.policy, "load_policy", lambda path, device="cpu": object())
     result = invoke("simulate", "--policy", folder, "--run", tmp_path, "--quiet")
     assert result.exit_code == 2 and "transform.json" in result.output and "preprocess" in result.output
+
+
+def test_simulate_a_policy_folder_with_the_runs_transform(tmp_path, monkeypatch):
+    import sepsis_rl.policy
+    from pipelines.artifacts import write_json
+    from sepsis_rl.cohort.simulator import generate_cohort
+    from sepsis_rl.features.aggregation import aggregate_to_steps
+    from sepsis_rl.features.transform import CohortTransform, TransformConfig
+
+    steps = aggregate_to_steps(generate_cohort(200, 0))
+    transform = CohortTransform.fit(steps, steps["icustayid"].unique(), TransformConfig())
+    write_json(tmp_path / "data" / "transform.json", transform.to_dict())
+    folder = tmp_path / "policies" / "stand-in"
+    folder.mkdir(parents=True)
+
+    class FluidsForEveryone:
+        n_actions = 25
+
+        def q_values(self, states):
+            return None
+
+        def action_probabilities(self, states, temperature=1.0):
+            return np.eye(25)[self.greedy_action(states)]
+
+        def greedy_action(self, states):
+            assert states.shape[1] == len(transform.state_columns)
+            return np.full(len(states), 15, dtype=np.int64)
+
+    monkeypatch.setattr(sepsis_rl.policy, "load_policy", lambda path, device="cpu": FluidsForEveryone())
+    result = invoke("simulate", "--policy", folder, "--patients", 60, "--run", tmp_path, "--quiet")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.output)
+    assert summary["policy"] == str(folder) and 0 <= summary["mortality"] <= 1

@@ -16,7 +16,7 @@ def short_config(**overrides):
         maze="umaze", steps=300, eval_every=150, eval_episodes=2, reward_update_every=100,
         reward_initial_steps=3, reward_update_steps=2, relabel_per_update=4, device="cpu",
         sac={"warmup_steps": 100, "batch_size": 32},
-        preference={"eta1": 0.55, "eta2": 0.8, "batch_size": 4, "n_layers": 1},
+        preference={"batch_size": 4, "n_layers": 1},
         rrd={"batch_size": 8},
     )
     return OnlineConfig(**{**values, **overrides})
@@ -108,3 +108,9 @@ def test_sac_dense_on_umaze_beats_random():
     curve = run_online(config, "sac-dense", seed=0).curve
     assert curve["success_rate"].iloc[0] <= 0.1
     assert curve["success_rate"].iloc[-1] >= 0.2
+
+
+def test_partial_preference_settings_keep_the_online_thresholds():
+    preference = short_config().preference
+    assert (preference.eta1, preference.eta2, preference.batch_size, preference.n_layers) == (0.55, 0.8, 4, 1)
+    assert OnlineConfig().preference.eta1 == 0.55 and OnlineConfig().preference.batch_size == 16

@@ -147,3 +147,9 @@ def test_cli_runs_with_a_config_file(run_folder, tmp_path):
                                       "--config", str(config_file), "--name", "cli", "--quiet"])
     assert result.exit_code == 0, result.output
     assert "report:" in result.output and (run_folder.eval / "cli" / "report.md").is_file()
+
+
+def test_policy_trained_on_other_state_columns_is_refused(run_folder):
+    write_json(run_folder.policies / "other-hand-s3" / "training.json", {"state_columns": ["s_x1", "s_x0", "s_x2"]})
+    with pytest.raises(UserInputError, match="--policy .*other-hand-s3: trained on state columns other than"):
+        run_evaluate(EvaluateConfig(policies=["other-hand-s3"], **SMALL), run_folder, quiet=True)

@@ -1,0 +1,33 @@
+"""Every algorithm on a small cohort: its greedy policy differs from random (it finds the right action)."""
+
+import numpy as np
+import pytest
+
+from sepsis_rl.policy import ALGORITHMS, Policy
+from sepsis_rl.policy.replay import transitions_from_table
+
+from .conftest import cohort_table
+
+SETTINGS = {
+    "d3qn-ec": dict(steps=1500, learning_rate=1e-3, tau=0.01, log_every=500),
+    "d3qn": dict(steps=1500, learning_rate=1e-3, tau=0.01, log_every=500),
+    "cql": dict(steps=1500, learning_rate=1e-3, tau=0.01, log_every=500),
+    "bcq": dict(steps=1500, learning_rate=1e-3, tau=0.01, log_every=500),
+    "bc": dict(steps=800, learning_rate=1e-3, log_every=400),
+    "fqi-rf": dict(n_trees=20, iterations=4, min_samples_leaf=5),
+    "tabular-q": dict(n_clusters=40),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_greedy_policy_finds_the_right_action_far_more_often_than_random(algo, tmp_path):
+    table = cohort_table()
+    states = [f"s_{k}" for k in range(4)]
+    transitions = transitions_from_table(table, states, "terminal")
+    cls = ALGORITHMS[algo]
+    policy = cls(cls.config_class(**SETTINGS[algo]), seeds=[0]).fit(transitions, n_actions=25)
+    assert isinstance(policy, Policy)
+    probe = cohort_table(n_stays=100, seed=1)
+    right = policy.greedy_action(probe[states].to_numpy(np.float32)) == probe["best_action"].to_numpy()
+    assert right.mean() > 0.5, right.mean()  # random: 1/25

@@ -1,0 +1,29 @@
+import numpy as np
+import torch
+
+from sepsis_rl.policy import BCQ
+from sepsis_rl.policy.bcq import BCQConfig, allowed_actions
+
+from .conftest import cohort_table
+
+
+def test_allowed_actions_by_hand():
+    probabilities = torch.tensor([[0.5, 0.2, 0.14, 0.16]])  # ratios to the max: 1, 0.4, 0.28, 0.32
+    assert allowed_actions(probabilities.log(), 0.3).tolist() == [[True, True, False, True]]
+    assert allowed_actions(probabilities.log(), 0.0).all()
+
+
+def test_greedy_actions_stay_among_the_physicians_plausible_ones():
+    """Physicians here only ever give actions 6 and 18: BCQ never recommends anything else."""
+    table = cohort_table(n_stays=150)
+    table["action"] = np.where(table["s_0"] > 0, 6, 18)
+    from sepsis_rl.policy.replay import transitions_from_table
+
+    states = [f"s_{k}" for k in range(4)]
+    transitions = transitions_from_table(table, states, "terminal")
+    policy = BCQ(BCQConfig(steps=300, learning_rate=1e-3, log_every=100), seeds=[0]).fit(transitions)
+    probe = np.random.default_rng(1).normal(size=(200, 4)).astype(np.float32)
+    assert set(policy.greedy_action(probe).tolist()) <= {6, 18}
+    probabilities = policy.action_probabilities(probe)
+    assert probabilities[:, [a for a in range(25) if a not in (6, 18)]].max() < 1e-6
+    assert torch.isfinite(torch.from_numpy(policy.q_values(probe))).all()

@@ -1,0 +1,69 @@
+import numpy as np
+import pytest
+import torch
+
+from sepsis_rl.policy import D3QN, load_policy
+from sepsis_rl.policy.d3qn import D3QNConfig, double_dqn_target, q_bound_penalty
+
+from .conftest import GOOD_ACTION
+
+FAST = dict(learning_rate=1e-3, tau=0.01, log_every=50)
+A, B, C = [1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]
+
+
+def test_double_dqn_target_by_hand():
+    """The online net picks a*, the target net values it: not max of the target."""
+    next_q_online = torch.tensor([[[1.0, 5.0, 2.0], [0.0, 0.0, 9.0]]])
+    next_q_target = torch.tensor([[[10.0, 3.0, 20.0], [1.0, 2.0, 4.0]]])
+    y = double_dqn_target(torch.tensor([[1.0, -2.0]]), torch.tensor([[0.0, 1.0]]), next_q_online,
+                          next_q_target, gamma=0.5)
+    assert y.tolist() == [[1.0 + 0.5 * 3.0, -2.0]]
+
+
+def test_q_bound_penalty_by_hand():
+    assert q_bound_penalty(torch.tensor([[25.0, -23.0, 19.0]]), 20.0).tolist() == [8.0]
+
+
+def test_d3qn_learns_the_optimal_action_of_a_chain(chain_transitions):
+    policy = D3QN(D3QNConfig(steps=1200, **FAST), seeds=[0]).fit(chain_transitions, n_actions=4)
+    q = policy.q_values(np.array([A, B, C], dtype=np.float32))
+    assert policy.greedy_action(np.array([A], dtype=np.float32))[0] == GOOD_ACTION
+    assert q[0, GOOD_ACTION] - np.delete(q[0], GOOD_ACTION).max() > 10  # Q* gap is 2 * 0.99 * 15
+    assert q[1].mean() > 5 and q[2].mean() < -5
+
+
+def test_resume_ends_with_the_weights_of_an_uninterrupted_run(chain_transitions):
+    config = D3QNConfig(steps=120, checkpoint_every=40, **FAST)
+    checkpoints = []
+    uninterrupted = D3QN(config, seeds=[0, 1]).fit(chain_transitions, 4, on_checkpoint=checkpoints.append)
+    assert [state["step"] for state in checkpoints] == [40, 80]
+    resumed = D3QN(config, seeds=[0, 1]).fit(chain_transitions, 4, resume_from=checkpoints[0])
+    for name, tensor in uninterrupted.training_state(120)["modules"]["online"].items():
+        assert torch.equal(tensor, resumed.training_state(120)["modules"]["online"][name]), name
+    assert uninterrupted.curve_ == resumed.curve_
+
+
+def test_stacked_seeds_split_into_policies_that_save_and_load(chain_transitions, tmp_path):
+    stack = D3QN(D3QNConfig(steps=60, **FAST), seeds=[4, 5]).fit(chain_transitions, 4)
+    first, second = stack.split()
+    states = np.array([A, B, C], dtype=np.float32)
+    assert (first.seed, second.seed) == (4, 5)
+    assert not np.allclose(first.q_values(states), second.q_values(states))
+    alone = D3QN(D3QNConfig(steps=60, **FAST), seeds=[5]).fit(chain_transitions, 4)
+    np.testing.assert_allclose(second.q_values(states), alone.q_values(states), rtol=1e-4, atol=1e-4)
+    loaded = load_policy(first.save(tmp_path / "p"))
+    np.testing.assert_array_equal(loaded.q_values(states), first.q_values(states))
+    probabilities = loaded.action_probabilities(states, temperature=0.5)
+    np.testing.assert_allclose(probabilities.sum(axis=1), 1.0)
+    assert np.array_equal(probabilities.argmax(axis=1), loaded.greedy_action(states))
+
+
+def test_same_seed_same_numbers(chain_transitions):
+    runs = [D3QN(D3QNConfig(steps=50, **FAST), seeds=[0]).fit(chain_transitions, 4) for _ in range(2)]
+    assert runs[0].curve_ == runs[1].curve_
+
+
+def test_a_stack_is_not_one_policy(chain_transitions):
+    stack = D3QN(D3QNConfig(steps=2, log_every=1), seeds=[0, 1]).fit(chain_transitions, 4)
+    with pytest.raises(ValueError, match="split"):
+        stack.q_values(np.zeros((1, 2), dtype=np.float32))
