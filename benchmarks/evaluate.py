@@ -53,9 +53,10 @@ def trajectory_table(n_transitions: int, seed: int, first_stay: int) -> pd.DataF
 
 
 def timed(work):
-    start = time.perf_counter()
+    """(wall seconds, CPU seconds of this process over all its threads, result)."""
+    wall, cpu = time.perf_counter(), time.process_time()
     result = work()
-    return time.perf_counter() - start, result
+    return (time.perf_counter() - wall, time.process_time() - cpu), result
 
 
 def main() -> None:
@@ -92,15 +93,17 @@ def main() -> None:
         "bootstrap": f"patient bootstrap of WDR, 1,000 resamples of {layout.shape[0]} test stays",
         "evaluate": "whole run_evaluate, one D3QN policy (KNN + FQE + bootstrap + figures + report)",
     }
-    table = ["| what | seconds | target | ratio to target |", "| --- | --- | --- | --- |"]
-    table += [f"| {labels[key]} | {measured[key]:.1f} | < {TARGETS[key]:.0f} | {measured[key] / TARGETS[key]:.2f} |"
-              for key in measured]
+    table = ["| what | wall s | CPU s | target (wall, 2 cores) | wall / target |", "| --- | --- | --- | --- | --- |"]
+    table += [f"| {labels[key]} | {wall:.1f} | {cpu:.1f} | < {TARGETS[key]:.0f} | {wall / TARGETS[key]:.2f} |"
+              for key, (wall, cpu) in measured.items()]
     text = "\n".join([
         "# Benchmark: evaluate", "",
         f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
         f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
         f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
-        "Measured while five other engineers shared the same 2 CPU cores, so the times are pessimistic.", "",
+        "Measured while five other engineers shared the same 2 CPU cores, so the wall times are pessimistic;",
+        "CPU s (this process, all threads) is less affected by the sharing. The KNN query is a brute-force",
+        "search (about 50k x 200k x 45 multiply-adds, BLAS-bound, on both cores).", "",
         *table, "", "Regenerate: `.venv/bin/python benchmarks/evaluate.py`", "",
     ])
     print(text)

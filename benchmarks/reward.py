@@ -13,6 +13,7 @@ random (lengths uniform in 2..18, 15% die).
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 from pathlib import Path
@@ -21,7 +22,7 @@ import numpy as np
 import torch
 
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
+from sepsis_rl.reward.preference import INFERENCE_CHUNK, PreferenceConfig, PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
 from sepsis_rl.reward.training import in_chunks
 
@@ -54,7 +55,7 @@ def naive_relabel(model: PreferenceRewardModel, batch: TrajectoryBatch, returns:
     rewards = np.zeros(batch.mask.shape)
     for t in range(1, batch.max_length + 1):
         reaching = np.flatnonzero(batch.lengths >= t)
-        for rows in in_chunks(len(reaching), 2048):
+        for rows in in_chunks(len(reaching), INFERENCE_CHUNK):
             chosen = reaching[rows]
             states = torch.as_tensor(batch.states[chosen, :t], device=model.device)
             actions = torch.as_tensor(batch.actions[chosen, :t], device=model.device)
@@ -99,7 +100,7 @@ def main() -> None:
         ("relabel, one causal pass: transitions / s", f"{transitions / relabel_seconds:,.0f} (target > 200,000)"),
         ("relabel, naive per-prefix recomputation: transitions / s", f"{transitions / naive_seconds:,.0f}"),
         ("speed-up of one pass over per-prefix recomputation", f"{naive_seconds / relabel_seconds:.1f}x"),
-        ("largest |difference| one pass vs per-prefix rewards", f"{largest_difference:.1e}"),
+        ("largest absolute difference, one pass vs per-prefix rewards", f"{largest_difference:.1e}"),
         ("RRD predict: transitions / s", f"{transitions / rrd_predict_seconds:,.0f}"),
     ]
     table = "\n".join(["| measure | value |", "| --- | --- |", *[f"| {name} | {value} |" for name, value in rows]])
@@ -109,7 +110,8 @@ Command: `.venv/bin/python benchmarks/reward.py --stays {arguments.stays} --trai
 
 {arguments.stays:,} random stays of 2..{MAX_LENGTH} steps ({transitions:,} transitions), {STATE_DIM} state
 features, {N_ACTIONS} actions; each model timed for {steps} training steps without validation; one torch
-thread on {platform.processor() or platform.machine()} ({torch.__version__}).
+thread on {platform.processor() or platform.machine()} ({torch.__version__}); 1-minute load average
+{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores when it finished.
 
 {table}
 

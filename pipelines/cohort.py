@@ -100,7 +100,8 @@ def _resolve_policy(config: SimulateConfig, run: RunFolder):
     folder = Path(config.policy)
     if not folder.is_dir():
         raise UserInputError(
-            f"--policy {config.policy}: neither a reference policy ({', '.join(REFERENCE_POLICIES)}) nor a policy folder"
+            f"--policy {config.policy}: neither a reference policy ({', '.join(REFERENCE_POLICIES)}) "
+            "nor a policy folder"
         )
     from sepsis_rl.features.transform import CohortTransform
     from sepsis_rl.policy import load_policy

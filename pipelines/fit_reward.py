@@ -153,7 +153,8 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
         save_figure(folder / "training_curve.png", training_curve(history, config.method)),
     ]
     record_stage(run, "fit-reward", config, config.seed, inputs=[train_path, val_path], outputs=outputs)
-    return {**summary, "written": str(folder)}
+    shown = {key: round(value, 4) if isinstance(value, float) else value for key, value in summary.items()}
+    return {**shown, "written": str(folder)}
 
 
 def label_metrics(model: PreferenceRewardModel, val: TrajectoryBatch, val_return: np.ndarray,

@@ -21,7 +21,7 @@ from pipelines.artifacts import save_figure, write_text
 from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
 from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
 from sepsis_rl.features.aggregation import aggregate_to_steps
-from sepsis_rl.features.transform import N_BINS, CohortTransform, TransformConfig
+from sepsis_rl.features.transform import LOG_OFFSET, N_BINS, CohortTransform, TransformConfig
 
 # The paper's Table 3 (appendix D.1): survivors / non-survivors of the 17,898 MIMIC-III stays.
 PAPER_TABLE_3 = {
@@ -48,13 +48,15 @@ def build_report(patients: int, rollout_patients: int, seed: int, out: Path) -> 
         "# The synthetic cohort and its ground-truth simulator: calibration\n",
         f"Regenerate: `.venv/bin/python -m pipelines.simulator_report --patients {patients} "
         f"--rollout-patients {rollout_patients} --seed {seed}`. Cohort: {patients:,} stays, seed {seed}, "
-        f"treated by the simulated physician (timings: benchmarks/simulator.py). Policies: {rollout_patients:,} new patients, seed {seed + 1}, the same patients for "
+        "treated by the simulated physician (timings: benchmarks/simulator.py). "
+        f"Policies: {rollout_patients:,} new patients, seed {seed + 1}, the same patients for "
         "every policy. The model and its equations: `sepsis_rl/cohort/physiology.py` (P1-P16).\n",
         _table_3_section(stays),
         _policy_section(results, stays, figures),
         _action_section(table, transform, figures),
         _hand_reward_section(table),
         _delayed_credit_section(hourly, stays, figures),
+        _withheld_start_section(transform, rollout_patients, seed + 1),
         _missingness_section(hourly),
     ]
     return "\n".join(sections)
@@ -91,6 +93,28 @@ class ObservationRule:
         return (N_BINS * iv_bin + vaso_bin).astype(np.int64)
 
 
+class WithheldStart(ObservationRule):
+    """The observation rule, but no drug in the first `withheld` windows; keeps the raw MeanBP and
+    creatinine of the states it is shown (one array per window) to compare what the vitals show."""
+
+    def __init__(self, transform: CohortTransform, withheld: int) -> None:
+        super().__init__(transform)
+        self.withheld, self.seen = withheld, []
+        self.decode = {f: (transform.features.index(f), transform.kinds[transform.features.index(f)], transform)
+                       for f in ("MeanBP", "Creatinine")}
+
+    def raw(self, states: np.ndarray, feature: str) -> np.ndarray:
+        index, kind, transform = self.decode[feature]
+        encoded = states[:, index] * transform.stds[index] + transform.means[index]
+        return np.exp(encoded) - LOG_OFFSET if kind == "log" else encoded
+
+    def greedy_action(self, states: np.ndarray) -> np.ndarray:
+        self.seen.append({f: self.raw(states, f).mean() for f in self.decode})
+        if len(self.seen) <= self.withheld:
+            return np.zeros(len(states), dtype=np.int64)
+        return super().greedy_action(states)
+
+
 def _stays(hourly: pd.DataFrame) -> pd.DataFrame:
     return hourly.groupby(STAY_COLUMN, sort=True).agg(
         died=("died_in_hosp", "first"), died_90d=("mortality_90d", "first"), hours=("charttime", "size"),
@@ -101,7 +125,8 @@ def _stays(hourly: pd.DataFrame) -> pd.DataFrame:
 
 def _table_3_section(stays: pd.DataFrame) -> str:
     lines = ["## Patients against the paper's Table 3\n",
-             "| group | source | % female | mean age | hours in ICU | population |", "| --- | --- | --- | --- | --- | --- |"]
+             "| group | source | % female | mean age | hours in ICU | population |",
+             "| --- | --- | --- | --- | --- | --- |"]
     for group, died in (("survivors", 0), ("non-survivors", 1)):
         paper = PAPER_TABLE_3[group]
         ours = stays[stays["died"] == died]
@@ -178,7 +203,8 @@ def _action_section(table: pd.DataFrame, transform: CohortTransform, figures: Pa
     save_figure(figures / "simulator_actions.png", figure)
     return "\n".join([
         "## The physician's actions (compare the paper's Figure 4)\n",
-        f"Bins fitted on the cohort as `preprocess` does: IV fluid medians {np.round(transform.iv_bin_median, 1).tolist()} "
+        "Bins fitted on the cohort as `preprocess` does: IV fluid medians "
+        f"{np.round(transform.iv_bin_median, 1).tolist()} "
         f"mL/4 h, vasopressor medians {np.round(transform.vaso_bin_median, 3).tolist()} mcg/kg/min. "
         f"Of {len(table):,} steps: no drug {100 * share[0]:.1f}%, fluid only {100 * (fluid & ~vaso).mean():.1f}%, "
         f"vasopressor only {100 * (~fluid & vaso).mean():.1f}%, both {100 * (fluid & vaso).mean():.1f}%. "
@@ -217,7 +243,8 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
              f"Stays with at least {EARLY_HOURS // 2} hypotensive hours (MAP < 65) in their first {EARLY_HOURS} h "
              "against the rest. The pressure recovers within hours under treatment; creatinine (renal damage, "
              "P13) keeps rising for a day after, and death comes later still.\n",
-             "| group | stays | mortality | MAP h0-3 | MAP h20-23 | creatinine h0-3 | creatinine h20-23 | creatinine h44-47 |",
+             "| group | stays | mortality | MAP h0-3 | MAP h20-23 | creatinine h0-3 | creatinine h20-23 "
+             "| creatinine h44-47 |",
              "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for name in ("early shock", "no early shock"):
         rows = hourly[hourly_group == name]
@@ -225,9 +252,11 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
         by_hour_creatinine = rows["Creatinine"].groupby(row_hour).mean()
         by_hour_bp = rows["MeanBP"].groupby(row_hour).mean()
         window = lambda series, start: series.loc[start:start + 3].mean()
-        lines.append(f"| {name} | {int((groups == name).sum()):,} | {100 * stays.loc[groups == name, 'died'].mean():.1f}% | "
-                     f"{window(by_hour_bp, 0):.1f} | {window(by_hour_bp, 20):.1f} | {window(by_hour_creatinine, 0):.2f} | "
-                     f"{window(by_hour_creatinine, 20):.2f} | {window(by_hour_creatinine, 44):.2f} |")
+        mortality = 100 * stays.loc[groups == name, "died"].mean()
+        lines.append(f"| {name} | {int((groups == name).sum()):,} | {mortality:.1f}% | "
+                     f"{window(by_hour_bp, 0):.1f} | {window(by_hour_bp, 20):.1f} | "
+                     f"{window(by_hour_creatinine, 0):.2f} | {window(by_hour_creatinine, 20):.2f} | "
+                     f"{window(by_hour_creatinine, 44):.2f} |")
         creatinine.plot(by_hour_creatinine.rolling(6, min_periods=1).mean(), label=name)
         bp.plot(by_hour_bp.rolling(3, min_periods=1).mean(), label=name)
     creatinine.set_xlabel("hour of stay")
@@ -237,6 +266,30 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
     bp.legend()
     save_figure(figures / "simulator_delayed_credit.png", figure)
     lines += ["", "![delayed credit](figures/simulator_delayed_credit.png)\n"]
+    return "\n".join(lines)
+
+
+def _withheld_start_section(transform: CohortTransform, rollout_patients: int, seed: int) -> str:
+    """An intervention on the same patients: withhold all drugs for the first 8 h, then treat."""
+    treated, withheld = WithheldStart(transform, withheld=0), WithheldStart(transform, withheld=2)
+    results = {policy: rollout(policy, rollout_patients, seed, transform) for policy in (treated, withheld)}
+    lines = ["## Delayed credit, by intervention: withholding treatment for the first 8 hours\n",
+             "The observation rule against the same rule with no drug in windows 0-1, on the same "
+             f"{rollout_patients:,} patients (one seed). Means of what the policy is shown at each decision "
+             "(the state of the "
+             "last completed window, raw units):\n",
+             "| decision at hour | MAP, treated from h0 | MAP, withheld 8 h | creatinine, treated "
+             "| creatinine, withheld |",
+             "| --- | --- | --- | --- | --- |"]
+    for window in (2, 3, 6, 12, 17):
+        a, b = treated.seen[window], withheld.seen[window]
+        lines.append(f"| {4 * window} | {a['MeanBP']:.1f} | {b['MeanBP']:.1f} | "
+                     f"{a['Creatinine']:.2f} | {b['Creatinine']:.2f} |")
+    difference = results[withheld].mortality - results[treated].mortality
+    lines += ["", f"Mortality: {100 * results[treated].mortality:.2f}% treated from the start, "
+              f"{100 * results[withheld].mortality:.2f}% withheld ({100 * difference:+.2f} points). "
+              "The pressure gap closes within hours of starting treatment, while the damage done in "
+              "those 8 hours stays in the outcome: credit for it belongs to the first two steps.\n"]
     return "\n".join(lines)
 
 

@@ -20,7 +20,7 @@ import torch
 
 from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table
 from pipelines.progress import progress_bar
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.config import StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.transform import N_ACTIONS
 from sepsis_rl.policy import ALGORITHMS, reward_column, transitions_from_table
@@ -65,16 +65,14 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
         raise UserInputError(f"{data_path}: no state columns (s_*); is it a trajectory table from preprocess?")
     transitions = transitions_from_table(frame, state_columns, config.reward, N_ACTIONS, source=str(data_path))
     cls = ALGORITHMS[config.algo]
-    algo_config = cls.config_class.model_validate(
-        {**config.algo_config, **({} if config.steps is None else {_steps_key(cls): config.steps})})
+    algo_config = _algo_config(cls, config)
     started = time.perf_counter()
     if issubclass(cls, GradientLearner):
         policies = _fit_stacked(cls, algo_config, config, run, transitions, device, quiet)
     else:
         policies = []
         for seed in config.seeds:
-            with progress_bar(f"{config.algo} seed {seed}", total=getattr(algo_config, "iterations", 2),
-                              quiet=quiet) as progress:
+            with progress_bar(f"{config.algo} seed {seed}", total=1, quiet=quiet) as progress:  # fit sets the total
                 policies.append(cls(algo_config, seeds=[seed]).fit(transitions, N_ACTIONS, progress=progress))
     seconds = time.perf_counter() - started
     outputs = [_write_policy(policy, config, run, state_columns, data_path) for policy in policies]
@@ -90,8 +88,16 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     }
 
 
-def _steps_key(cls: type) -> str:
-    return "steps" if "steps" in cls.config_class.model_fields else "iterations"
+def _algo_config(cls: type, config: TrainPolicyConfig) -> StrictConfig:
+    """The algorithm's config from `algo_config`, with --steps as its steps (fqi-rf: iterations)."""
+    values = dict(config.algo_config)
+    fields = cls.config_class.model_fields
+    if config.steps is not None:
+        values.update({key: config.steps for key in ("steps", "iterations") if key in fields})
+    try:
+        return cls.config_class.model_validate(values)
+    except pydantic.ValidationError as error:
+        raise UserInputError(format_validation_error(error, f"algo_config of {config.algo}")) from None
 
 
 def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:

@@ -16,8 +16,8 @@ and deliberately mechanistic, so that treatment matters in the ways the clinical
                            0.03 L/h of uncharted intake (oral, drugs, line flushes)
   (P8) urine               u = w * 1.1 * clip((MAP - 50) / 25, 0, 1.2) * (1 - D_renal / 5) * P
                            + overload diuresis
-  (P9) organ damage        D_k' = D_k + frail * a_k * H + b_k * I - recovery_k * D_k * [H == 0]
-  (P10) fluid overload     O' = O + (1 - 0.6 r_fluid) fluid_L + leak * I - 0.02: the fluid that does
+  (P9) organ damage        D_k' = D_k + exp(frailty) a_k H + b_k I - recovery_k D_k [H == 0]
+  (P10) fluid overload     O' = O + (1 - min(0.6 r_fluid, 1)) fluid_L + leak * I - 0.02: the fluid that does
                            not stay in the vessels; D_resp' += 0.05 * max(O - 1.5, 0): oxygenation falls
   (P11) vasopressor harm   D_cardio' += 0.3 * max(d - 0.15, 0)   and lactate rises (ischaemia)
   (P12) lactate            L' = L + 0.5 H + 1.5 max(d - 0.15, 0) - 0.12 (L - 1) (1 - D_hepatic / 6)

@@ -83,7 +83,7 @@ class RolloutResult:
     mortality_ci: tuple[float, float]  # 95% Wilson interval
     mortality_90d: float
     mean_return: float  # mean of gamma^(T-1) * (+15 survived / -15 died), comparable with WDR
-    return_ci: tuple[float, float]  # 95% normal interval
+    return_ci: tuple[float, float]  # 95% normal interval (infinite for a single patient)
     mean_steps: float
 
     def to_dict(self) -> dict:
@@ -91,7 +91,8 @@ class RolloutResult:
             "policy": self.policy, "n_patients": self.n_patients, "mortality": round(self.mortality, 5),
             "mortality_ci": [round(bound, 5) for bound in self.mortality_ci],
             "mortality_90d": round(self.mortality_90d, 5), "mean_return": round(self.mean_return, 4),
-            "return_ci": [round(bound, 4) for bound in self.return_ci], "mean_steps": round(self.mean_steps, 3),
+            "return_ci": [round(bound, 4) if np.isfinite(bound) else None for bound in self.return_ci],
+            "mean_steps": round(self.mean_steps, 3),
         }
 
 
@@ -159,7 +160,9 @@ class _LearnedPolicy:
         states = latest[self.transform.state_columns].to_numpy(np.float32)
         action = np.asarray(self.policy.greedy_action(states), dtype=np.int64)
         if action.shape != (view.stay_index.shape[0],) or action.min() < 0 or action.max() >= N_ACTIONS:
-            raise UserInputError(f"policy {type(self.policy).__name__}: greedy_action must give one bin 0..24 per state")
+            raise UserInputError(
+                f"policy {type(self.policy).__name__}: greedy_action must give one bin 0..24 per state"
+            )
         return self.transform.iv_bin_median[action // N_BINS], self.transform.vaso_bin_median[action % N_BINS]
 
 
@@ -176,7 +179,8 @@ def _treating_policy(policy: str | Policy, n_patients: int, seed: int, transform
             return RandomTreatment(iv_median, vaso_median, rng)
         if policy == "oracle":
             return Oracle(iv_median, vaso_median)
-        raise UserInputError(f"--policy: unknown policy {policy!r} (use {', '.join(REFERENCE_POLICIES)} or a policy folder)")
+        names = ", ".join(REFERENCE_POLICIES)
+        raise UserInputError(f"--policy: unknown policy {policy!r} (use {names} or a policy folder)")
     if not isinstance(policy, Policy):
         raise UserInputError(f"--policy: {type(policy).__name__} is not a Policy")
     if transform is None:
@@ -236,7 +240,8 @@ def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progr
             chart.close_hour(active, fluid_ml[active], vaso_dose[active], urine_ml[active])
             running_vaso = vaso_dose
             dies = in_icu & (leave_draws[0] < physiology.death_hazard(state, patients))
-            discharged = in_icu & ~dies & (leave_draws[1] < physiology.discharge_hazard(state, mean_bp, vaso_dose, hour))
+            discharge = physiology.discharge_hazard(state, mean_bp, vaso_dose, hour)
+            discharged = in_icu & ~dies & (leave_draws[1] < discharge)
             leaving = dies | discharged | (in_icu & (hour == MAX_HOURS - 1))
             last_hour[leaving] = hour
             died_in_icu |= dies
@@ -250,7 +255,8 @@ def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progr
     outcome_rng = np.random.default_rng([seed, 5])
     died_in_hosp = died_in_icu | (outcome_rng.random(n) < post_stay_death)
     mortality_90d = died_in_hosp | (outcome_rng.random(n) < later_death)
-    admission = ADMISSION_EPOCH + np.random.default_rng([seed, 6]).integers(0, 60 * 365 * 24, n) * np.timedelta64(1, "h")
+    admission_hour = np.random.default_rng([seed, 6]).integers(0, 60 * 365 * 24, n)  # shifted dates, as MIMIC's
+    admission = ADMISSION_EPOCH + admission_hour * np.timedelta64(1, "h")
     hourly = chart.table(admission, {"died_in_hosp": died_in_hosp, "mortality_90d": mortality_90d})
     return _Simulation(hourly, died_in_hosp, mortality_90d, last_hour // HOURS_PER_STEP + 1)
 

@@ -13,6 +13,8 @@ reference.
 
 from __future__ import annotations
 
+import contextlib
+import io
 from typing import Any
 
 import gymnasium as gym
@@ -68,7 +70,8 @@ def make_maze_env(maze: str = "medium", reward_noise: float = 0.0, seed: int | N
     if maze not in MAZE_IDS:
         raise UserInputError(f"--maze: unknown maze {maze!r} (use {', '.join(MAZE_IDS)})")
     try:
-        import gymnasium_robotics
+        with contextlib.redirect_stderr(io.StringIO()):  # its import prints a notice about the Adroit envs
+            import gymnasium_robotics
     except ImportError:
         raise UserInputError("sepsis-rl maze needs gymnasium-robotics: pip install 'sepsis-rl[maze]'") from None
     gym.register_envs(gymnasium_robotics)

@@ -21,6 +21,7 @@ import numpy as np
 import pydantic
 import torch
 from torch import nn
+from torch.nn import functional
 
 from sepsis_rl.policy.networks import DuelingQNetwork, seed_generators
 from sepsis_rl.policy.replay import PrioritisedReplay, Transitions
@@ -47,8 +48,9 @@ def double_dqn_target(rewards: torch.Tensor, dones: torch.Tensor, next_q_online:
 
 
 def q_bound_penalty(q_taken: torch.Tensor, q_max: float) -> torch.Tensor:
-    """sum_i max(|Q(s_i, a_i)| - Q_max, 0) per seed: keeps offline Q-values in the reward's range."""
-    return torch.relu(q_taken.abs() - q_max).sum(dim=-1)
+    """sum_i max(|Q(s_i, a_i)| - Q_max, 0) per seed: keeps offline Q-values in the reward's range.
+    (|softshrink(q, Q_max)| is exactly max(|q| - Q_max, 0).)"""
+    return functional.softshrink(q_taken, q_max).abs().sum(dim=-1)
 
 
 class D3QN(GradientLearner):

@@ -59,28 +59,35 @@ class StackedMLP(nn.Module):
     def __init__(self, generators: list[torch.Generator], in_features: int, hidden: int, n_hidden: int,
                  out_features: int):
         super().__init__()
-        layers: list[nn.Module] = []
-        for index in range(n_hidden):
-            layers += [StackedLinear(generators, in_features if index == 0 else hidden, hidden),
-                       StackedBatchNorm(len(generators), hidden), nn.LeakyReLU()]
-        self.body = nn.Sequential(*layers)
+        self.linears = nn.ModuleList(StackedLinear(generators, in_features if index == 0 else hidden, hidden)
+                                     for index in range(n_hidden))
+        self.norms = nn.ModuleList(StackedBatchNorm(len(generators), hidden) for _ in range(n_hidden))
         self.head = StackedLinear(generators, hidden, out_features)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
-        return self.head(self.body(states))
+        # .forward, not __call__: the hook machinery costs more than these small layers (~40% of a pass)
+        hidden = states
+        for linear, norm in zip(self.linears, self.norms):
+            hidden = functional.leaky_relu(norm.forward(linear.forward(hidden)))
+        return self.head.forward(hidden)
 
 
 class DuelingQNetwork(nn.Module):
-    """Q(s, a) = V(s) + A(s, a) - mean_a' A(s, a') (Wang et al. 2016) on a shared batch-norm body."""
+    """Q(s, a) = V(s) + A(s, a) - mean_a' A(s, a') (Wang et al. 2016) on a shared batch-norm body.
+
+    The aggregation is linear in the streams [V, A], so it is applied as one fixed matrix
+    (`dueling_q` of the identity): the same function and gradient, one op instead of five.
+    """
 
     def __init__(self, generators: list[torch.Generator], state_dim: int, n_actions: int, hidden: int = 128,
                  n_hidden: int = 2):
         super().__init__()
         self.streams = StackedMLP(generators, state_dim, hidden, n_hidden, 1 + n_actions)
+        basis = torch.eye(1 + n_actions)
+        self.register_buffer("aggregation", dueling_q(basis[:, :1], basis[:, 1:]), persistent=False)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
-        streams = self.streams(states)
-        return dueling_q(streams[..., :1], streams[..., 1:])
+        return self.streams.forward(states) @ self.aggregation
 
 
 def dueling_q(value: torch.Tensor, advantage: torch.Tensor) -> torch.Tensor:

@@ -19,7 +19,7 @@ from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.labels import check_thresholds, class_weights, preference_labels
 from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping, in_chunks, sequence_mask
 
-INFERENCE_CHUNK = 2048  # trajectories per forward pass when predicting
+INFERENCE_CHUNK = 128  # trajectories per forward pass when predicting (small chunks stay in cache)
 
 
 class PreferenceConfig(RewardTrainingConfig):
@@ -60,11 +60,10 @@ class CausalPreferenceTransformer(nn.Module):
         self.position_embedding = nn.Embedding(config.max_length, width)  # one per step, shared by s_t and a_t
         self.embedding_dropout = nn.Dropout(config.dropout)
         layer = nn.TransformerEncoderLayer(
-            width, config.n_heads, config.feedforward_dim, config.dropout, activation="gelu",
-            batch_first=True, norm_first=True,
+            width, config.n_heads, config.feedforward_dim, config.dropout, batch_first=True, norm_first=True,
         )
         self.transformer = nn.TransformerEncoder(layer, config.n_layers, enable_nested_tensor=False)
-        self.head = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.GELU(), nn.Linear(width, 3))
+        self.head = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 3))
 
     def forward(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """states [N,T,D], actions [N,T] or [N,T,A] -> logits [N,T,3]. Padding after a trajectory's
@@ -131,8 +130,6 @@ class PreferenceRewardModel:
         return self
 
     def _start(self, batch: TrajectoryBatch) -> None:
-        if batch.max_length > self.config.max_length:
-            raise ValueError(f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}")
         torch.manual_seed(self.config.seed)
         self.state_dim_ = batch.states.shape[2]
         self.network_ = CausalPreferenceTransformer(self.state_dim_, self.action_size, self.discrete, self.config)
@@ -145,6 +142,8 @@ class PreferenceRewardModel:
 
     def _training_data(self, batch: TrajectoryBatch, labels: np.ndarray,
                        weights: np.ndarray | None = None) -> dict:
+        if batch.max_length > self.config.max_length:
+            raise ValueError(f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}")
         weights = class_weights(labels, self.config.class_weights) if weights is None else weights
         if self.config.sampling == "weighted":
             sampling = weights[labels] / weights[labels].sum()
@@ -208,12 +207,14 @@ class PreferenceRewardModel:
         """[N,T,3] P(good, neutral, bad | tau_1:t) for every step, one causal pass per trajectory
         (every prefix's prediction at once); 0 on padding."""
         self.network_.eval()
-        tensors = self._tensors(batch)
         probabilities = np.zeros((batch.n_trajectories, batch.max_length, 3), dtype=np.float32)
-        for rows in in_chunks(batch.n_trajectories, INFERENCE_CHUNK):
+        by_length = np.argsort(batch.lengths, kind="stable")  # chunks of similar length: little padding
+        for chunk in in_chunks(batch.n_trajectories, INFERENCE_CHUNK):
+            rows = by_length[chunk]
             width = int(batch.lengths[rows].max())
-            logits = self.network_(tensors["states"][rows, :width], tensors["actions"][rows, :width])
-            probabilities[rows, :width] = torch.softmax(logits, dim=-1).cpu().numpy()
+            states = torch.as_tensor(batch.states[rows, :width], device=self.device)
+            actions = torch.as_tensor(batch.actions[rows, :width], device=self.device)
+            probabilities[rows, :width] = torch.softmax(self.network_(states, actions), dim=-1).cpu().numpy()
         return probabilities * batch.mask[..., None]
 
     def predict_trajectory_proba(self, batch: TrajectoryBatch) -> np.ndarray:

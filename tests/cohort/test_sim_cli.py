@@ -33,6 +33,17 @@ def test_cohort_writes_csv_parquet_and_mimictable(tmp_path):
     assert table.groupby("icustayid")["bloc"].min().eq(1).all() and table["bloc"].max() <= 18
     hours = csv.groupby("icustayid").size()
     assert (table.groupby("icustayid").size() == (hours + 3) // 4).all()
+    # bloc k of a stay: the means, fluid sum and vasopressor maximum of its hours 4(k-1) .. 4k-1
+    csv["bloc"] = csv.groupby("icustayid").cumcount() // 4 + 1
+    expected = csv.groupby(["icustayid", "bloc"]).agg(
+        MeanBP=("MeanBP", "mean"), input_4hourly=("input_hourly", "sum"), max_dose_vaso=("max_dose_vaso", "max"),
+        start=("charttime", "first"))
+    got = table.set_index(["icustayid", "bloc"]).loc[expected.index]
+    assert np.allclose(got["MeanBP"], expected["MeanBP"], atol=1e-3, equal_nan=True)
+    assert np.allclose(got["input_4hourly"], expected["input_4hourly"], atol=1e-2)
+    assert np.allclose(got["max_dose_vaso"], expected["max_dose_vaso"], atol=1e-4)
+    epoch_seconds = (pd.to_datetime(expected["start"]) - pd.Timestamp(0)).dt.total_seconds()
+    assert (got["charttime"].to_numpy() == epoch_seconds.to_numpy()).all()
     assert json.loads((run / "manifest.json").read_text())["stages"][0]["stage"] == "cohort"
 
 

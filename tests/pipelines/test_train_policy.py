@@ -132,3 +132,15 @@ def test_bad_options_are_one_line_and_exit_2(preprocessed, tmp_path, arguments, 
     assert result.exit_code == 2, result.output
     assert message in result.output and "Traceback" not in result.output
     assert len(result.output.strip().splitlines()) == 1
+
+
+def test_tabular_q_ignores_steps_and_bad_algorithm_settings_are_one_line(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    run_train_policy(TrainPolicyConfig(algo="tabular-q", reward="terminal", steps=5, algo_config={"n_clusters": 5}),
+                     run, quiet=True)
+    assert (run.policies / "tabular-q-terminal-s0" / "weights.pt").is_file()
+    config = tmp_path / "bad.toml"
+    config.write_text("[train_policy.algo_config]\nmu = -1\n")
+    result = CliRunner().invoke(app, ["train-policy", "--run", str(run.root), "--reward", "terminal", "--config",
+                                      str(config), "--quiet"])
+    assert result.exit_code == 2 and "algo_config of d3qn-ec: mu" in result.output, result.output

@@ -45,3 +45,10 @@ def test_dueling_network_shapes_and_seeds_are_independent():
     changed = states.clone()
     changed[1] += 1.0
     assert torch.equal(network(changed)[0], q[0])  # seed 0 does not see seed 1's inputs
+
+
+def test_dueling_network_applies_the_aggregation_to_its_streams():
+    network = DuelingQNetwork(seed_generators([0]), state_dim=3, n_actions=4)
+    states = torch.randn(1, 10, 3)
+    streams = network.streams(states)
+    torch.testing.assert_close(network(states), dueling_q(streams[..., :1], streams[..., 1:]))

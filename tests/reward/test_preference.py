@@ -134,3 +134,13 @@ def test_continuous_actions():
 def test_config_rejects_unordered_thresholds_as_one_line():
     with pytest.raises(UserInputError, match="eta1 0.8 / --eta2 0.55"):
         build_config(PreferenceConfig, eta1=0.8, eta2=0.55)
+
+
+def test_one_causal_pass_equals_recomputing_every_prefix():
+    rng = np.random.default_rng(4)
+    batch = random_batch(rng, 5, 7, min_length=7)
+    model = untrained_model(batch)
+    one_pass = model.predict_proba(batch)
+    for t in range(1, 8):
+        prefix = TrajectoryBatch(batch.states[:, :t], batch.actions[:, :t], np.full(5, t))
+        np.testing.assert_allclose(model.predict_proba(prefix)[:, -1], one_pass[:, t - 1], atol=1e-6)
