@@ -5,7 +5,8 @@ features, 25 actions), network width (128) and batch (32); and 10 vectorised see
     .venv/bin/python benchmarks/policy.py [--steps 3000] [--d3rlpy-python /tmp/d3rlpy-venv/bin/python]
                                           [--full-run]   # also times the full 70,000 steps of d3qn-ec
 
-Prints a table and writes it to reports/benchmarks/policy.md. One torch thread throughout.
+Prints a table and writes it to reports/benchmarks/policy.md. One torch thread throughout. Rates are
+per second of the process's CPU time, since five other engineers share these 2 cores.
 """
 
 from __future__ import annotations
@@ -148,15 +149,18 @@ def main() -> None:
         f"{N_ACTIONS} actions, hidden {HIDDEN}, batch {BATCH}; median of {args.repeats} interleaved runs of "
         f"{args.steps:,} steps.",
         "Measured on the 2 shared cores while other engineers were running their own work: absolute",
-        "numbers are pessimistic and noisy; the ratios, measured side by side in one run, are what to read.", "",
-        f"| method | gradient steps/s | ratio to {reference_name} |", "| --- | ---: | ---: |",
+        "numbers are pessimistic and noisy; the ratios, measured side by side in one run, are what to read.",
+        "Rates are gradient steps per second of CPU time of the process (time.process_time), so that the",
+        "other users' load on the cores is not counted; the end-to-end 70,000-step run is wall clock.", "",
+        f"| method | gradient steps per CPU second | ratio to {reference_name} |", "| --- | ---: | ---: |",
         *[f"| {name} | {rate:,.0f} | {rate / reference:.2f} |" for name, rate in medians.items()], "",
         "| measurement | value |", "| --- | ---: |",
-        f"| d3qn-ec episodic memory build (k-NN, once per fit) | {memory_seconds:.1f} s |",
-        f"| 70,000 steps of d3qn-ec at the median rate (extrapolated) | {70_000 / medians['d3qn-ec'] / 60:.2f} min |",
-        *([f"| 70,000 steps of d3qn-ec, timed end to end | {full_run / 60:.2f} min |"] if full_run else []),
-        f"| d3qn-ec, 1 seed ({seed_steps:,} steps) | {one_seed:,.0f} steps/s |",
-        f"| d3qn-ec, 10 vectorised seeds ({seed_steps:,} steps) | {ten_seeds:,.0f} steps/s |",
+        f"| d3qn-ec episodic memory build (k-NN, once per fit), CPU time | {memory_seconds:.1f} s |",
+        f"| 70,000 steps of d3qn-ec at the median rate, CPU time (extrapolated) | {70_000 / medians['d3qn-ec'] / 60:.2f} min |",
+        *([f"| 70,000 steps of d3qn-ec, wall clock end to end on the shared cores | {full_run / 60:.2f} min |"]
+          if full_run else []),
+        f"| d3qn-ec, 1 seed ({seed_steps:,} steps) | {one_seed:,.0f} steps per CPU s |",
+        f"| d3qn-ec, 10 vectorised seeds ({seed_steps:,} steps) | {ten_seeds:,.0f} steps per CPU s |",
         f"| time of 10 vectorised seeds / time of 1 seed | {one_seed / ten_seeds:.2f}x |",
     ]
     text = "\n".join(lines) + "\n"

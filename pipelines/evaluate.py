@@ -32,7 +32,7 @@ from sepsis_rl.evaluation.estimators import (
     per_horizon_wis, trajectory_weights, wdr, wis,
 )
 from sepsis_rl.evaluation.fqe import FQEConfig
-from sepsis_rl.evaluation.mortality import fit_mortality_curve
+from sepsis_rl.evaluation.mortality import MortalityCurve, fit_mortality_curve
 from sepsis_rl.evaluation.off_policy import LoggedSteps, PolicyEvaluation, evaluate_policy
 from sepsis_rl.evaluation.plots import action_bar_chart, action_counts, action_heatmaps, mortality_curve_plot
 from sepsis_rl.features.transform import CohortTransform
@@ -90,28 +90,9 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
                    for folder, policy in policies.items()}
 
     resamples = dict(n_patients=test.layout.shape[0], n_resamples=config.bootstrap, seed=config.seed)
-    physician_value = bootstrap(lambda counts: observed_value(physician_terms, counts), **resamples)
-    rows = [{
-        "policy": "physician", "folders": [], "seeds": 0, "value": physician_value.estimate, "value_sd": None,
-        "interval": [physician_value.low, physician_value.high], "wis": physician_value.estimate,
-        "per_horizon_wis": physician_value.estimate, "ess": float(test.layout.shape[0]), "small_ess": False,
-        "estimated_mortality": curve.estimate(physician_value.estimate), "observed_mortality": float(died.mean()),
-    }]
-    estimator = wdr if config.wdr else wis
-    for group, members in group_by_seed(folders).items():
-        terms = [evaluations[folder].terms for folder in members]
-        per_seed = np.array([estimator(term)[0] for term in terms])
-        seed_mean = bootstrap(lambda counts: np.mean([estimator(term, counts) for term in terms], axis=0), **resamples)
-        ess = float(np.mean([effective_sample_size(trajectory_weights(term)) for term in terms]))
-        rows.append({
-            "policy": group, "folders": [str(folder) for folder in members], "seeds": len(members),
-            "value": float(per_seed.mean()), "value_sd": float(per_seed.std(ddof=1)) if len(members) > 1 else 0.0,
-            "interval": [seed_mean.low, seed_mean.high],
-            "wis": float(np.mean([wis(term)[0] for term in terms])),
-            "per_horizon_wis": float(np.mean([per_horizon_wis(term)[0] for term in terms])),
-            "ess": ess, "small_ess": ess < config.small_ess_fraction * test.layout.shape[0],
-            "estimated_mortality": curve.estimate(float(per_seed.mean())),
-        })
+    rows = [_physician_row(physician_terms, died, curve, resamples)]
+    rows += [_group_row(group, [evaluations[folder] for folder in members], members, config, curve, resamples)
+             for group, members in group_by_seed(folders).items()]
     if config.ground_truth:
         _add_ground_truth(rows, policies, config, transform, quiet)
 
@@ -132,6 +113,37 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
                  outputs=[json_path, markdown_path, steps_path, *figures])
     summary = {row["policy"]: _summary_line(row, report["estimator"]) for row in rows}
     return {**summary, "report": str(markdown_path)}
+
+
+def _physician_row(terms: OffPolicyTerms, died: np.ndarray, curve: MortalityCurve,
+                   resamples: dict[str, int]) -> dict[str, Any]:
+    """The physician's value: the observed mean discounted return (every ratio 1, ESS = stays)."""
+    value = bootstrap(lambda counts: observed_value(terms, counts), **resamples)
+    return {
+        "policy": "physician", "folders": [], "seeds": 0, "value": value.estimate, "value_sd": None,
+        "per_seed": [], "interval": [value.low, value.high], "wis": value.estimate,
+        "per_horizon_wis": value.estimate, "ess": float(terms.n_patients), "small_ess": False,
+        "estimated_mortality": curve.estimate(value.estimate), "observed_mortality": float(died.mean()),
+    }
+
+
+def _group_row(group: str, evaluations: list[PolicyEvaluation], members: list[Path], config: EvaluateConfig,
+               curve: MortalityCurve, resamples: dict[str, int]) -> dict[str, Any]:
+    """One policy over its seeds: mean +- sd of the estimate, bootstrap interval of the seed-mean."""
+    estimator = wdr if config.wdr else wis
+    terms = [evaluation.terms for evaluation in evaluations]
+    per_seed = np.array([estimator(term)[0] for term in terms])
+    seed_mean = bootstrap(lambda counts: np.mean([estimator(term, counts) for term in terms], axis=0), **resamples)
+    ess = float(np.mean([effective_sample_size(trajectory_weights(term)) for term in terms]))
+    return {
+        "policy": group, "folders": [str(folder) for folder in members], "seeds": len(members),
+        "value": float(per_seed.mean()), "value_sd": float(per_seed.std(ddof=1)) if len(members) > 1 else 0.0,
+        "per_seed": per_seed.tolist(), "interval": [seed_mean.low, seed_mean.high],
+        "wis": float(np.mean([wis(term)[0] for term in terms])),
+        "per_horizon_wis": float(np.mean([per_horizon_wis(term)[0] for term in terms])),
+        "ess": ess, "small_ess": ess < config.small_ess_fraction * terms[0].n_patients,
+        "estimated_mortality": curve.estimate(float(per_seed.mean())),
+    }
 
 
 def logged_steps(frame: pd.DataFrame, path: Path, state_columns: list[str], reward: str) -> LoggedSteps:
@@ -248,8 +260,8 @@ def _add_ground_truth(rows: list[dict[str, Any]], policies: dict[Path, Policy], 
         row["mortality_difference"] = row["estimated_mortality"] - row["true_mortality"]
 
 
-def _write_figures(out: Path, rows: list[dict[str, Any]], test: LoggedSteps,
-                   evaluations: dict[Path, PolicyEvaluation], groups: dict[str, list[Path]], curve: Any) -> list[Path]:
+def _write_figures(out: Path, rows: list[dict[str, Any]], test: LoggedSteps, evaluations: dict[Path, PolicyEvaluation],
+                   groups: dict[str, list[Path]], curve: MortalityCurve) -> list[Path]:
     """Action bar chart and heatmaps (a group's counts are the mean over its seeds), mortality curve."""
     counts = {"physician": action_counts(test.actions)}
     for group, members in groups.items():
@@ -319,7 +331,7 @@ def _markdown(report: dict[str, Any]) -> str:
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
     warnings = []
     for row in report["rows"]:
-        cells = [row["policy"], str(row["seeds"]), f"{row['value']:.2f}{_spread(row)}",
+        cells = [row["policy"], str(row["seeds"] or "-"), f"{row['value']:.2f}{_spread(row)}",
                  f"[{row['interval'][0]:.2f}, {row['interval'][1]:.2f}]", f"{row['wis']:.2f}",
                  f"{row['per_horizon_wis']:.2f}", f"{row['ess']:.1f}", _percent(row["estimated_mortality"])]
         if truth:

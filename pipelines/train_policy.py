@@ -9,6 +9,7 @@ from the latest one and ends with the same weights as an uninterrupted run.
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any, Literal
@@ -22,7 +23,7 @@ from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figur
 from pipelines.progress import progress_bar
 from sepsis_rl.config import StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.features.transform import N_ACTIONS
+from sepsis_rl.features.transform import N_ACTIONS, CohortTransform
 from sepsis_rl.policy import ALGORITHMS, reward_column, transitions_from_table
 from sepsis_rl.policy.trainer import GradientLearner
 from sepsis_rl.runtime import resolve_device, seed_everything
@@ -60,7 +61,8 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     seed_everything(config.seeds[0])
     data_path = _training_table(config, run)
     frame = pd.read_parquet(data_path)
-    state_columns = [column for column in frame.columns if column.startswith("s_")]
+    state_columns = (CohortTransform.from_dict(json.loads(run.transform.read_text())).state_columns
+                     if run.transform.is_file() else [column for column in frame.columns if column.startswith("s_")])
     if not state_columns:
         raise UserInputError(f"{data_path}: no state columns (s_*); is it a trajectory table from preprocess?")
     transitions = transitions_from_table(frame, state_columns, config.reward, N_ACTIONS, source=str(data_path))

@@ -19,6 +19,7 @@ import pydantic
 from sklearn.neighbors import NearestNeighbors
 
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.errors import UserInputError
 
 N_ACTIONS = 25
 
@@ -44,7 +45,8 @@ class KNNBehaviourPolicy:
         """Index the training states (normalised, [N, D]) and their logged actions (0..24)."""
         actions = np.asarray(actions, dtype=np.int64)
         if len(states) < self.config.n_neighbors:
-            raise ValueError(f"KNN behaviour policy: {len(states)} training states < k = {self.config.n_neighbors}")
+            raise UserInputError(f"n_neighbors: k = {self.config.n_neighbors} is more than the {len(states)} "
+                                 "training states of the KNN physician policy")
         self.neighbours_ = NearestNeighbors(n_neighbors=self.config.n_neighbors, algorithm="brute")
         self.neighbours_.fit(np.asarray(states, dtype=np.float32))
         self.actions_ = actions

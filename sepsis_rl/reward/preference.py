@@ -39,11 +39,30 @@ class PreferenceConfig(RewardTrainingConfig):
         "weighted", description="draw training trajectories with probability w(y) (Algorithm 1) or uniformly")
 
     @pydantic.model_validator(mode="after")
-    def _thresholds_ordered(self) -> PreferenceConfig:
+    def _thresholds_and_heads(self) -> PreferenceConfig:
         check_thresholds(self.eta1, self.eta2)
         if self.embed_dim % self.n_heads:
             raise ValueError(f"embed_dim {self.embed_dim} must be a multiple of n_heads {self.n_heads}")
         return self
+
+
+class CausalBlock(nn.Module):
+    """One GPT-2-style layer: pre-norm causal self-attention and feed-forward, each added back
+    through the residual; dropout on the attention weights and on both residual branches."""
+
+    def __init__(self, width: int, n_heads: int, feedforward_dim: int, dropout: float):
+        super().__init__()
+        self.attention_norm = nn.LayerNorm(width)
+        self.attention = nn.MultiheadAttention(width, n_heads, dropout=dropout, batch_first=True)
+        self.feedforward_norm = nn.LayerNorm(width)
+        self.feedforward = nn.Sequential(nn.Linear(width, feedforward_dim), nn.ReLU(), nn.Linear(feedforward_dim, width))
+        self.residual_dropout = nn.Dropout(dropout)
+
+    def forward(self, tokens: torch.Tensor, causal_mask: torch.Tensor) -> torch.Tensor:
+        normed = self.attention_norm(tokens)
+        attended, _ = self.attention(normed, normed, normed, attn_mask=causal_mask, is_causal=True, need_weights=False)
+        tokens = tokens + self.residual_dropout(attended)
+        return tokens + self.residual_dropout(self.feedforward(self.feedforward_norm(tokens)))
 
 
 class CausalPreferenceTransformer(nn.Module):
@@ -59,10 +78,8 @@ class CausalPreferenceTransformer(nn.Module):
         self.action_embedding = nn.Sequential(action_layer, nn.LayerNorm(width))
         self.position_embedding = nn.Embedding(config.max_length, width)  # one per step, shared by s_t and a_t
         self.embedding_dropout = nn.Dropout(config.dropout)
-        layer = nn.TransformerEncoderLayer(
-            width, config.n_heads, config.feedforward_dim, config.dropout, batch_first=True, norm_first=True,
-        )
-        self.transformer = nn.TransformerEncoder(layer, config.n_layers, enable_nested_tensor=False)
+        self.blocks = nn.ModuleList(
+            CausalBlock(width, config.n_heads, config.feedforward_dim, config.dropout) for _ in range(config.n_layers))
         self.head = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 3))
 
     def forward(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -73,9 +90,11 @@ class CausalPreferenceTransformer(nn.Module):
         state_tokens = self.state_embedding(states) + position
         action_tokens = self.action_embedding(actions) + position
         tokens = torch.stack([state_tokens, action_tokens], dim=2).reshape(n_trajectories, 2 * length, -1)
+        tokens = self.embedding_dropout(tokens)
         causal_mask = nn.Transformer.generate_square_subsequent_mask(2 * length, device=states.device)
-        hidden = self.transformer(self.embedding_dropout(tokens), mask=causal_mask, is_causal=True)
-        return self.head(hidden[:, 1::2])  # the a_t tokens
+        for block in self.blocks:
+            tokens = block(tokens, causal_mask)
+        return self.head(tokens[:, 1::2])  # the a_t tokens
 
 
 class PreferenceRewardModel:

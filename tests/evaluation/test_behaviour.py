@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
+from sepsis_rl.errors import UserInputError
 from sepsis_rl.policy.base import Policy
 
 
@@ -33,5 +34,5 @@ def test_query_blocks_do_not_change_the_result():
 
 
 def test_fewer_training_states_than_k_is_an_error():
-    with pytest.raises(ValueError, match="k = 300"):
+    with pytest.raises(UserInputError, match="n_neighbors: k = 300 is more than the 10 training states"):
         KNNBehaviourPolicy().fit(np.zeros((10, 2)), np.zeros(10))

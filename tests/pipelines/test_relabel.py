@@ -62,3 +62,20 @@ def test_cli_relabel_before_fit_reward_exits_2(tmp_path):
     write_trajectory_run(tmp_path, n_train=5, n_val=5, n_test=5)
     result = CliRunner().invoke(app, ["relabel", "--run", str(tmp_path)])
     assert result.exit_code == 2 and "sepsis-rl fit-reward" in result.output
+
+
+def test_cli_fit_reward_then_relabel_with_a_config_file(tmp_path):
+    write_trajectory_run(tmp_path, n_train=30, n_val=10, n_test=10)
+    config = tmp_path / "reward.toml"
+    config.write_text("[fit_reward]\nembed_dim = 8\nfeedforward_dim = 16\nn_layers = 1\neval_every = 5\n")
+    runner = CliRunner()
+    fitted = runner.invoke(app, ["fit-reward", "--run", str(tmp_path), "--config", str(config), "--steps", "10",
+                                 "--device", "cpu", "--quiet"])
+    assert fitted.exit_code == 0, fitted.output
+    assert "steps_run: 10" in fitted.output and "val_macro_f1" in fitted.output
+    saved = json.loads((tmp_path / "reward" / "preference" / "config.json").read_text())
+    assert saved["embed_dim"] == 8 and saved["eval_every"] == 5 and saved["steps"] == 10
+    relabelled = runner.invoke(app, ["relabel", "--run", str(tmp_path), "--device", "cpu", "--quiet"])
+    assert relabelled.exit_code == 0, relabelled.output
+    assert "methods: preference" in relabelled.output
+    assert "reward_preference" in pd.read_parquet(tmp_path / "data" / "relabelled" / "val.parquet").columns
