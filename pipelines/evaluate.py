@@ -81,7 +81,8 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
 
     with progress_bar("physician (KNN)", total=len(test.actions), quiet=quiet) as progress:
         physician = KNNBehaviourPolicy(config.behaviour).fit(train.states, train.actions)
-        pi_b = physician.action_probabilities(test.states, progress=progress)[np.arange(len(test.actions)), test.actions]
+        pi_b_all = physician.action_probabilities(test.states, progress=progress)
+    pi_b = pi_b_all[np.arange(len(test.actions)), test.actions]  # the logged action's probability
     physician_terms = OffPolicyTerms.from_rows(test.layout, test.rewards, pi_b, pi_b)
     died = _stay_outcome(test_frame, test.layout)
     curve = fit_mortality_curve(discounted_returns(physician_terms.rewards, GAMMA), died)
@@ -105,6 +106,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         "behaviour": config.behaviour.model_dump(), "bootstrap": config.bootstrap,
         "rows": rows, "mortality_curve": curve.to_dict(),
         "figures": [str(path.relative_to(out)) for path in figures], "steps": str(steps_path.relative_to(out)),
+        "warnings": _setting_warnings(config, train),
     }
     json_path = write_json(out / "report.json", _finite_or_none(report))
     markdown_path = write_text(out / "report.md", _markdown(report))
@@ -113,6 +115,15 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
                  outputs=[json_path, markdown_path, steps_path, *figures])
     summary = {row["policy"]: _summary_line(row, report["estimator"]) for row in rows}
     return {**summary, "report": str(markdown_path)}
+
+
+def _setting_warnings(config: EvaluateConfig, train: LoggedSteps) -> list[str]:
+    """Settings under which the estimate is known to be off."""
+    longest = train.layout.shape[1]
+    if config.wdr and config.q_model == "fqe" and config.fqe.n_iterations < longest:
+        return [f"FQE ran {config.fqe.n_iterations} iterations but stays last up to {longest} steps: "
+                "Q-hat has not propagated the outcome back to the first steps (raise fqe.n_iterations)."]
+    return []
 
 
 def _physician_row(terms: OffPolicyTerms, died: np.ndarray, curve: MortalityCurve,
@@ -173,10 +184,12 @@ def logged_steps(frame: pd.DataFrame, path: Path, state_columns: list[str], rewa
         raise UserInputError(f"{path}: column action must be 0..{N_ACTIONS - 1} (row {bad_action[0]})")
     rewards = frame[reward].to_numpy(dtype=np.float64)
     if not np.isfinite(rewards).all():
-        raise UserInputError(f"{path}: column {reward} has missing values (row {np.flatnonzero(~np.isfinite(rewards))[0]})")
+        first = np.flatnonzero(~np.isfinite(rewards))[0]
+        raise UserInputError(f"{path}: column {reward} has missing values (row {first})")
     states = frame[state_columns].to_numpy(dtype=np.float32)
     if not np.isfinite(states).all():
-        raise UserInputError(f"{path}: state columns have missing values (row {np.flatnonzero(~np.isfinite(states).all(axis=1))[0]})")
+        first = np.flatnonzero(~np.isfinite(states).all(axis=1))[0]
+        raise UserInputError(f"{path}: state columns have missing values (row {first})")
     return LoggedSteps(states, actions.astype(np.int64), rewards, done, StepLayout.from_episode_ids(stays))
 
 
@@ -249,7 +262,8 @@ def _add_ground_truth(rows: list[dict[str, Any]], policies: dict[Path, Policy], 
                       transform: CohortTransform, quiet: bool) -> None:
     """True mortality by closed-loop rollout: the same simulated patients (one seed) for every policy."""
     for row in rows:
-        members = ["physician"] if row["policy"] == "physician" else [policies[Path(folder)] for folder in row["folders"]]
+        is_physician = row["policy"] == "physician"
+        members = ["physician"] if is_physician else [policies[Path(folder)] for folder in row["folders"]]
         results = []
         for policy in members:
             with progress_bar(f"rollout {row['policy']}", total=config.ground_truth_patients, quiet=quiet) as progress:
@@ -311,7 +325,9 @@ def _spread(row: dict[str, Any]) -> str:
 def _summary_line(row: dict[str, Any], estimator: str) -> str:
     spread = _spread(row)
     low, high = row["interval"]
-    text = f"{estimator} {row['value']:.2f}{spread} [{low:.2f}, {high:.2f}], est. mortality {_percent(row['estimated_mortality'])}"
+    label = "observed" if row["policy"] == "physician" else estimator
+    text = (f"{label} {row['value']:.2f}{spread} [{low:.2f}, {high:.2f}], "
+            f"est. mortality {_percent(row['estimated_mortality'])}")
     if "true_mortality" in row:
         text += f", true {_percent(row['true_mortality'])}"
     return text + (", ESS small" if row["small_ess"] else "")
@@ -329,7 +345,7 @@ def _markdown(report: dict[str, Any]) -> str:
              f"(floor {report['behaviour']['probability_floor']}), {report['bootstrap']} patient-level bootstrap "
              "resamples. The physician's value is the observed mean discounted return.", "",
              "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
-    warnings = []
+    warnings = [f"- {warning}" for warning in report["warnings"]]
     for row in report["rows"]:
         cells = [row["policy"], str(row["seeds"] or "-"), f"{row['value']:.2f}{_spread(row)}",
                  f"[{row['interval'][0]:.2f}, {row['interval'][1]:.2f}]", f"{row['wis']:.2f}",

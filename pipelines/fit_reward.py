@@ -139,6 +139,7 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
     summary: dict[str, Any] = {
         "method": config.method, "train_stays": train.n_trajectories, "val_stays": val.n_trajectories,
         "steps_run": int(history["step"].iloc[-1]), "best_val_loss": float(history["val_loss"].min()),
+        "best_step": int(history.loc[history["val_loss"].idxmin(), "step"]),  # the weights kept
     }
     if config.method == "preference":
         summary.update(label_metrics(model, val, val_return, model.labels(train_return)))

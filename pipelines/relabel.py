@@ -54,6 +54,7 @@ def fitted_configs(run: RunFolder) -> dict[str, FitRewardConfig]:
 
 
 def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
+    """Relabel every split with every fitted model, IRCR and R_ep / T; write DIR/data/relabelled/."""
     device = resolve_device(config.device)
     if device.type == "cpu":
         torch.set_num_threads(1)  # these models are small: more threads only contend (and far worse under load)
@@ -62,6 +63,14 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
     models = {method: load_model(run.reward / method, device) for method in configs}
     paths = {name: run.require(run.split(name), "preprocess") for name in SPLITS}
     frames = {name: read_trajectories(path, reference.episodic) for name, path in paths.items()}
+    states = state_columns(frames["train"])
+    for name, frame in frames.items():
+        if state_columns(frame) != states:
+            raise UserInputError(f"{paths[name]}: state columns differ from {paths['train']}")
+    for method, model in models.items():
+        if model.state_dim_ != len(states):
+            raise UserInputError(f"{run.reward / method}: fitted on {model.state_dim_} state columns, "
+                                 f"{paths['train']} has {len(states)}; rerun `sepsis-rl fit-reward --method {method}`")
     returns = {name: episodic_return(frame, reference.episodic) for name, frame in frames.items()}
     returns["train"] = training_return(frames["train"], reference.episodic, reference.noise, reference.seed)
     low, high = float(returns["train"].min()), float(returns["train"].max())  # train's trajectory space
@@ -69,7 +78,7 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
     outputs, transitions, model_seconds, done = [], 0, 0.0, 0
     with progress_bar("relabel", total=len(SPLITS) * len(models), quiet=quiet) as progress:
         for name, frame in frames.items():
-            batch = trajectory_batch(frame, state_columns(frames["train"]))
+            batch = trajectory_batch(frame, states)
             stay_return = returns[name]
             columns = {
                 "episodic_return": np.repeat(stay_return, batch.lengths),

@@ -3,7 +3,7 @@
 Each policy folder holds `weights.pt` + `config.json` (written by `policy.save`, read back by
 `sepsis_rl.policy.load_policy`), `training.json` (reward, seed, state columns, data), and the
 training curve as `curve.csv` + `curve.png`. Several seeds of a gradient algorithm train as one
-stacked model in one process. Checkpoints go to DIR/policies/checkpoints/; `--resume` continues
+stacked model in one process. Checkpoints go to DIR/policies/.checkpoints/; `--resume` continues
 from the latest one and ends with the same weights as an uninterrupted run.
 """
 
@@ -38,7 +38,7 @@ class TrainPolicyConfig(StrictConfig):
     seeds: list[pydantic.NonNegativeInt] = pydantic.Field(default=[0], min_length=1)  # one policy per seed
     steps: int | None = pydantic.Field(None, gt=0)  # gradient steps (or fqi iterations); None: the algo's default
     device: str = "auto"  # auto, cpu, cuda or cuda:N
-    resume: bool = False  # continue from DIR/policies/checkpoints/ when a checkpoint is there
+    resume: bool = False  # continue from DIR/policies/.checkpoints/ when a checkpoint is there
     data: Path | None = None  # trajectory table to train on; None: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet)
     algo_config: dict[str, Any] = {}  # the algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name
 
@@ -121,7 +121,7 @@ def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
 
 
 def _fit_stacked(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, device, quiet):
-    checkpoint = run.policies / "checkpoints" / f"{config.algo}-{config.reward}-s{'-'.join(map(str, config.seeds))}.pt"
+    checkpoint = run.policies / ".checkpoints" / f"{config.algo}-{config.reward}-s{'-'.join(map(str, config.seeds))}.pt"
     resume_from = None
     if config.resume and checkpoint.is_file():
         resume_from = torch.load(checkpoint, map_location=device, weights_only=True)

@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.evaluation.estimators import GAMMA
 from sepsis_rl.runtime import resolve_device
 
 
@@ -28,14 +29,15 @@ class FQEConfig(StrictConfig):
     hidden: int = pydantic.Field(64, gt=0, description="width of the two hidden layers")
     batch_size: int = pydantic.Field(1024, gt=0, description="transitions per gradient step")
     learning_rate: float = pydantic.Field(1e-3, gt=0, description="Adam step size")
-    gamma: float = pydantic.Field(0.99, gt=0, le=1, description="discount of the evaluated return")
 
 
 class FittedQEvaluation:
     """`fit(transitions, pi_e of every next state)` then `q_values(states)` -> [N, n_actions]."""
 
-    def __init__(self, config: FQEConfig | None = None, seed: int = 0, device: str = "cpu") -> None:
+    def __init__(self, config: FQEConfig | None = None, seed: int = 0, device: str = "cpu",
+                 gamma: float = GAMMA) -> None:
         self.config = config or FQEConfig()
+        self.gamma = gamma  # discount of the evaluated return (the estimators' 0.99)
         self.seed = seed  # network initialisation and minibatch order
         self.device = device  # cpu, cuda or auto
 
@@ -81,7 +83,7 @@ class FittedQEvaluation:
                 q_all = self.network_(states_t)
                 next_value = torch.zeros(n_rows, device=device)
                 next_value[:-1] = (next_probabilities[:-1] * q_all[1:]).sum(dim=1)
-                target = rewards_t + config.gamma * next_value  # next_value is 0 where done
+                target = rewards_t + self.gamma * next_value  # next_value is 0 where done
             for _ in range(config.steps_per_iteration):
                 batch = torch.randint(n_rows, (config.batch_size,), generator=generator).to(device)
                 q_taken = self.network_(states_t[batch]).gather(1, actions_t[batch, None]).squeeze(1)

@@ -6,6 +6,7 @@ folder and `load_policy(folder)` reads one back with no code from the run.
 
 from __future__ import annotations
 
+import pickle
 from pathlib import Path
 
 from sepsis_rl.errors import UserInputError
@@ -30,7 +31,10 @@ def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
     for name in ("config.json", "weights.pt"):
         if not (folder / name).is_file():
             raise UserInputError(f"--policy {folder}: no {name}; is it a policy folder from `sepsis-rl train-policy`?")
-    description, weights = read_policy_files(folder)
+    try:
+        description, weights = read_policy_files(folder)
+    except (RuntimeError, ValueError, EOFError, pickle.UnpicklingError) as error:  # JSONDecodeError is a ValueError
+        raise UserInputError(f"--policy {folder}: unreadable policy files ({str(error).splitlines()[0]})") from None
     if description.get("algo") not in ALGORITHMS:
         raise UserInputError(f"--policy {folder}: config.json names unknown algorithm {description.get('algo')!r}")
     cls = ALGORITHMS[description["algo"]]

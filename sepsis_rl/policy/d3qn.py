@@ -6,10 +6,11 @@
              + lambda sum_i max(|Q(s_i, a_i)| - Q_max, 0)               Table 5's regularisation
     theta'  <- (1 - tau) theta' + tau theta                              soft target, every step
 
-Both TD terms come from one pass of the online network over [s; s'] (the s' half detached), so
-the two halves share batch-norm statistics and cost one forward; the target network is always
-evaluated with batch statistics, so its running statistics are never used. Variants (d3qn-ec,
-cql, bcq) override `_extra_loss` or `_next_actions` only.
+Q(s, .) and the online Q(s', .) that picks a* come from one pass of the online network over the
+batch's s and s' rows together (the s' rows detached): one forward, one set of batch-norm
+statistics. The target network also runs on batch statistics, so only the online network's
+running statistics are ever used (for prediction). Variants (d3qn-ec, cql, bcq) override
+`_extra_loss` or `_next_actions` only.
 """
 
 from __future__ import annotations

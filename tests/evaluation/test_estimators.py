@@ -94,3 +94,35 @@ def test_equal_weights_give_the_observed_value_and_full_ess():
 def test_effective_sample_size():
     assert effective_sample_size(np.array([1.0, 0.0, 0.0])) == pytest.approx(1.0)
     assert effective_sample_size(np.array([0.5, 0.5, 0.0, 0.0])) == pytest.approx(2.0)
+
+
+def literal_wdr(rewards, ratios, q, v, lengths, gamma):
+    """Eq. 14 written out with loops over stays and steps, on ragged lists (no padding)."""
+    n, horizon = len(lengths), max(lengths)
+    rho = np.ones((n, horizon + 1))  # rho[i, t + 1]: product up to step t; rho[i, 0] = 1
+    for i in range(n):
+        for t in range(horizon):
+            rho[i, t + 1] = rho[i, t] * (ratios[i][t] if t < lengths[i] else 1.0)  # finished: keeps its weight
+    weights = rho / rho.sum(axis=0)  # normalised across stays at each step
+    total = 0.0
+    for i in range(n):
+        for t in range(lengths[i]):
+            total += gamma**t * (weights[i, t + 1] * (rewards[i][t] - q[i][t]) + weights[i, t] * v[i][t])
+    return total
+
+
+def test_vectorised_wdr_matches_eq_14_written_out_and_counts_match_duplicated_stays():
+    rng = np.random.default_rng(5)
+    lengths = rng.integers(1, 7, size=9)
+    ragged = [[rng.normal(size=length).tolist() for length in lengths] for _ in range(3)]
+    ratios = [rng.uniform(0.1, 3, size=length).tolist() for length in lengths]
+    rewards, q, v = ragged
+    layout = StepLayout.from_episode_ids(np.repeat(np.arange(9), lengths))
+    terms = OffPolicyTerms.from_rows(layout, np.concatenate(rewards), np.concatenate(ratios), np.ones(lengths.sum()),
+                                     np.concatenate(q), np.concatenate(v))
+    assert wdr(terms, gamma=0.9)[0] == pytest.approx(literal_wdr(rewards, ratios, q, v, lengths, 0.9))
+    # a resample that draws stay 0 three times and drops stays 1 and 2 = the data with those rows
+    counts = np.array([[3, 0, 0, 1, 1, 1, 1, 1, 1]], dtype=float)
+    picked = [0, 0, 0, 3, 4, 5, 6, 7, 8]
+    expected = literal_wdr(*([values[i] for i in picked] for values in (rewards, ratios, q, v)), lengths[picked], 0.9)
+    assert wdr(terms, counts, gamma=0.9)[0] == pytest.approx(expected)

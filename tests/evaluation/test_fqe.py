@@ -23,8 +23,8 @@ def two_step_stays(n_stays, seed=0):
 
 def test_fqe_recovers_the_hand_computed_q():
     states, actions, rewards, done, pi_e = two_step_stays(2000)
-    config = FQEConfig(n_iterations=4, steps_per_iteration=150, hidden=32, batch_size=256, gamma=0.9)
-    fqe = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e)
+    config = FQEConfig(n_iterations=4, steps_per_iteration=150, hidden=32, batch_size=256)
+    fqe = FittedQEvaluation(config, gamma=0.9).fit(states, actions, rewards, done, pi_e)
     probe = np.array([[0.0, 0.0], [0.0, 1.0]], dtype=np.float32)
     q = fqe.q_values(probe)
     assert q.shape == (2, 25)

@@ -5,11 +5,41 @@ import pytest
 
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
-from sepsis_rl.evaluation.estimators import effective_sample_size, observed_value, trajectory_weights, wdr, wis
+from sepsis_rl.evaluation.estimators import (
+    StepLayout, effective_sample_size, observed_value, trajectory_weights, wdr, wis,
+)
 from sepsis_rl.evaluation.fqe import FQEConfig
-from sepsis_rl.evaluation.off_policy import evaluate_policy
+from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
 
-from tests.evaluation.conftest import CLUSTER_ACTIONS, cluster_of, logged_stays
+CLUSTER_ACTIONS = np.array([0, 6, 12, 24])  # the physician's action in each cluster
+
+
+def cluster_of(states):
+    """The cluster a state was drawn around (centres 10 apart, noise sd 1)."""
+    return np.where(states.max(axis=1) < 5, 0, states.argmax(axis=1) + 1)
+
+
+def logged_stays(n_stays, seed, deterministic_physician=False, fixed_length=None):
+    """A small logged cohort: 3-d states around 4 cluster centres (one per stay), the physician's
+    action a function of the cluster (or that with 20% random actions), terminal reward +-15 with
+    death more likely in clusters 2 and 3."""
+    rng = np.random.default_rng(seed)
+    lengths = np.full(n_stays, fixed_length) if fixed_length else rng.integers(2, 9, size=n_stays)
+    cluster = rng.integers(0, 4, size=n_stays)
+    centres = np.array([[0, 0, 0], [10, 0, 0], [0, 10, 0], [0, 0, 10]], dtype=np.float32)
+    row_cluster = np.repeat(cluster, lengths)
+    states = (centres[row_cluster] + rng.normal(size=(len(row_cluster), 3))).astype(np.float32)
+    actions = CLUSTER_ACTIONS[row_cluster]
+    if not deterministic_physician:
+        random_rows = rng.random(len(actions)) < 0.2
+        actions = np.where(random_rows, rng.integers(0, 25, size=len(actions)), actions)
+    died_stay = rng.random(n_stays) < np.array([0.1, 0.2, 0.5, 0.6])[cluster]
+    done = np.zeros(len(actions), dtype=bool)
+    done[np.cumsum(lengths) - 1] = True
+    rewards = np.where(done, np.where(np.repeat(died_stay, lengths), -15.0, 15.0), 0.0)
+    layout = StepLayout.from_episode_ids(np.repeat(np.arange(n_stays), lengths))
+    return LoggedSteps(states, actions.astype(np.int64), rewards, done, layout)
+
 
 SMALL_FQE = FQEConfig(n_iterations=10, steps_per_iteration=100, hidden=32, batch_size=256)
 
@@ -19,8 +49,8 @@ def behaviour_probabilities(physician, steps):
 
 
 def test_physician_policy_recovers_the_observed_return():
-    train, _ = logged_stays(500, seed=0)
-    test, _ = logged_stays(300, seed=1)
+    train = logged_stays(500, seed=0)
+    test = logged_stays(300, seed=1)
     physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=100)).fit(train.states, train.actions)
     pi_b = behaviour_probabilities(physician, test)
     result = evaluate_policy(physician, train, test, pi_b, fqe_config=SMALL_FQE)
@@ -39,8 +69,8 @@ def test_physician_policy_recovers_the_observed_return():
 
 
 def test_policy_copying_the_physician_has_weights_near_one():
-    train, _ = logged_stays(400, seed=2, deterministic_physician=True)
-    test, _ = logged_stays(200, seed=3, deterministic_physician=True, fixed_length=6)
+    train = logged_stays(400, seed=2, deterministic_physician=True)
+    test = logged_stays(200, seed=3, deterministic_physician=True, fixed_length=6)
 
     class CopyPhysician:
         """Puts all probability on the cluster's action, as the physician always does here."""
@@ -69,7 +99,7 @@ def test_policy_copying_the_physician_has_weights_near_one():
 
 
 def test_own_q_model_needs_a_q_function():
-    train, _ = logged_stays(50, seed=4)
+    train = logged_stays(50, seed=4)
     physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=10)).fit(train.states, train.actions)
     with pytest.raises(ValueError, match="Q-function"):
         evaluate_policy(physician, train, train, np.ones(len(train.actions)), q_model="own")

@@ -153,3 +153,11 @@ def test_policy_trained_on_other_state_columns_is_refused(run_folder):
     write_json(run_folder.policies / "other-hand-s3" / "training.json", {"state_columns": ["s_x1", "s_x0", "s_x2"]})
     with pytest.raises(UserInputError, match="--policy .*other-hand-s3: trained on state columns other than"):
         run_evaluate(EvaluateConfig(policies=["other-hand-s3"], **SMALL), run_folder, quiet=True)
+
+
+def test_too_few_fqe_iterations_for_the_longest_stay_is_warned(run_folder):
+    config = EvaluateConfig(policies=["other-hand-s3"], **{**SMALL, "fqe": {"n_iterations": 3, "steps_per_iteration": 5}})
+    run_evaluate(config, run_folder, quiet=True)
+    report = json.loads((run_folder.eval / "default" / "report.json").read_text())
+    assert len(report["warnings"]) == 1 and "FQE ran 3 iterations but stays last up to 8 steps" in report["warnings"][0]
+    assert "FQE ran 3 iterations" in (run_folder.eval / "default" / "report.md").read_text()

@@ -24,7 +24,7 @@ def test_fit_reward_preference_writes_the_reward_folder_and_beats_the_majority_l
     assert metrics["majority_label"] == "good" and metrics["majority_accuracy"] < 0.8
     assert metrics["val_accuracy"] > metrics["majority_accuracy"] + 0.1
     assert metrics["val_macro_f1"] > metrics["majority_macro_f1"] + 0.2
-    assert 0 <= metrics["val_calibration_error"] <= 1 and summary["steps_run"] <= 300
+    assert 0 <= metrics["val_calibration_error"] <= 1 and summary["best_step"] <= summary["steps_run"] <= 300
     state = torch.load(folder / "model.pt", weights_only=True)
     assert state["config"]["steps"] == 300
     stages = json.loads(run.manifest.read_text())["stages"]

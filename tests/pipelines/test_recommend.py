@@ -9,11 +9,11 @@ from cli.main import app
 from pipelines.artifacts import RunFolder
 from pipelines.preprocess import PreprocessConfig, run_preprocess
 from pipelines.train_policy import TrainPolicyConfig, run_train_policy
-from sepsis_rl.features.aggregation import aggregate_to_steps
+from sepsis_rl.cohort.readers import read_hourly, read_mimictable
+from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.cohort.readers import read_hourly
 from sepsis_rl.policy import load_policy
-from tests.features.cohort_fixture import hourly_cohort
+from tests.features.cohort_fixture import hourly_cohort, hourly_stay
 
 
 @pytest.fixture(scope="module")
@@ -78,3 +78,25 @@ def test_a_policy_from_another_transform_is_refused(trained, tmp_path):
     result = CliRunner().invoke(app, ["recommend", "--run", str(run.root), "--policy", str(other), "--input",
                                       str(new_patients), "--out", str(tmp_path / "r.csv"), "--quiet"])
     assert result.exit_code == 2 and "state columns" in result.output
+
+
+def test_mimictable_input(trained, tmp_path):
+    run, policy_folder, _ = trained
+    stays = []
+    for stay, blocs, fluid, vaso in [(1, [1, 2, 3], [0, 250, 500], [0, 0.1, 0.5]), (2, [4, 5], [100, 0], [0, 0.2])]:
+        frame = hourly_stay(stay, len(blocs)).drop(columns=["input_hourly", "max_dose_vaso", "output_hourly",
+                                                             "died_in_hosp", "mortality_90d"])
+        frame["charttime"] = [7_000_000 + 14_400 * bloc for bloc in blocs]
+        stays.append(frame.assign(bloc=blocs, input_4hourly=fluid, max_dose_vaso=vaso, output_4hourly=400.0))
+    path = tmp_path / "mimictable.parquet"
+    pd.concat(stays).to_parquet(path)
+    out = tmp_path / "r.parquet"
+    result = CliRunner().invoke(app, ["recommend", "--run", str(run.root), "--policy", str(policy_folder), "--input",
+                                      str(path), "--format", "mimictable", "--out", str(out), "--quiet"])
+    assert result.exit_code == 0, result.output
+    table = pd.read_parquet(out)
+    assert table["step"].tolist() == [0, 1, 2, 0, 1]
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    expected = transform.transform(blocs_to_steps(read_mimictable(path)))
+    assert table["physician_action"].tolist() == expected["action"].tolist()
+    np.testing.assert_allclose(table["physician_iv_fluid"], [0, 250, 500, 100, 0])

@@ -78,7 +78,7 @@ def test_resume_after_an_interruption_ends_with_the_uninterrupted_weights(prepro
         run_train_policy(TrainPolicyConfig(**settings), interrupted, quiet=True)
     assert not (interrupted.policies / "d3qn-ec-hand-s0").exists()
     monkeypatch.setattr(stage, "progress_bar", real_progress_bar)
-    checkpoint = torch.load(next((interrupted.policies / "checkpoints").iterdir()), weights_only=True)
+    checkpoint = torch.load(next((interrupted.policies / ".checkpoints").iterdir()), weights_only=True)
     assert checkpoint["step"] == 40
     run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
 

@@ -13,7 +13,7 @@ def test_behaviour_cloning_recovers_the_physicians_probabilities(tmp_path):
     states = signs[:, None].astype(np.float32)
     transitions = Transitions(states, actions, np.zeros(4000, np.float32), states, np.ones(4000, np.float32),
                               np.arange(4000))
-    policy = BehaviourCloning(BCConfig(steps=600, learning_rate=3e-3, batch_size=64, log_every=100)).fit(
+    policy = BehaviourCloning(BCConfig(steps=300, learning_rate=3e-3, batch_size=64, log_every=100)).fit(
         transitions, n_actions=3)
     probabilities = policy.action_probabilities(np.array([[1.0], [-1.0]], dtype=np.float32))
     np.testing.assert_allclose(probabilities[0], [0.25, 0.75, 0.0], atol=0.06)

@@ -3,6 +3,7 @@ import torch
 
 from sepsis_rl.policy import BCQ
 from sepsis_rl.policy.bcq import BCQConfig, allowed_actions
+from sepsis_rl.policy.replay import transitions_from_table
 
 from .conftest import cohort_table
 
@@ -17,8 +18,6 @@ def test_greedy_actions_stay_among_the_physicians_plausible_ones():
     """Physicians here only ever give actions 6 and 18: BCQ never recommends anything else."""
     table = cohort_table(n_stays=150)
     table["action"] = np.where(table["s_0"] > 0, 6, 18)
-    from sepsis_rl.policy.replay import transitions_from_table
-
     states = [f"s_{k}" for k in range(4)]
     transitions = transitions_from_table(table, states, "terminal")
     policy = BCQ(BCQConfig(steps=300, learning_rate=1e-3, log_every=100), seeds=[0]).fit(transitions)

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 import torch
 
+from sepsis_rl.errors import UserInputError
 from sepsis_rl.policy import D3QN, load_policy
 from sepsis_rl.policy.d3qn import D3QNConfig, double_dqn_target, q_bound_penalty
 
@@ -25,7 +26,7 @@ def test_q_bound_penalty_by_hand():
 
 
 def test_d3qn_learns_the_optimal_action_of_a_chain(chain_transitions):
-    policy = D3QN(D3QNConfig(steps=1200, **FAST), seeds=[0]).fit(chain_transitions, n_actions=4)
+    policy = D3QN(D3QNConfig(steps=800, **FAST), seeds=[0]).fit(chain_transitions, n_actions=4)
     q = policy.q_values(np.array([A, B, C], dtype=np.float32))
     assert policy.greedy_action(np.array([A], dtype=np.float32))[0] == GOOD_ACTION
     assert q[0, GOOD_ACTION] - np.delete(q[0], GOOD_ACTION).max() > 10  # Q* gap is 2 * 0.99 * 15
@@ -67,3 +68,10 @@ def test_a_stack_is_not_one_policy(chain_transitions):
     stack = D3QN(D3QNConfig(steps=2, log_every=1), seeds=[0, 1]).fit(chain_transitions, 4)
     with pytest.raises(ValueError, match="split"):
         stack.q_values(np.zeros((1, 2), dtype=np.float32))
+
+
+def test_a_damaged_policy_folder_is_a_user_error(chain_transitions, tmp_path):
+    folder = D3QN(D3QNConfig(steps=2, log_every=1), seeds=[0]).fit(chain_transitions, 4).save(tmp_path / "p")
+    (folder / "weights.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(UserInputError, match="unreadable"):
+        load_policy(folder)

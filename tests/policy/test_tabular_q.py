@@ -1,6 +1,7 @@
 import numpy as np
 
 from sepsis_rl.policy import TabularQ, load_policy
+from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.tabular_q import TabularQConfig, value_iteration
 
 from .conftest import GOOD_ACTION
@@ -29,8 +30,6 @@ def test_tabular_q_on_the_chain(chain_transitions, tmp_path):
 
 
 def test_unseen_actions_rank_last():
-    from sepsis_rl.policy.replay import Transitions
-
     states = np.array([[0.0], [0.0], [1.0]], dtype=np.float32)
     transitions = Transitions(states, np.array([0, 1, 0]), np.array([-5.0, -3.0, 2.0], np.float32), states,
                               np.ones(3, np.float32), np.arange(3))
