@@ -26,6 +26,8 @@ from sepsis_rl.errors import UserInputError
 
 DEFAULT_RUN = Path("runs/default")
 SPLITS = ("train", "val", "test")
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 @dataclass(frozen=True)
@@ -86,6 +88,7 @@ def atomic_path(path: Path | str) -> Iterator[Path]:
     temporary_path = Path(temporary)
     try:
         yield temporary_path
+        os.chmod(temporary_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; give the usual file mode
         os.replace(temporary_path, path)
     finally:
         temporary_path.unlink(missing_ok=True)

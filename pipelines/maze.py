@@ -70,6 +70,7 @@ class MazeConfig(OnlineConfig):
 
 def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
     """Run every method over every seed and write DIR/maze/<method>/ for each."""
+    torch.set_num_threads(1)  # networks this small gain nothing from intra-op threads; more only contend
     online = config.online_config()
     outputs: list[Path] = []
     for method in config.methods:

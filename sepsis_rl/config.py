@@ -40,8 +40,12 @@ def format_validation_error(error: pydantic.ValidationError, source: str) -> str
     parts = []
     for issue in error.errors():
         key = ".".join(str(part) for part in issue["loc"]) or "<root>"
-        message = "unknown key" if issue["type"] == "extra_forbidden" else issue["msg"]
-        parts.append(f"{key}: {message}")
+        if issue["type"] == "extra_forbidden":
+            parts.append(f"{key}: unknown key")
+        elif issue["type"] == "missing":  # flags are the keys with dashes: name both ways to set it
+            parts.append(f"--{key.replace('_', '-')}: required (a flag, or `{key}` in the config file)")
+        else:
+            parts.append(f"{key}: {issue['msg']}")
     return f"{source}: " + "; ".join(parts)
 
 

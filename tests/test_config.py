@@ -39,3 +39,11 @@ def test_bad_value_and_bad_toml_and_missing_file(tmp_path):
         build_config(ExampleConfig, broken)
     with pytest.raises(UserInputError, match="not found"):
         build_config(ExampleConfig, tmp_path / "absent.toml")
+
+
+def test_missing_required_value_names_the_flag():
+    class NeedsPolicy(StrictConfig):
+        policy_folder: str
+
+    with pytest.raises(UserInputError, match="--policy-folder: required"):
+        build_config(NeedsPolicy, None)

@@ -46,6 +46,30 @@ class PreferenceConfig(RewardTrainingConfig):
         return self
 
 
+class CausalSelfAttention(nn.Module):
+    """Multi-head self-attention where token i attends to tokens <= i only, with dropout on the
+    attention weights while training. Parameters named and initialised as nn.MultiheadAttention's
+    (same weights for the same seed, older state dicts still load), but one fused
+    scaled_dot_product_attention call without a mask tensor, which is several times cheaper here."""
+
+    def __init__(self, width: int, n_heads: int, dropout: float):
+        super().__init__()
+        self.n_heads, self.dropout = n_heads, dropout
+        self.out_proj = nn.Linear(width, width)
+        self.in_proj_weight = nn.Parameter(nn.init.xavier_uniform_(torch.empty(3 * width, width)))
+        self.in_proj_bias = nn.Parameter(torch.zeros(3 * width))
+        nn.init.zeros_(self.out_proj.bias)
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        n_trajectories, length, width = tokens.shape
+        queries, keys, values = (
+            part.view(n_trajectories, length, self.n_heads, -1).transpose(1, 2)  # [N, heads, 2T, width / heads]
+            for part in nn.functional.linear(tokens, self.in_proj_weight, self.in_proj_bias).split(width, dim=-1))
+        attended = nn.functional.scaled_dot_product_attention(
+            queries, keys, values, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
+        return self.out_proj(attended.transpose(1, 2).reshape(n_trajectories, length, width))
+
+
 class CausalBlock(nn.Module):
     """One GPT-2-style layer: pre-norm causal self-attention and feed-forward, each added back
     through the residual; dropout on the attention weights and on both residual branches."""
@@ -53,15 +77,13 @@ class CausalBlock(nn.Module):
     def __init__(self, width: int, n_heads: int, feedforward_dim: int, dropout: float):
         super().__init__()
         self.attention_norm = nn.LayerNorm(width)
-        self.attention = nn.MultiheadAttention(width, n_heads, dropout=dropout, batch_first=True)
+        self.attention = CausalSelfAttention(width, n_heads, dropout)
         self.feedforward_norm = nn.LayerNorm(width)
         self.feedforward = nn.Sequential(nn.Linear(width, feedforward_dim), nn.ReLU(), nn.Linear(feedforward_dim, width))
         self.residual_dropout = nn.Dropout(dropout)
 
-    def forward(self, tokens: torch.Tensor, causal_mask: torch.Tensor) -> torch.Tensor:
-        normed = self.attention_norm(tokens)
-        attended, _ = self.attention(normed, normed, normed, attn_mask=causal_mask, is_causal=True, need_weights=False)
-        tokens = tokens + self.residual_dropout(attended)
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        tokens = tokens + self.residual_dropout(self.attention(self.attention_norm(tokens)))
         return tokens + self.residual_dropout(self.feedforward(self.feedforward_norm(tokens)))
 
 
@@ -84,16 +106,15 @@ class CausalPreferenceTransformer(nn.Module):
 
     def forward(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """states [N,T,D], actions [N,T] or [N,T,A] -> logits [N,T,3]. Padding after a trajectory's
-        end never reaches its real steps: the mask lets token i attend to tokens <= i only."""
+        end never reaches its real steps: token i attends to tokens <= i only."""
         n_trajectories, length = states.shape[:2]
-        position = self.position_embedding(torch.arange(length, device=states.device))
+        position = self.position_embedding.weight[:length]
         state_tokens = self.state_embedding(states) + position
         action_tokens = self.action_embedding(actions) + position
         tokens = torch.stack([state_tokens, action_tokens], dim=2).reshape(n_trajectories, 2 * length, -1)
         tokens = self.embedding_dropout(tokens)
-        causal_mask = nn.Transformer.generate_square_subsequent_mask(2 * length, device=states.device)
         for block in self.blocks:
-            tokens = block(tokens, causal_mask)
+            tokens = block(tokens)
         return self.head(tokens[:, 1::2])  # the a_t tokens
 
 
@@ -157,7 +178,7 @@ class PreferenceRewardModel:
 
     def _start_optimiser(self) -> None:
         self.rng_ = np.random.default_rng(self.config.seed)
-        self.optimizer_ = torch.optim.Adam(self.network_.parameters(), lr=self.config.learning_rate, foreach=True)
+        self.optimizer_ = torch.optim.Adam(self.network_.parameters(), lr=self.config.learning_rate, fused=True)
 
     def _training_data(self, batch: TrajectoryBatch, labels: np.ndarray,
                        weights: np.ndarray | None = None) -> dict:
@@ -165,11 +186,14 @@ class PreferenceRewardModel:
             raise ValueError(f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}")
         weights = class_weights(labels, self.config.class_weights) if weights is None else weights
         if self.config.sampling == "weighted":
-            sampling = weights[labels] / weights[labels].sum()
+            sampling = weights[labels]
         else:
-            sampling = np.full(len(labels), 1.0 / len(labels))
+            sampling = np.ones(len(labels))
+        cumulative_sampling = np.cumsum(sampling)
+        cumulative_sampling /= cumulative_sampling[-1]  # inverse-CDF sampling (searchsorted); ends at exactly 1
         return {
-            **self._tensors(batch), "lengths_numpy": batch.lengths, "class_weights": weights, "sampling": sampling,
+            **self._tensors(batch), "lengths_numpy": batch.lengths, "class_weights": weights,
+            "cumulative_sampling": cumulative_sampling,
             "labels": torch.as_tensor(labels, device=self.device),
             "weights": torch.as_tensor(weights, dtype=torch.float32, device=self.device),
         }
@@ -197,17 +221,19 @@ class PreferenceRewardModel:
         """Algorithm 1's inner loop: H trajectories drawn by w(y), one random prefix tau_1:n each
         (n uniform in 1..T, appendix B), one Adam step on eq. 10."""
         self.network_.train()
-        total = 0.0
-        for _ in range(n_steps):
-            chosen = self.rng_.choice(len(data["sampling"]), size=self.config.batch_size, p=data["sampling"])
-            prefix_lengths = self.rng_.integers(1, data["lengths_numpy"][chosen] + 1)
-            loss = self._loss(data, torch.as_tensor(chosen, device=self.device),
-                              torch.as_tensor(prefix_lengths, device=self.device))
+        # all steps' draws at once (64 uniforms a step, so n steps in one call or in two draw the same)
+        uniforms = self.rng_.random((n_steps, 2, self.config.batch_size))
+        chosen = np.searchsorted(data["cumulative_sampling"], uniforms[:, 0], side="right")
+        prefix_lengths = 1 + (uniforms[:, 1] * data["lengths_numpy"][chosen]).astype(np.int64)
+        chosen, prefix_lengths = (torch.as_tensor(values, device=self.device) for values in (chosen, prefix_lengths))
+        total = torch.zeros((), device=self.device)
+        for step in range(n_steps):
+            loss = self._loss(data, chosen[step], prefix_lengths[step])
             self.optimizer_.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer_.step()
-            total += loss.item()
-        return total / n_steps
+            total += loss.detach()  # no .item() per step: on CUDA it would wait for the GPU
+        return total.item() / n_steps
 
     @torch.no_grad()
     def _validation_loss(self, data: dict) -> float:

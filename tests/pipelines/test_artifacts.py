@@ -48,3 +48,12 @@ def test_require_names_the_command_that_makes_the_file(tmp_path):
     run = RunFolder(tmp_path)
     with pytest.raises(UserInputError, match="sepsis-rl preprocess"):
         run.require(run.split("train"), "preprocess")
+
+
+def test_written_files_get_the_usual_mode_not_mkstemps_0600(tmp_path):
+    import os
+
+    path = write_json(tmp_path / "a.json", {})
+    umask = os.umask(0)
+    os.umask(umask)
+    assert path.stat().st_mode & 0o777 == 0o666 & ~umask
