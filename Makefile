@@ -28,5 +28,8 @@ demo: setup
 bench: setup
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
 
+reports: setup
+	$(BIN)/python -m pipelines.simulator_report --patients 17898 --rollout-patients 5000 --seed 0
+
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -76,6 +77,8 @@ def make_maze_env(maze: str = "medium", reward_noise: float = 0.0, seed: int | N
         raise UserInputError("sepsis-rl maze needs gymnasium-robotics: pip install 'sepsis-rl[maze]'") from None
     gym.register_envs(gymnasium_robotics)
     env = gym.make(MAZE_IDS[maze], continuing_task=False, reward_type="dense", max_episode_steps=MAX_EPISODE_STEPS)
+    # gymnasium-robotics writes the maze model to a temporary file it never removes; MuJoCo has read it
+    Path(env.unwrapped.tmp_xml_file_path).unlink(missing_ok=True)
     env = GoalObservation(EpisodicReward(env, reward_noise=reward_noise, seed=seed))
     env.action_space.seed(seed)
     return env

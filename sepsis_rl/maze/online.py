@@ -48,7 +48,7 @@ DENSE_SHIFT = -1.0
 RELABEL_CHUNK = 256  # trajectories per causal pass when the whole buffer is relabelled
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes come from their own stream, the same at every evaluation
 # section 5.1 prints (eta1, eta2) = (0.8, 0.55); eq. 7 needs eta1 < eta2, so (0.55, 0.8). Batches of
-# 16 trajectories keep the transformer's share of a CPU run near a third (benchmarks/maze.py).
+# 16 trajectories keep preference at least half as fast as sac on CPU (benchmarks/maze.py).
 ONLINE_PREFERENCE = {"eta1": 0.55, "eta2": 0.8, "batch_size": 16}
 
 

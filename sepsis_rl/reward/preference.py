@@ -247,7 +247,7 @@ class PreferenceRewardModel:
         return total / n_trajectories
 
     # ---- prediction and relabelling (eqs. 8, 11) -----------------------------------------
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict_proba(self, batch: TrajectoryBatch) -> np.ndarray:
         """[N,T,3] P(good, neutral, bad | tau_1:t) for every step, one causal pass per trajectory
         (every prefix's prediction at once); 0 on padding."""
