@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import os
 import platform
 import statistics
 import subprocess
@@ -109,6 +110,7 @@ def main() -> None:
     parser.add_argument("--full-run", action="store_true", help="also time 70,000 steps of d3qn-ec end to end")
     args = parser.parse_args()
     torch.set_num_threads(1)
+    load_at_start = os.getloadavg()
     transitions = synthetic_transitions()
     rates: dict[str, list[float]] = {"plain PyTorch double DQN": [], "d3qn": [], "d3qn-ec": []}
     d3rlpy_rates: list[float] = []
@@ -151,7 +153,9 @@ def main() -> None:
         "Measured on the 2 shared cores while other engineers were running their own work: absolute",
         "numbers are pessimistic and noisy; the ratios, measured side by side in one run, are what to read.",
         "Rates are gradient steps per second of CPU time of the process (time.process_time), so that the",
-        "other users' load on the cores is not counted; the end-to-end 70,000-step run is wall clock.", "",
+        "other users' load on the cores is not counted; the end-to-end 70,000-step run is wall clock.",
+        f"Load average of the machine (1, 5, 15 min): {', '.join(f'{v:.2f}' for v in load_at_start)} at the start, "
+        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} at the end.", "",
         f"| method | gradient steps per CPU second | ratio to {reference_name} |", "| --- | ---: | ---: |",
         *[f"| {name} | {rate:,.0f} | {rate / reference:.2f} |" for name, rate in medians.items()], "",
         "| measurement | value |", "| --- | ---: |",

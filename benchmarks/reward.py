@@ -79,6 +79,9 @@ def main() -> None:
 
     preference = PreferenceRewardModel(PreferenceConfig(steps=steps, eval_every=steps, seed=arguments.seed),
                                        N_ACTIONS, device=arguments.device)
+    # warm-up: torch's one-off start-up in a fresh process (about a second) is not a cost per step
+    PreferenceRewardModel(PreferenceConfig(steps=2), N_ACTIONS, device=arguments.device).fit(
+        batch.subset(np.arange(64)), returns[:64])
     preference_seconds = seconds(lambda: preference.fit(batch, returns))
     rrd = RRDRewardModel(RRDConfig(steps=steps, eval_every=steps, seed=arguments.seed), N_ACTIONS,
                          unbiased=True, device=arguments.device)
@@ -109,14 +112,14 @@ def main() -> None:
 Command: `.venv/bin/python benchmarks/reward.py --stays {arguments.stays} --train-steps {steps} --device {arguments.device}`
 
 {arguments.stays:,} random stays of 2..{MAX_LENGTH} steps ({transitions:,} transitions), {STATE_DIM} state
-features, {N_ACTIONS} actions; each model timed for {steps} training steps without validation; one torch
-thread on {platform.processor() or platform.machine()} ({torch.__version__}); 1-minute load average
-{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores when it finished.
+features, {N_ACTIONS} actions; each model timed for {steps} training steps without validation (after a
+2-step warm-up fit); one torch thread on {platform.processor() or platform.machine()} ({torch.__version__});
+1-minute load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores when it finished.
 
 {table}
 
-These numbers are pessimistic: they were measured on 2 CPU cores shared with five other engineers'
-tests and benchmarks running at the same time. The 30,000-step time is extrapolated from the timed
+These numbers are pessimistic: they were measured on 2 CPU cores shared with other engineers' tests
+and benchmarks running at the same time (the load average above). The 30,000-step time is extrapolated from the timed
 steps (`--train-steps 30000` times it in full).
 """
     REPORT.parent.mkdir(parents=True, exist_ok=True)

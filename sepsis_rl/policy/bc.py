@@ -42,9 +42,7 @@ class BehaviourCloning(GradientLearner):
         logits, actions = self.classifier(self.states_[index]), self.actions_[index]
         cross_entropy = functional.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
         loss = cross_entropy.view(actions.shape).mean(dim=1)
-        self.optimiser_.zero_grad(set_to_none=True)
-        loss.sum().backward()
-        self.optimiser_.step()
+        self._descend(loss)
         accuracy = (logits.detach().argmax(dim=-1) == actions).float().mean(dim=1)
         return {"loss": loss.detach(), "accuracy": accuracy}
 

@@ -72,7 +72,7 @@ class D3QN(GradientLearner):
 
     def _start(self, transitions: Transitions) -> None:
         config = self.config
-        # one gather per step: (s, s') side by side, and (r, done) side by side
+        # one row gather per step each: (s, s') side by side, and (r, done) side by side
         self.state_pairs_ = torch.from_numpy(np.stack([transitions.states, transitions.next_states], axis=1))
         self.rewards_dones_ = torch.from_numpy(np.stack([transitions.rewards, transitions.dones], axis=1))
         self.actions_ = torch.from_numpy(transitions.actions.copy())
@@ -87,26 +87,29 @@ class D3QN(GradientLearner):
 
     def _sampler_state(self) -> dict[str, Any]:
         state = self.replay_.state_dict()
-        return {"tree": torch.from_numpy(state["tree"]), "rngs": state["rngs"]}
+        return {"priorities": torch.from_numpy(state["priorities"]), "rngs": state["rngs"]}
 
     def _load_sampler_state(self, state: dict[str, Any]) -> None:
-        self.replay_.load_state_dict({"tree": state["tree"].cpu().numpy(), "rngs": state["rngs"]})
+        self.replay_.load_state_dict({"priorities": state["priorities"].cpu().numpy(), "rngs": state["rngs"]})
 
     def _update(self) -> dict[str, torch.Tensor]:
         config = self.config
         indices, weights = self.replay_.sample(config.batch_size)
         index = torch.from_numpy(indices).to(self.device)
         weights = torch.from_numpy(weights).to(self.device)
-        pairs, actions, rewards_dones = self.state_pairs_[index], self.actions_[index], self.rewards_dones_[index]
-        states, next_states = pairs[:, :, 0], pairs[:, :, 1]
+        n_seeds, batch = indices.shape
+        rows = index.view(-1)
+        pairs = self.state_pairs_.index_select(0, rows).view(n_seeds, 2 * batch, -1)  # s_0, s'_0, s_1, s'_1, ...
+        actions = self.actions_.index_select(0, rows).view(n_seeds, batch)
+        rewards, dones = self.rewards_dones_.index_select(0, rows).view(n_seeds, batch, 2).unbind(-1)
+        states, next_states = pairs[:, 0::2], pairs[:, 1::2]
 
-        q_both = self.online(pairs.flatten(1, 2))  # rows s_0, s'_0, s_1, s'_1, ...: one pass, one batch norm
+        q_both = self.online(pairs)  # one pass over s and s', one set of batch-norm statistics
         q, next_q_online = q_both[:, 0::2], q_both[:, 1::2].detach()
         with torch.no_grad():
             next_q_target = self.target(next_states)
             next_actions = self._next_actions(next_q_online, next_states)
-            y = double_dqn_target(rewards_dones[..., 0], rewards_dones[..., 1], next_q_online, next_q_target,
-                                  config.gamma, next_actions)
+            y = double_dqn_target(rewards, dones, next_q_online, next_q_target, config.gamma, next_actions)
         q_taken = q.gather(-1, actions[..., None]).squeeze(-1)
         td_error = y - q_taken
         loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(q_taken, config.q_max)
@@ -114,9 +117,7 @@ class D3QN(GradientLearner):
         if extra is not None:
             loss = loss + extra
 
-        self.optimiser_.zero_grad(set_to_none=True)
-        loss.sum().backward()  # seeds share no parameters, so the sum trains each on its own loss
-        self.optimiser_.step()
+        self._descend(loss)
         with torch.no_grad():
             torch._foreach_lerp_(self.target_parameters_, self.online_parameters_, config.tau)
         self.replay_.update(indices, td_error.detach().cpu().numpy())

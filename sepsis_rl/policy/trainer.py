@@ -5,7 +5,7 @@ and sampler on the device) and `_update` (one gradient step, metrics per seed). 
 what is the same for all of them: the optimiser, the step counter, the training curve, checkpoints
 and resuming, splitting the stack into one policy per seed, and batched prediction.
 
-Resume: a checkpoint holds the networks, the optimiser, the sampler (sum-tree and numpy RNG
+Resume: a checkpoint holds the networks, the optimiser, the sampler (priorities and numpy RNG
 states) and the curve so far, so a resumed run takes exactly the steps an uninterrupted run takes.
 """
 
@@ -18,6 +18,7 @@ import numpy as np
 import pydantic
 import torch
 from torch import nn
+from torch.optim.adam import adam
 
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.policy.replay import Transitions
@@ -74,6 +75,26 @@ class GradientLearner(SavedPolicy):
     def _training_modules(self) -> dict[str, nn.Module]:
         return self._policy_modules()
 
+    def _descend(self, loss: torch.Tensor) -> None:
+        """One Adam step on the seeds' losses [S]: they share no parameters, so the gradient of the sum
+        trains each seed on its own loss. Adam creates its state on its first step; later steps run the
+        functional `torch.optim.adam.adam` (the same fused kernel) on that state, which skips
+        Optimizer.step's per-call bookkeeping: for these small networks it costs twice the kernel."""
+        gradients = list(torch.autograd.grad(loss.sum(), self.parameters_))
+        state = [self.optimiser_.state[parameter] for parameter in self.parameters_]
+        if not state[0]:
+            for parameter, gradient in zip(self.parameters_, gradients):
+                parameter.grad = gradient
+            self.optimiser_.step()
+            for parameter in self.parameters_:
+                parameter.grad = None
+            return
+        group = self.optimiser_.param_groups[0]
+        adam(
+            self.parameters_, gradients, [s["exp_avg"] for s in state], [s["exp_avg_sq"] for s in state], [],
+            [s["step"] for s in state], fused=True, amsgrad=False, beta1=group["betas"][0], beta2=group["betas"][1],
+            lr=group["lr"], weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
+
     def _sampler_state(self) -> dict[str, Any]:
         return {"rngs": [rng.bit_generator.state for rng in self.rngs_]}
 
@@ -90,8 +111,8 @@ class GradientLearner(SavedPolicy):
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
         self.rngs_ = [np.random.default_rng(seed) for seed in self.seeds]
         self._build(self.state_dim_, n_actions)
-        parameters = [p for module in self._policy_modules().values() for p in module.parameters()]
-        self.optimiser_ = torch.optim.Adam(parameters, lr=config.learning_rate, fused=True)
+        self.parameters_ = [p for module in self._policy_modules().values() for p in module.parameters()]
+        self.optimiser_ = torch.optim.Adam(self.parameters_, lr=config.learning_rate, fused=True)
         self._start(transitions)
         first_step, self.curve_, self.window_ = 0, [], {}
         if resume_from is not None:

@@ -17,7 +17,7 @@ from torch import nn
 
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.labels import check_thresholds, class_weights, preference_labels
-from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping, in_chunks, sequence_mask
+from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping, in_chunks
 
 INFERENCE_CHUNK = 128  # trajectories per forward pass when predicting (small chunks stay in cache)
 
@@ -49,8 +49,8 @@ class PreferenceConfig(RewardTrainingConfig):
 class CausalSelfAttention(nn.Module):
     """Multi-head self-attention where token i attends to tokens <= i only, with dropout on the
     attention weights while training. Parameters named and initialised as nn.MultiheadAttention's
-    (same weights for the same seed, older state dicts still load), but one fused
-    scaled_dot_product_attention call without a mask tensor, which is several times cheaper here."""
+    (same weights for the same seed, older state dicts still load), but one
+    scaled_dot_product_attention call, without nn.MultiheadAttention's mask handling around it."""
 
     def __init__(self, width: int, n_heads: int, dropout: float):
         super().__init__()
@@ -60,13 +60,15 @@ class CausalSelfAttention(nn.Module):
         self.in_proj_bias = nn.Parameter(torch.zeros(3 * width))
         nn.init.zeros_(self.out_proj.bias)
 
-    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+    def forward(self, tokens: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """mask [N,1,2T,2T] (true: may attend) for packed rows; None: plain causal."""
         n_trajectories, length, width = tokens.shape
         queries, keys, values = (
             part.view(n_trajectories, length, self.n_heads, -1).transpose(1, 2)  # [N, heads, 2T, width / heads]
             for part in nn.functional.linear(tokens, self.in_proj_weight, self.in_proj_bias).split(width, dim=-1))
         attended = nn.functional.scaled_dot_product_attention(
-            queries, keys, values, dropout_p=self.dropout if self.training else 0.0, is_causal=True)
+            queries, keys, values, attn_mask=mask, dropout_p=self.dropout if self.training else 0.0,
+            is_causal=mask is None)
         return self.out_proj(attended.transpose(1, 2).reshape(n_trajectories, length, width))
 
 
@@ -79,11 +81,11 @@ class CausalBlock(nn.Module):
         self.attention_norm = nn.LayerNorm(width)
         self.attention = CausalSelfAttention(width, n_heads, dropout)
         self.feedforward_norm = nn.LayerNorm(width)
-        self.feedforward = nn.Sequential(nn.Linear(width, feedforward_dim), nn.ReLU(), nn.Linear(feedforward_dim, width))
+        self.feedforward = nn.Sequential(nn.Linear(width, feedforward_dim), nn.ReLU(inplace=True), nn.Linear(feedforward_dim, width))
         self.residual_dropout = nn.Dropout(dropout)
 
-    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
-        tokens = tokens + self.residual_dropout(self.attention(self.attention_norm(tokens)))
+    def forward(self, tokens: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        tokens = tokens + self.residual_dropout(self.attention(self.attention_norm(tokens), mask))
         return tokens + self.residual_dropout(self.feedforward(self.feedforward_norm(tokens)))
 
 
@@ -102,20 +104,41 @@ class CausalPreferenceTransformer(nn.Module):
         self.embedding_dropout = nn.Dropout(config.dropout)
         self.blocks = nn.ModuleList(
             CausalBlock(width, config.n_heads, config.feedforward_dim, config.dropout) for _ in range(config.n_layers))
-        self.head = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, 3))
+        self.head = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.ReLU(inplace=True), nn.Linear(width, 3))
 
-    def forward(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    def forward(self, states: torch.Tensor, actions: torch.Tensor, positions: torch.Tensor | None = None,
+                segments: torch.Tensor | None = None) -> torch.Tensor:
         """states [N,T,D], actions [N,T] or [N,T,A] -> logits [N,T,3]. Padding after a trajectory's
-        end never reaches its real steps: token i attends to tokens <= i only."""
+        end never reaches its real steps: token i attends to tokens <= i only. Rows packed with
+        several trajectories give each step's `positions` (its step index) and `segments` (which
+        trajectory it is); then a token also attends only within its own trajectory."""
         n_trajectories, length = states.shape[:2]
-        position = self.position_embedding.weight[:length]
+        position = self.position_embedding.weight[:length] if positions is None else self.position_embedding(positions)
         state_tokens = self.state_embedding(states) + position
         action_tokens = self.action_embedding(actions) + position
         tokens = torch.stack([state_tokens, action_tokens], dim=2).reshape(n_trajectories, 2 * length, -1)
         tokens = self.embedding_dropout(tokens)
+        mask = None
+        if segments is not None:
+            token_segments = segments.repeat_interleave(2, dim=1)  # s_t and a_t of a step
+            causal = torch.ones(2 * length, 2 * length, dtype=torch.bool, device=states.device).tril()
+            mask = ((token_segments[:, :, None] == token_segments[:, None, :]) & causal).unsqueeze(1)
         for block in self.blocks:
-            tokens = block(tokens)
+            tokens = block(tokens, mask)
         return self.head(tokens[:, 1::2])  # the a_t tokens
+
+
+def pack_rows(lengths: np.ndarray, capacity: int) -> tuple[np.ndarray, np.ndarray]:
+    """First-fit decreasing: the row and first column of each sequence of `lengths` in rows of
+    `capacity` steps. Random prefixes are mostly short, so packing them halves the padded work."""
+    row, start, free = np.empty_like(lengths), np.empty_like(lengths), []
+    for i in np.argsort(-lengths, kind="stable"):
+        row[i] = next((r for r, space in enumerate(free) if space >= lengths[i]), len(free))
+        if row[i] == len(free):
+            free.append(capacity)
+        start[i] = capacity - free[row[i]]
+        free[row[i]] -= lengths[i]
+    return row, start
 
 
 class PreferenceRewardModel:
@@ -205,17 +228,41 @@ class PreferenceRewardModel:
             "lengths": torch.as_tensor(batch.lengths, device=self.device),
         }
 
-    def _loss(self, data: dict, indices: torch.Tensor, prefix_lengths: torch.Tensor) -> torch.Tensor:
-        width = int(prefix_lengths.max())
-        logits = self.network_(data["states"][indices, :width], data["actions"][indices, :width])
-        step_probabilities = torch.softmax(logits, dim=-1)
-        mask = sequence_mask(prefix_lengths, width).unsqueeze(-1)
+    def _loss(self, data: dict, indices: np.ndarray, prefix_lengths: np.ndarray) -> torch.Tensor:
+        """eq. 10 on the prefixes tau_1:n (n = prefix_lengths) of trajectories `indices`."""
+        inputs, prefix, step, slot = self._packed_prefixes(data, indices, prefix_lengths)
+        step_probabilities = torch.zeros((len(indices), int(prefix_lengths.max()), 3), device=self.device)
+        step_probabilities[prefix, step] = torch.softmax(self.network_(**inputs)[slot], dim=-1)
         # eq. 8: the prediction for tau_1:n is the mean of its n per-step probabilities
-        trajectory_probabilities = (step_probabilities * mask).sum(dim=1) / prefix_lengths[:, None]
-        labels = data["labels"][indices]
+        lengths = torch.as_tensor(prefix_lengths, device=self.device)
+        trajectory_probabilities = step_probabilities.sum(dim=1) / lengths[:, None]
+        labels = data["labels"][torch.as_tensor(indices, device=self.device)]
         probability_of_label = trajectory_probabilities.gather(1, labels[:, None]).squeeze(1)
         # eq. 10: -E[w(y) log P_traj(p_y | tau)], w from eq. 9
         return -(data["weights"][labels] * torch.log(probability_of_label.clamp_min(1e-12))).mean()
+
+    def _packed_prefixes(self, data: dict, indices: np.ndarray, prefix_lengths: np.ndarray) -> tuple:
+        """The prefixes packed several to a row of the longest one's width (pack_rows): the
+        network's inputs, and for each real step its prefix, its step index and its (row, column)
+        slot. The network's outputs are those of one prefix a row, from about half the tokens."""
+        width = int(prefix_lengths.max())
+        row, start = pack_rows(prefix_lengths, width)
+        prefix = np.repeat(np.arange(len(indices)), prefix_lengths)
+        step = np.arange(len(prefix)) - np.repeat(np.cumsum(prefix_lengths) - prefix_lengths, prefix_lengths)
+        slot = (row[prefix], start[prefix] + step)
+        positions = np.zeros((row.max() + 1, width), dtype=np.int64)
+        positions[slot] = step
+        segments = np.full_like(positions, -1)  # -1: padding, a segment of its own
+        segments[slot] = prefix
+        source, prefix, step, positions, segments, slot_row, slot_column = (
+            torch.as_tensor(values, device=self.device)
+            for values in (indices[prefix], prefix, step, positions, segments, *slot))
+        slot = (slot_row, slot_column)
+        inputs = {"positions": positions, "segments": segments}
+        for name in ("states", "actions"):
+            inputs[name] = data[name].new_zeros((len(positions), width, *data[name].shape[2:]))
+            inputs[name][slot] = data[name][source, step]
+        return inputs, prefix, step, slot
 
     def _train_steps(self, data: dict, n_steps: int) -> float:
         """Algorithm 1's inner loop: H trajectories drawn by w(y), one random prefix tau_1:n each
@@ -225,7 +272,6 @@ class PreferenceRewardModel:
         uniforms = self.rng_.random((n_steps, 2, self.config.batch_size))
         chosen = np.searchsorted(data["cumulative_sampling"], uniforms[:, 0], side="right")
         prefix_lengths = 1 + (uniforms[:, 1] * data["lengths_numpy"][chosen]).astype(np.int64)
-        chosen, prefix_lengths = (torch.as_tensor(values, device=self.device) for values in (chosen, prefix_lengths))
         total = torch.zeros((), device=self.device)
         for step in range(n_steps):
             loss = self._loss(data, chosen[step], prefix_lengths[step])
@@ -242,8 +288,8 @@ class PreferenceRewardModel:
         n_trajectories = len(data["lengths"])
         total = 0.0
         for rows in in_chunks(n_trajectories, INFERENCE_CHUNK):
-            indices = torch.arange(rows.start, rows.stop, device=self.device)
-            total += self._loss(data, indices, data["lengths"][rows]).item() * (rows.stop - rows.start)
+            indices = np.arange(rows.start, rows.stop)
+            total += self._loss(data, indices, data["lengths_numpy"][rows]).item() * (rows.stop - rows.start)
         return total / n_trajectories
 
     # ---- prediction and relabelling (eqs. 8, 11) -----------------------------------------

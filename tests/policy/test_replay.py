@@ -98,6 +98,9 @@ def test_tree_sums_stay_consistent_after_many_updates_with_duplicates():
     for _ in range(200):
         indices, _ = replay.sample(32)
         replay.update(indices, rng.normal(size=indices.shape))
-    leaves = replay.tree[:, replay.n_leaves:replay.n_leaves + 300]
+    leaves = replay.priorities()[:, :300]
     np.testing.assert_allclose(replay.total()[:, 0], leaves.sum(axis=1))
+    rebuilt = PrioritisedReplay(300, replay.rngs)
+    rebuilt.load_state_dict(replay.state_dict())
+    assert np.array_equal(rebuilt.tree, replay.tree)  # a checkpoint's priorities rebuild the same tree
     assert not np.allclose(leaves[0], leaves[1])  # the seeds' trees are independent

@@ -8,7 +8,7 @@ from sepsis_rl.errors import UserInputError
 from sepsis_rl.config import build_config
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.labels import BAD, GOOD
-from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
+from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel, pack_rows
 
 SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2)
 
@@ -144,3 +144,31 @@ def test_one_causal_pass_equals_recomputing_every_prefix():
     for t in range(1, 8):
         prefix = TrajectoryBatch(batch.states[:, :t], batch.actions[:, :t], np.full(5, t))
         np.testing.assert_allclose(model.predict_proba(prefix)[:, -1], one_pass[:, t - 1], atol=1e-6)
+
+
+def test_pack_rows_is_first_fit_decreasing_without_overlap():
+    lengths = np.array([5, 1, 3, 4, 2, 5])
+    row, start = pack_rows(lengths, 5)
+    # longest first, each into the first row with room: [5] [5] [4, 1] [3, 2]
+    assert row.tolist() == [0, 2, 3, 2, 3, 1] and start.tolist() == [0, 4, 0, 0, 3, 0]
+    used = np.zeros((row.max() + 1, 5), int)
+    for r, s, n in zip(row, start, lengths):
+        used[r, s: s + n] += 1
+    assert (used == 1).all()
+
+
+def test_packed_training_loss_equals_each_prefix_alone():
+    rng = np.random.default_rng(5)
+    batch = random_batch(rng, 12, 9)
+    returns = np.linspace(-15, 15, 12)
+    model = untrained_model(batch)
+    model.network_.eval()  # no dropout: packed and one-by-one must agree
+    data = model._training_data(batch, model.labels(returns))
+    prefix_lengths = 1 + (rng.random(12) * batch.lengths).astype(np.int64)
+    packed = model._loss(data, np.arange(12), prefix_lengths).item()
+    labels, weights = model.labels(returns), data["class_weights"]
+    alone = []
+    for i, n in enumerate(prefix_lengths):
+        prefix = TrajectoryBatch(batch.states[i: i + 1, :n], batch.actions[i: i + 1, :n], np.array([n]))
+        alone.append(-weights[labels[i]] * np.log(model.predict_trajectory_proba(prefix)[0, labels[i]]))
+    np.testing.assert_allclose(packed, np.mean(alone), rtol=1e-5)
