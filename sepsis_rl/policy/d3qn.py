@@ -36,7 +36,13 @@ class D3QNConfig(GradientConfig):
     priority_beta: float = pydantic.Field(0.9, ge=0, le=1, description="importance-weight exponent beta")
     priority_eps: float = pydantic.Field(0.01, gt=0, description="added to |TD| so no priority is 0")
     reg_lambda: float = pydantic.Field(5.0, ge=0, description="weight of the penalty on |Q| above q_max")
-    q_max: float = pydantic.Field(20.0, gt=0, description="Q bound of the penalty (terminal reward is +-15)")
+    q_max: float | None = pydantic.Field(
+        None, gt=0, description="Q bound of the penalty; None: 4/3 of the largest |discounted return| in the data")
+
+
+# Table 5's bound is 20 for rewards of +-15: 4/3 of the largest return. Relabelled rewards (eq. 11 gives
+# every step up to R_ep) have returns many times larger, and a fixed 20 would penalise their true Q-values.
+Q_BOUND_PER_RETURN = 20.0 / 15.0
 
 
 def double_dqn_target(rewards: torch.Tensor, dones: torch.Tensor, next_q_online: torch.Tensor,
@@ -78,6 +84,8 @@ class D3QN(GradientLearner):
         self.actions_ = torch.from_numpy(transitions.actions.copy())
         for name in ("state_pairs_", "rewards_dones_", "actions_"):
             setattr(self, name, getattr(self, name).to(self.device))
+        largest_return = float(np.abs(transitions.discounted_returns(config.gamma)).max())
+        self.q_bound_ = config.q_max if config.q_max is not None else Q_BOUND_PER_RETURN * largest_return
         self.replay_ = PrioritisedReplay(len(transitions), self.rngs_, config.priority_alpha,
                                          config.priority_beta, config.priority_eps)
         self.online_parameters_ = list(self.online.parameters())
@@ -112,7 +120,7 @@ class D3QN(GradientLearner):
             y = double_dqn_target(rewards, dones, next_q_online, next_q_target, config.gamma, next_actions)
         q_taken = q.gather(-1, actions[..., None]).squeeze(-1)
         td_error = y - q_taken
-        loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(q_taken, config.q_max)
+        loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(q_taken, self.q_bound_)
         extra = self._extra_loss(q, q_taken, states, actions, index)
         if extra is not None:
             loss = loss + extra

@@ -75,3 +75,15 @@ def test_a_damaged_policy_folder_is_a_user_error(chain_transitions, tmp_path):
     (folder / "weights.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(UserInputError, match="unreadable"):
         load_policy(folder)
+
+
+def test_q_bound_is_table_5s_20_for_terminal_rewards_and_scales_with_the_returns(chain_transitions):
+    import dataclasses
+
+    terminal = D3QN(D3QNConfig(steps=1, **FAST), seeds=[0]).fit(chain_transitions, n_actions=4)
+    assert terminal.q_bound_ == pytest.approx(20.0)  # largest |return| 15 -> Table 5's bound
+    dense = dataclasses.replace(chain_transitions, rewards=chain_transitions.rewards * 10)
+    scaled = D3QN(D3QNConfig(steps=1, **FAST), seeds=[0]).fit(dense, n_actions=4)
+    assert scaled.q_bound_ == pytest.approx(200.0)
+    fixed = D3QN(D3QNConfig(steps=1, q_max=7.0, **FAST), seeds=[0]).fit(dense, n_actions=4)
+    assert fixed.q_bound_ == 7.0
