@@ -101,7 +101,7 @@ def main() -> None:
         f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
         f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
         f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
-        "Measured while five other engineers shared the same 2 CPU cores, so the wall times are pessimistic;",
+        "Measured while other jobs shared the same 2 CPU cores, so the wall times are pessimistic;",
         "CPU s (this process, all threads) is less affected by the sharing. The KNN query is a brute-force",
         "search (about 50k x 200k x 45 multiply-adds, BLAS-bound, on both cores).", "",
         *table, "", "Regenerate: `.venv/bin/python benchmarks/evaluate.py`", "",

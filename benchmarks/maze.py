@@ -15,6 +15,7 @@ Writes reports/benchmarks/maze.md. Numbers taken on a shared machine are pessimi
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 from pathlib import Path
@@ -71,9 +72,9 @@ def markdown(speed: pd.DataFrame, success: pd.DataFrame | None, args: argparse.N
         f"--speed-steps {args.speed_steps} --success-steps {args.success_steps} --seeds {args.seeds} "
         f"--eval-every {args.eval_every} --eval-episodes {args.eval_episodes}`", "",
         f"Machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
-        f"{torch.get_num_threads()} torch thread, CPU; {seconds / 60:.1f} min in all. Taken while five other "
-        "engineers shared the same 2 cores, so absolute speeds are pessimistic; the ratios were measured in "
-        "one process, one after the other.", "",
+        f"{torch.get_num_threads()} torch thread, CPU; {seconds / 60:.1f} min in all; 1-minute load average "
+        f"{os.getloadavg()[0]:.1f} at the end (above the core count, other jobs shared the machine and absolute "
+        "speeds are pessimistic); the ratios were measured in one process, one after the other.", "",
         f"## Speed: env steps/s with one SAC update per step ({args.speed_steps} steps after a "
         f"{args.warmup}-step warm-up, {args.maze})", "",
         "| method | steps/s | ratio to sac | share of time in reward model |", "|---|---|---|---|",

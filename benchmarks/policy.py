@@ -6,7 +6,7 @@ features, 25 actions), network width (128) and batch (32); and 10 vectorised see
                                           [--full-run]   # also times the full 70,000 steps of d3qn-ec
 
 Prints a table and writes it to reports/benchmarks/policy.md. One torch thread throughout. Rates are
-per second of the process's CPU time, since five other engineers share these 2 cores.
+per second of the process's CPU time, since other jobs share these 2 cores.
 """
 
 from __future__ import annotations
@@ -150,7 +150,7 @@ def main() -> None:
         f"torch {torch.__version__}, one torch thread, {N_TRANSITIONS:,} transitions x {STATE_DIM} features, "
         f"{N_ACTIONS} actions, hidden {HIDDEN}, batch {BATCH}; median of {args.repeats} interleaved runs of "
         f"{args.steps:,} steps.",
-        "Measured on the 2 shared cores while other engineers were running their own work: absolute",
+        "Measured on the 2 shared cores while other jobs were running: absolute",
         "numbers are pessimistic and noisy; the ratios, measured side by side in one run, are what to read.",
         "Rates are gradient steps per second of CPU time of the process (time.process_time), so that the",
         "other users' load on the cores is not counted; the end-to-end 70,000-step run is wall clock.",

@@ -90,7 +90,7 @@ def main() -> None:
         "# Benchmark: preprocess", "",
         "Command: `.venv/bin/python benchmarks/preprocess.py`" + (f" --stays {stays}" if stays != 17898 else ""), "",
         "| measure | value |", "| --- | --- |", *[f"| {name} | {value} |" for name, value in table], "",
-        "Measured on a shared 2-core machine while five other engineers were running their work, so",
+        "Measured on a shared 2-core machine while other jobs were running, so",
         "the times are pessimistic. Input: a random hourly parquet (48-72 rows per stay, labs 80% missing).",
         "",
     ])

@@ -118,7 +118,7 @@ features, {N_ACTIONS} actions; each model timed for {steps} training steps witho
 
 {table}
 
-These numbers are pessimistic: they were measured on 2 CPU cores shared with other engineers' tests
+These numbers are pessimistic: they were measured on 2 CPU cores shared with other jobs' tests
 and benchmarks running at the same time (the load average above). The 30,000-step time is extrapolated from the timed
 steps (`--train-steps 30000` times it in full).
 """

@@ -81,9 +81,9 @@ def main() -> None:
         "# Simulator benchmark\n",
         "Regenerate: `.venv/bin/python benchmarks/simulator.py "
         f"--patients {arguments.patients} --rollout-patients {arguments.rollout_patients}`.\n",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores shared with five other "
-        "engineers' jobs while this ran, so the times are pessimistic; the ratio within the run is the "
-        "robust number.\n",
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1-minute load average "
+        f"{os.getloadavg()[0]:.1f} when it finished (above the core count, other jobs shared the machine and "
+        "the times are pessimistic); the ratio within the run is the robust number.\n",
         table,
         "",
         f"Hourly rows generated: {rows[0][3]:,}. Closed loop under a learned policy / physician rollout "
