@@ -11,6 +11,7 @@ Prints a table and writes reports/benchmarks/evaluate.md.
 
 from __future__ import annotations
 
+import os
 import platform
 import sys
 import tempfile
@@ -101,9 +102,9 @@ def main() -> None:
         f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
         f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
         f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
-        "Measured while other jobs shared the same 2 CPU cores, so the wall times are pessimistic;",
-        "CPU s (this process, all threads) is less affected by the sharing. The KNN query is a brute-force",
-        "search (about 50k x 200k x 45 multiply-adds, BLAS-bound, on both cores).", "",
+        f"1-minute load average {os.getloadavg()[0]:.1f} at the end (above the core count, other jobs shared",
+        "the machine and the wall times are pessimistic); CPU s counts this process's threads. The KNN query",
+        "is a brute-force search (about 50k x 200k x 45 multiply-adds) on every core.", "",
         *table, "", "Regenerate: `.venv/bin/python benchmarks/evaluate.py`", "",
     ])
     print(text)

@@ -12,11 +12,13 @@ help). The class implements the Policy protocol, so the physician can itself be 
 
 from __future__ import annotations
 
+import os
 from typing import Callable
 
 import numpy as np
 import pydantic
 from sklearn.neighbors import NearestNeighbors
+from threadpoolctl import threadpool_limits
 
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
@@ -58,7 +60,10 @@ class KNNBehaviourPolicy:
         blocks = []
         for start in range(0, len(states), self.config.query_block):
             block = states[start:start + self.config.query_block]
-            neighbour_actions = self.actions_[self.neighbours_.kneighbors(block, return_distance=False)]
+            # scikit-learn's neighbour search runs on OpenMP, which torch.set_num_threads(1) also caps
+            with threadpool_limits(limits=os.cpu_count() or 1, user_api="openmp"):
+                neighbours = self.neighbours_.kneighbors(block, return_distance=False)
+            neighbour_actions = self.actions_[neighbours]
             # one bincount over (row, action) pairs counts every row of the block at once
             flat = np.arange(len(block))[:, None] * self.n_actions + neighbour_actions
             blocks.append(np.bincount(flat.ravel(), minlength=len(block) * self.n_actions).reshape(-1, self.n_actions))
