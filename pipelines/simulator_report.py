@@ -221,7 +221,7 @@ def _hand_reward_section(table: pd.DataFrame) -> str:
     sofa_correlation = np.corrcoef(final_sofa, survived)[0, 1]
     return "\n".join([
         "## The hand-designed reward of eq. 15 against the outcome\n",
-        "SOFA and lactate as the features room computes them (`sepsis_rl/features/sofa.py`, `rewards.py`, "
+        "SOFA and lactate as preprocess computes them (`sepsis_rl/features/sofa.py`, `rewards.py`, "
         "C0 = -0.025, C1 = -0.125, C2 = -2).",
         f"Pearson correlation between a stay's summed eq. 15 shaping and survival: **{correlation:.3f}** "
         f"(final-step SOFA against survival: {sofa_correlation:.3f}). It correlates, but far from perfectly: the "
