@@ -35,18 +35,20 @@ def read_toml(path: Path | str, what: str = "config") -> dict[str, Any]:
         raise UserInputError(f"{what} file {path}: not valid TOML ({error})") from None
 
 
-def format_validation_error(error: pydantic.ValidationError, source: str) -> str:
-    """One line naming each offending key, e.g. `config.toml: steps: Input should be > 0`."""
+def format_validation_error(error: pydantic.ValidationError, source: str | None) -> str:
+    """One line naming each offending key: `config.toml: steps: Input should be > 0` for a file,
+    `--steps: Input should be > 0` for flags alone (flags are the keys with dashes)."""
     parts = []
     for issue in error.errors():
         key = ".".join(str(part) for part in issue["loc"]) or "<root>"
+        flag = "--" + str(issue["loc"][0]).replace("_", "-") if issue["loc"] else key
         if issue["type"] == "extra_forbidden":
             parts.append(f"{key}: unknown key")
-        elif issue["type"] == "missing":  # flags are the keys with dashes: name both ways to set it
-            parts.append(f"--{key.replace('_', '-')}: required (a flag, or `{key}` in the config file)")
+        elif issue["type"] == "missing":
+            parts.append(f"{flag}: required (a flag, or `{key}` in the config file)")
         else:
-            parts.append(f"{key}: {issue['msg']}")
-    return f"{source}: " + "; ".join(parts)
+            parts.append(f"{key if source else flag}: {issue['msg']}")
+    return (f"{source}: " if source else "") + "; ".join(parts)
 
 
 def build_config(
@@ -57,7 +59,7 @@ def build_config(
 ) -> ConfigT:
     """Defaults < TOML file (optionally one `[section]` of it) < flags that were given (not None)."""
     values: dict[str, Any] = {}
-    source = "options"
+    source = None
     if config_file is not None:
         values = read_toml(config_file)
         source = str(config_file)

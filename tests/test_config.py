@@ -47,3 +47,12 @@ def test_missing_required_value_names_the_flag():
 
     with pytest.raises(UserInputError, match="--policy-folder: required"):
         build_config(NeedsPolicy, None)
+
+
+def test_bad_flag_value_names_the_flag_and_a_bad_file_value_names_file_and_key(tmp_path):
+    with pytest.raises(UserInputError, match=r"^--learning-rate: "):
+        build_config(ExampleConfig, None, learning_rate="fast")
+    path = tmp_path / "c.toml"
+    path.write_text('learning_rate = "fast"\n')
+    with pytest.raises(UserInputError, match=r"c\.toml: learning_rate: "):
+        build_config(ExampleConfig, path)

@@ -65,7 +65,7 @@ def test_maze_command_writes_curves_figure_and_summary(tmp_path):
     (["--method", "sac,q-learning"], "methods"),
     (["--seeds", "0,x"], "seeds"),
     (["--steps", "0"], "steps"),
-    (["--reward-noise", "-1"], "reward_noise"),
+    (["--reward-noise", "-1"], "--reward-noise"),
 ])
 def test_bad_options_are_one_line_and_exit_2(tmp_path, arguments, named):
     result = invoke(*arguments, "--run", str(tmp_path))
