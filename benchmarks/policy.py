@@ -1,6 +1,7 @@
-"""Gradient steps per second of d3qn and d3qn-ec beside a plain PyTorch double-DQN loop and, where
-installed in a separate virtualenv, d3rlpy's DoubleDQN, on the same 250,000 transitions (48
-features, 25 actions), network width (128) and batch (32); and 10 vectorised seeds against one.
+"""Gradient steps per second of d3qn and d3qn-ec, compiled and eager, beside a plain PyTorch
+double-DQN loop and, where installed in a separate virtualenv, d3rlpy's DoubleDQN, on the same
+250,000 transitions (48 features, 25 actions), network width (128) and batch (32); and 10
+vectorised seeds against one.
 
     .venv/bin/python benchmarks/policy.py [--steps 3000] [--d3rlpy-python /tmp/d3rlpy-venv/bin/python]
                                           [--full-run]   # also times the full 70,000 steps of d3qn-ec
@@ -18,6 +19,7 @@ import platform
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -93,13 +95,35 @@ def plain_double_dqn(transitions: Transitions, steps: int) -> float:
     return steps / (time.process_time() - start)
 
 
-def timed_fit(cls, transitions: Transitions, steps: int, seeds: list[int]) -> float:
-    """Gradient steps per second of `fit`, timing only the steps: from the first point of the training
-    curve (step 100, after the set-up and the episodic memory) to the last, with the default logging."""
+def timed_fit(cls, transitions: Transitions, steps: int, seeds: list[int], compile: str) -> float:
+    """Gradient steps per CPU second of `fit`, timing only the steps: from the first point of the
+    training curve (step 100, after the set-up, the episodic memory and the compile) to the last, with
+    the default logging."""
     marks: list[float] = []
-    config = cls.config_class(steps=steps + 100, log_every=100, checkpoint_every=0)
-    cls(config, seeds=seeds).fit(transitions, progress=lambda done, total, **metrics: marks.append(time.process_time()))
+    config = cls.config_class(steps=steps + 100, log_every=100, checkpoint_every=0, compile=compile)
+    learner = cls(config, seeds=seeds)
+    learner.fit(transitions, progress=lambda done, total, **metrics: marks.append(time.process_time()))
+    if compile == "on" and not learner.compiled_:
+        raise SystemExit(f"{cls.algo}: torch.compile failed here, so the compiled rows cannot be measured")
     return steps / (marks[-1] - marks[0])
+
+
+def compile_seconds(transitions: Transitions) -> float:
+    """Wall seconds a one-step compiled fit takes beyond a one-step eager fit: the compile."""
+    seconds = {}
+    for mode in ("off", "on"):
+        start = time.perf_counter()
+        D3QNEC(D3QNEC.config_class(steps=1, checkpoint_every=0, compile=mode), seeds=[0]).fit(transitions)
+        seconds[mode] = time.perf_counter() - start
+    return seconds["on"] - seconds["off"]
+
+
+def cold_compile_seconds() -> float:
+    """The compile on a fresh machine: in a new process whose inductor kernel cache is empty."""
+    with tempfile.TemporaryDirectory() as cache:
+        output = subprocess.run([sys.executable, __file__, "--compile-seconds"], capture_output=True, text=True,
+                                check=True, env={**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache}).stdout
+    return float(output.split()[-1])
 
 
 def main() -> None:
@@ -108,16 +132,25 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3, help="measurements per method (median reported)")
     parser.add_argument("--d3rlpy-python", default=None, help="python of a venv with d3rlpy 2.8.1 + torch 2.13")
     parser.add_argument("--full-run", action="store_true", help="also time 70,000 steps of d3qn-ec end to end")
+    parser.add_argument("--compile-seconds", action="store_true", help=argparse.SUPPRESS)  # cold_compile_seconds
     args = parser.parse_args()
     torch.set_num_threads(1)
+    if args.compile_seconds:
+        print(compile_seconds(synthetic_transitions()))
+        return
     load_at_start = os.getloadavg()
     transitions = synthetic_transitions()
-    rates: dict[str, list[float]] = {"plain PyTorch double DQN": [], "d3qn": [], "d3qn-ec": []}
+    methods = {"plain PyTorch double DQN": None, "d3qn, eager": (D3QN, "off"), "d3qn, compiled": (D3QN, "on"),
+               "d3qn-ec, eager": (D3QNEC, "off"), "d3qn-ec, compiled": (D3QNEC, "on")}
+    rates: dict[str, list[float]] = {name: [] for name in methods}
     d3rlpy_rates: list[float] = []
     for _ in range(args.repeats):  # interleaved, so a burst of load from other users hits every method
-        rates["plain PyTorch double DQN"].append(plain_double_dqn(transitions, args.steps))
-        rates["d3qn"].append(timed_fit(D3QN, transitions, args.steps, [0]))
-        rates["d3qn-ec"].append(timed_fit(D3QNEC, transitions, args.steps, [0]))
+        for name, method in methods.items():
+            if method is None:
+                rates[name].append(plain_double_dqn(transitions, args.steps))
+            else:
+                cls, mode = method
+                rates[name].append(timed_fit(cls, transitions, args.steps, [0], mode))
         if args.d3rlpy_python:
             output = subprocess.run([args.d3rlpy_python, "-c", D3RLPY_SCRIPT, str(args.steps), "1"],
                                     capture_output=True, text=True, check=True).stdout
@@ -126,6 +159,7 @@ def main() -> None:
     if d3rlpy_rates:
         rates["d3rlpy 2.8.1 DoubleDQN"] = d3rlpy_rates
     medians = {name: statistics.median(values) for name, values in rates.items()}
+    cold_compile, warm_compile = cold_compile_seconds(), compile_seconds(transitions)
 
     start = time.process_time()
     config = D3QNEC.config_class()
@@ -133,11 +167,11 @@ def main() -> None:
                            N_ACTIONS)
     memory_seconds = time.process_time() - start
     seed_steps = max(args.steps // 3, 200)
-    one_seed = statistics.median(timed_fit(D3QNEC, transitions, seed_steps, [0]) for _ in range(args.repeats))
-    ten_seeds = statistics.median(timed_fit(D3QNEC, transitions, seed_steps, list(range(10)))
-                                  for _ in range(args.repeats))
+    seed_rates = {(mode, n_seeds): statistics.median(
+        timed_fit(D3QNEC, transitions, seed_steps, list(range(n_seeds)), mode) for _ in range(args.repeats))
+        for mode in ("on", "off") for n_seeds in (1, 10)}
     full_run = None
-    if args.full_run:  # wall clock, set-up and episodic memory included
+    if args.full_run:  # wall clock, set-up, episodic memory and compile included; the default settings
         start = time.perf_counter()
         D3QNEC(D3QNEC.config_class(checkpoint_every=0), seeds=[0]).fit(transitions)
         full_run = time.perf_counter() - start
@@ -154,18 +188,28 @@ def main() -> None:
         "numbers are pessimistic and noisy; the ratios, measured side by side in one run, are what to read.",
         "Rates are gradient steps per second of CPU time of the process (time.process_time), so that the",
         "other users' load on the cores is not counted; the end-to-end 70,000-step run is wall clock.",
+        "Compiled: the gradient step as one torch.compile'd graph, the default from 10,000 steps on",
+        "(`compile = \"auto\"`); eager: `compile = \"off\"`, the default below 10,000 steps.",
         f"Load average of the machine (1, 5, 15 min): {', '.join(f'{v:.2f}' for v in load_at_start)} at the start, "
         f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} at the end.", "",
         f"| method | gradient steps per CPU second | ratio to {reference_name} |", "| --- | ---: | ---: |",
         *[f"| {name} | {rate:,.0f} | {rate / reference:.2f} |" for name, rate in medians.items()], "",
         "| measurement | value |", "| --- | ---: |",
         f"| d3qn-ec episodic memory build (k-NN, once per fit), CPU time | {memory_seconds:.1f} s |",
-        f"| 70,000 steps of d3qn-ec at the median rate, CPU time (extrapolated) | {70_000 / medians['d3qn-ec'] / 60:.2f} min |",
-        *([f"| 70,000 steps of d3qn-ec, wall clock end to end on the shared cores | {full_run / 60:.2f} min |"]
-          if full_run else []),
-        f"| d3qn-ec, 1 seed ({seed_steps:,} steps) | {one_seed:,.0f} steps per CPU s |",
-        f"| d3qn-ec, 10 vectorised seeds ({seed_steps:,} steps) | {ten_seeds:,.0f} steps per CPU s |",
-        f"| time of 10 vectorised seeds / time of 1 seed | {one_seed / ten_seeds:.2f}x |",
+        f"| torch.compile of the d3qn-ec step, once per fit, in a new process with an empty kernel cache | "
+        f"{cold_compile:.1f} s |",
+        f"| the same with the kernels cached on disk by earlier fits | {warm_compile:.1f} s |",
+        f"| 70,000 steps of d3qn-ec compiled, at the median rate, CPU time (extrapolated) | "
+        f"{70_000 / medians['d3qn-ec, compiled'] / 60:.2f} min |",
+        *([f"| 70,000 steps of d3qn-ec (defaults: compiled), wall clock end to end, set-up included | "
+           f"{full_run / 60:.2f} min |"] if full_run else []),
+        *[f"| d3qn-ec {label}, {n_seeds} seed{'s' * (n_seeds > 1)} ({seed_steps:,} steps) | "
+          f"{seed_rates[mode, n_seeds]:,.0f} steps per CPU s |"
+          for mode, label in (("on", "compiled"), ("off", "eager")) for n_seeds in (1, 10)],
+        *[f"| time of 10 vectorised seeds / time of 1 seed, {label} | "
+          f"{seed_rates[mode, 1] / seed_rates[mode, 10]:.2f}x |" for mode, label in (("on", "compiled"), ("off", "eager"))],
+        f"| time of 10 vectorised compiled seeds / time of 1 eager seed | "
+        f"{seed_rates['off', 1] / seed_rates['on', 10]:.2f}x |",
     ]
     text = "\n".join(lines) + "\n"
     REPORT.parent.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,7 @@ def train_policy(
     seeds: Annotated[Optional[str], typer.Option("--seeds", help="Comma-separated seeds, one policy each, trained together: 0,1,2.")] = None,
     resume: Annotated[bool, typer.Option("--resume", help="Continue from the last checkpoint of the same settings.")] = False,
     data: Annotated[Optional[Path], typer.Option("--data", help="Trajectory table to train on (default: the run's).")] = None,
+    compile: Annotated[Optional[str], typer.Option("--compile", help="auto (default: from 10,000 steps), on or off: torch.compile each gradient step.")] = None,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,
     device: DeviceOption = None,
@@ -36,7 +37,8 @@ def train_policy(
         raise UserInputError("--seed and --seeds: give one of them")
     seed_list = _parse_seeds(seeds) if seeds is not None else [seed] if seed is not None else None
     settings = build_config(TrainPolicyConfig, config, section="train_policy", algo=algo, reward=reward, steps=steps,
-                            seeds=seed_list, resume=resume or None, data=data, device=device)
+                            seeds=seed_list, resume=resume or None, data=data, device=device,
+                            compile=compile)
     echo_summary(run_train_policy(settings, RunFolder(run), quiet=quiet))
 
 

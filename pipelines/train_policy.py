@@ -3,8 +3,9 @@
 Each policy folder holds `weights.pt` + `config.json` (written by `policy.save`, read back by
 `sepsis_rl.policy.load_policy`), `training.json` (reward, seed, state columns, data), and the
 training curve as `curve.csv` + `curve.png`. Several seeds of a gradient algorithm train as one
-stacked model in one process. Checkpoints go to DIR/policies/.checkpoints/; `--resume` continues
-from the latest one and ends with the same weights as an uninterrupted run.
+stacked model in one process; fqi-rf and tabular-q fit the seeds one after the other. Checkpoints go
+to DIR/policies/.checkpoints/ (one per stack, or per seed); `--resume` continues from the latest one
+and ends with the same weights as an uninterrupted run.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Callable, Literal
 
 import pandas as pd
 import pyarrow.parquet
@@ -30,6 +31,7 @@ from sepsis_rl.runtime import resolve_device, seed_everything
 
 AlgoName = Literal["d3qn-ec", "d3qn", "cql", "bcq", "fqi-rf", "tabular-q", "bc"]
 RewardName = Literal["terminal", "hand", "preference", "ircr", "rrd-biased", "rrd-unbiased", "uniform"]
+LENGTH_FIELDS = ("steps", "iterations")  # what --steps sets: gradient steps, fqi-rf's iterations
 
 
 class TrainPolicyConfig(StrictConfig):
@@ -38,6 +40,7 @@ class TrainPolicyConfig(StrictConfig):
     seeds: list[pydantic.NonNegativeInt] = pydantic.Field(default=[0], min_length=1)  # one policy per seed
     steps: int | None = pydantic.Field(None, gt=0)  # gradient steps (or fqi iterations); None: the algo's default
     device: str = "auto"  # auto, cpu, cuda or cuda:N
+    compile: Literal["auto", "on", "off"] | None = None  # gradient learners' torch.compile; None: algo_config's (auto)
     resume: bool = False  # continue from DIR/policies/.checkpoints/ when a checkpoint is there
     data: Path | None = None  # trajectory table to train on; None: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet)
     algo_config: dict[str, Any] = {}  # the algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name
@@ -69,13 +72,12 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     cls = ALGORITHMS[config.algo]
     algo_config = _algo_config(cls, config)
     started = time.perf_counter()
+    step = ""
     if issubclass(cls, GradientLearner):
-        policies = _fit_stacked(cls, algo_config, config, run, transitions, device, quiet)
+        policies, compiled = _fit_stacked(cls, algo_config, config, run, transitions, device, quiet)
+        step = ", compiled step" if compiled else ", eager step"
     else:
-        policies = []
-        for seed in config.seeds:
-            with progress_bar(f"{config.algo} seed {seed}", total=1, quiet=quiet) as progress:  # fit sets the total
-                policies.append(cls(algo_config, seeds=[seed]).fit(transitions, N_ACTIONS, progress=progress))
+        policies = _fit_each_seed(cls, algo_config, config, run, transitions, quiet)
     seconds = time.perf_counter() - started
     outputs = [_write_policy(policy, config, run, state_columns, data_path) for policy in policies]
     record_stage(run, "train-policy", config, config.seeds[0], inputs=[data_path], outputs=outputs)
@@ -83,7 +85,7 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     return {
         "algorithm": config.algo, "reward": f"{config.reward} ({reward_column(config.reward)})",
         "transitions": len(transitions), "seeds": ",".join(map(str, config.seeds)),
-        "training time": f"{seconds:.1f} s on {device}",
+        "training time": f"{seconds:.1f} s on {device}{step}",
         **{f"seed {seed} final": ", ".join(f"{name} {value:.4g}" for name, value in row.items()
                                           if name not in ("step", "seed")) for seed, row in last.items()},
         "written": ", ".join(str(path) for path in outputs),
@@ -91,11 +93,14 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
 
 
 def _algo_config(cls: type, config: TrainPolicyConfig) -> StrictConfig:
-    """The algorithm's config from `algo_config`, with --steps as its steps (fqi-rf: iterations)."""
+    """The algorithm's config from `algo_config`, with --steps as its steps (fqi-rf: iterations) and
+    --compile as its compile (gradient learners; the others have no compiled step)."""
     values = dict(config.algo_config)
     fields = cls.config_class.model_fields
     if config.steps is not None:
-        values.update({key: config.steps for key in ("steps", "iterations") if key in fields})
+        values.update({key: config.steps for key in LENGTH_FIELDS if key in fields})
+    if config.compile is not None and "compile" in fields:
+        values["compile"] = config.compile
     try:
         return cls.config_class.model_validate(values)
     except pydantic.ValidationError as error:
@@ -121,27 +126,52 @@ def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
 
 
 def _fit_stacked(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, device, quiet):
-    checkpoint = run.policies / ".checkpoints" / f"{config.algo}-{config.reward}-s{'-'.join(map(str, config.seeds))}.pt"
-    resume_from = None
-    if config.resume and checkpoint.is_file():
-        resume_from = torch.load(checkpoint, map_location=device, weights_only=True)
-        if resume_from.get("config") != _resumable(algo_config):
-            raise UserInputError(f"--resume: {checkpoint} was written with other settings; "
-                                 "rerun without --resume to start again")
-
-    def save_checkpoint(state: dict[str, Any]) -> None:
-        with atomic_path(checkpoint) as temporary:
-            torch.save({**state, "config": _resumable(algo_config)}, temporary)
-
+    resume_from, save_checkpoint = _checkpoint(algo_config, config, run, config.seeds, device)
     learner = cls(algo_config, seeds=config.seeds, device=device)
     with progress_bar(f"train {config.algo}", total=algo_config.steps, quiet=quiet) as progress:
         learner.fit(transitions, N_ACTIONS, progress=progress, on_checkpoint=save_checkpoint, resume_from=resume_from)
-    return learner.split()
+    return learner.split(), learner.compiled_
+
+
+def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, quiet):
+    # every seed's checkpoint is read (and refused) before the first fit
+    checkpoints = [_checkpoint(algo_config, config, run, [seed], "cpu") for seed in config.seeds]
+    policies = []
+    for seed, (resume_from, save_checkpoint) in zip(config.seeds, checkpoints):
+        with progress_bar(f"{config.algo} seed {seed}", total=1, quiet=quiet) as progress:  # fit sets the total
+            policies.append(cls(algo_config, seeds=[seed]).fit(transitions, N_ACTIONS, progress=progress,
+                                                               on_checkpoint=save_checkpoint, resume_from=resume_from))
+    return policies
+
+
+def _checkpoint(algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: list[int], device
+                ) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
+    """The checkpoint of these seeds: the state to resume from (None: start afresh) and the function
+    that saves a state there, atomically, with the settings a resume must share."""
+    checkpoint = run.policies / ".checkpoints" / f"{config.algo}-{config.reward}-s{'-'.join(map(str, seeds))}.pt"
+    settings = _resumable(algo_config)
+    resume_from = None
+    if config.resume and checkpoint.is_file():
+        resume_from = torch.load(checkpoint, map_location=device, weights_only=True)
+        if resume_from.get("config") != settings:
+            raise UserInputError(f"--resume: {checkpoint} was written with other settings; "
+                                 "rerun without --resume to start again")
+        asked = next((getattr(algo_config, key) for key in LENGTH_FIELDS if hasattr(algo_config, key)), None)
+        if asked is not None and resume_from["step"] >= asked:  # what its last step learned is not in it
+            raise UserInputError(f"--resume: {checkpoint} is after step {resume_from['step']}; ask for more "
+                                 f"--steps than {asked}, or rerun without --resume to start again")
+
+    def save_checkpoint(state: dict[str, Any]) -> None:
+        with atomic_path(checkpoint) as temporary:
+            torch.save({**state, "config": settings}, temporary)
+
+    return resume_from, save_checkpoint
 
 
 def _resumable(algo_config) -> dict[str, Any]:
-    """The settings a checkpoint must share with the run that resumes it (more steps may be asked)."""
-    return algo_config.model_dump(mode="json", exclude={"steps"})
+    """The settings a checkpoint must share with the run that resumes it: all but the run's length
+    (more steps or iterations may be asked) and compile (a speed choice; the numbers agree to rounding)."""
+    return algo_config.model_dump(mode="json", exclude={*LENGTH_FIELDS, "compile"})
 
 
 def _write_policy(policy, config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], data_path: Path) -> Path:

@@ -11,7 +11,7 @@ from torch.nn import functional
 from sepsis_rl.policy.networks import StackedMLP, seed_generators
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import softmax
-from sepsis_rl.policy.trainer import GradientConfig, GradientLearner
+from sepsis_rl.policy.trainer import GradientConfig, GradientLearner, StepOutput, Tensors
 
 
 class BCConfig(GradientConfig):
@@ -35,16 +35,18 @@ class BehaviourCloning(GradientLearner):
         self.actions_ = torch.tensor(transitions.actions, device=self.device)
         self.classifier.train()
 
-    def _update(self) -> dict[str, torch.Tensor]:
+    def _sample(self) -> tuple[Tensors, None]:
         size = len(self.actions_)
         indices = np.stack([rng.integers(0, size, self.config.batch_size) for rng in self.rngs_])
-        index = torch.from_numpy(indices).to(self.device)
+        return {"index": torch.from_numpy(indices).to(self.device)}, None
+
+    def _loss(self, batch: Tensors) -> StepOutput:
+        index = batch["index"]
         logits, actions = self.classifier(self.states_[index]), self.actions_[index]
         cross_entropy = functional.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
         loss = cross_entropy.view(actions.shape).mean(dim=1)
-        self._descend(loss)
         accuracy = (logits.detach().argmax(dim=-1) == actions).float().mean(dim=1)
-        return {"loss": loss.detach(), "accuracy": accuracy}
+        return loss, {"accuracy": accuracy}, {}
 
     def q_values(self, states: np.ndarray) -> None:
         return None

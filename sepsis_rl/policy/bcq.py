@@ -9,6 +9,8 @@ and in the greedy policy. The loss adds CE(G(s), a) + 0.01 mean(logits^2) (the o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pydantic
 import torch
@@ -28,7 +30,7 @@ class BCQConfig(D3QNConfig):
 
 def allowed_actions(logits: torch.Tensor, threshold: float) -> torch.Tensor:
     """G(a | s) / max_a' G(a' | s) >= threshold, from the imitation logits (ratios of softmax = exp of differences)."""
-    return (logits - logits.max(dim=-1, keepdim=True).values) >= np.log(threshold) if threshold > 0 \
+    return (logits - logits.max(dim=-1, keepdim=True).values) >= math.log(threshold) if threshold > 0 \
         else torch.ones_like(logits, dtype=torch.bool)
 
 

@@ -26,7 +26,7 @@ from torch.nn import functional
 
 from sepsis_rl.policy.networks import DuelingQNetwork, seed_generators
 from sepsis_rl.policy.replay import PrioritisedReplay, Transitions
-from sepsis_rl.policy.trainer import GradientConfig, GradientLearner
+from sepsis_rl.policy.trainer import GradientConfig, GradientLearner, StepOutput, Tensors
 
 
 class D3QNConfig(GradientConfig):
@@ -100,16 +100,19 @@ class D3QN(GradientLearner):
     def _load_sampler_state(self, state: dict[str, Any]) -> None:
         self.replay_.load_state_dict({"priorities": state["priorities"].cpu().numpy(), "rngs": state["rngs"]})
 
-    def _update(self) -> dict[str, torch.Tensor]:
+    def _sample(self) -> tuple[Tensors, np.ndarray]:
+        indices, weights = self.replay_.sample(self.config.batch_size)
+        return {"index": torch.from_numpy(indices).to(self.device),
+                "weights": torch.from_numpy(weights).to(self.device)}, indices
+
+    def _loss(self, batch: Tensors) -> StepOutput:
         config = self.config
-        indices, weights = self.replay_.sample(config.batch_size)
-        index = torch.from_numpy(indices).to(self.device)
-        weights = torch.from_numpy(weights).to(self.device)
-        n_seeds, batch = indices.shape
+        index, weights = batch["index"], batch["weights"]
+        n_seeds, size = index.shape
         rows = index.view(-1)
-        pairs = self.state_pairs_.index_select(0, rows).view(n_seeds, 2 * batch, -1)  # s_0, s'_0, s_1, s'_1, ...
-        actions = self.actions_.index_select(0, rows).view(n_seeds, batch)
-        rewards, dones = self.rewards_dones_.index_select(0, rows).view(n_seeds, batch, 2).unbind(-1)
+        pairs = self.state_pairs_.index_select(0, rows).view(n_seeds, 2 * size, -1)  # s_0, s'_0, s_1, s'_1, ...
+        actions = self.actions_.index_select(0, rows).view(n_seeds, size)
+        rewards, dones = self.rewards_dones_.index_select(0, rows).view(n_seeds, size, 2).unbind(-1)
         states, next_states = pairs[:, 0::2], pairs[:, 1::2]
 
         q_both = self.online(pairs)  # one pass over s and s', one set of batch-norm statistics
@@ -124,12 +127,13 @@ class D3QN(GradientLearner):
         extra = self._extra_loss(q, q_taken, states, actions, index)
         if extra is not None:
             loss = loss + extra
+        return loss, {"mean_q": q_taken.detach().mean(dim=1)}, {"td_error": td_error.detach()}
 
-        self._descend(loss)
-        with torch.no_grad():
-            torch._foreach_lerp_(self.target_parameters_, self.online_parameters_, config.tau)
-        self.replay_.update(indices, td_error.detach().cpu().numpy())
-        return {"loss": loss.detach(), "mean_q": q_taken.detach().mean(dim=1)}
+    def _after_descent(self) -> None:
+        torch._foreach_lerp_(self.target_parameters_, self.online_parameters_, self.config.tau)
+
+    def _after_step(self, indices: np.ndarray, feedback: Tensors) -> None:
+        self.replay_.update(indices, feedback["td_error"].cpu().numpy())
 
     def _next_actions(self, next_q_online: torch.Tensor, next_states: torch.Tensor) -> torch.Tensor | None:
         """The action a* of the target (None: argmax of the online Q); bcq restricts it."""

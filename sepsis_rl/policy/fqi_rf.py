@@ -5,9 +5,15 @@
 80 trees (Table 5). The fitted forest is kept as plain node arrays (children, feature, threshold,
 leaf value) and predicted by a vectorised walk, so a saved policy is tensors, never a pickle;
 `tests/policy/test_fqi_rf.py` checks the walk against scikit-learn's own predict.
+
+Resume: the forest of iteration k (from 0) is fitted with random_state = seed + k to the targets
+the iterations before it computed, so a checkpoint holds only those targets and the curve:
+resuming refits exactly the forests an uninterrupted run fits, and no forest is ever pickled.
 """
 
 from __future__ import annotations
+
+from typing import Any, Callable
 
 import numpy as np
 import pydantic
@@ -27,6 +33,7 @@ class FQIForestConfig(StrictConfig):
     gamma: float = pydantic.Field(0.99, gt=0, le=1, description="discount factor")
     min_samples_leaf: int = pydantic.Field(20, gt=0, description="smallest leaf of a tree")
     max_samples: float = pydantic.Field(0.5, gt=0, le=1, description="bootstrap fraction per tree")
+    checkpoint_every: int = pydantic.Field(1, ge=0, description="iterations between checkpoints, 0 = none")
 
 
 def forest_arrays(forest: RandomForestRegressor) -> dict[str, torch.Tensor]:
@@ -89,12 +96,17 @@ class FittedQIterationForest(SavedPolicy):
         actions = np.tile(np.arange(self.n_actions), n)
         return predict(self._inputs(repeated, actions)).reshape(n, self.n_actions)
 
-    def fit(self, transitions: Transitions, n_actions: int = 25, progress=None) -> "FittedQIterationForest":
+    def fit(self, transitions: Transitions, n_actions: int = 25, progress: Callable[..., None] | None = None,
+            on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
+            resume_from: dict[str, Any] | None = None) -> "FittedQIterationForest":
+        """config.iterations Bellman backups; `on_checkpoint(state)` every checkpoint_every; resume from a state."""
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
         inputs = self._inputs(transitions.states, transitions.actions)
-        targets = transitions.rewards.astype(np.float64)
-        for iteration in range(config.iterations):
+        first_iteration, targets, self.curve_ = 0, transitions.rewards.astype(np.float64), []
+        if resume_from is not None:
+            first_iteration, targets = self._load_training_state(resume_from, len(transitions))
+        for iteration in range(first_iteration, config.iterations):
             forest = RandomForestRegressor(n_estimators=config.n_trees, min_samples_leaf=config.min_samples_leaf,
                                            max_samples=config.max_samples, random_state=self.seed + iteration,
                                            n_jobs=1)
@@ -103,12 +115,30 @@ class FittedQIterationForest(SavedPolicy):
             new_targets = transitions.rewards + config.gamma * (1.0 - transitions.dones) * next_q
             change = float(np.abs(new_targets - targets).mean())
             targets = new_targets
-            self.curve_.append({"step": iteration + 1, "seed": self.seed, "mean_target_change": change,
+            done = iteration + 1
+            self.curve_.append({"step": done, "seed": self.seed, "mean_target_change": change,
                                 "mean_q": float(forest.predict(inputs).mean())})
             if progress is not None:
-                progress(iteration + 1, config.iterations, change=change)
+                progress(done, config.iterations, change=change)
+            if on_checkpoint is not None and config.checkpoint_every and done % config.checkpoint_every == 0 \
+                    and done < config.iterations:
+                # targets is a new array each iteration, so the checkpoint shares nothing that changes
+                on_checkpoint({"step": done, "seed": self.seed, "targets": torch.from_numpy(targets),
+                               "curve": list(self.curve_)})
         self.arrays_ = {name: tensor.numpy() for name, tensor in forest_arrays(forest).items()}
         return self
+
+    def _load_training_state(self, state: dict[str, Any], n_transitions: int) -> tuple[int, np.ndarray]:
+        """The iterations done and the targets of the next forest; the curve so far."""
+        done, targets = int(state["step"]), state["targets"].numpy()
+        if state["seed"] != self.seed:
+            raise ValueError(f"checkpoint is for seed {state['seed']}, not {self.seed}")
+        if len(targets) != n_transitions:
+            raise ValueError(f"checkpoint has targets for {len(targets)} transitions, not {n_transitions}")
+        if done >= self.config.iterations:  # the forest of its last iteration is not in it
+            raise ValueError(f"checkpoint is after iteration {done}; ask for more than {self.config.iterations}")
+        self.curve_ = list(state["curve"])
+        return done, targets
 
     def weights(self) -> dict[str, torch.Tensor]:
         return {name: torch.from_numpy(array) for name, array in self.arrays_.items()}

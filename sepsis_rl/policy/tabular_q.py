@@ -9,9 +9,15 @@ solved by value iteration:
 which is exactly the Bellman equation of the estimated transition and reward model (one bincount
 per sweep, no dense [K, A, K] table). Pairs never seen in training get the table's lowest Q minus 1,
 so the greedy policy stays on actions the physicians took there.
+
+Resume: k-means is the slow part (90,000 transitions, 750 clusters: k-means 20 s, value iteration
+0.6 s), so the one checkpoint is taken after it: the centres and every transition's cluster. A
+resumed fit skips k-means and solves the same MDP again.
 """
 
 from __future__ import annotations
+
+from typing import Any, Callable
 
 import numpy as np
 import pydantic
@@ -69,18 +75,28 @@ class TabularQ(SavedPolicy):
         self.seed = seeds[0]
         self.curve_: list[dict[str, float]] = []
 
-    def fit(self, transitions: Transitions, n_actions: int = 25, progress=None) -> "TabularQ":
+    def fit(self, transitions: Transitions, n_actions: int = 25, progress: Callable[..., None] | None = None,
+            on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
+            resume_from: dict[str, Any] | None = None) -> "TabularQ":
+        """k-means, then value iteration; `on_checkpoint(state)` after k-means; resume from that state."""
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
-        n_clusters = min(config.n_clusters, len(transitions))
-        kmeans = KMeans(n_clusters=n_clusters, n_init=1, max_iter=config.kmeans_iterations, random_state=self.seed)
-        clusters = kmeans.fit_predict(transitions.states.astype(np.float64))
+        if resume_from is None:
+            kmeans = KMeans(n_clusters=min(config.n_clusters, len(transitions)), n_init=1,
+                            max_iter=config.kmeans_iterations, random_state=self.seed)
+            clusters = kmeans.fit_predict(transitions.states.astype(np.float64))
+            centres = kmeans.cluster_centers_
+            if on_checkpoint is not None:
+                on_checkpoint({"seed": self.seed, "centres": torch.from_numpy(centres),
+                               "clusters": torch.from_numpy(clusters)})
+        else:
+            centres, clusters = self._load_training_state(resume_from, len(transitions))
         if progress is not None:
             progress(1, 2)
-        self.centres_ = kmeans.cluster_centers_.astype(np.float32)
-        next_clusters = nearest_centre(transitions.next_states.astype(np.float64), kmeans.cluster_centers_)
+        self.centres_ = centres.astype(np.float32)
+        next_clusters = nearest_centre(transitions.next_states.astype(np.float64), centres)
         q, sweeps = value_iteration(clusters, transitions.actions, transitions.rewards.astype(np.float64),
-                                    next_clusters, transitions.dones, n_clusters, n_actions, config.gamma,
+                                    next_clusters, transitions.dones, len(centres), n_actions, config.gamma,
                                     config.tolerance, config.max_sweeps)
         self.q_table_ = np.where(np.isnan(q), np.nanmin(q) - 1.0, q)
         self.curve_ = [{"step": sweeps, "seed": self.seed, "mean_q": float(np.nanmean(q)),
@@ -88,6 +104,15 @@ class TabularQ(SavedPolicy):
         if progress is not None:
             progress(2, 2)
         return self
+
+    def _load_training_state(self, state: dict[str, Any], n_transitions: int) -> tuple[np.ndarray, np.ndarray]:
+        """The k-means centres (float64 [K, D]) and cluster of each transition [N] of a checkpoint."""
+        centres, clusters = state["centres"].numpy(), state["clusters"].numpy()
+        if state["seed"] != self.seed:
+            raise ValueError(f"checkpoint is for seed {state['seed']}, not {self.seed}")
+        if len(clusters) != n_transitions:
+            raise ValueError(f"checkpoint has clusters for {len(clusters)} transitions, not {n_transitions}")
+        return centres, clusters
 
     def weights(self) -> dict[str, torch.Tensor]:
         return {"centres": torch.from_numpy(self.centres_), "q_table": torch.from_numpy(self.q_table_)}

@@ -1,9 +1,18 @@
 """The training loop shared by the gradient learners (d3qn, d3qn-ec, cql, bcq, bc).
 
 A learner holds S stacked seeds (networks.py) and supplies `_build` (networks), `_start` (data
-and sampler on the device) and `_update` (one gradient step, metrics per seed). This loop owns
-what is the same for all of them: the optimiser, the step counter, the training curve, checkpoints
-and resuming, splitting the stack into one policy per seed, and batched prediction.
+and sampler on the device), `_sample` (a batch), `_loss` (loss and metrics per seed, pure torch),
+and optionally `_after_descent` (e.g. the soft target update) and `_after_step` (e.g. new replay
+priorities). This loop owns what is the same for all of them: the optimiser, the step counter, the
+training curve, checkpoints and resuming, compiling, splitting the stack into one policy per seed,
+and batched prediction.
+
+Compiling: loss, backward, Adam and `_after_descent` run as one torch.compile'd graph (the gradient
+through `torch.func.grad`, so the backward is compiled too). These networks are small, and an eager
+step is mostly the fixed cost of ~150 separate kernels; fused, a step costs about half. The compile
+itself takes ~10 s, so `compile="auto"` compiles from 10,000 steps on. Where torch.compile cannot run
+(no C++ compiler, an unsupported device) the loop warns once and steps eagerly; the two agree to
+float rounding, not bit for bit, and each is deterministic.
 
 Resume: a checkpoint holds the networks, the optimiser, the sampler (priorities and numpy RNG
 states) and the curve so far, so a resumed run takes exactly the steps an uninterrupted run takes.
@@ -12,7 +21,8 @@ states) and the curve so far, so a resumed run takes exactly the steps an uninte
 from __future__ import annotations
 
 import copy
-from typing import Any, Callable
+import warnings
+from typing import Any, Callable, Literal
 
 import numpy as np
 import pydantic
@@ -25,6 +35,9 @@ from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import SavedPolicy
 
 PREDICT_CHUNK = 16_384
+Tensors = dict[str, torch.Tensor]
+StepOutput = tuple[torch.Tensor, Tensors, Tensors]  # loss [S], metrics {name: [S]}, feedback for _after_step
+COMPILE_FROM_STEPS = 10_000  # compile="auto": below this the ~10 s compile costs more than it saves
 
 
 class GradientConfig(StrictConfig):
@@ -35,6 +48,21 @@ class GradientConfig(StrictConfig):
     n_hidden: int = pydantic.Field(2, gt=0, description="hidden layers (Linear, BatchNorm, LeakyReLU)")
     log_every: int = pydantic.Field(100, gt=0, description="steps per point of the training curve")
     checkpoint_every: int = pydantic.Field(5_000, ge=0, description="steps between checkpoints, 0 = none")
+    compile: Literal["auto", "on", "off"] = pydantic.Field(
+        "auto", description=f"torch.compile the gradient step; auto: from {COMPILE_FROM_STEPS:,} steps on")
+
+
+class _LossGraph(nn.Module):
+    """The learner's loss as a module over its trained networks, so `torch.func.functional_call`
+    can swap in the parameters that `torch.func.grad` differentiates."""
+
+    def __init__(self, modules: dict[str, nn.Module], loss: Callable[[Tensors], StepOutput]):
+        super().__init__()
+        self.trained = nn.ModuleDict(modules)
+        self.loss = loss
+
+    def forward(self, batch: Tensors) -> Any:
+        return self.loss(batch)
 
 
 class GradientLearner(SavedPolicy):
@@ -68,32 +96,90 @@ class GradientLearner(SavedPolicy):
         """Put the data on the device and create the sampler; called once per fit (and resume)."""
         raise NotImplementedError
 
-    def _update(self) -> dict[str, torch.Tensor]:
-        """One gradient step for all seeds; metrics [S] (tensors, read back only at log points)."""
+    def _sample(self) -> tuple[Tensors, Any]:
+        """A batch of tensors on the device for `_loss`, and what `_after_step` needs of the draw."""
         raise NotImplementedError
+
+    def _loss(self, batch: Tensors) -> StepOutput:
+        """The loss per seed [S], metrics per seed (logged) and feedback tensors for `_after_step`.
+        Pure torch on the modules, no host reads: it runs inside the compiled step."""
+        raise NotImplementedError
+
+    def _after_descent(self) -> None:
+        """Torch updates after each Adam step, inside the compiled step (d3qn: the soft target update)."""
+
+    def _after_step(self, draw: Any, feedback: Tensors) -> None:
+        """Host-side updates after each step (d3qn: the replay priorities from the TD errors)."""
 
     def _training_modules(self) -> dict[str, nn.Module]:
         return self._policy_modules()
 
-    def _descend(self, loss: torch.Tensor) -> None:
-        """One Adam step on the seeds' losses [S]: they share no parameters, so the gradient of the sum
-        trains each seed on its own loss. Adam creates its state on its first step; later steps run the
-        functional `torch.optim.adam.adam` (the same fused kernel) on that state, which skips
-        Optimizer.step's per-call bookkeeping: for these small networks it costs twice the kernel."""
-        gradients = list(torch.autograd.grad(loss.sum(), self.parameters_))
+    # one gradient step -------------------------------------------------------------------------
+    def _eager_step(self, batch: Tensors) -> StepOutput:
+        """The gradient by autograd, then `_descend` with torch's fused Adam kernel. The seeds share no
+        parameters, so the gradient of the summed losses trains each seed on its own loss."""
+        loss, metrics, feedback = self._loss(batch)
+        self._descend(torch.autograd.grad(loss.sum(), self.parameters_), fused=True)
+        return loss.detach(), metrics, feedback
+
+    def _functional_step(self, batch: Tensors) -> StepOutput:
+        """The same step with the gradient by torch.func.grad and the single-tensor Adam: forward,
+        backward and update in one traceable graph for torch.compile."""
+        def summed_loss(parameters: Tensors):
+            loss, metrics, feedback = torch.func.functional_call(self.loss_graph_, parameters, (batch,))
+            return loss.sum(), (loss, metrics, feedback)
+
+        parameters = {name: parameter.detach() for name, parameter in self.loss_graph_.named_parameters()}
+        gradients, outputs = torch.func.grad(summed_loss, has_aux=True)(parameters)
+        self._descend([gradients[name] for name in parameters], fused=False)
+        return outputs
+
+    @torch.no_grad()
+    def _descend(self, gradients: list[torch.Tensor] | tuple[torch.Tensor, ...], fused: bool) -> None:
+        """One Adam step (torch's defaults but the step size), then `_after_descent`. The functional
+        `adam` on the optimiser's state: Optimizer.step's per-call bookkeeping costs twice the kernel
+        for these small networks, and the compiler traces plain lists of tensors more simply."""
+        exp_avgs, exp_avg_sqs, steps = self.adam_state_
+        adam([parameter.detach() for parameter in self.parameters_], list(gradients), exp_avgs, exp_avg_sqs, [],
+             steps, foreach=False, fused=fused, capturable=False, amsgrad=False, beta1=0.9, beta2=0.999,
+             lr=self.config.learning_rate, weight_decay=0.0, eps=1e-8, maximize=False)
+        self._after_descent()
+
+    def _start_optimiser(self) -> None:
+        """Adam with its state created now (as its first step would), so every step is the functional one."""
+        self.optimiser_ = torch.optim.Adam(self.parameters_, lr=self.config.learning_rate, fused=True)
+        for parameter in self.parameters_:
+            self.optimiser_.state[parameter] = {
+                "step": torch.zeros((), dtype=torch.float32, device=parameter.device),
+                "exp_avg": torch.zeros_like(parameter, memory_format=torch.preserve_format),
+                "exp_avg_sq": torch.zeros_like(parameter, memory_format=torch.preserve_format),
+            }
+        self._refer_to_adam_state()
+
+    def _refer_to_adam_state(self) -> None:
+        """The optimiser's state tensors as lists for `_adam` (again after load_state_dict replaces them)."""
         state = [self.optimiser_.state[parameter] for parameter in self.parameters_]
-        if not state[0]:
-            for parameter, gradient in zip(self.parameters_, gradients):
-                parameter.grad = gradient
-            self.optimiser_.step()
-            for parameter in self.parameters_:
-                parameter.grad = None
-            return
-        group = self.optimiser_.param_groups[0]
-        adam(
-            self.parameters_, gradients, [s["exp_avg"] for s in state], [s["exp_avg_sq"] for s in state], [],
-            [s["step"] for s in state], fused=True, amsgrad=False, beta1=group["betas"][0], beta2=group["betas"][1],
-            lr=group["lr"], weight_decay=group["weight_decay"], eps=group["eps"], maximize=False)
+        self.adam_state_ = tuple([s[key] for s in state] for key in ("exp_avg", "exp_avg_sq", "step"))
+
+    def _compiles(self) -> bool:
+        mode = self.config.compile
+        return mode == "on" or (mode == "auto" and self.config.steps >= COMPILE_FROM_STEPS)
+
+    def _first_step(self, batch: Tensors) -> StepOutput:
+        """The first step decides: compiled where it compiles, else eager with one warning."""
+        self.step_ = self._eager_step
+        if self._compiles():
+            compiled = torch.compile(self._functional_step, fullgraph=True, dynamic=False)
+            try:
+                outputs = compiled(batch)
+            except Exception as error:  # the compiler's failures are many types; the eager step still runs
+                reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+                warnings.warn(f"{self.algo}: torch.compile failed ({reason[:200]}); training eagerly", RuntimeWarning,
+                              stacklevel=2)
+            else:
+                self.step_, self.compiled_ = compiled, True
+                return outputs
+        return self._eager_step(batch)
 
     def _sampler_state(self) -> dict[str, Any]:
         return {"rngs": [rng.bit_generator.state for rng in self.rngs_]}
@@ -111,14 +197,19 @@ class GradientLearner(SavedPolicy):
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
         self.rngs_ = [np.random.default_rng(seed) for seed in self.seeds]
         self._build(self.state_dim_, n_actions)
-        self.parameters_ = [p for module in self._policy_modules().values() for p in module.parameters()]
-        self.optimiser_ = torch.optim.Adam(self.parameters_, lr=config.learning_rate, fused=True)
+        self.loss_graph_ = _LossGraph(self._policy_modules(), self._loss)
+        self.parameters_ = list(self.loss_graph_.parameters())
+        self._start_optimiser()
         self._start(transitions)
         first_step, self.curve_, self.window_ = 0, [], {}
         if resume_from is not None:
             first_step = self._load_training_state(resume_from)
+        self.step_, self.compiled_ = self._first_step, False
         for step in range(first_step, config.steps):
-            for name, value in self._update().items():
+            batch, draw = self._sample()
+            loss, metrics, feedback = self.step_(batch)
+            self._after_step(draw, feedback)
+            for name, value in {"loss": loss, **metrics}.items():
                 self.window_[name] = self.window_[name] + value if name in self.window_ else value
             done = step + 1
             if done % config.log_every == 0 or done == config.steps:
@@ -130,6 +221,8 @@ class GradientLearner(SavedPolicy):
             if on_checkpoint is not None and config.checkpoint_every and done % config.checkpoint_every == 0 \
                     and done < config.steps:
                 on_checkpoint(self.training_state(done))
+        if self.compiled_:
+            torch.compiler.reset()  # drop the compiled step, whose guards hold this learner and its data
         for module in self._training_modules().values():
             module.eval()
         return self
@@ -156,6 +249,7 @@ class GradientLearner(SavedPolicy):
         for name, module in self._training_modules().items():
             module.load_state_dict(state["modules"][name])
         self.optimiser_.load_state_dict(state["optimiser"])
+        self._refer_to_adam_state()
         self._load_sampler_state(state["sampler"])
         self.curve_ = list(state["curve"])
         self.window_ = {name: value.to(self.device) for name, value in state["window"].items()}

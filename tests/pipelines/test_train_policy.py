@@ -5,6 +5,7 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
+from sklearn.ensemble import RandomForestRegressor
 from typer.testing import CliRunner
 
 from cli.main import app
@@ -12,7 +13,7 @@ from pipelines import train_policy as stage
 from pipelines.artifacts import RunFolder
 from pipelines.preprocess import PreprocessConfig, run_preprocess
 from pipelines.train_policy import TrainPolicyConfig, run_train_policy
-from sepsis_rl.policy import load_policy
+from sepsis_rl.policy import ALGORITHMS, fqi_rf, load_policy, tabular_q
 from tests.features.cohort_fixture import hourly_cohort
 
 FAST = {"learning_rate": 1e-3, "log_every": 10, "checkpoint_every": 20}
@@ -44,6 +45,7 @@ def test_cli_trains_stacked_seeds_into_one_folder_each(preprocessed, tmp_path):
     result = CliRunner().invoke(app, ["train-policy", "--run", str(run.root), "--algo", "d3qn", "--reward", "terminal",
                                       "--steps", "30", "--seeds", "0,1", "--config", str(config), "--quiet"])
     assert result.exit_code == 0, result.output
+    assert "eager step" in result.output  # compile="auto" leaves 30 steps eager
     for seed in (0, 1):
         folder = run.policies / f"d3qn-terminal-s{seed}"
         assert {"weights.pt", "config.json", "training.json", "curve.csv", "curve.png"} <= {p.name for p in folder.iterdir()}
@@ -124,6 +126,7 @@ def test_unstacked_algorithms_fit_each_seed(preprocessed, tmp_path):
     (["--steps", "0"], "steps"),
     (["--data", "missing.parquet"], "--data missing.parquet: not found"),
     (["--device", "tpu"], "--device"),
+    (["--compile", "sometimes"], "--compile"),
 ])
 def test_bad_options_are_one_line_and_exit_2(preprocessed, tmp_path, arguments, message):
     run = fresh_run(preprocessed, tmp_path)
@@ -144,3 +147,94 @@ def test_tabular_q_ignores_steps_and_bad_algorithm_settings_are_one_line(preproc
     result = CliRunner().invoke(app, ["train-policy", "--run", str(run.root), "--reward", "terminal", "--config",
                                       str(config), "--quiet"])
     assert result.exit_code == 2 and "algo_config of d3qn-ec: mu" in result.output, result.output
+
+
+def interrupt(monkeypatch, settings: dict, run: RunFolder, seed: int, at: int) -> None:
+    """run_train_policy stopped by Ctrl-C when the progress of `seed` reaches `at`."""
+    @contextmanager
+    def stopping_bar(description, total, quiet=False):
+        def update(done, total=None, **metrics):
+            if description.endswith(f"seed {seed}") and done >= at:
+                raise KeyboardInterrupt
+        yield update
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stage, "progress_bar", stopping_bar)
+        with pytest.raises(KeyboardInterrupt):
+            run_train_policy(TrainPolicyConfig(**settings), run, quiet=True)
+
+
+def assert_same_policies(first: RunFolder, second: RunFolder, names: list[str]) -> None:
+    for name in names:
+        weights = [torch.load(run.policies / name / "weights.pt", weights_only=True) for run in (first, second)]
+        assert weights[0].keys() == weights[1].keys()
+        for key, tensor in weights[0].items():
+            assert torch.equal(tensor, weights[1][key]), (name, key)
+        assert pd.read_csv(first.policies / name / "curve.csv").equals(pd.read_csv(second.policies / name / "curve.csv"))
+
+
+def test_fqi_resumes_each_seed_from_its_own_checkpoint(preprocessed, tmp_path, monkeypatch):
+    settings = dict(algo="fqi-rf", reward="hand", seeds=[0, 1], steps=4, algo_config={"n_trees": 5})
+    straight = fresh_run(preprocessed, tmp_path / "straight")
+    run_train_policy(TrainPolicyConfig(**settings), straight, quiet=True)
+
+    interrupted = fresh_run(preprocessed, tmp_path / "interrupted")
+    interrupt(monkeypatch, settings, interrupted, seed=1, at=3)  # seed 0 done, seed 1 checkpointed after iteration 2
+    assert not (interrupted.policies / "fqi-rf-hand-s0").exists()
+    checkpoints = interrupted.policies / ".checkpoints"
+    assert [torch.load(checkpoints / f"fqi-rf-hand-s{seed}.pt", weights_only=True)["step"] for seed in (0, 1)] == [3, 2]
+    random_states = []
+
+    def recorded_forest(**forest_settings):
+        random_states.append(forest_settings["random_state"])
+        return RandomForestRegressor(**forest_settings)
+
+    monkeypatch.setattr(fqi_rf, "RandomForestRegressor", recorded_forest)
+    run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
+    assert random_states == [0 + 3, 1 + 2, 1 + 3]  # seed + iteration: only the iterations after each checkpoint
+    assert_same_policies(straight, interrupted, ["fqi-rf-hand-s0", "fqi-rf-hand-s1"])
+
+
+def test_tabular_q_resumes_without_k_means(preprocessed, tmp_path, monkeypatch):
+    settings = dict(algo="tabular-q", reward="hand", seeds=[0, 1], algo_config={"n_clusters": 5})
+    straight = fresh_run(preprocessed, tmp_path / "straight")
+    run_train_policy(TrainPolicyConfig(**settings), straight, quiet=True)
+
+    interrupted = fresh_run(preprocessed, tmp_path / "interrupted")
+    interrupt(monkeypatch, settings, interrupted, seed=1, at=1)  # after seed 1's k-means
+    assert {path.name for path in (interrupted.policies / ".checkpoints").iterdir()} == {
+        "tabular-q-hand-s0.pt", "tabular-q-hand-s1.pt"}
+
+    def k_means_again(**kmeans_settings):
+        raise AssertionError("a resumed fit ran k-means again")
+
+    monkeypatch.setattr(tabular_q, "KMeans", k_means_again)
+    run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
+    assert_same_policies(straight, interrupted, ["tabular-q-hand-s0", "tabular-q-hand-s1"])
+
+
+@pytest.mark.parametrize("algo, written, resumed, message", [
+    ("fqi-rf", dict(steps=3, algo_config={"n_trees": 5}), dict(steps=3, algo_config={"n_trees": 6}),
+     "was written with other settings"),
+    ("tabular-q", dict(algo_config={"n_clusters": 5}), dict(algo_config={"n_clusters": 6}),
+     "was written with other settings"),
+    ("fqi-rf", dict(steps=3, algo_config={"n_trees": 5}), dict(steps=2, algo_config={"n_trees": 5}),
+     "is after step 2; ask for more --steps than 2"),
+], ids=["fqi-rf-other-settings", "tabular-q-other-settings", "fqi-rf-fewer-steps"])
+def test_resume_refuses_a_checkpoint_it_cannot_continue(preprocessed, tmp_path, algo, written, resumed, message):
+    run = fresh_run(preprocessed, tmp_path)
+    run_train_policy(TrainPolicyConfig(algo=algo, reward="terminal", **written), run, quiet=True)  # leaves a checkpoint
+    config = tmp_path / "resume.toml"
+    config.write_text("[train_policy.algo_config]\n" + "".join(f"{key} = {value}\n"
+                                                             for key, value in resumed["algo_config"].items()))
+    steps = ["--steps", str(resumed["steps"])] if "steps" in resumed else []
+    result = CliRunner().invoke(app, ["train-policy", "--run", str(run.root), "--algo", algo, "--reward", "terminal",
+                                      "--resume", "--config", str(config), "--quiet", *steps])
+    assert result.exit_code == 2 and message in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_compile_reaches_the_gradient_learners_only():
+    assert stage._algo_config(ALGORITHMS["d3qn-ec"], TrainPolicyConfig(compile="off")).compile == "off"
+    assert stage._algo_config(ALGORITHMS["bc"], TrainPolicyConfig()).compile == "auto"
+    assert not hasattr(stage._algo_config(ALGORITHMS["fqi-rf"], TrainPolicyConfig(compile="on")), "compile")

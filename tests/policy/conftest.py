@@ -1,8 +1,12 @@
-"""Small hand-made data sets for the policy tests (mirrored by tests/pipelines for the run folder)."""
+"""Small hand-made data sets for the policy tests (mirrored by tests/pipelines for the run folder),
+and the round trip of a checkpoint through a file."""
+
+import io
 
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 
 from sepsis_rl.policy import transitions_from_table
 
@@ -53,3 +57,16 @@ def chain_transitions():
 @pytest.fixture
 def cohort():
     return cohort_table()
+
+
+@pytest.fixture
+def cohort_transitions(cohort):
+    return transitions_from_table(cohort, [f"s_{k}" for k in range(4)], "terminal")
+
+
+def through_a_file(state: dict) -> dict:
+    """What a checkpoint gives back after torch.save and torch.load(weights_only=True)."""
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    buffer.seek(0)
+    return torch.load(buffer, weights_only=True)

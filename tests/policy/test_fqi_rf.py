@@ -1,10 +1,11 @@
 import numpy as np
+import torch
 from sklearn.ensemble import RandomForestRegressor
 
 from sepsis_rl.policy import FittedQIterationForest, load_policy
 from sepsis_rl.policy.fqi_rf import FQIForestConfig, forest_arrays, predict_forest
 
-from .conftest import GOOD_ACTION
+from .conftest import GOOD_ACTION, through_a_file
 
 
 def test_array_walk_predicts_as_scikit_learn():
@@ -24,3 +25,22 @@ def test_fqi_learns_the_chain_and_reloads_without_pickle(chain_transitions, tmp_
     assert policy.greedy_action(states[:1])[0] == GOOD_ACTION
     np.testing.assert_allclose(q[0, GOOD_ACTION], 0.99 * 15, atol=1e-6)
     np.testing.assert_allclose(load_policy(policy.save(tmp_path / "fqi")).q_values(states), q)
+
+
+def test_resume_refits_the_forests_of_an_uninterrupted_run(cohort_transitions):
+    config = FQIForestConfig(n_trees=5, iterations=4, min_samples_leaf=5)
+    checkpoints = []
+    uninterrupted = FittedQIterationForest(config, seeds=[3]).fit(cohort_transitions, on_checkpoint=checkpoints.append)
+    assert [state["step"] for state in checkpoints] == [1, 2, 3]  # none after the last: the forest is the result
+    assert checkpoints[1]["targets"].dtype == torch.float64 and len(checkpoints[1]["targets"]) == len(cohort_transitions)
+    resumed = FittedQIterationForest(config, seeds=[3]).fit(cohort_transitions, resume_from=through_a_file(checkpoints[1]))
+    for name, array in uninterrupted.arrays_.items():
+        assert np.array_equal(array, resumed.arrays_[name]), name
+    assert resumed.curve_ == uninterrupted.curve_
+
+
+def test_checkpoint_every_spaces_the_checkpoints(cohort_transitions):
+    checkpoints = []
+    config = FQIForestConfig(n_trees=2, iterations=5, checkpoint_every=2)
+    FittedQIterationForest(config).fit(cohort_transitions, on_checkpoint=checkpoints.append)
+    assert [state["step"] for state in checkpoints] == [2, 4]

@@ -1,10 +1,10 @@
 import numpy as np
 
-from sepsis_rl.policy import TabularQ, load_policy
+from sepsis_rl.policy import TabularQ, load_policy, tabular_q
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.tabular_q import TabularQConfig, value_iteration
 
-from .conftest import GOOD_ACTION
+from .conftest import GOOD_ACTION, through_a_file
 
 
 def test_value_iteration_solves_a_hand_mdp():
@@ -36,3 +36,19 @@ def test_unseen_actions_rank_last():
     policy = TabularQ(TabularQConfig(n_clusters=2)).fit(transitions, n_actions=3)
     q = policy.q_values(states)
     assert q[0].tolist() == [-5.0, -3.0, -6.0]  # action 2 never taken: lowest Q - 1
+
+
+def test_resume_skips_k_means_and_ends_with_the_uninterrupted_table(cohort_transitions, monkeypatch):
+    config = TabularQConfig(n_clusters=20)
+    checkpoints = []
+    uninterrupted = TabularQ(config, seeds=[1]).fit(cohort_transitions, on_checkpoint=checkpoints.append)
+    assert len(checkpoints) == 1 and checkpoints[0]["centres"].shape == (20, 4)
+
+    def k_means_again(**kmeans_settings):
+        raise AssertionError("a resumed fit ran k-means again")
+
+    monkeypatch.setattr(tabular_q, "KMeans", k_means_again)
+    resumed = TabularQ(config, seeds=[1]).fit(cohort_transitions, resume_from=through_a_file(checkpoints[0]))
+    assert np.array_equal(resumed.centres_, uninterrupted.centres_)
+    assert np.array_equal(resumed.q_table_, uninterrupted.q_table_)
+    assert resumed.curve_ == uninterrupted.curve_

@@ -1,0 +1,85 @@
+"""The compiled gradient step (torch.compile of forward, backward and Adam) against the eager one."""
+
+import copy
+import re
+
+import pytest
+import torch
+
+from sepsis_rl.policy import BCQ, CQL, D3QN, D3QNEC, BehaviourCloning
+from sepsis_rl.policy import trainer
+from sepsis_rl.policy.trainer import COMPILE_FROM_STEPS
+
+
+def built(cls, transitions, n_actions):
+    """A learner after one eager step, in training mode, with its state to come back to."""
+    learner = cls(cls.config_class(steps=1, compile="off"), seeds=[0, 1]).fit(transitions, n_actions)
+    for module in learner._training_modules().values():
+        module.train()
+    return learner, learner.training_state(1)
+
+
+@pytest.mark.parametrize("cls", [D3QNEC, pytest.param(CQL, marks=pytest.mark.slow),
+                                 pytest.param(BCQ, marks=pytest.mark.slow),
+                                 pytest.param(BehaviourCloning, marks=pytest.mark.slow)])
+def test_a_compiled_step_is_the_eager_step(cls, cohort_transitions):
+    learner, state = built(cls, cohort_transitions, 25)
+    batch, _ = learner._sample()
+    eager_loss, eager_metrics, eager_feedback = learner._eager_step(batch)
+    eager = copy.deepcopy(learner.training_state(2)["modules"])
+    learner._load_training_state(state)
+    loss, metrics, feedback = torch.compile(learner._functional_step, fullgraph=True)(batch)
+    compiled = learner.training_state(2)["modules"]
+
+    torch.testing.assert_close(loss, eager_loss, rtol=1e-5, atol=1e-5)
+    for name in metrics:
+        torch.testing.assert_close(metrics[name], eager_metrics[name], rtol=1e-5, atol=1e-5)
+    for name in feedback:
+        torch.testing.assert_close(feedback[name], eager_feedback[name], rtol=1e-5, atol=1e-5)
+    for module, tensors in eager.items():
+        for name, tensor in tensors.items():
+            if re.search(r"(^|\.)linears\.\d+\.bias$", name):
+                # a bias before batch norm has zero gradient in exact arithmetic (the norm removes the
+                # mean); Adam divides its rounding noise by its own size, so it moves +-lr either way
+                continue
+            torch.testing.assert_close(compiled[module][name], tensor, rtol=1e-5, atol=1e-6,
+                                       msg=f"{module}.{name}")
+
+
+def test_compile_auto_compiles_long_runs_only(chain_transitions):
+    short = D3QN(D3QN.config_class(steps=30), seeds=[0])
+    assert not short._compiles()
+    assert D3QN(D3QN.config_class(steps=COMPILE_FROM_STEPS), seeds=[0])._compiles()
+    assert D3QN(D3QN.config_class(steps=30, compile="on"), seeds=[0])._compiles()
+    assert not D3QN(D3QN.config_class(steps=10 * COMPILE_FROM_STEPS, compile="off"), seeds=[0])._compiles()
+    assert not short.fit(chain_transitions, 4).compiled_
+
+
+def test_a_compiler_failure_trains_eagerly_with_one_warning(chain_transitions, monkeypatch):
+    def no_compiler(function, **options):
+        def fails(*args):
+            raise RuntimeError("InductorError: no working C++ compiler found\nmore detail")
+        return fails
+
+    monkeypatch.setattr(trainer.torch, "compile", no_compiler)
+    with pytest.warns(RuntimeWarning, match=r"d3qn: torch.compile failed \(InductorError: no working C\+\+ "
+                                            r"compiler found\); training eagerly"):
+        fallen_back = D3QN(D3QN.config_class(steps=40, compile="on"), seeds=[0]).fit(chain_transitions, 4)
+    eager = D3QN(D3QN.config_class(steps=40, compile="off"), seeds=[0]).fit(chain_transitions, 4)
+    assert not fallen_back.compiled_
+    for name, tensor in eager.weights().items():
+        assert torch.equal(tensor, fallen_back.weights()[name]), name
+
+
+@pytest.mark.slow
+def test_compiled_training_is_repeatable_and_resumes_exactly(chain_transitions):
+    config = D3QNEC.config_class(steps=120, log_every=20, checkpoint_every=60, compile="on")
+    checkpoints = []
+    first = D3QNEC(config, seeds=[0, 1]).fit(chain_transitions, 4, on_checkpoint=checkpoints.append)
+    again = D3QNEC(config, seeds=[0, 1]).fit(chain_transitions, 4)
+    resumed = D3QNEC(config, seeds=[0, 1]).fit(chain_transitions, 4, resume_from=checkpoints[0])
+    assert first.compiled_ and again.compiled_ and resumed.compiled_
+    for name, tensor in first.weights().items():
+        assert torch.equal(tensor, again.weights()[name]), name
+        assert torch.equal(tensor, resumed.weights()[name]), name
+    assert first.curve_ == again.curve_ == resumed.curve_
