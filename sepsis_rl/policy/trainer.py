@@ -9,8 +9,10 @@ and batched prediction.
 
 Compiling: loss, backward, Adam and `_after_descent` run as one torch.compile'd graph (the gradient
 through `torch.func.grad`, so the backward is compiled too). These networks are small, and an eager
-step is mostly the fixed cost of ~150 separate kernels; fused, a step costs about half. The compile
-itself takes ~10 s, so `compile="auto"` compiles from 10,000 steps on. Where torch.compile cannot run
+step is mostly the fixed cost of ~150 separate kernels; fused, a step costs about half. Eager, Adam
+is torch's fused kernel; compiled, it is `_adam_in_graph` (the same update, fed its bias
+corrections). The compile itself takes ~20 s on a fresh machine (~1 s once inductor has cached the
+kernels on disk), so `compile="auto"` compiles from 10,000 steps on. Where torch.compile cannot run
 (no C++ compiler, an unsupported device) the loop warns once and steps eagerly; the two agree to
 float rounding, not bit for bit, and each is deterministic.
 
@@ -21,6 +23,7 @@ states) and the curve so far, so a resumed run takes exactly the steps an uninte
 from __future__ import annotations
 
 import copy
+import math
 import warnings
 from typing import Any, Callable, Literal
 
@@ -37,6 +40,7 @@ from sepsis_rl.policy.storage import SavedPolicy
 PREDICT_CHUNK = 16_384
 Tensors = dict[str, torch.Tensor]
 StepOutput = tuple[torch.Tensor, Tensors, Tensors]  # loss [S], metrics {name: [S]}, feedback for _after_step
+ADAM_BETAS, ADAM_EPS = (0.9, 0.999), 1e-8  # torch's defaults; the step size is the config's
 COMPILE_FROM_STEPS = 10_000  # compile="auto": below this the ~10 s compile costs more than it saves
 
 
@@ -119,31 +123,54 @@ class GradientLearner(SavedPolicy):
         """The gradient by autograd, then `_descend` with torch's fused Adam kernel. The seeds share no
         parameters, so the gradient of the summed losses trains each seed on its own loss."""
         loss, metrics, feedback = self._loss(batch)
-        self._descend(torch.autograd.grad(loss.sum(), self.parameters_), fused=True)
+        self._descend(torch.autograd.grad(loss.sum(), self.parameters_))
         return loss.detach(), metrics, feedback
 
-    def _functional_step(self, batch: Tensors) -> StepOutput:
-        """The same step with the gradient by torch.func.grad and the single-tensor Adam: forward,
-        backward and update in one traceable graph for torch.compile."""
+    def _functional_step(self, batch: Tensors, step_size: torch.Tensor, bias_correction2_sqrt: torch.Tensor
+                         ) -> StepOutput:
+        """The same step with the gradient by torch.func.grad and `_adam_in_graph`: forward, backward
+        and update in one traceable graph for torch.compile."""
         def summed_loss(parameters: Tensors):
             loss, metrics, feedback = torch.func.functional_call(self.loss_graph_, parameters, (batch,))
             return loss.sum(), (loss, metrics, feedback)
 
         parameters = {name: parameter.detach() for name, parameter in self.loss_graph_.named_parameters()}
         gradients, outputs = torch.func.grad(summed_loss, has_aux=True)(parameters)
-        self._descend([gradients[name] for name in parameters], fused=False)
+        with torch.no_grad():
+            self._adam_in_graph([gradients[name] for name in parameters], step_size, bias_correction2_sqrt)
+            self._after_descent()
         return outputs
 
     @torch.no_grad()
-    def _descend(self, gradients: list[torch.Tensor] | tuple[torch.Tensor, ...], fused: bool) -> None:
-        """One Adam step (torch's defaults but the step size), then `_after_descent`. The functional
-        `adam` on the optimiser's state: Optimizer.step's per-call bookkeeping costs twice the kernel
-        for these small networks, and the compiler traces plain lists of tensors more simply."""
+    def _descend(self, gradients: tuple[torch.Tensor, ...]) -> None:
+        """One Adam step by torch's fused kernel, then `_after_descent`. The functional `adam` on the
+        optimiser's state: Optimizer.step's per-call bookkeeping costs twice the kernel here."""
         exp_avgs, exp_avg_sqs, steps = self.adam_state_
         adam([parameter.detach() for parameter in self.parameters_], list(gradients), exp_avgs, exp_avg_sqs, [],
-             steps, foreach=False, fused=fused, capturable=False, amsgrad=False, beta1=0.9, beta2=0.999,
-             lr=self.config.learning_rate, weight_decay=0.0, eps=1e-8, maximize=False)
+             steps, foreach=False, fused=True, capturable=False, amsgrad=False, beta1=ADAM_BETAS[0],
+             beta2=ADAM_BETAS[1], lr=self.config.learning_rate, weight_decay=0.0, eps=ADAM_EPS, maximize=False)
         self._after_descent()
+
+    def _adam_in_graph(self, gradients: list[torch.Tensor], step_size: torch.Tensor,
+                       bias_correction2_sqrt: torch.Tensor) -> None:
+        """Torch's Adam update, with this step's bias corrections given as tensors: traced, torch's own
+        implementation recomputes them (two pow) in every vector iteration of every parameter, which
+        cost more than the update itself (measured: 0.55 ms of 2.3 ms a step for 10 seeds)."""
+        exp_avgs, exp_avg_sqs, steps = self.adam_state_
+        parameters = [parameter.detach() for parameter in self.parameters_]
+        torch._foreach_add_(steps, 1.0)
+        torch._foreach_lerp_(exp_avgs, gradients, 1.0 - ADAM_BETAS[0])
+        torch._foreach_mul_(exp_avg_sqs, ADAM_BETAS[1])
+        torch._foreach_addcmul_(exp_avg_sqs, gradients, gradients, 1.0 - ADAM_BETAS[1])
+        denominators = torch._foreach_add(torch._foreach_div(torch._foreach_sqrt(exp_avg_sqs), bias_correction2_sqrt),
+                                          ADAM_EPS)
+        torch._foreach_sub_(parameters, torch._foreach_div(torch._foreach_mul(exp_avgs, step_size), denominators))
+
+    def _adam_scalars(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """lr / (1 - beta1^t) and sqrt(1 - beta2^t) of the coming step t, as torch's Adam computes them."""
+        t = float(self.adam_state_[2][0]) + 1.0
+        return (torch.tensor(self.config.learning_rate / (1.0 - ADAM_BETAS[0] ** t), device=self.device),
+                torch.tensor(math.sqrt(1.0 - ADAM_BETAS[1] ** t), device=self.device))
 
     def _start_optimiser(self) -> None:
         """Adam with its state created now (as its first step would), so every step is the functional one."""
@@ -165,11 +192,16 @@ class GradientLearner(SavedPolicy):
         mode = self.config.compile
         return mode == "on" or (mode == "auto" and self.config.steps >= COMPILE_FROM_STEPS)
 
+    def _compiled_step(self) -> Callable[[Tensors], StepOutput]:
+        """`_functional_step` compiled (on its first call), fed this step's Adam scalars."""
+        graph = torch.compile(self._functional_step, fullgraph=True, dynamic=False)
+        return lambda batch: graph(batch, *self._adam_scalars())
+
     def _first_step(self, batch: Tensors) -> StepOutput:
         """The first step decides: compiled where it compiles, else eager with one warning."""
         self.step_ = self._eager_step
         if self._compiles():
-            compiled = torch.compile(self._functional_step, fullgraph=True, dynamic=False)
+            compiled = self._compiled_step()
             try:
                 outputs = compiled(batch)
             except Exception as error:  # the compiler's failures are many types; the eager step still runs

@@ -19,17 +19,37 @@ def built(cls, transitions, n_actions):
     return learner, learner.training_state(1)
 
 
-@pytest.mark.parametrize("cls", [D3QNEC, pytest.param(CQL, marks=pytest.mark.slow),
-                                 pytest.param(BCQ, marks=pytest.mark.slow),
-                                 pytest.param(BehaviourCloning, marks=pytest.mark.slow)])
-def test_a_compiled_step_is_the_eager_step(cls, cohort_transitions):
+ALGORITHMS = [D3QNEC, CQL, BCQ, BehaviourCloning]
+
+
+def before_batch_norm(name: str) -> bool:
+    """A bias before batch norm has zero gradient in exact arithmetic (the norm removes the mean):
+    its gradient is rounding noise, which Adam scales to a step of +-lr either way."""
+    return re.search(r"(^|\.)linears\.\d+\.bias$", name) is not None
+
+
+@pytest.mark.parametrize("cls, compiled", [*[(cls, False) for cls in ALGORITHMS], (D3QNEC, True),
+                                           *[pytest.param(cls, True, marks=pytest.mark.slow) for cls in ALGORITHMS[1:]]])
+def test_the_functional_step_is_the_eager_step(cls, compiled, cohort_transitions):
+    """torch.func.grad + `_adam_in_graph`, traced as it runs (uncompiled) and compiled, against autograd +
+    torch's fused Adam, from the same state on the same batch."""
     learner, state = built(cls, cohort_transitions, 25)
     batch, _ = learner._sample()
     eager_loss, eager_metrics, eager_feedback = learner._eager_step(batch)
     eager = copy.deepcopy(learner.training_state(2)["modules"])
+    eager_adam = copy.deepcopy(learner.optimiser_.state_dict()["state"])
     learner._load_training_state(state)
-    loss, metrics, feedback = torch.compile(learner._functional_step, fullgraph=True)(batch)
-    compiled = learner.training_state(2)["modules"]
+    step = learner._compiled_step() if compiled else lambda batch: learner._functional_step(
+        batch, *learner._adam_scalars())
+    loss, metrics, feedback = step(batch)
+    functional = learner.training_state(2)["modules"]
+    names = [name for name, _ in learner.loss_graph_.named_parameters()]
+    for index, values in learner.optimiser_.state_dict()["state"].items():
+        assert values["step"] == eager_adam[index]["step"] == 2
+        for moment in ("exp_avg", "exp_avg_sq") if not before_batch_norm(names[index]) else ():
+            expected = eager_adam[index][moment]
+            torch.testing.assert_close(values[moment], expected, rtol=1e-3, atol=1e-4 * float(expected.abs().max()),
+                                       msg=lambda text: f"{names[index]} {moment}: {text}")
 
     torch.testing.assert_close(loss, eager_loss, rtol=1e-5, atol=1e-5)
     for name in metrics:
@@ -38,12 +58,13 @@ def test_a_compiled_step_is_the_eager_step(cls, cohort_transitions):
         torch.testing.assert_close(feedback[name], eager_feedback[name], rtol=1e-5, atol=1e-5)
     for module, tensors in eager.items():
         for name, tensor in tensors.items():
-            if re.search(r"(^|\.)linears\.\d+\.bias$", name):
-                # a bias before batch norm has zero gradient in exact arithmetic (the norm removes the
-                # mean); Adam divides its rounding noise by its own size, so it moves +-lr either way
+            if before_batch_norm(name):
                 continue
-            torch.testing.assert_close(compiled[module][name], tensor, rtol=1e-5, atol=1e-6,
-                                       msg=f"{module}.{name}")
+            before = state["modules"][module][name]  # the step's change (~lr; the target's ~tau lr), to 0.1%
+            change = tensor - before  # or to the few ulps of the weight it is measured on
+            tolerance = 1e-3 * float(change.abs().max()) + 4 * torch.finfo(torch.float32).eps * float(before.abs().max())
+            torch.testing.assert_close(functional[module][name] - before, change, rtol=1e-3, atol=tolerance,
+                                       msg=lambda text: f"{module}.{name}: {text}")
 
 
 def test_compile_auto_compiles_long_runs_only(chain_transitions):
