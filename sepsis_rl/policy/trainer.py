@@ -65,7 +65,7 @@ class _LossGraph(nn.Module):
         self.trained = nn.ModuleDict(modules)
         self.loss = loss
 
-    def forward(self, batch: Tensors) -> Any:
+    def forward(self, batch: Tensors) -> StepOutput:
         return self.loss(batch)
 
 
@@ -167,7 +167,8 @@ class GradientLearner(SavedPolicy):
         torch._foreach_sub_(parameters, torch._foreach_div(torch._foreach_mul(exp_avgs, step_size), denominators))
 
     def _adam_scalars(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """lr / (1 - beta1^t) and sqrt(1 - beta2^t) of the coming step t, as torch's Adam computes them."""
+        """lr / (1 - beta1^t) and sqrt(1 - beta2^t) of the coming step t, as torch's Adam computes them.
+        (t is read back from the device; the step's priorities are read back anyway.)"""
         t = float(self.adam_state_[2][0]) + 1.0
         return (torch.tensor(self.config.learning_rate / (1.0 - ADAM_BETAS[0] ** t), device=self.device),
                 torch.tensor(math.sqrt(1.0 - ADAM_BETAS[1] ** t), device=self.device))
@@ -184,7 +185,7 @@ class GradientLearner(SavedPolicy):
         self._refer_to_adam_state()
 
     def _refer_to_adam_state(self) -> None:
-        """The optimiser's state tensors as lists for `_adam` (again after load_state_dict replaces them)."""
+        """The optimiser's state tensors as lists for both Adams (again after load_state_dict replaces them)."""
         state = [self.optimiser_.state[parameter] for parameter in self.parameters_]
         self.adam_state_ = tuple([s[key] for s in state] for key in ("exp_avg", "exp_avg_sq", "step"))
 
