@@ -1,8 +1,10 @@
-"""Options every command shares, and the guard that turns user errors into one line + exit 2."""
+"""Options every command shares, and the guard that turns user errors into one line + exit 2
+(and warnings into one line each)."""
 
 from __future__ import annotations
 
 import functools
+import warnings
 from pathlib import Path
 from typing import Annotated, Any, Callable, Optional
 
@@ -22,17 +24,25 @@ QuietOption = Annotated[bool, typer.Option("--quiet", help="No progress bars, on
 
 
 def guarded(command: Callable[..., Any]) -> Callable[..., Any]:
-    """Run a command; a UserInputError becomes `error: <message>` on stderr and exit code 2."""
+    """Run a command; a UserInputError becomes `error: <message>` on stderr and exit code 2, and a
+    warning `warning: <message>` on stderr (not Python's file:line and source line)."""
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        try:
-            return command(*args, **kwargs)
-        except UserInputError as error:
-            typer.echo(f"error: {error}", err=True)
-            raise typer.Exit(code=2) from None
+        with warnings.catch_warnings():
+            warnings.showwarning = _warning_line
+            try:
+                return command(*args, **kwargs)
+            except UserInputError as error:
+                typer.echo(f"error: {error}", err=True)
+                raise typer.Exit(code=2) from None
 
     return wrapper
+
+
+def _warning_line(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: Any = None, line: str | None = None) -> None:
+    typer.echo(f"warning: {message}", err=True)
 
 
 def not_implemented(command: str) -> None:

@@ -238,3 +238,20 @@ def test_compile_reaches_the_gradient_learners_only():
     assert stage._algo_config(ALGORITHMS["d3qn-ec"], TrainPolicyConfig(compile="off")).compile == "off"
     assert stage._algo_config(ALGORITHMS["bc"], TrainPolicyConfig()).compile == "auto"
     assert not hasattr(stage._algo_config(ALGORITHMS["fqi-rf"], TrainPolicyConfig(compile="on")), "compile")
+
+
+def test_a_compiler_failure_is_one_warning_line_and_the_run_goes_on(preprocessed, tmp_path, monkeypatch):
+    def no_compiler(function, **options):
+        def fails(*args):
+            raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found")
+        return fails
+
+    monkeypatch.setattr(torch, "compile", no_compiler)
+    run = fresh_run(preprocessed, tmp_path)
+    result = CliRunner().invoke(app, ["train-policy", "--run", str(run.root), "--algo", "d3qn", "--reward", "terminal",
+                                      "--steps", "20", "--compile", "on", "--quiet"])
+    assert result.exit_code == 0, result.output
+    warning = [line for line in result.output.splitlines() if "torch.compile" in line]
+    assert warning == ["warning: d3qn: torch.compile failed (InvalidCxxCompiler: No working C++ compiler found); "
+                       "training eagerly"]
+    assert "eager step" in result.output and (run.policies / "d3qn-terminal-s0" / "weights.pt").is_file()
