@@ -146,7 +146,7 @@ class GradientLearner(SavedPolicy):
         """One Adam step by torch's fused kernel, then `_after_descent`. The functional `adam` on the
         optimiser's state: Optimizer.step's per-call bookkeeping costs twice the kernel here."""
         exp_avgs, exp_avg_sqs, steps = self.adam_state_
-        adam([parameter.detach() for parameter in self.parameters_], list(gradients), exp_avgs, exp_avg_sqs, [],
+        adam(self.parameter_data_, list(gradients), exp_avgs, exp_avg_sqs, [],
              steps, foreach=False, fused=True, capturable=False, amsgrad=False, beta1=ADAM_BETAS[0],
              beta2=ADAM_BETAS[1], lr=self.config.learning_rate, weight_decay=0.0, eps=ADAM_EPS, maximize=False)
         self._after_descent()
@@ -157,14 +157,14 @@ class GradientLearner(SavedPolicy):
         implementation recomputes them (two pow) in every vector iteration of every parameter, which
         cost more than the update itself (measured: 0.55 ms of 2.3 ms a step for 10 seeds)."""
         exp_avgs, exp_avg_sqs, steps = self.adam_state_
-        parameters = [parameter.detach() for parameter in self.parameters_]
         torch._foreach_add_(steps, 1.0)
         torch._foreach_lerp_(exp_avgs, gradients, 1.0 - ADAM_BETAS[0])
         torch._foreach_mul_(exp_avg_sqs, ADAM_BETAS[1])
         torch._foreach_addcmul_(exp_avg_sqs, gradients, gradients, 1.0 - ADAM_BETAS[1])
         denominators = torch._foreach_add(torch._foreach_div(torch._foreach_sqrt(exp_avg_sqs), bias_correction2_sqrt),
                                           ADAM_EPS)
-        torch._foreach_sub_(parameters, torch._foreach_div(torch._foreach_mul(exp_avgs, step_size), denominators))
+        steps_taken = torch._foreach_div(torch._foreach_mul(exp_avgs, step_size), denominators)
+        torch._foreach_sub_(self.parameter_data_, steps_taken)
 
     def _adam_scalars(self) -> tuple[torch.Tensor, torch.Tensor]:
         """lr / (1 - beta1^t) and sqrt(1 - beta2^t) of the coming step t, as torch's Adam computes them.
@@ -232,6 +232,7 @@ class GradientLearner(SavedPolicy):
         self._build(self.state_dim_, n_actions)
         self.loss_graph_ = _LossGraph(self._policy_modules(), self._loss)
         self.parameters_ = list(self.loss_graph_.parameters())
+        self.parameter_data_ = [parameter.detach() for parameter in self.parameters_]  # the same storage, for Adam
         self._start_optimiser()
         self._start(transitions)
         first_step, self.curve_, self.window_ = 0, [], {}
