@@ -104,3 +104,10 @@ def test_compiled_training_is_repeatable_and_resumes_exactly(chain_transitions):
         assert torch.equal(tensor, again.weights()[name]), name
         assert torch.equal(tensor, resumed.weights()[name]), name
     assert first.curve_ == again.curve_ == resumed.curve_
+
+
+def test_the_adam_scalars_are_the_bias_corrections_of_the_coming_step(chain_transitions):
+    learner = D3QN(D3QN.config_class(steps=2, learning_rate=0.01, compile="off"), seeds=[0]).fit(chain_transitions, 4)
+    step_size, bias_correction2_sqrt = learner._adam_scalars()  # two steps taken: t = 3
+    assert float(step_size) == pytest.approx(0.01 / (1 - 0.9 ** 3))  # 0.01 / 0.271
+    assert float(bias_correction2_sqrt) == pytest.approx((1 - 0.999 ** 3) ** 0.5)  # sqrt(0.002997)
