@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup test test-fast demo bench reports clean
+.PHONY: setup test test-fast demo bench reports policy-quality clean
 
 setup: $(STAMP)
 
@@ -30,6 +30,10 @@ bench: setup
 
 reports: setup
 	$(BIN)/python -m pipelines.simulator_report --patients 17898 --rollout-patients 5000 --seed 0
+
+# reports/policy_quality.md: every learner x reward on the simulator, in truth (about an hour on 2 cores)
+policy-quality: setup
+	$(BIN)/python -m pipelines.policy_quality --config pipelines/configs/policy_quality.toml --run runs/policy-quality --out reports
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

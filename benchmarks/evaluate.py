@@ -1,10 +1,11 @@
-"""Benchmark of `sepsis-rl evaluate` at the paper's scale (~200k train / ~50k test transitions).
+"""Benchmark of `sepsis-rl evaluate` at the paper's scale (~200k train / ~25k val / ~50k test transitions).
 
 Synthetic arrays shaped like the design's trajectory table (45 state columns, stays of 1..18
 four-hour steps, 25 actions that depend on the state). Times, in one run: the KNN physician
 policy (k = 300, fit + probabilities of every test state), the 1,000-resample patient bootstrap of
-WDR, and the whole `run_evaluate` of one saved D3QN policy (KNN, FQE, bootstrap, figures, report).
-Prints a table and writes reports/benchmarks/evaluate.md.
+WDR, the whole first `run_evaluate` of one saved D3QN policy (k chosen on val, KNN of val and test,
+FQE, bootstrap, figures, report), and a second `run_evaluate` of another policy on the same run,
+which reads pi_b from the run's cache. Prints a table and writes reports/benchmarks/evaluate.md.
 
     .venv/bin/python benchmarks/evaluate.py
 """
@@ -24,14 +25,14 @@ import torch
 
 from pipelines.artifacts import RunFolder, write_text
 from pipelines.evaluate import EvaluateConfig, run_evaluate
-from sepsis_rl.evaluation.behaviour import KNNBehaviourPolicy
+from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
 from sepsis_rl.policy import D3QN, transitions_from_table
 from sepsis_rl.policy.d3qn import D3QNConfig
 
 N_STATES = 45
-TARGETS = {"knn": 30.0, "bootstrap": 10.0, "evaluate": 120.0}  # seconds, from issue 6
+TARGETS = {"knn": 30.0, "bootstrap": 10.0, "evaluate": 120.0, "second": 15.0}  # seconds, issues 6 and 12
 
 
 def trajectory_table(n_transitions: int, seed: int, first_stay: int) -> pd.DataFrame:
@@ -63,12 +64,14 @@ def timed(work):
 def main() -> None:
     torch.set_num_threads(1)
     train = trajectory_table(200_000, seed=0, first_stay=0)
+    val = trajectory_table(25_000, seed=3, first_stay=2 * 10**6)
     test = trajectory_table(50_000, seed=1, first_stay=10**6)
     state_columns = [column for column in train.columns if column.startswith("s_")]
     train_states, test_states = train[state_columns].to_numpy(), test[state_columns].to_numpy()
     rows = np.arange(len(test))
 
-    knn_seconds, pi_b_all = timed(lambda: KNNBehaviourPolicy().fit(train_states, train["action"].to_numpy())
+    paper_knn = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=300))
+    knn_seconds, pi_b_all = timed(lambda: paper_knn.fit(train_states, train["action"].to_numpy())
                                   .action_probabilities(test_states))
     pi_b = pi_b_all[rows, test["action"].to_numpy()]
     layout = StepLayout.from_episode_ids(test["icustayid"].to_numpy())
@@ -81,18 +84,24 @@ def main() -> None:
         run = RunFolder(Path(root))
         run.data.mkdir(parents=True)
         train.to_parquet(run.split("train"))
+        val.to_parquet(run.split("val"))
         test.to_parquet(run.split("test"))
-        learner = D3QN(D3QNConfig(steps=200, checkpoint_every=0))
+        learner = D3QN(D3QNConfig(steps=200, checkpoint_every=0), seeds=(0, 1))
         learner.fit(transitions_from_table(train, state_columns, "terminal"))
-        learner.split()[0].save(run.policies / "d3qn-terminal-s0")
-        config = EvaluateConfig(policies=["d3qn-terminal-s0"], device="cpu")
-        evaluate_seconds, _ = timed(lambda: run_evaluate(config, run, quiet=True))
+        for policy in learner.split():
+            policy.save(run.policies / f"d3qn-terminal-s{policy.seed}")
+        first = EvaluateConfig(policies=["d3qn-terminal-s0"], device="cpu", name="first")
+        evaluate_seconds, _ = timed(lambda: run_evaluate(first, run, quiet=True))
+        second = first.model_copy(update={"policies": ["d3qn-terminal-s1"], "name": "second"})
+        second_seconds, _ = timed(lambda: run_evaluate(second, run, quiet=True))
 
-    measured = {"knn": knn_seconds, "bootstrap": bootstrap_seconds, "evaluate": evaluate_seconds}
+    measured = {"knn": knn_seconds, "bootstrap": bootstrap_seconds, "evaluate": evaluate_seconds,
+                "second": second_seconds}
     labels = {
         "knn": "KNN physician policy (k = 300): fit on train, pi_b of every test state",
         "bootstrap": f"patient bootstrap of WDR, 1,000 resamples of {layout.shape[0]} test stays",
-        "evaluate": "whole run_evaluate, one D3QN policy (KNN + FQE + bootstrap + figures + report)",
+        "evaluate": "first run_evaluate, one D3QN policy (k on val, KNN of val and test, FQE, bootstrap, report)",
+        "second": "second run_evaluate, another D3QN policy on the same run (pi_b from the cache)",
     }
     table = ["| what | wall s | CPU s | target (wall, 2 cores) | wall / target |", "| --- | --- | --- | --- | --- |"]
     table += [f"| {labels[key]} | {wall:.1f} | {cpu:.1f} | < {TARGETS[key]:.0f} | {wall / TARGETS[key]:.2f} |"

@@ -163,7 +163,7 @@ def main() -> None:
 
     start = time.process_time()
     config = D3QNEC.config_class()
-    episodic_memory_values(transitions, config.gamma, config.key_dim, config.n_neighbours, config.projection_seed,
+    episodic_memory_values(transitions, config.gamma, config.key_dim, config.n_neighbours, config.memory_seed,
                            N_ACTIONS)
     memory_seconds = time.process_time() - start
     seed_steps = max(args.steps // 3, 200)

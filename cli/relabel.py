@@ -17,7 +17,8 @@ def relabel(
     quiet: QuietOption = False,
 ) -> None:
     """Write DIR/data/relabelled/{train,val,test}.parquet: every step's reward from each fitted
-    model (eq. 11 for the preference model, RRD), IRCR and R_ep / T, plus the preference labels.
+    model (eq. 11 for the preference model, also divided by the stay's length T, RRD), IRCR and
+    R_ep / T, plus the preference labels.
     R_ep, its noise and seed are those the models were fitted with; --seed is not used."""
     settings = build_config(RelabelConfig, config, section="relabel", device=device)
     echo_summary(run_relabel(settings, RunFolder(run), quiet=quiet))

@@ -51,7 +51,7 @@ def run_demo(config: DemoConfig, run: RunFolder, quiet: bool = False) -> dict[st
     for reward in config.rewards:
         train = config.train_policy.model_copy(update={"reward": reward, "seeds": seeds, **given})
         run_train_policy(train, run, quiet)
-        policies += [policy_name(train.algo, reward, seed) for seed in seeds]
+        policies += [policy_name(train.stem, seed) for seed in seeds]
     evaluate = config.evaluate.model_copy(update={"policies": policies, **seeded})
     return run_evaluate(evaluate, run, quiet)
 

@@ -5,10 +5,17 @@ The episodic return R_ep of a stay is its terminal reward (`terminal`) or the su
 hand-designed rewards clipped to [-15, 15] (`hand-sum`). With `noise` n > 0 the training returns
 get xi ~ Uniform(-n, n) each and are rescaled to [-15, 15] (Table 1); val and test stay clean. The
 relabel stage recomputes the same returns from the saved config.
+
+The weights kept are those of the best validation step: for the preference model on
+`selection_metric` (unweighted log-loss or macro-F1 of the trajectory label on whole val stays,
+which a constant predictor cannot win), for RRD on its val loss. metrics.json compares the
+preference model on val with the constant baselines (sepsis_rl/reward/metrics.py); when it does not
+beat them on log-loss or macro-F1 the stage warns: its eq. 11 reward is then mostly noise.
 """
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any, Literal
 
@@ -16,16 +23,15 @@ import numpy as np
 import pandas as pd
 import pydantic
 import torch
-from sklearn.metrics import f1_score
 
 from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table
 from pipelines.progress import progress_bar
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.transform import N_ACTIONS
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.labels import LABEL_NAMES
+from sepsis_rl.reward.metrics import label_metrics
 from sepsis_rl.reward.noise import noisy_episodic_return
-from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
+from sepsis_rl.reward.preference import SELECTION, PreferenceConfig, PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
 from sepsis_rl.runtime import resolve_device, seed_everything
 
@@ -136,13 +142,17 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
 
     folder = run.reward / config.method
     history = pd.DataFrame(model.history_)
+    selected = SELECTION[config.selection_metric][0] if config.method == "preference" else "val_loss"
     summary: dict[str, Any] = {
         "method": config.method, "train_stays": train.n_trajectories, "val_stays": val.n_trajectories,
-        "steps_run": int(history["step"].iloc[-1]), "best_val_loss": float(history["val_loss"].min()),
-        "best_step": int(history.loc[history["val_loss"].idxmin(), "step"]),  # the weights kept
+        "steps_run": int(history["step"].iloc[-1]), "selection_metric": selected,
+        "best_step": model.best_step_,  # the weights kept
     }
     if config.method == "preference":
-        summary.update(label_metrics(model, val, val_return, model.labels(train_return)))
+        summary.update(label_metrics(model.labels(val_return), model.predict_trajectory_proba(val),
+                                     model.labels(train_return)))
+    else:
+        summary["best_val_loss"] = float(history.loc[history["step"] == model.best_step_, "val_loss"].iloc[0])
     weights_path = folder / "model.pt"
     with atomic_path(weights_path) as temporary:
         torch.save(model.state_dict(), temporary)
@@ -151,41 +161,27 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
         write_json(folder / "config.json", config.model_dump(mode="json")),
         write_table(folder / "metrics.csv", history),
         write_json(folder / "metrics.json", summary),
-        save_figure(folder / "training_curve.png", training_curve(history, config.method)),
+        save_figure(folder / "training_curve.png", training_curve(history, config.method, model.best_step_)),
     ]
     record_stage(run, "fit-reward", config, config.seed, inputs=[train_path, val_path], outputs=outputs)
+    if config.method == "preference":
+        warn_unless_beats_majority(summary)
     shown = {key: round(value, 4) if isinstance(value, float) else value for key, value in summary.items()}
     return {**shown, "written": str(folder)}
 
 
-def label_metrics(model: PreferenceRewardModel, val: TrajectoryBatch, val_return: np.ndarray,
-                  train_labels: np.ndarray) -> dict[str, Any]:
-    """Trajectory-label accuracy and macro-F1 on val against always predicting train's majority
-    label; calibration as the expected calibration error (10 bins of the top probability)."""
-    labels = model.labels(val_return)
-    probabilities = model.predict_trajectory_proba(val)
-    predicted = probabilities.argmax(axis=1)
-    majority = np.bincount(train_labels, minlength=3).argmax()
-    present = sorted(set(labels.tolist()) | set(predicted.tolist()))
-    confidence = probabilities.max(axis=1)
-    bins = np.minimum((confidence * 10).astype(int), 9)
-    correct = predicted == labels
-    calibration_error = sum(
-        np.mean(bins == b) * abs(correct[bins == b].mean() - confidence[bins == b].mean())
-        for b in range(10) if (bins == b).any())
-    return {
-        "val_accuracy": float(correct.mean()),
-        "val_macro_f1": float(f1_score(labels, predicted, labels=present, average="macro", zero_division=0)),
-        "majority_label": LABEL_NAMES[majority],
-        "majority_accuracy": float(np.mean(labels == majority)),
-        "majority_macro_f1": float(f1_score(labels, np.full_like(labels, majority), labels=present,
-                                            average="macro", zero_division=0)),
-        "val_calibration_error": float(calibration_error),
-        "val_label_counts": {name: int(np.sum(labels == i)) for i, name in enumerate(LABEL_NAMES)},
-    }
+def warn_unless_beats_majority(metrics: dict[str, Any]) -> None:
+    """A warning (one `warning:` line in the CLI) when the model is no better on val than the
+    constant baselines in log-loss or in macro-F1."""
+    failed = [f"{name} {metrics[f'val_{key}']:.4f} vs {metrics[f'majority_{key}']:.4f}"
+              for name, key in (("log-loss", "log_loss"), ("macro-F1", "macro_f1"))
+              if not metrics[f"beats_majority_{key}"]]
+    if failed:
+        warnings.warn(f"fit-reward: the preference model does not beat the majority baseline on val "
+                      f"({'; '.join(failed)}): its eq. 11 reward is close to noise", UserWarning, stacklevel=2)
 
 
-def training_curve(history: pd.DataFrame, method: str):
+def training_curve(history: pd.DataFrame, method: str, best_step: int):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -194,6 +190,9 @@ def training_curve(history: pd.DataFrame, method: str):
     figure, axis = plt.subplots(figsize=(6, 3.5))
     axis.plot(history["step"], history["train_loss"], label="train (sampled prefixes)")
     axis.plot(history["step"], history["val_loss"], label="val (whole stays)")
+    if method == "preference":
+        axis.plot(history["step"], history["val_log_loss"], label="val log-loss, unweighted")
+    axis.axvline(best_step, color="grey", linestyle=":", label="weights kept")
     axis.set_xlabel("gradient step")
     axis.set_ylabel("loss (eq. 10)" if method == "preference" else "RRD loss")
     axis.set_title(f"fit-reward {method}")

@@ -4,6 +4,9 @@ DIR/data/relabelled/{train,val,test}.parquet, the original columns plus, per ste
 - `episodic_return`: the stay's R_ep as the reward models saw it (noised on train when fit so),
 - `preference_label`: 0 good, 1 neutral, 2 bad (eqs. 6-7, against train's trajectory space),
 - `reward_preference` (eq. 11), `reward_rrd_biased`, `reward_rrd_unbiased`: for the methods fitted,
+- `reward_preference_norm`: eq. 11 divided by the stay's number of steps T, a deliberate deviation
+  from the paper: under eq. 11 a stay's summed reward grows with T, divided by T it is
+  R_ep * P_traj(y | tau) (eq. 8) and lies in [-|R_ep|, |R_ep|] whatever the length,
 - `reward_ircr` (normalised R_ep on every step) and `reward_uniform` (R_ep / T).
 
 R_ep's definition, noise and seed come from the fitted models' config.json (they must agree).
@@ -29,6 +32,7 @@ from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.ircr import ircr_rewards, uniform_rewards
 from sepsis_rl.reward.labels import preference_labels
+from sepsis_rl.reward.preference import length_normalised
 from sepsis_rl.runtime import resolve_device
 
 
@@ -90,6 +94,8 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
                 per_step = model.relabel(batch, stay_return) if method == "preference" else model.predict(batch)
                 model_seconds += time.perf_counter() - started
                 columns[f"reward_{method.replace('-', '_')}"] = batch.flatten(per_step)
+                if method == "preference":
+                    columns["reward_preference_norm"] = batch.flatten(length_normalised(per_step, batch.lengths))
                 done += 1
                 progress(done)
             columns["reward_ircr"] = batch.flatten(ircr_rewards(batch.lengths, stay_return, low, high))

@@ -6,10 +6,18 @@ training curve as `curve.csv` + `curve.png`. Several seeds of a gradient algorit
 stacked model in one process; fqi-rf and tabular-q fit the seeds one after the other. Checkpoints go
 to DIR/policies/.checkpoints/ (one per stack, or per seed); `--resume` continues from the latest one
 and ends with the same weights as an uninterrupted run.
+
+Gradient learners also offer, at each checkpoint (every `checkpoint_every` steps) and at the end:
+`--select ESTIMATOR` keeps, per seed, the step whose validation-split estimate is best
+(selection.py; the scores go to `selection.csv`, the kept step to `training.json`), and
+`--keep-checkpoints` writes each step's policy to `<folder>/checkpoints/step-<n>/` (for diagnostics
+along training). `--name` replaces the folder stem `<algo>-<reward>`, so variants of one algorithm
+and reward (ablations) live side by side in one run.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -21,16 +29,20 @@ import pydantic
 import torch
 
 from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table
+from pipelines.behaviour_cache import fit_run_physician
 from pipelines.progress import progress_bar
+from pipelines.selection import CheckpointScore, Selector, ValidationScorer
 from sepsis_rl.config import StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
+from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
+from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.features.transform import N_ACTIONS, CohortTransform
-from sepsis_rl.policy import ALGORITHMS, reward_column, transitions_from_table
+from sepsis_rl.policy import ALGORITHMS, REWARD_NAMES, reward_column, transitions_from_table
 from sepsis_rl.policy.trainer import GradientLearner
 from sepsis_rl.runtime import resolve_device, seed_everything
 
-AlgoName = Literal["d3qn-ec", "d3qn", "cql", "bcq", "fqi-rf", "tabular-q", "bc"]
-RewardName = Literal["terminal", "hand", "preference", "ircr", "rrd-biased", "rrd-unbiased", "uniform"]
+AlgoName = Literal[tuple(ALGORITHMS)]  # the registries are the one source of the choices
+RewardName = Literal[REWARD_NAMES]
 LENGTH_FIELDS = ("steps", "iterations")  # what --steps sets: gradient steps, fqi-rf's iterations
 
 
@@ -44,6 +56,14 @@ class TrainPolicyConfig(StrictConfig):
     resume: bool = False  # continue from DIR/policies/.checkpoints/ when a checkpoint is there
     data: Path | None = None  # trajectory table to train on; None: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet)
     algo_config: dict[str, Any] = {}  # the algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name
+    select: Selector = "none"  # gradient learners: keep each seed's best checkpoint on the val split by this estimate
+    keep_checkpoints: bool = False  # gradient learners: also write each checkpoint's policy to <folder>/checkpoints/
+    fqe: FQEConfig = FQEConfig()  # the fitted Q evaluation of --select fqe / wis-fqe ([train_policy.fqe] in TOML)
+    name: str | None = pydantic.Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")  # folder stem; None: <algo>-<reward>
+
+    @property
+    def stem(self) -> str:
+        return self.name or f"{self.algo}-{self.reward}"
 
     @pydantic.field_validator("seeds")
     @classmethod
@@ -53,8 +73,8 @@ class TrainPolicyConfig(StrictConfig):
         return seeds
 
 
-def policy_name(algo: str, reward: str, seed: int) -> str:
-    return f"{algo}-{reward}-s{seed}"
+def policy_name(stem: str, seed: int) -> str:
+    return f"{stem}-s{seed}"
 
 
 def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
@@ -73,17 +93,25 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     algo_config = _algo_config(cls, config)
     started = time.perf_counter()
     step = ""
+    selections: dict[int, list[CheckpointScore]] = {}
     if issubclass(cls, GradientLearner):
-        policies, compiled = _fit_stacked(cls, algo_config, config, run, transitions, device, quiet)
+        policies, compiled, selections = _fit_stacked(cls, algo_config, config, run, transitions, device, quiet,
+                                                      state_columns)
         step = ", compiled step" if compiled else ", eager step"
     else:
+        if config.select != "none" or config.keep_checkpoints:
+            raise UserInputError(f"--select / --keep-checkpoints: only for the gradient learners, not {config.algo}")
         policies = _fit_each_seed(cls, algo_config, config, run, transitions, quiet)
     seconds = time.perf_counter() - started
-    outputs = [_write_policy(policy, config, run, state_columns, data_path) for policy in policies]
+    outputs = [_write_policy(policy, config, run, state_columns, data_path, selections.get(policy.seed))
+               for policy in policies]
     record_stage(run, "train-policy", config, config.seeds[0], inputs=[data_path], outputs=outputs)
     last = {policy.seed: policy.curve_[-1] for policy in policies}
+    kept = {seed: _kept(scores) for seed, scores in selections.items()}
     return {
         "algorithm": config.algo, "reward": f"{config.reward} ({reward_column(config.reward)})",
+        **({"selected on val": ", ".join(f"seed {seed}: step {score.step}" for seed, score in kept.items())}
+           if kept else {}),
         "transitions": len(transitions), "seeds": ",".join(map(str, config.seeds)),
         "training time": f"{seconds:.1f} s on {device}{step}",
         **{f"seed {seed} final": ", ".join(f"{name} {value:.4g}" for name, value in row.items()
@@ -125,12 +153,87 @@ def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
     return run.require(relabelled, "relabel")
 
 
-def _fit_stacked(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, device, quiet):
+def _fit_stacked(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, device, quiet,
+                 state_columns: list[str]):
+    """Fit the stack; with --select / --keep-checkpoints, score and keep each checkpoint's policies.
+    Returns the policies (each seed's selected step, else the last), whether compiled, the scores."""
     resume_from, save_checkpoint = _checkpoint(algo_config, config, run, config.seeds, device)
+    scorer = _validation_scorer(config, run, state_columns, device) if config.select != "none" else None
     learner = cls(algo_config, seeds=config.seeds, device=device)
+    selection = _SelectionState(config.seeds, resume_from)
+
+    def visit(step: int) -> None:
+        """Score and keep the policies of this step; not on the test split."""
+        for policy in learner.split():
+            if config.keep_checkpoints:
+                _write_policy(policy, config, run, state_columns, None, None,
+                              folder=run.policies / policy_name(config.stem, policy.seed) / "checkpoints" / f"step-{step}")
+            if scorer is not None:
+                selection.add(policy, scorer.score(policy, step))
+
+    def on_checkpoint(state: dict[str, Any]) -> None:
+        visit(state["step"])
+        save_checkpoint({**state, "selection": selection.state_dict()})
+
     with progress_bar(f"train {config.algo}", total=algo_config.steps, quiet=quiet) as progress:
-        learner.fit(transitions, N_ACTIONS, progress=progress, on_checkpoint=save_checkpoint, resume_from=resume_from)
-    return learner.split(), learner.compiled_
+        learner.fit(transitions, N_ACTIONS, progress=progress, on_checkpoint=on_checkpoint, resume_from=resume_from)
+    if scorer is None and not config.keep_checkpoints:
+        return learner.split(), learner.compiled_, {}
+    visit(algo_config.steps)
+    policies = learner.split()
+    if scorer is None:
+        return policies, learner.compiled_, {}
+    return [selection.best_policy(policy, scorer) for policy in policies], learner.compiled_, selection.scores
+
+
+class _SelectionState:
+    """Each seed's checkpoint scores and the weights of every scored step (kept in the checkpoint
+    file, so a resumed run selects among the steps before the interruption too)."""
+
+    def __init__(self, seeds: list[int], resume_from: dict[str, Any] | None) -> None:
+        self.scores: dict[int, list[CheckpointScore]] = {seed: [] for seed in seeds}
+        self.weights: dict[int, dict[int, dict[str, torch.Tensor]]] = {seed: {} for seed in seeds}
+        if resume_from is not None and "selection" in resume_from:
+            saved = resume_from["selection"]
+            for seed in seeds:
+                self.scores[seed] = [CheckpointScore(**row) for row in saved["scores"][str(seed)]]
+                self.weights[seed] = {int(step): weights for step, weights in saved["weights"][str(seed)].items()}
+
+    def add(self, policy, score: CheckpointScore) -> None:
+        self.scores[policy.seed].append(score)
+        self.weights[policy.seed][score.step] = {name: tensor.detach().cpu().clone()
+                                                 for name, tensor in policy.weights().items()}
+
+    def best_policy(self, policy, scorer: ValidationScorer):
+        best = scorer.best(self.scores[policy.seed])
+        self.scores[policy.seed] = [dataclasses.replace(score, kept=score.step == best.step)
+                                    for score in self.scores[policy.seed]]
+        selected = type(policy).from_weights(policy.config, policy.seed, policy.state_dim_, policy.n_actions,
+                                             self.weights[policy.seed][best.step], policy.device)
+        selected.curve_ = policy.curve_
+        return selected
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"scores": {str(seed): [vars(score) for score in scores] for seed, scores in self.scores.items()},
+                "weights": {str(seed): {str(step): weights for step, weights in by_step.items()}
+                            for seed, by_step in self.weights.items()}}
+
+
+def _validation_scorer(config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], device) -> ValidationScorer:
+    """pi_b and FQE read train and val only, each with the real outcome reward."""
+    from pipelines.evaluate import logged_steps
+
+    splits = {}
+    for name in ("train", "val"):
+        path = run.require(run.split(name), "preprocess")
+        splits[name] = logged_steps(pd.read_parquet(path), path, state_columns, "reward_terminal")
+    physician = fit_run_physician(run, splits["train"], splits["val"], KNNBehaviourConfig(), device=str(device))
+    return ValidationScorer(config.select, splits["train"], splits["val"], physician, seed=config.seeds[0],
+                            device=str(device), fqe_config=config.fqe)
+
+
+def _kept(scores: list[CheckpointScore]) -> CheckpointScore | None:
+    return next((score for score in scores if score.kept), None)
 
 
 def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, quiet):
@@ -148,7 +251,7 @@ def _checkpoint(algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: l
                 ) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
     """The checkpoint of these seeds: the state to resume from (None: start afresh) and the function
     that saves a state there, atomically, with the settings a resume must share."""
-    checkpoint = run.policies / ".checkpoints" / f"{config.algo}-{config.reward}-s{'-'.join(map(str, seeds))}.pt"
+    checkpoint = run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
     settings = _resumable(algo_config)
     resume_from = None
     if config.resume and checkpoint.is_file():
@@ -174,16 +277,26 @@ def _resumable(algo_config) -> dict[str, Any]:
     return algo_config.model_dump(mode="json", exclude={*LENGTH_FIELDS, "compile"})
 
 
-def _write_policy(policy, config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], data_path: Path) -> Path:
-    folder = run.policies / policy_name(config.algo, config.reward, policy.seed)
+def _write_policy(policy, config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], data_path: Path | None,
+                  scores: list[CheckpointScore] | None, folder: Path | None = None) -> Path:
+    """The policy folder; a checkpoint's folder (given) gets the weights and training.json only."""
+    name = policy_name(config.stem, policy.seed)
+    final = folder is None
+    folder = folder or run.policies / name
     policy.save(folder)
-    write_json(folder / "training.json", {
-        "algo": config.algo, "reward": config.reward, "reward_column": reward_column(config.reward),
-        "seed": policy.seed, "state_columns": state_columns, "data": str(data_path),
-    })
-    curve = pd.DataFrame(policy.curve_)
-    write_table(folder / "curve.csv", curve)
-    save_figure(folder / "curve.png", _curve_figure(curve, policy_name(config.algo, config.reward, policy.seed)))
+    description = {"algo": config.algo, "reward": config.reward, "reward_column": reward_column(config.reward),
+                   "seed": policy.seed, "state_columns": state_columns,
+                   "data": str(data_path) if data_path is not None else None}
+    if scores:
+        description["selected_by"] = config.select
+        description["selected_step"] = next(score.step for score in scores if score.kept)
+    write_json(folder / "training.json", description)
+    if final:
+        curve = pd.DataFrame(policy.curve_)
+        write_table(folder / "curve.csv", curve)
+        save_figure(folder / "curve.png", _curve_figure(curve, name))
+        if scores:
+            write_table(folder / "selection.csv", pd.DataFrame([vars(score) for score in scores]))
     return folder
 
 

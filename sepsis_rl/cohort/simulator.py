@@ -104,6 +104,7 @@ def generate_cohort(n_patients: int, seed: int, progress: Callable | None = None
 def rollout(
     policy: str | Policy, n_patients: int, seed: int, transform=None, gamma: float = 0.99,
     progress: Callable | None = None,
+    action_distribution: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> RolloutResult:
     """Run `policy` in closed loop on `n_patients` new patients and score the hidden outcome.
 
@@ -111,11 +112,18 @@ def rollout(
     which then needs the run's fitted `transform` (CohortTransform): its states are built from the
     hourly observations with `aggregate_to_steps` + `transform.transform`, and its bins are given
     at `transform.iv_bin_median` / `vaso_bin_median`. The reference policies use those medians
-    too when a transform is given, else the physician's (DEFAULT_*_BIN_MEDIAN)."""
+    too when a transform is given, else the physician's (DEFAULT_*_BIN_MEDIAN).
+
+    A learned policy treats with its greedy action, or, given `action_distribution` (normalised
+    states [N, D] -> probabilities [N, 25], e.g. `PolicyForm.action_distribution`), with an action
+    sampled from it: seeded by `seed`, one uniform draw per patient and window, so two forms rolled
+    out with one seed share the draws as they share the patients."""
     if not 0 < gamma <= 1:
         raise UserInputError(f"--gamma: must be in (0, 1], got {gamma}")
+    if action_distribution is not None and isinstance(policy, str):
+        raise UserInputError(f"--policy {policy}: an action distribution applies to a learned policy only")
     name = policy if isinstance(policy, str) else type(policy).__name__
-    outcome = _simulate(n_patients, seed, policy, transform, progress)
+    outcome = _simulate(n_patients, seed, policy, transform, progress, action_distribution)
     died = outcome.died_in_hosp.astype(np.float64)
     returns = gamma ** (outcome.n_steps - 1) * 15.0 * (1.0 - 2.0 * died)
     half_width = Z_95 * returns.std(ddof=1) / np.sqrt(n_patients) if n_patients > 1 else np.inf
@@ -146,27 +154,46 @@ class _Simulation:
 
 class _LearnedPolicy:
     """A fitted Policy in the loop: hourly history -> aggregate_to_steps -> transform -> state of
-    the latest step -> greedy bin -> the bin's median doses."""
+    the latest step -> greedy bin (or a bin sampled from `action_distribution`) -> the bin's median
+    doses."""
 
-    def __init__(self, policy: Policy, transform) -> None:
+    def __init__(self, policy: Policy, transform, n_patients: int, seed: int,
+                 action_distribution: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
         # features sits above cohort (it reads cohort.schema): imported only when a learned policy runs
         from sepsis_rl.features.aggregation import aggregate_to_steps
 
         self.policy, self.transform, self.aggregate_to_steps = policy, transform, aggregate_to_steps
+        self.n_patients, self.seed, self.action_distribution = n_patients, seed, action_distribution
 
     def doses(self, view: WindowView) -> tuple[np.ndarray, np.ndarray]:
         trajectories = self.transform.transform(self.aggregate_to_steps(view.history()))
         latest = trajectories.groupby(STAY_COLUMN, sort=True).tail(1)
         states = latest[self.transform.state_columns].to_numpy(np.float32)
-        action = np.asarray(self.policy.greedy_action(states), dtype=np.int64)
+        if self.action_distribution is None:
+            action = np.asarray(self.policy.greedy_action(states), dtype=np.int64)
+        else:
+            action = self._sampled_action(states, view)
         if action.shape != (view.stay_index.shape[0],) or action.min() < 0 or action.max() >= N_ACTIONS:
             raise UserInputError(
                 f"policy {type(self.policy).__name__}: greedy_action must give one bin 0..24 per state"
             )
         return self.transform.iv_bin_median[action // N_BINS], self.transform.vaso_bin_median[action % N_BINS]
 
+    def _sampled_action(self, states: np.ndarray, view: WindowView) -> np.ndarray:
+        """Inverse-CDF sampling; the uniforms are drawn for every patient of the cohort (common random numbers)."""
+        probabilities = np.asarray(self.action_distribution(states), dtype=np.float64)
+        if probabilities.shape != (len(states), N_ACTIONS) or not np.all(np.isfinite(probabilities)) \
+                or (probabilities < 0).any() or not np.all(probabilities.sum(axis=1) > 0):
+            raise UserInputError(f"policy {type(self.policy).__name__}: the action distribution must give "
+                                 f"{N_ACTIONS} probabilities >= 0, not all 0, per state")
+        uniforms = np.random.default_rng([self.seed, 7, view.step]).random(self.n_patients)[view.stay_index]
+        cumulative = np.cumsum(probabilities, axis=1)
+        cumulative /= cumulative[:, -1:]
+        return np.minimum((cumulative < uniforms[:, None]).sum(axis=1), N_ACTIONS - 1).astype(np.int64)
 
-def _treating_policy(policy: str | Policy, n_patients: int, seed: int, transform):
+
+def _treating_policy(policy: str | Policy, n_patients: int, seed: int, transform,
+                     action_distribution: Callable[[np.ndarray], np.ndarray] | None = None):
     iv_median = DEFAULT_IV_BIN_MEDIAN if transform is None else np.asarray(transform.iv_bin_median)
     vaso_median = DEFAULT_VASO_BIN_MEDIAN if transform is None else np.asarray(transform.vaso_bin_median)
     rng = np.random.default_rng([seed, 4])
@@ -185,7 +212,7 @@ def _treating_policy(policy: str | Policy, n_patients: int, seed: int, transform
         raise UserInputError(f"--policy: {type(policy).__name__} is not a Policy")
     if transform is None:
         raise UserInputError("--policy: a learned policy needs the run's data/transform.json (run preprocess first)")
-    return _LearnedPolicy(policy, transform)
+    return _LearnedPolicy(policy, transform, n_patients, seed, action_distribution)
 
 
 def _check_counts(n_patients: int, seed: int) -> None:
@@ -195,10 +222,11 @@ def _check_counts(n_patients: int, seed: int) -> None:
         raise UserInputError(f"--seed: must be a whole number >= 0, got {seed!r}")
 
 
-def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progress: Callable | None) -> _Simulation:
+def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progress: Callable | None,
+              action_distribution: Callable[[np.ndarray], np.ndarray] | None = None) -> _Simulation:
     _check_counts(n_patients, seed)
     n = int(n_patients)
-    treating = _treating_policy(policy, n, seed, transform)
+    treating = _treating_policy(policy, n, seed, transform, action_distribution)
     cohort_rng = np.random.default_rng([seed, 0])
     patients = physiology.sample_patients(n, cohort_rng)
     state = physiology.initial_state(patients, cohort_rng)

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 
 Statistic = Callable[[np.ndarray], np.ndarray]  # counts [B, N] -> values [B]
+LOWER_BOUND_QUANTILE = 0.05
 
 
 @dataclass(frozen=True)
@@ -25,10 +26,13 @@ class BootstrapResult:
     high: float  # upper end of the interval
     sd: float  # standard deviation over the resamples (the bootstrap standard error)
     n_resamples: int
+    # the 5th percentile: a one-sided 95% high-confidence lower bound (the bootstrap form of
+    # Thomas et al., 2015): with 95% confidence the value is at least this
+    lower_bound: float = float("nan")
 
     def to_dict(self) -> dict[str, float | int]:
         return {"estimate": self.estimate, "low": self.low, "high": self.high, "sd": self.sd,
-                "n_resamples": self.n_resamples}
+                "n_resamples": self.n_resamples, "lower_bound": self.lower_bound}
 
 
 def resample_counts(n_patients: int, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
@@ -58,5 +62,6 @@ def bootstrap(
         for start in range(0, n_resamples, block)
     ])
     tail = (1.0 - level) / 2.0
-    low, high = np.quantile(values, [tail, 1.0 - tail])
-    return BootstrapResult(estimate, float(low), float(high), float(values.std(ddof=1)), n_resamples)
+    low, high, lower_bound = np.quantile(values, [tail, 1.0 - tail, LOWER_BOUND_QUANTILE])
+    return BootstrapResult(estimate, float(low), float(high), float(values.std(ddof=1)), n_resamples,
+                           float(lower_bound))

@@ -1,7 +1,8 @@
 """One policy against the logged test split: pi_e, the Q-hat / V-hat model terms, and the WDR terms.
 
-The evaluation policy is pi_e = softmax(Q(s, .) / temperature) (the paper's choice) or the policy's
-own probabilities, both through `Policy.action_probabilities`. Q-hat comes from fitted Q evaluation
+The evaluation policy pi_e is one form of the policy (`PolicyForm`: greedy, softmax(Q / T), or the
+mixture with the physicians); without a form it is softmax(Q(s, .) / temperature), the paper's
+choice (a policy without Q gives its own probabilities). Q-hat comes from fitted Q evaluation
 of pi_e on the training split (`fqe`, default: a model of pi_e's value on the real outcome reward),
 from the policy's own Q-function (`own`, the paper's reading, on whatever reward the policy was
 trained with), or is left out (`none`: the WDR terms reduce to per-decision WIS).
@@ -15,6 +16,7 @@ from typing import Callable, Literal
 import numpy as np
 
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout
+from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig
 from sepsis_rl.policy.base import Policy
 
@@ -54,10 +56,18 @@ def evaluate_policy(
     seed: int = 0,
     device: str = "cpu",
     progress: Callable[..., None] | None = None,
+    form: PolicyForm | None = None,
+    behaviour_train: np.ndarray | None = None,
+    behaviour_test: np.ndarray | None = None,
 ) -> PolicyEvaluation:
-    """`pi_b` [test rows] is the behaviour probability of each logged test action."""
+    """`pi_b` [test rows] is the behaviour probability of each logged test action.
+
+    `form` is the distribution evaluated (default: softmax at `temperature`); the mixture form
+    reads pi_b(. | s) of every test row (`behaviour_test`, [rows, 25]) and, for FQE, of every
+    training row (`behaviour_train`)."""
+    form = form or PolicyForm("softmax", temperature=temperature)
     rows = np.arange(len(test.actions))
-    pi_e_all = np.asarray(policy.action_probabilities(test.states, temperature), dtype=np.float64)
+    pi_e_all = form.probabilities(policy, test.states, behaviour_test)
     if q_model == "none":
         q_all = np.zeros_like(pi_e_all)
     elif q_model == "own":
@@ -66,7 +76,7 @@ def evaluate_policy(
             raise ValueError("q_model 'own' needs a policy with a Q-function")
         q_all = np.asarray(q_all, dtype=np.float64)
     else:
-        pi_e_train = policy.action_probabilities(train.states, temperature)
+        pi_e_train = form.probabilities(policy, train.states, behaviour_train)
         fqe = FittedQEvaluation(fqe_config, seed=seed, device=device)
         fqe.fit(train.states, train.actions, train.rewards, train.done, pi_e_train, progress)
         q_all = fqe.q_values(test.states)

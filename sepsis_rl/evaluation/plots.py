@@ -1,4 +1,5 @@
-"""Figures of the evaluation: the action distributions of Figure 4 and the mortality curve of Figure 6.
+"""Figures of the evaluation: the action distributions of Figure 4, the mortality curve of Figure 6,
+and the reliability diagram of the KNN physician policy.
 
 Each function returns a matplotlib Figure (built without pyplot, so no global state and no
 display); the pipeline saves it. Actions are 5 * iv_bin + vaso_bin, so an action's heatmap cell is
@@ -10,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
+from sepsis_rl.evaluation.behaviour import Calibration
 from sepsis_rl.evaluation.mortality import MortalityCurve
 
 N_BINS = 5  # dose bins per drug: 0 = none, 1..4 = quartiles of the non-zero doses
@@ -68,4 +70,25 @@ def mortality_curve_plot(curve: MortalityCurve, values_by_policy: dict[str, floa
     axes.set_ylabel("mortality")
     axes.set_title("Return -> mortality (estimated values marked)")
     axes.legend(fontsize="small")
+    return figure
+
+
+def reliability_plot(calibration: Calibration, title: str) -> Figure:
+    """Observed frequency against mean predicted probability per bin (one axes; the diagonal is perfect
+    calibration), with the pairs per bin on a log scale beneath (a second axes)."""
+    figure = Figure(figsize=(5, 6), layout="constrained")
+    curve_axes, count_axes = figure.subplots(2, 1, height_ratios=[3, 1], sharex=True)
+    filled = calibration.pairs > 0
+    curve_axes.plot([0, 1], [0, 1], linestyle=":", color="grey", label="perfect")
+    curve_axes.plot(calibration.predicted[filled], calibration.observed[filled], marker="o", color="black",
+                    label=f"KNN (ECE {calibration.expected_calibration_error:.4f})")
+    curve_axes.set_ylabel("observed frequency of the action")
+    curve_axes.set_title(title)
+    curve_axes.legend(fontsize="small")
+    centres = (calibration.bin_edges[:-1] + calibration.bin_edges[1:]) / 2
+    count_axes.bar(centres, calibration.pairs, width=np.diff(calibration.bin_edges) * 0.9, color="C0")
+    count_axes.set_yscale("log")
+    count_axes.set_xlabel("predicted pi_b(a | s)")
+    count_axes.set_ylabel("(state, action) pairs")
+    count_axes.set_xlim(0, 1)
     return figure

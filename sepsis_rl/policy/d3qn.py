@@ -1,16 +1,34 @@
 """D3QN: dueling double DQN with prioritised replay (Raghu et al. 2017), offline.
 
     Q(s, a)  = V(s) + A(s, a) - mean_a' A(s, a')                       dueling head (networks.py)
-    y        = r + gamma (1 - done) Q_target(s', argmax_a' Q(s', a'))  double-DQN target
+    a*       = argmax_{a' allowed at s'} Q(s', a')                     double DQN, support-constrained
+    y        = r + gamma (1 - done) clip(Q_target(s', a*), +-Q_max)    target
     loss     = mean_i w_i (y_i - Q(s_i, a_i))^2                         w_i: importance weights
              + lambda sum_i max(|Q(s_i, a_i)| - Q_max, 0)               Table 5's regularisation
+             + alpha mean_i [logsumexp_a Q(s_i, a) - Q(s_i, a_i)]         CQL's conservative term, if alpha > 0
+             + CE(G(s_i), a_i) + 0.01 mean(logits^2)                    the behaviour model, if constrained
     theta'  <- (1 - tau) theta' + tau theta                              soft target, every step
+
+Support (support.py): with `support_threshold` > 0 (default 0.3, BCQ's) an imitation network
+G(a | s) is trained by cross-entropy beside the Q-network (BCQ's generative model, Fujimoto et al.
+2019) and both the target's a* and the greedy policy keep to the actions with
+G(a | s) / max G(. | s) >= threshold. Without it, Raghu et al.'s d3qn (threshold 0) picks actions
+the physicians almost never take in that state, whose Q nothing in the data corrects
+(reports/policy_quality.md measures both). With it on by default, `bcq` and `d3qn` train alike.
+
+Pessimism: with `cql_alpha` > 0 the conservative term of CQL (Kumar et al. 2020) pushes Q down on
+the actions the physicians did not take and up on those they took; `cql` is this learner with it
+on by default, and every other variant can add it.
+
+Target clipping: the paper's public code (Sepsisrl/Ours.py) clips the bootstrapped double-Q value
+to +-20, its Q bound, as well as penalising |Q| > 20; `clip_target` does the same with this
+learner's bound, so a Q-value that has drifted out of the reward's range is not propagated.
 
 Q(s, .) and the online Q(s', .) that picks a* come from one pass of the online network over the
 batch's s and s' rows together (the s' rows detached): one forward, one set of batch-norm
 statistics. The target network also runs on batch statistics, so only the online network's
-running statistics are ever used (for prediction). Variants (d3qn-ec, cql, bcq) override
-`_extra_loss` or `_next_actions` only.
+running statistics are ever used (for prediction). bcq and cql only change defaults; d3qn-ec
+overrides `_start` (its memory, built once) and `_extra_loss` (the memory term).
 """
 
 from __future__ import annotations
@@ -24,8 +42,9 @@ import torch
 from torch import nn
 from torch.nn import functional
 
-from sepsis_rl.policy.networks import DuelingQNetwork, seed_generators
+from sepsis_rl.policy.networks import DuelingQNetwork, StackedMLP, seed_generators
 from sepsis_rl.policy.replay import PrioritisedReplay, Transitions
+from sepsis_rl.policy.support import allowed_from_logits
 from sepsis_rl.policy.trainer import GradientConfig, GradientLearner, StepOutput, Tensors
 
 
@@ -38,20 +57,40 @@ class D3QNConfig(GradientConfig):
     reg_lambda: float = pydantic.Field(5.0, ge=0, description="weight of the penalty on |Q| above q_max")
     q_max: float | None = pydantic.Field(
         None, gt=0, description="Q bound of the penalty; None: 4/3 of the largest |discounted return| in the data")
+    clip_target: bool = pydantic.Field(True, description="clip the bootstrapped Q_target(s', a*) to +-q_max")
+    support_threshold: float = pydantic.Field(
+        0.3, ge=0, le=1, description="keep target and greedy actions to G(a|s) / max G(.|s) >= this (BCQ: 0.3); 0: off")
+    cql_alpha: float = pydantic.Field(0.0, ge=0, description="weight of CQL's conservative term; 0: off")
 
 
 # Table 5's bound is 20 for rewards of +-15: 4/3 of the largest return. Relabelled rewards (eq. 11 gives
 # every step up to R_ep) have returns many times larger, and a fixed 20 would penalise their true Q-values.
 Q_BOUND_PER_RETURN = 20.0 / 15.0
+LOGIT_PENALTY = 0.01  # BCQ's penalty on the imitation logits
 
 
 def double_dqn_target(rewards: torch.Tensor, dones: torch.Tensor, next_q_online: torch.Tensor,
-                      next_q_target: torch.Tensor, gamma: float,
-                      next_actions: torch.Tensor | None = None) -> torch.Tensor:
-    """y = r + gamma (1 - done) Q_target(s', a*), a* = argmax Q_online(s') unless given."""
-    if next_actions is None:
-        next_actions = next_q_online.argmax(dim=-1, keepdim=True)
-    return rewards + gamma * (1.0 - dones) * next_q_target.gather(-1, next_actions).squeeze(-1)
+                      next_q_target: torch.Tensor, gamma: float, allowed: torch.Tensor | None = None,
+                      bound: float | None = None) -> torch.Tensor:
+    """y = r + gamma (1 - done) clip(Q_target(s', a*), +-bound), a* = argmax of Q_online(s') over the
+    allowed actions (all when `allowed` is None; no clipping when `bound` is None)."""
+    if allowed is not None:
+        next_q_online = next_q_online.masked_fill(~allowed, -torch.inf)
+    next_value = next_q_target.gather(-1, next_q_online.argmax(dim=-1, keepdim=True)).squeeze(-1)
+    if bound is not None:
+        next_value = next_value.clamp(-bound, bound)
+    return rewards + gamma * (1.0 - dones) * next_value
+
+
+def imitation_loss(logits: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy of the behaviour model on the logged actions plus BCQ's logit penalty, per seed."""
+    cross_entropy = functional.cross_entropy(logits.flatten(0, 1), actions.flatten(), reduction="none")
+    return cross_entropy.view(actions.shape).mean(dim=1) + LOGIT_PENALTY * logits.pow(2).mean(dim=(1, 2))
+
+
+def conservative_penalty(q: torch.Tensor, q_taken: torch.Tensor) -> torch.Tensor:
+    """CQL's mean_i [logsumexp_a Q(s_i, a) - Q(s_i, a_i)] per seed."""
+    return (torch.logsumexp(q, dim=-1) - q_taken).mean(dim=1)
 
 
 def q_bound_penalty(q_taken: torch.Tensor, q_max: float) -> torch.Tensor:
@@ -69,9 +108,14 @@ class D3QN(GradientLearner):
         self.online = DuelingQNetwork(seed_generators(self.seeds), state_dim, n_actions, config.hidden,
                                       config.n_hidden).to(self.device)
         self.target = copy.deepcopy(self.online)
+        self.imitation = None
+        if config.support_threshold > 0:
+            # a generator per seed offset from the Q-network's, so the two networks start differently
+            generators = seed_generators([seed + 1_000_003 for seed in self.seeds])
+            self.imitation = StackedMLP(generators, state_dim, config.hidden, config.n_hidden, n_actions).to(self.device)
 
     def _policy_modules(self) -> dict[str, nn.Module]:
-        return {"online": self.online}
+        return {"online": self.online} if self.imitation is None else {"online": self.online, "imitation": self.imitation}
 
     def _training_modules(self) -> dict[str, nn.Module]:
         return {**self._policy_modules(), "target": self.target}
@@ -90,8 +134,8 @@ class D3QN(GradientLearner):
                                          config.priority_beta, config.priority_eps)
         self.online_parameters_ = list(self.online.parameters())
         self.target_parameters_ = list(self.target.parameters())
-        self.online.train()
-        self.target.train()
+        for module in self._training_modules().values():
+            module.train()
 
     def _sampler_state(self) -> dict[str, Any]:
         state = self.replay_.state_dict()
@@ -117,13 +161,22 @@ class D3QN(GradientLearner):
 
         q_both = self.online(pairs)  # one pass over s and s', one set of batch-norm statistics
         q, next_q_online = q_both[:, 0::2], q_both[:, 1::2].detach()
+        allowed = None
+        if self.imitation is not None:
+            logits = self.imitation(pairs)  # s and s' together, as for the Q-network
+            behaviour_logits, allowed = logits[:, 0::2], allowed_from_logits(logits[:, 1::2].detach(),
+                                                                             config.support_threshold)
         with torch.no_grad():
             next_q_target = self.target(next_states)
-            next_actions = self._next_actions(next_q_online, next_states)
-            y = double_dqn_target(rewards, dones, next_q_online, next_q_target, config.gamma, next_actions)
+            y = double_dqn_target(rewards, dones, next_q_online, next_q_target, config.gamma, allowed,
+                                  self.q_bound_ if config.clip_target else None)
         q_taken = q.gather(-1, actions[..., None]).squeeze(-1)
         td_error = y - q_taken
         loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(q_taken, self.q_bound_)
+        if self.imitation is not None:
+            loss = loss + imitation_loss(behaviour_logits, actions)
+        if config.cql_alpha > 0:
+            loss = loss + config.cql_alpha * conservative_penalty(q, q_taken)
         extra = self._extra_loss(q, q_taken, states, actions, index)
         if extra is not None:
             loss = loss + extra
@@ -135,10 +188,6 @@ class D3QN(GradientLearner):
     def _after_step(self, indices: np.ndarray, feedback: Tensors) -> None:
         self.replay_.update(indices, feedback["td_error"].cpu().numpy())
 
-    def _next_actions(self, next_q_online: torch.Tensor, next_states: torch.Tensor) -> torch.Tensor | None:
-        """The action a* of the target (None: argmax of the online Q); bcq restricts it."""
-        return None
-
     def _extra_loss(self, q: torch.Tensor, q_taken: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
                     index: torch.Tensor) -> torch.Tensor | None:
         """A variant's additional loss per seed [S] (None: plain d3qn)."""
@@ -146,3 +195,9 @@ class D3QN(GradientLearner):
 
     def q_values(self, states: np.ndarray) -> np.ndarray:
         return self._predict(self.online, states)
+
+    def allowed_actions(self, states: np.ndarray) -> np.ndarray | None:
+        if self.imitation is None:
+            return None
+        logits = torch.from_numpy(self._predict(self.imitation, states))
+        return allowed_from_logits(logits, self.config.support_threshold).numpy()

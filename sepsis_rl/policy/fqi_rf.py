@@ -2,7 +2,12 @@
 
     Q_0 = 0,   Q_k = forest fitted to  y = r + gamma (1 - done) max_a' Q_{k-1}(s', a')   on x = [s, onehot(a)]
 
-80 trees (Table 5). The fitted forest is kept as plain node arrays (children, feature, threshold,
+80 trees (Table 5). Support (support.py): with `support_threshold` > 0 the states are clustered
+(k-means, `support_clusters`) and both the max of the target and the greedy policy keep to the
+actions with count(c, a) / max_a' count(c, a') >= threshold in the state's cluster: a forest
+predicts some value for every (s, a), and the max over 25 actions picks the extrapolated ones.
+
+The fitted forest is kept as plain node arrays (children, feature, threshold,
 leaf value) and predicted by a vectorised walk, so a saved policy is tensors, never a pickle;
 `tests/policy/test_fqi_rf.py` checks the walk against scikit-learn's own predict.
 
@@ -23,6 +28,7 @@ from sklearn.ensemble import RandomForestRegressor
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clusters, nearest_centre, restrict
 
 TREE_ARRAYS = ("children_left", "children_right", "feature", "threshold", "value")
 
@@ -34,6 +40,9 @@ class FQIForestConfig(StrictConfig):
     min_samples_leaf: int = pydantic.Field(20, gt=0, description="smallest leaf of a tree")
     max_samples: float = pydantic.Field(0.5, gt=0, le=1, description="bootstrap fraction per tree")
     checkpoint_every: int = pydantic.Field(1, ge=0, description="iterations between checkpoints, 0 = none")
+    support_threshold: float = pydantic.Field(
+        0.3, ge=0, le=1, description="allowed if count(c, a) / max count(c, .) >= this in the state's cluster; 0: off")
+    support_clusters: int = pydantic.Field(750, gt=1, description="k-means clusters of the support counts")
 
 
 def forest_arrays(forest: RandomForestRegressor) -> dict[str, torch.Tensor]:
@@ -103,6 +112,12 @@ class FittedQIterationForest(SavedPolicy):
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
         inputs = self._inputs(transitions.states, transitions.actions)
+        self.support_ = {}
+        if config.support_threshold > 0:
+            centres, clusters = fit_clusters(transitions.states, config.support_clusters, self.seed)
+            self.support_ = {"centres": centres, "counts": action_counts(clusters, transitions.actions, len(centres),
+                                                                          n_actions)}
+        next_allowed = self.allowed_actions(transitions.next_states)
         first_iteration, targets, self.curve_ = 0, transitions.rewards.astype(np.float64), []
         if resume_from is not None:
             first_iteration, targets = self._load_training_state(resume_from, len(transitions))
@@ -111,7 +126,7 @@ class FittedQIterationForest(SavedPolicy):
                                            max_samples=config.max_samples, random_state=self.seed + iteration,
                                            n_jobs=1)
             forest.fit(inputs, targets)
-            next_q = self._q_all(forest.predict, transitions.next_states).max(axis=1)
+            next_q = restrict(self._q_all(forest.predict, transitions.next_states), next_allowed).max(axis=1)
             new_targets = transitions.rewards + config.gamma * (1.0 - transitions.dones) * next_q
             change = float(np.abs(new_targets - targets).mean())
             targets = new_targets
@@ -141,14 +156,23 @@ class FittedQIterationForest(SavedPolicy):
         return done, targets
 
     def weights(self) -> dict[str, torch.Tensor]:
-        return {name: torch.from_numpy(array) for name, array in self.arrays_.items()}
+        return {**{name: torch.from_numpy(array) for name, array in self.arrays_.items()},
+                **{f"support.{name}": torch.from_numpy(array) for name, array in self.support_.items()}}
 
     @classmethod
     def from_weights(cls, config, seed, state_dim, n_actions, weights, device="cpu"):
         policy = cls(config, seeds=[seed])
         policy.state_dim_, policy.n_actions = state_dim, n_actions
-        policy.arrays_ = {name: tensor.numpy() for name, tensor in weights.items()}
+        policy.arrays_ = {name: tensor.numpy() for name, tensor in weights.items() if not name.startswith("support.")}
+        policy.support_ = {name.removeprefix("support."): tensor.numpy() for name, tensor in weights.items()
+                           if name.startswith("support.")}
         return policy
+
+    def allowed_actions(self, states: np.ndarray) -> np.ndarray | None:
+        if not self.support_:
+            return None
+        allowed = allowed_from_counts(self.support_["counts"], self.config.support_threshold)
+        return allowed[nearest_centre(states, self.support_["centres"])]
 
     def q_values(self, states: np.ndarray) -> np.ndarray:
         return self._q_all(lambda inputs: predict_forest(self.arrays_, inputs), np.asarray(states, np.float32))

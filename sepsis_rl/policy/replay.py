@@ -15,7 +15,7 @@ import pandas as pd
 
 from sepsis_rl.errors import UserInputError
 
-REWARD_NAMES = ("terminal", "hand", "preference", "ircr", "rrd-biased", "rrd-unbiased", "uniform")
+REWARD_NAMES = ("terminal", "hand", "preference", "preference-norm", "ircr", "rrd-biased", "rrd-unbiased", "uniform")
 
 
 def reward_column(reward: str) -> str:

@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.policy.support import restrict
 
 
 class SavedPolicy:
@@ -40,12 +41,17 @@ class SavedPolicy:
     def q_values(self, states: np.ndarray) -> np.ndarray | None:
         raise NotImplementedError
 
+    def allowed_actions(self, states: np.ndarray) -> np.ndarray | None:
+        """bool [N, n_actions]: the actions the policy may take (its support constraint); None: all."""
+        return None
+
     def action_probabilities(self, states: np.ndarray, temperature: float = 1.0) -> np.ndarray:
-        """softmax(Q / temperature) over the actions."""
-        return softmax(self.q_values(states), temperature)
+        """softmax(Q / temperature) over the allowed actions (0 elsewhere)."""
+        return softmax(restrict(self.q_values(states), self.allowed_actions(states)), temperature)
 
     def greedy_action(self, states: np.ndarray) -> np.ndarray:
-        return np.argmax(self.q_values(states), axis=1).astype(np.int64)
+        """argmax of Q over the allowed actions."""
+        return np.argmax(restrict(self.q_values(states), self.allowed_actions(states)), axis=1).astype(np.int64)
 
     def save(self, folder: Path | str) -> Path:
         folder = Path(folder)

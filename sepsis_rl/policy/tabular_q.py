@@ -7,8 +7,10 @@ solved by value iteration:
     V(c)    = max over the actions seen in c of Q(c, a)
 
 which is exactly the Bellman equation of the estimated transition and reward model (one bincount
-per sweep, no dense [K, A, K] table). Pairs never seen in training get the table's lowest Q minus 1,
-so the greedy policy stays on actions the physicians took there.
+per sweep, no dense [K, A, K] table). Support (support.py): the max of V and the greedy policy run
+over the actions allowed in the cluster, count(c, a) / max_a' count(c, a') >= `support_threshold`
+(0: every action seen there at least once). A pair seen once or twice has a Q estimated from one
+or two stays; the threshold keeps the policy to pairs whose Q rests on more than luck.
 
 Resume: k-means is the slow part (90,000 transitions, 750 clusters: k-means 20 s, value iteration
 0.6 s), so the one checkpoint is taken after it: the centres and every transition's cluster. A
@@ -22,11 +24,11 @@ from typing import Any, Callable
 import numpy as np
 import pydantic
 import torch
-from sklearn.cluster import KMeans
 
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clusters, nearest_centre
 
 
 class TabularQConfig(StrictConfig):
@@ -35,24 +37,23 @@ class TabularQConfig(StrictConfig):
     kmeans_iterations: int = pydantic.Field(100, gt=0, description="most Lloyd iterations of k-means")
     tolerance: float = pydantic.Field(1e-6, gt=0, description="value iteration stops when max |dQ| is below")
     max_sweeps: int = pydantic.Field(10_000, gt=0, description="most value-iteration sweeps")
-
-
-def nearest_centre(states: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    distances = (states ** 2).sum(1, keepdims=True) - 2 * states @ centres.T + (centres ** 2).sum(1)
-    return np.argmin(distances, axis=1)
+    support_threshold: float = pydantic.Field(
+        0.3, ge=0, le=1, description="allowed if count(c, a) / max count(c, .) >= this; 0: every action seen in c")
 
 
 def value_iteration(clusters: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_clusters: np.ndarray,
                     dones: np.ndarray, n_clusters: int, n_actions: int, gamma: float, tolerance: float,
-                    max_sweeps: int) -> tuple[np.ndarray, int]:
-    """Q [K, A] of the empirical MDP (NaN where (c, a) was never seen), and the sweeps it took."""
+                    max_sweeps: int, allowed: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+    """Q [K, A] of the empirical MDP (NaN where (c, a) was never seen), and the sweeps it took;
+    V(c) is the max over the `allowed` [K, A] actions (None: every action seen in c)."""
     pair = clusters * n_actions + actions
     counts = np.bincount(pair, minlength=n_clusters * n_actions)
     seen = counts > 0
+    backed_up = seen if allowed is None else seen & np.asarray(allowed).reshape(-1)
     mean_reward = np.bincount(pair, weights=rewards, minlength=counts.size)[seen] / counts[seen]
     q = np.zeros(counts.size)
     for sweep in range(1, max_sweeps + 1):
-        value = np.max(np.where(seen, q, -np.inf).reshape(n_clusters, n_actions), axis=1)
+        value = np.max(np.where(backed_up, q, -np.inf).reshape(n_clusters, n_actions), axis=1)
         future = np.bincount(pair, weights=(1.0 - dones) * value[next_clusters], minlength=counts.size)
         new_q = np.zeros(counts.size)
         new_q[seen] = mean_reward + gamma * future[seen] / counts[seen]
@@ -82,10 +83,7 @@ class TabularQ(SavedPolicy):
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
         if resume_from is None:
-            kmeans = KMeans(n_clusters=min(config.n_clusters, len(transitions)), n_init=1,
-                            max_iter=config.kmeans_iterations, random_state=self.seed)
-            clusters = kmeans.fit_predict(transitions.states.astype(np.float64))
-            centres = kmeans.cluster_centers_
+            centres, clusters = fit_clusters(transitions.states, config.n_clusters, self.seed, config.kmeans_iterations)
             if on_checkpoint is not None:
                 on_checkpoint({"seed": self.seed, "centres": torch.from_numpy(centres),
                                "clusters": torch.from_numpy(clusters)})
@@ -94,10 +92,12 @@ class TabularQ(SavedPolicy):
         if progress is not None:
             progress(1, 2)
         self.centres_ = centres.astype(np.float32)
-        next_clusters = nearest_centre(transitions.next_states.astype(np.float64), centres)
+        next_clusters = nearest_centre(transitions.next_states, centres)
+        self.counts_ = action_counts(clusters, transitions.actions, len(centres), n_actions)
         q, sweeps = value_iteration(clusters, transitions.actions, transitions.rewards.astype(np.float64),
                                     next_clusters, transitions.dones, len(centres), n_actions, config.gamma,
-                                    config.tolerance, config.max_sweeps)
+                                    config.tolerance, config.max_sweeps,
+                                    allowed_from_counts(self.counts_, config.support_threshold))
         self.q_table_ = np.where(np.isnan(q), np.nanmin(q) - 1.0, q)
         self.curve_ = [{"step": sweeps, "seed": self.seed, "mean_q": float(np.nanmean(q)),
                         "seen_pairs": float(np.isfinite(q).mean())}]
@@ -115,15 +115,19 @@ class TabularQ(SavedPolicy):
         return centres, clusters
 
     def weights(self) -> dict[str, torch.Tensor]:
-        return {"centres": torch.from_numpy(self.centres_), "q_table": torch.from_numpy(self.q_table_)}
+        return {"centres": torch.from_numpy(self.centres_), "q_table": torch.from_numpy(self.q_table_),
+                "action_counts": torch.from_numpy(self.counts_)}
 
     @classmethod
     def from_weights(cls, config, seed, state_dim, n_actions, weights, device="cpu"):
         policy = cls(config, seeds=[seed])
         policy.state_dim_, policy.n_actions = state_dim, n_actions
         policy.centres_, policy.q_table_ = weights["centres"].numpy(), weights["q_table"].numpy()
+        policy.counts_ = weights["action_counts"].numpy()
         return policy
 
     def q_values(self, states: np.ndarray) -> np.ndarray:
-        states = np.asarray(states, dtype=np.float64)
-        return self.q_table_[nearest_centre(states, self.centres_.astype(np.float64))]
+        return self.q_table_[nearest_centre(states, self.centres_)]
+
+    def allowed_actions(self, states: np.ndarray) -> np.ndarray:
+        return allowed_from_counts(self.counts_, self.config.support_threshold)[nearest_centre(states, self.centres_)]

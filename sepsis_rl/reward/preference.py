@@ -1,7 +1,9 @@
 """The causal preference transformer and its estimator (paper sections 4.1-4.3, appendix B,
 Algorithm 1): global preference labels, P(p_y | s_t, a_t, tau_1:t-1) per step, the trajectory
-prediction as the mean of the steps (eq. 8), the class-weighted loss (eqs. 9-10) on random
-prefixes, and the relabelled reward r_t = R_ep * P(y | tau_1:t) (eq. 11).
+prediction as the mean of the steps (eq. 8), the loss (eq. 10) on random prefixes with the
+minority label favoured by the class weights of eq. 9, and the relabelled reward
+r_t = R_ep * P(y | tau_1:t) (eq. 11), also divided by the trajectory's length (a deliberate
+deviation, `length_normalised`).
 
 Read top to bottom: config, network, estimator (labels -> training -> prediction -> relabelling).
 """
@@ -17,9 +19,13 @@ from torch import nn
 
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.labels import check_thresholds, class_weights, preference_labels
+from sepsis_rl.reward.metrics import log_loss, macro_f1
 from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping, in_chunks
 
 INFERENCE_CHUNK = 128  # trajectories per forward pass when predicting (small chunks stay in cache)
+# selection_metric -> (its history column, whether higher is better)
+SELECTION = {"log-loss": ("val_log_loss", False), "macro-f1": ("val_macro_f1", True),
+             "weighted-loss": ("val_loss", False)}
 
 
 class PreferenceConfig(RewardTrainingConfig):
@@ -35,8 +41,26 @@ class PreferenceConfig(RewardTrainingConfig):
     max_length: int = pydantic.Field(256, gt=0, description="longest trajectory (positional encoding size)")
     class_weights: Literal["inverse", "paper"] = pydantic.Field(
         "inverse", description="w(x) of eq. 9: 1/count normalised, or the printed softmax of 1/count")
+    # The minority label is favoured once: stays drawn with probability w(y), loss unweighted. In
+    # expectation that is the class-balanced risk, as uniform draws with the loss weighted by w(y)
+    # (eq. 10) are, but every term of a batch weighs 1, so the gradient is less noisy when w is
+    # unequal (resampling beats reweighting under SGD: An, Ying and Zhu, ICLR 2021). The paper does
+    # both, Algorithm 1's draws and eq. 10's weights: label k's share of the expected loss becomes
+    # proportional to 1 / count_k, the class prior inverted (on a cohort with 22% deaths the model
+    # predicted "bad" for every stay); `loss_weights = "class"` keeps that.
     sampling: Literal["weighted", "uniform"] = pydantic.Field(
-        "weighted", description="draw training trajectories with probability w(y) (Algorithm 1) or uniformly")
+        "weighted", description="training trajectories drawn with probability w(y) (Algorithm 1) or uniformly")
+    loss_weights: Literal["none", "class"] = pydantic.Field(
+        "none", description="each prefix's loss unweighted, or multiplied by w(y) (eq. 10); `class` with "
+                            "weighted sampling is the paper's Algorithm 1, the minority label favoured twice")
+    # The class-weighted val loss shares training's tilt to the minority, so it can keep a step
+    # that predicts the minority label for every stay. The unweighted log-loss (each stay once)
+    # and macro-F1 of the trajectory label cannot be won by a constant prediction: the majority
+    # baseline is their best constant. `weighted-loss` is the selection before issue 11.
+    selection_metric: Literal["log-loss", "macro-f1", "weighted-loss"] = pydantic.Field(
+        "log-loss", description="the val metric whose best step's weights are kept: the unweighted log-loss "
+                                "of the trajectory label (mean -log p_y over whole stays), its macro-F1, or "
+                                "eq. 10's class-weighted loss")
 
     @pydantic.model_validator(mode="after")
     def _thresholds_and_heads(self) -> PreferenceConfig:
@@ -153,6 +177,7 @@ class PreferenceRewardModel:
         self.network_: CausalPreferenceTransformer | None = None
         self.optimizer_: torch.optim.Adam | None = None
         self.history_: list[dict[str, float]] = []
+        self.best_step_: int | None = None
 
     # ---- labels (eqs. 6-7) -------------------------------------------------------------
     def labels(self, episodic_return: np.ndarray) -> np.ndarray:
@@ -164,18 +189,22 @@ class PreferenceRewardModel:
             val: tuple[TrajectoryBatch, np.ndarray] | None = None,
             progress: Callable[..., None] | None = None) -> PreferenceRewardModel:
         """Train from scratch on `batch` (its returns span the trajectory space); validate on `val`
-        every `eval_every` steps, stop early on its loss and keep the best weights."""
+        every `eval_every` steps, stop early on `selection_metric` and keep the weights of its best
+        value (`best_step_`). Each history row has the class-weighted val loss of eq. 10
+        (`val_loss`), the unweighted `val_log_loss` and `val_macro_f1`, all on whole val stays."""
         self._start(batch)
         episodic_return = np.asarray(episodic_return, dtype=np.float64)
         self.low_, self.high_ = float(episodic_return.min()), float(episodic_return.max())
         train = self._training_data(batch, self.labels(episodic_return))
-        validation_loss = None
+        validate = None
         if val is not None:
             val_batch, val_return = val
-            val_data = self._training_data(val_batch, self.labels(val_return), train["class_weights"])
-            validation_loss = lambda: self._validation_loss(val_data)  # noqa: E731
-        self.history_ = fit_with_early_stopping(
-            self.network_, lambda n_steps: self._train_steps(train, n_steps), validation_loss, self.config, progress)
+            val_labels = self.labels(val_return)
+            validate = lambda: self._validation_metrics(val_batch, val_labels, train["class_weights"])  # noqa: E731
+        selected, higher_is_better = SELECTION[self.config.selection_metric]
+        self.history_, self.best_step_ = fit_with_early_stopping(
+            self.network_, lambda n_steps: self._train_steps(train, n_steps), validate, self.config, progress,
+            selected, higher_is_better)
         return self
 
     def partial_fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int,
@@ -203,22 +232,19 @@ class PreferenceRewardModel:
         self.rng_ = np.random.default_rng(self.config.seed)
         self.optimizer_ = torch.optim.Adam(self.network_.parameters(), lr=self.config.learning_rate, fused=True)
 
-    def _training_data(self, batch: TrajectoryBatch, labels: np.ndarray,
-                       weights: np.ndarray | None = None) -> dict:
+    def _training_data(self, batch: TrajectoryBatch, labels: np.ndarray) -> dict:
         if batch.max_length > self.config.max_length:
             raise ValueError(f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}")
-        weights = class_weights(labels, self.config.class_weights) if weights is None else weights
-        if self.config.sampling == "weighted":
-            sampling = weights[labels]
-        else:
-            sampling = np.ones(len(labels))
+        weights = class_weights(labels, self.config.class_weights)
+        sampling = weights[labels] if self.config.sampling == "weighted" else np.ones(len(labels))
         cumulative_sampling = np.cumsum(sampling)
         cumulative_sampling /= cumulative_sampling[-1]  # inverse-CDF sampling (searchsorted); ends at exactly 1
+        loss_weights = weights if self.config.loss_weights == "class" else np.ones_like(weights)
         return {
             **self._tensors(batch), "lengths_numpy": batch.lengths, "class_weights": weights,
             "cumulative_sampling": cumulative_sampling,
             "labels": torch.as_tensor(labels, device=self.device),
-            "weights": torch.as_tensor(weights, dtype=torch.float32, device=self.device),
+            "loss_weights": torch.as_tensor(loss_weights, dtype=torch.float32, device=self.device),
         }
 
     def _tensors(self, batch: TrajectoryBatch) -> dict[str, torch.Tensor]:
@@ -238,8 +264,8 @@ class PreferenceRewardModel:
         trajectory_probabilities = step_probabilities.sum(dim=1) / lengths[:, None]
         labels = data["labels"][torch.as_tensor(indices, device=self.device)]
         probability_of_label = trajectory_probabilities.gather(1, labels[:, None]).squeeze(1)
-        # eq. 10: -E[w(y) log P_traj(p_y | tau)], w from eq. 9
-        return -(data["weights"][labels] * torch.log(probability_of_label.clamp_min(1e-12))).mean()
+        # eq. 10: -E[w(y) log P_traj(p_y | tau)], w from eq. 9 (1 with loss_weights "none")
+        return -(data["loss_weights"][labels] * torch.log(probability_of_label.clamp_min(1e-12))).mean()
 
     def _packed_prefixes(self, data: dict, indices: np.ndarray, prefix_lengths: np.ndarray) -> tuple:
         """The prefixes packed several to a row of the longest one's width (pack_rows): the
@@ -265,8 +291,8 @@ class PreferenceRewardModel:
         return inputs, prefix, step, slot
 
     def _train_steps(self, data: dict, n_steps: int) -> float:
-        """Algorithm 1's inner loop: H trajectories drawn by w(y), one random prefix tau_1:n each
-        (n uniform in 1..T, appendix B), one Adam step on eq. 10."""
+        """Algorithm 1's inner loop: H trajectories drawn uniformly or by w(y) (`sampling`), one
+        random prefix tau_1:n each (n uniform in 1..T, appendix B), one Adam step on eq. 10."""
         self.network_.train()
         # all steps' draws at once (64 uniforms a step, so n steps in one call or in two draw the same)
         uniforms = self.rng_.random((n_steps, 2, self.config.batch_size))
@@ -281,16 +307,17 @@ class PreferenceRewardModel:
             total += loss.detach()  # no .item() per step: on CUDA it would wait for the GPU
         return total.item() / n_steps
 
-    @torch.no_grad()
-    def _validation_loss(self, data: dict) -> float:
-        """eq. 10 on whole validation trajectories, no dropout."""
-        self.network_.eval()
-        n_trajectories = len(data["lengths"])
-        total = 0.0
-        for rows in in_chunks(n_trajectories, INFERENCE_CHUNK):
-            indices = np.arange(rows.start, rows.stop)
-            total += self._loss(data, indices, data["lengths_numpy"][rows]).item() * (rows.stop - rows.start)
-        return total / n_trajectories
+    def _validation_metrics(self, batch: TrajectoryBatch, labels: np.ndarray,
+                            weights: np.ndarray) -> dict[str, float]:
+        """eq. 10 with the training class weights, the unweighted log-loss and macro-F1 of the
+        trajectory label, from one causal pass over whole validation trajectories, no dropout."""
+        probabilities = self.predict_trajectory_proba(batch)
+        probability_of_label = np.take_along_axis(probabilities, labels[:, None], axis=1)[:, 0].astype(np.float64)
+        return {
+            "val_loss": float(np.mean(-weights[labels] * np.log(np.maximum(probability_of_label, 1e-12)))),
+            "val_log_loss": log_loss(labels, probabilities),
+            "val_macro_f1": macro_f1(labels, probabilities.argmax(axis=1)),
+        }
 
     # ---- prediction and relabelling (eqs. 8, 11) -----------------------------------------
     @torch.inference_mode()
@@ -337,3 +364,11 @@ class PreferenceRewardModel:
         model.network_.load_state_dict(state["network"])
         model.network_.to(model.device)
         return model
+
+
+def length_normalised(rewards: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """eq. 11's rewards [N,T] divided by each trajectory's length T: a deliberate deviation from the
+    paper. Under eq. 11 a trajectory's summed reward grows with T (up to T |R_ep|), so long stays
+    dominate the returns a policy learns from; divided by T it is R_ep * P_traj(y | tau) of eq. 8
+    on the whole trajectory, in [-|R_ep|, |R_ep|] whatever the length."""
+    return rewards / np.asarray(lengths)[:, None]

@@ -73,20 +73,22 @@ class RRDRewardModel:
         self.network_: RewardNetwork | None = None
         self.optimizer_: torch.optim.Adam | None = None
         self.history_: list[dict[str, float]] = []
+        self.best_step_: int | None = None
 
     def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray,
             val: tuple[TrajectoryBatch, np.ndarray] | None = None,
             progress: Callable[..., None] | None = None) -> RRDRewardModel:
         """Train from scratch; validate on `val` (all of each trajectory's steps) every
-        `eval_every` steps, stop early on that loss and keep the best weights."""
+        `eval_every` steps, stop early on that loss (`val_loss`) and keep the weights of its best
+        value (`best_step_`)."""
         self._start(batch)
         train = self._tensors(batch, episodic_return)
-        validation_loss = None
+        validate = None
         if val is not None:
             val_data = self._tensors(*val)
-            validation_loss = lambda: self._validation_loss(val_data)  # noqa: E731
-        self.history_ = fit_with_early_stopping(
-            self.network_, lambda n_steps: self._train_steps(train, n_steps), validation_loss, self.config, progress)
+            validate = lambda: {"val_loss": self._validation_loss(val_data)}  # noqa: E731
+        self.history_, self.best_step_ = fit_with_early_stopping(
+            self.network_, lambda n_steps: self._train_steps(train, n_steps), validate, self.config, progress)
         return self
 
     def partial_fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int) -> RRDRewardModel:

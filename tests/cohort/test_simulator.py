@@ -214,3 +214,28 @@ def test_bad_input_is_a_user_error(transform):
         rollout(RecordingPolicy(0), 10, 0)
     with pytest.raises(UserInputError, match="--gamma"):
         rollout("random", 10, 0, gamma=1.5)
+
+
+def test_sampled_actions_follow_the_distribution_and_are_seeded(transform):
+    policy = RecordingPolicy(transform.state_columns.index("s_MeanBP"))
+    # a one-hot distribution of the greedy action samples exactly the greedy rollout
+    greedy = rollout(policy, 200, 9, transform=transform)
+    one_hot = rollout(policy, 200, 9, transform=transform, action_distribution=policy.action_probabilities)
+    assert one_hot == greedy
+    # half no drug, half fluid bin 3: each window's draw follows the probabilities, and one seed repeats
+    half = np.zeros(25)
+    half[[0, 15]] = 0.5
+
+    def coin(states):
+        return np.tile(half, (len(states), 1))
+
+    hourly = simulator._simulate(400, 9, policy, transform, None, coin).hourly
+    given = aggregate_to_steps(hourly)
+    fluid_share = (given["iv_fluid"] > 0).mean()
+    assert 0.4 < fluid_share < 0.6
+    assert rollout(policy, 200, 9, transform=transform, action_distribution=coin) == \
+        rollout(policy, 200, 9, transform=transform, action_distribution=coin)
+    with pytest.raises(UserInputError, match="action distribution"):
+        rollout(policy, 20, 9, transform=transform, action_distribution=lambda states: np.zeros((len(states), 25)))
+    with pytest.raises(UserInputError, match="learned policy only"):
+        rollout("physician", 20, 9, action_distribution=coin)

@@ -51,3 +51,14 @@ def test_bootstrap_interval_covers_the_mean_and_is_reproducible():
     assert first.low < returns.mean() < first.high
     # the bootstrap standard error of a mean is sd / sqrt(N)
     assert first.sd == pytest.approx(returns.std() / np.sqrt(400), rel=0.1)
+
+
+def test_lower_bound_is_the_fifth_percentile(two_trajectories):
+    # resample values -14 (1/4), 6.5 (1/2), 10.5 (1/4): the 5th percentile is -14
+    result = bootstrap(lambda counts: wdr(two_trajectories, counts, gamma=GAMMA), 2, n_resamples=2000, seed=1)
+    assert result.lower_bound == pytest.approx(-14.0)
+    returns = np.random.default_rng(2).normal(size=300)
+    mean = bootstrap(lambda counts: counts @ returns / counts.sum(axis=1), 300, n_resamples=2000, seed=3)
+    # for a mean: about estimate - 1.645 standard errors
+    assert mean.lower_bound == pytest.approx(mean.estimate - 1.645 * mean.sd, abs=0.2 * mean.sd)
+    assert mean.low < mean.lower_bound < mean.estimate

@@ -1,9 +1,9 @@
-"""The Figure-6 return -> mortality mapping on a hand-made curve."""
+"""Return -> mortality maps: the Figure-6 bins on a hand-made curve, its degenerate case, the fitted maps."""
 
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.mortality import fit_mortality_curve
+from sepsis_rl.evaluation.mortality import estimated_mortality, fit_mortality_curve
 
 
 def test_bins_and_interpolation_by_hand():
@@ -29,3 +29,42 @@ def test_to_dict_marks_empty_bins():
     payload = curve.to_dict()
     assert len(payload["bin_edges"]) == 31 and len(payload["mortality"]) == 30
     assert payload["mortality"][29] == 0.0 and payload["mortality"][0] is None
+
+
+def terminal_returns(n=2000, seed=0):
+    """+-15 gamma^(T-1) per stay, 13% deaths: what terminal-only rewards give."""
+    rng = np.random.default_rng(seed)
+    died = rng.random(n) < 0.13
+    return 0.99 ** (rng.integers(1, 19, n) - 1) * 15 * (1 - 2 * died), died
+
+
+def test_terminal_rewards_give_a_degenerate_curve():
+    returns, died = terminal_returns()
+    assert fit_mortality_curve(returns, died).degenerate
+    noisy = returns + np.random.default_rng(1).normal(0, 8, len(returns))
+    assert not fit_mortality_curve(noisy, died).degenerate
+
+
+def test_linear_map_is_calibrated_at_the_mean_return():
+    returns, died = terminal_returns()
+    # least squares passes through (mean return, observed mortality); the logistic read at the mean does not
+    assert estimated_mortality("linear", returns, died, returns.mean())[0] == pytest.approx(died.mean())
+    assert estimated_mortality("logistic", returns, died, returns.mean())[0] < died.mean() / 2
+    # terminal rewards: a policy that halves deaths (same lengths) is read as half the mortality, up to gamma^(T-1)
+    better = np.where(died & (np.arange(len(died)) % 2 == 0), -returns, returns)
+    assert estimated_mortality("linear", returns, died, better.mean())[0] == pytest.approx(died.mean() / 2, abs=0.01)
+    assert estimated_mortality("linear", returns, died, 100.0)[0] == 0.0  # clipped to [0, 1]
+
+
+def test_maps_refit_on_each_resample():
+    returns, died = terminal_returns(200)
+    returns = returns + np.random.default_rng(2).normal(0, 8, 200)  # not separated: each bin mixes outcomes
+    counts = np.ones((3, 200))
+    counts[1, died] = 2.0  # deaths drawn twice
+    for mapping in ("linear", "logistic", "bins"):
+        values = estimated_mortality(mapping, returns, died, np.zeros(3), counts)
+        assert values.shape == (3,) and values[0] == pytest.approx(values[2]) and values[1] > values[0]
+    assert estimated_mortality("bins", returns, died, [0.0])[0] == pytest.approx(
+        fit_mortality_curve(returns, died).estimate(0.0))
+    with pytest.raises(ValueError, match="mapping"):
+        estimated_mortality("spline", returns, died, [0.0])

@@ -3,8 +3,11 @@
 import numpy as np
 
 from pipelines.artifacts import save_figure
+from sepsis_rl.evaluation.behaviour import calibration
 from sepsis_rl.evaluation.mortality import fit_mortality_curve
-from sepsis_rl.evaluation.plots import action_bar_chart, action_counts, action_heatmaps, mortality_curve_plot
+from sepsis_rl.evaluation.plots import (
+    action_bar_chart, action_counts, action_heatmaps, mortality_curve_plot, reliability_plot,
+)
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -49,3 +52,12 @@ def test_mortality_curve_marks_each_policy(tmp_path):
     assert len(figure.axes) == 1
     assert len(figure.axes[0].lines) == 1 + 2
     assert_png(save_figure(tmp_path / "mortality.png", figure))
+
+
+def test_reliability_plot_has_the_curve_and_the_counts(tmp_path):
+    rng = np.random.default_rng(1)
+    probabilities = rng.dirichlet(np.ones(25), size=300)
+    figure = reliability_plot(calibration(probabilities, rng.integers(0, 25, size=300)), "KNN, k = 50")
+    assert len(figure.axes) == 2
+    assert len(figure.axes[0].lines) == 2 and figure.axes[0].get_title() == "KNN, k = 50"
+    assert_png(save_figure(tmp_path / "reliability.png", figure))

@@ -1,12 +1,15 @@
-"""`sepsis-rl evaluate` end to end on a small hand-made run folder, with stand-in policies."""
+"""`sepsis-rl evaluate` end to end on a small hand-made run folder, with stand-in policies: the report,
+the pi_b cache, the forms, the paper's protocol and the CLI."""
 
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
+from sklearn.neighbors import NearestNeighbors
 from typer.testing import CliRunner
 
+import pipelines.behaviour_cache as behaviour_cache
 import pipelines.evaluate as evaluate_stage
 from cli.main import app
 from pipelines.artifacts import RunFolder, write_json
@@ -60,6 +63,7 @@ def run_folder(tmp_path, monkeypatch):
     run = RunFolder(tmp_path / "run")
     run.data.mkdir(parents=True)
     trajectory_table(300, seed=1).to_parquet(run.split("train"))
+    trajectory_table(60, seed=3).to_parquet(run.split("val"))
     trajectory_table(120, seed=2).to_parquet(run.split("test"))
     for name in ("linear-terminal-s0", "linear-terminal-s1", "other-hand-s3"):
         (run.policies / name).mkdir(parents=True)
@@ -95,6 +99,10 @@ def test_evaluate_writes_a_report_that_the_steps_table_reproduces(run_folder):
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     markdown = (out / "report.md").read_text()
     assert "| linear-terminal | 2 |" in markdown and "figures/actions.png" in markdown
+    assert "## Why: support, optimism, distance to the physicians" in markdown
+    diagnostics = rows["linear-terminal"]["diagnostics"]
+    assert 0 <= diagnostics["unsupported_share"] <= 1 and 0 <= diagnostics["action_tv"] <= 1
+    assert diagnostics["mean_greedy_q"] >= diagnostics["mean_logged_q"]  # greedy is the argmax (no support filter)
     manifest = json.loads(run_folder.manifest.read_text())
     assert manifest["stages"][-1]["stage"] == "evaluate"
 
@@ -159,5 +167,107 @@ def test_too_few_fqe_iterations_for_the_longest_stay_is_warned(run_folder):
     config = EvaluateConfig(policies=["other-hand-s3"], **{**SMALL, "fqe": {"n_iterations": 3, "steps_per_iteration": 5}})
     run_evaluate(config, run_folder, quiet=True)
     report = json.loads((run_folder.eval / "default" / "report.json").read_text())
-    assert len(report["warnings"]) == 1 and "FQE ran 3 iterations but stays last up to 8 steps" in report["warnings"][0]
+    assert any("FQE ran 3 iterations but stays last up to 8 steps" in warning for warning in report["warnings"])
     assert "FQE ran 3 iterations" in (run_folder.eval / "default" / "report.md").read_text()
+
+
+def cache_files(run):
+    return sorted(path.name for path in (run.eval / ".cache").glob("pi_b-*.npz"))
+
+
+def test_physician_counts_are_cached_and_invalidated(run_folder, monkeypatch):
+    config = EvaluateConfig(policies=["other-hand-s3"], wdr=False, **{**SMALL, "behaviour": {"n_neighbors": "auto",
+                                                                                              "n_neighbors_grid": [20, 40]}})
+    first = run_evaluate(config, run_folder, quiet=True)
+    assert [name.split("-")[1] for name in cache_files(run_folder)] == ["test", "val"]
+    report = json.loads((run_folder.eval / "default" / "report.json").read_text())
+    assert report["behaviour"]["n_neighbors"] in (20, 40)
+    assert set(report["behaviour"]["val_log_likelihood"]) == {"20", "40"}
+    at_the_edge = report["behaviour"]["n_neighbors"] == 40
+    assert at_the_edge == any("largest of the grid tried" in warning for warning in report["warnings"])
+
+    def no_search(*args, **kwargs):
+        raise AssertionError("the neighbour search ran again")
+
+    # a hit: another evaluate of the same run does not search, and gives the same numbers
+    monkeypatch.setattr(behaviour_cache.KNNBehaviourPolicy, "action_counts_by_k", no_search)
+    assert run_evaluate(config, run_folder, quiet=True) == first
+    # a changed transform or test table is a miss: the counts are searched again, the stale file replaced
+    monkeypatch.undo()
+    monkeypatch.setattr(evaluate_stage, "load_policy", lambda folder, device="cpu": LinearPolicy(int(folder.name[-1])))
+    before = cache_files(run_folder)
+    write_json(run_folder.transform, {"changed": True})
+    searched = []
+    original = behaviour_cache.KNNBehaviourPolicy.action_counts_by_k
+
+    def counting_search(self, states, ks, progress=None):
+        searched.append(len(states))
+        return original(self, states, ks, progress)
+
+    monkeypatch.setattr(behaviour_cache.KNNBehaviourPolicy, "action_counts_by_k", counting_search)
+    run_evaluate(config, run_folder, quiet=True)
+    assert len(searched) == 2 and len(cache_files(run_folder)) == 2 and set(cache_files(run_folder)).isdisjoint(before)
+    test = pd.read_parquet(run_folder.split("test"))
+    test.assign(s_x0=test["s_x0"] + 0.5).to_parquet(run_folder.split("test"))
+    searched.clear()
+    run_evaluate(config, run_folder, quiet=True)
+    assert searched == [len(test)]  # only the test split changed
+
+
+def test_forms_clipping_and_the_headline(run_folder):
+    greedy = EvaluateConfig(policies=["other-hand-s3"], policy_form="greedy", clip_stays=True, **SMALL)
+    run_evaluate(greedy, run_folder, quiet=True)
+    report = json.loads((run_folder.eval / "default" / "report.json").read_text())
+    row = report["rows"][1]
+    assert report["form"] == "greedy" and report["clip_stays"] == 15.0
+    assert set(row["estimators"]) == {"wis", "per_horizon_wis", "wdr", "dr", "dm"}
+    assert all(abs(values["value"]) <= 15 for values in row["estimators"].values() if values["value"] is not None)
+    # a greedy policy few logged stays follow: tiny ESS, so no ranking
+    assert row["small_ess"] and report["headline"].startswith("Cannot tell")
+    assert "softer form" in report["headline"]
+    markdown = (run_folder.eval / "default" / "report.md").read_text()
+    assert "**Headline.** Cannot tell" in markdown and "greedy" in markdown
+    steps = pd.read_parquet(run_folder.eval / "default" / "steps.parquet")
+    assert set(steps["pi_e"].unique()) <= {0.0, 1.0}  # one-hot
+
+
+def test_paper_protocol_reads_the_trained_reward_and_clips(run_folder):
+    relabelled = pd.read_parquet(run_folder.split("test")).assign(reward_preference=lambda frame: frame["reward_terminal"] * 3)
+    run_folder.relabelled.mkdir(parents=True)
+    relabelled.to_parquet(run_folder.split("test", relabelled=True))
+    write_json(run_folder.policies / "other-hand-s3" / "training.json", {"reward_column": "reward_preference"})
+    config = EvaluateConfig(policies=["other-hand-s3"], protocol="paper", **SMALL)
+    run_evaluate(config, run_folder, quiet=True)
+    train = pd.read_parquet(run_folder.split("train"))
+    row = json.loads((run_folder.eval / "default" / "report.json").read_text())["rows"][1]
+    # recomputed by hand: pi_b = shares of 300 neighbours (0 -> 0.001), softmax(Q), own Q, reward x 3, clipped
+    test = pd.read_parquet(run_folder.split("test"))
+    columns = ["s_x0", "s_x1", "s_x2"]
+    neighbours = NearestNeighbors(algorithm="brute").fit(train[columns].to_numpy(np.float32)).kneighbors(
+        test[columns].to_numpy(np.float32), 300, return_distance=False)
+    shares = (train["action"].to_numpy()[neighbours] == test["action"].to_numpy()[:, None]).mean(axis=1)
+    policy = LinearPolicy(3)
+    states = test[columns].to_numpy(np.float32)
+    q, pi_e = policy.q_values(states), policy.action_probabilities(states)
+    rows = np.arange(len(test))
+    logged = test["action"].to_numpy()
+    terms = OffPolicyTerms.from_rows(StepLayout.from_episode_ids(test["icustayid"].to_numpy()),
+                                     3 * test["reward_terminal"].to_numpy(), pi_e[rows, logged],
+                                     np.where(shares == 0, 0.001, shares), q[rows, logged], (pi_e * q).sum(axis=1))
+    assert row["paper_wdr"] == pytest.approx(wdr(terms, clip=15.0)[0])
+    assert "paper's WDR" in (run_folder.eval / "default" / "report.md").read_text()
+
+
+def test_cli_form_and_knn_flags(run_folder):
+    result = CliRunner().invoke(app, ["evaluate", "--run", str(run_folder.root), "--policy", "other-hand-s3",
+                                      "--policy-form", "softmax", "--temperature", "3", "--knn-k", "30",
+                                      "--no-wdr", "--mortality-map", "bins", "--bootstrap", "20", "--quiet"])
+    assert result.exit_code == 0, result.output
+    report = json.loads((run_folder.eval / "default" / "report.json").read_text())
+    assert report["form"] == "softmax (T = 3)" and report["behaviour"]["n_neighbors"] == 30
+    assert report["mortality_map"] == "bins" and "headline:" in result.output
+    for flags, message in ((["--knn-k", "many"], "--knn-k: must be auto or a whole number"),
+                           (["--policy-form", "boltzmann"], "--policy-form"),
+                           (["--mixture-eps", "2"], "--mixture-eps")):
+        result = CliRunner().invoke(app, ["evaluate", "--run", str(run_folder.root), "--quiet", *flags])
+        assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output

@@ -3,13 +3,17 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipelines.fit_reward import FitRewardConfig, run_fit_reward
+from pipelines.fit_reward import FitRewardConfig, load_model, run_fit_reward, state_columns, trajectory_batch
 from pipelines.relabel import RelabelConfig, run_relabel
 from sepsis_rl.errors import UserInputError
 from tests.reward.trajectory_fixture import write_trajectory_run
+
+# these fits are a few steps long: that they do not beat the majority label is expected here
+pytestmark = pytest.mark.filterwarnings("ignore:fit-reward.*majority baseline:UserWarning")
 
 SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2, eval_every=20, steps=40, device="cpu")
 
@@ -25,18 +29,38 @@ def test_relabel_adds_every_fitted_reward_beside_the_original_columns(tmp_path):
         relabelled = pd.read_parquet(run.split(name, relabelled=True))
         pd.testing.assert_frame_equal(relabelled[original.columns], original)
         added = set(relabelled.columns) - set(original.columns)
-        assert added == {"episodic_return", "preference_label", "reward_preference", "reward_rrd_unbiased",
-                         "reward_ircr", "reward_uniform"}
+        assert added == {"episodic_return", "preference_label", "reward_preference", "reward_preference_norm",
+                         "reward_rrd_unbiased", "reward_ircr", "reward_uniform"}
         stay_return = relabelled["episodic_return"]
         np.testing.assert_allclose(stay_return, np.where(relabelled.groupby("icustayid")["died"].transform("first"),
                                                          -15.0, 15.0))
         preference = relabelled["reward_preference"]
         assert (np.sign(preference) == np.sign(stay_return)).all() and (preference.abs() <= 15).all()
+        length = relabelled.groupby("icustayid")["step"].transform("size")
+        np.testing.assert_allclose(relabelled["reward_preference_norm"], preference / length)
         assert set(relabelled["reward_ircr"]) == {0.0, 1.0}
         np.testing.assert_allclose(relabelled.groupby("icustayid")["reward_uniform"].sum(),
                                    relabelled.groupby("icustayid")["episodic_return"].first())
         assert set(relabelled["preference_label"]) == {0, 2}
     assert json.loads(run.manifest.read_text())["stages"][-1]["stage"] == "relabel"
+
+
+def test_a_stays_length_normalised_preference_reward_sums_to_r_ep_times_its_trajectory_probability(tmp_path):
+    run = write_trajectory_run(tmp_path, n_train=60, n_val=20, n_test=20)
+    run_fit_reward(FitRewardConfig(**SMALL), run, quiet=True)
+    run_relabel(RelabelConfig(device="cpu"), run, quiet=True)
+    test = pd.read_parquet(run.split("test", relabelled=True))
+    model = load_model(run.reward / "preference", torch.device("cpu"))
+    probabilities = model.predict_trajectory_proba(trajectory_batch(test, state_columns(test)))
+    per_stay = test.groupby("icustayid", sort=False).agg(
+        summed=("reward_preference_norm", "sum"), summed_eq_11=("reward_preference", "sum"), steps=("step", "size"),
+        episodic_return=("episodic_return", "first"), label=("preference_label", "first"))
+    own = probabilities[np.arange(len(per_stay)), per_stay["label"].to_numpy()]
+    np.testing.assert_allclose(per_stay["summed"], per_stay["episodic_return"] * own, rtol=1e-5)
+    assert (per_stay["summed"].abs() <= 15).all()
+    # under eq. 11 itself the sum grows with the stay's length: up to T * 15
+    eq_11 = per_stay["summed_eq_11"].abs()
+    assert (eq_11 > 15).any() and (eq_11 <= 15 * per_stay["steps"]).all()
 
 
 def test_relabel_uses_the_noised_training_returns_the_model_was_fitted_on(tmp_path):

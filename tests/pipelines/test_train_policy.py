@@ -1,5 +1,6 @@
 import json
 from contextlib import contextmanager
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -12,8 +13,10 @@ from cli.main import app
 from pipelines import train_policy as stage
 from pipelines.artifacts import RunFolder
 from pipelines.preprocess import PreprocessConfig, run_preprocess
+from pipelines.selection import CheckpointScore, best_checkpoint
 from pipelines.train_policy import TrainPolicyConfig, run_train_policy
 from sepsis_rl.policy import ALGORITHMS, fqi_rf, load_policy, tabular_q
+from sepsis_rl.errors import UserInputError
 from tests.features.cohort_fixture import hourly_cohort
 
 FAST = {"learning_rate": 1e-3, "log_every": 10, "checkpoint_every": 20}
@@ -205,10 +208,10 @@ def test_tabular_q_resumes_without_k_means(preprocessed, tmp_path, monkeypatch):
     assert {path.name for path in (interrupted.policies / ".checkpoints").iterdir()} == {
         "tabular-q-hand-s0.pt", "tabular-q-hand-s1.pt"}
 
-    def k_means_again(**kmeans_settings):
+    def k_means_again(*args, **kwargs):
         raise AssertionError("a resumed fit ran k-means again")
 
-    monkeypatch.setattr(tabular_q, "KMeans", k_means_again)
+    monkeypatch.setattr(tabular_q, "fit_clusters", k_means_again)
     run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
     assert_same_policies(straight, interrupted, ["tabular-q-hand-s0", "tabular-q-hand-s1"])
 
@@ -255,3 +258,49 @@ def test_a_compiler_failure_is_one_warning_line_and_the_run_goes_on(preprocessed
     assert warning == ["warning: d3qn: torch.compile failed (InvalidCxxCompiler: No working C++ compiler found); "
                        "training eagerly"]
     assert "eager step" in result.output and (run.policies / "d3qn-terminal-s0" / "weights.pt").is_file()
+
+
+def test_select_keeps_the_best_val_checkpoint_and_never_reads_test(preprocessed, tmp_path, monkeypatch):
+    run = fresh_run(preprocessed, tmp_path)
+    run.split("test").write_bytes(b"not a parquet file: selection must never open it")
+    opened = []
+    read_parquet = pd.read_parquet
+
+    def recording_read(path, *args, **kwargs):
+        opened.append(str(path))
+        return read_parquet(path, *args, **kwargs)
+
+    monkeypatch.setattr(pd, "read_parquet", recording_read)
+    config = TrainPolicyConfig(algo="bcq", reward="terminal", seeds=[0, 1], steps=60, select="wis-fqe",
+                               keep_checkpoints=True, name="bcq-picked", fqe={"n_iterations": 3, "steps_per_iteration": 20},
+                               algo_config={**FAST, "checkpoint_every": 20})
+    summary = run_train_policy(config, run, quiet=True)
+    assert opened and not any(Path(path).name == "test.parquet" for path in opened)
+    assert "selected on val" in summary
+    for seed in (0, 1):
+        folder = run.policies / f"bcq-picked-s{seed}"
+        scores = pd.read_csv(folder / "selection.csv")
+        assert scores["step"].tolist() == [20, 40, 60] and scores["kept"].sum() == 1
+        kept_step = int(scores.loc[scores["kept"], "step"].iloc[0])
+        assert json.loads((folder / "training.json").read_text())["selected_step"] == kept_step
+        # the kept policy is the checkpoint of that step, weight for weight
+        kept = load_policy(folder / "checkpoints" / f"step-{kept_step}")
+        for name, tensor in load_policy(folder).weights().items():
+            assert torch.equal(tensor, kept.weights()[name]), name
+
+
+def test_selection_prunes_with_wis_then_ranks_by_fqe():
+    scores = [CheckpointScore(10, wis=9.0, wis_ess=3.0, fqe=1.0), CheckpointScore(20, wis=2.0, wis_ess=3.0, fqe=8.0),
+              CheckpointScore(30, wis=float("nan"), wis_ess=0.0, fqe=9.0), CheckpointScore(40, wis=6.0, wis_ess=2.0, fqe=4.0)]
+    # 20 and 30 pruned (WIS below the physicians' 5.0, or none), then 40 beats 10 on FQE
+    assert best_checkpoint("wis-fqe", scores, physician_value=5.0).step == 40
+    assert best_checkpoint("wis-fqe", scores, physician_value=50.0).step == 30  # all pruned: FQE alone
+    assert best_checkpoint("fqe", scores, physician_value=5.0).step == 30
+    assert best_checkpoint("wis", scores, physician_value=5.0).step == 10
+
+
+def test_select_is_refused_for_learners_without_gradient_checkpoints(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    with pytest.raises(UserInputError, match="--select"):
+        run_train_policy(TrainPolicyConfig(algo="tabular-q", reward="terminal", select="wis",
+                                           algo_config={"n_clusters": 5}), run, quiet=True)

@@ -2,7 +2,8 @@ import numpy as np
 import torch
 
 from sepsis_rl.policy import BCQ
-from sepsis_rl.policy.bcq import BCQConfig, allowed_actions
+from sepsis_rl.policy.bcq import BCQConfig
+from sepsis_rl.policy.support import allowed_from_logits
 from sepsis_rl.policy.replay import transitions_from_table
 
 from .conftest import cohort_table
@@ -10,8 +11,8 @@ from .conftest import cohort_table
 
 def test_allowed_actions_by_hand():
     probabilities = torch.tensor([[0.5, 0.2, 0.14, 0.16]])  # ratios to the max: 1, 0.4, 0.28, 0.32
-    assert allowed_actions(probabilities.log(), 0.3).tolist() == [[True, True, False, True]]
-    assert allowed_actions(probabilities.log(), 0.0).all()
+    assert allowed_from_logits(probabilities.log(), 0.3).tolist() == [[True, True, False, True]]
+    assert allowed_from_logits(probabilities.log(), 0.0).all()
 
 
 def test_greedy_actions_stay_among_the_physicians_plausible_ones():

@@ -44,10 +44,10 @@ def test_resume_skips_k_means_and_ends_with_the_uninterrupted_table(cohort_trans
     uninterrupted = TabularQ(config, seeds=[1]).fit(cohort_transitions, on_checkpoint=checkpoints.append)
     assert len(checkpoints) == 1 and checkpoints[0]["centres"].shape == (20, 4)
 
-    def k_means_again(**kmeans_settings):
+    def k_means_again(*args, **kwargs):
         raise AssertionError("a resumed fit ran k-means again")
 
-    monkeypatch.setattr(tabular_q, "KMeans", k_means_again)
+    monkeypatch.setattr(tabular_q, "fit_clusters", k_means_again)
     resumed = TabularQ(config, seeds=[1]).fit(cohort_transitions, resume_from=through_a_file(checkpoints[0]))
     assert np.array_equal(resumed.centres_, uninterrupted.centres_)
     assert np.array_equal(resumed.q_table_, uninterrupted.q_table_)

@@ -7,8 +7,8 @@ import torch
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.config import build_config
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.labels import BAD, GOOD
-from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel, pack_rows
+from sepsis_rl.reward.labels import BAD, GOOD, class_weights
+from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel, length_normalised, pack_rows
 
 SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2)
 
@@ -35,6 +35,46 @@ def test_relabel_is_eq_11_on_a_hand_case():
     # returns 15 (good) and -15 (bad) in the space [-15, 15]: r_t = R_ep * P(y | tau_1:t)
     assert model.labels(np.array([15.0, -15.0])).tolist() == [GOOD, BAD]
     np.testing.assert_allclose(model.relabel(batch, np.array([15.0, -15.0])), [[7.5, 13.5], [-12.0, 0.0]])
+
+
+def test_length_normalised_relabel_sums_to_r_ep_times_the_trajectory_probability_on_a_hand_case():
+    batch = TrajectoryBatch(np.zeros((2, 2, 1), np.float32), np.zeros((2, 2), np.int64), np.array([2, 1]))
+    model = untrained_model(batch)
+    model.predict_proba = lambda _: np.array([[[0.5, 0.3, 0.2], [0.9, 0.05, 0.05]], [[0.1, 0.1, 0.8], [0, 0, 0]]])
+    rewards = length_normalised(model.relabel(batch, np.array([15.0, -15.0])), batch.lengths)
+    np.testing.assert_allclose(rewards, [[3.75, 6.75], [-12.0, 0.0]])  # [[7.5, 13.5], [-12, 0]] / T
+    # summed: 15 * mean(0.5, 0.9) and -15 * 0.8, R_ep * P_traj(y | tau) of eq. 8
+    np.testing.assert_allclose(rewards.sum(axis=1), [10.5, -12.0])
+
+
+def test_the_default_favours_the_minority_once_by_the_draws_and_the_paper_twice():
+    batch = random_batch(np.random.default_rng(6), 10, 4)
+    returns = np.array([-15.0] + [15.0] * 9)  # one bad stay, nine good
+    default = untrained_model(batch)
+    data = default._training_data(batch, default.labels(returns))
+    draw_probability = np.diff(np.r_[0.0, data["cumulative_sampling"]])
+    assert draw_probability[0] == pytest.approx(0.5)  # the bad stay is drawn as often as the nine good ones
+    assert data["loss_weights"].tolist() == [1.0, 1.0, 1.0]
+    paper = untrained_model(batch, loss_weights="class")
+    assert paper._training_data(batch, paper.labels(returns))["loss_weights"].tolist() == pytest.approx([0.1, 0, 0.9])
+    by_the_loss = untrained_model(batch, sampling="uniform", loss_weights="class")
+    cumulative = by_the_loss._training_data(batch, by_the_loss.labels(returns))["cumulative_sampling"]
+    np.testing.assert_allclose(np.diff(np.r_[0.0, cumulative]), 0.1)
+
+
+@pytest.mark.parametrize("selection_metric, column, best", [
+    ("log-loss", "val_log_loss", min), ("weighted-loss", "val_loss", min), ("macro-f1", "val_macro_f1", max)])
+def test_fit_keeps_the_weights_of_the_best_step_of_the_selection_metric(selection_metric, column, best):
+    train, train_returns = early_action_data(0, 100)
+    val, val_returns = early_action_data(1, 60)
+    config = PreferenceConfig(steps=120, eval_every=20, learning_rate=3e-3, seed=0, selection_metric=selection_metric,
+                              **SMALL)
+    model = PreferenceRewardModel(config, 5).fit(train, train_returns, val=(val, val_returns))
+    values = [row[column] for row in model.history_]
+    assert model.best_step_ == model.history_[values.index(best(values))]["step"]
+    train_weights = class_weights(model.labels(train_returns))
+    kept = model._validation_metrics(val, model.labels(val_returns), train_weights)
+    assert kept[column] == pytest.approx(best(values))  # the kept weights are that step's
 
 
 def test_causality_later_steps_never_change_earlier_rewards():
@@ -161,7 +201,7 @@ def test_packed_training_loss_equals_each_prefix_alone():
     rng = np.random.default_rng(5)
     batch = random_batch(rng, 12, 9)
     returns = np.linspace(-15, 15, 12)
-    model = untrained_model(batch)
+    model = untrained_model(batch, loss_weights="class")  # eq. 10 with its weights w(y)
     model.network_.eval()  # no dropout: packed and one-by-one must agree
     data = model._training_data(batch, model.labels(returns))
     prefix_lengths = 1 + (rng.random(12) * batch.lengths).astype(np.int64)

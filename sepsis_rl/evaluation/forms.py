@@ -1,0 +1,81 @@
+"""The form of a policy that is evaluated and deployed: its action distribution per state.
+
+A trained policy is a Q-function (or a classifier); what treats patients is one of its forms:
+- `greedy`: always argmax Q (one-hot on `greedy_action`), what `recommend` and the paper deploy;
+- `softmax`: softmax(Q / temperature) (`Policy.action_probabilities`), the paper's pi_e in WDR;
+- `mixture`: (1 - eps) greedy + eps pi_b, "stay close to the physicians": every action the
+  physicians take keeps probability >= eps pi_b, so the importance ratio of a logged action is at
+  least eps, where greedy's is 0 for every disagreement.
+Off-policy estimates and the simulator's ground truth must score the same form; the closed loop
+samples the actions of a stochastic form (`sepsis_rl.cohort.simulator.rollout`'s
+`action_distribution`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Literal
+
+import numpy as np
+
+from sepsis_rl.policy.base import Policy
+
+FormName = Literal["greedy", "softmax", "mixture"]
+FORM_NAMES: tuple[str, ...] = ("greedy", "softmax", "mixture")
+
+
+@dataclass(frozen=True)
+class PolicyForm:
+    """Which distribution of a policy is meant; `probabilities` gives it for a batch of states."""
+
+    name: FormName = "greedy"
+    temperature: float = 1.0  # softmax only
+    mixture_eps: float = 0.1  # mixture only: the physicians' share
+
+    def __post_init__(self) -> None:
+        if self.name not in FORM_NAMES:
+            raise ValueError(f"form: unknown policy form {self.name!r} (use {', '.join(FORM_NAMES)})")
+        if not self.temperature > 0:
+            raise ValueError(f"temperature: must be > 0, got {self.temperature}")
+        if not 0 <= self.mixture_eps <= 1:
+            raise ValueError(f"mixture_eps: must be in [0, 1], got {self.mixture_eps}")
+
+    @property
+    def needs_behaviour(self) -> bool:
+        """Whether `probabilities` reads pi_b of the states."""
+        return self.name == "mixture"
+
+    @property
+    def stochastic(self) -> bool:
+        return self.name != "greedy"
+
+    def describe(self) -> str:
+        """`greedy`, `softmax (T = 5)`, `mixture (eps = 0.1)`: the name the report shows."""
+        if self.name == "softmax":
+            return f"softmax (T = {self.temperature:g})"
+        if self.name == "mixture":
+            return f"mixture (eps = {self.mixture_eps:g})"
+        return "greedy"
+
+    def probabilities(self, policy: Policy, states: np.ndarray, behaviour: np.ndarray | None = None) -> np.ndarray:
+        """[N, n_actions] float64: this form of `policy` at `states`; `behaviour` is pi_b(. | states)
+        [N, n_actions], needed by `mixture` only."""
+        if self.name == "softmax":
+            return np.asarray(policy.action_probabilities(states, self.temperature), dtype=np.float64)
+        greedy = np.eye(policy.n_actions)[np.asarray(policy.greedy_action(states), dtype=np.int64)]
+        if self.name == "greedy":
+            return greedy
+        if behaviour is None or np.shape(behaviour) != greedy.shape:
+            raise ValueError(f"behaviour: the mixture form needs pi_b of every state as {list(greedy.shape)}")
+        return (1.0 - self.mixture_eps) * greedy + self.mixture_eps * np.asarray(behaviour, dtype=np.float64)
+
+    def action_distribution(
+        self, policy: Policy, behaviour: Callable[[np.ndarray], np.ndarray] | None = None
+    ) -> Callable[[np.ndarray], np.ndarray] | None:
+        """states -> this form's distribution, for the simulator to sample from; None for greedy
+        (the closed loop then treats with `greedy_action`). `behaviour` maps states to pi_b."""
+        if not self.stochastic:
+            return None
+        if self.needs_behaviour and behaviour is None:
+            raise ValueError("behaviour: the mixture form needs a behaviour model of the simulator's states")
+        return lambda states: self.probabilities(policy, states, behaviour(states) if self.needs_behaviour else None)

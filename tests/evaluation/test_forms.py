@@ -1,0 +1,82 @@
+"""Policy forms: greedy, softmax and the mixture with the physicians, and their use as pi_e."""
+
+import numpy as np
+import pytest
+
+from sepsis_rl.evaluation.estimators import StepLayout
+from sepsis_rl.evaluation.forms import PolicyForm
+from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
+
+
+class TwoStatePolicy:
+    """Q(s, a) = s[0] * (a == 3) + (a == 7): greedy 3 where s[0] > 1, else 7."""
+
+    n_actions = 25
+
+    def q_values(self, states):
+        q = np.zeros((len(states), 25))
+        q[:, 3] = states[:, 0]
+        q[:, 7] = 1.0
+        return q
+
+    def action_probabilities(self, states, temperature=1.0):
+        q = self.q_values(states) / temperature
+        q = np.exp(q - q.max(axis=1, keepdims=True))
+        return q / q.sum(axis=1, keepdims=True)
+
+    def greedy_action(self, states):
+        return self.q_values(states).argmax(axis=1)
+
+
+STATES = np.array([[2.0], [0.0]])
+BEHAVIOUR = np.full((2, 25), 1 / 25)
+
+
+def test_greedy_softmax_and_mixture_by_hand():
+    policy = TwoStatePolicy()
+    greedy = PolicyForm("greedy").probabilities(policy, STATES)
+    assert greedy.argmax(axis=1).tolist() == [3, 7] and greedy.sum(axis=1).tolist() == [1, 1]
+    softmax = PolicyForm("softmax", temperature=2.0).probabilities(policy, STATES)
+    assert np.allclose(softmax, policy.action_probabilities(STATES, 2.0))
+    mixture = PolicyForm("mixture", mixture_eps=0.2).probabilities(policy, STATES, BEHAVIOUR)
+    assert mixture[0, 3] == pytest.approx(0.8 + 0.2 / 25) and mixture[0, 0] == pytest.approx(0.2 / 25)
+    assert np.allclose(mixture.sum(axis=1), 1.0)
+    assert PolicyForm("mixture", mixture_eps=0.2).describe() == "mixture (eps = 0.2)"
+
+
+def test_form_errors_name_the_parameter():
+    with pytest.raises(ValueError, match="behaviour"):
+        PolicyForm("mixture").probabilities(TwoStatePolicy(), STATES)
+    with pytest.raises(ValueError, match="mixture_eps"):
+        PolicyForm("mixture", mixture_eps=1.5)
+    with pytest.raises(ValueError, match="temperature"):
+        PolicyForm("softmax", temperature=0)
+    with pytest.raises(ValueError, match="form"):
+        PolicyForm("boltzmann")
+
+
+def test_action_distribution_for_the_simulator():
+    policy = TwoStatePolicy()
+    assert PolicyForm("greedy").action_distribution(policy) is None
+    distribution = PolicyForm("mixture", mixture_eps=0.5).action_distribution(policy, lambda states: BEHAVIOUR)
+    assert np.allclose(distribution(STATES), PolicyForm("mixture", mixture_eps=0.5).probabilities(policy, STATES, BEHAVIOUR))
+    with pytest.raises(ValueError, match="behaviour"):
+        PolicyForm("mixture").action_distribution(policy)
+
+
+def test_mixture_keeps_every_logged_ratio_at_least_eps():
+    # 4 stays of 2 steps; the logged actions disagree with the greedy one half the time
+    layout = StepLayout.from_episode_ids(np.repeat(np.arange(4), 2))
+    states = np.array([[2.0], [0.0]] * 4)
+    actions = np.array([3, 7, 3, 0, 5, 7, 5, 0])
+    rewards = np.tile([0.0, 15.0], 4)
+    done = np.tile([False, True], 4)
+    steps = LoggedSteps(states, actions, rewards, done, layout)
+    behaviour = np.full((8, 25), 1 / 25)
+    pi_b = behaviour[np.arange(8), actions]
+    mixture = evaluate_policy(TwoStatePolicy(), steps, steps, pi_b, q_model="none",
+                              form=PolicyForm("mixture", mixture_eps=0.1), behaviour_test=behaviour)
+    greedy = evaluate_policy(TwoStatePolicy(), steps, steps, pi_b, q_model="none", form=PolicyForm("greedy"))
+    ratios = mixture.terms.ratios[layout.mask]
+    assert ratios.min() == pytest.approx(0.1) and ratios.max() == pytest.approx(25 * 0.9 + 0.1)
+    assert np.count_nonzero(greedy.terms.ratios[layout.mask] == 0) == 4  # greedy: 0 for every disagreement
