@@ -20,8 +20,7 @@ from pipelines.artifacts import RunFolder, atomic_path, file_sha256
 from pipelines.progress import progress_bar
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import (
-    PAPER_N_NEIGHBORS, KNNBehaviourConfig, KNNBehaviourPolicy, NeighbourSelection, probabilities_from_counts,
-    select_n_neighbors,
+    PAPER_N_NEIGHBORS, KNNBehaviourConfig, KNNBehaviourPolicy, NeighbourSelection, probabilities_from_counts, select_n_neighbors,
 )
 from sepsis_rl.evaluation.off_policy import LoggedSteps
 

@@ -30,10 +30,11 @@ import pydantic
 from pipelines.artifacts import RunFolder, record_stage, save_figure, write_json, write_parquet, write_text
 from pipelines.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.progress import progress_bar
+from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.behaviour import PAPER_N_NEIGHBORS, N_ACTIONS, KNNBehaviourConfig
+from sepsis_rl.evaluation.behaviour import PAPER_N_NEIGHBORS, KNNBehaviourConfig
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.evaluation.estimators import (

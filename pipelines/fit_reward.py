@@ -26,8 +26,8 @@ import torch
 
 from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table
 from pipelines.progress import progress_bar
+from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.features.transform import N_ACTIONS
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.metrics import label_metrics
 from sepsis_rl.reward.noise import noisy_episodic_return

@@ -15,6 +15,7 @@ import pydantic
 
 from pipelines.artifacts import RunFolder, record_stage, write_json, write_parquet
 from pipelines.progress import progress_bar
+from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort.readers import read_cohort, require_outcome
 from sepsis_rl.cohort.schema import (
     FEATURE_COLUMNS, HOURLY_COLUMNS, HOURLY_DOSE_COLUMNS, MAX_STEPS, MIMICTABLE_COLUMNS, MIMICTABLE_DOSE_COLUMNS,
@@ -25,7 +26,7 @@ from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps, bloc_index, blocs_to_steps, step_index
 from sepsis_rl.features.rewards import HandRewardConfig
 from sepsis_rl.features.splits import SPLIT_NAMES, split_stays
-from sepsis_rl.features.transform import N_ACTIONS, CohortTransform, TransformConfig, out_of_bounds_counts
+from sepsis_rl.features.transform import CohortTransform, TransformConfig, out_of_bounds_counts
 
 
 class PreprocessConfig(StrictConfig):

@@ -17,11 +17,12 @@ import pandas as pd
 
 from pipelines.artifacts import RunFolder, record_stage, write_table
 from pipelines.progress import progress_bar
+from sepsis_rl.actions import bins_of
 from sepsis_rl.cohort.readers import read_cohort
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
-from sepsis_rl.features.transform import N_BINS, CohortTransform
+from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import load_policy
 from sepsis_rl.runtime import resolve_device
 
@@ -48,7 +49,7 @@ def run_recommend(config: RecommendConfig, run: RunFolder, quiet: bool = False) 
         progress(1)
         actions = policy.greedy_action(table[transform.state_columns].to_numpy(np.float32))
         progress(2)
-        iv_bin, vaso_bin = actions // N_BINS, actions % N_BINS
+        iv_bin, vaso_bin = bins_of(actions)
         recommendations = pd.DataFrame({
             "icustayid": table["icustayid"], "step": table["step"],
             "recommended_action": actions, "recommended_iv_bin": iv_bin, "recommended_vaso_bin": vaso_bin,

@@ -18,10 +18,11 @@ import numpy as np
 import pandas as pd
 
 from pipelines.artifacts import save_figure, write_text
+from sepsis_rl.actions import N_BINS, action_of
 from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
 from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
 from sepsis_rl.features.aggregation import aggregate_to_steps
-from sepsis_rl.features.transform import LOG_OFFSET, N_BINS, CohortTransform, TransformConfig
+from sepsis_rl.features.transform import LOG_OFFSET, CohortTransform, TransformConfig
 
 # The paper's Table 3 (appendix D.1): survivors / non-survivors of the 17,898 MIMIC-III stays.
 PAPER_TABLE_3 = {
@@ -90,7 +91,7 @@ class ObservationRule:
         fill = (mean_bp < self.fluid_below_map) & (balance < self.balance_limit) & (pf_ratio > self.pf_floor)
         iv_bin = np.where(fill, 4, 1)
         vaso_bin = np.where(mean_bp < self.vaso_below_map, 2, 0)
-        return (N_BINS * iv_bin + vaso_bin).astype(np.int64)
+        return action_of(iv_bin, vaso_bin).astype(np.int64)
 
 
 class WithheldStart(ObservationRule):

@@ -32,11 +32,12 @@ from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figur
 from pipelines.behaviour_cache import fit_run_physician
 from pipelines.progress import progress_bar
 from pipelines.selection import CheckpointScore, Selector, ValidationScorer
+from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.config import StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.fqe import FQEConfig
-from sepsis_rl.features.transform import N_ACTIONS, CohortTransform
+from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import ALGORITHMS, REWARD_NAMES, reward_column, transitions_from_table
 from sepsis_rl.policy.trainer import GradientLearner
 from sepsis_rl.runtime import resolve_device, seed_everything

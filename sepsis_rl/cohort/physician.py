@@ -21,11 +21,10 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from sepsis_rl.actions import N_ACTIONS, bins_of
 from sepsis_rl.cohort import physiology
 from sepsis_rl.cohort.physiology import HiddenState, HourNoise, Patients
 
-N_BINS = 5
-N_ACTIONS = N_BINS * N_BINS
 STEP_HOURS = 4
 # Bin medians of the physician's doses (bin 0 = none, 1..4 = quartiles of the non-zero doses):
 # fluid in mL per 4 h, vasopressor in mcg/kg/min. Used by the reference policies when no fitted
@@ -120,7 +119,8 @@ class RandomTreatment:
 
     def doses(self, view: WindowView) -> tuple[np.ndarray, np.ndarray]:
         action = self.rng.integers(0, N_ACTIONS, view.stay_index.shape[0])
-        return self.iv_bin_median[action // N_BINS], self.vaso_bin_median[action % N_BINS]
+        iv_bin, vaso_bin = bins_of(action)
+        return self.iv_bin_median[iv_bin], self.vaso_bin_median[vaso_bin]
 
 
 class Oracle:
@@ -135,8 +135,9 @@ class Oracle:
         copies = np.tile(np.arange(n), N_ACTIONS)  # action-major: copy a*n + i is patient i, action a
         action = np.repeat(np.arange(N_ACTIONS), n)
         patients, state = physiology.take(view.patients, copies), physiology.take(view.state, copies)
-        fluid_per_hour = self.iv_bin_median[action // N_BINS] / STEP_HOURS
-        vaso_dose = self.vaso_bin_median[action % N_BINS]
+        iv_bin, vaso_bin = bins_of(action)
+        fluid_per_hour = self.iv_bin_median[iv_bin] / STEP_HOURS
+        vaso_dose = self.vaso_bin_median[vaso_bin]
         for _ in range(STEP_HOURS):
             state, _ = physiology.step_hour(state, patients, fluid_per_hour, vaso_dose, HourNoise.zero(copies.size))
         mean_bp = physiology.mean_arterial_pressure(state, patients, vaso_dose)
@@ -147,4 +148,5 @@ class Oracle:
             + 0.4 * physiology.hypoperfusion(mean_bp, state.volume) + 0.1 * np.maximum(state.volume - 1.5, 0.0)
         )
         best = cost.reshape(N_ACTIONS, n).argmin(axis=0)
-        return self.iv_bin_median[best // N_BINS], self.vaso_bin_median[best % N_BINS]
+        iv_bin, vaso_bin = bins_of(best)
+        return self.iv_bin_median[iv_bin], self.vaso_bin_median[vaso_bin]

@@ -36,10 +36,10 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from sepsis_rl.actions import N_ACTIONS, bins_of
 from sepsis_rl.cohort import physiology
 from sepsis_rl.cohort.physician import (
-    DEFAULT_IV_BIN_MEDIAN, DEFAULT_VASO_BIN_MEDIAN, N_ACTIONS, N_BINS, NoTreatment, Oracle, Physician,
-    RandomTreatment, WindowView,
+    DEFAULT_IV_BIN_MEDIAN, DEFAULT_VASO_BIN_MEDIAN, NoTreatment, Oracle, Physician, RandomTreatment, WindowView,
 )
 from sepsis_rl.cohort.physiology import HourNoise
 from sepsis_rl.cohort.schema import (
@@ -177,7 +177,8 @@ class _LearnedPolicy:
             raise UserInputError(
                 f"policy {type(self.policy).__name__}: greedy_action must give one bin 0..24 per state"
             )
-        return self.transform.iv_bin_median[action // N_BINS], self.transform.vaso_bin_median[action % N_BINS]
+        iv_bin, vaso_bin = bins_of(action)
+        return self.transform.iv_bin_median[iv_bin], self.transform.vaso_bin_median[vaso_bin]
 
     def _sampled_action(self, states: np.ndarray, view: WindowView) -> np.ndarray:
         """Inverse-CDF sampling; the uniforms are drawn for every patient of the cohort (common random numbers)."""

@@ -29,10 +29,10 @@ import torch
 from sklearn.neighbors import NearestNeighbors
 from threadpoolctl import threadpool_limits
 
+from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 
-N_ACTIONS = 25
 PAPER_N_NEIGHBORS = 300  # appendix D.3
 
 

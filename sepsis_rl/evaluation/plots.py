@@ -11,10 +11,10 @@ from __future__ import annotations
 import numpy as np
 from matplotlib.figure import Figure
 
+from sepsis_rl.actions import N_BINS
 from sepsis_rl.evaluation.behaviour import Calibration
 from sepsis_rl.evaluation.mortality import MortalityCurve
 
-N_BINS = 5  # dose bins per drug: 0 = none, 1..4 = quartiles of the non-zero doses
 
 
 def action_counts(actions: np.ndarray, n_actions: int = N_BINS * N_BINS) -> np.ndarray:

@@ -20,6 +20,7 @@ from typing import Any, Literal
 import numpy as np
 import pandas as pd
 
+from sepsis_rl.actions import N_BINS, action_of
 from sepsis_rl.cohort.schema import (
     FEATURE_COLUMNS, IV_FLUID_COLUMN, STAY_COLUMN, STEP_COLUMN, URINE_COLUMN, VASO_DOSE_COLUMN,
 )
@@ -83,8 +84,6 @@ BINARY_FEATURES = ("gender", "re_admission", "mechvent")
 # without the doses (they are actions here).
 LOG_FEATURES = ("BUN", "Creatinine", "SGOT", "SGPT", "Total_bili", "INR", "output_total")
 LOG_OFFSET = 0.1
-N_BINS = 5
-N_ACTIONS = N_BINS * N_BINS
 LACTATE_COLUMN = "Arterial_lactate"
 
 
@@ -198,7 +197,7 @@ class CohortTransform:
         done = last_step_mask(stay_ids)
         table: dict[str, Any] = {STAY_COLUMN: stay_ids, STEP_COLUMN: steps[STEP_COLUMN].to_numpy(np.int64)}
         table.update(zip(self.state_columns, states.T))
-        table.update({"action": N_BINS * iv_bin + vaso_bin, "iv_bin": iv_bin, "vaso_bin": vaso_bin,
+        table.update({"action": action_of(iv_bin, vaso_bin), "iv_bin": iv_bin, "vaso_bin": vaso_bin,
                       IV_FLUID_COLUMN: iv_fluid, VASO_DOSE_COLUMN: vaso_dose, "done": done})
         if self.config.outcome in steps.columns:
             died = steps[self.config.outcome].to_numpy(np.float64)

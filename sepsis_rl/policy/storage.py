@@ -8,8 +8,6 @@ from the run and no pickle. Files are written to a temporary name and renamed in
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -17,6 +15,7 @@ import numpy as np
 import torch
 
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.files import atomic_path
 from sepsis_rl.policy.support import restrict
 
 
@@ -59,8 +58,10 @@ class SavedPolicy:
         description = {"algo": self.algo, "seed": self.seed, "state_dim": self.state_dim_,
                        "n_actions": self.n_actions, "config": self.config.model_dump(mode="json")}
         weights = {name: tensor.detach().cpu().contiguous() for name, tensor in self.weights().items()}
-        _replace_atomically(folder / "weights.pt", lambda path: torch.save(weights, path))
-        _replace_atomically(folder / "config.json", lambda path: path.write_text(json.dumps(description, indent=2)))
+        with atomic_path(folder / "weights.pt") as temporary:
+            torch.save(weights, temporary)
+        with atomic_path(folder / "config.json") as temporary:
+            temporary.write_text(json.dumps(description, indent=2))
         return folder
 
 
@@ -77,13 +78,3 @@ def softmax(values: np.ndarray, temperature: float = 1.0) -> np.ndarray:
     scaled = values / temperature
     scaled = np.exp(scaled - scaled.max(axis=1, keepdims=True))
     return scaled / scaled.sum(axis=1, keepdims=True)
-
-
-def _replace_atomically(path: Path, write: Any) -> None:
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(handle)
-    try:
-        write(Path(temporary))
-        os.replace(temporary, path)
-    finally:
-        Path(temporary).unlink(missing_ok=True)

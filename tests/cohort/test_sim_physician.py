@@ -2,10 +2,10 @@
 
 import numpy as np
 
+from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort import physiology
 from sepsis_rl.cohort.physician import (
-    DEFAULT_IV_BIN_MEDIAN, DEFAULT_VASO_BIN_MEDIAN, N_ACTIONS, NoTreatment, Oracle, Physician, RandomTreatment,
-    WindowView,
+    DEFAULT_IV_BIN_MEDIAN, DEFAULT_VASO_BIN_MEDIAN, NoTreatment, Oracle, Physician, RandomTreatment, WindowView,
 )
 from sepsis_rl.cohort.simulator import generate_cohort
 from sepsis_rl.features.aggregation import aggregate_to_steps

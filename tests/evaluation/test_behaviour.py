@@ -45,7 +45,7 @@ def test_fewer_training_states_than_k_is_an_error():
 
 def test_torch_search_finds_the_neighbours_scikit_learn_finds():
     rng = np.random.default_rng(4)
-    states, actions = rng.normal(size=(800, 5)).astype(np.float32), rng.integers(0, 25, size=800)
+    states = rng.normal(size=(800, 5)).astype(np.float32)
     queries = rng.normal(size=(150, 5)).astype(np.float32)
     searched = NearestNeighbors(algorithm="brute").fit(states).kneighbors(queries, 50, return_distance=False)
     found = nearest_neighbours_torch(torch.as_tensor(states, dtype=torch.float64), queries, 50)

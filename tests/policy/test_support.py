@@ -105,3 +105,4 @@ def test_knn_max_memory_is_still_available():
     policy = D3QNEC(D3QNECConfig(steps=5, log_every=5, memory="knn-max", n_neighbours=2), seeds=[0])
     policy.fit(transitions, 4)
     assert policy.memory_.tolist()[3:] == [15.0, 15.0]  # the best return of the two neighbours
+
