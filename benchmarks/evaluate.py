@@ -46,12 +46,18 @@ def trajectory_table(n_transitions: int, seed: int, first_stay: int) -> pd.DataF
     done = np.r_[stay[1:] != stay[:-1], True]
     died = np.repeat(rng.random(len(lengths)) < 0.2, lengths)
     terminal = np.where(done, np.where(died, -15.0, 15.0), 0.0)
-    return pd.DataFrame({
-        "icustayid": stay, "step": np.concatenate([np.arange(length) for length in lengths]),
-        **{f"s_f{index}": states[:, index] for index in range(N_STATES)},
-        "action": 5 * iv_bin + vaso_bin, "done": done, "died": died,
-        "reward_terminal": terminal, "reward_hand": terminal,
-    })
+    return pd.DataFrame(
+        {
+            "icustayid": stay,
+            "step": np.concatenate([np.arange(length) for length in lengths]),
+            **{f"s_f{index}": states[:, index] for index in range(N_STATES)},
+            "action": 5 * iv_bin + vaso_bin,
+            "done": done,
+            "died": died,
+            "reward_terminal": terminal,
+            "reward_hand": terminal,
+        }
+    )
 
 
 def timed(work):
@@ -71,13 +77,20 @@ def main() -> None:
     rows = np.arange(len(test))
 
     paper_knn = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=300))
-    knn_seconds, pi_b_all = timed(lambda: paper_knn.fit(train_states, train["action"].to_numpy())
-                                  .action_probabilities(test_states))
+    knn_seconds, pi_b_all = timed(
+        lambda: paper_knn.fit(train_states, train["action"].to_numpy()).action_probabilities(test_states)
+    )
     pi_b = pi_b_all[rows, test["action"].to_numpy()]
     layout = StepLayout.from_episode_ids(test["icustayid"].to_numpy())
     rng = np.random.default_rng(2)
-    terms = OffPolicyTerms.from_rows(layout, test["reward_terminal"].to_numpy(), rng.uniform(0.01, 1, len(test)),
-                                     pi_b, rng.normal(size=len(test)), rng.normal(size=len(test)))
+    terms = OffPolicyTerms.from_rows(
+        layout,
+        test["reward_terminal"].to_numpy(),
+        rng.uniform(0.01, 1, len(test)),
+        pi_b,
+        rng.normal(size=len(test)),
+        rng.normal(size=len(test)),
+    )
     bootstrap_seconds, _ = timed(lambda: bootstrap(lambda counts: wdr(terms, counts), layout.shape[0], 1000))
 
     with tempfile.TemporaryDirectory() as root:
@@ -95,27 +108,43 @@ def main() -> None:
         second = first.model_copy(update={"policies": ["d3qn-terminal-s1"], "name": "second"})
         second_seconds, _ = timed(lambda: run_evaluate(second, run, quiet=True))
 
-    measured = {"knn": knn_seconds, "bootstrap": bootstrap_seconds, "evaluate": evaluate_seconds,
-                "second": second_seconds}
+    measured = {
+        "knn": knn_seconds,
+        "bootstrap": bootstrap_seconds,
+        "evaluate": evaluate_seconds,
+        "second": second_seconds,
+    }
     labels = {
         "knn": "KNN physician policy (k = 300): fit on train, pi_b of every test state",
         "bootstrap": f"patient bootstrap of WDR, 1,000 resamples of {layout.shape[0]} test stays",
         "evaluate": "first run_evaluate, one D3QN policy (k on val, KNN of val and test, FQE, bootstrap, report)",
         "second": "second run_evaluate, another D3QN policy on the same run (pi_b from the cache)",
     }
-    table = ["| what | wall s | CPU s | target (wall, 2 cores) | wall / target |", "| --- | --- | --- | --- | --- |"]
-    table += [f"| {labels[key]} | {wall:.1f} | {cpu:.1f} | < {TARGETS[key]:.0f} | {wall / TARGETS[key]:.2f} |"
-              for key, (wall, cpu) in measured.items()]
-    text = "\n".join([
-        "# Benchmark: evaluate", "",
-        f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
-        f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
-        f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
-        f"1-minute load average {os.getloadavg()[0]:.1f} at the end (above the core count, other jobs shared",
-        "the machine and the wall times are pessimistic); CPU s counts this process's threads. The KNN query",
-        "is a brute-force search (about 50k x 200k x 45 multiply-adds) on every core.", "",
-        *table, "", "Regenerate: `.venv/bin/python benchmarks/evaluate.py`", "",
-    ])
+    table = [
+        "| what | wall s | CPU s | target (wall, 2 cores) | wall / target |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    table += [
+        f"| {labels[key]} | {wall:.1f} | {cpu:.1f} | < {TARGETS[key]:.0f} | {wall / TARGETS[key]:.2f} |"
+        for key, (wall, cpu) in measured.items()
+    ]
+    text = "\n".join(
+        [
+            "# Benchmark: evaluate",
+            "",
+            f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
+            f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
+            f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
+            f"1-minute load average {os.getloadavg()[0]:.1f} at the end (above the core count, other jobs shared",
+            "the machine and the wall times are pessimistic); CPU s counts this process's threads. The KNN query",
+            "is a brute-force search (about 50k x 200k x 45 multiply-adds) on every core.",
+            "",
+            *table,
+            "",
+            "Regenerate: `.venv/bin/python benchmarks/evaluate.py`",
+            "",
+        ]
+    )
     print(text)
     write_text(Path("reports/benchmarks/evaluate.md"), text)
 

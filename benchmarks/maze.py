@@ -31,68 +31,112 @@ REPORT = Path("reports/benchmarks/maze.md")
 def measure_speed(maze: str, warmup: int, timed_steps: int) -> pd.DataFrame:
     rows = []
     for method in METHODS:
-        config = OnlineConfig(maze=maze, steps=warmup + timed_steps, eval_every=warmup + timed_steps,
-                              eval_episodes=1, device="cpu", sac={"warmup_steps": warmup})
+        config = OnlineConfig(
+            maze=maze,
+            steps=warmup + timed_steps,
+            eval_every=warmup + timed_steps,
+            eval_episodes=1,
+            device="cpu",
+            sac={"warmup_steps": warmup},
+        )
         result = run_online(config, method, seed=0)
-        rows.append({"method": method, "steps_per_second": result.steps_per_second,
-                     "reward_model_share": result.credit_seconds * result.steps_per_second / timed_steps})
+        rows.append(
+            {
+                "method": method,
+                "steps_per_second": result.steps_per_second,
+                "reward_model_share": result.credit_seconds * result.steps_per_second / timed_steps,
+            }
+        )
     table = pd.DataFrame(rows)
-    table["ratio_to_sac"] = table["steps_per_second"] / table.loc[table["method"] == "sac", "steps_per_second"].item()
+    table["ratio_to_sac"] = (
+        table["steps_per_second"] / table.loc[table["method"] == "sac", "steps_per_second"].item()
+    )
     return table
 
 
-def measure_success(maze: str, steps: int, warmup: int, seeds: list[int], eval_every: int,
-                    eval_episodes: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+def measure_success(
+    maze: str, steps: int, warmup: int, seeds: list[int], eval_every: int, eval_episodes: int
+) -> tuple[pd.DataFrame, pd.DataFrame]:
     curves = []
     for method in METHODS:
         for seed in seeds:
-            config = OnlineConfig(maze=maze, steps=steps, eval_every=eval_every, eval_episodes=eval_episodes,
-                                  device="cpu", sac={"warmup_steps": warmup})
+            config = OnlineConfig(
+                maze=maze,
+                steps=steps,
+                eval_every=eval_every,
+                eval_episodes=eval_episodes,
+                device="cpu",
+                sac={"warmup_steps": warmup},
+            )
             curves.append(run_online(config, method, seed).curve.assign(method=method, seed=seed))
-            print(f"  {method} seed {seed}: final success {curves[-1]['success_rate'].iloc[-1]:.2f}", flush=True)
+            print(
+                f"  {method} seed {seed}: final success {curves[-1]['success_rate'].iloc[-1]:.2f}", flush=True
+            )
     curves = pd.concat(curves, ignore_index=True)
     final = curves[curves["step"] == steps]
-    per_seed_mean = curves[curves["step"] > 0].groupby(["method", "seed"])["success_rate"].mean().reset_index()
-    table = pd.DataFrame({
-        "method": list(METHODS),
-        "final_success_mean": [final.loc[final["method"] == m, "success_rate"].mean() for m in METHODS],
-        "final_success_sd": [final.loc[final["method"] == m, "success_rate"].std(ddof=0) for m in METHODS],
-        "final_reward_mean": [final.loc[final["method"] == m, "episodic_reward"].mean() for m in METHODS],
-        "final_reward_sd": [final.loc[final["method"] == m, "episodic_reward"].std(ddof=0) for m in METHODS],
-        "success_over_evaluations": [per_seed_mean.loc[per_seed_mean["method"] == m, "success_rate"].mean()
-                                     for m in METHODS],
-    })
+    per_seed_mean = (
+        curves[curves["step"] > 0].groupby(["method", "seed"])["success_rate"].mean().reset_index()
+    )
+    table = pd.DataFrame(
+        {
+            "method": list(METHODS),
+            "final_success_mean": [final.loc[final["method"] == m, "success_rate"].mean() for m in METHODS],
+            "final_success_sd": [
+                final.loc[final["method"] == m, "success_rate"].std(ddof=0) for m in METHODS
+            ],
+            "final_reward_mean": [final.loc[final["method"] == m, "episodic_reward"].mean() for m in METHODS],
+            "final_reward_sd": [
+                final.loc[final["method"] == m, "episodic_reward"].std(ddof=0) for m in METHODS
+            ],
+            "success_over_evaluations": [
+                per_seed_mean.loc[per_seed_mean["method"] == m, "success_rate"].mean() for m in METHODS
+            ],
+        }
+    )
     return table, curves
 
 
-def markdown(speed: pd.DataFrame, success: pd.DataFrame | None, args: argparse.Namespace, seconds: float) -> str:
+def markdown(
+    speed: pd.DataFrame, success: pd.DataFrame | None, args: argparse.Namespace, seconds: float
+) -> str:
     lines = [
-        "# PointMaze benchmark", "",
+        "# PointMaze benchmark",
+        "",
         f"`.venv/bin/python benchmarks/maze.py --maze {args.maze} --warmup {args.warmup} "
         f"--speed-steps {args.speed_steps} --success-steps {args.success_steps} --seeds {args.seeds} "
-        f"--eval-every {args.eval_every} --eval-episodes {args.eval_episodes}`", "",
+        f"--eval-every {args.eval_every} --eval-episodes {args.eval_episodes}`",
+        "",
         f"Machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
         f"{torch.get_num_threads()} torch thread, CPU; {seconds / 60:.1f} min in all; 1-minute load average "
         f"{os.getloadavg()[0]:.1f} at the end (above the core count, other jobs shared the machine and absolute "
-        "speeds are pessimistic); the ratios were measured in one process, one after the other.", "",
+        "speeds are pessimistic); the ratios were measured in one process, one after the other.",
+        "",
         f"## Speed: env steps/s with one SAC update per step ({args.speed_steps} steps after a "
-        f"{args.warmup}-step warm-up, {args.maze})", "",
-        "| method | steps/s | ratio to sac | share of time in reward model |", "|---|---|---|---|",
+        f"{args.warmup}-step warm-up, {args.maze})",
+        "",
+        "| method | steps/s | ratio to sac | share of time in reward model |",
+        "|---|---|---|---|",
     ]
     for row in speed.itertuples():
-        lines.append(f"| {row.method} | {row.steps_per_second:.0f} | {row.ratio_to_sac:.2f} | "
-                     f"{row.reward_model_share:.0%} |")
+        lines.append(
+            f"| {row.method} | {row.steps_per_second:.0f} | {row.ratio_to_sac:.2f} | "
+            f"{row.reward_model_share:.0%} |"
+        )
     if success is not None:
         lines += [
-            "", f"## Success at equal steps ({args.success_steps} steps, warm-up {args.warmup}, {args.maze}, "
-            f"seeds {args.seeds}; {args.eval_episodes} evaluation episodes every {args.eval_every} steps)", "",
+            "",
+            f"## Success at equal steps ({args.success_steps} steps, warm-up {args.warmup}, {args.maze}, "
+            f"seeds {args.seeds}; {args.eval_episodes} evaluation episodes every {args.eval_every} steps)",
+            "",
             "| method | final success (mean ± sd) | final episodic reward (mean ± sd) | success over evaluations |",
             "|---|---|---|---|",
         ]
         for row in success.itertuples():
-            lines.append(f"| {row.method} | {row.final_success_mean:.2f} ± {row.final_success_sd:.2f} | "
-                         f"{row.final_reward_mean:.2f} ± {row.final_reward_sd:.2f} | "
-                         f"{row.success_over_evaluations:.2f} |")
+            lines.append(
+                f"| {row.method} | {row.final_success_mean:.2f} ± {row.final_success_sd:.2f} | "
+                f"{row.final_reward_mean:.2f} ± {row.final_reward_sd:.2f} | "
+                f"{row.success_over_evaluations:.2f} |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -113,8 +157,9 @@ def main() -> None:
     success = None
     if args.success_steps > 0:
         seeds = [int(seed) for seed in args.seeds.split(",")]
-        success, _ = measure_success(args.maze, args.success_steps, args.warmup, seeds, args.eval_every,
-                                     args.eval_episodes)
+        success, _ = measure_success(
+            args.maze, args.success_steps, args.warmup, seeds, args.eval_every, args.eval_episodes
+        )
         print(success.to_string(index=False))
     REPORT.parent.mkdir(parents=True, exist_ok=True)
     REPORT.write_text(markdown(speed, success, args, time.perf_counter() - started))

@@ -65,15 +65,26 @@ def synthetic_transitions(seed: int = 0) -> Transitions:
     rewards = (dones * rng.choice([-15.0, 15.0], N_TRANSITIONS)).astype(np.float32)
     next_states = np.roll(states, -1, axis=0)
     next_states[dones > 0] = states[dones > 0]
-    return Transitions(states, rng.integers(0, N_ACTIONS, N_TRANSITIONS), rewards, next_states, dones,
-                       np.arange(N_TRANSITIONS) // STAY_LENGTH)
+    return Transitions(
+        states,
+        rng.integers(0, N_ACTIONS, N_TRANSITIONS),
+        rewards,
+        next_states,
+        dones,
+        np.arange(N_TRANSITIONS) // STAY_LENGTH,
+    )
 
 
 def plain_double_dqn(transitions: Transitions, steps: int) -> float:
     """The textbook loop: MLP, uniform batches, double-DQN target, Adam, hard target copy."""
     torch.manual_seed(0)
-    network = nn.Sequential(nn.Linear(STATE_DIM, HIDDEN), nn.ReLU(), nn.Linear(HIDDEN, HIDDEN), nn.ReLU(),
-                            nn.Linear(HIDDEN, N_ACTIONS))
+    network = nn.Sequential(
+        nn.Linear(STATE_DIM, HIDDEN),
+        nn.ReLU(),
+        nn.Linear(HIDDEN, HIDDEN),
+        nn.ReLU(),
+        nn.Linear(HIDDEN, N_ACTIONS),
+    )
     target = copy.deepcopy(network)
     optimiser = torch.optim.Adam(network.parameters(), lr=1e-4)
     states, next_states = torch.from_numpy(transitions.states), torch.from_numpy(transitions.next_states)
@@ -84,7 +95,10 @@ def plain_double_dqn(transitions: Transitions, steps: int) -> float:
         index = torch.randint(0, len(transitions), (BATCH,))
         with torch.no_grad():
             next_action = network(next_states[index]).argmax(1, keepdim=True)
-            y = rewards[index] + 0.99 * (1 - dones[index]) * target(next_states[index]).gather(1, next_action)[:, 0]
+            y = (
+                rewards[index]
+                + 0.99 * (1 - dones[index]) * target(next_states[index]).gather(1, next_action)[:, 0]
+            )
         q = network(states[index]).gather(1, actions[index][:, None])[:, 0]
         loss = (y - q).pow(2).mean()
         optimiser.zero_grad()
@@ -121,18 +135,31 @@ def compile_seconds(transitions: Transitions) -> float:
 def cold_compile_seconds() -> float:
     """The compile on a fresh machine: in a new process whose inductor kernel cache is empty."""
     with tempfile.TemporaryDirectory() as cache:
-        output = subprocess.run([sys.executable, __file__, "--compile-seconds"], capture_output=True, text=True,
-                                check=True, env={**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache}).stdout
+        output = subprocess.run(
+            [sys.executable, __file__, "--compile-seconds"],
+            capture_output=True,
+            text=True,
+            check=True,
+            env={**os.environ, "TORCHINDUCTOR_CACHE_DIR": cache},
+        ).stdout
     return float(output.split()[-1])
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--steps", type=int, default=3000, help="gradient steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="measurements per method (median reported)")
-    parser.add_argument("--d3rlpy-python", default=None, help="python of a venv with d3rlpy 2.8.1 + torch 2.13")
-    parser.add_argument("--full-run", action="store_true", help="also time 70,000 steps of d3qn-ec end to end")
-    parser.add_argument("--compile-seconds", action="store_true", help=argparse.SUPPRESS)  # cold_compile_seconds
+    parser.add_argument(
+        "--d3rlpy-python", default=None, help="python of a venv with d3rlpy 2.8.1 + torch 2.13"
+    )
+    parser.add_argument(
+        "--full-run", action="store_true", help="also time 70,000 steps of d3qn-ec end to end"
+    )
+    parser.add_argument(
+        "--compile-seconds", action="store_true", help=argparse.SUPPRESS
+    )  # cold_compile_seconds
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.compile_seconds:
@@ -140,8 +167,13 @@ def main() -> None:
         return
     load_at_start = os.getloadavg()
     transitions = synthetic_transitions()
-    methods = {"plain PyTorch double DQN": None, "d3qn, eager": (D3QN, "off"), "d3qn, compiled": (D3QN, "on"),
-               "d3qn-ec, eager": (D3QNEC, "off"), "d3qn-ec, compiled": (D3QNEC, "on")}
+    methods = {
+        "plain PyTorch double DQN": None,
+        "d3qn, eager": (D3QN, "off"),
+        "d3qn, compiled": (D3QN, "on"),
+        "d3qn-ec, eager": (D3QNEC, "off"),
+        "d3qn-ec, compiled": (D3QNEC, "on"),
+    }
     rates: dict[str, list[float]] = {name: [] for name in methods}
     d3rlpy_rates: list[float] = []
     for _ in range(args.repeats):  # interleaved, so a burst of load from other users hits every method
@@ -152,8 +184,12 @@ def main() -> None:
                 cls, mode = method
                 rates[name].append(timed_fit(cls, transitions, args.steps, [0], mode))
         if args.d3rlpy_python:
-            output = subprocess.run([args.d3rlpy_python, "-c", D3RLPY_SCRIPT, str(args.steps), "1"],
-                                    capture_output=True, text=True, check=True).stdout
+            output = subprocess.run(
+                [args.d3rlpy_python, "-c", D3RLPY_SCRIPT, str(args.steps), "1"],
+                capture_output=True,
+                text=True,
+                check=True,
+            ).stdout
             rates_line = [line for line in output.splitlines() if line.startswith("RATES ")][-1]
             d3rlpy_rates += [float(value) for value in rates_line.split()[1:]]
     if d3rlpy_rates:
@@ -163,13 +199,19 @@ def main() -> None:
 
     start = time.process_time()
     config = D3QNEC.config_class()
-    episodic_memory_values(transitions, config.gamma, config.key_dim, config.n_neighbours, config.memory_seed,
-                           N_ACTIONS)
+    episodic_memory_values(
+        transitions, config.gamma, config.key_dim, config.n_neighbours, config.memory_seed, N_ACTIONS
+    )
     memory_seconds = time.process_time() - start
     seed_steps = max(args.steps // 3, 200)
-    seed_rates = {(mode, n_seeds): statistics.median(
-        timed_fit(D3QNEC, transitions, seed_steps, list(range(n_seeds)), mode) for _ in range(args.repeats))
-        for mode in ("on", "off") for n_seeds in (1, 10)}
+    seed_rates = {
+        (mode, n_seeds): statistics.median(
+            timed_fit(D3QNEC, transitions, seed_steps, list(range(n_seeds)), mode)
+            for _ in range(args.repeats)
+        )
+        for mode in ("on", "off")
+        for n_seeds in (1, 10)
+    }
     full_run = None
     if args.full_run:  # wall clock, set-up, episodic memory and compile included; the default settings
         start = time.perf_counter()
@@ -179,7 +221,8 @@ def main() -> None:
     reference = medians.get("d3rlpy 2.8.1 DoubleDQN", medians["plain PyTorch double DQN"])
     reference_name = "d3rlpy" if "d3rlpy 2.8.1 DoubleDQN" in medians else "plain loop"
     lines = [
-        "# Policy learning benchmark", "",
+        "# Policy learning benchmark",
+        "",
         f"`.venv/bin/python benchmarks/policy.py {' '.join(sys.argv[1:])}` on {platform.machine()}, "
         f"torch {torch.__version__}, one torch thread, {N_TRANSITIONS:,} transitions x {STATE_DIM} features, "
         f"{N_ACTIONS} actions, hidden {HIDDEN}, batch {BATCH}; median of {args.repeats} interleaved runs of "
@@ -189,25 +232,41 @@ def main() -> None:
         "Rates are gradient steps per second of CPU time of the process (time.process_time), so that the",
         "other users' load on the cores is not counted; the end-to-end 70,000-step run is wall clock.",
         "Compiled: the gradient step as one torch.compile'd graph, the default from 10,000 steps on",
-        "(`compile = \"auto\"`); eager: `compile = \"off\"`, the default below 10,000 steps.",
+        '(`compile = "auto"`); eager: `compile = "off"`, the default below 10,000 steps.',
         f"Load average of the machine (1, 5, 15 min): {', '.join(f'{v:.2f}' for v in load_at_start)} at the start, "
-        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} at the end.", "",
-        f"| method | gradient steps per CPU second | ratio to {reference_name} |", "| --- | ---: | ---: |",
-        *[f"| {name} | {rate:,.0f} | {rate / reference:.2f} |" for name, rate in medians.items()], "",
-        "| measurement | value |", "| --- | ---: |",
+        f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} at the end.",
+        "",
+        f"| method | gradient steps per CPU second | ratio to {reference_name} |",
+        "| --- | ---: | ---: |",
+        *[f"| {name} | {rate:,.0f} | {rate / reference:.2f} |" for name, rate in medians.items()],
+        "",
+        "| measurement | value |",
+        "| --- | ---: |",
         f"| d3qn-ec episodic memory build (k-NN, once per fit), CPU time | {memory_seconds:.1f} s |",
         f"| torch.compile of the d3qn-ec step, once per fit, in a new process with an empty kernel cache | "
         f"{cold_compile:.1f} s |",
         f"| the same with the kernels cached on disk by earlier fits | {warm_compile:.1f} s |",
         f"| 70,000 steps of d3qn-ec compiled, at the median rate, CPU time (extrapolated) | "
         f"{70_000 / medians['d3qn-ec, compiled'] / 60:.2f} min |",
-        *([f"| 70,000 steps of d3qn-ec (defaults: compiled), wall clock end to end, set-up included | "
-           f"{full_run / 60:.2f} min |"] if full_run else []),
-        *[f"| d3qn-ec {label}, {n_seeds} seed{'s' * (n_seeds > 1)} ({seed_steps:,} steps) | "
-          f"{seed_rates[mode, n_seeds]:,.0f} steps per CPU s |"
-          for mode, label in (("on", "compiled"), ("off", "eager")) for n_seeds in (1, 10)],
-        *[f"| time of 10 vectorised seeds / time of 1 seed, {label} | "
-          f"{seed_rates[mode, 1] / seed_rates[mode, 10]:.2f}x |" for mode, label in (("on", "compiled"), ("off", "eager"))],
+        *(
+            [
+                f"| 70,000 steps of d3qn-ec (defaults: compiled), wall clock end to end, set-up included | "
+                f"{full_run / 60:.2f} min |"
+            ]
+            if full_run
+            else []
+        ),
+        *[
+            f"| d3qn-ec {label}, {n_seeds} seed{'s' * (n_seeds > 1)} ({seed_steps:,} steps) | "
+            f"{seed_rates[mode, n_seeds]:,.0f} steps per CPU s |"
+            for mode, label in (("on", "compiled"), ("off", "eager"))
+            for n_seeds in (1, 10)
+        ],
+        *[
+            f"| time of 10 vectorised seeds / time of 1 seed, {label} | "
+            f"{seed_rates[mode, 1] / seed_rates[mode, 10]:.2f}x |"
+            for mode, label in (("on", "compiled"), ("off", "eager"))
+        ],
         f"| time of 10 vectorised compiled seeds / time of 1 eager seed | "
         f"{seed_rates['off', 1] / seed_rates['on', 10]:.2f}x |",
     ]

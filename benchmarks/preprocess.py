@@ -21,9 +21,35 @@ from sepsis_rl.cohort.schema import FEATURE_COLUMNS
 from sepsis_rl.features.transform import CLIP_BOUNDS
 
 REPORT = Path("reports/benchmarks/preprocess.md")
-LABS = ("Potassium", "Sodium", "Chloride", "Glucose", "BUN", "Creatinine", "Magnesium", "Calcium", "Ionised_Ca",
-        "CO2_mEqL", "SGOT", "SGPT", "Total_bili", "Albumin", "Hb", "WBC_count", "Platelets_count", "PTT", "PT",
-        "INR", "Arterial_pH", "paO2", "paCO2", "Arterial_BE", "HCO3", "Arterial_lactate", "PaO2_FiO2")
+LABS = (
+    "Potassium",
+    "Sodium",
+    "Chloride",
+    "Glucose",
+    "BUN",
+    "Creatinine",
+    "Magnesium",
+    "Calcium",
+    "Ionised_Ca",
+    "CO2_mEqL",
+    "SGOT",
+    "SGPT",
+    "Total_bili",
+    "Albumin",
+    "Hb",
+    "WBC_count",
+    "Platelets_count",
+    "PTT",
+    "PT",
+    "INR",
+    "Arterial_pH",
+    "paO2",
+    "paCO2",
+    "Arterial_BE",
+    "HCO3",
+    "Arterial_lactate",
+    "PaO2_FiO2",
+)
 
 PREPROCESS = """
 import sys, time, resource
@@ -43,7 +69,10 @@ def make_hourly_cohort(n_stays: int, seed: int = 0) -> pd.DataFrame:
     stay = np.repeat(np.arange(1, n_stays + 1), lengths)
     hour = np.arange(len(stay)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
     n = len(stay)
-    frame = {"icustayid": stay, "charttime": pd.Timestamp("2130-01-01") + pd.to_timedelta(hour + 100 * (stay % 1000), "h")}
+    frame = {
+        "icustayid": stay,
+        "charttime": pd.Timestamp("2130-01-01") + pd.to_timedelta(hour + 100 * (stay % 1000), "h"),
+    }
     for column in FEATURE_COLUMNS:
         low, high, _ = CLIP_BOUNDS[column]
         values = rng.lognormal(0, 0.3, n) * (low + high) / 2  # median mid-range, tails clipped
@@ -71,14 +100,18 @@ def main() -> None:
         cohort.to_parquet(cohort_path, index=False)
         del cohort
         started = time.perf_counter()
-        result = subprocess.run([sys.executable, "-c", PREPROCESS, str(cohort_path), str(Path(folder) / "run")],
-                                capture_output=True, text=True)
+        result = subprocess.run(
+            [sys.executable, "-c", PREPROCESS, str(cohort_path), str(Path(folder) / "run")],
+            capture_output=True,
+            text=True,
+        )
         process_seconds = time.perf_counter() - started
     if result.returncode != 0:
         sys.exit(f"preprocess failed:\n{result.stderr}")
     preprocess_seconds, peak_kib = (float(value) for value in result.stdout.split())
     table = [
-        ("stays", f"{stays:,}"), ("hourly rows", f"{rows:,}"),
+        ("stays", f"{stays:,}"),
+        ("hourly rows", f"{rows:,}"),
         ("run_preprocess wall time (s)", f"{preprocess_seconds:.1f}"),
         ("process wall time incl. imports (s)", f"{process_seconds:.1f}"),
         ("hourly rows / s", f"{rows / preprocess_seconds:,.0f}"),
@@ -86,14 +119,22 @@ def main() -> None:
         ("wall time / 60 s target", f"{preprocess_seconds / 60:.2f}"),
         ("peak memory / 3 GB target", f"{peak_kib / 2**20 / 3:.2f}"),
     ]
-    text = "\n".join([
-        "# Benchmark: preprocess", "",
-        "Command: `.venv/bin/python benchmarks/preprocess.py`" + (f" --stays {stays}" if stays != 17898 else ""), "",
-        "| measure | value |", "| --- | --- |", *[f"| {name} | {value} |" for name, value in table], "",
-        "Measured on a shared 2-core machine while other jobs were running, so",
-        "the times are pessimistic. Input: a random hourly parquet (48-72 rows per stay, labs 80% missing).",
-        "",
-    ])
+    text = "\n".join(
+        [
+            "# Benchmark: preprocess",
+            "",
+            "Command: `.venv/bin/python benchmarks/preprocess.py`"
+            + (f" --stays {stays}" if stays != 17898 else ""),
+            "",
+            "| measure | value |",
+            "| --- | --- |",
+            *[f"| {name} | {value} |" for name, value in table],
+            "",
+            "Measured on a shared 2-core machine while other jobs were running, so",
+            "the times are pessimistic. Input: a random hourly parquet (48-72 rows per stay, labs 80% missing).",
+            "",
+        ]
+    )
     print(text)
     REPORT.parent.mkdir(parents=True, exist_ok=True)
     REPORT.write_text(text)

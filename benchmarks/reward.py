@@ -77,14 +77,22 @@ def main() -> None:
     transitions = int(batch.lengths.sum())
     steps = arguments.train_steps
 
-    preference = PreferenceRewardModel(PreferenceConfig(steps=steps, eval_every=steps, seed=arguments.seed),
-                                       N_ACTIONS, device=arguments.device)
+    preference = PreferenceRewardModel(
+        PreferenceConfig(steps=steps, eval_every=steps, seed=arguments.seed),
+        N_ACTIONS,
+        device=arguments.device,
+    )
     # warm-up: torch's one-off start-up in a fresh process (about a second) is not a cost per step
     PreferenceRewardModel(PreferenceConfig(steps=2), N_ACTIONS, device=arguments.device).fit(
-        batch.subset(np.arange(64)), returns[:64])
+        batch.subset(np.arange(64)), returns[:64]
+    )
     preference_seconds = seconds(lambda: preference.fit(batch, returns))
-    rrd = RRDRewardModel(RRDConfig(steps=steps, eval_every=steps, seed=arguments.seed), N_ACTIONS,
-                         unbiased=True, device=arguments.device)
+    rrd = RRDRewardModel(
+        RRDConfig(steps=steps, eval_every=steps, seed=arguments.seed),
+        N_ACTIONS,
+        unbiased=True,
+        device=arguments.device,
+    )
     rrd_seconds = seconds(lambda: rrd.fit(batch, returns))
 
     preference.relabel(batch.subset(np.arange(8)), returns[:8])  # warm-up
@@ -100,13 +108,18 @@ def main() -> None:
         ("preference transformer: training steps / s (batch 32 stays)", f"{preference_rate:.1f}"),
         ("  -> 30,000 steps (Table 5), minutes", f"{30_000 / preference_rate / 60:.1f} (target < 5)"),
         ("RRD-unbiased: training steps / s (batch 32 stays, K = min(64, T))", f"{rrd_rate:.1f}"),
-        ("relabel, one causal pass: transitions / s", f"{transitions / relabel_seconds:,.0f} (target > 200,000)"),
+        (
+            "relabel, one causal pass: transitions / s",
+            f"{transitions / relabel_seconds:,.0f} (target > 200,000)",
+        ),
         ("relabel, naive per-prefix recomputation: transitions / s", f"{transitions / naive_seconds:,.0f}"),
         ("speed-up of one pass over per-prefix recomputation", f"{naive_seconds / relabel_seconds:.1f}x"),
         ("largest absolute difference, one pass vs per-prefix rewards", f"{largest_difference:.1e}"),
         ("RRD predict: transitions / s", f"{transitions / rrd_predict_seconds:,.0f}"),
     ]
-    table = "\n".join(["| measure | value |", "| --- | --- |", *[f"| {name} | {value} |" for name, value in rows]])
+    table = "\n".join(
+        ["| measure | value |", "| --- | --- |", *[f"| {name} | {value} |" for name, value in rows]]
+    )
     report = f"""# Reward core benchmark
 
 Command: `.venv/bin/python benchmarks/reward.py --stays {arguments.stays} --train-steps {steps} --device {arguments.device}`

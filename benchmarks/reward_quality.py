@@ -35,9 +35,13 @@ VARIANTS = {
     "new defaults": {},
     "new, but uniform draws and the loss weighted": {"sampling": "uniform", "loss_weights": "class"},
 }
-COLUMNS = [("val_macro_f1", "macro-F1", "majority_macro_f1"), ("val_log_loss", "log-loss", "majority_log_loss"),
-           ("val_auc", "AUC of P(good)", None), ("val_brier", "Brier", "majority_brier"),
-           ("val_accuracy", "accuracy", "majority_accuracy")]
+COLUMNS = [
+    ("val_macro_f1", "macro-F1", "majority_macro_f1"),
+    ("val_log_loss", "log-loss", "majority_log_loss"),
+    ("val_auc", "AUC of P(good)", None),
+    ("val_brier", "Brier", "majority_brier"),
+    ("val_accuracy", "accuracy", "majority_accuracy"),
+]
 
 
 def oversample_deaths(frame: pd.DataFrame, death_rate: float, seed: int) -> pd.DataFrame:
@@ -50,8 +54,9 @@ def oversample_deaths(frame: pd.DataFrame, death_rate: float, seed: int) -> pd.D
     chosen = np.random.default_rng(seed).choice(died.index[died], n_extra)
     rows = frame.groupby("icustayid", sort=False).indices
     copies = frame.iloc[np.concatenate([rows[stay] for stay in chosen])].copy()
-    copies["icustayid"] = np.repeat(frame["icustayid"].max() + 1 + np.arange(n_extra),
-                                    [len(rows[stay]) for stay in chosen])
+    copies["icustayid"] = np.repeat(
+        frame["icustayid"].max() + 1 + np.arange(n_extra), [len(rows[stay]) for stay in chosen]
+    )
     return pd.concat([frame, copies], ignore_index=True)
 
 
@@ -59,7 +64,9 @@ def fit(run: RunFolder, seed: int, steps: int, settings: dict) -> dict:
     """metrics.json of one fit, and whether it warned that the majority baseline was not beaten."""
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        summary = run_fit_reward(FitRewardConfig(steps=steps, seed=seed, device="cpu", **settings), run, quiet=True)
+        summary = run_fit_reward(
+            FitRewardConfig(steps=steps, seed=seed, device="cpu", **settings), run, quiet=True
+        )
     summary["warned"] = any("majority baseline" in str(warning.message) for warning in caught)
     return summary
 
@@ -67,7 +74,11 @@ def fit(run: RunFolder, seed: int, steps: int, settings: dict) -> dict:
 def cohort_line(run: RunFolder) -> str:
     parts = []
     for name in ("train", "val"):
-        died = pd.read_parquet(run.split(name), columns=["icustayid", "died"]).groupby("icustayid")["died"].first()
+        died = (
+            pd.read_parquet(run.split(name), columns=["icustayid", "died"])
+            .groupby("icustayid")["died"]
+            .first()
+        )
         parts.append(f"{name} {len(died)} stays, {died.mean():.1%} deaths")
     return "; ".join(parts)
 
@@ -90,8 +101,11 @@ def cohort_table(results: dict[str, list[dict]]) -> list[str]:
         warned = sum(run["warned"] for run in runs)
         lines.append(f"| {label} | " + " | ".join(cells) + f" | {steps} | {warned} of {len(runs)} |")
     first = next(iter(results.values()))[0]  # the baseline depends on the data only
-    lines.append("| majority baseline | " + " | ".join(number(first[baseline]) if baseline else "0.5 (constant)"
-                                                     for _, _, baseline in COLUMNS) + " | | |")
+    lines.append(
+        "| majority baseline | "
+        + " | ".join(number(first[baseline]) if baseline else "0.5 (constant)" for _, _, baseline in COLUMNS)
+        + " | | |"
+    )
     return lines
 
 
@@ -103,39 +117,51 @@ def main() -> None:
     parser.add_argument("--death-rate", type=float, default=0.25)
     arguments = parser.parse_args()
     seeds = [int(seed) for seed in arguments.seeds.split(",")]
-    command = (f".venv/bin/python benchmarks/reward_quality.py --patients {arguments.patients} "
-               f"--steps {arguments.steps} --seeds {shlex.quote(arguments.seeds)} --death-rate {arguments.death_rate}")
+    command = (
+        f".venv/bin/python benchmarks/reward_quality.py --patients {arguments.patients} "
+        f"--steps {arguments.steps} --seeds {shlex.quote(arguments.seeds)} --death-rate {arguments.death_rate}"
+    )
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as root:
         synthetic, resampled = RunFolder(Path(root) / "synthetic"), RunFolder(Path(root) / "resampled")
         run_preprocess(PreprocessConfig(patients=arguments.patients, seed=0), synthetic, quiet=True)
         for index, name in enumerate(SPLITS):
-            write_parquet(resampled.split(name), oversample_deaths(
-                pd.read_parquet(synthetic.split(name)), arguments.death_rate, seed=index))
+            write_parquet(
+                resampled.split(name),
+                oversample_deaths(pd.read_parquet(synthetic.split(name)), arguments.death_rate, seed=index),
+            )
         cohorts = {
             f"Synthetic cohort ({arguments.patients} patients, seed 0)": synthetic,
             f"The same cohort, dead stays oversampled to {arguments.death_rate:.0%} deaths in each split": resampled,
         }
         sections = []
         for title, run in cohorts.items():
-            results = {label: [fit(run, seed, arguments.steps, settings) for seed in seeds]
-                       for label, settings in VARIANTS.items()}
+            results = {
+                label: [fit(run, seed, arguments.steps, settings) for seed in seeds]
+                for label, settings in VARIANTS.items()
+            }
             sections += [f"## {title}", "", cohort_line(run), "", *cohort_table(results), ""]
     minutes = (time.perf_counter() - started) / 60
     lines = [
-        f"`{command}`", "", "# Reward model quality: old and new `fit-reward` defaults", "",
+        f"`{command}`",
+        "",
+        "# Reward model quality: old and new `fit-reward` defaults",
+        "",
         "Val metrics of the trajectory label (eq. 8 on whole stays) from each fit's `metrics.json`, "
-        f"{arguments.steps} steps, seeds {arguments.seeds}: the mean, then each seed's value.", "",
+        f"{arguments.steps} steps, seeds {arguments.seeds}: the mean, then each seed's value.",
+        "",
         "- old defaults: `--class-weights inverse --sampling weighted --loss-weights class "
         "--selection-metric weighted-loss`, the minority label favoured twice (the paper's Algorithm 1 "
         "and eq. 10), the weights kept at the best class-weighted val loss;",
         "- new defaults: `--class-weights inverse --sampling weighted --loss-weights none "
         "--selection-metric log-loss`, favoured once, by the draws;",
-        "- the last row favours it once by the loss instead: `--sampling uniform --loss-weights class`.", "",
+        "- the last row favours it once by the loss instead: `--sampling uniform --loss-weights class`.",
+        "",
         "The majority baseline predicts the training majority label (accuracy, macro-F1) or the "
         "training label frequencies (log-loss, Brier) for every stay. Lower is better for log-loss and "
-        "Brier. \"warned\": fits that warned they do not beat the majority baseline on log-loss or "
-        "macro-F1. Dead stays are copied within their own split, so val never shares a stay with train.", "",
+        'Brier. "warned": fits that warned they do not beat the majority baseline on log-loss or '
+        "macro-F1. Dead stays are copied within their own split, so val never shares a stay with train.",
+        "",
         *sections,
         f"Wall time {minutes:.1f} min, CPU time {time.process_time() / 60:.1f} min, on {os.cpu_count()} "
         f"cores shared with other jobs (load average {os.getloadavg()[0]:.1f} at the end).",

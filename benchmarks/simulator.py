@@ -32,7 +32,9 @@ class LinearQPolicy:
     n_actions = 25
 
     def __init__(self, state_dim: int, seed: int = 0) -> None:
-        self.weights = np.random.default_rng(seed).normal(0.0, 1.0, (state_dim, self.n_actions)).astype(np.float32)
+        self.weights = (
+            np.random.default_rng(seed).normal(0.0, 1.0, (state_dim, self.n_actions)).astype(np.float32)
+        )
 
     def q_values(self, states: np.ndarray) -> np.ndarray:
         return states @ self.weights
@@ -68,7 +70,9 @@ def main() -> None:
         rows.append((f"rollout {name}", arguments.rollout_patients, seconds, None))
     policy = LinearQPolicy(len(transform.state_columns))
     _, seconds = timed(rollout, policy, arguments.rollout_patients, 1, transform)
-    rows.append(("rollout learned policy (closed loop via transform)", arguments.rollout_patients, seconds, None))
+    rows.append(
+        ("rollout learned policy (closed loop via transform)", arguments.rollout_patients, seconds, None)
+    )
 
     header = "| what | patients | seconds | patients / s | target |\n| --- | --- | --- | --- | --- |"
     lines = []
@@ -77,19 +81,21 @@ def main() -> None:
         lines.append(f"| {what} | {patients:,} | {seconds:.1f} | {patients / seconds:,.0f} | {target} |")
     table = "\n".join([header, *lines])
     ratio = rows[-1][2] / rows[1][2]
-    text = "\n".join([
-        "# Simulator benchmark\n",
-        "Regenerate: `.venv/bin/python benchmarks/simulator.py "
-        f"--patients {arguments.patients} --rollout-patients {arguments.rollout_patients}`.\n",
-        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1-minute load average "
-        f"{os.getloadavg()[0]:.1f} when it finished (above the core count, other jobs shared the machine and "
-        "the times are pessimistic); the ratio within the run is the robust number.\n",
-        table,
-        "",
-        f"Hourly rows generated: {rows[0][3]:,}. Closed loop under a learned policy / physician rollout "
-        f"(same patients): {ratio:.1f}x (the learned policy's states are rebuilt every 4 h from the whole "
-        "hourly chart so far with aggregate_to_steps + transform).\n",
-    ])
+    text = "\n".join(
+        [
+            "# Simulator benchmark\n",
+            "Regenerate: `.venv/bin/python benchmarks/simulator.py "
+            f"--patients {arguments.patients} --rollout-patients {arguments.rollout_patients}`.\n",
+            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1-minute load average "
+            f"{os.getloadavg()[0]:.1f} when it finished (above the core count, other jobs shared the machine and "
+            "the times are pessimistic); the ratio within the run is the robust number.\n",
+            table,
+            "",
+            f"Hourly rows generated: {rows[0][3]:,}. Closed loop under a learned policy / physician rollout "
+            f"(same patients): {ratio:.1f}x (the learned policy's states are rebuilt every 4 h from the whole "
+            "hourly chart so far with aggregate_to_steps + transform).\n",
+        ]
+    )
     write_text(arguments.out, text)
     print(table)
 

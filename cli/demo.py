@@ -14,7 +14,9 @@ from sepsis_rl.config import build_config
 
 @guarded
 def demo(
-    quick: Annotated[bool, typer.Option("--quick", help="A first look in under 3 minutes (small cohort, short training).")] = False,
+    quick: Annotated[
+        bool, typer.Option("--quick", help="A first look in under 3 minutes (small cohort, short training).")
+    ] = False,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,
     device: DeviceOption = None,

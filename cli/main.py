@@ -4,7 +4,18 @@ from __future__ import annotations
 
 import typer
 
-from cli import cohort, demo, evaluate, fit_reward, maze, preprocess, recommend, relabel, simulate, train_policy
+from cli import (
+    cohort,
+    demo,
+    evaluate,
+    fit_reward,
+    maze,
+    preprocess,
+    recommend,
+    relabel,
+    simulate,
+    train_policy,
+)
 
 app = typer.Typer(
     name="sepsis-rl",

@@ -15,11 +15,21 @@ from sepsis_rl.config import build_config
 
 @guarded
 def recommend(
-    policy: Annotated[Optional[Path], typer.Option("--policy", help="Policy folder from train-policy.")] = None,
-    input_file: Annotated[Optional[Path], typer.Option("--input", help="New patients' cohort (.csv or .parquet).")] = None,
-    input_format: Annotated[Optional[str], typer.Option("--format", help="Layout of --input: hourly (default) or mimictable.")] = None,
-    column_map: Annotated[Optional[Path], typer.Option("--columns", help="TOML map `design_name = \"your column\"`.")] = None,
-    out: Annotated[Optional[Path], typer.Option("--out", help="Recommendations file, .csv or .parquet.")] = None,
+    policy: Annotated[
+        Optional[Path], typer.Option("--policy", help="Policy folder from train-policy.")
+    ] = None,
+    input_file: Annotated[
+        Optional[Path], typer.Option("--input", help="New patients' cohort (.csv or .parquet).")
+    ] = None,
+    input_format: Annotated[
+        Optional[str], typer.Option("--format", help="Layout of --input: hourly (default) or mimictable.")
+    ] = None,
+    column_map: Annotated[
+        Optional[Path], typer.Option("--columns", help='TOML map `design_name = "your column"`.')
+    ] = None,
+    out: Annotated[
+        Optional[Path], typer.Option("--out", help="Recommendations file, .csv or .parquet.")
+    ] = None,
     run: RunOption = DEFAULT_RUN,
     device: DeviceOption = None,
     config: ConfigOption = None,
@@ -29,6 +39,15 @@ def recommend(
 
     Writes per stay and 4-hour step the recommended action, its IV-fluid and vasopressor doses and the physician's.
     """
-    settings = build_config(RecommendConfig, config, section="recommend", policy=policy, input=input_file,
-                            format=input_format, columns=column_map, out=out, device=device)
+    settings = build_config(
+        RecommendConfig,
+        config,
+        section="recommend",
+        policy=policy,
+        input=input_file,
+        format=input_format,
+        columns=column_map,
+        out=out,
+        device=device,
+    )
     echo_summary(run_recommend(settings, RunFolder(run), quiet=quiet))

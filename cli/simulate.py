@@ -15,9 +15,19 @@ from sepsis_rl.config import build_config
 
 @guarded
 def simulate(
-    policy: Annotated[Optional[str], typer.Option("--policy", help="physician (default), no-treatment, random, oracle, or a policy folder.")] = None,
-    patients: Annotated[Optional[int], typer.Option("--patients", help="New simulated patients (default 5000).")] = None,
-    gamma: Annotated[Optional[float], typer.Option("--gamma", help="Discount of the terminal reward in mean_return (default 0.99).")] = None,
+    policy: Annotated[
+        Optional[str],
+        typer.Option(
+            "--policy", help="physician (default), no-treatment, random, oracle, or a policy folder."
+        ),
+    ] = None,
+    patients: Annotated[
+        Optional[int], typer.Option("--patients", help="New simulated patients (default 5000).")
+    ] = None,
+    gamma: Annotated[
+        Optional[float],
+        typer.Option("--gamma", help="Discount of the terminal reward in mean_return (default 0.99)."),
+    ] = None,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,
     device: DeviceOption = None,
@@ -28,6 +38,14 @@ def simulate(
 
     A policy folder is read with DIR/data/transform.json (from `sepsis-rl preprocess --run DIR`).
     """
-    settings = build_config(SimulateConfig, config, section="simulate", policy=policy, patients=patients,
-                            gamma=gamma, seed=seed, device=device)
+    settings = build_config(
+        SimulateConfig,
+        config,
+        section="simulate",
+        policy=policy,
+        patients=patients,
+        gamma=gamma,
+        seed=seed,
+        device=device,
+    )
     echo_summary(json.dumps(run_simulate(settings, RunFolder(run), quiet=quiet)))

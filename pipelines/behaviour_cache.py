@@ -20,7 +20,12 @@ from pipelines.artifacts import RunFolder, atomic_path, file_sha256
 from pipelines.progress import progress_bar
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import (
-    PAPER_N_NEIGHBORS, KNNBehaviourConfig, KNNBehaviourPolicy, NeighbourSelection, probabilities_from_counts, select_n_neighbors,
+    PAPER_N_NEIGHBORS,
+    KNNBehaviourConfig,
+    KNNBehaviourPolicy,
+    NeighbourSelection,
+    probabilities_from_counts,
+    select_n_neighbors,
 )
 from sepsis_rl.evaluation.off_policy import LoggedSteps
 
@@ -51,12 +56,19 @@ class RunPhysician:
 
     def probabilities(self, split: str, steps: LoggedSteps) -> np.ndarray:
         """pi_b(. | s) of every row of the split, [rows, 25] (floored, renormalised)."""
-        return probabilities_from_counts(self.counts(split, steps), self.n_neighbors,
-                                         self.policy.config.probability_floor)
+        return probabilities_from_counts(
+            self.counts(split, steps), self.n_neighbors, self.policy.config.probability_floor
+        )
 
 
-def fit_run_physician(run: RunFolder, train: LoggedSteps, val: LoggedSteps, config: KNNBehaviourConfig,
-                      device: str = "cpu", quiet: bool = True) -> RunPhysician:
+def fit_run_physician(
+    run: RunFolder,
+    train: LoggedSteps,
+    val: LoggedSteps,
+    config: KNNBehaviourConfig,
+    device: str = "cpu",
+    quiet: bool = True,
+) -> RunPhysician:
     """Index train, choose k on val (or keep the fixed k) from cached val counts, and report both."""
     policy = KNNBehaviourPolicy(config, device=device).fit(train.states, train.actions)
     n_train = len(train.actions)
@@ -76,8 +88,14 @@ def _split_ks(k: int, n_train: int) -> list[int]:
     return sorted({k, *([PAPER_N_NEIGHBORS] if PAPER_N_NEIGHBORS <= n_train else [])})
 
 
-def cached_counts(run: RunFolder, split: str, steps: LoggedSteps, policy: KNNBehaviourPolicy, ks: list[int],
-                  quiet: bool = True) -> dict[int, np.ndarray]:
+def cached_counts(
+    run: RunFolder,
+    split: str,
+    steps: LoggedSteps,
+    policy: KNNBehaviourPolicy,
+    ks: list[int],
+    quiet: bool = True,
+) -> dict[int, np.ndarray]:
     """N(a|s) of the split's states at each k, read from the cache or searched once and cached."""
     key = _cache_key(run, split, ks)
     path = run.eval / ".cache" / f"pi_b-{split}-{key}.npz"

@@ -19,8 +19,16 @@ import pydantic
 from pipelines.artifacts import RunFolder, record_stage, write_table
 from pipelines.progress import progress_bar
 from sepsis_rl.cohort.schema import (
-    BLOC_COLUMN, FEATURE_COLUMNS, HOURS_PER_STEP, OUTCOME_COLUMNS, STAY_COLUMN, STEP_COLUMN, TIME_COLUMN,
-    IV_FLUID_COLUMN, URINE_COLUMN, VASO_DOSE_COLUMN,
+    BLOC_COLUMN,
+    FEATURE_COLUMNS,
+    HOURS_PER_STEP,
+    IV_FLUID_COLUMN,
+    OUTCOME_COLUMNS,
+    STAY_COLUMN,
+    STEP_COLUMN,
+    TIME_COLUMN,
+    URINE_COLUMN,
+    VASO_DOSE_COLUMN,
 )
 from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
 from sepsis_rl.config import StrictConfig
@@ -47,7 +55,9 @@ class SimulateConfig(StrictConfig):
 
 def run_cohort(config: CohortConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
     if config.out.suffix.lower() not in {".csv", ".parquet"}:
-        raise UserInputError(f"--out {config.out}: unknown suffix {config.out.suffix!r} (use .csv or .parquet)")
+        raise UserInputError(
+            f"--out {config.out}: unknown suffix {config.out.suffix!r} (use .csv or .parquet)"
+        )
     with progress_bar("synthetic cohort", total=18, quiet=quiet) as progress:
         hourly = generate_cohort(config.patients, config.seed, progress=progress)
     table = hourly if config.format == "hourly" else to_mimictable(hourly)
@@ -55,7 +65,10 @@ def run_cohort(config: CohortConfig, run: RunFolder, quiet: bool = False) -> dic
     record_stage(run, "cohort", config, config.seed, inputs=[], outputs=[config.out])
     stays = hourly.groupby(STAY_COLUMN, sort=False)
     return {
-        "out": str(config.out), "format": config.format, "stays": config.patients, "rows": len(table),
+        "out": str(config.out),
+        "format": config.format,
+        "stays": config.patients,
+        "rows": len(table),
         "mortality": round(float(stays["died_in_hosp"].first().mean()), 4),
         "mortality_90d": round(float(stays["mortality_90d"].first().mean()), 4),
         "mean_hours": round(float(stays.size().mean()), 2),
@@ -72,14 +85,18 @@ def to_mimictable(hourly: pd.DataFrame) -> pd.DataFrame:
         steps[STEP_COLUMN].to_numpy() * HOURS_PER_STEP * np.timedelta64(1, "h")
     )
     table = {
-        BLOC_COLUMN: steps[STEP_COLUMN].to_numpy() + 1, STAY_COLUMN: steps[STAY_COLUMN].to_numpy(),
+        BLOC_COLUMN: steps[STEP_COLUMN].to_numpy() + 1,
+        STAY_COLUMN: steps[STAY_COLUMN].to_numpy(),
         TIME_COLUMN: start.astype("datetime64[s]").astype(np.int64),
     }
     # means of float32 charted values: rounded so that the file shows 67.7, not 67.69999694824219
     rounded = lambda column: np.round(steps[column].to_numpy(np.float64), 4)
     table.update({column: rounded(column) for column in FEATURE_COLUMNS})
-    table.update(input_4hourly=rounded(IV_FLUID_COLUMN), max_dose_vaso=rounded(VASO_DOSE_COLUMN),
-                 output_4hourly=rounded(URINE_COLUMN))
+    table.update(
+        input_4hourly=rounded(IV_FLUID_COLUMN),
+        max_dose_vaso=rounded(VASO_DOSE_COLUMN),
+        output_4hourly=rounded(URINE_COLUMN),
+    )
     table.update({column: steps[column].to_numpy() for column in OUTCOME_COLUMNS})
     return pd.DataFrame(table)
 
@@ -87,8 +104,9 @@ def to_mimictable(hourly: pd.DataFrame) -> pd.DataFrame:
 def run_simulate(config: SimulateConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
     policy, transform, inputs = _resolve_policy(config, run)
     with progress_bar(f"rollout {config.policy}", total=18, quiet=quiet) as progress:
-        result = rollout(policy, config.patients, config.seed, transform=transform, gamma=config.gamma,
-                         progress=progress)
+        result = rollout(
+            policy, config.patients, config.seed, transform=transform, gamma=config.gamma, progress=progress
+        )
     record_stage(run, "simulate", config, config.seed, inputs=inputs, outputs=[])
     return {**result.to_dict(), "policy": config.policy, "seed": config.seed}
 

@@ -28,13 +28,19 @@ QUICK_CONFIG = CONFIGS / "demo_quick.toml"
 
 
 class DemoConfig(StrictConfig):
-    preprocess: PreprocessConfig = PreprocessConfig()  # the synthetic cohort (input is ignored: always simulated)
+    preprocess: PreprocessConfig = (
+        PreprocessConfig()
+    )  # the synthetic cohort (input is ignored: always simulated)
     fit_reward: FitRewardConfig = FitRewardConfig()  # the reward model behind reward_preference
     relabel: RelabelConfig = RelabelConfig()
     train_policy: TrainPolicyConfig = TrainPolicyConfig()  # trained once per reward of `rewards`
-    rewards: list[RewardName] = pydantic.Field(default=["preference", "hand"], min_length=1)  # one policy set each
+    rewards: list[RewardName] = pydantic.Field(
+        default=["preference", "hand"], min_length=1
+    )  # one policy set each
     evaluate: EvaluateConfig = EvaluateConfig(ground_truth=True)  # its `policies` are the demo's own
-    seed: int | None = pydantic.Field(None, ge=0)  # given: the seed of every stage (and the policies' first seed)
+    seed: int | None = pydantic.Field(
+        None, ge=0
+    )  # given: the seed of every stage (and the policies' first seed)
     device: str | None = None  # given: the device of every stage
 
 
@@ -45,8 +51,11 @@ def run_demo(config: DemoConfig, run: RunFolder, quiet: bool = False) -> dict[st
     run_preprocess(config.preprocess.model_copy(update={"input": None, **_only(seeded, "seed")}), run, quiet)
     run_fit_reward(config.fit_reward.model_copy(update=seeded), run, quiet)
     run_relabel(config.relabel.model_copy(update=given), run, quiet)
-    seeds = config.train_policy.seeds if config.seed is None else [config.seed + index for index in
-                                                                   range(len(config.train_policy.seeds))]
+    seeds = (
+        config.train_policy.seeds
+        if config.seed is None
+        else [config.seed + index for index in range(len(config.train_policy.seeds))]
+    )
     policies = []
     for reward in config.rewards:
         train = config.train_policy.model_copy(update={"reward": reward, "seeds": seeds, **given})

@@ -38,15 +38,28 @@ from sepsis_rl.evaluation.behaviour import PAPER_N_NEIGHBORS, KNNBehaviourConfig
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.evaluation.estimators import (
-    ESTIMATORS, GAMMA, MODEL_ESTIMATORS, REWARD_BOUND, OffPolicyTerms, StepLayout, discounted_returns,
-    effective_sample_size, estimator_weights, observed_value, wdr,
+    ESTIMATORS,
+    GAMMA,
+    MODEL_ESTIMATORS,
+    REWARD_BOUND,
+    OffPolicyTerms,
+    StepLayout,
+    discounted_returns,
+    effective_sample_size,
+    estimator_weights,
+    observed_value,
+    wdr,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
 from sepsis_rl.evaluation.off_policy import LoggedSteps, PolicyEvaluation, evaluate_policy
 from sepsis_rl.evaluation.plots import (
-    action_bar_chart, action_counts, action_heatmaps, mortality_curve_plot, reliability_plot,
+    action_bar_chart,
+    action_counts,
+    action_heatmaps,
+    mortality_curve_plot,
+    reliability_plot,
 )
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import Policy, load_policy
@@ -60,7 +73,9 @@ PAPER_ZERO_PROBABILITY = 1e-3  # the paper's code divides by this where pi_b is 
 class EvaluateConfig(StrictConfig):
     policies: list[str] = []  # policy folders, names under DIR/policies, or globs of either
     name: str = pydantic.Field("default", pattern=r"^[A-Za-z0-9_.+-]+$")  # report folder DIR/eval/<name>
-    wdr: bool = True  # WDR, DR and DM with a Q-model (FQE or the policy's own); off: WIS and per-horizon WIS only
+    wdr: bool = (
+        True  # WDR, DR and DM with a Q-model (FQE or the policy's own); off: WIS and per-horizon WIS only
+    )
     eval_reward: Literal["terminal", "hand"] = "terminal"  # the real reward every value is computed on
     q_model: Literal["fqe", "own"] = "fqe"  # Q-hat of WDR: FQE of pi_e on train, or the policy's own Q
     # the distribution evaluated and rolled out; mixture: every logged action keeps weight >= eps,
@@ -106,8 +121,9 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     for split in ("val", "test"):
         if [column for column in frames[split].columns if column.startswith("s_")] != state_columns:
             raise UserInputError(f"{paths[split]}: state columns (s_*) differ from those of {paths['train']}")
-    train, val, test = (logged_steps(frames[split], paths[split], state_columns, reward)
-                        for split in ("train", "val", "test"))
+    train, val, test = (
+        logged_steps(frames[split], paths[split], state_columns, reward) for split in ("train", "val", "test")
+    )
     folders = resolve_policy_folders(config.policies, run)
     for folder in folders:
         _check_state_columns(folder, state_columns, paths["test"])
@@ -123,21 +139,48 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     died = _stay_outcome(frames["test"], test.layout)
     stay_returns = discounted_returns(physician_terms.rewards, GAMMA)
     curve = fit_mortality_curve(stay_returns, died)
-    behaviour_train = (physician.probabilities("train", train)
-                       if form.needs_behaviour and config.wdr and config.q_model == "fqe" else None)
+    behaviour_train = (
+        physician.probabilities("train", train)
+        if form.needs_behaviour and config.wdr and config.q_model == "fqe"
+        else None
+    )
 
-    evaluations = {folder: _evaluate_folder(folder, policy, config, train, test, pi_b, device, quiet,
-                                            behaviour_train, pi_b_all if form.needs_behaviour else None)
-                   for folder, policy in policies.items()}
-    paper = (_paper_protocol(run, policies, physician, train, test, state_columns, device)
-             if config.protocol == "paper" else {})
+    evaluations = {
+        folder: _evaluate_folder(
+            folder,
+            policy,
+            config,
+            train,
+            test,
+            pi_b,
+            device,
+            quiet,
+            behaviour_train,
+            pi_b_all if form.needs_behaviour else None,
+        )
+        for folder, policy in policies.items()
+    }
+    paper = (
+        _paper_protocol(run, policies, physician, train, test, state_columns, device)
+        if config.protocol == "paper"
+        else {}
+    )
 
     resamples = dict(n_patients=test.layout.shape[0], n_resamples=config.bootstrap, seed=config.seed)
     mortality_data = dict(mapping=config.mortality_map, returns=stay_returns, died=died)
     rows = [_physician_row(physician_terms, config, mortality_data, resamples)]
-    rows += [_group_row(group, [evaluations[folder] for folder in members], members, config, mortality_data,
-                        resamples, [paper[folder] for folder in members if folder in paper])
-             for group, members in group_by_seed(folders).items()]
+    rows += [
+        _group_row(
+            group,
+            [evaluations[folder] for folder in members],
+            members,
+            config,
+            mortality_data,
+            resamples,
+            [paper[folder] for folder in members if folder in paper],
+        )
+        for group, members in group_by_seed(folders).items()
+    ]
     _add_diagnostics(rows, policies, run, test, pi_b_all)
     if config.ground_truth:
         _add_ground_truth(rows, policies, config, transform, physician, quiet)
@@ -145,24 +188,44 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     figures = _write_figures(out, rows, test, evaluations, group_by_seed(folders), curve, physician)
     steps_path = write_parquet(out / "steps.parquet", _steps_table(frames["test"], test, pi_b, evaluations))
     report = {
-        "run": str(run.root), "estimator": config.headline_estimator, "estimators": config.estimators,
-        "eval_reward": reward, "gamma": GAMMA, "q_model": config.q_model if config.wdr else None,
-        "form": form.describe(), "policy_form": form.name, "temperature": config.temperature,
-        "mixture_eps": config.mixture_eps, "clip_stays": REWARD_BOUND if config.clip_stays else None,
-        "protocol": config.protocol, "mortality_map": config.mortality_map,
-        "test_stays": int(test.layout.shape[0]), "test_steps": len(test.actions),
+        "run": str(run.root),
+        "estimator": config.headline_estimator,
+        "estimators": config.estimators,
+        "eval_reward": reward,
+        "gamma": GAMMA,
+        "q_model": config.q_model if config.wdr else None,
+        "form": form.describe(),
+        "policy_form": form.name,
+        "temperature": config.temperature,
+        "mixture_eps": config.mixture_eps,
+        "clip_stays": REWARD_BOUND if config.clip_stays else None,
+        "protocol": config.protocol,
+        "mortality_map": config.mortality_map,
+        "test_stays": int(test.layout.shape[0]),
+        "test_steps": len(test.actions),
         "small_ess": config.small_ess_fraction * test.layout.shape[0],
         "behaviour": {**config.behaviour.model_dump(), **physician.selection.to_dict()},
-        "bootstrap": config.bootstrap, "rows": rows, "mortality_curve": curve.to_dict(),
-        "figures": [str(path.relative_to(out)) for path in figures], "steps": str(steps_path.relative_to(out)),
+        "bootstrap": config.bootstrap,
+        "rows": rows,
+        "mortality_curve": curve.to_dict(),
+        "figures": [str(path.relative_to(out)) for path in figures],
+        "steps": str(steps_path.relative_to(out)),
         "warnings": _setting_warnings(config, train, curve) + _selection_warnings(physician),
     }
     report["headline"] = _headline(report)
     json_path = write_json(out / "report.json", _finite_or_none(report))
     markdown_path = write_text(out / "report.md", _markdown(_finite_or_none(report)))
-    inputs = [*paths.values()] + [folder / name for folder in folders for name in ("config.json", "weights.pt")]
-    record_stage(run, "evaluate", config, config.seed, inputs=inputs,
-                 outputs=[json_path, markdown_path, steps_path, *figures])
+    inputs = [*paths.values()] + [
+        folder / name for folder in folders for name in ("config.json", "weights.pt")
+    ]
+    record_stage(
+        run,
+        "evaluate",
+        config,
+        config.seed,
+        inputs=inputs,
+        outputs=[json_path, markdown_path, steps_path, *figures],
+    )
     summary = {row["policy"]: _summary_line(row, report["estimator"]) for row in rows}
     return {"headline": report["headline"], **summary, "report": str(markdown_path)}
 
@@ -172,49 +235,85 @@ def _setting_warnings(config: EvaluateConfig, train: LoggedSteps, curve: Mortali
     warnings = []
     longest = train.layout.shape[1]
     if config.wdr and config.q_model == "fqe" and config.fqe.n_iterations < longest:
-        warnings.append(f"FQE ran {config.fqe.n_iterations} iterations but stays last up to {longest} steps: "
-                        "Q-hat has not propagated the outcome back to the first steps (raise fqe.n_iterations).")
+        warnings.append(
+            f"FQE ran {config.fqe.n_iterations} iterations but stays last up to {longest} steps: "
+            "Q-hat has not propagated the outcome back to the first steps (raise fqe.n_iterations)."
+        )
     if curve.degenerate:
-        consequence = ("and the bins map used here is only the value rescaled" if config.mortality_map == "bins"
-                       else f"and this report maps values with the fitted `{config.mortality_map}` map instead")
-        warnings.append("The 30-bin return -> mortality curve is degenerate: every filled bin is 0% or 100% (the "
-                        "returns separate deaths from survivors, as terminal-only rewards do), so between the two "
-                        f"clusters it is a straight line, {consequence}.")
+        consequence = (
+            "and the bins map used here is only the value rescaled"
+            if config.mortality_map == "bins"
+            else f"and this report maps values with the fitted `{config.mortality_map}` map instead"
+        )
+        warnings.append(
+            "The 30-bin return -> mortality curve is degenerate: every filled bin is 0% or 100% (the "
+            "returns separate deaths from survivors, as terminal-only rewards do), so between the two "
+            f"clusters it is a straight line, {consequence}."
+        )
     return warnings
 
 
 def _selection_warnings(physician: RunPhysician) -> list[str]:
     """A k chosen at the top of its grid may not be the best: the likelihood could still be rising."""
     selection = physician.selection
-    if selection.chosen_by == "fixed" or len(selection.log_likelihood) < 2 \
-            or selection.n_neighbors != max(selection.log_likelihood):
+    if (
+        selection.chosen_by == "fixed"
+        or len(selection.log_likelihood) < 2
+        or selection.n_neighbors != max(selection.log_likelihood)
+    ):
         return []
-    return [f"The KNN physician's k = {selection.n_neighbors} is the largest of the grid tried; the validation "
-            "log-likelihood may rise further with a larger k (`[evaluate.behaviour] n_neighbors_grid`)."]
+    return [
+        f"The KNN physician's k = {selection.n_neighbors} is the largest of the grid tried; the validation "
+        "log-likelihood may rise further with a larger k (`[evaluate.behaviour] n_neighbors_grid`)."
+    ]
 
 
-def _physician_row(terms: OffPolicyTerms, config: EvaluateConfig, mortality_data: dict[str, Any],
-                   resamples: dict[str, int]) -> dict[str, Any]:
+def _physician_row(
+    terms: OffPolicyTerms, config: EvaluateConfig, mortality_data: dict[str, Any], resamples: dict[str, int]
+) -> dict[str, Any]:
     """The physician's value: the observed mean discounted return (every ratio 1, ESS = stays)."""
     clip = REWARD_BOUND if config.clip_stays else None
     value = bootstrap(lambda counts: observed_value(terms, counts, clip=clip), **resamples)
-    mortality = bootstrap(lambda counts: estimated_mortality(
-        values=observed_value(terms, counts, clip=clip), counts=counts, **mortality_data), **resamples)
+    mortality = bootstrap(
+        lambda counts: estimated_mortality(
+            values=observed_value(terms, counts, clip=clip), counts=counts, **mortality_data
+        ),
+        **resamples,
+    )
     n = float(terms.n_patients)
-    summary = {"value": value.estimate, "value_sd": None, "interval": [value.low, value.high],
-               "lower_bound": value.lower_bound, "max_weight": 1.0 / n, "ess": n}
+    summary = {
+        "value": value.estimate,
+        "value_sd": None,
+        "interval": [value.low, value.high],
+        "lower_bound": value.lower_bound,
+        "max_weight": 1.0 / n,
+        "ess": n,
+    }
     return {
-        "policy": "physician", "folders": [], "seeds": 0, **summary, "per_seed": [],
-        "wis": value.estimate, "per_horizon_wis": value.estimate, "small_ess": False,
+        "policy": "physician",
+        "folders": [],
+        "seeds": 0,
+        **summary,
+        "per_seed": [],
+        "wis": value.estimate,
+        "per_horizon_wis": value.estimate,
+        "small_ess": False,
         "estimators": {"observed": summary},
-        "estimated_mortality": mortality.estimate, "estimated_mortality_interval": [mortality.low, mortality.high],
+        "estimated_mortality": mortality.estimate,
+        "estimated_mortality_interval": [mortality.low, mortality.high],
         "observed_mortality": float(mortality_data["died"].mean()),
     }
 
 
-def _group_row(group: str, evaluations: list[PolicyEvaluation], members: list[Path], config: EvaluateConfig,
-               mortality_data: dict[str, Any], resamples: dict[str, int],
-               paper: list[float]) -> dict[str, Any]:
+def _group_row(
+    group: str,
+    evaluations: list[PolicyEvaluation],
+    members: list[Path],
+    config: EvaluateConfig,
+    mortality_data: dict[str, Any],
+    resamples: dict[str, int],
+    paper: list[float],
+) -> dict[str, Any]:
     """One policy over its seeds, for every estimator: mean +- sd of the estimate, bootstrap interval
     and 5th percentile of the seed-mean, the largest normalised weight and the ESS (mean over seeds)."""
     clip = REWARD_BOUND if config.clip_stays else None
@@ -223,27 +322,42 @@ def _group_row(group: str, evaluations: list[PolicyEvaluation], members: list[Pa
     for name in config.estimators:
         estimator = ESTIMATORS[name]
         per_seed = np.array([estimator(term, clip=clip)[0] for term in terms])
-        seed_mean = bootstrap(lambda counts: np.mean([estimator(term, counts, clip=clip) for term in terms], axis=0),
-                              **resamples)
+        seed_mean = bootstrap(
+            lambda counts: np.mean([estimator(term, counts, clip=clip) for term in terms], axis=0),
+            **resamples,
+        )
         weights = [estimator_weights(name, term) for term in terms]
         estimators[name] = {
-            "value": float(per_seed.mean()), "value_sd": float(per_seed.std(ddof=1)) if len(members) > 1 else 0.0,
-            "per_seed": per_seed.tolist(), "interval": [seed_mean.low, seed_mean.high],
-            "lower_bound": seed_mean.lower_bound, "max_weight": float(np.mean([w.max() for w in weights])),
+            "value": float(per_seed.mean()),
+            "value_sd": float(per_seed.std(ddof=1)) if len(members) > 1 else 0.0,
+            "per_seed": per_seed.tolist(),
+            "interval": [seed_mean.low, seed_mean.high],
+            "lower_bound": seed_mean.lower_bound,
+            "max_weight": float(np.mean([w.max() for w in weights])),
             "ess": float(np.mean([effective_sample_size(w) for w in weights])),
         }
     headline = estimators[config.headline_estimator]
     headline_estimator = ESTIMATORS[config.headline_estimator]
-    mortality = bootstrap(lambda counts: estimated_mortality(
-        values=np.mean([headline_estimator(term, counts, clip=clip) for term in terms], axis=0), counts=counts,
-        **mortality_data), **resamples)
+    mortality = bootstrap(
+        lambda counts: estimated_mortality(
+            values=np.mean([headline_estimator(term, counts, clip=clip) for term in terms], axis=0),
+            counts=counts,
+            **mortality_data,
+        ),
+        **resamples,
+    )
     row = {
-        "policy": group, "folders": [str(folder) for folder in members], "seeds": len(members), **headline,
-        "wis": estimators["wis"]["value"], "per_horizon_wis": estimators["per_horizon_wis"]["value"],
+        "policy": group,
+        "folders": [str(folder) for folder in members],
+        "seeds": len(members),
+        **headline,
+        "wis": estimators["wis"]["value"],
+        "per_horizon_wis": estimators["per_horizon_wis"]["value"],
         # NaN (no stay carries weight) counts as small
         "small_ess": not headline["ess"] >= config.small_ess_fraction * terms[0].n_patients,
         "estimators": estimators,
-        "estimated_mortality": mortality.estimate, "estimated_mortality_interval": [mortality.low, mortality.high],
+        "estimated_mortality": mortality.estimate,
+        "estimated_mortality_interval": [mortality.low, mortality.high],
     }
     if config.protocol == "paper":
         row["paper_wdr"] = float(np.mean(paper)) if paper else None
@@ -251,16 +365,25 @@ def _group_row(group: str, evaluations: list[PolicyEvaluation], members: list[Pa
     return row
 
 
-def _paper_protocol(run: RunFolder, policies: dict[Path, Policy], physician: RunPhysician, train: LoggedSteps,
-                    test: LoggedSteps, state_columns: list[str], device: str) -> dict[Path, float]:
+def _paper_protocol(
+    run: RunFolder,
+    policies: dict[Path, Policy],
+    physician: RunPhysician,
+    train: LoggedSteps,
+    test: LoggedSteps,
+    state_columns: list[str],
+    device: str,
+) -> dict[Path, float]:
     """The paper's number per policy folder (Sepsisrl/Ours.py, WDR_estimator and its training loop):
     WDR on test with the policy's own Q and softmax(Q) as pi_e, on the reward column the policy was
     trained on (the relabelled, learned reward), pi_b the raw shares of the k = 300 nearest
     neighbours with a share of 0 read as 0.001, each stay's estimate clipped to [-15, 15]. Policies
     without a Q-function are left out."""
     if PAPER_N_NEIGHBORS > len(train.actions):
-        raise UserInputError(f"--protocol paper: the paper's KNN counts k = {PAPER_N_NEIGHBORS} neighbours, "
-                             f"more than the {len(train.actions)} training states")
+        raise UserInputError(
+            f"--protocol paper: the paper's KNN counts k = {PAPER_N_NEIGHBORS} neighbours, "
+            f"more than the {len(train.actions)} training states"
+        )
     counts = physician.counts("test", test, PAPER_N_NEIGHBORS)[np.arange(len(test.actions)), test.actions]
     shares = counts / PAPER_N_NEIGHBORS
     pi_b = np.where(shares == 0, PAPER_ZERO_PROBABILITY, shares)
@@ -275,14 +398,20 @@ def _paper_protocol(run: RunFolder, policies: dict[Path, Policy], physician: Run
             steps_by_column[column] = logged_steps(pd.read_parquet(table), table, state_columns, column)
             if not np.array_equal(steps_by_column[column].actions, test.actions):
                 raise UserInputError(f"--protocol paper: {table} does not hold the rows of the test split")
-        evaluation = evaluate_policy(policy, train, steps_by_column[column], pi_b, q_model="own", form=PAPER_FORM,
-                                     device=device)
+        evaluation = evaluate_policy(
+            policy, train, steps_by_column[column], pi_b, q_model="own", form=PAPER_FORM, device=device
+        )
         values[folder] = float(wdr(evaluation.terms, clip=REWARD_BOUND)[0])
     return values
 
 
-def _add_diagnostics(rows: list[dict[str, Any]], policies: dict[Path, Policy], run: RunFolder, test: LoggedSteps,
-                     pi_b_all: np.ndarray) -> None:
+def _add_diagnostics(
+    rows: list[dict[str, Any]],
+    policies: dict[Path, Policy],
+    run: RunFolder,
+    test: LoggedSteps,
+    pi_b_all: np.ndarray,
+) -> None:
     """Why a policy ranks where it does (sepsis_rl.evaluation.diagnostics), the mean over its seeds; Q
     against the logged returns of the reward it was trained on, where a test table holds that reward."""
     for row in rows[1:]:
@@ -290,22 +419,38 @@ def _add_diagnostics(rows: list[dict[str, Any]], policies: dict[Path, Policy], r
         for folder in map(Path, row["folders"]):
             training = folder / "training.json"
             column = json.loads(training.read_text()).get("reward_column") if training.is_file() else None
-            path = next((path for path in (run.split("test", relabelled=True), run.split("test"))
-                         if column and path.is_file() and column in pq.read_schema(path).names), None)
-            returns = (returns_to_go(pd.read_parquet(path, columns=[column])[column].to_numpy(), test.layout)
-                       if path is not None else np.full(len(test.actions), np.nan))
+            path = next(
+                (
+                    path
+                    for path in (run.split("test", relabelled=True), run.split("test"))
+                    if column and path.is_file() and column in pq.read_schema(path).names
+                ),
+                None,
+            )
+            returns = (
+                returns_to_go(pd.read_parquet(path, columns=[column])[column].to_numpy(), test.layout)
+                if path is not None
+                else np.full(len(test.actions), np.nan)
+            )
             found.append(diagnose(policies[folder], test.states, test.actions, returns, pi_b_all).to_dict())
-        row["diagnostics"] = {name: (float(np.mean([values[name] for values in found]))
-                                     if all(values[name] is not None for values in found) else None)
-                              for name in found[0]}
+        row["diagnostics"] = {
+            name: (
+                float(np.mean([values[name] for values in found]))
+                if all(values[name] is not None for values in found)
+                else None
+            )
+            for name in found[0]
+        }
 
 
 def _trained_reward_column(folder: Path) -> str:
     training = folder / "training.json"
     column = json.loads(training.read_text()).get("reward_column") if training.is_file() else None
     if column is None:
-        raise UserInputError(f"--protocol paper: {training} does not name the reward the policy was trained on "
-                             "(reward_column); train it with `sepsis-rl train-policy`")
+        raise UserInputError(
+            f"--protocol paper: {training} does not name the reward the policy was trained on "
+            "(reward_column); train it with `sepsis-rl train-policy`"
+        )
     return column
 
 
@@ -314,8 +459,10 @@ def _reward_table(run: RunFolder, column: str, folder: Path) -> Path:
     for path in (run.split("test", relabelled=True), run.split("test")):
         if path.is_file() and column in pq.read_schema(path).names:
             return path
-    raise UserInputError(f"--protocol paper: no test table has column {column} (the reward {folder.name} was "
-                         f"trained on); run `sepsis-rl relabel --run {run.root}` first")
+    raise UserInputError(
+        f"--protocol paper: no test table has column {column} (the reward {folder.name} was "
+        f"trained on); run `sepsis-rl relabel --run {run.root}` first"
+    )
 
 
 def _headline(report: dict[str, Any]) -> str:
@@ -324,8 +471,10 @@ def _headline(report: dict[str, Any]) -> str:
     physician, policies = rows[0], rows[1:]
     estimator = report["estimator"].upper()
     if not policies:
-        return f"Physician (observed): {physician['value']:.2f} [{physician['interval'][0]:.2f}, " \
-               f"{physician['interval'][1]:.2f}]; no policy evaluated."
+        return (
+            f"Physician (observed): {physician['value']:.2f} [{physician['interval'][0]:.2f}, "
+            f"{physician['interval'][1]:.2f}]; no policy evaluated."
+        )
     low, high = physician["interval"]
     decided, undecided = [], []
     for row in policies:
@@ -339,18 +488,26 @@ def _headline(report: dict[str, Any]) -> str:
     parts = []
     if decided:
         ranked = sorted(decided, key=lambda row: -row["value"])
-        parts.append(", ".join(
-            f"{row['policy']} {'better' if row['interval'][0] > high else 'worse'} than the physicians "
-            f"({row['value']:.2f} [{row['interval'][0]:.2f}, {row['interval'][1]:.2f}])" for row in ranked))
+        parts.append(
+            ", ".join(
+                f"{row['policy']} {'better' if row['interval'][0] > high else 'worse'} than the physicians "
+                f"({row['value']:.2f} [{row['interval'][0]:.2f}, {row['interval'][1]:.2f}])"
+                for row in ranked
+            )
+        )
     if undecided:
         parts.append("cannot tell for " + ", ".join(undecided))
-    line = f"{estimator} of the {report['form']} form vs the physicians' {physician['value']:.2f} " \
-           f"[{low:.2f}, {high:.2f}]: " + "; ".join(parts) + "."
+    line = (
+        f"{estimator} of the {report['form']} form vs the physicians' {physician['value']:.2f} "
+        f"[{low:.2f}, {high:.2f}]: " + "; ".join(parts) + "."
+    )
     if not decided:
         line = "Cannot tell: " + line
     if undecided:
-        line += (" What would help: a softer form (`--policy-form mixture` with a larger `--mixture-eps`, or "
-                 "`softmax` with a higher `--temperature`) raises the ESS; more test stays narrow the intervals.")
+        line += (
+            " What would help: a softer form (`--policy-form mixture` with a larger `--mixture-eps`, or "
+            "`softmax` with a higher `--temperature`) raises the ESS; more test stays narrow the intervals."
+        )
     return line
 
 
@@ -374,7 +531,9 @@ def logged_steps(frame: pd.DataFrame, path: Path, state_columns: list[str], rewa
     last = np.r_[~same_stay, True]
     wrong_done = np.flatnonzero(done != last)
     if len(wrong_done):
-        raise UserInputError(f"{path}: column done must be true exactly on each stay's last step (row {wrong_done[0]})")
+        raise UserInputError(
+            f"{path}: column done must be true exactly on each stay's last step (row {wrong_done[0]})"
+        )
     actions = frame["action"].to_numpy()
     bad_action = np.flatnonzero((actions < 0) | (actions >= N_ACTIONS))
     if len(bad_action):
@@ -396,13 +555,16 @@ def resolve_policy_folders(specs: list[str], run: RunFolder) -> list[Path]:
     for spec in specs:
         if glob.has_magic(spec):
             matches = sorted(Path(path) for path in glob.glob(str(run.policies / spec))) or sorted(
-                Path(path) for path in glob.glob(spec))
+                Path(path) for path in glob.glob(spec)
+            )
             matches = [path for path in matches if path.is_dir()]
         else:
             matches = [path for path in (Path(spec), run.policies / spec) if path.is_dir()][:1]
         if not matches:
-            raise UserInputError(f"--policy {spec}: no policy folder {spec} or {run.policies / spec}; "
-                                 f"run `sepsis-rl train-policy --run {run.root}` first")
+            raise UserInputError(
+                f"--policy {spec}: no policy folder {spec} or {run.policies / spec}; "
+                f"run `sepsis-rl train-policy --run {run.root}` first"
+            )
         folders += [path for path in matches if path not in folders]
     return folders
 
@@ -424,16 +586,38 @@ def group_by_seed(folders: list[Path]) -> dict[str, list[Path]]:
     return groups
 
 
-def _evaluate_folder(folder: Path, policy: Policy, config: EvaluateConfig, train: LoggedSteps, test: LoggedSteps,
-                     pi_b: np.ndarray, device: str, quiet: bool, behaviour_train: np.ndarray | None,
-                     behaviour_test: np.ndarray | None) -> PolicyEvaluation:
+def _evaluate_folder(
+    folder: Path,
+    policy: Policy,
+    config: EvaluateConfig,
+    train: LoggedSteps,
+    test: LoggedSteps,
+    pi_b: np.ndarray,
+    device: str,
+    quiet: bool,
+    behaviour_train: np.ndarray | None,
+    behaviour_test: np.ndarray | None,
+) -> PolicyEvaluation:
     if config.wdr and config.q_model == "own" and policy.q_values(test.states[:1]) is None:
         raise UserInputError(f"--q-model own: {folder} has no Q-function; use --q-model fqe")
     q_model = config.q_model if config.wdr else "none"
     total = config.fqe.n_iterations if q_model == "fqe" else 1
     with progress_bar(f"evaluate {folder.name}", total=total, quiet=quiet) as progress:
-        evaluation = evaluate_policy(policy, train, test, pi_b, config.temperature, q_model, config.fqe,
-                                     config.seed, device, progress, config.form, behaviour_train, behaviour_test)
+        evaluation = evaluate_policy(
+            policy,
+            train,
+            test,
+            pi_b,
+            config.temperature,
+            q_model,
+            config.fqe,
+            config.seed,
+            device,
+            progress,
+            config.form,
+            behaviour_train,
+            behaviour_test,
+        )
         progress(total)
     return evaluation
 
@@ -451,13 +635,21 @@ def _simulator_transform(run: RunFolder) -> CohortTransform:
         raise UserInputError(f"--ground-truth: {run.manifest} records no preprocess stage")
     source = preprocess[-1]["config"].get("input")
     if source is not None:
-        raise UserInputError(f"--ground-truth: the data of {run.root} came from {source}, not the simulator; "
-                             "true mortality is known only for a simulated cohort")
+        raise UserInputError(
+            f"--ground-truth: the data of {run.root} came from {source}, not the simulator; "
+            "true mortality is known only for a simulated cohort"
+        )
     return CohortTransform.from_dict(json.loads(run.require(run.transform, "preprocess").read_text()))
 
 
-def _add_ground_truth(rows: list[dict[str, Any]], policies: dict[Path, Policy], config: EvaluateConfig,
-                      transform: CohortTransform, physician: RunPhysician, quiet: bool) -> None:
+def _add_ground_truth(
+    rows: list[dict[str, Any]],
+    policies: dict[Path, Policy],
+    config: EvaluateConfig,
+    transform: CohortTransform,
+    physician: RunPhysician,
+    quiet: bool,
+) -> None:
     """True mortality by closed-loop rollout of the evaluated form: the same simulated patients and
     action draws (one seed) for every policy; the mixture's pi_b is the run's KNN on the simulator's states."""
     form = config.form
@@ -466,45 +658,96 @@ def _add_ground_truth(rows: list[dict[str, Any]], policies: dict[Path, Policy], 
         members = ["physician"] if is_physician else [policies[Path(folder)] for folder in row["folders"]]
         results = []
         for policy in members:
-            distribution = None if is_physician else form.action_distribution(
-                policy, physician.policy.action_probabilities)
-            with progress_bar(f"rollout {row['policy']}", total=config.ground_truth_patients, quiet=quiet) as progress:
-                results.append(rollout(policy, config.ground_truth_patients, config.seed, transform, GAMMA, progress,
-                                       action_distribution=distribution))
+            distribution = (
+                None
+                if is_physician
+                else form.action_distribution(policy, physician.policy.action_probabilities)
+            )
+            with progress_bar(
+                f"rollout {row['policy']}", total=config.ground_truth_patients, quiet=quiet
+            ) as progress:
+                results.append(
+                    rollout(
+                        policy,
+                        config.ground_truth_patients,
+                        config.seed,
+                        transform,
+                        GAMMA,
+                        progress,
+                        action_distribution=distribution,
+                    )
+                )
         row["true_mortality"] = float(np.mean([result.mortality for result in results]))
-        row["true_mortality_ci"] = [float(np.mean([result.mortality_ci[end] for result in results])) for end in (0, 1)]
+        row["true_mortality_ci"] = [
+            float(np.mean([result.mortality_ci[end] for result in results])) for end in (0, 1)
+        ]
         row["true_return"] = float(np.mean([result.mean_return for result in results]))
         row["mortality_difference"] = row["estimated_mortality"] - row["true_mortality"]
         row["value_difference"] = row["value"] - row["true_return"]
 
 
-def _write_figures(out: Path, rows: list[dict[str, Any]], test: LoggedSteps, evaluations: dict[Path, PolicyEvaluation],
-                   groups: dict[str, list[Path]], curve: MortalityCurve, physician: RunPhysician) -> list[Path]:
+def _write_figures(
+    out: Path,
+    rows: list[dict[str, Any]],
+    test: LoggedSteps,
+    evaluations: dict[Path, PolicyEvaluation],
+    groups: dict[str, list[Path]],
+    curve: MortalityCurve,
+    physician: RunPhysician,
+) -> list[Path]:
     """Action bar chart and heatmaps (a group's counts are the mean over its seeds), mortality curve,
     and the reliability of the KNN physician on val."""
     counts = {"physician": action_counts(test.actions)}
     for group, members in groups.items():
-        counts[group] = np.mean([action_counts(evaluations[folder].greedy_action) for folder in members], axis=0)
+        counts[group] = np.mean(
+            [action_counts(evaluations[folder].greedy_action) for folder in members], axis=0
+        )
     values = {row["policy"]: row["value"] for row in rows}
     selection = physician.selection
     return [
         save_figure(out / "figures" / "actions.png", action_bar_chart(counts)),
         save_figure(out / "figures" / "action_heatmaps.png", action_heatmaps(counts)),
         save_figure(out / "figures" / "mortality.png", mortality_curve_plot(curve, values)),
-        save_figure(out / "figures" / "behaviour_reliability.png",
-                    reliability_plot(selection.calibration, f"KNN physician, k = {selection.n_neighbors} (val)")),
+        save_figure(
+            out / "figures" / "behaviour_reliability.png",
+            reliability_plot(selection.calibration, f"KNN physician, k = {selection.n_neighbors} (val)"),
+        ),
     ]
 
 
-def _steps_table(frame: pd.DataFrame, test: LoggedSteps, pi_b: np.ndarray,
-                 evaluations: dict[Path, PolicyEvaluation]) -> pd.DataFrame:
+def _steps_table(
+    frame: pd.DataFrame, test: LoggedSteps, pi_b: np.ndarray, evaluations: dict[Path, PolicyEvaluation]
+) -> pd.DataFrame:
     """One row per test step and policy folder: every term behind the estimate, to audit or recompute."""
-    columns = ["policy", "icustayid", "step", "action", "reward", "pi_b", "pi_e", "q_hat", "v_hat", "greedy_action"]
-    tables = [pd.DataFrame({
-        "policy": folder.name, "icustayid": frame["icustayid"].to_numpy(), "step": frame["step"].to_numpy(),
-        "action": test.actions, "reward": test.rewards, "pi_b": pi_b, "pi_e": evaluation.pi_e,
-        "q_hat": evaluation.q_hat, "v_hat": evaluation.v_hat, "greedy_action": evaluation.greedy_action,
-    }) for folder, evaluation in evaluations.items()]
+    columns = [
+        "policy",
+        "icustayid",
+        "step",
+        "action",
+        "reward",
+        "pi_b",
+        "pi_e",
+        "q_hat",
+        "v_hat",
+        "greedy_action",
+    ]
+    tables = [
+        pd.DataFrame(
+            {
+                "policy": folder.name,
+                "icustayid": frame["icustayid"].to_numpy(),
+                "step": frame["step"].to_numpy(),
+                "action": test.actions,
+                "reward": test.rewards,
+                "pi_b": pi_b,
+                "pi_e": evaluation.pi_e,
+                "q_hat": evaluation.q_hat,
+                "v_hat": evaluation.v_hat,
+                "greedy_action": evaluation.greedy_action,
+            }
+        )
+        for folder, evaluation in evaluations.items()
+    ]
     return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=columns)
 
 
@@ -540,8 +783,10 @@ def _spread(row: dict[str, Any]) -> str:
 
 def _summary_line(row: dict[str, Any], estimator: str) -> str:
     label = "observed" if row["policy"] == "physician" else estimator
-    text = (f"{label} {_number(row['value'])}{_spread(row)} {_interval(row['interval'])}, "
-            f"est. mortality {_percent(row['estimated_mortality'])}")
+    text = (
+        f"{label} {_number(row['value'])}{_spread(row)} {_interval(row['interval'])}, "
+        f"est. mortality {_percent(row['estimated_mortality'])}"
+    )
     if "true_mortality" in row:
         text += f", true {_percent(row['true_mortality'])}"
     return text + (", ESS small" if row["small_ess"] else "")
@@ -553,76 +798,127 @@ def _markdown(report: dict[str, Any]) -> str:
     truth = any("true_mortality" in row for row in rows)
     paper = report["protocol"] == "paper"
     behaviour = report["behaviour"]
-    header = ["policy", "seeds", f"{estimator} (mean +- sd over seeds)", "95% interval", "lower bound (5th pct)",
-              "ESS", "largest weight", f"est. mortality ({report['mortality_map']})"]
+    header = [
+        "policy",
+        "seeds",
+        f"{estimator} (mean +- sd over seeds)",
+        "95% interval",
+        "lower bound (5th pct)",
+        "ESS",
+        "largest weight",
+        f"est. mortality ({report['mortality_map']})",
+    ]
     header += ["paper's WDR"] if paper else []
     header += ["true mortality", "est. - true"] if truth else []
     clip = f", each stay clipped to +-{report['clip_stays']:g}" if report["clip_stays"] else ""
-    lines = [f"# Evaluation: {Path(report['run']).name} / {report['eval_reward']}", "",
-             f"**Headline.** {report['headline']}", "",
-             f"{estimator} of the **{report['form']}** form of each policy on the test split ({report['test_stays']} "
-             f"stays, {report['test_steps']} steps), reward `{report['eval_reward']}`, gamma {report['gamma']}, "
-             f"Q-model {report['q_model']}{clip}; KNN physician k = {behaviour['n_neighbors']} "
-             f"({behaviour['chosen_by']}, floor {behaviour['probability_floor']}); {report['bootstrap']} "
-             "patient-level bootstrap resamples; the physician's value is the observed mean discounted return. "
-             f"'Cannot tell' below an ESS of {report['small_ess']:.0f} stays or where the 95% interval overlaps "
-             "the physician's.", "",
-             "| " + " | ".join(header) + " |", "|" + " --- |" * len(header)]
+    lines = [
+        f"# Evaluation: {Path(report['run']).name} / {report['eval_reward']}",
+        "",
+        f"**Headline.** {report['headline']}",
+        "",
+        f"{estimator} of the **{report['form']}** form of each policy on the test split ({report['test_stays']} "
+        f"stays, {report['test_steps']} steps), reward `{report['eval_reward']}`, gamma {report['gamma']}, "
+        f"Q-model {report['q_model']}{clip}; KNN physician k = {behaviour['n_neighbors']} "
+        f"({behaviour['chosen_by']}, floor {behaviour['probability_floor']}); {report['bootstrap']} "
+        "patient-level bootstrap resamples; the physician's value is the observed mean discounted return. "
+        f"'Cannot tell' below an ESS of {report['small_ess']:.0f} stays or where the 95% interval overlaps "
+        "the physician's.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + " --- |" * len(header),
+    ]
     warnings = [f"- {warning}" for warning in report["warnings"]]
     for row in rows:
-        cells = [row["policy"], str(row["seeds"] or "-"), f"{_number(row['value'])}{_spread(row)}",
-                 _interval(row["interval"]), _number(row["lower_bound"]), _number(row["ess"], 1),
-                 _number(row["max_weight"], 3),
-                 f"{_percent(row['estimated_mortality'])} {_interval(row['estimated_mortality_interval'], _percent)}"]
+        cells = [
+            row["policy"],
+            str(row["seeds"] or "-"),
+            f"{_number(row['value'])}{_spread(row)}",
+            _interval(row["interval"]),
+            _number(row["lower_bound"]),
+            _number(row["ess"], 1),
+            _number(row["max_weight"], 3),
+            f"{_percent(row['estimated_mortality'])} {_interval(row['estimated_mortality_interval'], _percent)}",
+        ]
         if paper:
             cells.append("-" if row["policy"] == "physician" else _number(row.get("paper_wdr")))
         if truth:
             cells += [_percent(row.get("true_mortality")), _percent(row.get("mortality_difference"))]
         lines.append("| " + " | ".join(cells) + " |")
         if row["small_ess"]:
-            warnings.append(f"- **{row['policy']}**: effective sample size {_number(row['ess'], 1)} of "
-                            f"{report['test_stays']} stays; the estimate rests on few trajectories.")
+            warnings.append(
+                f"- **{row['policy']}**: effective sample size {_number(row['ess'], 1)} of "
+                f"{report['test_stays']} stays; the estimate rests on few trajectories."
+            )
     if "observed_mortality" in rows[0]:
         lines += ["", f"Observed test mortality: {_percent(rows[0]['observed_mortality'])}."]
     if paper:
-        lines += ["", "The paper's WDR (its public code, Sepsisrl/Ours.py): the policy's own Q and softmax(Q) as "
-                  "pi_e, on the learned reward it was trained on, pi_b the shares of k = 300 neighbours (0 read as "
-                  "0.001), each stay clipped to [-15, 15]: a number on the policy's own reward scale, not an "
-                  "estimate of the outcome value in the other columns."]
-    lines += ["", "## Every estimator", "",
-              "| policy | estimator | value | 95% interval | lower bound (5th pct) | ESS | largest weight |",
-              "| --- | --- | --- | --- | --- | --- | --- |"]
+        lines += [
+            "",
+            "The paper's WDR (its public code, Sepsisrl/Ours.py): the policy's own Q and softmax(Q) as "
+            "pi_e, on the learned reward it was trained on, pi_b the shares of k = 300 neighbours (0 read as "
+            "0.001), each stay clipped to [-15, 15]: a number on the policy's own reward scale, not an "
+            "estimate of the outcome value in the other columns.",
+        ]
+    lines += [
+        "",
+        "## Every estimator",
+        "",
+        "| policy | estimator | value | 95% interval | lower bound (5th pct) | ESS | largest weight |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for row in rows:
         for name, values in row["estimators"].items():
-            lines.append(f"| {row['policy']} | {name} | {_number(values['value'])} | {_interval(values['interval'])} | "
-                         f"{_number(values['lower_bound'])} | {_number(values['ess'], 1)} | "
-                         f"{_number(values['max_weight'], 3)} |")
-    lines += ["", "## Why: support, optimism, distance to the physicians", "",
-              "On the test split (mean over seeds): `unsupported` = share of states whose greedy action the "
-              "physicians take with probability < 0.01 there (KNN); `pi_b(greedy)` = their mean probability of "
-              "it; `max-Q` / `logged Q` / `G` = the policy's Q of its greedy action, of the logged action, and the "
-              "logged stays' realised discounted return on the reward it was trained on; `TV` = total variation "
-              "between its greedy actions and the logged ones; `agree` = share of states where they are equal. "
-              "A high unsupported share with max-Q far above G is the signature of extrapolation.", "",
-              "| policy | unsupported | pi_b(greedy) | max-Q | logged Q | G | TV | agree |",
-              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+            lines.append(
+                f"| {row['policy']} | {name} | {_number(values['value'])} | {_interval(values['interval'])} | "
+                f"{_number(values['lower_bound'])} | {_number(values['ess'], 1)} | "
+                f"{_number(values['max_weight'], 3)} |"
+            )
+    lines += [
+        "",
+        "## Why: support, optimism, distance to the physicians",
+        "",
+        "On the test split (mean over seeds): `unsupported` = share of states whose greedy action the "
+        "physicians take with probability < 0.01 there (KNN); `pi_b(greedy)` = their mean probability of "
+        "it; `max-Q` / `logged Q` / `G` = the policy's Q of its greedy action, of the logged action, and the "
+        "logged stays' realised discounted return on the reward it was trained on; `TV` = total variation "
+        "between its greedy actions and the logged ones; `agree` = share of states where they are equal. "
+        "A high unsupported share with max-Q far above G is the signature of extrapolation.",
+        "",
+        "| policy | unsupported | pi_b(greedy) | max-Q | logged Q | G | TV | agree |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for row in rows[1:]:
         values = row["diagnostics"]
-        lines.append(f"| {row['policy']} | {_percent(values['unsupported_share'])} | "
-                     f"{_number(values['physician_probability'])} | {_number(values['mean_greedy_q'], 1)} | "
-                     f"{_number(values['mean_logged_q'], 1)} | {_number(values['mean_return'], 1)} | "
-                     f"{_number(values['action_tv'])} | {_number(values['agreement'])} |")
+        lines.append(
+            f"| {row['policy']} | {_percent(values['unsupported_share'])} | "
+            f"{_number(values['physician_probability'])} | {_number(values['mean_greedy_q'], 1)} | "
+            f"{_number(values['mean_logged_q'], 1)} | {_number(values['mean_return'], 1)} | "
+            f"{_number(values['action_tv'])} | {_number(values['agreement'])} |"
+        )
     likelihood = behaviour["val_log_likelihood"]
-    lines += ["", "## Physician policy (KNN)", "",
-              f"k = {behaviour['n_neighbors']} ({behaviour['chosen_by']}); mean log-likelihood of the logged "
-              "validation actions per k:", "", "| k | " + " | ".join(likelihood) + " |",
-              "|" + " --- |" * (len(likelihood) + 1),
-              "| val log-likelihood | " + " | ".join(_number(value, 3) for value in likelihood.values()) + " |", "",
-              "Calibration on val (every state and action; predicted pi_b against how often it was the logged "
-              f"action): expected calibration error {_number(behaviour['calibration']['expected_calibration_error'], 4)}"
-              ", figure `figures/behaviour_reliability.png`."]
+    lines += [
+        "",
+        "## Physician policy (KNN)",
+        "",
+        f"k = {behaviour['n_neighbors']} ({behaviour['chosen_by']}); mean log-likelihood of the logged "
+        "validation actions per k:",
+        "",
+        "| k | " + " | ".join(likelihood) + " |",
+        "|" + " --- |" * (len(likelihood) + 1),
+        "| val log-likelihood | " + " | ".join(_number(value, 3) for value in likelihood.values()) + " |",
+        "",
+        "Calibration on val (every state and action; predicted pi_b against how often it was the logged "
+        f"action): expected calibration error {_number(behaviour['calibration']['expected_calibration_error'], 4)}"
+        ", figure `figures/behaviour_reliability.png`.",
+    ]
     if warnings:
         lines += ["", "## Warnings", *warnings]
-    lines += ["", "## Figures", *(f"![{Path(path).stem}]({path})" for path in report["figures"]), "",
-              f"Every weight and model term behind the estimates: `{report['steps']}`.", ""]
+    lines += [
+        "",
+        "## Figures",
+        *(f"![{Path(path).stem}]({path})" for path in report["figures"]),
+        "",
+        f"Every weight and model term behind the estimates: `{report['steps']}`.",
+        "",
+    ]
     return "\n".join(lines)

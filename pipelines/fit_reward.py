@@ -44,9 +44,11 @@ class FitRewardConfig(PreferenceConfig, RRDConfig):
     so one TOML section and the flags set them all; each model takes the fields it knows)."""
 
     method: Literal["preference", "rrd-biased", "rrd-unbiased"] = pydantic.Field(
-        "preference", description="the preference transformer (eqs. 6-10) or RRD")
+        "preference", description="the preference transformer (eqs. 6-10) or RRD"
+    )
     episodic: Literal["terminal", "hand-sum"] = pydantic.Field(
-        "terminal", description="R_ep: the terminal reward, or the clipped sum of reward_hand")
+        "terminal", description="R_ep: the terminal reward, or the clipped sum of reward_hand"
+    )
     noise: float = pydantic.Field(0.0, ge=0, description="n of xi ~ Uniform(-n, n) added to training R_ep")
     device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
 
@@ -71,15 +73,19 @@ def read_trajectories(path: Path, episodic: str) -> pd.DataFrame:
     stay_order_ok = np.r_[True, np.diff(frame["icustayid"].to_numpy()) >= 0]
     bad = np.flatnonzero((frame["step"].to_numpy() != expected_step) | ~stay_order_ok)
     if len(bad):
-        raise UserInputError(f"{path}: row {bad[0]}: rows must be sorted by (icustayid, step) with steps 0, 1, ...")
+        raise UserInputError(
+            f"{path}: row {bad[0]}: rows must be sorted by (icustayid, step) with steps 0, 1, ..."
+        )
     for column in [*state_columns(frame), "action", needed[-1]]:
         bad = np.flatnonzero(frame[column].isna().to_numpy())
         if len(bad):
             raise UserInputError(f"{path}: column {column}: missing value at row {bad[0]}")
     bad = np.flatnonzero(~frame["action"].between(0, N_ACTIONS - 1).to_numpy())
     if len(bad):
-        raise UserInputError(f"{path}: column action: {frame['action'].iloc[bad[0]]} at row {bad[0]} "
-                             f"is outside 0..{N_ACTIONS - 1}")
+        raise UserInputError(
+            f"{path}: column action: {frame['action'].iloc[bad[0]]} at row {bad[0]} "
+            f"is outside 0..{N_ACTIONS - 1}"
+        )
     return frame
 
 
@@ -88,8 +94,9 @@ def state_columns(frame: pd.DataFrame) -> list[str]:
 
 
 def trajectory_batch(frame: pd.DataFrame, states: list[str]) -> TrajectoryBatch:
-    return TrajectoryBatch.from_flat(frame["icustayid"].to_numpy(), frame[states].to_numpy(np.float32),
-                                     frame["action"].to_numpy(np.int64))
+    return TrajectoryBatch.from_flat(
+        frame["icustayid"].to_numpy(), frame[states].to_numpy(np.float32), frame["action"].to_numpy(np.int64)
+    )
 
 
 def episodic_return(frame: pd.DataFrame, episodic: str) -> np.ndarray:
@@ -108,8 +115,13 @@ def training_return(frame: pd.DataFrame, episodic: str, noise: float, seed: int)
 def build_model(config: FitRewardConfig, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
     if config.method == "preference":
         return PreferenceRewardModel(config.reward_model_config(), N_ACTIONS, discrete=True, device=device)
-    return RRDRewardModel(config.reward_model_config(), N_ACTIONS, discrete=True,
-                          unbiased=config.method == "rrd-unbiased", device=device)
+    return RRDRewardModel(
+        config.reward_model_config(),
+        N_ACTIONS,
+        discrete=True,
+        unbiased=config.method == "rrd-unbiased",
+        device=device,
+    )
 
 
 def load_model(folder: Path, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
@@ -124,7 +136,9 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
     seed_everything(config.seed)
     device = resolve_device(config.device)
     if device.type == "cpu":
-        torch.set_num_threads(1)  # these models are small: more threads only contend (and far worse under load)
+        torch.set_num_threads(
+            1
+        )  # these models are small: more threads only contend (and far worse under load)
     train_path = run.require(run.split("train"), "preprocess")
     val_path = run.require(run.split("val"), "preprocess")
     train_frame = read_trajectories(train_path, config.episodic)
@@ -144,13 +158,19 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
     history = pd.DataFrame(model.history_)
     selected = SELECTION[config.selection_metric][0] if config.method == "preference" else "val_loss"
     summary: dict[str, Any] = {
-        "method": config.method, "train_stays": train.n_trajectories, "val_stays": val.n_trajectories,
-        "steps_run": int(history["step"].iloc[-1]), "selection_metric": selected,
+        "method": config.method,
+        "train_stays": train.n_trajectories,
+        "val_stays": val.n_trajectories,
+        "steps_run": int(history["step"].iloc[-1]),
+        "selection_metric": selected,
         "best_step": model.best_step_,  # the weights kept
     }
     if config.method == "preference":
-        summary.update(label_metrics(model.labels(val_return), model.predict_trajectory_proba(val),
-                                     model.labels(train_return)))
+        summary.update(
+            label_metrics(
+                model.labels(val_return), model.predict_trajectory_proba(val), model.labels(train_return)
+            )
+        )
     else:
         summary["best_val_loss"] = float(history.loc[history["step"] == model.best_step_, "val_loss"].iloc[0])
     weights_path = folder / "model.pt"
@@ -173,12 +193,18 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
 def warn_unless_beats_majority(metrics: dict[str, Any]) -> None:
     """A warning (one `warning:` line in the CLI) when the model is no better on val than the
     constant baselines in log-loss or in macro-F1."""
-    failed = [f"{name} {metrics[f'val_{key}']:.4f} vs {metrics[f'majority_{key}']:.4f}"
-              for name, key in (("log-loss", "log_loss"), ("macro-F1", "macro_f1"))
-              if not metrics[f"beats_majority_{key}"]]
+    failed = [
+        f"{name} {metrics[f'val_{key}']:.4f} vs {metrics[f'majority_{key}']:.4f}"
+        for name, key in (("log-loss", "log_loss"), ("macro-F1", "macro_f1"))
+        if not metrics[f"beats_majority_{key}"]
+    ]
     if failed:
-        warnings.warn(f"fit-reward: the preference model does not beat the majority baseline on val "
-                      f"({'; '.join(failed)}): its eq. 11 reward is close to noise", UserWarning, stacklevel=2)
+        warnings.warn(
+            f"fit-reward: the preference model does not beat the majority baseline on val "
+            f"({'; '.join(failed)}): its eq. 11 reward is close to noise",
+            UserWarning,
+            stacklevel=2,
+        )
 
 
 def training_curve(history: pd.DataFrame, method: str, best_step: int):

@@ -22,7 +22,15 @@ import pandas as pd
 import pydantic
 import torch
 
-from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table, write_text
+from pipelines.artifacts import (
+    RunFolder,
+    atomic_path,
+    record_stage,
+    save_figure,
+    write_json,
+    write_table,
+    write_text,
+)
 from pipelines.progress import progress_bar
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.maze.online import METHODS, Method, OnlineConfig, run_online
@@ -40,10 +48,12 @@ def comma_list(value: Any) -> Any:
 class MazeConfig(OnlineConfig):
     """maze: which methods and seeds, and the online run's settings (OnlineConfig's fields)."""
 
-    methods: list[Method] = pydantic.Field(default_factory=lambda: ["preference"],
-                                           description="methods to run, comma-separated, or `all`")
-    seeds: list[pydantic.NonNegativeInt] = pydantic.Field(default_factory=lambda: [0, 1, 2, 3, 4],
-                                                          description="one run per seed (Figure 2: five)")
+    methods: list[Method] = pydantic.Field(
+        default_factory=lambda: ["preference"], description="methods to run, comma-separated, or `all`"
+    )
+    seeds: list[pydantic.NonNegativeInt] = pydantic.Field(
+        default_factory=lambda: [0, 1, 2, 3, 4], description="one run per seed (Figure 2: five)"
+    )
 
     @pydantic.field_validator("methods", mode="before")
     @classmethod
@@ -79,27 +89,48 @@ def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[st
         for seed in config.seeds:
             with progress_bar(f"maze {method} seed {seed}", total=config.steps, quiet=quiet) as progress:
                 result = run_online(online, method, seed, progress)
-            curves.append(result.curve.assign(method=method, maze=config.maze, reward_noise=config.reward_noise,
-                                              seed=seed))
+            curves.append(
+                result.curve.assign(
+                    method=method, maze=config.maze, reward_noise=config.reward_noise, seed=seed
+                )
+            )
             last = result.curve.iloc[-1]
-            runs.append({"seed": seed, "steps_per_second": result.steps_per_second,
-                         "wall_seconds": result.wall_seconds, "final_success_rate": last["success_rate"],
-                         "final_episodic_reward": last["episodic_reward"]})
+            runs.append(
+                {
+                    "seed": seed,
+                    "steps_per_second": result.steps_per_second,
+                    "wall_seconds": result.wall_seconds,
+                    "final_success_rate": last["success_rate"],
+                    "final_episodic_reward": last["episodic_reward"],
+                }
+            )
             actor_path = folder / f"actor-s{seed}.pt"
             with atomic_path(actor_path) as temporary:
                 torch.save(result.agent.actor.state_dict(), temporary)
             outputs.append(actor_path)
-        columns = ["method", "maze", "reward_noise", "seed", "step", "episodic_reward", "success_rate",
-                   "train_success_rate"]
-        outputs += [write_table(folder / "curves.csv", pd.concat(curves)[columns]),
-                    write_table(folder / "runs.csv", pd.DataFrame(runs)),
-                    write_json(folder / "config.json", {**config.model_dump(mode="json"), "method": method})]
+        columns = [
+            "method",
+            "maze",
+            "reward_noise",
+            "seed",
+            "step",
+            "episodic_reward",
+            "success_rate",
+            "train_success_rate",
+        ]
+        outputs += [
+            write_table(folder / "curves.csv", pd.concat(curves)[columns]),
+            write_table(folder / "runs.csv", pd.DataFrame(runs)),
+            write_json(folder / "config.json", {**config.model_dump(mode="json"), "method": method}),
+        ]
     all_curves = comparable_curves(run, config.maze, config.reward_noise)
     table = summary_table(all_curves, run)
     for method in config.methods:
         folder = run.maze / method
-        outputs += [save_figure(folder / "figure.png", learning_curves(all_curves, config.maze)),
-                    write_text(folder / "summary.md", summary_markdown(table, config))]
+        outputs += [
+            save_figure(folder / "figure.png", learning_curves(all_curves, config.maze)),
+            write_text(folder / "summary.md", summary_markdown(table, config)),
+        ]
     record_stage(run, "maze", config, None, outputs=outputs)
     ran = table[table["method"].isin(config.methods)]
     return {
@@ -128,28 +159,46 @@ def summary_table(curves: pd.DataFrame, run: RunFolder) -> pd.DataFrame:
         final = frame[frame["step"] == frame["step"].max()]
         per_seed_auc = frame.groupby("seed")["success_rate"].mean()
         speed = pd.read_csv(run.maze / method / "runs.csv")["steps_per_second"]
-        rows.append({
-            "method": method, "seeds": final["seed"].nunique(), "steps": int(frame["step"].max()),
-            "final_success": f"{final['success_rate'].mean():.2f} ± {final['success_rate'].std(ddof=0):.2f}",
-            "final_episodic_reward": f"{final['episodic_reward'].mean():.2f} ± "
-                                     f"{final['episodic_reward'].std(ddof=0):.2f}",
-            "mean_success_over_evaluations": f"{per_seed_auc.mean():.2f} ± {per_seed_auc.std(ddof=0):.2f}",
-            "steps_per_second": float(speed.mean()),
-        })
+        rows.append(
+            {
+                "method": method,
+                "seeds": final["seed"].nunique(),
+                "steps": int(frame["step"].max()),
+                "final_success": f"{final['success_rate'].mean():.2f} ± {final['success_rate'].std(ddof=0):.2f}",
+                "final_episodic_reward": f"{final['episodic_reward'].mean():.2f} ± "
+                f"{final['episodic_reward'].std(ddof=0):.2f}",
+                "mean_success_over_evaluations": f"{per_seed_auc.mean():.2f} ± {per_seed_auc.std(ddof=0):.2f}",
+                "steps_per_second": float(speed.mean()),
+            }
+        )
     return pd.DataFrame(rows)
 
 
 def summary_markdown(table: pd.DataFrame, config: MazeConfig) -> str:
-    header = ["method", "seeds", "steps", "final success", "final episodic reward",
-              "mean success over evaluations", "env steps/s (SAC updates)"]
-    lines = [f"# PointMaze {config.maze}, reward noise {config.reward_noise:g}", "",
-             f"Evaluation: {config.eval_episodes} deterministic episodes every {config.eval_every} steps; "
-             "mean ± sd over seeds.", "",
-             "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    header = [
+        "method",
+        "seeds",
+        "steps",
+        "final success",
+        "final episodic reward",
+        "mean success over evaluations",
+        "env steps/s (SAC updates)",
+    ]
+    lines = [
+        f"# PointMaze {config.maze}, reward noise {config.reward_noise:g}",
+        "",
+        f"Evaluation: {config.eval_episodes} deterministic episodes every {config.eval_every} steps; "
+        "mean ± sd over seeds.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
     for row in table.itertuples():
-        lines.append(f"| {row.method} | {row.seeds} | {row.steps} | {row.final_success} | "
-                     f"{row.final_episodic_reward} | {row.mean_success_over_evaluations} | "
-                     f"{row.steps_per_second:.0f} |")
+        lines.append(
+            f"| {row.method} | {row.seeds} | {row.steps} | {row.final_success} | "
+            f"{row.final_episodic_reward} | {row.mean_success_over_evaluations} | "
+            f"{row.steps_per_second:.0f} |"
+        )
     return "\n".join(lines) + "\n"
 
 

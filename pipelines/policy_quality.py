@@ -67,7 +67,9 @@ class Variant(StrictConfig):
 class PolicyQualityConfig(StrictConfig):
     patients: int = pydantic.Field(5000, gt=0, description="simulated stays of the run")
     seed: int = pydantic.Field(0, ge=0, description="cohort and split seed")
-    reward_steps: int = pydantic.Field(5000, gt=0, description="fit-reward steps (preference and rrd-unbiased)")
+    reward_steps: int = pydantic.Field(
+        5000, gt=0, description="fit-reward steps (preference and rrd-unbiased)"
+    )
     algos: list[str] = list(ALGORITHMS)
     rewards: list[str] = ["terminal", "hand", "preference", "ircr", "rrd-unbiased"]
     seeds: list[int] = [0, 1, 2]
@@ -77,7 +79,9 @@ class PolicyQualityConfig(StrictConfig):
     ablations: list[Variant] = []
     curves: list[str] = []  # variant names whose checkpoints are rolled out along training
     ensembles: list[str] = []  # grid variants whose seed ensemble is rolled out too
-    rollout_patients: int = pydantic.Field(4000, gt=0, description="new patients per policy (common random numbers)")
+    rollout_patients: int = pydantic.Field(
+        4000, gt=0, description="new patients per policy (common random numbers)"
+    )
     rollout_seed: int = pydantic.Field(1, ge=0, description="which new patients")
     curve_patients: int = pydantic.Field(1000, gt=0, description="new patients per checkpoint")
     device: str = "cpu"
@@ -86,10 +90,17 @@ class PolicyQualityConfig(StrictConfig):
         """Every algo x reward with the algorithm's defaults; bc ignores the reward, so it runs once."""
         variants = []
         for algo in self.algos:
-            for reward in (self.rewards[:1] if algo == "bc" else self.rewards):
+            for reward in self.rewards[:1] if algo == "bc" else self.rewards:
                 name = f"{algo}-{reward}"
-                variants.append(Variant(name=name, algo=algo, reward=reward, algo_config=self.algo_configs.get(algo, {}),
-                                        ensemble=name in self.ensembles))
+                variants.append(
+                    Variant(
+                        name=name,
+                        algo=algo,
+                        reward=reward,
+                        algo_config=self.algo_configs.get(algo, {}),
+                        ensemble=name in self.ensembles,
+                    )
+                )
         return variants + list(self.ablations)
 
 
@@ -98,9 +109,12 @@ def main() -> None:
     parser.add_argument("--config", type=Path, default=Path("pipelines/configs/policy_quality.toml"))
     parser.add_argument("--run", type=Path, default=Path("runs/policy-quality"))
     parser.add_argument("--out", type=Path, default=Path("reports"))
-    parser.add_argument("--only", default=None,
-                        help="train and roll out only the variants matching this glob (the report waits for all): "
-                             "two processes with disjoint globs share the two cores")
+    parser.add_argument(
+        "--only",
+        default=None,
+        help="train and roll out only the variants matching this glob (the report waits for all): "
+        "two processes with disjoint globs share the two cores",
+    )
     parser.add_argument("--quiet", action="store_true")
     args = parser.parse_args()
     config = PolicyQualityConfig.model_validate(tomllib.loads(args.config.read_text()))
@@ -108,8 +122,14 @@ def main() -> None:
     build_report(config, RunFolder(args.run), args.out, command, args.quiet, args.only)
 
 
-def build_report(config: PolicyQualityConfig, run: RunFolder, out: Path, command: str, quiet: bool = False,
-                 only: str | None = None) -> Path | None:
+def build_report(
+    config: PolicyQualityConfig,
+    run: RunFolder,
+    out: Path,
+    command: str,
+    quiet: bool = False,
+    only: str | None = None,
+) -> Path | None:
     """Run every variant not done yet and write the report; with `only`, just those variants (no report)."""
     prepare_run(config, run, quiet)
     transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
@@ -136,21 +156,34 @@ def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> Non
         run_preprocess(PreprocessConfig(patients=config.patients, seed=config.seed), run, quiet)
     for method in ("preference", "rrd-unbiased"):
         if not (run.reward / method / "model.pt").is_file():
-            run_fit_reward(FitRewardConfig(method=method, steps=config.reward_steps, seed=config.seed,
-                                           device=config.device), run, quiet)
+            run_fit_reward(
+                FitRewardConfig(
+                    method=method, steps=config.reward_steps, seed=config.seed, device=config.device
+                ),
+                run,
+                quiet,
+            )
     if not run.split("test", relabelled=True).is_file():
         run_relabel(RelabelConfig(device=config.device), run, quiet)
 
 
-def reference_results(config: PolicyQualityConfig, run: RunFolder, transform: CohortTransform) -> dict[str, dict]:
+def reference_results(
+    config: PolicyQualityConfig, run: RunFolder, transform: CohortTransform
+) -> dict[str, dict]:
     path = run.root / "quality" / "references.json"
     settings = {"patients": config.rollout_patients, "seed": config.rollout_seed}
     if path.is_file() and json.loads(path.read_text())["settings"] == settings:
         return json.loads(path.read_text())["results"]
-    policies = {"physician": "physician", "observation rule": ObservationRule(transform),
-                "no-treatment": "no-treatment", "oracle": "oracle"}
-    results = {name: rollout(policy, config.rollout_patients, config.rollout_seed, transform).to_dict()
-               for name, policy in policies.items()}
+    policies = {
+        "physician": "physician",
+        "observation rule": ObservationRule(transform),
+        "no-treatment": "no-treatment",
+        "oracle": "oracle",
+    }
+    results = {
+        name: rollout(policy, config.rollout_patients, config.rollout_seed, transform).to_dict()
+        for name, policy in policies.items()
+    }
     write_json(path, {"settings": settings, "results": results})
     return results
 
@@ -160,8 +193,15 @@ class _DiagnosticContext:
 
     def __init__(self, run: RunFolder, transform: CohortTransform) -> None:
         self.frame = pd.read_parquet(run.split("test", relabelled=True))
-        steps = {name: logged_steps(pd.read_parquet(run.split(name, relabelled=True)), run.split(name),
-                                    transform.state_columns, "reward_terminal") for name in ("train", "val", "test")}
+        steps = {
+            name: logged_steps(
+                pd.read_parquet(run.split(name, relabelled=True)),
+                run.split(name),
+                transform.state_columns,
+                "reward_terminal",
+            )
+            for name in ("train", "val", "test")
+        }
         physician = fit_run_physician(run, steps["train"], steps["val"], KNNBehaviourConfig())
         self.states, self.actions = steps["test"].states, steps["test"].actions
         self.pi_b = physician.probabilities("test", steps["test"])
@@ -173,51 +213,98 @@ class _DiagnosticContext:
         return diagnose(policy, self.states, self.actions, returns, self.pi_b).to_dict()
 
 
-def variant_results(config: PolicyQualityConfig, variant: Variant, run: RunFolder, transform: CohortTransform,
-                    context: _DiagnosticContext, quiet: bool) -> dict[str, list[dict]]:
+def variant_results(
+    config: PolicyQualityConfig,
+    variant: Variant,
+    run: RunFolder,
+    transform: CohortTransform,
+    context: _DiagnosticContext,
+    quiet: bool,
+) -> dict[str, list[dict]]:
     """Train (3 seeds), roll out and diagnose one variant, or read its results when unchanged."""
     path = run.root / "quality" / f"{variant.name}.json"
     gradient = issubclass(ALGORITHMS[variant.algo], GradientLearner)
     seeds = config.algo_seeds.get(variant.algo, config.seeds)
     steps = (variant.steps or config.steps) if gradient else None
-    settings = {"variant": variant.model_dump(mode="json"), "seeds": seeds,
-                "steps": steps, "patients": config.rollout_patients,
-                "rollout_seed": config.rollout_seed, "curve": variant.name in config.curves,
-                "curve_patients": config.curve_patients}
+    settings = {
+        "variant": variant.model_dump(mode="json"),
+        "seeds": seeds,
+        "steps": steps,
+        "patients": config.rollout_patients,
+        "rollout_seed": config.rollout_seed,
+        "curve": variant.name in config.curves,
+        "curve_patients": config.curve_patients,
+    }
     key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
     if path.is_file() and json.loads(path.read_text())["key"] == key:
         return json.loads(path.read_text())["results"]
-    train = TrainPolicyConfig(algo=variant.algo, reward=variant.reward, seeds=seeds, name=variant.name,
-                              steps=steps, device=config.device,
-                              algo_config=variant.algo_config, select=variant.select,
-                              keep_checkpoints=gradient and variant.name in config.curves)
+    train = TrainPolicyConfig(
+        algo=variant.algo,
+        reward=variant.reward,
+        seeds=seeds,
+        name=variant.name,
+        steps=steps,
+        device=config.device,
+        algo_config=variant.algo_config,
+        select=variant.select,
+        keep_checkpoints=gradient and variant.name in config.curves,
+    )
     run_train_policy(train, run, quiet=quiet)
     results: dict[str, list[dict]] = {"seeds": [], "curve": []}
-    described = {"variant": variant.name, "algo": variant.algo, "reward": variant.reward, "knob": variant.knob}
+    described = {
+        "variant": variant.name,
+        "algo": variant.algo,
+        "reward": variant.reward,
+        "knob": variant.knob,
+    }
     with progress_bar(f"roll out {variant.name}", total=len(seeds), quiet=quiet) as progress:
         for index, seed in enumerate(seeds):
             folder = run.policies / policy_name(variant.name, seed)
             policy = load_policy(folder)
             truth = rollout(policy, config.rollout_patients, config.rollout_seed, transform).to_dict()
             training = json.loads((folder / "training.json").read_text())
-            results["seeds"].append({**described, "seed": seed, "mortality": truth["mortality"],
-                                     "mortality_low": truth["mortality_ci"][0],
-                                     "mortality_high": truth["mortality_ci"][1],
-                                     "selected_step": training.get("selected_step"),
-                                     **context.diagnose(policy, variant.reward)})
+            results["seeds"].append(
+                {
+                    **described,
+                    "seed": seed,
+                    "mortality": truth["mortality"],
+                    "mortality_low": truth["mortality_ci"][0],
+                    "mortality_high": truth["mortality_ci"][1],
+                    "selected_step": training.get("selected_step"),
+                    **context.diagnose(policy, variant.reward),
+                }
+            )
             for checkpoint in sorted((folder / "checkpoints").glob("step-*"), key=lambda p: int(p.name[5:])):
                 policy = load_policy(checkpoint)
                 truth = rollout(policy, config.curve_patients, config.rollout_seed, transform).to_dict()
-                results["curve"].append({**described, "seed": seed, "step": int(checkpoint.name[5:]),
-                                         "mortality": truth["mortality"], **context.diagnose(policy, variant.reward)})
+                results["curve"].append(
+                    {
+                        **described,
+                        "seed": seed,
+                        "step": int(checkpoint.name[5:]),
+                        "mortality": truth["mortality"],
+                        **context.diagnose(policy, variant.reward),
+                    }
+                )
             progress(index + 1, len(seeds))
     if variant.ensemble:
-        ensemble = SeedEnsemble([load_policy(run.policies / policy_name(variant.name, seed)) for seed in seeds])
+        ensemble = SeedEnsemble(
+            [load_policy(run.policies / policy_name(variant.name, seed)) for seed in seeds]
+        )
         truth = rollout(ensemble, config.rollout_patients, config.rollout_seed, transform).to_dict()
-        results["seeds"].append({**described, "variant": f"{variant.name}-ensemble", "knob": "seed ensemble",
-                                 "seed": -1, "mortality": truth["mortality"], "mortality_low": truth["mortality_ci"][0],
-                                 "mortality_high": truth["mortality_ci"][1], "selected_step": None,
-                                 **context.diagnose(ensemble, variant.reward)})
+        results["seeds"].append(
+            {
+                **described,
+                "variant": f"{variant.name}-ensemble",
+                "knob": "seed ensemble",
+                "seed": -1,
+                "mortality": truth["mortality"],
+                "mortality_low": truth["mortality_ci"][0],
+                "mortality_high": truth["mortality_ci"][1],
+                "selected_step": None,
+                **context.diagnose(ensemble, variant.reward),
+            }
+        )
     write_json(path, {"key": key, "settings": settings, "results": results})
     return results
 
@@ -244,7 +331,9 @@ class SeedEnsemble:
         return softmax(restrict(self.q_values(states), self.allowed_actions(states)), temperature)
 
     def greedy_action(self, states: np.ndarray) -> np.ndarray:
-        return np.argmax(restrict(self.q_values(states), self.allowed_actions(states)), axis=1).astype(np.int64)
+        return np.argmax(restrict(self.q_values(states), self.allowed_actions(states)), axis=1).astype(
+            np.int64
+        )
 
 
 # the report ------------------------------------------------------------------------------------------------
@@ -255,7 +344,11 @@ def _percent(value: float) -> str:
 
 
 def _number(value: Any, digits: int = 2) -> str:
-    return "" if value is None or (isinstance(value, float) and not np.isfinite(value)) else f"{value:.{digits}f}"
+    return (
+        ""
+        if value is None or (isinstance(value, float) and not np.isfinite(value))
+        else f"{value:.{digits}f}"
+    )
 
 
 def summarise(seeds: pd.DataFrame) -> pd.DataFrame:
@@ -263,25 +356,50 @@ def summarise(seeds: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for name, group in seeds.groupby("variant", sort=False):
         first = group.iloc[0]
-        rows.append({
-            "variant": name, "algo": first["algo"], "reward": first["reward"], "knob": first["knob"],
-            "mortality": group["mortality"].mean(), "seed_min": group["mortality"].min(),
-            "seed_max": group["mortality"].max(),
-            **{column: group[column].mean() for column in
-               ("unsupported_share", "physician_probability", "mean_greedy_q", "mean_logged_q", "mean_return",
-                "overestimation", "action_tv", "agreement")},
-        })
+        rows.append(
+            {
+                "variant": name,
+                "algo": first["algo"],
+                "reward": first["reward"],
+                "knob": first["knob"],
+                "mortality": group["mortality"].mean(),
+                "seed_min": group["mortality"].min(),
+                "seed_max": group["mortality"].max(),
+                **{
+                    column: group[column].mean()
+                    for column in (
+                        "unsupported_share",
+                        "physician_probability",
+                        "mean_greedy_q",
+                        "mean_logged_q",
+                        "mean_return",
+                        "overestimation",
+                        "action_tv",
+                        "agreement",
+                    )
+                },
+            }
+        )
     return pd.DataFrame(rows)
 
 
 def _reference_line(references: dict[str, dict]) -> str:
-    return ", ".join(f"{name} {_percent(result['mortality'])} "
-                     f"[{_percent(result['mortality_ci'][0])}, {_percent(result['mortality_ci'][1])}]"
-                     for name, result in references.items())
+    return ", ".join(
+        f"{name} {_percent(result['mortality'])} "
+        f"[{_percent(result['mortality_ci'][0])}, {_percent(result['mortality_ci'][1])}]"
+        for name, result in references.items()
+    )
 
 
-def render(config: PolicyQualityConfig, seeds: pd.DataFrame, curves: pd.DataFrame, references: dict[str, dict],
-           run: RunFolder, out: Path, command: str) -> str:
+def render(
+    config: PolicyQualityConfig,
+    seeds: pd.DataFrame,
+    curves: pd.DataFrame,
+    references: dict[str, dict],
+    run: RunFolder,
+    out: Path,
+    command: str,
+) -> str:
     summary = summarise(seeds)
     physician = references["physician"]["mortality"]
     grid = summary[summary["knob"] == "default"]
@@ -314,10 +432,13 @@ def render(config: PolicyQualityConfig, seeds: pd.DataFrame, curves: pd.DataFram
         _ablation_table(summary),
     ]
     if not curves.empty:
-        lines += ["\n## Along training (checkpoints)\n",
-                  f"Each checkpoint's greedy policy on {config.curve_patients:,} new patients (seed "
-                  f"{config.rollout_seed}).\n", "![along training](figures/policy_quality_training.png)\n",
-                  _curve_table(curves)]
+        lines += [
+            "\n## Along training (checkpoints)\n",
+            f"Each checkpoint's greedy policy on {config.curve_patients:,} new patients (seed "
+            f"{config.rollout_seed}).\n",
+            "![along training](figures/policy_quality_training.png)\n",
+            _curve_table(curves),
+        ]
     return "\n".join(lines) + "\n"
 
 
@@ -327,21 +448,31 @@ def _goal_section(grid: pd.DataFrame, references: dict[str, dict], run: RunFolde
     lines = ["## The goals\n", "| goal | measured | met |", "| --- | --- | --- |"]
     if "d3qn-ec-preference" in by_name:
         ours = by_name["d3qn-ec-preference"]
-        lines.append(f"| d3qn-ec/preference at least 3 points below the physician ({_percent(physician)}) | "
-                     f"{_percent(ours)} ({100 * (ours - physician):+.1f} points) | "
-                     f"{'yes' if ours <= physician - 0.03 else 'no'} |")
+        lines.append(
+            f"| d3qn-ec/preference at least 3 points below the physician ({_percent(physician)}) | "
+            f"{_percent(ours)} ({100 * (ours - physician):+.1f} points) | "
+            f"{'yes' if ours <= physician - 0.03 else 'no'} |"
+        )
         for other in ("hand", "terminal"):
             if f"d3qn-ec-{other}" in by_name:
                 theirs = by_name[f"d3qn-ec-{other}"]
-                lines.append(f"| d3qn-ec/preference no worse than d3qn-ec/{other} | {_percent(ours)} vs "
-                             f"{_percent(theirs)} | {'yes' if ours <= theirs else 'no'} |")
+                lines.append(
+                    f"| d3qn-ec/preference no worse than d3qn-ec/{other} | {_percent(ours)} vs "
+                    f"{_percent(theirs)} | {'yes' if ours <= theirs else 'no'} |"
+                )
     q_learners = grid[grid["algo"] != "bc"]
     worse = q_learners[q_learners["mortality"] > physician]
-    lines.append(f"| every Q-learner at least level with the physician | {len(worse)} of {len(q_learners)} "
-                 f"variants above {_percent(physician)}"
-                 + (f" (worst: {worse.sort_values('mortality').iloc[-1]['variant']} "
-                    f"{_percent(worse['mortality'].max())})" if len(worse) else "")
-                 + f" | {'yes' if worse.empty else 'no'} |")
+    lines.append(
+        f"| every Q-learner at least level with the physician | {len(worse)} of {len(q_learners)} "
+        f"variants above {_percent(physician)}"
+        + (
+            f" (worst: {worse.sort_values('mortality').iloc[-1]['variant']} "
+            f"{_percent(worse['mortality'].max())})"
+            if len(worse)
+            else ""
+        )
+        + f" | {'yes' if worse.empty else 'no'} |"
+    )
     metrics_path = run.reward / "preference" / "metrics.json"
     if metrics_path.is_file():
         metrics = json.loads(metrics_path.read_text())
@@ -350,8 +481,10 @@ def _goal_section(grid: pd.DataFrame, references: dict[str, dict], run: RunFolde
             if model_key in metrics and majority_key in metrics:
                 model, majority = metrics[model_key], metrics[majority_key]
                 beats = model > majority if higher_better else model < majority
-                lines.append(f"| reward model above the majority label on {model_key} (this cohort) | "
-                             f"{model:.3f} vs {majority:.3f} | {'yes' if beats else 'no'} |")
+                lines.append(
+                    f"| reward model above the majority label on {model_key} (this cohort) | "
+                    f"{model:.3f} vs {majority:.3f} | {'yes' if beats else 'no'} |"
+                )
     lines.append("| reward model on a cohort with 20-30% deaths | see reports/reward_quality.md | |")
     return "\n".join(lines) + "\n"
 
@@ -360,27 +493,37 @@ def _findings(summary: pd.DataFrame, physician: float) -> str:
     """What the numbers below say, computed from them: the best variants, and what each knob did."""
     grid = summary[summary["knob"] == "default"]
     best = summary.sort_values("mortality").head(3)
-    lines = ["## What the numbers say\n",
-             "- Best variants: " + ", ".join(f"{row['variant']} {_percent(row['mortality'])}"
-                                             for _, row in best.iterrows())
-             + f" (physician {_percent(physician)}); {int((grid['mortality'] < physician).sum())} of {len(grid)} "
-               "default variants are below the physician."]
+    lines = [
+        "## What the numbers say\n",
+        "- Best variants: "
+        + ", ".join(f"{row['variant']} {_percent(row['mortality'])}" for _, row in best.iterrows())
+        + f" (physician {_percent(physician)}); {int((grid['mortality'] < physician).sum())} of {len(grid)} "
+        "default variants are below the physician.",
+    ]
     for reward, group in grid.groupby("reward", sort=False):
-        lines.append(f"- Reward `{reward}`: mean over algorithms {_percent(group['mortality'].mean())}, best "
-                     f"{group.sort_values('mortality').iloc[0]['variant']} {_percent(group['mortality'].min())}.")
+        lines.append(
+            f"- Reward `{reward}`: mean over algorithms {_percent(group['mortality'].mean())}, best "
+            f"{group.sort_values('mortality').iloc[0]['variant']} {_percent(group['mortality'].min())}."
+        )
     if len(grid) > 2:
-        for column, label in (("unsupported_share", "the unsupported share"), ("action_tv", "the distance (TV) to "
-                                                                             "the physicians' actions")):
+        for column, label in (
+            ("unsupported_share", "the unsupported share"),
+            ("action_tv", "the distance (TV) to the physicians' actions"),
+        ):
             correlation = grid[[column, "mortality"]].corr(method="spearman").iloc[0, 1]
-            lines.append(f"- Across the default variants, the Spearman correlation of {label} with true mortality "
-                         f"is {correlation:+.2f}.")
+            lines.append(
+                f"- Across the default variants, the Spearman correlation of {label} with true mortality "
+                f"is {correlation:+.2f}."
+            )
     by_name = summary.set_index("variant")
     for name, row in by_name[by_name["knob"] != "default"].iterrows():
         baseline = f"{row['algo']}-{row['reward']}"
         if baseline in by_name.index:
             change = 100 * (row["mortality"] - by_name.loc[baseline, "mortality"])
-            lines.append(f"- {row['knob']} ({name} against {baseline}): {change:+.1f} points, unsupported share "
-                         f"{_percent(by_name.loc[baseline, 'unsupported_share'])} -> {_percent(row['unsupported_share'])}.")
+            lines.append(
+                f"- {row['knob']} ({name} against {baseline}): {change:+.1f} points, unsupported share "
+                f"{_percent(by_name.loc[baseline, 'unsupported_share'])} -> {_percent(row['unsupported_share'])}."
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -396,26 +539,58 @@ def _pivot(grid: pd.DataFrame, physician: float) -> str:
                 continue
             row = match.iloc[0]
             mark = "**" if row["mortality"] < physician else ""
-            cells.append(f"{mark}{_percent(row['mortality'])}{mark} ({_percent(row['seed_min'])}-"
-                         f"{_percent(row['seed_max'])})")
+            cells.append(
+                f"{mark}{_percent(row['mortality'])}{mark} ({_percent(row['seed_min'])}-"
+                f"{_percent(row['seed_max'])})"
+            )
         lines.append(f"| {algo} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + f"\n\nBold: below the physician's {_percent(physician)}. In brackets: the seeds' range.\n"
+    return (
+        "\n".join(lines)
+        + f"\n\nBold: below the physician's {_percent(physician)}. In brackets: the seeds' range.\n"
+    )
 
 
-DIAGNOSTIC_COLUMNS = ("mortality", "unsupported_share", "physician_probability", "mean_greedy_q", "mean_logged_q",
-                      "mean_return", "action_tv", "agreement")
-DIAGNOSTIC_HEADERS = ("true mortality", "unsupported", "pi_b(greedy)", "max-Q", "logged Q", "G", "TV", "agree")
+DIAGNOSTIC_COLUMNS = (
+    "mortality",
+    "unsupported_share",
+    "physician_probability",
+    "mean_greedy_q",
+    "mean_logged_q",
+    "mean_return",
+    "action_tv",
+    "agreement",
+)
+DIAGNOSTIC_HEADERS = (
+    "true mortality",
+    "unsupported",
+    "pi_b(greedy)",
+    "max-Q",
+    "logged Q",
+    "G",
+    "TV",
+    "agree",
+)
 
 
 def _diagnostic_row(row: pd.Series, label: str) -> str:
-    values = [_percent(row["mortality"]), _percent(row["unsupported_share"]), _number(row["physician_probability"]),
-              _number(row["mean_greedy_q"], 1), _number(row["mean_logged_q"], 1), _number(row["mean_return"], 1),
-              _number(row["action_tv"]), _number(row["agreement"])]
+    values = [
+        _percent(row["mortality"]),
+        _percent(row["unsupported_share"]),
+        _number(row["physician_probability"]),
+        _number(row["mean_greedy_q"], 1),
+        _number(row["mean_logged_q"], 1),
+        _number(row["mean_return"], 1),
+        _number(row["action_tv"]),
+        _number(row["agreement"]),
+    ]
     return f"| {label} | " + " | ".join(values) + " |"
 
 
 def _diagnostic_table(summary: pd.DataFrame) -> str:
-    lines = ["| variant | " + " | ".join(DIAGNOSTIC_HEADERS) + " |", "| --- |" + " ---: |" * len(DIAGNOSTIC_HEADERS)]
+    lines = [
+        "| variant | " + " | ".join(DIAGNOSTIC_HEADERS) + " |",
+        "| --- |" + " ---: |" * len(DIAGNOSTIC_HEADERS),
+    ]
     lines += [_diagnostic_row(row, row["variant"]) for _, row in summary.sort_values("mortality").iterrows()]
     return "\n".join(lines) + "\n"
 
@@ -423,32 +598,51 @@ def _diagnostic_table(summary: pd.DataFrame) -> str:
 def _ablation_table(summary: pd.DataFrame) -> str:
     """Each ablation beside the default of its algo and reward (the grid's cell)."""
     by_name = summary.set_index("variant")
-    lines = ["| variant | knob | default's mortality | mortality | change | seeds | unsupported | TV | max-Q - G |",
-             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = [
+        "| variant | knob | default's mortality | mortality | change | seeds | unsupported | TV | max-Q - G |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for name, row in by_name[by_name["knob"] != "default"].iterrows():
         baseline = f"{row['algo']}-{row['reward']}"
         default = by_name.loc[baseline, "mortality"] if baseline in by_name.index else np.nan
         change = f"{100 * (row['mortality'] - default):+.1f} points" if np.isfinite(default) else ""
-        lines.append(f"| {name} | {row['knob']} | {_percent(default) if np.isfinite(default) else ''} | "
-                     f"{_percent(row['mortality'])} | {change} | {_percent(row['seed_min'])}-{_percent(row['seed_max'])} | "
-                     f"{_percent(row['unsupported_share'])} | {_number(row['action_tv'])} | "
-                     f"{_number(row['overestimation'], 1)} |")
+        lines.append(
+            f"| {name} | {row['knob']} | {_percent(default) if np.isfinite(default) else ''} | "
+            f"{_percent(row['mortality'])} | {change} | {_percent(row['seed_min'])}-{_percent(row['seed_max'])} | "
+            f"{_percent(row['unsupported_share'])} | {_number(row['action_tv'])} | "
+            f"{_number(row['overestimation'], 1)} |"
+        )
     return "\n".join(lines) + "\n"
 
 
 def _curve_table(curves: pd.DataFrame) -> str:
-    table = curves.groupby(["variant", "step"], sort=False)[["mortality", "unsupported_share", "overestimation",
-                                                             "action_tv"]].mean().reset_index()
-    lines = ["| variant | step | true mortality | unsupported | max-Q - G | TV |", "| --- | ---: | ---: | ---: | ---: | ---: |"]
+    table = (
+        curves.groupby(["variant", "step"], sort=False)[
+            ["mortality", "unsupported_share", "overestimation", "action_tv"]
+        ]
+        .mean()
+        .reset_index()
+    )
+    lines = [
+        "| variant | step | true mortality | unsupported | max-Q - G | TV |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
     for _, row in table.iterrows():
-        lines.append(f"| {row['variant']} | {int(row['step']):,} | {_percent(row['mortality'])} | "
-                     f"{_percent(row['unsupported_share'])} | {_number(row['overestimation'], 1)} | "
-                     f"{_number(row['action_tv'])} |")
+        lines.append(
+            f"| {row['variant']} | {int(row['step']):,} | {_percent(row['mortality'])} | "
+            f"{_percent(row['unsupported_share'])} | {_number(row['overestimation'], 1)} | "
+            f"{_number(row['action_tv'])} |"
+        )
     return "\n".join(lines) + "\n"
 
 
-def _figures(summary: pd.DataFrame, seeds: pd.DataFrame, curves: pd.DataFrame, references: dict[str, dict],
-             folder: Path) -> None:
+def _figures(
+    summary: pd.DataFrame,
+    seeds: pd.DataFrame,
+    curves: pd.DataFrame,
+    references: dict[str, dict],
+    folder: Path,
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -461,15 +655,27 @@ def _figures(summary: pd.DataFrame, seeds: pd.DataFrame, curves: pd.DataFrame, r
     figure, axis = plt.subplots(figsize=(8, 0.6 * len(algos) + 1.8))
     for offset, reward in enumerate(rewards):
         for row_index, algo in enumerate(algos):
-            points = seeds[(seeds["knob"] == "default") & (seeds["algo"] == algo) & (seeds["reward"] == reward)]
+            points = seeds[
+                (seeds["knob"] == "default") & (seeds["algo"] == algo) & (seeds["reward"] == reward)
+            ]
             if points.empty:
                 continue
             y = row_index + (offset - (len(rewards) - 1) / 2) * 0.13
-            axis.scatter(100 * points["mortality"], [y] * len(points), color=colours[reward], s=14,
-                         label=reward if row_index == 0 or algo == "bc" else None)
+            axis.scatter(
+                100 * points["mortality"],
+                [y] * len(points),
+                color=colours[reward],
+                s=14,
+                label=reward if row_index == 0 or algo == "bc" else None,
+            )
     for name, style in zip(REFERENCES, ("-", "--", ":", "-.")):
-        axis.axvline(100 * references[name]["mortality"], color="black", linestyle=style, linewidth=1,
-                     label=f"{name} {_percent(references[name]['mortality'])}")
+        axis.axvline(
+            100 * references[name]["mortality"],
+            color="black",
+            linestyle=style,
+            linewidth=1,
+            label=f"{name} {_percent(references[name]['mortality'])}",
+        )
     axis.set_yticks(range(len(algos)), algos)
     axis.invert_yaxis()
     axis.set_xlabel("true in-hospital mortality, % (one dot per seed)")
@@ -482,15 +688,26 @@ def _figures(summary: pd.DataFrame, seeds: pd.DataFrame, curves: pd.DataFrame, r
 
     figure, axes = plt.subplots(1, 3, figsize=(13, 3.8))
     physician = 100 * references["physician"]["mortality"]
-    for axis, (column, label) in zip(axes, (("unsupported_share", "unsupported greedy actions (pi_b < 0.01)"),
-                                            ("overestimation", "mean max-Q minus realised return"),
-                                            ("action_tv", "TV distance to the physicians' actions"))):
+    for axis, (column, label) in zip(
+        axes,
+        (
+            ("unsupported_share", "unsupported greedy actions (pi_b < 0.01)"),
+            ("overestimation", "mean max-Q minus realised return"),
+            ("action_tv", "TV distance to the physicians' actions"),
+        ),
+    ):
         for reward in dict.fromkeys(seeds["reward"]):
             colour = colours.get(reward, "grey")
             for default, marker in ((True, "o"), (False, "x")):
                 points = seeds[((seeds["knob"] == "default") == default) & (seeds["reward"] == reward)]
-                axis.scatter(points[column], 100 * points["mortality"], color=colour, s=14, marker=marker,
-                             label=f"{reward}{'' if default else ' (ablations)'}" if len(points) else None)
+                axis.scatter(
+                    points[column],
+                    100 * points["mortality"],
+                    color=colour,
+                    s=14,
+                    marker=marker,
+                    label=f"{reward}{'' if default else ' (ablations)'}" if len(points) else None,
+                )
         axis.axhline(physician, color="black", linewidth=1, label="physician")
         axis.set_xlabel(label)
         axis.set_ylabel("true mortality, %")
@@ -502,7 +719,11 @@ def _figures(summary: pd.DataFrame, seeds: pd.DataFrame, curves: pd.DataFrame, r
     if curves.empty:
         return
     figure, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-    table = curves.groupby(["variant", "step"], sort=False)[["mortality", "unsupported_share"]].mean().reset_index()
+    table = (
+        curves.groupby(["variant", "step"], sort=False)[["mortality", "unsupported_share"]]
+        .mean()
+        .reset_index()
+    )
     for name, group in table.groupby("variant", sort=False):
         axes[0].plot(group["step"], 100 * group["mortality"], marker="o", label=name)
         axes[1].plot(group["step"], group["unsupported_share"], marker="o", label=name)

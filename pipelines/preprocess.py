@@ -18,8 +18,15 @@ from pipelines.progress import progress_bar
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort.readers import read_cohort, require_outcome
 from sepsis_rl.cohort.schema import (
-    FEATURE_COLUMNS, HOURLY_COLUMNS, HOURLY_DOSE_COLUMNS, MAX_STEPS, MIMICTABLE_COLUMNS, MIMICTABLE_DOSE_COLUMNS,
-    MIMICTABLE_OPTIONAL_COLUMNS, OUTCOME_COLUMNS, STAY_COLUMN,
+    FEATURE_COLUMNS,
+    HOURLY_COLUMNS,
+    HOURLY_DOSE_COLUMNS,
+    MAX_STEPS,
+    MIMICTABLE_COLUMNS,
+    MIMICTABLE_DOSE_COLUMNS,
+    MIMICTABLE_OPTIONAL_COLUMNS,
+    OUTCOME_COLUMNS,
+    STAY_COLUMN,
 )
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
@@ -30,7 +37,9 @@ from sepsis_rl.features.transform import CohortTransform, TransformConfig, out_o
 
 
 class PreprocessConfig(StrictConfig):
-    input: Path | None = None  # hourly or mimictable file (.csv or .parquet); None: generate the synthetic cohort
+    input: Path | None = (
+        None  # hourly or mimictable file (.csv or .parquet); None: generate the synthetic cohort
+    )
     format: Literal["hourly", "mimictable"] = "hourly"  # layout of --input
     columns: Path | None = None  # TOML `design_name = "user column"` renaming the input's columns
     outcome: Literal["died_in_hosp", "mortality_90d"] = "died_in_hosp"  # outcome behind `died` and rewards
@@ -63,11 +72,15 @@ def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False
         reasons = _drop_reasons(cohort, steps, config, list(doses))
         kept = steps.loc[~steps[STAY_COLUMN].isin(reasons.index)]
         if kept.empty:
-            raise UserInputError(f"{input_path}: no stay left after dropping ({_reason_counts(reasons, steps)})")
+            raise UserInputError(
+                f"{input_path}: no stay left after dropping ({_reason_counts(reasons, steps)})"
+            )
         progress(1, stage="aggregate")
         stay_outcome = kept.groupby(STAY_COLUMN, sort=True)[config.outcome].first()
         fractions = (config.train_fraction, config.val_fraction, config.test_fraction)
-        split_ids = split_stays(stay_outcome.index.to_numpy(), stay_outcome.to_numpy(), fractions, config.seed)
+        split_ids = split_stays(
+            stay_outcome.index.to_numpy(), stay_outcome.to_numpy(), fractions, config.seed
+        )
         transform_config = TransformConfig(outcome=config.outcome, hand_reward=config.hand_reward)
         transform = CohortTransform.fit(kept, split_ids["train"], transform_config)
         table = transform.transform(kept)
@@ -79,12 +92,16 @@ def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False
             splits[name] = table.loc[table[STAY_COLUMN].isin(split_ids[name])].reset_index(drop=True)
             outputs.append(write_parquet(run.split(name), splits[name]))
         report = {
-            "input": str(input_path), "format": config.format, "outcome": config.outcome,
-            "stays_read": int(cohort[STAY_COLUMN].nunique()), "rows_read": len(cohort),
+            "input": str(input_path),
+            "format": config.format,
+            "outcome": config.outcome,
+            "stays_read": int(cohort[STAY_COLUMN].nunique()),
+            "rows_read": len(cohort),
             "ignored_columns": _ignored_columns(cohort, hourly),
             "rows_beyond_72h": int(np.count_nonzero(window >= MAX_STEPS)),
             "steps_made": len(steps),
-            "stays_kept": int(kept[STAY_COLUMN].nunique()), "steps_kept": len(kept),
+            "stays_kept": int(kept[STAY_COLUMN].nunique()),
+            "steps_kept": len(kept),
             "dropped": _reason_counts(reasons, steps),
             "doses_missing_counted_as_zero": {column: int(cohort[column].isna().sum()) for column in doses},
             "values_clipped": out_of_bounds_counts(cohort[list(FEATURE_COLUMNS)]),
@@ -98,10 +115,14 @@ def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False
     inputs = [input_path] + ([config.columns] if config.columns is not None else [])
     record_stage(run, "preprocess", config, config.seed, inputs=inputs, outputs=outputs)
     return {
-        "stays read": report["stays_read"], "stays kept": report["stays_kept"],
-        "dropped": ", ".join(f"{reason} {count['stays']}" for reason, count in report["dropped"].items()) or "none",
-        **{f"{name} stays / mortality": f"{summary['stays']} / {_rounded(summary['mortality'])}"
-           for name, summary in report["splits"].items()},
+        "stays read": report["stays_read"],
+        "stays kept": report["stays_kept"],
+        "dropped": ", ".join(f"{reason} {count['stays']}" for reason, count in report["dropped"].items())
+        or "none",
+        **{
+            f"{name} stays / mortality": f"{summary['stays']} / {_rounded(summary['mortality'])}"
+            for name, summary in report["splits"].items()
+        },
         "written": str(run.data),
     }
 
@@ -118,34 +139,47 @@ def _generate_cohort(config: PreprocessConfig, run: RunFolder, quiet: bool) -> P
     except ModuleNotFoundError as error:
         if error.name != "sepsis_rl.cohort.simulator":
             raise
-        raise UserInputError("--input not given and the synthetic cohort simulator is not built yet; "
-                             "pass --input FILE") from None
+        raise UserInputError(
+            "--input not given and the synthetic cohort simulator is not built yet; pass --input FILE"
+        ) from None
     with progress_bar("synthetic cohort", total=config.patients, quiet=quiet) as progress:
         cohort = generate_cohort(n_patients=config.patients, seed=config.seed, progress=progress)
     return write_parquet(run.data / "cohort_hourly.parquet", cohort)
 
 
 def _ignored_columns(cohort: pd.DataFrame, hourly: bool) -> list[str]:
-    known = {*(HOURLY_COLUMNS if hourly else (*MIMICTABLE_COLUMNS, *MIMICTABLE_OPTIONAL_COLUMNS)), *OUTCOME_COLUMNS}
+    known = {
+        *(HOURLY_COLUMNS if hourly else (*MIMICTABLE_COLUMNS, *MIMICTABLE_OPTIONAL_COLUMNS)),
+        *OUTCOME_COLUMNS,
+    }
     return [column for column in cohort.columns if column not in known]
 
 
-def _drop_reasons(cohort: pd.DataFrame, steps: pd.DataFrame, config: PreprocessConfig, doses: list[str]) -> pd.Series:
+def _drop_reasons(
+    cohort: pd.DataFrame, steps: pd.DataFrame, config: PreprocessConfig, doses: list[str]
+) -> pd.Series:
     """The first reason that drops each dropped stay (index: stay id)."""
     by_stay = steps.groupby(STAY_COLUMN, sort=True)
     no_outcome = by_stay[config.outcome].first().isna()
     no_dose = ~cohort[doses].notna().any(axis=1).groupby(cohort[STAY_COLUMN], sort=True).any()
     too_short = by_stay.size() < config.min_steps
-    reason = pd.Series(np.select([no_outcome, no_dose.reindex(no_outcome.index), too_short],
-                                 ["no outcome", "no dose charted", f"too short (< {config.min_steps} steps)"],
-                                 default=""), index=no_outcome.index)
+    reason = pd.Series(
+        np.select(
+            [no_outcome, no_dose.reindex(no_outcome.index), too_short],
+            ["no outcome", "no dose charted", f"too short (< {config.min_steps} steps)"],
+            default="",
+        ),
+        index=no_outcome.index,
+    )
     return reason[reason != ""]
 
 
 def _reason_counts(reasons: pd.Series, steps: pd.DataFrame) -> dict[str, dict[str, int]]:
     steps_per_stay = steps.groupby(STAY_COLUMN, sort=True).size()
-    return {reason: {"stays": len(ids), "steps": int(steps_per_stay.loc[ids].sum())}
-            for reason, ids in reasons.groupby(reasons).groups.items()}
+    return {
+        reason: {"stays": len(ids), "steps": int(steps_per_stay.loc[ids].sum())}
+        for reason, ids in reasons.groupby(reasons).groups.items()
+    }
 
 
 def _missing_fraction(frame: pd.DataFrame) -> dict[str, float]:
@@ -155,7 +189,8 @@ def _missing_fraction(frame: pd.DataFrame) -> dict[str, float]:
 def _split_summary(split: pd.DataFrame) -> dict[str, Any]:
     last = split.loc[split["done"]]
     return {
-        "stays": len(last), "steps": len(split),
+        "stays": len(last),
+        "steps": len(split),
         "mortality": float(last["died"].mean()) if len(last) else None,
         "action_counts": np.bincount(split["action"].to_numpy(), minlength=N_ACTIONS).tolist(),
     }

@@ -21,16 +21,22 @@ def progress_bar(description: str, total: int, quiet: bool = False) -> Iterator[
         yield lambda done, total=None, **metrics: None
         return
     columns = (
-        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-        TimeRemainingColumn(), TextColumn("{task.fields[metrics]}"),
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        TextColumn("{task.fields[metrics]}"),
     )
     with Progress(*columns, console=console, transient=False) as bar:
         task = bar.add_task(description, total=total, metrics="")
 
         def update(done: int, total: int | None = None, **metrics: float) -> None:
-            text = "  ".join(f"{name} {value:.4g}" if isinstance(value, float) else f"{name} {value}"
-                             for name, value in metrics.items())
-            bar.update(task, completed=done, total=total if total is not None else bar.tasks[0].total,
-                       metrics=text)
+            text = "  ".join(
+                f"{name} {value:.4g}" if isinstance(value, float) else f"{name} {value}"
+                for name, value in metrics.items()
+            )
+            bar.update(
+                task, completed=done, total=total if total is not None else bar.tasks[0].total, metrics=text
+            )
 
         yield update

@@ -38,7 +38,9 @@ class RecommendConfig(StrictConfig):
 
 def run_recommend(config: RecommendConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
     if config.out.suffix.lower() not in (".csv", ".parquet"):
-        raise UserInputError(f"--out {config.out}: unknown suffix {config.out.suffix!r} (use .csv or .parquet)")
+        raise UserInputError(
+            f"--out {config.out}: unknown suffix {config.out.suffix!r} (use .csv or .parquet)"
+        )
     policy = load_policy(config.policy, str(resolve_device(config.device)))
     transform = CohortTransform.from_dict(json.loads(run.require(run.transform, "preprocess").read_text()))
     _check_state_columns(config.policy, transform.state_columns)
@@ -50,22 +52,39 @@ def run_recommend(config: RecommendConfig, run: RunFolder, quiet: bool = False) 
         actions = policy.greedy_action(table[transform.state_columns].to_numpy(np.float32))
         progress(2)
         iv_bin, vaso_bin = bins_of(actions)
-        recommendations = pd.DataFrame({
-            "icustayid": table["icustayid"], "step": table["step"],
-            "recommended_action": actions, "recommended_iv_bin": iv_bin, "recommended_vaso_bin": vaso_bin,
-            "recommended_iv_fluid": transform.iv_bin_median[iv_bin],
-            "recommended_vaso_dose": transform.vaso_bin_median[vaso_bin],
-            "physician_action": table["action"], "physician_iv_bin": table["iv_bin"],
-            "physician_vaso_bin": table["vaso_bin"], "physician_iv_fluid": table["iv_fluid"],
-            "physician_vaso_dose": table["vaso_dose"],
-        })
+        recommendations = pd.DataFrame(
+            {
+                "icustayid": table["icustayid"],
+                "step": table["step"],
+                "recommended_action": actions,
+                "recommended_iv_bin": iv_bin,
+                "recommended_vaso_bin": vaso_bin,
+                "recommended_iv_fluid": transform.iv_bin_median[iv_bin],
+                "recommended_vaso_dose": transform.vaso_bin_median[vaso_bin],
+                "physician_action": table["action"],
+                "physician_iv_bin": table["iv_bin"],
+                "physician_vaso_bin": table["vaso_bin"],
+                "physician_iv_fluid": table["iv_fluid"],
+                "physician_vaso_dose": table["vaso_dose"],
+            }
+        )
         write_table(config.out, recommendations)
         progress(3)
-    record_stage(run, "recommend", config, None, inputs=[config.input, config.policy / "weights.pt", run.transform],
-                 outputs=[config.out])
+    record_stage(
+        run,
+        "recommend",
+        config,
+        None,
+        inputs=[config.input, config.policy / "weights.pt", run.transform],
+        outputs=[config.out],
+    )
     agree = float(np.mean(recommendations["recommended_action"] == recommendations["physician_action"]))
-    return {"stays": int(table["icustayid"].nunique()), "steps": len(table),
-            "same action as the physician": f"{agree:.1%}", "written": str(config.out)}
+    return {
+        "stays": int(table["icustayid"].nunique()),
+        "steps": len(table),
+        "same action as the physician": f"{agree:.1%}",
+        "written": str(config.out),
+    }
 
 
 def _check_state_columns(policy_folder: Path, state_columns: list[str]) -> None:
@@ -75,5 +94,7 @@ def _check_state_columns(policy_folder: Path, state_columns: list[str]) -> None:
         return  # a policy saved outside train-policy: its state size is checked when it predicts
     trained_on = json.loads(training.read_text())["state_columns"]
     if trained_on != state_columns:
-        raise UserInputError(f"--policy {policy_folder}: trained on {len(trained_on)} state columns that differ "
-                             f"from the run's transform ({len(state_columns)}); use the policy's own --run")
+        raise UserInputError(
+            f"--policy {policy_folder}: trained on {len(trained_on)} state columns that differ "
+            f"from the run's transform ({len(state_columns)}); use the policy's own --run"
+        )

@@ -24,7 +24,13 @@ import torch
 
 from pipelines.artifacts import SPLITS, RunFolder, record_stage, write_parquet
 from pipelines.fit_reward import (
-    METHODS, FitRewardConfig, episodic_return, load_model, read_trajectories, state_columns, training_return,
+    METHODS,
+    FitRewardConfig,
+    episodic_return,
+    load_model,
+    read_trajectories,
+    state_columns,
+    training_return,
     trajectory_batch,
 )
 from pipelines.progress import progress_bar
@@ -48,12 +54,16 @@ def fitted_configs(run: RunFolder) -> dict[str, FitRewardConfig]:
         if (run.reward / method / "model.pt").is_file() and config_path.is_file():
             configs[method] = FitRewardConfig(**json.loads(config_path.read_text()))
     if not configs:
-        raise UserInputError(f"{run.reward}: no fitted reward model; run `sepsis-rl fit-reward --run {run.root}` first")
+        raise UserInputError(
+            f"{run.reward}: no fitted reward model; run `sepsis-rl fit-reward --run {run.root}` first"
+        )
     settings = {method: (c.episodic, c.noise, c.seed) for method, c in configs.items()}
     if len(set(settings.values())) > 1:
         described = "; ".join(f"{m}: episodic {e}, noise {n}, seed {s}" for m, (e, n, s) in settings.items())
-        raise UserInputError(f"{run.reward}: fitted models saw different episodic returns ({described}); "
-                             f"refit them with the same --episodic, --noise and --seed")
+        raise UserInputError(
+            f"{run.reward}: fitted models saw different episodic returns ({described}); "
+            f"refit them with the same --episodic, --noise and --seed"
+        )
     return configs
 
 
@@ -61,7 +71,9 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
     """Relabel every split with every fitted model, IRCR and R_ep / T; write DIR/data/relabelled/."""
     device = resolve_device(config.device)
     if device.type == "cpu":
-        torch.set_num_threads(1)  # these models are small: more threads only contend (and far worse under load)
+        torch.set_num_threads(
+            1
+        )  # these models are small: more threads only contend (and far worse under load)
     configs = fitted_configs(run)
     reference = configs.get("preference", next(iter(configs.values())))  # its eta1/eta2 give the labels
     models = {method: load_model(run.reward / method, device) for method in configs}
@@ -73,8 +85,10 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
             raise UserInputError(f"{paths[name]}: state columns differ from {paths['train']}")
     for method, model in models.items():
         if model.state_dim_ != len(states):
-            raise UserInputError(f"{run.reward / method}: fitted on {model.state_dim_} state columns, "
-                                 f"{paths['train']} has {len(states)}; rerun `sepsis-rl fit-reward --method {method}`")
+            raise UserInputError(
+                f"{run.reward / method}: fitted on {model.state_dim_} state columns, "
+                f"{paths['train']} has {len(states)}; rerun `sepsis-rl fit-reward --method {method}`"
+            )
     returns = {name: episodic_return(frame, reference.episodic) for name, frame in frames.items()}
     returns["train"] = training_return(frames["train"], reference.episodic, reference.noise, reference.seed)
     low, high = float(returns["train"].min()), float(returns["train"].max())  # train's trajectory space
@@ -86,16 +100,21 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
             stay_return = returns[name]
             columns = {
                 "episodic_return": np.repeat(stay_return, batch.lengths),
-                "preference_label": np.repeat(preference_labels(stay_return, reference.eta1, reference.eta2, low, high),
-                                              batch.lengths),
+                "preference_label": np.repeat(
+                    preference_labels(stay_return, reference.eta1, reference.eta2, low, high), batch.lengths
+                ),
             }
             for method, model in models.items():
                 started = time.perf_counter()
-                per_step = model.relabel(batch, stay_return) if method == "preference" else model.predict(batch)
+                per_step = (
+                    model.relabel(batch, stay_return) if method == "preference" else model.predict(batch)
+                )
                 model_seconds += time.perf_counter() - started
                 columns[f"reward_{method.replace('-', '_')}"] = batch.flatten(per_step)
                 if method == "preference":
-                    columns["reward_preference_norm"] = batch.flatten(length_normalised(per_step, batch.lengths))
+                    columns["reward_preference_norm"] = batch.flatten(
+                        length_normalised(per_step, batch.lengths)
+                    )
                 done += 1
                 progress(done)
             columns["reward_ircr"] = batch.flatten(ircr_rewards(batch.lengths, stay_return, low, high))
@@ -103,10 +122,18 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
             relabelled = frame.drop(columns=[c for c in columns if c in frame.columns]).assign(**columns)
             outputs.append(write_parquet(run.split(name, relabelled=True), relabelled))
             transitions += len(frame)
-    record_stage(run, "relabel", config, reference.seed, inputs=list(paths.values()) + [
-        run.reward / method / "model.pt" for method in configs], outputs=outputs)
+    record_stage(
+        run,
+        "relabel",
+        config,
+        reference.seed,
+        inputs=list(paths.values()) + [run.reward / method / "model.pt" for method in configs],
+        outputs=outputs,
+    )
     return {
-        "methods": ", ".join(configs), "episodic": reference.episodic, "noise": reference.noise,
+        "methods": ", ".join(configs),
+        "episodic": reference.episodic,
+        "noise": reference.noise,
         "transitions": transitions,
         "model_transitions_per_second": round(transitions * len(models) / max(model_seconds, 1e-9)),
         "written": str(run.relabelled),

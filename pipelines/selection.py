@@ -26,7 +26,12 @@ import numpy as np
 
 from pipelines.behaviour_cache import RunPhysician
 from sepsis_rl.evaluation.estimators import (
-    OffPolicyTerms, direct_method, effective_sample_size, observed_value, trajectory_weights, wis,
+    OffPolicyTerms,
+    direct_method,
+    effective_sample_size,
+    observed_value,
+    trajectory_weights,
+    wis,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FQEConfig
@@ -50,8 +55,16 @@ class ValidationScorer:
     """Scores policies on the validation split; pi_b of the val actions is the run's KNN physician
     (fitted on train, k by val log-likelihood, its counts cached in the run folder)."""
 
-    def __init__(self, selector: Selector, train: LoggedSteps, val: LoggedSteps, physician: RunPhysician,
-                 seed: int = 0, device: str = "cpu", fqe_config: FQEConfig | None = None) -> None:
+    def __init__(
+        self,
+        selector: Selector,
+        train: LoggedSteps,
+        val: LoggedSteps,
+        physician: RunPhysician,
+        seed: int = 0,
+        device: str = "cpu",
+        fqe_config: FQEConfig | None = None,
+    ) -> None:
         if selector == "none":
             raise ValueError("selector 'none' scores nothing")
         self.selector, self.train, self.val, self.seed, self.device = selector, train, val, seed, device
@@ -63,12 +76,23 @@ class ValidationScorer:
         return OffPolicyTerms.from_rows(self.val.layout, self.val.rewards, pi_e, self.pi_b_)
 
     def score(self, policy: Policy, step: int) -> CheckpointScore:
-        pi_e = GREEDY.probabilities(policy, self.val.states)[np.arange(len(self.val.actions)), self.val.actions]
+        pi_e = GREEDY.probabilities(policy, self.val.states)[
+            np.arange(len(self.val.actions)), self.val.actions
+        ]
         terms = self._terms(pi_e)
         fqe = None
         if self.selector in ("fqe", "wis-fqe"):
-            evaluation = evaluate_policy(policy, self.train, self.val, self.pi_b_, q_model="fqe", form=GREEDY,
-                                         fqe_config=self.fqe_config, seed=self.seed, device=self.device)
+            evaluation = evaluate_policy(
+                policy,
+                self.train,
+                self.val,
+                self.pi_b_,
+                q_model="fqe",
+                form=GREEDY,
+                fqe_config=self.fqe_config,
+                seed=self.seed,
+                device=self.device,
+            )
             fqe = float(direct_method(evaluation.terms)[0])
         weights = trajectory_weights(terms)
         ess = effective_sample_size(weights) if np.isfinite(weights).all() else 0.0
@@ -78,10 +102,13 @@ class ValidationScorer:
         return best_checkpoint(self.selector, scores, self.physician_value_)
 
 
-def best_checkpoint(selector: Selector, scores: list[CheckpointScore], physician_value: float) -> CheckpointScore:
+def best_checkpoint(
+    selector: Selector, scores: list[CheckpointScore], physician_value: float
+) -> CheckpointScore:
     """The checkpoint `selector` keeps (of equal scores, the later step). wis-fqe first drops the
     checkpoints whose WIS is below `physician_value` (the physicians' observed val return); a NaN
     WIS (no val stay follows the policy throughout) ranks last and is dropped."""
+
     def finite(value: float | None) -> float:
         return value if value is not None and np.isfinite(value) else -np.inf
 

@@ -78,7 +78,10 @@ class ObservationRule:
 
         self.columns = [transform.features.index(f) for f in ("MeanBP", "cumulated_balance", "PaO2_FiO2")]
         self.fluid_below_map, self.vaso_below_map = normalised("MeanBP", 70.0), normalised("MeanBP", 62.0)
-        self.balance_limit, self.pf_floor = normalised("cumulated_balance", 4000.0), normalised("PaO2_FiO2", 150.0)
+        self.balance_limit, self.pf_floor = (
+            normalised("cumulated_balance", 4000.0),
+            normalised("PaO2_FiO2", 150.0),
+        )
 
     def q_values(self, states: np.ndarray) -> None:
         return None
@@ -101,8 +104,10 @@ class WithheldStart(ObservationRule):
     def __init__(self, transform: CohortTransform, withheld: int) -> None:
         super().__init__(transform)
         self.withheld, self.seen = withheld, []
-        self.decode = {f: (transform.features.index(f), transform.kinds[transform.features.index(f)], transform)
-                       for f in ("MeanBP", "Creatinine")}
+        self.decode = {
+            f: (transform.features.index(f), transform.kinds[transform.features.index(f)], transform)
+            for f in ("MeanBP", "Creatinine")
+        }
 
     def raw(self, states: np.ndarray, feature: str) -> np.ndarray:
         index, kind, transform = self.decode[feature]
@@ -118,23 +123,35 @@ class WithheldStart(ObservationRule):
 
 def _stays(hourly: pd.DataFrame) -> pd.DataFrame:
     return hourly.groupby(STAY_COLUMN, sort=True).agg(
-        died=("died_in_hosp", "first"), died_90d=("mortality_90d", "first"), hours=("charttime", "size"),
-        age=("age", "first"), female=("gender", "first"), weight=("Weight_kg", "first"),
-        readmission=("re_admission", "first"), elixhauser=("elixhauser", "first"), mechvent=("mechvent", "max"),
+        died=("died_in_hosp", "first"),
+        died_90d=("mortality_90d", "first"),
+        hours=("charttime", "size"),
+        age=("age", "first"),
+        female=("gender", "first"),
+        weight=("Weight_kg", "first"),
+        readmission=("re_admission", "first"),
+        elixhauser=("elixhauser", "first"),
+        mechvent=("mechvent", "max"),
     )
 
 
 def _table_3_section(stays: pd.DataFrame) -> str:
-    lines = ["## Patients against the paper's Table 3\n",
-             "| group | source | % female | mean age | hours in ICU | population |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Patients against the paper's Table 3\n",
+        "| group | source | % female | mean age | hours in ICU | population |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     for group, died in (("survivors", 0), ("non-survivors", 1)):
         paper = PAPER_TABLE_3[group]
         ours = stays[stays["died"] == died]
-        lines.append(f"| {group} | paper | {paper['% female']} | {paper['mean age']} | {paper['hours in ICU']} | "
-                     f"{paper['population']:,} |")
-        lines.append(f"| {group} | simulated | {100 * ours['female'].mean():.1f} | {ours['age'].mean():.1f} | "
-                     f"{ours['hours'].mean():.1f} | {len(ours):,} |")
+        lines.append(
+            f"| {group} | paper | {paper['% female']} | {paper['mean age']} | {paper['hours in ICU']} | "
+            f"{paper['population']:,} |"
+        )
+        lines.append(
+            f"| {group} | simulated | {100 * ours['female'].mean():.1f} | {ours['age'].mean():.1f} | "
+            f"{ours['hours'].mean():.1f} | {len(ours):,} |"
+        )
     paper_mortality = 100 * 2315 / (2315 + 15583)
     steps = (stays["hours"] + HOURS_PER_STEP - 1) // HOURS_PER_STEP
     lines += [
@@ -152,32 +169,51 @@ def _policy_section(results: dict, stays: pd.DataFrame, figures: Path) -> str:
     import matplotlib.pyplot as plt
 
     observed = stays["died"].mean()
-    lines = ["## True mortality of the reference policies\n",
-             "| policy | mortality | 95% interval | 90-day | mean return (gamma 0.99) | difference to physician |",
-             "| --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## True mortality of the reference policies\n",
+        "| policy | mortality | 95% interval | 90-day | mean return (gamma 0.99) | difference to physician |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     physician = results["physician"].mortality
     for name, result in results.items():
         low, high = result.mortality_ci
-        lines.append(f"| {name} | {100 * result.mortality:.2f}% | {100 * low:.2f}-{100 * high:.2f}% | "
-                     f"{100 * result.mortality_90d:.2f}% | {result.mean_return:.2f} | "
-                     f"{100 * (result.mortality - physician):+.2f} points |")
-    lines += ["", f"Observed mortality of the cohort: {100 * observed:.2f}%; the physician in closed loop on new "
-              f"patients: {100 * physician:.2f}% ({100 * (physician - observed):+.2f} points; the cohort is that "
-              "same loop, so the gap is sampling). Random and oracle give the bins' median doses "
-              "(DEFAULT_IV_BIN_MEDIAN / DEFAULT_VASO_BIN_MEDIAN in `sepsis_rl/cohort/physician.py`). "
-              "The observation rule (`ObservationRule` in this module) is a three-line Policy on the "
-              "normalised observed state, run through the same closed loop as a trained policy "
-              "(aggregate_to_steps + the cohort's fitted transform, bins at the transform's medians): "
-              "the physician is beatable from what is observed, and the oracle shows how much more the "
-              "hidden state is worth.\n",
-              "![mortality](figures/simulator_policies.png)\n"]
+        lines.append(
+            f"| {name} | {100 * result.mortality:.2f}% | {100 * low:.2f}-{100 * high:.2f}% | "
+            f"{100 * result.mortality_90d:.2f}% | {result.mean_return:.2f} | "
+            f"{100 * (result.mortality - physician):+.2f} points |"
+        )
+    lines += [
+        "",
+        f"Observed mortality of the cohort: {100 * observed:.2f}%; the physician in closed loop on new "
+        f"patients: {100 * physician:.2f}% ({100 * (physician - observed):+.2f} points; the cohort is that "
+        "same loop, so the gap is sampling). Random and oracle give the bins' median doses "
+        "(DEFAULT_IV_BIN_MEDIAN / DEFAULT_VASO_BIN_MEDIAN in `sepsis_rl/cohort/physician.py`). "
+        "The observation rule (`ObservationRule` in this module) is a three-line Policy on the "
+        "normalised observed state, run through the same closed loop as a trained policy "
+        "(aggregate_to_steps + the cohort's fitted transform, bins at the transform's medians): "
+        "the physician is beatable from what is observed, and the oracle shows how much more the "
+        "hidden state is worth.\n",
+        "![mortality](figures/simulator_policies.png)\n",
+    ]
     figure, axis = plt.subplots(figsize=(6, 3.2))
     names = list(results)
     values = [100 * results[name].mortality for name in names]
-    errors = np.array([[100 * (results[n].mortality - results[n].mortality_ci[0]),
-                        100 * (results[n].mortality_ci[1] - results[n].mortality)] for n in names]).T
-    axis.bar(names, values, yerr=errors, color=["tab:blue", "tab:gray", "tab:orange", "tab:green", "tab:purple"],
-             capsize=4)
+    errors = np.array(
+        [
+            [
+                100 * (results[n].mortality - results[n].mortality_ci[0]),
+                100 * (results[n].mortality_ci[1] - results[n].mortality),
+            ]
+            for n in names
+        ]
+    ).T
+    axis.bar(
+        names,
+        values,
+        yerr=errors,
+        color=["tab:blue", "tab:gray", "tab:orange", "tab:green", "tab:purple"],
+        capsize=4,
+    )
     axis.tick_params(axis="x", labelrotation=20)
     axis.axhline(100 * observed, color="black", linestyle="--", linewidth=1, label="cohort (observed)")
     axis.set_ylabel("in-hospital mortality (%)")
@@ -202,16 +238,18 @@ def _action_section(table: pd.DataFrame, transform: CohortTransform, figures: Pa
     heat.set_ylabel("IV fluid bin")
     figure.colorbar(image, ax=heat)
     save_figure(figures / "simulator_actions.png", figure)
-    return "\n".join([
-        "## The physician's actions (compare the paper's Figure 4)\n",
-        "Bins fitted on the cohort as `preprocess` does: IV fluid medians "
-        f"{np.round(transform.iv_bin_median, 1).tolist()} "
-        f"mL/4 h, vasopressor medians {np.round(transform.vaso_bin_median, 3).tolist()} mcg/kg/min. "
-        f"Of {len(table):,} steps: no drug {100 * share[0]:.1f}%, fluid only {100 * (fluid & ~vaso).mean():.1f}%, "
-        f"vasopressor only {100 * (~fluid & vaso).mean():.1f}%, both {100 * (fluid & vaso).mean():.1f}%. "
-        f"Actions seen: {int((counts > 0).sum())} of 25 (rarest: {int(counts.min()):,} steps).\n",
-        "![actions](figures/simulator_actions.png)\n",
-    ])
+    return "\n".join(
+        [
+            "## The physician's actions (compare the paper's Figure 4)\n",
+            "Bins fitted on the cohort as `preprocess` does: IV fluid medians "
+            f"{np.round(transform.iv_bin_median, 1).tolist()} "
+            f"mL/4 h, vasopressor medians {np.round(transform.vaso_bin_median, 3).tolist()} mcg/kg/min. "
+            f"Of {len(table):,} steps: no drug {100 * share[0]:.1f}%, fluid only {100 * (fluid & ~vaso).mean():.1f}%, "
+            f"vasopressor only {100 * (~fluid & vaso).mean():.1f}%, both {100 * (fluid & vaso).mean():.1f}%. "
+            f"Actions seen: {int((counts > 0).sum())} of 25 (rarest: {int(counts.min()):,} steps).\n",
+            "![actions](figures/simulator_actions.png)\n",
+        ]
+    )
 
 
 def _hand_reward_section(table: pd.DataFrame) -> str:
@@ -220,14 +258,16 @@ def _hand_reward_section(table: pd.DataFrame) -> str:
     final_sofa = table.groupby(STAY_COLUMN)["sofa"].last()
     correlation = np.corrcoef(shaping, survived)[0, 1]
     sofa_correlation = np.corrcoef(final_sofa, survived)[0, 1]
-    return "\n".join([
-        "## The hand-designed reward of eq. 15 against the outcome\n",
-        "SOFA and lactate as preprocess computes them (`sepsis_rl/features/sofa.py`, `rewards.py`, "
-        "C0 = -0.025, C1 = -0.125, C2 = -2).",
-        f"Pearson correlation between a stay's summed eq. 15 shaping and survival: **{correlation:.3f}** "
-        f"(final-step SOFA against survival: {sofa_correlation:.3f}). It correlates, but far from perfectly: the "
-        "outcome depends on hidden damage, frailty and chance that the observed SOFA/lactate changes miss.\n",
-    ])
+    return "\n".join(
+        [
+            "## The hand-designed reward of eq. 15 against the outcome\n",
+            "SOFA and lactate as preprocess computes them (`sepsis_rl/features/sofa.py`, `rewards.py`, "
+            "C0 = -0.025, C1 = -0.125, C2 = -2).",
+            f"Pearson correlation between a stay's summed eq. 15 shaping and survival: **{correlation:.3f}** "
+            f"(final-step SOFA against survival: {sofa_correlation:.3f}). It correlates, but far from perfectly: the "
+            "outcome depends on hidden damage, frailty and chance that the observed SOFA/lactate changes miss.\n",
+        ]
+    )
 
 
 def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: Path) -> str:
@@ -240,24 +280,28 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
     groups = pd.Series(np.where(shocked, "early shock", "no early shock"), index=stays.index)
     hourly_group = groups.reindex(hourly[STAY_COLUMN]).to_numpy()
     figure, (creatinine, bp) = plt.subplots(1, 2, figsize=(10, 3.4))
-    lines = ["## Delayed credit: early shock surfaces hours later\n",
-             f"Stays with at least {EARLY_HOURS // 2} hypotensive hours (MAP < 65) in their first {EARLY_HOURS} h "
-             "against the rest. The pressure recovers within hours under treatment; creatinine (renal damage, "
-             "P13) keeps rising for a day after, and death comes later still.\n",
-             "| group | stays | mortality | MAP h0-3 | MAP h20-23 | creatinine h0-3 | creatinine h20-23 "
-             "| creatinine h44-47 |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Delayed credit: early shock surfaces hours later\n",
+        f"Stays with at least {EARLY_HOURS // 2} hypotensive hours (MAP < 65) in their first {EARLY_HOURS} h "
+        "against the rest. The pressure recovers within hours under treatment; creatinine (renal damage, "
+        "P13) keeps rising for a day after, and death comes later still.\n",
+        "| group | stays | mortality | MAP h0-3 | MAP h20-23 | creatinine h0-3 | creatinine h20-23 "
+        "| creatinine h44-47 |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for name in ("early shock", "no early shock"):
         rows = hourly[hourly_group == name]
         row_hour = hour[hourly_group == name]
         by_hour_creatinine = rows["Creatinine"].groupby(row_hour).mean()
         by_hour_bp = rows["MeanBP"].groupby(row_hour).mean()
-        window = lambda series, start: series.loc[start:start + 3].mean()
+        window = lambda series, start: series.loc[start : start + 3].mean()
         mortality = 100 * stays.loc[groups == name, "died"].mean()
-        lines.append(f"| {name} | {int((groups == name).sum()):,} | {mortality:.1f}% | "
-                     f"{window(by_hour_bp, 0):.1f} | {window(by_hour_bp, 20):.1f} | "
-                     f"{window(by_hour_creatinine, 0):.2f} | {window(by_hour_creatinine, 20):.2f} | "
-                     f"{window(by_hour_creatinine, 44):.2f} |")
+        lines.append(
+            f"| {name} | {int((groups == name).sum()):,} | {mortality:.1f}% | "
+            f"{window(by_hour_bp, 0):.1f} | {window(by_hour_bp, 20):.1f} | "
+            f"{window(by_hour_creatinine, 0):.2f} | {window(by_hour_creatinine, 20):.2f} | "
+            f"{window(by_hour_creatinine, 44):.2f} |"
+        )
         creatinine.plot(by_hour_creatinine.rolling(6, min_periods=1).mean(), label=name)
         bp.plot(by_hour_bp.rolling(3, min_periods=1).mean(), label=name)
     creatinine.set_xlabel("hour of stay")
@@ -274,42 +318,58 @@ def _withheld_start_section(transform: CohortTransform, rollout_patients: int, s
     """An intervention on the same patients: withhold all drugs for the first 8 h, then treat."""
     treated, withheld = WithheldStart(transform, withheld=0), WithheldStart(transform, withheld=2)
     results = {policy: rollout(policy, rollout_patients, seed, transform) for policy in (treated, withheld)}
-    lines = ["## Delayed credit, by intervention: withholding treatment for the first 8 hours\n",
-             "The observation rule against the same rule with no drug in windows 0-1, on the same "
-             f"{rollout_patients:,} patients (one seed). Means of what the policy is shown at each decision "
-             "(the state of the "
-             "last completed window, raw units):\n",
-             "| decision at hour | MAP, treated from h0 | MAP, withheld 8 h | creatinine, treated "
-             "| creatinine, withheld |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Delayed credit, by intervention: withholding treatment for the first 8 hours\n",
+        "The observation rule against the same rule with no drug in windows 0-1, on the same "
+        f"{rollout_patients:,} patients (one seed). Means of what the policy is shown at each decision "
+        "(the state of the "
+        "last completed window, raw units):\n",
+        "| decision at hour | MAP, treated from h0 | MAP, withheld 8 h | creatinine, treated "
+        "| creatinine, withheld |",
+        "| --- | --- | --- | --- | --- |",
+    ]
     for window in (2, 3, 6, 12, 17):
         a, b = treated.seen[window], withheld.seen[window]
-        lines.append(f"| {4 * window} | {a['MeanBP']:.1f} | {b['MeanBP']:.1f} | "
-                     f"{a['Creatinine']:.2f} | {b['Creatinine']:.2f} |")
+        lines.append(
+            f"| {4 * window} | {a['MeanBP']:.1f} | {b['MeanBP']:.1f} | "
+            f"{a['Creatinine']:.2f} | {b['Creatinine']:.2f} |"
+        )
     difference = results[withheld].mortality - results[treated].mortality
-    lines += ["", f"Mortality: {100 * results[treated].mortality:.2f}% treated from the start, "
-              f"{100 * results[withheld].mortality:.2f}% withheld ({100 * difference:+.2f} points). "
-              "The pressure gap closes within hours of starting treatment, while the damage done in "
-              "those 8 hours stays in the outcome: credit for it belongs to the first two steps.\n"]
+    lines += [
+        "",
+        f"Mortality: {100 * results[treated].mortality:.2f}% treated from the start, "
+        f"{100 * results[withheld].mortality:.2f}% withheld ({100 * difference:+.2f} points). "
+        "The pressure gap closes within hours of starting treatment, while the damage done in "
+        "those 8 hours stays in the outcome: credit for it belongs to the first two steps.\n",
+    ]
     return "\n".join(lines)
 
 
 def _missingness_section(hourly: pd.DataFrame) -> str:
     missing = hourly[list(FEATURE_COLUMNS)].isna().mean()
-    lines = ["## Missingness per feature (share of hourly rows without a value)\n",
-             "| feature | missing | feature | missing | feature | missing |", "| --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        "## Missingness per feature (share of hourly rows without a value)\n",
+        "| feature | missing | feature | missing | feature | missing |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
     cells = [f"{feature} | {100 * share:.1f}%" for feature, share in missing.items()]
     for start in range(0, len(cells), 3):
-        lines.append("| " + " | ".join(cells[start:start + 3] + [" | "] * (3 - len(cells[start:start + 3]))) + " |")
-    lines.append("\nVitals are charted hourly (3% gaps), temperature and GCS every 2-6 h, FiO2 hourly on the "
-                 "ventilator, blood gases every 4-12 h, the other labs every 4-24 h.\n")
+        lines.append(
+            "| " + " | ".join(cells[start : start + 3] + [" | "] * (3 - len(cells[start : start + 3]))) + " |"
+        )
+    lines.append(
+        "\nVitals are charted hourly (3% gaps), temperature and GCS every 2-6 h, FiO2 hourly on the "
+        "ventilator, blood gases every 4-12 h, the other labs every 4-24 h.\n"
+    )
     return "\n".join(lines)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--patients", type=int, default=17898, help="cohort stays (the paper's 17,898)")
-    parser.add_argument("--rollout-patients", type=int, default=5000, help="new patients per reference policy")
+    parser.add_argument(
+        "--rollout-patients", type=int, default=5000, help="new patients per reference policy"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("reports"))
     arguments = parser.parse_args()

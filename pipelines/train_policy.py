@@ -51,16 +51,30 @@ class TrainPolicyConfig(StrictConfig):
     algo: AlgoName = "d3qn-ec"  # the learner; d3qn-ec is the paper's
     reward: RewardName = "preference"  # the reward column `reward_<name>` to learn from
     seeds: list[pydantic.NonNegativeInt] = pydantic.Field(default=[0], min_length=1)  # one policy per seed
-    steps: int | None = pydantic.Field(None, gt=0)  # gradient steps (or fqi iterations); None: the algo's default
+    steps: int | None = pydantic.Field(
+        None, gt=0
+    )  # gradient steps (or fqi iterations); None: the algo's default
     device: str = "auto"  # auto, cpu, cuda or cuda:N
-    compile: Literal["auto", "on", "off"] | None = None  # gradient learners' torch.compile; None: algo_config's (auto)
+    compile: Literal["auto", "on", "off"] | None = (
+        None  # gradient learners' torch.compile; None: algo_config's (auto)
+    )
     resume: bool = False  # continue from DIR/policies/.checkpoints/ when a checkpoint is there
-    data: Path | None = None  # trajectory table to train on; None: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet)
+    data: Path | None = (
+        None  # trajectory table to train on; None: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet)
+    )
     algo_config: dict[str, Any] = {}  # the algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name
-    select: Selector = "none"  # gradient learners: keep each seed's best checkpoint on the val split by this estimate
-    keep_checkpoints: bool = False  # gradient learners: also write each checkpoint's policy to <folder>/checkpoints/
-    fqe: FQEConfig = FQEConfig()  # the fitted Q evaluation of --select fqe / wis-fqe ([train_policy.fqe] in TOML)
-    name: str | None = pydantic.Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")  # folder stem; None: <algo>-<reward>
+    select: Selector = (
+        "none"  # gradient learners: keep each seed's best checkpoint on the val split by this estimate
+    )
+    keep_checkpoints: bool = (
+        False  # gradient learners: also write each checkpoint's policy to <folder>/checkpoints/
+    )
+    fqe: FQEConfig = (
+        FQEConfig()
+    )  # the fitted Q evaluation of --select fqe / wis-fqe ([train_policy.fqe] in TOML)
+    name: str | None = pydantic.Field(
+        None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
+    )  # folder stem; None: <algo>-<reward>
 
     @property
     def stem(self) -> str:
@@ -85,38 +99,59 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     seed_everything(config.seeds[0])
     data_path = _training_table(config, run)
     frame = pd.read_parquet(data_path)
-    state_columns = (CohortTransform.from_dict(json.loads(run.transform.read_text())).state_columns
-                     if run.transform.is_file() else [column for column in frame.columns if column.startswith("s_")])
+    state_columns = (
+        CohortTransform.from_dict(json.loads(run.transform.read_text())).state_columns
+        if run.transform.is_file()
+        else [column for column in frame.columns if column.startswith("s_")]
+    )
     if not state_columns:
-        raise UserInputError(f"{data_path}: no state columns (s_*); is it a trajectory table from preprocess?")
-    transitions = transitions_from_table(frame, state_columns, config.reward, N_ACTIONS, source=str(data_path))
+        raise UserInputError(
+            f"{data_path}: no state columns (s_*); is it a trajectory table from preprocess?"
+        )
+    transitions = transitions_from_table(
+        frame, state_columns, config.reward, N_ACTIONS, source=str(data_path)
+    )
     cls = ALGORITHMS[config.algo]
     algo_config = _algo_config(cls, config)
     started = time.perf_counter()
     step = ""
     selections: dict[int, list[CheckpointScore]] = {}
     if issubclass(cls, GradientLearner):
-        policies, compiled, selections = _fit_stacked(cls, algo_config, config, run, transitions, device, quiet,
-                                                      state_columns)
+        policies, compiled, selections = _fit_stacked(
+            cls, algo_config, config, run, transitions, device, quiet, state_columns
+        )
         step = ", compiled step" if compiled else ", eager step"
     else:
         if config.select != "none" or config.keep_checkpoints:
-            raise UserInputError(f"--select / --keep-checkpoints: only for the gradient learners, not {config.algo}")
+            raise UserInputError(
+                f"--select / --keep-checkpoints: only for the gradient learners, not {config.algo}"
+            )
         policies = _fit_each_seed(cls, algo_config, config, run, transitions, quiet)
     seconds = time.perf_counter() - started
-    outputs = [_write_policy(policy, config, run, state_columns, data_path, selections.get(policy.seed))
-               for policy in policies]
+    outputs = [
+        _write_policy(policy, config, run, state_columns, data_path, selections.get(policy.seed))
+        for policy in policies
+    ]
     record_stage(run, "train-policy", config, config.seeds[0], inputs=[data_path], outputs=outputs)
     last = {policy.seed: policy.curve_[-1] for policy in policies}
     kept = {seed: _kept(scores) for seed, scores in selections.items()}
     return {
-        "algorithm": config.algo, "reward": f"{config.reward} ({reward_column(config.reward)})",
-        **({"selected on val": ", ".join(f"seed {seed}: step {score.step}" for seed, score in kept.items())}
-           if kept else {}),
-        "transitions": len(transitions), "seeds": ",".join(map(str, config.seeds)),
+        "algorithm": config.algo,
+        "reward": f"{config.reward} ({reward_column(config.reward)})",
+        **(
+            {"selected on val": ", ".join(f"seed {seed}: step {score.step}" for seed, score in kept.items())}
+            if kept
+            else {}
+        ),
+        "transitions": len(transitions),
+        "seeds": ",".join(map(str, config.seeds)),
         "training time": f"{seconds:.1f} s on {device}{step}",
-        **{f"seed {seed} final": ", ".join(f"{name} {value:.4g}" for name, value in row.items()
-                                          if name not in ("step", "seed")) for seed, row in last.items()},
+        **{
+            f"seed {seed} final": ", ".join(
+                f"{name} {value:.4g}" for name, value in row.items() if name not in ("step", "seed")
+            )
+            for seed, row in last.items()
+        },
         "written": ", ".join(str(path) for path in outputs),
     }
 
@@ -149,13 +184,23 @@ def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
     if config.reward in ("terminal", "hand"):
         return run.require(run.split("train"), "preprocess")
     if relabelled.is_file():
-        raise UserInputError(f"--reward {config.reward}: {relabelled} has no column {column}; "
-                             f"run `sepsis-rl relabel --run {run.root}` for that reward first")
+        raise UserInputError(
+            f"--reward {config.reward}: {relabelled} has no column {column}; "
+            f"run `sepsis-rl relabel --run {run.root}` for that reward first"
+        )
     return run.require(relabelled, "relabel")
 
 
-def _fit_stacked(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, device, quiet,
-                 state_columns: list[str]):
+def _fit_stacked(
+    cls,
+    algo_config,
+    config: TrainPolicyConfig,
+    run: RunFolder,
+    transitions,
+    device,
+    quiet,
+    state_columns: list[str],
+):
     """Fit the stack; with --select / --keep-checkpoints, score and keep each checkpoint's policies.
     Returns the policies (each seed's selected step, else the last), whether compiled, the scores."""
     resume_from, save_checkpoint = _checkpoint(algo_config, config, run, config.seeds, device)
@@ -167,8 +212,18 @@ def _fit_stacked(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, tr
         """Score and keep the policies of this step; not on the test split."""
         for policy in learner.split():
             if config.keep_checkpoints:
-                _write_policy(policy, config, run, state_columns, None, None,
-                              folder=run.policies / policy_name(config.stem, policy.seed) / "checkpoints" / f"step-{step}")
+                _write_policy(
+                    policy,
+                    config,
+                    run,
+                    state_columns,
+                    None,
+                    None,
+                    folder=run.policies
+                    / policy_name(config.stem, policy.seed)
+                    / "checkpoints"
+                    / f"step-{step}",
+                )
             if scorer is not None:
                 selection.add(policy, scorer.score(policy, step))
 
@@ -177,7 +232,9 @@ def _fit_stacked(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, tr
         save_checkpoint({**state, "selection": selection.state_dict()})
 
     with progress_bar(f"train {config.algo}", total=algo_config.steps, quiet=quiet) as progress:
-        learner.fit(transitions, N_ACTIONS, progress=progress, on_checkpoint=on_checkpoint, resume_from=resume_from)
+        learner.fit(
+            transitions, N_ACTIONS, progress=progress, on_checkpoint=on_checkpoint, resume_from=resume_from
+        )
     if scorer is None and not config.keep_checkpoints:
         return learner.split(), learner.compiled_, {}
     visit(algo_config.steps)
@@ -198,29 +255,45 @@ class _SelectionState:
             saved = resume_from["selection"]
             for seed in seeds:
                 self.scores[seed] = [CheckpointScore(**row) for row in saved["scores"][str(seed)]]
-                self.weights[seed] = {int(step): weights for step, weights in saved["weights"][str(seed)].items()}
+                self.weights[seed] = {
+                    int(step): weights for step, weights in saved["weights"][str(seed)].items()
+                }
 
     def add(self, policy, score: CheckpointScore) -> None:
         self.scores[policy.seed].append(score)
-        self.weights[policy.seed][score.step] = {name: tensor.detach().cpu().clone()
-                                                 for name, tensor in policy.weights().items()}
+        self.weights[policy.seed][score.step] = {
+            name: tensor.detach().cpu().clone() for name, tensor in policy.weights().items()
+        }
 
     def best_policy(self, policy, scorer: ValidationScorer):
         best = scorer.best(self.scores[policy.seed])
-        self.scores[policy.seed] = [dataclasses.replace(score, kept=score.step == best.step)
-                                    for score in self.scores[policy.seed]]
-        selected = type(policy).from_weights(policy.config, policy.seed, policy.state_dim_, policy.n_actions,
-                                             self.weights[policy.seed][best.step], policy.device)
+        self.scores[policy.seed] = [
+            dataclasses.replace(score, kept=score.step == best.step) for score in self.scores[policy.seed]
+        ]
+        selected = type(policy).from_weights(
+            policy.config,
+            policy.seed,
+            policy.state_dim_,
+            policy.n_actions,
+            self.weights[policy.seed][best.step],
+            policy.device,
+        )
         selected.curve_ = policy.curve_
         return selected
 
     def state_dict(self) -> dict[str, Any]:
-        return {"scores": {str(seed): [vars(score) for score in scores] for seed, scores in self.scores.items()},
-                "weights": {str(seed): {str(step): weights for step, weights in by_step.items()}
-                            for seed, by_step in self.weights.items()}}
+        return {
+            "scores": {str(seed): [vars(score) for score in scores] for seed, scores in self.scores.items()},
+            "weights": {
+                str(seed): {str(step): weights for step, weights in by_step.items()}
+                for seed, by_step in self.weights.items()
+            },
+        }
 
 
-def _validation_scorer(config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], device) -> ValidationScorer:
+def _validation_scorer(
+    config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], device
+) -> ValidationScorer:
     """pi_b and FQE read train and val only, each with the real outcome reward."""
     from pipelines.evaluate import logged_steps
 
@@ -228,9 +301,18 @@ def _validation_scorer(config: TrainPolicyConfig, run: RunFolder, state_columns:
     for name in ("train", "val"):
         path = run.require(run.split(name), "preprocess")
         splits[name] = logged_steps(pd.read_parquet(path), path, state_columns, "reward_terminal")
-    physician = fit_run_physician(run, splits["train"], splits["val"], KNNBehaviourConfig(), device=str(device))
-    return ValidationScorer(config.select, splits["train"], splits["val"], physician, seed=config.seeds[0],
-                            device=str(device), fqe_config=config.fqe)
+    physician = fit_run_physician(
+        run, splits["train"], splits["val"], KNNBehaviourConfig(), device=str(device)
+    )
+    return ValidationScorer(
+        config.select,
+        splits["train"],
+        splits["val"],
+        physician,
+        seed=config.seeds[0],
+        device=str(device),
+        fqe_config=config.fqe,
+    )
 
 
 def _kept(scores: list[CheckpointScore]) -> CheckpointScore | None:
@@ -242,14 +324,24 @@ def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, 
     checkpoints = [_checkpoint(algo_config, config, run, [seed], "cpu") for seed in config.seeds]
     policies = []
     for seed, (resume_from, save_checkpoint) in zip(config.seeds, checkpoints):
-        with progress_bar(f"{config.algo} seed {seed}", total=1, quiet=quiet) as progress:  # fit sets the total
-            policies.append(cls(algo_config, seeds=[seed]).fit(transitions, N_ACTIONS, progress=progress,
-                                                               on_checkpoint=save_checkpoint, resume_from=resume_from))
+        with progress_bar(
+            f"{config.algo} seed {seed}", total=1, quiet=quiet
+        ) as progress:  # fit sets the total
+            policies.append(
+                cls(algo_config, seeds=[seed]).fit(
+                    transitions,
+                    N_ACTIONS,
+                    progress=progress,
+                    on_checkpoint=save_checkpoint,
+                    resume_from=resume_from,
+                )
+            )
     return policies
 
 
-def _checkpoint(algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: list[int], device
-                ) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
+def _checkpoint(
+    algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: list[int], device
+) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
     """The checkpoint of these seeds: the state to resume from (None: start afresh) and the function
     that saves a state there, atomically, with the settings a resume must share."""
     checkpoint = run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
@@ -258,12 +350,16 @@ def _checkpoint(algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: l
     if config.resume and checkpoint.is_file():
         resume_from = torch.load(checkpoint, map_location=device, weights_only=True)
         if resume_from.get("config") != settings:
-            raise UserInputError(f"--resume: {checkpoint} was written with other settings; "
-                                 "rerun without --resume to start again")
+            raise UserInputError(
+                f"--resume: {checkpoint} was written with other settings; "
+                "rerun without --resume to start again"
+            )
         asked = next((getattr(algo_config, key) for key in LENGTH_FIELDS if hasattr(algo_config, key)), None)
         if asked is not None and resume_from["step"] >= asked:  # what its last step learned is not in it
-            raise UserInputError(f"--resume: {checkpoint} is after step {resume_from['step']}; ask for more "
-                                 f"--steps than {asked}, or rerun without --resume to start again")
+            raise UserInputError(
+                f"--resume: {checkpoint} is after step {resume_from['step']}; ask for more "
+                f"--steps than {asked}, or rerun without --resume to start again"
+            )
 
     def save_checkpoint(state: dict[str, Any]) -> None:
         with atomic_path(checkpoint) as temporary:
@@ -278,16 +374,28 @@ def _resumable(algo_config) -> dict[str, Any]:
     return algo_config.model_dump(mode="json", exclude={*LENGTH_FIELDS, "compile"})
 
 
-def _write_policy(policy, config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], data_path: Path | None,
-                  scores: list[CheckpointScore] | None, folder: Path | None = None) -> Path:
+def _write_policy(
+    policy,
+    config: TrainPolicyConfig,
+    run: RunFolder,
+    state_columns: list[str],
+    data_path: Path | None,
+    scores: list[CheckpointScore] | None,
+    folder: Path | None = None,
+) -> Path:
     """The policy folder; a checkpoint's folder (given) gets the weights and training.json only."""
     name = policy_name(config.stem, policy.seed)
     final = folder is None
     folder = folder or run.policies / name
     policy.save(folder)
-    description = {"algo": config.algo, "reward": config.reward, "reward_column": reward_column(config.reward),
-                   "seed": policy.seed, "state_columns": state_columns,
-                   "data": str(data_path) if data_path is not None else None}
+    description = {
+        "algo": config.algo,
+        "reward": config.reward,
+        "reward_column": reward_column(config.reward),
+        "seed": policy.seed,
+        "state_columns": state_columns,
+        "data": str(data_path) if data_path is not None else None,
+    }
     if scores:
         description["selected_by"] = config.select
         description["selected_step"] = next(score.step for score in scores if score.kept)

@@ -81,20 +81,32 @@ class Physician:
         on_vaso = view.previous_vaso_dose > 0
 
         fluid_logit = (
-            -0.9 + 1.2 * shock + 0.4 * (lactate - 2.0) + 1.2 * (0.5 - urine_per_kg_hour)
-            - 0.25 * balance_litres - 0.5 * (pf_ratio < 200) + 0.8 * on_fluid + self.fluid_habit[view.stay_index]
+            -0.9
+            + 1.2 * shock
+            + 0.4 * (lactate - 2.0)
+            + 1.2 * (0.5 - urine_per_kg_hour)
+            - 0.25 * balance_litres
+            - 0.5 * (pf_ratio < 200)
+            + 0.8 * on_fluid
+            + self.fluid_habit[view.stay_index]
         )
         bolus = self.rng.random(n) < _sigmoid(fluid_logit)
-        bolus_ml = self.rng.lognormal(np.log(300.0), 0.75, n) * self.volume_habit[view.stay_index] * np.exp(
-            0.35 * np.clip(shock, 0, 3) + 0.1 * np.clip(lactate - 2.0, 0, 5)
+        bolus_ml = (
+            self.rng.lognormal(np.log(300.0), 0.75, n)
+            * self.volume_habit[view.stay_index]
+            * np.exp(0.35 * np.clip(shock, 0, 3) + 0.1 * np.clip(lactate - 2.0, 0, 5))
         )
         maintenance = ~bolus & (self.rng.random(n) < 0.45)
         maintenance_ml = self.rng.lognormal(np.log(45.0), 0.5, n)
         fluid_ml = np.where(bolus, bolus_ml, np.where(maintenance, maintenance_ml, 0.0))
 
         vaso_logit = (
-            -3.0 + 1.4 * shock + 3.0 * on_vaso + 0.25 * (lactate - 2.0)
-            + 0.3 * (balance_litres > 2.0) + self.vaso_habit[view.stay_index]
+            -3.0
+            + 1.4 * shock
+            + 3.0 * on_vaso
+            + 0.25 * (lactate - 2.0)
+            + 0.3 * (balance_litres > 2.0)
+            + self.vaso_habit[view.stay_index]
         )
         vaso = self.rng.random(n) < _sigmoid(vaso_logit)
         # titrate up while hypotensive, wean once MAP is comfortably above target
@@ -114,7 +126,9 @@ class NoTreatment:
 class RandomTreatment:
     """Each window, one of the 25 bins uniformly at random, given at the bin's median doses."""
 
-    def __init__(self, iv_bin_median: np.ndarray, vaso_bin_median: np.ndarray, rng: np.random.Generator) -> None:
+    def __init__(
+        self, iv_bin_median: np.ndarray, vaso_bin_median: np.ndarray, rng: np.random.Generator
+    ) -> None:
         self.iv_bin_median, self.vaso_bin_median, self.rng = iv_bin_median, vaso_bin_median, rng
 
     def doses(self, view: WindowView) -> tuple[np.ndarray, np.ndarray]:
@@ -139,13 +153,17 @@ class Oracle:
         fluid_per_hour = self.iv_bin_median[iv_bin] / STEP_HOURS
         vaso_dose = self.vaso_bin_median[vaso_bin]
         for _ in range(STEP_HOURS):
-            state, _ = physiology.step_hour(state, patients, fluid_per_hour, vaso_dose, HourNoise.zero(copies.size))
+            state, _ = physiology.step_hour(
+                state, patients, fluid_per_hour, vaso_dose, HourNoise.zero(copies.size)
+            )
         mean_bp = physiology.mean_arterial_pressure(state, patients, vaso_dose)
         # the look-ahead ends with the window; the remaining hypotension and overload are what the
         # next hours will turn into damage, so they count too
         cost = (
-            0.42 * state.total_damage + 0.15 * np.maximum(state.lactate - 2.0, 0.0)
-            + 0.4 * physiology.hypoperfusion(mean_bp, state.volume) + 0.1 * np.maximum(state.volume - 1.5, 0.0)
+            0.42 * state.total_damage
+            + 0.15 * np.maximum(state.lactate - 2.0, 0.0)
+            + 0.4 * physiology.hypoperfusion(mean_bp, state.volume)
+            + 0.1 * np.maximum(state.volume - 1.5, 0.0)
         )
         best = cost.reshape(N_ACTIONS, n).argmin(axis=0)
         iv_bin, vaso_bin = bins_of(best)

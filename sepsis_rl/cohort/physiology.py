@@ -102,8 +102,12 @@ def sample_patients(n: int, rng: np.random.Generator) -> Patients:
     re_admission = (rng.random(n) < 0.13).astype(np.int64)
     frailty = 0.02 * (age - 64) + 0.07 * (elixhauser - 4) + 0.25 * re_admission + 0.12 * female
     return Patients(
-        female=female, age=age, weight_kg=weight, elixhauser=elixhauser.astype(np.int64),
-        re_admission=re_admission, frailty=frailty,
+        female=female,
+        age=age,
+        weight_kg=weight,
+        elixhauser=elixhauser.astype(np.int64),
+        re_admission=re_admission,
+        frailty=frailty,
         fluid_response=rng.lognormal(np.log(0.9), 0.6, n),
         vaso_sensitivity=rng.lognormal(np.log(1.0), 0.35, n),
         capillary_leak=rng.lognormal(np.log(0.05), 0.4, n),
@@ -163,7 +167,9 @@ class HourNoise:
 
     @classmethod
     def draw(cls, n: int, rng: np.random.Generator) -> HourNoise:
-        return cls(rng.normal(0, 1, n), rng.normal(0, 1, n), rng.normal(0, 1, n), rng.random(n), rng.random(n))
+        return cls(
+            rng.normal(0, 1, n), rng.normal(0, 1, n), rng.normal(0, 1, n), rng.random(n), rng.random(n)
+        )
 
     @classmethod
     def zero(cls, n: int) -> HourNoise:
@@ -172,7 +178,11 @@ class HourNoise:
 
 
 def step_hour(
-    state: HiddenState, patients: Patients, fluid_ml: np.ndarray, vaso_dose: np.ndarray, noise: HourNoise,
+    state: HiddenState,
+    patients: Patients,
+    fluid_ml: np.ndarray,
+    vaso_dose: np.ndarray,
+    noise: HourNoise,
 ) -> tuple[HiddenState, np.ndarray]:
     """One hour under the given doses: the next hidden state and the hour's urine (mL)."""
     mean_bp = mean_arterial_pressure(state, patients, vaso_dose)
@@ -187,8 +197,12 @@ def step_hour(
         state.infection * np.exp(-patients.infection_clearance) + 0.01 * noise.infection, 0.0
     )  # (P6)
     volume = (
-        state.volume + retained * fluid_ml / 1000.0
-        - patients.capillary_leak * state.infection + 0.03 - urine_ml / 1000.0 + 0.03 * noise.volume
+        state.volume
+        + retained * fluid_ml / 1000.0
+        - patients.capillary_leak * state.infection
+        + 0.03
+        - urine_ml / 1000.0
+        + 0.03 * noise.volume
     )  # (P7)
     perfused = low_flow == 0.0
     damage = (
@@ -198,24 +212,41 @@ def step_hour(
         - RECOVERY_PER_HOUR * state.damage * perfused[None]
     )  # (P9)
     oedema = np.maximum(
-        state.oedema + (1.0 - retained) * fluid_ml / 1000.0 + patients.capillary_leak * state.infection - 0.02, 0.0
+        state.oedema
+        + (1.0 - retained) * fluid_ml / 1000.0
+        + patients.capillary_leak * state.infection
+        - 0.02,
+        0.0,
     )  # (P10)
     damage[RESPIRATORY] += 0.05 * np.maximum(state.oedema - 1.5, 0.0)
     vaso_excess = np.maximum(vaso_dose - 0.15, 0.0)
     damage[CARDIOVASCULAR] += 0.3 * vaso_excess  # (P11)
     damage = np.clip(damage, 0.0, 4.0)
     lactate = np.clip(
-        state.lactate + 0.5 * low_flow + 1.5 * vaso_excess
-        - 0.12 * (state.lactate - 1.0) * (1.0 - state.damage[HEPATIC] / 6.0) + 0.05 * noise.lactate,
-        0.4, 25.0,
+        state.lactate
+        + 0.5 * low_flow
+        + 1.5 * vaso_excess
+        - 0.12 * (state.lactate - 1.0) * (1.0 - state.damage[HEPATIC] / 6.0)
+        + 0.05 * noise.lactate,
+        0.4,
+        25.0,
     )  # (P12)
     lab_damage = state.lab_damage + (state.damage - state.lab_damage) / LAB_LAG_HOURS  # (P13)
     respiratory = damage[RESPIRATORY] + 0.5 * damage[NEUROLOGICAL]
-    mechvent = np.where(state.mechvent, ~((respiratory < 1.2) & (noise.extubate < 0.06)),
-                        (respiratory > 2.2) & (noise.intubate < 0.15))
+    mechvent = np.where(
+        state.mechvent,
+        ~((respiratory < 1.2) & (noise.extubate < 0.06)),
+        (respiratory > 2.2) & (noise.intubate < 0.15),
+    )
     next_state = HiddenState(
-        volume=volume, oedema=oedema, infection=infection, damage=damage, lab_damage=lab_damage, lactate=lactate,
-        mechvent=mechvent, cumulative_fluid_ml=state.cumulative_fluid_ml + fluid_ml,
+        volume=volume,
+        oedema=oedema,
+        infection=infection,
+        damage=damage,
+        lab_damage=lab_damage,
+        lactate=lactate,
+        mechvent=mechvent,
+        cumulative_fluid_ml=state.cumulative_fluid_ml + fluid_ml,
         cumulative_urine_ml=state.cumulative_urine_ml + urine_ml,
     )
     return next_state, urine_ml
@@ -223,7 +254,9 @@ def step_hour(
 
 def death_hazard(state: HiddenState, patients: Patients) -> np.ndarray:
     """Probability of dying within the next hour."""
-    log_hazard = -10.6 + 0.42 * state.total_damage + 0.15 * np.maximum(state.lactate - 2.0, 0.0) + patients.frailty
+    log_hazard = (
+        -10.6 + 0.42 * state.total_damage + 0.15 * np.maximum(state.lactate - 2.0, 0.0) + patients.frailty
+    )
     return 1.0 - np.exp(-np.exp(log_hazard))  # (P14)
 
 
@@ -246,7 +279,10 @@ def later_death_probability(state: HiddenState, patients: Patients) -> np.ndarra
 
 
 def observe(
-    state: HiddenState, patients: Patients, vaso_dose: np.ndarray, rng: np.random.Generator,
+    state: HiddenState,
+    patients: Patients,
+    vaso_dose: np.ndarray,
+    rng: np.random.Generator,
 ) -> dict[str, np.ndarray]:
     """The charted columns of an hour in raw MIMIC units, with noise, before missingness. Derived
     columns (Shock_Index, PaO2_FiO2, urine and balance totals) are the chart's to compute."""
@@ -288,7 +324,9 @@ def observe(
         "SysBP": mean_bp + 2 * pulse / 3,
         "MeanBP": mean_bp,
         "DiaBP": mean_bp - pulse / 3,
-        "RR": np.clip(noisy(15 + 6 * state.infection + 2.5 * respiratory + 1.2 * (state.lactate - 1), 2.5), 6, 45),
+        "RR": np.clip(
+            noisy(15 + 6 * state.infection + 2.5 * respiratory + 1.2 * (state.lactate - 1), 2.5), 6, 45
+        ),
         "SpO2": spo2,
         "Temp_C": np.clip(noisy(36.9 + 1.1 * state.infection * (1 - 0.2 * patients.age / 64), 0.35), 33, 42),
         "FiO2_1": fio2,
@@ -308,7 +346,9 @@ def observe(
         "Albumin": np.clip(noisy(3.0 - 0.25 * state.infection - 0.4 * dilution, 0.35), 1.0, 5.0),
         "Hb": np.clip(noisy(patients.baseline_haemoglobin - 1.8 * dilution, 0.5), 4, 18),
         "WBC_count": np.clip(lognoisy(8 + 9 * state.infection, 0.25), 0.2, 80),
-        "Platelets_count": np.clip(lognoisy(240 * np.exp(-0.5 * coagulation) * (1 - 0.1 * dilution), 0.15), 5, 900),
+        "Platelets_count": np.clip(
+            lognoisy(240 * np.exp(-0.5 * coagulation) * (1 - 0.1 * dilution), 0.15), 5, 900
+        ),
         "PTT": np.clip(lognoisy(31 * (1 + 0.18 * coagulation), 0.1), 18, 150),
         "PT": prothrombin_time,
         "INR": prothrombin_time / 12.0,  # one measurement, reported both ways

@@ -12,8 +12,16 @@ import numpy as np
 import pandas as pd
 
 from sepsis_rl.cohort.schema import (
-    BLOC_COLUMN, FEATURE_COLUMNS, HOURLY_COLUMNS, HOURLY_DOSE_COLUMNS, MIMICTABLE_COLUMNS,
-    MIMICTABLE_DOSE_COLUMNS, MIMICTABLE_OPTIONAL_COLUMNS, OUTCOME_COLUMNS, STAY_COLUMN, TIME_COLUMN,
+    BLOC_COLUMN,
+    FEATURE_COLUMNS,
+    HOURLY_COLUMNS,
+    HOURLY_DOSE_COLUMNS,
+    MIMICTABLE_COLUMNS,
+    MIMICTABLE_DOSE_COLUMNS,
+    MIMICTABLE_OPTIONAL_COLUMNS,
+    OUTCOME_COLUMNS,
+    STAY_COLUMN,
+    TIME_COLUMN,
 )
 from sepsis_rl.config import read_toml
 from sepsis_rl.errors import UserInputError
@@ -35,7 +43,9 @@ def read_table(path: Path | str) -> pd.DataFrame:
     except pd.errors.EmptyDataError:
         raise UserInputError(f"{path}: empty file") from None
     except (pd.errors.ParserError, UnicodeDecodeError, OSError, ValueError) as error:
-        raise UserInputError(f"{path}: not a readable {suffix[1:]} file ({str(error).splitlines()[0]})") from None
+        raise UserInputError(
+            f"{path}: not a readable {suffix[1:]} file ({str(error).splitlines()[0]})"
+        ) from None
     if frame.empty:
         raise UserInputError(f"{path}: empty file (no data rows)")
     return frame
@@ -47,17 +57,25 @@ def read_column_map(path: Path | str, known_columns: tuple[str, ...]) -> dict[st
     renames = {}
     for design_name, user_column in mapping.items():
         if design_name not in known_columns:
-            raise UserInputError(f"--columns {path}: unknown key {design_name!r} (not a column of the format)")
+            raise UserInputError(
+                f"--columns {path}: unknown key {design_name!r} (not a column of the format)"
+            )
         if not isinstance(user_column, str):
-            raise UserInputError(f"--columns {path}: key {design_name!r} must map to a column name (a string)")
+            raise UserInputError(
+                f"--columns {path}: key {design_name!r} must map to a column name (a string)"
+            )
         renames[user_column] = design_name
     return renames
 
 
-def apply_column_map(frame: pd.DataFrame, renames: dict[str, str], source: Path, map_path: Path) -> pd.DataFrame:
+def apply_column_map(
+    frame: pd.DataFrame, renames: dict[str, str], source: Path, map_path: Path
+) -> pd.DataFrame:
     for user_column, design_name in renames.items():
         if user_column not in frame.columns:
-            raise UserInputError(f"--columns {map_path}: column {user_column!r} (for {design_name}) not in {source}")
+            raise UserInputError(
+                f"--columns {map_path}: column {user_column!r} (for {design_name}) not in {source}"
+            )
         if design_name in frame.columns and design_name != user_column:
             raise UserInputError(
                 f"--columns {map_path}: {source} already has a column {design_name!r}; "
@@ -82,10 +100,17 @@ def read_mimictable(path: Path | str, column_map: Path | str | None = None) -> p
     """The `mimictable` format (AI Clinician, 4-hour blocs, `charttime` in epoch seconds), validated
     like `read_hourly` with `bloc` as the time key."""
     path = Path(path)
-    frame = _read_renamed(path, column_map, (*MIMICTABLE_COLUMNS, *MIMICTABLE_OPTIONAL_COLUMNS, *OUTCOME_COLUMNS))
+    frame = _read_renamed(
+        path, column_map, (*MIMICTABLE_COLUMNS, *MIMICTABLE_OPTIONAL_COLUMNS, *OUTCOME_COLUMNS)
+    )
     _require_columns(frame, MIMICTABLE_COLUMNS, path)
-    numeric = (BLOC_COLUMN, TIME_COLUMN, *FEATURE_COLUMNS, *MIMICTABLE_DOSE_COLUMNS,
-               *[column for column in MIMICTABLE_OPTIONAL_COLUMNS if column in frame.columns])
+    numeric = (
+        BLOC_COLUMN,
+        TIME_COLUMN,
+        *FEATURE_COLUMNS,
+        *MIMICTABLE_DOSE_COLUMNS,
+        *[column for column in MIMICTABLE_OPTIONAL_COLUMNS if column in frame.columns],
+    )
     _check_common(frame, numeric, MIMICTABLE_DOSE_COLUMNS, BLOC_COLUMN, path)
     _check_no_missing(frame, BLOC_COLUMN, path)
     return frame
@@ -107,7 +132,9 @@ def require_outcome(frame: pd.DataFrame, outcome: str, path: Path | str) -> None
     bad = values.notna() & ~values.isin([0, 1])
     if bad.any():
         row = int(np.flatnonzero(bad.to_numpy())[0])
-        raise UserInputError(f"{path}: column {outcome!r} row {row + 1}: {_shown(frame[outcome].iloc[row])} is not 0 or 1")
+        raise UserInputError(
+            f"{path}: column {outcome!r} row {row + 1}: {_shown(frame[outcome].iloc[row])} is not 0 or 1"
+        )
     frame[outcome] = values
 
 
@@ -125,8 +152,9 @@ def _require_columns(frame: pd.DataFrame, required: tuple[str, ...], path: Path)
         raise UserInputError(f"{path}: missing required column {missing[0]!r}{more}")
 
 
-def _check_common(frame: pd.DataFrame, numeric: tuple[str, ...], doses: tuple[str, ...], time_key: str,
-                  path: Path) -> None:
+def _check_common(
+    frame: pd.DataFrame, numeric: tuple[str, ...], doses: tuple[str, ...], time_key: str, path: Path
+) -> None:
     """Numeric columns, integer stay ids, no duplicated or backwards time keys, non-negative doses."""
     for column in numeric:
         frame[column] = _numeric(frame, column, path)
@@ -136,7 +164,9 @@ def _check_common(frame: pd.DataFrame, numeric: tuple[str, ...], doses: tuple[st
     not_integer = ids != np.round(ids)
     if not_integer.any():
         row = int(np.flatnonzero(not_integer)[0])
-        raise UserInputError(f"{path}: column {STAY_COLUMN!r} row {row + 1}: {ids[row]:g} is not an integer id")
+        raise UserInputError(
+            f"{path}: column {STAY_COLUMN!r} row {row + 1}: {ids[row]:g} is not an integer id"
+        )
     frame[STAY_COLUMN] = frame[STAY_COLUMN].astype(np.int64)
     _check_time_order(frame, time_key, path)
     _check_units(frame, path)
@@ -144,7 +174,9 @@ def _check_common(frame: pd.DataFrame, numeric: tuple[str, ...], doses: tuple[st
         negative = frame[column].to_numpy() < 0
         if negative.any():
             row = int(np.flatnonzero(negative)[0])
-            raise UserInputError(f"{path}: column {column!r} row {row + 1}: negative dose {frame[column].iloc[row]:g}")
+            raise UserInputError(
+                f"{path}: column {column!r} row {row + 1}: negative dose {frame[column].iloc[row]:g}"
+            )
 
 
 def _check_units(frame: pd.DataFrame, path: Path, sample_rows: int = 100_000) -> None:
@@ -173,7 +205,9 @@ def _numeric(frame: pd.DataFrame, column: str, path: Path) -> pd.Series:
         bad = (numbers.isna() & values.notna()).to_numpy() | np.isinf(numbers.to_numpy())
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
-        raise UserInputError(f"{path}: column {column!r} row {row + 1}: non-numeric value {_shown(values.iloc[row])}")
+        raise UserInputError(
+            f"{path}: column {column!r} row {row + 1}: non-numeric value {_shown(values.iloc[row])}"
+        )
     return numbers
 
 
@@ -188,7 +222,9 @@ def _timestamps(values: pd.Series, path: Path) -> pd.Series:
     bad = (times.isna() & values.notna()).to_numpy()
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
-        raise UserInputError(f"{path}: column {TIME_COLUMN!r} row {row + 1}: not a timestamp {_shown(values.iloc[row])}")
+        raise UserInputError(
+            f"{path}: column {TIME_COLUMN!r} row {row + 1}: not a timestamp {_shown(values.iloc[row])}"
+        )
     if times.isna().any():
         row = int(np.flatnonzero(times.isna().to_numpy())[0])
         raise UserInputError(f"{path}: column {TIME_COLUMN!r} row {row + 1}: missing value")
@@ -200,7 +236,9 @@ def _timestamps(values: pd.Series, path: Path) -> pd.Series:
 def _check_no_missing(frame: pd.DataFrame, column: str, path: Path) -> None:
     missing = frame[column].isna().to_numpy()
     if missing.any():
-        raise UserInputError(f"{path}: column {column!r} row {int(np.flatnonzero(missing)[0]) + 1}: missing value")
+        raise UserInputError(
+            f"{path}: column {column!r} row {int(np.flatnonzero(missing)[0]) + 1}: missing value"
+        )
 
 
 def _check_time_order(frame: pd.DataFrame, time_key: str, path: Path) -> None:
@@ -209,8 +247,10 @@ def _check_time_order(frame: pd.DataFrame, time_key: str, path: Path) -> None:
     ids = frame[STAY_COLUMN].to_numpy()[order]
     times = frame[time_key].to_numpy()[order]
     same_stay = ids[1:] == ids[:-1]
-    for problem, bad in (("duplicated (stay, time)", same_stay & (times[1:] == times[:-1])),
-                         ("out of order (earlier than the stay's previous row)", same_stay & (times[1:] < times[:-1]))):
+    for problem, bad in (
+        ("duplicated (stay, time)", same_stay & (times[1:] == times[:-1])),
+        ("out of order (earlier than the stay's previous row)", same_stay & (times[1:] < times[:-1])),
+    ):
         if bad.any():
             row = int(order[1:][bad].min())
             raise UserInputError(

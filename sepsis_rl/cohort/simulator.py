@@ -39,11 +39,23 @@ import pandas as pd
 from sepsis_rl.actions import N_ACTIONS, bins_of
 from sepsis_rl.cohort import physiology
 from sepsis_rl.cohort.physician import (
-    DEFAULT_IV_BIN_MEDIAN, DEFAULT_VASO_BIN_MEDIAN, NoTreatment, Oracle, Physician, RandomTreatment, WindowView,
+    DEFAULT_IV_BIN_MEDIAN,
+    DEFAULT_VASO_BIN_MEDIAN,
+    NoTreatment,
+    Oracle,
+    Physician,
+    RandomTreatment,
+    WindowView,
 )
 from sepsis_rl.cohort.physiology import HourNoise
 from sepsis_rl.cohort.schema import (
-    FEATURE_COLUMNS, HOURLY_COLUMNS, HOURLY_DOSE_COLUMNS, HOURS_PER_STEP, MAX_HOURS, MAX_STEPS, STAY_COLUMN,
+    FEATURE_COLUMNS,
+    HOURLY_COLUMNS,
+    HOURLY_DOSE_COLUMNS,
+    HOURS_PER_STEP,
+    MAX_HOURS,
+    MAX_STEPS,
+    STAY_COLUMN,
     TIME_COLUMN,
 )
 from sepsis_rl.errors import UserInputError
@@ -62,9 +74,26 @@ DECIMALS = {"Arterial_pH": 3, "Shock_Index": 3, "max_dose_vaso": 3, "Ionised_Ca"
 # panel: (columns, shortest and longest hours between two measurements)
 LAB_PANELS = {
     "bedside": (("Temp_C", "GCS"), 2, 6),
-    "blood_gas": (("Arterial_pH", "paO2", "paCO2", "Arterial_BE", "HCO3", "Arterial_lactate", "Ionised_Ca"), 4, 12),
-    "chemistry": (("Potassium", "Sodium", "Chloride", "Glucose", "BUN", "Creatinine", "Magnesium", "Calcium",
-                   "CO2_mEqL"), 4, 24),
+    "blood_gas": (
+        ("Arterial_pH", "paO2", "paCO2", "Arterial_BE", "HCO3", "Arterial_lactate", "Ionised_Ca"),
+        4,
+        12,
+    ),
+    "chemistry": (
+        (
+            "Potassium",
+            "Sodium",
+            "Chloride",
+            "Glucose",
+            "BUN",
+            "Creatinine",
+            "Magnesium",
+            "Calcium",
+            "CO2_mEqL",
+        ),
+        4,
+        24,
+    ),
     "blood_count": (("Hb", "WBC_count", "Platelets_count"), 6, 24),
     "coagulation": (("PTT", "PT", "INR"), 8, 24),
     "liver": (("SGOT", "SGPT", "Total_bili", "Albumin"), 12, 24),
@@ -88,9 +117,12 @@ class RolloutResult:
 
     def to_dict(self) -> dict:
         return {
-            "policy": self.policy, "n_patients": self.n_patients, "mortality": round(self.mortality, 5),
+            "policy": self.policy,
+            "n_patients": self.n_patients,
+            "mortality": round(self.mortality, 5),
             "mortality_ci": [round(bound, 5) for bound in self.mortality_ci],
-            "mortality_90d": round(self.mortality_90d, 5), "mean_return": round(self.mean_return, 4),
+            "mortality_90d": round(self.mortality_90d, 5),
+            "mean_return": round(self.mean_return, 4),
             "return_ci": [round(bound, 4) if np.isfinite(bound) else None for bound in self.return_ci],
             "mean_steps": round(self.mean_steps, 3),
         }
@@ -102,7 +134,11 @@ def generate_cohort(n_patients: int, seed: int, progress: Callable | None = None
 
 
 def rollout(
-    policy: str | Policy, n_patients: int, seed: int, transform=None, gamma: float = 0.99,
+    policy: str | Policy,
+    n_patients: int,
+    seed: int,
+    transform=None,
+    gamma: float = 0.99,
     progress: Callable | None = None,
     action_distribution: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> RolloutResult:
@@ -128,9 +164,12 @@ def rollout(
     returns = gamma ** (outcome.n_steps - 1) * 15.0 * (1.0 - 2.0 * died)
     half_width = Z_95 * returns.std(ddof=1) / np.sqrt(n_patients) if n_patients > 1 else np.inf
     return RolloutResult(
-        policy=name, n_patients=n_patients, mortality=float(died.mean()),
+        policy=name,
+        n_patients=n_patients,
+        mortality=float(died.mean()),
         mortality_ci=wilson_interval(int(died.sum()), n_patients),
-        mortality_90d=float(outcome.mortality_90d.mean()), mean_return=float(returns.mean()),
+        mortality_90d=float(outcome.mortality_90d.mean()),
+        mean_return=float(returns.mean()),
         return_ci=(float(returns.mean() - half_width), float(returns.mean() + half_width)),
         mean_steps=float(outcome.n_steps.mean()),
     )
@@ -157,8 +196,14 @@ class _LearnedPolicy:
     the latest step -> greedy bin (or a bin sampled from `action_distribution`) -> the bin's median
     doses."""
 
-    def __init__(self, policy: Policy, transform, n_patients: int, seed: int,
-                 action_distribution: Callable[[np.ndarray], np.ndarray] | None = None) -> None:
+    def __init__(
+        self,
+        policy: Policy,
+        transform,
+        n_patients: int,
+        seed: int,
+        action_distribution: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> None:
         # features sits above cohort (it reads cohort.schema): imported only when a learned policy runs
         from sepsis_rl.features.aggregation import aggregate_to_steps
 
@@ -183,18 +228,29 @@ class _LearnedPolicy:
     def _sampled_action(self, states: np.ndarray, view: WindowView) -> np.ndarray:
         """Inverse-CDF sampling; the uniforms are drawn for every patient of the cohort (common random numbers)."""
         probabilities = np.asarray(self.action_distribution(states), dtype=np.float64)
-        if probabilities.shape != (len(states), N_ACTIONS) or not np.all(np.isfinite(probabilities)) \
-                or (probabilities < 0).any() or not np.all(probabilities.sum(axis=1) > 0):
-            raise UserInputError(f"policy {type(self.policy).__name__}: the action distribution must give "
-                                 f"{N_ACTIONS} probabilities >= 0, not all 0, per state")
+        if (
+            probabilities.shape != (len(states), N_ACTIONS)
+            or not np.all(np.isfinite(probabilities))
+            or (probabilities < 0).any()
+            or not np.all(probabilities.sum(axis=1) > 0)
+        ):
+            raise UserInputError(
+                f"policy {type(self.policy).__name__}: the action distribution must give "
+                f"{N_ACTIONS} probabilities >= 0, not all 0, per state"
+            )
         uniforms = np.random.default_rng([self.seed, 7, view.step]).random(self.n_patients)[view.stay_index]
         cumulative = np.cumsum(probabilities, axis=1)
         cumulative /= cumulative[:, -1:]
         return np.minimum((cumulative < uniforms[:, None]).sum(axis=1), N_ACTIONS - 1).astype(np.int64)
 
 
-def _treating_policy(policy: str | Policy, n_patients: int, seed: int, transform,
-                     action_distribution: Callable[[np.ndarray], np.ndarray] | None = None):
+def _treating_policy(
+    policy: str | Policy,
+    n_patients: int,
+    seed: int,
+    transform,
+    action_distribution: Callable[[np.ndarray], np.ndarray] | None = None,
+):
     iv_median = DEFAULT_IV_BIN_MEDIAN if transform is None else np.asarray(transform.iv_bin_median)
     vaso_median = DEFAULT_VASO_BIN_MEDIAN if transform is None else np.asarray(transform.vaso_bin_median)
     rng = np.random.default_rng([seed, 4])
@@ -212,7 +268,9 @@ def _treating_policy(policy: str | Policy, n_patients: int, seed: int, transform
     if not isinstance(policy, Policy):
         raise UserInputError(f"--policy: {type(policy).__name__} is not a Policy")
     if transform is None:
-        raise UserInputError("--policy: a learned policy needs the run's data/transform.json (run preprocess first)")
+        raise UserInputError(
+            "--policy: a learned policy needs the run's data/transform.json (run preprocess first)"
+        )
     return _LearnedPolicy(policy, transform, n_patients, seed, action_distribution)
 
 
@@ -223,8 +281,14 @@ def _check_counts(n_patients: int, seed: int) -> None:
         raise UserInputError(f"--seed: must be a whole number >= 0, got {seed!r}")
 
 
-def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progress: Callable | None,
-              action_distribution: Callable[[np.ndarray], np.ndarray] | None = None) -> _Simulation:
+def _simulate(
+    n_patients: int,
+    seed: int,
+    policy: str | Policy,
+    transform,
+    progress: Callable | None,
+    action_distribution: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> _Simulation:
     _check_counts(n_patients, seed)
     n = int(n_patients)
     treating = _treating_policy(policy, n, seed, transform, action_distribution)
@@ -245,9 +309,14 @@ def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progr
         if window == 0:  # the admission hour, charted before any treatment
             chart.record(0, active, state, patients, running_vaso, np.random.default_rng([seed, 2, 0]))
         view = WindowView(
-            step=window, stay_index=active, patients=physiology.take(patients, active),
-            state=physiology.take(state, active), recent=chart.recent(active), last_known=chart.last_known(active),
-            previous_fluid_ml=window_fluid[active], previous_vaso_dose=window_vaso[active],
+            step=window,
+            stay_index=active,
+            patients=physiology.take(patients, active),
+            state=physiology.take(state, active),
+            recent=chart.recent(active),
+            last_known=chart.last_known(active),
+            previous_fluid_ml=window_fluid[active],
+            previous_vaso_dose=window_vaso[active],
             history=lambda active=active: chart.history(active),
         )
         fluid_4h, vaso = treating.doses(view)
@@ -261,7 +330,9 @@ def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progr
             if active.size == 0:
                 break
             if hour > 0:
-                chart.record(hour, active, state, patients, running_vaso, np.random.default_rng([seed, 2, hour]))
+                chart.record(
+                    hour, active, state, patients, running_vaso, np.random.default_rng([seed, 2, hour])
+                )
             fluid_ml = np.where(in_icu, window_fluid / HOURS_PER_STEP, 0.0)
             vaso_dose = np.where(in_icu, window_vaso, 0.0)
             mean_bp = physiology.mean_arterial_pressure(state, patients, vaso_dose)
@@ -284,7 +355,9 @@ def _simulate(n_patients: int, seed: int, policy: str | Policy, transform, progr
     outcome_rng = np.random.default_rng([seed, 5])
     died_in_hosp = died_in_icu | (outcome_rng.random(n) < post_stay_death)
     mortality_90d = died_in_hosp | (outcome_rng.random(n) < later_death)
-    admission_hour = np.random.default_rng([seed, 6]).integers(0, 60 * 365 * 24, n)  # shifted dates, as MIMIC's
+    admission_hour = np.random.default_rng([seed, 6]).integers(
+        0, 60 * 365 * 24, n
+    )  # shifted dates, as MIMIC's
     admission = ADMISSION_EPOCH + admission_hour * np.timedelta64(1, "h")
     hourly = chart.table(admission, {"died_in_hosp": died_in_hosp, "mortality_90d": mortality_90d})
     return _Simulation(hourly, died_in_hosp, mortality_90d, last_hour // HOURS_PER_STEP + 1)
@@ -312,10 +385,14 @@ class _Chart:
             masks[column] = self.rng.random(active.size) >= VITAL_MISSING
         for panel, (columns, shortest, longest) in enumerate(LAB_PANELS.values()):
             due = self.next_lab[panel, active] <= hour
-            self.next_lab[panel, active[due]] = hour + self.rng.integers(shortest, longest + 1, int(due.sum()))
+            self.next_lab[panel, active[due]] = hour + self.rng.integers(
+                shortest, longest + 1, int(due.sum())
+            )
             masks.update(dict.fromkeys(columns, due))
         fio2_due = mechvent | (self.next_fio2[active] <= hour)
-        self.next_fio2[active[fio2_due]] = hour + self.rng.integers(*FIO2_INTERVAL_OFF_VENT, int(fio2_due.sum()))
+        self.next_fio2[active[fio2_due]] = hour + self.rng.integers(
+            *FIO2_INTERVAL_OFF_VENT, int(fio2_due.sum())
+        )
         masks["FiO2_1"] = fio2_due
         return masks
 
@@ -330,19 +407,27 @@ class _Chart:
         row["Shock_Index"] = row["HR"] / row["SysBP"]
         row["PaO2_FiO2"] = row["paO2"] / fio2  # with the last charted FiO2, as the extraction does
         row.update({column: np.zeros(active.size) for column in HOURLY_DOSE_COLUMNS})
-        row.update(output_total=self.urine_total[active].copy(),
-                   cumulated_balance=self.fluid_total[active] - self.urine_total[active])
+        row.update(
+            output_total=self.urine_total[active].copy(),
+            cumulated_balance=self.fluid_total[active] - self.urine_total[active],
+        )
         self.rows.append(row)
-        self._note(active, row, [column for column in CHARTED_COLUMNS if column in values or column in DERIVED])
+        self._note(
+            active, row, [column for column in CHARTED_COLUMNS if column in values or column in DERIVED]
+        )
 
     def close_hour(self, active, fluid_ml, vaso_dose, urine_ml) -> None:
         """The hour's doses and urine; the running totals include this hour."""
         self.fluid_total[active] += fluid_ml
         self.urine_total[active] += urine_ml
         row = self.rows[-1]
-        row.update(input_hourly=fluid_ml, max_dose_vaso=vaso_dose, output_hourly=urine_ml,
-                   output_total=self.urine_total[active].copy(),
-                   cumulated_balance=self.fluid_total[active] - self.urine_total[active])
+        row.update(
+            input_hourly=fluid_ml,
+            max_dose_vaso=vaso_dose,
+            output_hourly=urine_ml,
+            output_total=self.urine_total[active].copy(),
+            cumulated_balance=self.fluid_total[active] - self.urine_total[active],
+        )
         self._note(active, row, ["output_hourly", "output_total", "cumulated_balance"])
 
     def _note(self, active, row, columns) -> None:
@@ -387,8 +472,10 @@ class _Chart:
         stay, hour = stay[order], hour[order]
         if admission is None:  # the closed loop: any fixed admission time will do
             admission = np.full(stay.max() + 1, ADMISSION_EPOCH)
-        frame = {STAY_COLUMN: (FIRST_STAY_ID + stay).astype(np.int64),
-                 TIME_COLUMN: (admission[stay] + hour * np.timedelta64(1, "h")).astype("datetime64[ns]")}
+        frame = {
+            STAY_COLUMN: (FIRST_STAY_ID + stay).astype(np.int64),
+            TIME_COLUMN: (admission[stay] + hour * np.timedelta64(1, "h")).astype("datetime64[ns]"),
+        }
         for column in HOURLY_COLUMNS[2:]:
             values = np.concatenate([row[column] for row in self.rows])[order]
             frame[column] = np.round(values, DECIMALS.get(column, 2)).astype(np.float32)

@@ -38,12 +38,17 @@ PAPER_N_NEIGHBORS = 300  # appendix D.3
 
 class KNNBehaviourConfig(StrictConfig):
     n_neighbors: int | Literal["auto"] = pydantic.Field(
-        "auto", description="k, the neighbours counted per state; auto: the grid's best validation log-likelihood "
-                            "(the paper: 300)")
+        "auto",
+        description="k, the neighbours counted per state; auto: the grid's best validation log-likelihood "
+        "(the paper: 300)",
+    )
     n_neighbors_grid: list[int] = pydantic.Field(
-        [25, 50, 100, 200, 300, 500], min_length=1, description="the k tried when n_neighbors is auto")
+        [25, 50, 100, 200, 300, 500], min_length=1, description="the k tried when n_neighbors is auto"
+    )
     probability_floor: float = pydantic.Field(
-        1e-3, gt=0, lt=1.0 / N_ACTIONS,
+        1e-3,
+        gt=0,
+        lt=1.0 / N_ACTIONS,
         description="pi_b(a|s) is raised to at least this, then renormalised; bounds each ratio near 1/floor",
     )
     query_block: int = pydantic.Field(5000, gt=0, description="states per neighbour query (bounds memory)")
@@ -99,9 +104,13 @@ class Calibration:
         def listed(values):
             return [None if np.isnan(value) else float(value) for value in values]
 
-        return {"bin_edges": self.bin_edges.tolist(), "pairs": self.pairs.tolist(),
-                "predicted": listed(self.predicted), "observed": listed(self.observed),
-                "expected_calibration_error": self.expected_calibration_error}
+        return {
+            "bin_edges": self.bin_edges.tolist(),
+            "pairs": self.pairs.tolist(),
+            "predicted": listed(self.predicted),
+            "observed": listed(self.observed),
+            "expected_calibration_error": self.expected_calibration_error,
+        }
 
 
 def calibration(probabilities: np.ndarray, actions: np.ndarray, n_bins: int = 10) -> Calibration:
@@ -128,9 +137,12 @@ class NeighbourSelection:
     calibration: Calibration  # of the chosen k on the validation split
 
     def to_dict(self) -> dict[str, object]:
-        return {"n_neighbors": self.n_neighbors, "chosen_by": self.chosen_by,
-                "val_log_likelihood": {str(k): value for k, value in self.log_likelihood.items()},
-                "calibration": self.calibration.to_dict()}
+        return {
+            "n_neighbors": self.n_neighbors,
+            "chosen_by": self.chosen_by,
+            "val_log_likelihood": {str(k): value for k, value in self.log_likelihood.items()},
+            "calibration": self.calibration.to_dict(),
+        }
 
 
 def select_n_neighbors(
@@ -163,8 +175,9 @@ class KNNBehaviourPolicy:
 
     n_actions = N_ACTIONS
 
-    def __init__(self, config: KNNBehaviourConfig | None = None, n_neighbors: int | None = None,
-                 device: str = "cpu") -> None:
+    def __init__(
+        self, config: KNNBehaviourConfig | None = None, n_neighbors: int | None = None, device: str = "cpu"
+    ) -> None:
         self.config = config or KNNBehaviourConfig(n_neighbors=PAPER_N_NEIGHBORS)
         self.n_neighbors = n_neighbors if n_neighbors is not None else self.config.n_neighbors
         self.device = torch.device(device)  # cpu: scikit-learn's search; cuda: the torch search
@@ -184,8 +197,10 @@ class KNNBehaviourPolicy:
     @staticmethod
     def _check_k(k: int, n_states: int) -> None:
         if k > n_states:
-            raise UserInputError(f"n_neighbors: k = {k} is more than the {n_states} training states "
-                                 "of the KNN physician policy")
+            raise UserInputError(
+                f"n_neighbors: k = {k} is more than the {n_states} training states "
+                "of the KNN physician policy"
+            )
 
     def _neighbours(self, block: np.ndarray, k: int) -> np.ndarray:
         if self.device.type != "cpu":
@@ -204,7 +219,7 @@ class KNNBehaviourPolicy:
         self._check_k(largest, len(self.actions_))
         blocks: dict[int, list[np.ndarray]] = {k: [] for k in ks}
         for start in range(0, len(states), self.config.query_block):
-            block = states[start:start + self.config.query_block]
+            block = states[start : start + self.config.query_block]
             neighbour_actions = self.actions_[self._neighbours(block, largest)]
             # one bincount over (row, action) pairs counts every row of the block at once
             flat = np.arange(len(block))[:, None] * self.n_actions + neighbour_actions
@@ -222,7 +237,9 @@ class KNNBehaviourPolicy:
 
     def _k(self) -> int:
         if not isinstance(self.n_neighbors, int):
-            raise ValueError("n_neighbors: 'auto' must be resolved first (select_n_neighbors on validation counts)")
+            raise ValueError(
+                "n_neighbors: 'auto' must be resolved first (select_n_neighbors on validation counts)"
+            )
         return self.n_neighbors
 
     def action_probabilities(
@@ -230,8 +247,9 @@ class KNNBehaviourPolicy:
     ) -> np.ndarray:
         """pi_b(. | s) as [N, 25]: max(N(a|s) / k, floor), renormalised. `temperature` is ignored
         (the physician has no Q-function to soften); it is accepted for the Policy protocol."""
-        return probabilities_from_counts(self.action_counts(states, progress), self._k(),
-                                         self.config.probability_floor)
+        return probabilities_from_counts(
+            self.action_counts(states, progress), self._k(), self.config.probability_floor
+        )
 
     def q_values(self, states: np.ndarray) -> None:
         return None

@@ -31,8 +31,14 @@ class BootstrapResult:
     lower_bound: float = float("nan")
 
     def to_dict(self) -> dict[str, float | int]:
-        return {"estimate": self.estimate, "low": self.low, "high": self.high, "sd": self.sd,
-                "n_resamples": self.n_resamples, "lower_bound": self.lower_bound}
+        return {
+            "estimate": self.estimate,
+            "low": self.low,
+            "high": self.high,
+            "sd": self.sd,
+            "n_resamples": self.n_resamples,
+            "lower_bound": self.lower_bound,
+        }
 
 
 def resample_counts(n_patients: int, n_resamples: int, rng: np.random.Generator) -> np.ndarray:
@@ -57,11 +63,14 @@ def bootstrap(
     """
     rng = np.random.default_rng(seed)
     estimate = float(statistic(np.ones((1, n_patients)))[0])
-    values = np.concatenate([
-        statistic(resample_counts(n_patients, min(block, n_resamples - start), rng))
-        for start in range(0, n_resamples, block)
-    ])
+    values = np.concatenate(
+        [
+            statistic(resample_counts(n_patients, min(block, n_resamples - start), rng))
+            for start in range(0, n_resamples, block)
+        ]
+    )
     tail = (1.0 - level) / 2.0
     low, high, lower_bound = np.quantile(values, [tail, 1.0 - tail, LOWER_BOUND_QUANTILE])
-    return BootstrapResult(estimate, float(low), float(high), float(values.std(ddof=1)), n_resamples,
-                           float(lower_bound))
+    return BootstrapResult(
+        estimate, float(low), float(high), float(values.std(ddof=1)), n_resamples, float(lower_bound)
+    )

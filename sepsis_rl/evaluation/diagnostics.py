@@ -63,16 +63,23 @@ def action_histogram(actions: np.ndarray, n_actions: int) -> np.ndarray:
     return counts / max(counts.sum(), 1.0)
 
 
-def diagnose(policy: Policy, states: np.ndarray, logged_actions: np.ndarray, returns_to_go: np.ndarray,
-             behaviour_probabilities: np.ndarray, unsupported_below: float = UNSUPPORTED_PROBABILITY
-             ) -> PolicyDiagnostics:
+def diagnose(
+    policy: Policy,
+    states: np.ndarray,
+    logged_actions: np.ndarray,
+    returns_to_go: np.ndarray,
+    behaviour_probabilities: np.ndarray,
+    unsupported_below: float = UNSUPPORTED_PROBABILITY,
+) -> PolicyDiagnostics:
     """The diagnostics above; `behaviour_probabilities` is pi_b(. | s_i) as [N, n_actions]."""
     behaviour_probabilities = np.asarray(behaviour_probabilities, dtype=np.float64)
     n_rows, n_actions = behaviour_probabilities.shape
     logged_actions = np.asarray(logged_actions, dtype=np.int64)
     if len(states) != n_rows or len(logged_actions) != n_rows or len(returns_to_go) != n_rows:
-        raise ValueError(f"states, logged_actions, returns_to_go and behaviour_probabilities must have the same rows, "
-                         f"got {len(states)}, {len(logged_actions)}, {len(returns_to_go)}, {n_rows}")
+        raise ValueError(
+            f"states, logged_actions, returns_to_go and behaviour_probabilities must have the same rows, "
+            f"got {len(states)}, {len(logged_actions)}, {len(returns_to_go)}, {n_rows}"
+        )
     rows = np.arange(n_rows)
     greedy = np.asarray(policy.greedy_action(states), dtype=np.int64)
     physician_probability = behaviour_probabilities[rows, greedy]
@@ -83,10 +90,16 @@ def diagnose(policy: Policy, states: np.ndarray, logged_actions: np.ndarray, ret
         q = np.asarray(q, dtype=np.float64)
         greedy_q, logged_q = float(q[rows, greedy].mean()), float(q[rows, logged_actions].mean())
         overestimation = greedy_q - mean_return
-    tv = 0.5 * float(np.abs(action_histogram(greedy, n_actions) - action_histogram(logged_actions, n_actions)).sum())
+    tv = 0.5 * float(
+        np.abs(action_histogram(greedy, n_actions) - action_histogram(logged_actions, n_actions)).sum()
+    )
     return PolicyDiagnostics(
         unsupported_share=float((physician_probability < unsupported_below).mean()),
-        physician_probability=float(physician_probability.mean()), mean_greedy_q=greedy_q, mean_logged_q=logged_q,
-        mean_return=mean_return, overestimation=overestimation, action_tv=tv,
+        physician_probability=float(physician_probability.mean()),
+        mean_greedy_q=greedy_q,
+        mean_logged_q=logged_q,
+        mean_return=mean_return,
+        overestimation=overestimation,
+        action_tv=tv,
         agreement=float((greedy == logged_actions).mean()),
     )

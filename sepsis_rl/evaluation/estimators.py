@@ -151,22 +151,26 @@ def _mean_weight(counts: np.ndarray, rho: np.ndarray) -> np.ndarray:
     return (counts @ rho) / counts.sum(axis=1).reshape(-1, *([1] * (rho.ndim - 1)))
 
 
-def observed_value(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA,
-                   clip: float | None = None) -> np.ndarray:
+def observed_value(
+    terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA, clip: float | None = None
+) -> np.ndarray:
     """The physician's (behaviour) value: the mean observed discounted return, [B]."""
     counts = _ones(terms) if counts is None else counts
     return _stay_mean(counts, discounted_returns(terms.rewards, gamma), clip)
 
 
-def wis(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA,
-        clip: float | None = None) -> np.ndarray:
+def wis(
+    terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA, clip: float | None = None
+) -> np.ndarray:
     """Trajectory-wise weighted importance sampling, [B]:
     sum_i rho^i G^i / sum_i rho^i with rho^i the product of the ratios over the whole stay
     (NaN when no stay has weight, e.g. a greedy policy no logged stay follows throughout)."""
     counts = _ones(terms) if counts is None else counts
     rho = _scaled_cumulative_weights(terms.ratios)[:, -1]  # the last column: whole-stay weights
     with np.errstate(divide="ignore", invalid="ignore"):
-        stay_values = (rho * discounted_returns(terms.rewards, gamma))[None, :] / _mean_weight(counts, rho)[:, None]
+        stay_values = (rho * discounted_returns(terms.rewards, gamma))[None, :] / _mean_weight(counts, rho)[
+            :, None
+        ]
     return _stay_mean(counts, stay_values, clip)
 
 
@@ -185,8 +189,9 @@ def _horizon_groups(terms: OffPolicyTerms) -> tuple[np.ndarray, np.ndarray, np.n
     return group, membership, np.exp(log_rho - shift)
 
 
-def per_horizon_wis(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA,
-                    clip: float | None = None) -> np.ndarray:
+def per_horizon_wis(
+    terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA, clip: float | None = None
+) -> np.ndarray:
     """Per-horizon WIS (Doroudi et al., 2017), [B]: WIS within each group of stays of equal length,
     averaged with the groups' shares of patients, so long and short stays are not weighed
     against each other by their very different ratio products. NaN when a horizon's stays all
@@ -200,8 +205,9 @@ def per_horizon_wis(terms: OffPolicyTerms, counts: np.ndarray | None = None, gam
     return _stay_mean(counts, (rho * discounted_returns(terms.rewards, gamma))[None, :] * inverse, clip)
 
 
-def wdr(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA,
-        clip: float | None = None) -> np.ndarray:
+def wdr(
+    terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA, clip: float | None = None
+) -> np.ndarray:
     """Per-decision weighted doubly robust estimate, [B].
 
     eq. 14: WDR = sum_i sum_t gamma^t w_t^i r_t - sum_i sum_t gamma^t (w_t^i Q(s_t, a_t) - w_{t-1}^i V(s_t)),
@@ -214,14 +220,21 @@ def wdr(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = 
     rho_previous = np.concatenate([np.ones((terms.n_patients, 1)), rho[:, :-1]], axis=1)
     discount = gamma ** np.arange(rho.shape[1])
     # discount / mean weight of each step in each resample, [B, T]; 0 where no resampled stay has weight
-    scale = _safe_ratio(np.broadcast_to(discount, (len(counts), len(discount))).copy(), _mean_weight(counts, rho))
-    scale_previous = _safe_ratio(np.broadcast_to(discount, scale.shape).copy(), _mean_weight(counts, rho_previous))
-    stay_values = scale @ (rho * (terms.rewards - terms.q_logged)).T + scale_previous @ (rho_previous * terms.v).T
+    scale = _safe_ratio(
+        np.broadcast_to(discount, (len(counts), len(discount))).copy(), _mean_weight(counts, rho)
+    )
+    scale_previous = _safe_ratio(
+        np.broadcast_to(discount, scale.shape).copy(), _mean_weight(counts, rho_previous)
+    )
+    stay_values = (
+        scale @ (rho * (terms.rewards - terms.q_logged)).T + scale_previous @ (rho_previous * terms.v).T
+    )
     return _stay_mean(counts, stay_values, clip)
 
 
-def dr(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA,
-       clip: float | None = None) -> np.ndarray:
+def dr(
+    terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA, clip: float | None = None
+) -> np.ndarray:
     """Per-decision doubly robust estimate (Jiang and Li, 2016), [B]: the mean over stays of
     sum_t gamma^t (rho_t r_t - (rho_t Q(s_t, a_t) - rho_{t-1} V(s_t))), rho_t the unnormalised product
     of the ratios up to t (rho_{-1} = 1). Unbiased where WDR is consistent, with larger variance."""
@@ -233,8 +246,9 @@ def dr(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = G
     return _stay_mean(counts, stay_values, clip)
 
 
-def direct_method(terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA,
-                  clip: float | None = None) -> np.ndarray:
+def direct_method(
+    terms: OffPolicyTerms, counts: np.ndarray | None = None, gamma: float = GAMMA, clip: float | None = None
+) -> np.ndarray:
     """The direct method, [B]: the mean over stays of the model's V-hat(s_0) (no importance weights;
     as good as the Q-model). `gamma` is accepted for a common signature (V-hat already discounts)."""
     counts = _ones(terms) if counts is None else counts

@@ -57,7 +57,9 @@ class PolicyForm:
             return f"mixture (eps = {self.mixture_eps:g})"
         return "greedy"
 
-    def probabilities(self, policy: Policy, states: np.ndarray, behaviour: np.ndarray | None = None) -> np.ndarray:
+    def probabilities(
+        self, policy: Policy, states: np.ndarray, behaviour: np.ndarray | None = None
+    ) -> np.ndarray:
         """[N, n_actions] float64: this form of `policy` at `states`; `behaviour` is pi_b(. | states)
         [N, n_actions], needed by `mixture` only."""
         if self.name == "softmax":
@@ -78,4 +80,6 @@ class PolicyForm:
             return None
         if self.needs_behaviour and behaviour is None:
             raise ValueError("behaviour: the mixture form needs a behaviour model of the simulator's states")
-        return lambda states: self.probabilities(policy, states, behaviour(states) if self.needs_behaviour else None)
+        return lambda states: self.probabilities(
+            policy, states, behaviour(states) if self.needs_behaviour else None
+        )

@@ -24,8 +24,12 @@ from sepsis_rl.runtime import resolve_device
 
 
 class FQEConfig(StrictConfig):
-    n_iterations: int = pydantic.Field(24, gt=0, description="fitted iterations (>= the longest stay in steps)")
-    steps_per_iteration: int = pydantic.Field(300, gt=0, description="minibatch gradient steps per regression")
+    n_iterations: int = pydantic.Field(
+        24, gt=0, description="fitted iterations (>= the longest stay in steps)"
+    )
+    steps_per_iteration: int = pydantic.Field(
+        300, gt=0, description="minibatch gradient steps per regression"
+    )
     hidden: int = pydantic.Field(64, gt=0, description="width of the two hidden layers")
     batch_size: int = pydantic.Field(1024, gt=0, description="transitions per gradient step")
     learning_rate: float = pydantic.Field(1e-3, gt=0, description="Adam step size")
@@ -34,8 +38,9 @@ class FQEConfig(StrictConfig):
 class FittedQEvaluation:
     """`fit(transitions, pi_e of every next state)` then `q_values(states)` -> [N, n_actions]."""
 
-    def __init__(self, config: FQEConfig | None = None, seed: int = 0, device: str = "cpu",
-                 gamma: float = GAMMA) -> None:
+    def __init__(
+        self, config: FQEConfig | None = None, seed: int = 0, device: str = "cpu", gamma: float = GAMMA
+    ) -> None:
         self.config = config or FQEConfig()
         self.gamma = gamma  # discount of the evaluated return (the estimators' 0.99)
         self.seed = seed  # network initialisation and minibatch order
@@ -62,8 +67,10 @@ class FittedQEvaluation:
         n_rows, n_states = states.shape
         n_actions = policy_probabilities.shape[1]
         self.network_ = nn.Sequential(
-            nn.Linear(n_states, config.hidden), nn.ReLU(),
-            nn.Linear(config.hidden, config.hidden), nn.ReLU(),
+            nn.Linear(n_states, config.hidden),
+            nn.ReLU(),
+            nn.Linear(config.hidden, config.hidden),
+            nn.ReLU(),
             nn.Linear(config.hidden, n_actions),
         ).to(device)
         optimiser = torch.optim.Adam(self.network_.parameters(), lr=config.learning_rate)
@@ -75,7 +82,9 @@ class FittedQEvaluation:
         done_t = torch.tensor(done, dtype=torch.bool, device=device)
         # the next row's pi_e, zero on terminal rows (no bootstrap after the end of a stay)
         next_probabilities = torch.zeros((n_rows, n_actions), dtype=torch.float32, device=device)
-        next_probabilities[:-1] = torch.as_tensor(policy_probabilities[1:], dtype=torch.float32, device=device)
+        next_probabilities[:-1] = torch.as_tensor(
+            policy_probabilities[1:], dtype=torch.float32, device=device
+        )
         next_probabilities[done_t] = 0.0
 
         for iteration in range(config.n_iterations):

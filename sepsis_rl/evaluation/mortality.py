@@ -49,8 +49,9 @@ class MortalityCurve:
     @property
     def mortality(self) -> np.ndarray:
         """[n_bins] deaths / patients, NaN for empty bins."""
-        return np.divide(self.deaths, self.patients, out=np.full(len(self.patients), np.nan),
-                         where=self.patients > 0)
+        return np.divide(
+            self.deaths, self.patients, out=np.full(len(self.patients), np.nan), where=self.patients > 0
+        )
 
     def estimate(self, value: float) -> float:
         """Estimated mortality of a policy whose expected return is `value`: linear interpolation
@@ -68,14 +69,20 @@ class MortalityCurve:
         return bool(np.all((filled == 0) | (filled == 1)))
 
     def to_dict(self) -> dict[str, list[float] | bool]:
-        return {"bin_edges": self.bin_edges.tolist(), "patients": self.patients.tolist(),
-                "deaths": self.deaths.tolist(),
-                "mortality": [None if np.isnan(m) else float(m) for m in self.mortality],
-                "degenerate": self.degenerate}
+        return {
+            "bin_edges": self.bin_edges.tolist(),
+            "patients": self.patients.tolist(),
+            "deaths": self.deaths.tolist(),
+            "mortality": [None if np.isnan(m) else float(m) for m in self.mortality],
+            "degenerate": self.degenerate,
+        }
 
 
 def fit_mortality_curve(
-    discounted_returns: np.ndarray, died: np.ndarray, n_bins: int = N_BINS, low: float = -REWARD_BOUND,
+    discounted_returns: np.ndarray,
+    died: np.ndarray,
+    n_bins: int = N_BINS,
+    low: float = -REWARD_BOUND,
     high: float = REWARD_BOUND,
 ) -> MortalityCurve:
     """Bin one discounted return per stay into `n_bins` equal intervals over [low, high]."""
@@ -89,7 +96,9 @@ def fit_mortality_curve(
 def _return_bins(returns: np.ndarray, n_bins: int, low: float, high: float) -> tuple[np.ndarray, np.ndarray]:
     """(edges [n_bins + 1], the bin of each return [N]); returns beyond the range go to the end bins."""
     edges = np.linspace(low, high, n_bins + 1)
-    bins = np.clip(np.searchsorted(edges, np.asarray(returns, dtype=np.float64), side="right") - 1, 0, n_bins - 1)
+    bins = np.clip(
+        np.searchsorted(edges, np.asarray(returns, dtype=np.float64), side="right") - 1, 0, n_bins - 1
+    )
     return edges, bins
 
 
@@ -119,7 +128,10 @@ def _logistic_fit(returns: np.ndarray, died: np.ndarray, counts: np.ndarray) -> 
 
 
 def estimated_mortality(
-    mapping: MortalityMap, returns: np.ndarray, died: np.ndarray, values: np.ndarray,
+    mapping: MortalityMap,
+    returns: np.ndarray,
+    died: np.ndarray,
+    values: np.ndarray,
     counts: np.ndarray | None = None,
 ) -> np.ndarray:
     """[B] mortality of policies with values [B], by the `mapping` fitted to the stays (`returns`,
@@ -137,6 +149,8 @@ def estimated_mortality(
         raise ValueError(f"mapping: unknown mortality map {mapping!r} (use {', '.join(MORTALITY_MAPS)})")
     edges, bins = _return_bins(returns, N_BINS, -REWARD_BOUND, REWARD_BOUND)
     membership = np.eye(N_BINS)[bins]  # [N, bins]
-    curves = [MortalityCurve(edges, patients, deaths) for patients, deaths
-              in zip(counts @ membership, counts @ (membership * died[:, None]))]
+    curves = [
+        MortalityCurve(edges, patients, deaths)
+        for patients, deaths in zip(counts @ membership, counts @ (membership * died[:, None]))
+    ]
     return np.array([curve.estimate(value) for curve, value in zip(curves, values)])

@@ -16,7 +16,6 @@ from sepsis_rl.evaluation.behaviour import Calibration
 from sepsis_rl.evaluation.mortality import MortalityCurve
 
 
-
 def action_counts(actions: np.ndarray, n_actions: int = N_BINS * N_BINS) -> np.ndarray:
     """[n_actions] how often each action occurs."""
     return np.bincount(np.asarray(actions, dtype=np.int64), minlength=n_actions)
@@ -60,10 +59,11 @@ def mortality_curve_plot(curve: MortalityCurve, values_by_policy: dict[str, floa
     figure = Figure(figsize=(6, 4), layout="constrained")
     axes = figure.add_subplot()
     filled = curve.patients > 0
-    axes.plot(curve.bin_centres[filled], curve.mortality[filled], marker="o", color="black", label="test stays")
+    axes.plot(
+        curve.bin_centres[filled], curve.mortality[filled], marker="o", color="black", label="test stays"
+    )
     for index, (name, value) in enumerate(values_by_policy.items()):
-        axes.axvline(value, linestyle="--", color=f"C{index}",
-                     label=f"{name}: {curve.estimate(value):.1%}")
+        axes.axvline(value, linestyle="--", color=f"C{index}", label=f"{name}: {curve.estimate(value):.1%}")
     axes.set_xlim(curve.bin_edges[0], curve.bin_edges[-1])
     axes.set_ylim(-0.02, 1.02)
     axes.set_xlabel("discounted return")
@@ -80,8 +80,13 @@ def reliability_plot(calibration: Calibration, title: str) -> Figure:
     curve_axes, count_axes = figure.subplots(2, 1, height_ratios=[3, 1], sharex=True)
     filled = calibration.pairs > 0
     curve_axes.plot([0, 1], [0, 1], linestyle=":", color="grey", label="perfect")
-    curve_axes.plot(calibration.predicted[filled], calibration.observed[filled], marker="o", color="black",
-                    label=f"KNN (ECE {calibration.expected_calibration_error:.4f})")
+    curve_axes.plot(
+        calibration.predicted[filled],
+        calibration.observed[filled],
+        marker="o",
+        color="black",
+        label=f"KNN (ECE {calibration.expected_calibration_error:.4f})",
+    )
     curve_axes.set_ylabel("observed frequency of the action")
     curve_axes.set_title(title)
     curve_axes.legend(fontsize="small")

@@ -13,8 +13,17 @@ import numpy as np
 import pandas as pd
 
 from sepsis_rl.cohort.schema import (
-    BLOC_COLUMN, FEATURE_COLUMNS, HOURS_PER_STEP, IV_FLUID_COLUMN, MAX_STEPS, OUTCOME_COLUMNS, STAY_COLUMN,
-    STEP_COLUMN, TIME_COLUMN, URINE_COLUMN, VASO_DOSE_COLUMN,
+    BLOC_COLUMN,
+    FEATURE_COLUMNS,
+    HOURS_PER_STEP,
+    IV_FLUID_COLUMN,
+    MAX_STEPS,
+    OUTCOME_COLUMNS,
+    STAY_COLUMN,
+    STEP_COLUMN,
+    TIME_COLUMN,
+    URINE_COLUMN,
+    VASO_DOSE_COLUMN,
 )
 from sepsis_rl.features.transform import clip_to_bounds
 
@@ -41,7 +50,9 @@ def aggregate_to_steps(hourly: pd.DataFrame) -> pd.DataFrame:
     features = clip_to_bounds(hourly[list(FEATURE_COLUMNS)])
     aggregated = features.groupby(keys, sort=True).mean()
     aggregated[IV_FLUID_COLUMN] = hourly["input_hourly"].groupby(keys, sort=True).sum(min_count=0).to_numpy()
-    aggregated[VASO_DOSE_COLUMN] = hourly["max_dose_vaso"].groupby(keys, sort=True).max().fillna(0.0).to_numpy()
+    aggregated[VASO_DOSE_COLUMN] = (
+        hourly["max_dose_vaso"].groupby(keys, sort=True).max().fillna(0.0).to_numpy()
+    )
     aggregated[URINE_COLUMN] = hourly["output_hourly"].groupby(keys, sort=True).sum(min_count=1).to_numpy()
     aggregated.index.names = [STAY_COLUMN, STEP_COLUMN]
     outcomes = [column for column in OUTCOME_COLUMNS if column in hourly.columns]
@@ -77,7 +88,9 @@ def complete_steps(steps: pd.DataFrame, stay_outcomes: pd.DataFrame | None) -> p
     last = steps.groupby(STAY_COLUMN, sort=True)[STEP_COLUMN].max()
     stay_ids = np.repeat(last.index.to_numpy(), last.to_numpy() + 1)
     offsets = np.repeat(np.cumsum(last.to_numpy() + 1) - (last.to_numpy() + 1), last.to_numpy() + 1)
-    grid = pd.MultiIndex.from_arrays([stay_ids, np.arange(len(stay_ids)) - offsets], names=[STAY_COLUMN, STEP_COLUMN])
+    grid = pd.MultiIndex.from_arrays(
+        [stay_ids, np.arange(len(stay_ids)) - offsets], names=[STAY_COLUMN, STEP_COLUMN]
+    )
     full = steps.set_index([STAY_COLUMN, STEP_COLUMN]).reindex(grid)
     feature_columns = list(FEATURE_COLUMNS)
     full[feature_columns] = full[feature_columns].groupby(level=STAY_COLUMN, sort=False).ffill()

@@ -18,7 +18,9 @@ from sepsis_rl.config import StrictConfig
 
 
 class HandRewardConfig(StrictConfig):
-    terminal: float = pydantic.Field(15.0, gt=0)  # +terminal at the last step of a survivor, -terminal of a death
+    terminal: float = pydantic.Field(
+        15.0, gt=0
+    )  # +terminal at the last step of a survivor, -terminal of a death
     c0: float = -0.025  # eq. 15 C0: per step whose SOFA stays the same and > 0
     c1: float = -0.125  # eq. 15 C1: on SOFA_{t+1} - SOFA_t (negative: a rise is penalised)
     c2: float = -2.0  # eq. 15 C2: on tanh(lactate_{t+1} - lactate_t), lactate in mmol/L
@@ -38,21 +40,26 @@ def terminal_reward(done: np.ndarray, died: np.ndarray, terminal: float = 15.0) 
     return np.where(done, terminal * (1 - 2 * died), 0.0)
 
 
-def hand_shaping(stay_ids: np.ndarray, sofa: np.ndarray, lactate: np.ndarray, config: HandRewardConfig) -> np.ndarray:
+def hand_shaping(
+    stay_ids: np.ndarray, sofa: np.ndarray, lactate: np.ndarray, config: HandRewardConfig
+) -> np.ndarray:
     """eq. 15 at every step t that has a step t+1 in the same stay, 0 at the last step."""
     sofa = np.asarray(sofa, dtype=np.float64)
     lactate = np.asarray(lactate, dtype=np.float64)
     has_next = ~last_step_mask(stay_ids)
     sofa_next = np.append(sofa[1:], np.nan)
     lactate_next = np.append(lactate[1:], np.nan)
-    shaping = (config.c0 * ((sofa_next == sofa) & (sofa_next > 0))
-               + config.c1 * (sofa_next - sofa)
-               + config.c2 * np.tanh(lactate_next - lactate))
+    shaping = (
+        config.c0 * ((sofa_next == sofa) & (sofa_next > 0))
+        + config.c1 * (sofa_next - sofa)
+        + config.c2 * np.tanh(lactate_next - lactate)
+    )
     return np.where(has_next, shaping, 0.0)
 
 
-def hand_reward(stay_ids: np.ndarray, sofa: np.ndarray, lactate: np.ndarray, died: np.ndarray,
-                config: HandRewardConfig) -> np.ndarray:
+def hand_reward(
+    stay_ids: np.ndarray, sofa: np.ndarray, lactate: np.ndarray, died: np.ndarray, config: HandRewardConfig
+) -> np.ndarray:
     """reward_hand: the eq. 15 shaping plus the terminal reward."""
     done = last_step_mask(stay_ids)
     return hand_shaping(stay_ids, sofa, lactate, config) + terminal_reward(done, died, config.terminal)

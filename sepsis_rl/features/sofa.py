@@ -18,8 +18,17 @@ from typing import Mapping
 
 import numpy as np
 
-SOFA_INPUTS = ("PaO2_FiO2", "mechvent", "Platelets_count", "Total_bili", "MeanBP", "vaso_dose", "GCS",
-               "Creatinine", "urine_output")
+SOFA_INPUTS = (
+    "PaO2_FiO2",
+    "mechvent",
+    "Platelets_count",
+    "Total_bili",
+    "MeanBP",
+    "vaso_dose",
+    "GCS",
+    "Creatinine",
+    "urine_output",
+)
 
 
 def _score_below(values: np.ndarray, thresholds: tuple[float, float, float, float]) -> np.ndarray:
@@ -49,9 +58,12 @@ def sofa_components(values: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     urine = np.select([urine_per_day < 200, urine_per_day < 500], [4, 3], default=0)  # NaN compares False
     renal = np.maximum(creatinine, urine)
     return {
-        "respiration": respiration.astype(np.int64), "coagulation": coagulation.astype(np.int64),
-        "liver": liver.astype(np.int64), "cardiovascular": cardiovascular.astype(np.int64),
-        "nervous": nervous.astype(np.int64), "renal": renal.astype(np.int64),
+        "respiration": respiration.astype(np.int64),
+        "coagulation": coagulation.astype(np.int64),
+        "liver": liver.astype(np.int64),
+        "cardiovascular": cardiovascular.astype(np.int64),
+        "nervous": nervous.astype(np.int64),
+        "renal": renal.astype(np.int64),
     }
 
 

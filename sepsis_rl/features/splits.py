@@ -10,8 +10,9 @@ from sepsis_rl.errors import UserInputError
 SPLIT_NAMES = ("train", "val", "test")
 
 
-def split_stays(stay_ids: np.ndarray, outcome: np.ndarray, fractions: tuple[float, float, float],
-                seed: int) -> dict[str, np.ndarray]:
+def split_stays(
+    stay_ids: np.ndarray, outcome: np.ndarray, fractions: tuple[float, float, float], seed: int
+) -> dict[str, np.ndarray]:
     """{split: sorted stay ids}. Within each outcome class the stays are shuffled with `seed` and cut
     at round(n * train) and round(n * (train + val))."""
     stay_ids = np.asarray(stay_ids)

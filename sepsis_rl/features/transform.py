@@ -22,7 +22,12 @@ import pandas as pd
 
 from sepsis_rl.actions import N_BINS, action_of
 from sepsis_rl.cohort.schema import (
-    FEATURE_COLUMNS, IV_FLUID_COLUMN, STAY_COLUMN, STEP_COLUMN, URINE_COLUMN, VASO_DOSE_COLUMN,
+    FEATURE_COLUMNS,
+    IV_FLUID_COLUMN,
+    STAY_COLUMN,
+    STEP_COLUMN,
+    URINE_COLUMN,
+    VASO_DOSE_COLUMN,
 )
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
@@ -110,7 +115,9 @@ def out_of_bounds_counts(features: pd.DataFrame, bounds: dict[str, Any] = CLIP_B
 
 
 class TransformConfig(StrictConfig):
-    outcome: Literal["died_in_hosp", "mortality_90d"] = "died_in_hosp"  # column behind `died` and the terminal reward
+    outcome: Literal["died_in_hosp", "mortality_90d"] = (
+        "died_in_hosp"  # column behind `died` and the terminal reward
+    )
     hand_reward: HandRewardConfig = HandRewardConfig()  # eq. 15 constants
 
 
@@ -123,8 +130,10 @@ def dose_bin_edges(doses: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray
     edges = np.quantile(positive, [0.25, 0.5, 0.75])
     bins = dose_bins(positive, edges)
     upper = np.append(edges, positive.max())
-    medians = [0.0] + [float(np.median(positive[bins == b])) if np.any(bins == b) else float(upper[b - 1])
-                       for b in range(1, N_BINS)]
+    medians = [0.0] + [
+        float(np.median(positive[bins == b])) if np.any(bins == b) else float(upper[b - 1])
+        for b in range(1, N_BINS)
+    ]
     return edges, np.asarray(medians)
 
 
@@ -161,11 +170,15 @@ class CohortTransform:
         if train.empty:
             raise UserInputError("training split: no steps to fit the transform on")
         features = list(FEATURE_COLUMNS)
-        kinds = ["binary" if f in BINARY_FEATURES else "log" if f in LOG_FEATURES else "linear" for f in features]
+        kinds = [
+            "binary" if f in BINARY_FEATURES else "log" if f in LOG_FEATURES else "linear" for f in features
+        ]
         raw = clip_to_bounds(train[features]).to_numpy(dtype=np.float64)
         never_seen = [f for f, unseen in zip(features, np.isnan(raw).all(axis=0)) if unseen]
         if never_seen:
-            raise UserInputError(f"feature {never_seen[0]!r}: no value in the training split, cannot impute it")
+            raise UserInputError(
+                f"feature {never_seen[0]!r}: no value in the training split, cannot impute it"
+            )
         impute_values = np.nanmedian(raw, axis=0)
         encoded = _encode(np.where(np.isnan(raw), impute_values, raw), kinds)
         binary = np.array([kind == "binary" for kind in kinds])
@@ -173,9 +186,22 @@ class CohortTransform:
         stds = encoded.std(axis=0)
         stds = np.where(binary | (stds == 0), 1.0, stds)
         iv_edges, iv_median = dose_bin_edges(train[IV_FLUID_COLUMN].to_numpy(np.float64), IV_FLUID_COLUMN)
-        vaso_edges, vaso_median = dose_bin_edges(train[VASO_DOSE_COLUMN].to_numpy(np.float64), VASO_DOSE_COLUMN)
-        return cls(features, kinds, {f: CLIP_BOUNDS[f] for f in features}, impute_values, means, stds,
-                   iv_edges, vaso_edges, iv_median, vaso_median, config)
+        vaso_edges, vaso_median = dose_bin_edges(
+            train[VASO_DOSE_COLUMN].to_numpy(np.float64), VASO_DOSE_COLUMN
+        )
+        return cls(
+            features,
+            kinds,
+            {f: CLIP_BOUNDS[f] for f in features},
+            impute_values,
+            means,
+            stds,
+            iv_edges,
+            vaso_edges,
+            iv_median,
+            vaso_median,
+            config,
+        )
 
     def transform(self, steps: pd.DataFrame) -> pd.DataFrame:
         """The trajectory table of ../shared/design.md, sorted by (stay, step). Without the outcome
@@ -191,14 +217,24 @@ class CohortTransform:
         iv_bin = dose_bins(iv_fluid, self.iv_bin_edges)
         vaso_bin = dose_bins(vaso_dose, self.vaso_bin_edges)
         stay_ids = steps[STAY_COLUMN].to_numpy(np.int64)
-        urine = steps[URINE_COLUMN].to_numpy(np.float64) if URINE_COLUMN in steps else np.full(len(steps), np.nan)
+        urine = (
+            steps[URINE_COLUMN].to_numpy(np.float64) if URINE_COLUMN in steps else np.full(len(steps), np.nan)
+        )
         raw_columns = dict(zip(self.features, raw.T))
         sofa = sofa_score({**raw_columns, VASO_DOSE_COLUMN: vaso_dose, URINE_COLUMN: urine})
         done = last_step_mask(stay_ids)
         table: dict[str, Any] = {STAY_COLUMN: stay_ids, STEP_COLUMN: steps[STEP_COLUMN].to_numpy(np.int64)}
         table.update(zip(self.state_columns, states.T))
-        table.update({"action": action_of(iv_bin, vaso_bin), "iv_bin": iv_bin, "vaso_bin": vaso_bin,
-                      IV_FLUID_COLUMN: iv_fluid, VASO_DOSE_COLUMN: vaso_dose, "done": done})
+        table.update(
+            {
+                "action": action_of(iv_bin, vaso_bin),
+                "iv_bin": iv_bin,
+                "vaso_bin": vaso_bin,
+                IV_FLUID_COLUMN: iv_fluid,
+                VASO_DOSE_COLUMN: vaso_dose,
+                "done": done,
+            }
+        )
         if self.config.outcome in steps.columns:
             died = steps[self.config.outcome].to_numpy(np.float64)
             reward = self.config.hand_reward
@@ -212,12 +248,17 @@ class CohortTransform:
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "features": self.features, "kinds": self.kinds,
+            "features": self.features,
+            "kinds": self.kinds,
             "clip_bounds": {f: list(bound) for f, bound in self.clip_bounds.items()},
             "impute": "carry-forward within the stay, then the train median",
-            "impute_values": self.impute_values.tolist(), "means": self.means.tolist(), "stds": self.stds.tolist(),
-            "iv_bin_edges": self.iv_bin_edges.tolist(), "vaso_bin_edges": self.vaso_bin_edges.tolist(),
-            "iv_bin_median": self.iv_bin_median.tolist(), "vaso_bin_median": self.vaso_bin_median.tolist(),
+            "impute_values": self.impute_values.tolist(),
+            "means": self.means.tolist(),
+            "stds": self.stds.tolist(),
+            "iv_bin_edges": self.iv_bin_edges.tolist(),
+            "vaso_bin_edges": self.vaso_bin_edges.tolist(),
+            "iv_bin_median": self.iv_bin_median.tolist(),
+            "vaso_bin_median": self.vaso_bin_median.tolist(),
             "config": self.config.model_dump(mode="json"),
         }
 
@@ -225,7 +266,8 @@ class CohortTransform:
     def from_dict(cls, payload: dict[str, Any]) -> CohortTransform:
         try:
             return cls(
-                features=list(payload["features"]), kinds=list(payload["kinds"]),
+                features=list(payload["features"]),
+                kinds=list(payload["kinds"]),
                 clip_bounds={f: tuple(bound) for f, bound in payload["clip_bounds"].items()},
                 impute_values=np.asarray(payload["impute_values"], dtype=np.float64),
                 means=np.asarray(payload["means"], dtype=np.float64),

@@ -50,7 +50,9 @@ class EpisodicReward(gym.Wrapper):
         distance = float(np.linalg.norm(observation["achieved_goal"] - observation["desired_goal"]))
         episodic_reward = 1.0 if info.get("success", False) else -distance
         info["episodic_reward"] = episodic_reward
-        noise = self.noise_rng.uniform(-self.reward_noise, self.reward_noise) if self.reward_noise > 0 else 0.0
+        noise = (
+            self.noise_rng.uniform(-self.reward_noise, self.reward_noise) if self.reward_noise > 0 else 0.0
+        )
         return observation, episodic_reward + noise, terminated, truncated, info
 
 
@@ -74,9 +76,13 @@ def make_maze_env(maze: str = "medium", reward_noise: float = 0.0, seed: int | N
         with contextlib.redirect_stderr(io.StringIO()):  # its import prints a notice about the Adroit envs
             import gymnasium_robotics
     except ImportError:
-        raise UserInputError("sepsis-rl maze needs gymnasium-robotics: pip install 'sepsis-rl[maze]'") from None
+        raise UserInputError(
+            "sepsis-rl maze needs gymnasium-robotics: pip install 'sepsis-rl[maze]'"
+        ) from None
     gym.register_envs(gymnasium_robotics)
-    env = gym.make(MAZE_IDS[maze], continuing_task=False, reward_type="dense", max_episode_steps=MAX_EPISODE_STEPS)
+    env = gym.make(
+        MAZE_IDS[maze], continuing_task=False, reward_type="dense", max_episode_steps=MAX_EPISODE_STEPS
+    )
     # gymnasium-robotics writes the maze model to a temporary file it never removes; MuJoCo has read it
     Path(env.unwrapped.tmp_xml_file_path).unlink(missing_ok=True)
     env = GoalObservation(EpisodicReward(env, reward_noise=reward_noise, seed=seed))

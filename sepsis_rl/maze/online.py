@@ -59,22 +59,29 @@ class OnlineConfig(StrictConfig):
     steps: int = pydantic.Field(100_000, gt=0, description="environment steps (the paper trains 30M)")
     eval_every: int = pydantic.Field(5_000, gt=0, description="environment steps between evaluations")
     eval_episodes: int = pydantic.Field(10, gt=0, description="deterministic-policy episodes per evaluation")
-    reward_noise: float = pydantic.Field(0.0, ge=0, description="n of R'_ep = R_ep + U(-n, n) on training episodes")
+    reward_noise: float = pydantic.Field(
+        0.0, ge=0, description="n of R'_ep = R_ep + U(-n, n) on training episodes"
+    )
     reward_update_every: int = pydantic.Field(
-        1_000, gt=0, description="env steps between reward-model training and relabelling the buffer")
+        1_000, gt=0, description="env steps between reward-model training and relabelling the buffer"
+    )
     reward_update_steps: int = pydantic.Field(5, gt=0, description="reward-model gradient steps per update")
     reward_initial_steps: int = pydantic.Field(
-        20, gt=0, description="reward-model gradient steps of the first update, at the end of the warm-up")
+        20, gt=0, description="reward-model gradient steps of the first update, at the end of the warm-up"
+    )
     relabel_per_update: int = pydantic.Field(
-        50, gt=0, description="stored episodes relabelled per update, round-robin (the first update does all)")
+        50, gt=0, description="stored episodes relabelled per update, round-robin (the first update does all)"
+    )
     device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N (SAC and reward models)")
     sac: SACConfig = pydantic.Field(default_factory=SACConfig, description="SAC (Table 2)")
     preference: PreferenceConfig = pydantic.Field(
         default_factory=lambda: PreferenceConfig(**ONLINE_PREFERENCE),
         description="preference model; fields not given take ONLINE_PREFERENCE, then PreferenceConfig's; "
-                    "`steps`, `eval_every`, `patience` and `seed` (the run's seed) unused")
-    rrd: RRDConfig = pydantic.Field(default_factory=RRDConfig,
-                                    description="RRD model; `steps`, `eval_every`, `patience`, `seed` unused")
+        "`steps`, `eval_every`, `patience` and `seed` (the run's seed) unused",
+    )
+    rrd: RRDConfig = pydantic.Field(
+        default_factory=RRDConfig, description="RRD model; `steps`, `eval_every`, `patience`, `seed` unused"
+    )
 
     @pydantic.field_validator("preference", mode="before")
     @classmethod
@@ -99,7 +106,9 @@ class PreferenceCredit:
         self.model = PreferenceRewardModel(config, action_dim, discrete=False, device=device)
 
     def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int) -> None:
-        self.model.partial_fit(batch, episodic_return, n_steps, low=episodic_return.min(), high=episodic_return.max())
+        self.model.partial_fit(
+            batch, episodic_return, n_steps, low=episodic_return.min(), high=episodic_return.max()
+        )
 
     def rewards(self, batch: TrajectoryBatch, episodic_return: np.ndarray) -> np.ndarray:
         return self.model.relabel(batch, episodic_return)
@@ -128,8 +137,9 @@ class RRDCredit:
         return self.model.predict(batch)
 
 
-def make_credit_assignment(method: str, config: OnlineConfig, action_dim: int, seed: int,
-                           device: torch.device) -> CreditAssignment | None:
+def make_credit_assignment(
+    method: str, config: OnlineConfig, action_dim: int, seed: int, device: torch.device
+) -> CreditAssignment | None:
     """None for the methods whose rewards are fixed when the episode is stored (sac, sac-dense).
     The reward model is seeded with the run's seed."""
     if method == "preference":
@@ -137,8 +147,12 @@ def make_credit_assignment(method: str, config: OnlineConfig, action_dim: int, s
     if method == "ircr":
         return IRCRCredit()
     if method in ("rrd-biased", "rrd-unbiased"):
-        return RRDCredit(config.rrd.model_copy(update={"seed": seed}), action_dim,
-                         unbiased=method == "rrd-unbiased", device=device)
+        return RRDCredit(
+            config.rrd.model_copy(update={"seed": seed}),
+            action_dim,
+            unbiased=method == "rrd-unbiased",
+            device=device,
+        )
     return None
 
 
@@ -176,8 +190,9 @@ class OnlineResult:
     replay: EpisodeReplay  # with the rewards as last assigned
 
 
-def run_online(config: OnlineConfig, method: str, seed: int,
-               progress: Callable[..., None] | None = None) -> OnlineResult:
+def run_online(
+    config: OnlineConfig, method: str, seed: int, progress: Callable[..., None] | None = None
+) -> OnlineResult:
     """Train SAC on `config.maze` with `method`'s rewards for `config.steps` steps (Algorithm 1)."""
     rng = seed_everything(seed)
     device = resolve_device(config.device)
@@ -191,10 +206,16 @@ def run_online(config: OnlineConfig, method: str, seed: int,
     credit_fitted, relabel_cursor = False, 0
 
     def evaluation_row(step: int) -> dict[str, float]:
-        episodic_reward, success_rate = evaluate(agent, eval_env, config.eval_episodes, seed + EVAL_SEED_OFFSET)
-        recent = train_successes[-config.eval_episodes:]
-        return {"step": step, "episodic_reward": episodic_reward, "success_rate": success_rate,
-                "train_success_rate": float(np.mean(recent)) if recent else np.nan}
+        episodic_reward, success_rate = evaluate(
+            agent, eval_env, config.eval_episodes, seed + EVAL_SEED_OFFSET
+        )
+        recent = train_successes[-config.eval_episodes :]
+        return {
+            "step": step,
+            "episodic_reward": episodic_reward,
+            "success_rate": success_rate,
+            "train_success_rate": float(np.mean(recent)) if recent else np.nan,
+        }
 
     train_successes: list[float] = []
     curve = [evaluation_row(0)]
@@ -214,8 +235,11 @@ def run_online(config: OnlineConfig, method: str, seed: int,
         episode["next_observations"].append(next_obs)
         obs = next_obs
         if terminated or truncated:
-            index = replay.add_episode(*(np.asarray(values) for values in episode.values()), terminated=terminated,
-                                       episodic_return=reward)
+            index = replay.add_episode(
+                *(np.asarray(values) for values in episode.values()),
+                terminated=terminated,
+                episodic_return=reward,
+            )
             if credit_fitted:
                 credit_started = time.perf_counter()
                 relabel(credit, replay, np.array([index]))
@@ -229,7 +253,9 @@ def run_online(config: OnlineConfig, method: str, seed: int,
                 credit_started = time.perf_counter()
                 n_steps = config.reward_update_steps if credit_fitted else config.reward_initial_steps
                 credit.fit(replay.trajectories(), replay.episodic_returns, n_steps)
-                n_relabelled = min(config.relabel_per_update, replay.n_episodes) if credit_fitted else replay.n_episodes
+                n_relabelled = (
+                    min(config.relabel_per_update, replay.n_episodes) if credit_fitted else replay.n_episodes
+                )
                 relabel(credit, replay, (relabel_cursor + np.arange(n_relabelled)) % replay.n_episodes)
                 relabel_cursor = (relabel_cursor + n_relabelled) % replay.n_episodes
                 credit_fitted = True

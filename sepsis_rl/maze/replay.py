@@ -32,8 +32,15 @@ class EpisodeReplay:
     def n_episodes(self) -> int:
         return len(self.episode_starts)
 
-    def add_episode(self, observations: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-                    next_observations: np.ndarray, terminated: bool, episodic_return: float) -> int:
+    def add_episode(
+        self,
+        observations: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_observations: np.ndarray,
+        terminated: bool,
+        episodic_return: float,
+    ) -> int:
         """Store one finished episode; only its last transition can be terminal (a time-out is not:
         its next state still has a value). Returns the episode's index in the buffer."""
         length = len(observations)
@@ -60,7 +67,7 @@ class EpisodeReplay:
         first_kept_row = int(ends[dropped - 1])
         kept = self.size - first_kept_row
         for array in (self.observations, self.actions, self.rewards, self.next_observations, self.terminals):
-            array[:kept] = array[first_kept_row:self.size]
+            array[:kept] = array[first_kept_row : self.size]
         self.size = kept
         self.episode_starts = self.episode_starts[dropped:] - first_kept_row
         self.episode_lengths = self.episode_lengths[dropped:]
@@ -69,8 +76,13 @@ class EpisodeReplay:
     def sample(self, batch_size: int, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
         """Uniform transitions: (observations, actions, rewards, next_observations, terminals)."""
         rows = rng.integers(0, self.size, size=batch_size)
-        return (self.observations[rows], self.actions[rows], self.rewards[rows], self.next_observations[rows],
-                self.terminals[rows])
+        return (
+            self.observations[rows],
+            self.actions[rows],
+            self.rewards[rows],
+            self.next_observations[rows],
+            self.terminals[rows],
+        )
 
     def _rows(self, episodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Buffer row of every (episode, step) padded to the longest episode, and the [N,T] mask."""

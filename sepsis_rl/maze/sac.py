@@ -26,7 +26,9 @@ class SACConfig(StrictConfig):
     temperature: float = pydantic.Field(0.2, ge=0, description="fixed entropy temperature alpha")
     gamma: float = pydantic.Field(0.99, gt=0, lt=1, description="discount factor")
     batch_size: int = pydantic.Field(256, gt=0, description="transitions per update")
-    warmup_steps: int = pydantic.Field(10_000, ge=0, description="uniform random actions, no updates, before this")
+    warmup_steps: int = pydantic.Field(
+        10_000, ge=0, description="uniform random actions, no updates, before this"
+    )
     buffer_size: int = pydantic.Field(1_000_000, gt=0, description="replay capacity in transitions")
 
 
@@ -34,8 +36,9 @@ LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 
 
 def mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
-    return nn.Sequential(nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                         nn.Linear(hidden, outputs))
+    return nn.Sequential(
+        nn.Linear(inputs, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(), nn.Linear(hidden, outputs)
+    )
 
 
 class Actor(nn.Module):
@@ -85,7 +88,9 @@ class SAC:
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.learning_rate, fused=True)
-        self.critic_optimizer = torch.optim.Adam(self.critic.parameters(), lr=config.learning_rate, fused=True)
+        self.critic_optimizer = torch.optim.Adam(
+            self.critic.parameters(), lr=config.learning_rate, fused=True
+        )
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
@@ -94,8 +99,14 @@ class SAC:
         action = self.actor.mean_action(obs_tensor) if deterministic else self.actor(obs_tensor)[0]
         return action.cpu().numpy()
 
-    def update(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-               terminals: np.ndarray) -> dict[str, torch.Tensor]:
+    def update(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminals: np.ndarray,
+    ) -> dict[str, torch.Tensor]:
         """One critic step, one actor step and one Polyak step; metrics as detached tensors (no sync)."""
         obs, actions, rewards, next_obs, terminals = (
             torch.as_tensor(array, dtype=torch.float32, device=self.device)
@@ -124,5 +135,8 @@ class SAC:
         with torch.no_grad():
             for parameter, target_parameter in zip(self.critic.parameters(), self.critic_target.parameters()):
                 target_parameter.lerp_(parameter, self.config.tau)
-        return {"losses/critic": critic_loss.detach(), "losses/actor": actor_loss.detach(),
-                "charts/mean_q": q1.detach().mean()}
+        return {
+            "losses/critic": critic_loss.detach(),
+            "losses/actor": actor_loss.detach(),
+            "charts/mean_q": q1.detach().mean(),
+        }

@@ -21,8 +21,9 @@ from sepsis_rl.policy.replay import REWARD_NAMES, Transitions, reward_column, tr
 from sepsis_rl.policy.storage import read_policy_files
 from sepsis_rl.policy.tabular_q import TabularQ
 
-ALGORITHMS = {cls.algo: cls for cls in (D3QNEC, D3QN, CQL, BCQ, FittedQIterationForest, TabularQ,
-                                        BehaviourCloning)}
+ALGORITHMS = {
+    cls.algo: cls for cls in (D3QNEC, D3QN, CQL, BCQ, FittedQIterationForest, TabularQ, BehaviourCloning)
+}
 
 
 def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
@@ -30,18 +31,44 @@ def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
     folder = Path(folder)
     for name in ("config.json", "weights.pt"):
         if not (folder / name).is_file():
-            raise UserInputError(f"--policy {folder}: no {name}; is it a policy folder from `sepsis-rl train-policy`?")
+            raise UserInputError(
+                f"--policy {folder}: no {name}; is it a policy folder from `sepsis-rl train-policy`?"
+            )
     try:
         description, weights = read_policy_files(folder)
-    except (RuntimeError, ValueError, EOFError, pickle.UnpicklingError) as error:  # JSONDecodeError is a ValueError
-        raise UserInputError(f"--policy {folder}: unreadable policy files ({str(error).splitlines()[0]})") from None
+    except (
+        RuntimeError,
+        ValueError,
+        EOFError,
+        pickle.UnpicklingError,
+    ) as error:  # JSONDecodeError is a ValueError
+        raise UserInputError(
+            f"--policy {folder}: unreadable policy files ({str(error).splitlines()[0]})"
+        ) from None
     if description.get("algo") not in ALGORITHMS:
-        raise UserInputError(f"--policy {folder}: config.json names unknown algorithm {description.get('algo')!r}")
+        raise UserInputError(
+            f"--policy {folder}: config.json names unknown algorithm {description.get('algo')!r}"
+        )
     cls = ALGORITHMS[description["algo"]]
     config = cls.config_class.model_validate(description["config"])
-    return cls.from_weights(config, description["seed"], description["state_dim"], description["n_actions"],
-                            weights, device)
+    return cls.from_weights(
+        config, description["seed"], description["state_dim"], description["n_actions"], weights, device
+    )
 
 
-__all__ = ["ALGORITHMS", "BCQ", "CQL", "D3QN", "D3QNEC", "REWARD_NAMES", "BehaviourCloning", "FittedQIterationForest",
-           "Policy", "TabularQ", "Transitions", "load_policy", "reward_column", "transitions_from_table"]
+__all__ = [
+    "ALGORITHMS",
+    "BCQ",
+    "CQL",
+    "D3QN",
+    "D3QNEC",
+    "REWARD_NAMES",
+    "BehaviourCloning",
+    "FittedQIterationForest",
+    "Policy",
+    "TabularQ",
+    "Transitions",
+    "load_policy",
+    "reward_column",
+    "transitions_from_table",
+]

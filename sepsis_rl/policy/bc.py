@@ -24,8 +24,9 @@ class BehaviourCloning(GradientLearner):
 
     def _build(self, state_dim: int, n_actions: int) -> None:
         config = self.config
-        self.classifier = StackedMLP(seed_generators(self.seeds), state_dim, config.hidden, config.n_hidden,
-                                     n_actions).to(self.device)
+        self.classifier = StackedMLP(
+            seed_generators(self.seeds), state_dim, config.hidden, config.n_hidden, n_actions
+        ).to(self.device)
 
     def _policy_modules(self) -> dict[str, nn.Module]:
         return {"classifier": self.classifier}

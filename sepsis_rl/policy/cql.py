@@ -18,7 +18,9 @@ from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
 
 
 class CQLConfig(D3QNConfig):
-    cql_alpha: float = pydantic.Field(1.0, ge=0, description="weight of the conservative term (Table 5: 0.003)")
+    cql_alpha: float = pydantic.Field(
+        1.0, ge=0, description="weight of the conservative term (Table 5: 0.003)"
+    )
 
 
 class CQL(D3QN):

@@ -56,10 +56,17 @@ class D3QNConfig(GradientConfig):
     priority_eps: float = pydantic.Field(0.01, gt=0, description="added to |TD| so no priority is 0")
     reg_lambda: float = pydantic.Field(5.0, ge=0, description="weight of the penalty on |Q| above q_max")
     q_max: float | None = pydantic.Field(
-        None, gt=0, description="Q bound of the penalty; None: 4/3 of the largest |discounted return| in the data")
+        None,
+        gt=0,
+        description="Q bound of the penalty; None: 4/3 of the largest |discounted return| in the data",
+    )
     clip_target: bool = pydantic.Field(True, description="clip the bootstrapped Q_target(s', a*) to +-q_max")
     support_threshold: float = pydantic.Field(
-        0.3, ge=0, le=1, description="keep target and greedy actions to G(a|s) / max G(.|s) >= this (BCQ: 0.3); 0: off")
+        0.3,
+        ge=0,
+        le=1,
+        description="keep target and greedy actions to G(a|s) / max G(.|s) >= this (BCQ: 0.3); 0: off",
+    )
     cql_alpha: float = pydantic.Field(0.0, ge=0, description="weight of CQL's conservative term; 0: off")
 
 
@@ -69,9 +76,15 @@ Q_BOUND_PER_RETURN = 20.0 / 15.0
 LOGIT_PENALTY = 0.01  # BCQ's penalty on the imitation logits
 
 
-def double_dqn_target(rewards: torch.Tensor, dones: torch.Tensor, next_q_online: torch.Tensor,
-                      next_q_target: torch.Tensor, gamma: float, allowed: torch.Tensor | None = None,
-                      bound: float | None = None) -> torch.Tensor:
+def double_dqn_target(
+    rewards: torch.Tensor,
+    dones: torch.Tensor,
+    next_q_online: torch.Tensor,
+    next_q_target: torch.Tensor,
+    gamma: float,
+    allowed: torch.Tensor | None = None,
+    bound: float | None = None,
+) -> torch.Tensor:
     """y = r + gamma (1 - done) clip(Q_target(s', a*), +-bound), a* = argmax of Q_online(s') over the
     allowed actions (all when `allowed` is None; no clipping when `bound` is None)."""
     if allowed is not None:
@@ -105,17 +118,24 @@ class D3QN(GradientLearner):
 
     def _build(self, state_dim: int, n_actions: int) -> None:
         config = self.config
-        self.online = DuelingQNetwork(seed_generators(self.seeds), state_dim, n_actions, config.hidden,
-                                      config.n_hidden).to(self.device)
+        self.online = DuelingQNetwork(
+            seed_generators(self.seeds), state_dim, n_actions, config.hidden, config.n_hidden
+        ).to(self.device)
         self.target = copy.deepcopy(self.online)
         self.imitation = None
         if config.support_threshold > 0:
             # a generator per seed offset from the Q-network's, so the two networks start differently
             generators = seed_generators([seed + 1_000_003 for seed in self.seeds])
-            self.imitation = StackedMLP(generators, state_dim, config.hidden, config.n_hidden, n_actions).to(self.device)
+            self.imitation = StackedMLP(generators, state_dim, config.hidden, config.n_hidden, n_actions).to(
+                self.device
+            )
 
     def _policy_modules(self) -> dict[str, nn.Module]:
-        return {"online": self.online} if self.imitation is None else {"online": self.online, "imitation": self.imitation}
+        return (
+            {"online": self.online}
+            if self.imitation is None
+            else {"online": self.online, "imitation": self.imitation}
+        )
 
     def _training_modules(self) -> dict[str, nn.Module]:
         return {**self._policy_modules(), "target": self.target}
@@ -130,8 +150,9 @@ class D3QN(GradientLearner):
             setattr(self, name, getattr(self, name).to(self.device))
         largest_return = float(np.abs(transitions.discounted_returns(config.gamma)).max())
         self.q_bound_ = config.q_max if config.q_max is not None else Q_BOUND_PER_RETURN * largest_return
-        self.replay_ = PrioritisedReplay(len(transitions), self.rngs_, config.priority_alpha,
-                                         config.priority_beta, config.priority_eps)
+        self.replay_ = PrioritisedReplay(
+            len(transitions), self.rngs_, config.priority_alpha, config.priority_beta, config.priority_eps
+        )
         self.online_parameters_ = list(self.online.parameters())
         self.target_parameters_ = list(self.target.parameters())
         for module in self._training_modules().values():
@@ -146,15 +167,19 @@ class D3QN(GradientLearner):
 
     def _sample(self) -> tuple[Tensors, np.ndarray]:
         indices, weights = self.replay_.sample(self.config.batch_size)
-        return {"index": torch.from_numpy(indices).to(self.device),
-                "weights": torch.from_numpy(weights).to(self.device)}, indices
+        return {
+            "index": torch.from_numpy(indices).to(self.device),
+            "weights": torch.from_numpy(weights).to(self.device),
+        }, indices
 
     def _loss(self, batch: Tensors) -> StepOutput:
         config = self.config
         index, weights = batch["index"], batch["weights"]
         n_seeds, size = index.shape
         rows = index.view(-1)
-        pairs = self.state_pairs_.index_select(0, rows).view(n_seeds, 2 * size, -1)  # s_0, s'_0, s_1, s'_1, ...
+        pairs = self.state_pairs_.index_select(0, rows).view(
+            n_seeds, 2 * size, -1
+        )  # s_0, s'_0, s_1, s'_1, ...
         actions = self.actions_.index_select(0, rows).view(n_seeds, size)
         rewards, dones = self.rewards_dones_.index_select(0, rows).view(n_seeds, size, 2).unbind(-1)
         states, next_states = pairs[:, 0::2], pairs[:, 1::2]
@@ -164,15 +189,26 @@ class D3QN(GradientLearner):
         allowed = None
         if self.imitation is not None:
             logits = self.imitation(pairs)  # s and s' together, as for the Q-network
-            behaviour_logits, allowed = logits[:, 0::2], allowed_from_logits(logits[:, 1::2].detach(),
-                                                                             config.support_threshold)
+            behaviour_logits, allowed = (
+                logits[:, 0::2],
+                allowed_from_logits(logits[:, 1::2].detach(), config.support_threshold),
+            )
         with torch.no_grad():
             next_q_target = self.target(next_states)
-            y = double_dqn_target(rewards, dones, next_q_online, next_q_target, config.gamma, allowed,
-                                  self.q_bound_ if config.clip_target else None)
+            y = double_dqn_target(
+                rewards,
+                dones,
+                next_q_online,
+                next_q_target,
+                config.gamma,
+                allowed,
+                self.q_bound_ if config.clip_target else None,
+            )
         q_taken = q.gather(-1, actions[..., None]).squeeze(-1)
         td_error = y - q_taken
-        loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(q_taken, self.q_bound_)
+        loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(
+            q_taken, self.q_bound_
+        )
         if self.imitation is not None:
             loss = loss + imitation_loss(behaviour_logits, actions)
         if config.cql_alpha > 0:
@@ -188,8 +224,14 @@ class D3QN(GradientLearner):
     def _after_step(self, indices: np.ndarray, feedback: Tensors) -> None:
         self.replay_.update(indices, feedback["td_error"].cpu().numpy())
 
-    def _extra_loss(self, q: torch.Tensor, q_taken: torch.Tensor, states: torch.Tensor, actions: torch.Tensor,
-                    index: torch.Tensor) -> torch.Tensor | None:
+    def _extra_loss(
+        self,
+        q: torch.Tensor,
+        q_taken: torch.Tensor,
+        states: torch.Tensor,
+        actions: torch.Tensor,
+        index: torch.Tensor,
+    ) -> torch.Tensor | None:
         """A variant's additional loss per seed [S] (None: plain d3qn)."""
         return None
 

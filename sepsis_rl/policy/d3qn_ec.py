@@ -47,13 +47,24 @@ from sepsis_rl.policy.support import fit_clusters
 class D3QNECConfig(D3QNConfig):
     mu: float = pydantic.Field(0.1, ge=0, description="weight of the episodic-memory term (Table 5: 0.3)")
     memory: Literal["cluster", "knn-max"] = pydantic.Field(
-        "cluster", description="cluster: mean n-step return of the same (k-means state, action), as the paper's code; "
-                               "knn-max: best return of the k nearest keys")
-    n_clusters: int = pydantic.Field(750, gt=1, description="cluster memory: k-means clusters (the paper's code: 750)")
+        "cluster",
+        description="cluster: mean n-step return of the same (k-means state, action), as the paper's code; "
+        "knn-max: best return of the k nearest keys",
+    )
+    n_clusters: int = pydantic.Field(
+        750, gt=1, description="cluster memory: k-means clusters (the paper's code: 750)"
+    )
     memory_steps: int = pydantic.Field(
-        4, ge=0, description="cluster memory: steps of the n-step return (the paper's code: 4); 0: the whole return")
-    key_dim: int = pydantic.Field(8, gt=0, description="knn-max memory: dimensions of the random-projection key")
-    n_neighbours: int = pydantic.Field(5, gt=0, description="knn-max memory: k nearest keys whose best return is H")
+        4,
+        ge=0,
+        description="cluster memory: steps of the n-step return (the paper's code: 4); 0: the whole return",
+    )
+    key_dim: int = pydantic.Field(
+        8, gt=0, description="knn-max memory: dimensions of the random-projection key"
+    )
+    n_neighbours: int = pydantic.Field(
+        5, gt=0, description="knn-max memory: k nearest keys whose best return is H"
+    )
     memory_seed: int = pydantic.Field(0, ge=0, description="seed of the k-means or of the random projection")
 
 
@@ -66,13 +77,14 @@ def n_step_returns(transitions: Transitions, gamma: float, n_steps: int) -> np.n
     rows = np.arange(len(transitions))
     for k in range(n_steps):
         ahead = np.minimum(rows + k, len(transitions) - 1)
-        returns += np.where(alive, gamma ** k * transitions.rewards[ahead], 0.0)
+        returns += np.where(alive, gamma**k * transitions.rewards[ahead], 0.0)
         alive &= transitions.dones[ahead] == 0
     return returns
 
 
-def cluster_memory_values(transitions: Transitions, gamma: float, n_clusters: int, n_steps: int, seed: int,
-                          n_actions: int) -> np.ndarray:
+def cluster_memory_values(
+    transitions: Transitions, gamma: float, n_clusters: int, n_steps: int, seed: int, n_actions: int
+) -> np.ndarray:
     """H(s_i, a_i): the mean n-step return of the training rows with i's k-means cluster and action."""
     _, clusters = fit_clusters(transitions.states, n_clusters, seed)
     pair = clusters * n_actions + transitions.actions
@@ -82,12 +94,19 @@ def cluster_memory_values(transitions: Transitions, gamma: float, n_clusters: in
     return means[pair].astype(np.float32)
 
 
-def episodic_memory_values(transitions: Transitions, gamma: float, key_dim: int, n_neighbours: int,
-                           projection_seed: int, n_actions: int) -> np.ndarray:
+def episodic_memory_values(
+    transitions: Transitions,
+    gamma: float,
+    key_dim: int,
+    n_neighbours: int,
+    projection_seed: int,
+    n_actions: int,
+) -> np.ndarray:
     """knn-max: H(s_i, a_i) for every training transition i, the best return among its k nearest keys."""
     returns = transitions.discounted_returns(gamma)
-    projection = np.random.default_rng(projection_seed).normal(0.0, 1.0 / np.sqrt(key_dim),
-                                                               (transitions.state_dim, key_dim))
+    projection = np.random.default_rng(projection_seed).normal(
+        0.0, 1.0 / np.sqrt(key_dim), (transitions.state_dim, key_dim)
+    )
     keys = transitions.states.astype(np.float64) @ projection
     memory = np.empty(len(transitions), dtype=np.float32)
     for action in range(n_actions):
@@ -95,7 +114,9 @@ def episodic_memory_values(transitions: Transitions, gamma: float, key_dim: int,
         if len(rows) == 0:
             continue
         k = min(n_neighbours, len(rows))
-        neighbours = NearestNeighbors(n_neighbors=k).fit(keys[rows]).kneighbors(keys[rows], return_distance=False)
+        neighbours = (
+            NearestNeighbors(n_neighbors=k).fit(keys[rows]).kneighbors(keys[rows], return_distance=False)
+        )
         memory[rows] = returns[rows][neighbours].max(axis=1)
     return memory
 
@@ -108,11 +129,23 @@ class D3QNEC(D3QN):
         super()._start(transitions)
         config = self.config
         if config.memory == "cluster":
-            memory = cluster_memory_values(transitions, config.gamma, config.n_clusters, config.memory_steps,
-                                           config.memory_seed, self.n_actions)
+            memory = cluster_memory_values(
+                transitions,
+                config.gamma,
+                config.n_clusters,
+                config.memory_steps,
+                config.memory_seed,
+                self.n_actions,
+            )
         else:
-            memory = episodic_memory_values(transitions, config.gamma, config.key_dim, config.n_neighbours,
-                                            config.memory_seed, self.n_actions)
+            memory = episodic_memory_values(
+                transitions,
+                config.gamma,
+                config.key_dim,
+                config.n_neighbours,
+                config.memory_seed,
+                self.n_actions,
+            )
         self.memory_ = torch.from_numpy(memory).to(self.device)
 
     def _extra_loss(self, q, q_taken, states, actions, index):

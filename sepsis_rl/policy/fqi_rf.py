@@ -28,7 +28,13 @@ from sklearn.ensemble import RandomForestRegressor
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import SavedPolicy
-from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clusters, nearest_centre, restrict
+from sepsis_rl.policy.support import (
+    action_counts,
+    allowed_from_counts,
+    fit_clusters,
+    nearest_centre,
+    restrict,
+)
 
 TREE_ARRAYS = ("children_left", "children_right", "feature", "threshold", "value")
 
@@ -41,7 +47,11 @@ class FQIForestConfig(StrictConfig):
     max_samples: float = pydantic.Field(0.5, gt=0, le=1, description="bootstrap fraction per tree")
     checkpoint_every: int = pydantic.Field(1, ge=0, description="iterations between checkpoints, 0 = none")
     support_threshold: float = pydantic.Field(
-        0.3, ge=0, le=1, description="allowed if count(c, a) / max count(c, .) >= this in the state's cluster; 0: off")
+        0.3,
+        ge=0,
+        le=1,
+        description="allowed if count(c, a) / max count(c, .) >= this in the state's cluster; 0: off",
+    )
     support_clusters: int = pydantic.Field(750, gt=1, description="k-means clusters of the support counts")
 
 
@@ -87,8 +97,12 @@ class FittedQIterationForest(SavedPolicy):
     algo = "fqi-rf"
     config_class = FQIForestConfig
 
-    def __init__(self, config: FQIForestConfig | None = None, seeds: list[int] | tuple[int, ...] = (0,),
-                 device: str = "cpu"):
+    def __init__(
+        self,
+        config: FQIForestConfig | None = None,
+        seeds: list[int] | tuple[int, ...] = (0,),
+        device: str = "cpu",
+    ):
         if len(seeds) != 1:
             raise ValueError("fqi-rf fits one seed at a time")
         self.config = config if config is not None else FQIForestConfig()
@@ -105,9 +119,14 @@ class FittedQIterationForest(SavedPolicy):
         actions = np.tile(np.arange(self.n_actions), n)
         return predict(self._inputs(repeated, actions)).reshape(n, self.n_actions)
 
-    def fit(self, transitions: Transitions, n_actions: int = 25, progress: Callable[..., None] | None = None,
-            on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
-            resume_from: dict[str, Any] | None = None) -> "FittedQIterationForest":
+    def fit(
+        self,
+        transitions: Transitions,
+        n_actions: int = 25,
+        progress: Callable[..., None] | None = None,
+        on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
+        resume_from: dict[str, Any] | None = None,
+    ) -> "FittedQIterationForest":
         """config.iterations Bellman backups; `on_checkpoint(state)` every checkpoint_every; resume from a state."""
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
@@ -115,31 +134,53 @@ class FittedQIterationForest(SavedPolicy):
         self.support_ = {}
         if config.support_threshold > 0:
             centres, clusters = fit_clusters(transitions.states, config.support_clusters, self.seed)
-            self.support_ = {"centres": centres, "counts": action_counts(clusters, transitions.actions, len(centres),
-                                                                          n_actions)}
+            self.support_ = {
+                "centres": centres,
+                "counts": action_counts(clusters, transitions.actions, len(centres), n_actions),
+            }
         next_allowed = self.allowed_actions(transitions.next_states)
         first_iteration, targets, self.curve_ = 0, transitions.rewards.astype(np.float64), []
         if resume_from is not None:
             first_iteration, targets = self._load_training_state(resume_from, len(transitions))
         for iteration in range(first_iteration, config.iterations):
-            forest = RandomForestRegressor(n_estimators=config.n_trees, min_samples_leaf=config.min_samples_leaf,
-                                           max_samples=config.max_samples, random_state=self.seed + iteration,
-                                           n_jobs=1)
+            forest = RandomForestRegressor(
+                n_estimators=config.n_trees,
+                min_samples_leaf=config.min_samples_leaf,
+                max_samples=config.max_samples,
+                random_state=self.seed + iteration,
+                n_jobs=1,
+            )
             forest.fit(inputs, targets)
             next_q = restrict(self._q_all(forest.predict, transitions.next_states), next_allowed).max(axis=1)
             new_targets = transitions.rewards + config.gamma * (1.0 - transitions.dones) * next_q
             change = float(np.abs(new_targets - targets).mean())
             targets = new_targets
             done = iteration + 1
-            self.curve_.append({"step": done, "seed": self.seed, "mean_target_change": change,
-                                "mean_q": float(forest.predict(inputs).mean())})
+            self.curve_.append(
+                {
+                    "step": done,
+                    "seed": self.seed,
+                    "mean_target_change": change,
+                    "mean_q": float(forest.predict(inputs).mean()),
+                }
+            )
             if progress is not None:
                 progress(done, config.iterations, change=change)
-            if on_checkpoint is not None and config.checkpoint_every and done % config.checkpoint_every == 0 \
-                    and done < config.iterations:
+            if (
+                on_checkpoint is not None
+                and config.checkpoint_every
+                and done % config.checkpoint_every == 0
+                and done < config.iterations
+            ):
                 # targets is a new array each iteration, so the checkpoint shares nothing that changes
-                on_checkpoint({"step": done, "seed": self.seed, "targets": torch.from_numpy(targets),
-                               "curve": list(self.curve_)})
+                on_checkpoint(
+                    {
+                        "step": done,
+                        "seed": self.seed,
+                        "targets": torch.from_numpy(targets),
+                        "curve": list(self.curve_),
+                    }
+                )
         self.arrays_ = {name: tensor.numpy() for name, tensor in forest_arrays(forest).items()}
         return self
 
@@ -151,21 +192,30 @@ class FittedQIterationForest(SavedPolicy):
         if len(targets) != n_transitions:
             raise ValueError(f"checkpoint has targets for {len(targets)} transitions, not {n_transitions}")
         if done >= self.config.iterations:  # the forest of its last iteration is not in it
-            raise ValueError(f"checkpoint is after iteration {done}; ask for more than {self.config.iterations}")
+            raise ValueError(
+                f"checkpoint is after iteration {done}; ask for more than {self.config.iterations}"
+            )
         self.curve_ = list(state["curve"])
         return done, targets
 
     def weights(self) -> dict[str, torch.Tensor]:
-        return {**{name: torch.from_numpy(array) for name, array in self.arrays_.items()},
-                **{f"support.{name}": torch.from_numpy(array) for name, array in self.support_.items()}}
+        return {
+            **{name: torch.from_numpy(array) for name, array in self.arrays_.items()},
+            **{f"support.{name}": torch.from_numpy(array) for name, array in self.support_.items()},
+        }
 
     @classmethod
     def from_weights(cls, config, seed, state_dim, n_actions, weights, device="cpu"):
         policy = cls(config, seeds=[seed])
         policy.state_dim_, policy.n_actions = state_dim, n_actions
-        policy.arrays_ = {name: tensor.numpy() for name, tensor in weights.items() if not name.startswith("support.")}
-        policy.support_ = {name.removeprefix("support."): tensor.numpy() for name, tensor in weights.items()
-                           if name.startswith("support.")}
+        policy.arrays_ = {
+            name: tensor.numpy() for name, tensor in weights.items() if not name.startswith("support.")
+        }
+        policy.support_ = {
+            name.removeprefix("support."): tensor.numpy()
+            for name, tensor in weights.items()
+            if name.startswith("support.")
+        }
         return policy
 
     def allowed_actions(self, states: np.ndarray) -> np.ndarray | None:
@@ -175,4 +225,6 @@ class FittedQIterationForest(SavedPolicy):
         return allowed[nearest_centre(states, self.support_["centres"])]
 
     def q_values(self, states: np.ndarray) -> np.ndarray:
-        return self._q_all(lambda inputs: predict_forest(self.arrays_, inputs), np.asarray(states, np.float32))
+        return self._q_all(
+            lambda inputs: predict_forest(self.arrays_, inputs), np.asarray(states, np.float32)
+        )

@@ -48,19 +48,34 @@ class StackedBatchNorm(nn.Module):
         n_stacks, batch, features = inputs.shape
         columns = inputs.transpose(0, 1).reshape(batch, n_stacks * features)
         normalised = functional.batch_norm(
-            columns, self.running_mean.view(-1), self.running_var.view(-1), self.weight.view(-1),
-            self.bias.view(-1), self.training, self.momentum, self.eps)
+            columns,
+            self.running_mean.view(-1),
+            self.running_var.view(-1),
+            self.weight.view(-1),
+            self.bias.view(-1),
+            self.training,
+            self.momentum,
+            self.eps,
+        )
         return normalised.view(batch, n_stacks, features).transpose(0, 1)
 
 
 class StackedMLP(nn.Module):
     """Hidden layers of Linear -> BatchNorm -> LeakyReLU, then a linear head of `out_features`."""
 
-    def __init__(self, generators: list[torch.Generator], in_features: int, hidden: int, n_hidden: int,
-                 out_features: int):
+    def __init__(
+        self,
+        generators: list[torch.Generator],
+        in_features: int,
+        hidden: int,
+        n_hidden: int,
+        out_features: int,
+    ):
         super().__init__()
-        self.linears = nn.ModuleList(StackedLinear(generators, in_features if index == 0 else hidden, hidden)
-                                     for index in range(n_hidden))
+        self.linears = nn.ModuleList(
+            StackedLinear(generators, in_features if index == 0 else hidden, hidden)
+            for index in range(n_hidden)
+        )
         self.norms = nn.ModuleList(StackedBatchNorm(len(generators), hidden) for _ in range(n_hidden))
         self.head = StackedLinear(generators, hidden, out_features)
 
@@ -79,8 +94,14 @@ class DuelingQNetwork(nn.Module):
     (`dueling_q` of the identity): the same function and gradient, one op instead of five.
     """
 
-    def __init__(self, generators: list[torch.Generator], state_dim: int, n_actions: int, hidden: int = 128,
-                 n_hidden: int = 2):
+    def __init__(
+        self,
+        generators: list[torch.Generator],
+        state_dim: int,
+        n_actions: int,
+        hidden: int = 128,
+        n_hidden: int = 2,
+    ):
         super().__init__()
         self.streams = StackedMLP(generators, state_dim, hidden, n_hidden, 1 + n_actions)
         basis = torch.eye(1 + n_actions)

@@ -15,7 +15,16 @@ import pandas as pd
 
 from sepsis_rl.errors import UserInputError
 
-REWARD_NAMES = ("terminal", "hand", "preference", "preference-norm", "ircr", "rrd-biased", "rrd-unbiased", "uniform")
+REWARD_NAMES = (
+    "terminal",
+    "hand",
+    "preference",
+    "preference-norm",
+    "ircr",
+    "rrd-biased",
+    "rrd-unbiased",
+    "uniform",
+)
 
 
 def reward_column(reward: str) -> str:
@@ -54,7 +63,11 @@ class Transitions:
 
 
 def transitions_from_table(
-    frame: pd.DataFrame, state_columns: list[str], reward: str, n_actions: int = 25, source: str = "trajectories"
+    frame: pd.DataFrame,
+    state_columns: list[str],
+    reward: str,
+    n_actions: int = 25,
+    source: str = "trajectories",
 ) -> Transitions:
     """Build transitions from the design's trajectory table; every defect is a UserInputError."""
     column = reward_column(reward)
@@ -68,8 +81,12 @@ def transitions_from_table(
     for name in [column, *state_columns]:
         _first_bad(source, name, ~np.isfinite(frame[name].to_numpy(dtype=np.float64)), "not a finite number")
     actions = frame["action"].to_numpy()
-    _first_bad(source, "action", (actions < 0) | (actions >= n_actions) | (actions != np.round(actions)),
-               f"not an integer in 0..{n_actions - 1}")
+    _first_bad(
+        source,
+        "action",
+        (actions < 0) | (actions >= n_actions) | (actions != np.round(actions)),
+        f"not an integer in 0..{n_actions - 1}",
+    )
     episode_ids = frame["icustayid"].to_numpy(dtype=np.int64)
     dones = frame["done"].to_numpy().astype(bool)
     last_of_stay = np.append(episode_ids[1:] != episode_ids[:-1], True)
@@ -78,8 +95,12 @@ def transitions_from_table(
     next_states = states.copy()
     next_states[:-1][~dones[:-1]] = states[1:][~dones[:-1]]
     return Transitions(
-        states=states, actions=actions.astype(np.int64), rewards=frame[column].to_numpy(dtype=np.float32),
-        next_states=next_states, dones=dones.astype(np.float32), episode_ids=episode_ids,
+        states=states,
+        actions=actions.astype(np.int64),
+        rewards=frame[column].to_numpy(dtype=np.float32),
+        next_states=next_states,
+        dones=dones.astype(np.float32),
+        episode_ids=episode_ids,
     )
 
 
@@ -93,7 +114,9 @@ def _unsorted_rows(frame: pd.DataFrame) -> np.ndarray:
 def _first_bad(source: str, column: str, bad: np.ndarray, problem: str) -> None:
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
-        raise UserInputError(f"{source}: column {column}: {problem} (first bad row {row}, {int(bad.sum())} in all)")
+        raise UserInputError(
+            f"{source}: column {column}: {problem} (first bad row {row}, {int(bad.sum())} in all)"
+        )
 
 
 class PrioritisedReplay:
@@ -109,8 +132,14 @@ class PrioritisedReplay:
     arithmetic (a few numpy calls per level; a fan-out of 64 or 8 measured slower here).
     """
 
-    def __init__(self, size: int, rngs: list[np.random.Generator], alpha: float = 0.6, beta: float = 0.9,
-                 eps: float = 0.01):
+    def __init__(
+        self,
+        size: int,
+        rngs: list[np.random.Generator],
+        alpha: float = 0.6,
+        beta: float = 0.9,
+        eps: float = 0.01,
+    ):
         self.size, self.rngs, self.alpha, self.beta, self.eps = size, rngs, alpha, beta, eps
         self.depth = max(1, int(np.ceil(np.log2(size))))  # levels from a seed's root to its leaves
         self.n_leaves = 1 << self.depth
@@ -134,7 +163,7 @@ class PrioritisedReplay:
     def priorities(self) -> np.ndarray:
         """p_i of every leaf, [S, n_leaves] (zero past the data)."""
         low = self.first_root * self.n_leaves
-        return self.tree[low:low + len(self.rngs) * self.n_leaves].reshape(len(self.rngs), self.n_leaves)
+        return self.tree[low : low + len(self.rngs) * self.n_leaves].reshape(len(self.rngs), self.n_leaves)
 
     def total(self) -> np.ndarray:
         """sum_j p_j per seed, [S, 1]."""
@@ -142,7 +171,7 @@ class PrioritisedReplay:
 
     def probabilities(self) -> np.ndarray:
         """P(i) for every transition, [S, N]."""
-        return self.priorities()[:, :self.size] / self.total()
+        return self.priorities()[:, : self.size] / self.total()
 
     def index_of_mass(self, mass: np.ndarray) -> np.ndarray:
         """The transition whose cumulative-priority interval holds `mass` ([S, B] in [0, total))."""
@@ -175,7 +204,10 @@ class PrioritisedReplay:
             self.tree[node] = pair[..., 0] + pair[..., 1]
 
     def state_dict(self) -> dict:
-        return {"priorities": self.priorities().copy(), "rngs": [rng.bit_generator.state for rng in self.rngs]}
+        return {
+            "priorities": self.priorities().copy(),
+            "rngs": [rng.bit_generator.state for rng in self.rngs],
+        }
 
     def load_state_dict(self, state: dict) -> None:
         self._build(np.array(state["priorities"], dtype=np.float64))

@@ -33,8 +33,15 @@ class SavedPolicy:
         raise NotImplementedError
 
     @classmethod
-    def from_weights(cls, config: Any, seed: int, state_dim: int, n_actions: int,
-                     weights: dict[str, torch.Tensor], device: str = "cpu") -> "SavedPolicy":
+    def from_weights(
+        cls,
+        config: Any,
+        seed: int,
+        state_dim: int,
+        n_actions: int,
+        weights: dict[str, torch.Tensor],
+        device: str = "cpu",
+    ) -> "SavedPolicy":
         raise NotImplementedError
 
     def q_values(self, states: np.ndarray) -> np.ndarray | None:
@@ -50,13 +57,20 @@ class SavedPolicy:
 
     def greedy_action(self, states: np.ndarray) -> np.ndarray:
         """argmax of Q over the allowed actions."""
-        return np.argmax(restrict(self.q_values(states), self.allowed_actions(states)), axis=1).astype(np.int64)
+        return np.argmax(restrict(self.q_values(states), self.allowed_actions(states)), axis=1).astype(
+            np.int64
+        )
 
     def save(self, folder: Path | str) -> Path:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
-        description = {"algo": self.algo, "seed": self.seed, "state_dim": self.state_dim_,
-                       "n_actions": self.n_actions, "config": self.config.model_dump(mode="json")}
+        description = {
+            "algo": self.algo,
+            "seed": self.seed,
+            "state_dim": self.state_dim_,
+            "n_actions": self.n_actions,
+            "config": self.config.model_dump(mode="json"),
+        }
         weights = {name: tensor.detach().cpu().contiguous() for name, tensor in self.weights().items()}
         with atomic_path(folder / "weights.pt") as temporary:
             torch.save(weights, temporary)

@@ -46,7 +46,9 @@ def restrict(values: np.ndarray, allowed: np.ndarray | None) -> np.ndarray:
     return values if allowed is None else np.where(allowed, values, -np.inf)
 
 
-def fit_clusters(states: np.ndarray, n_clusters: int, seed: int, max_iter: int = 100) -> tuple[np.ndarray, np.ndarray]:
+def fit_clusters(
+    states: np.ndarray, n_clusters: int, seed: int, max_iter: int = 100
+) -> tuple[np.ndarray, np.ndarray]:
     """k-means of the states (one init, seeded): the centres [K, D] float64 and each row's cluster [N]."""
     kmeans = KMeans(n_clusters=min(n_clusters, len(states)), n_init=1, max_iter=max_iter, random_state=seed)
     with warnings.catch_warnings():  # fewer distinct states than clusters leaves some empty: harmless here
@@ -59,11 +61,13 @@ def nearest_centre(states: np.ndarray, centres: np.ndarray) -> np.ndarray:
     """The index of the nearest centre (Euclidean) of each state."""
     states = np.asarray(states, dtype=np.float64)
     centres = np.asarray(centres, dtype=np.float64)
-    distances = (states ** 2).sum(1, keepdims=True) - 2 * states @ centres.T + (centres ** 2).sum(1)
+    distances = (states**2).sum(1, keepdims=True) - 2 * states @ centres.T + (centres**2).sum(1)
     return np.argmin(distances, axis=1)
 
 
 def action_counts(clusters: np.ndarray, actions: np.ndarray, n_clusters: int, n_actions: int) -> np.ndarray:
     """How often each action was taken in each cluster: [K, A] float64."""
     pair = np.asarray(clusters) * n_actions + np.asarray(actions)
-    return np.bincount(pair, minlength=n_clusters * n_actions).reshape(n_clusters, n_actions).astype(np.float64)
+    return (
+        np.bincount(pair, minlength=n_clusters * n_actions).reshape(n_clusters, n_actions).astype(np.float64)
+    )

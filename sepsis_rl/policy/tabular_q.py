@@ -32,18 +32,34 @@ from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clu
 
 
 class TabularQConfig(StrictConfig):
-    n_clusters: int = pydantic.Field(750, gt=1, description="k-means clusters of the state (AI Clinician: 750)")
+    n_clusters: int = pydantic.Field(
+        750, gt=1, description="k-means clusters of the state (AI Clinician: 750)"
+    )
     gamma: float = pydantic.Field(0.99, gt=0, lt=1, description="discount factor")
     kmeans_iterations: int = pydantic.Field(100, gt=0, description="most Lloyd iterations of k-means")
     tolerance: float = pydantic.Field(1e-6, gt=0, description="value iteration stops when max |dQ| is below")
     max_sweeps: int = pydantic.Field(10_000, gt=0, description="most value-iteration sweeps")
     support_threshold: float = pydantic.Field(
-        0.3, ge=0, le=1, description="allowed if count(c, a) / max count(c, .) >= this; 0: every action seen in c")
+        0.3,
+        ge=0,
+        le=1,
+        description="allowed if count(c, a) / max count(c, .) >= this; 0: every action seen in c",
+    )
 
 
-def value_iteration(clusters: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_clusters: np.ndarray,
-                    dones: np.ndarray, n_clusters: int, n_actions: int, gamma: float, tolerance: float,
-                    max_sweeps: int, allowed: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+def value_iteration(
+    clusters: np.ndarray,
+    actions: np.ndarray,
+    rewards: np.ndarray,
+    next_clusters: np.ndarray,
+    dones: np.ndarray,
+    n_clusters: int,
+    n_actions: int,
+    gamma: float,
+    tolerance: float,
+    max_sweeps: int,
+    allowed: np.ndarray | None = None,
+) -> tuple[np.ndarray, int]:
     """Q [K, A] of the empirical MDP (NaN where (c, a) was never seen), and the sweeps it took;
     V(c) is the max over the `allowed` [K, A] actions (None: every action seen in c)."""
     pair = clusters * n_actions + actions
@@ -68,25 +84,41 @@ class TabularQ(SavedPolicy):
     algo = "tabular-q"
     config_class = TabularQConfig
 
-    def __init__(self, config: TabularQConfig | None = None, seeds: list[int] | tuple[int, ...] = (0,),
-                 device: str = "cpu"):
+    def __init__(
+        self,
+        config: TabularQConfig | None = None,
+        seeds: list[int] | tuple[int, ...] = (0,),
+        device: str = "cpu",
+    ):
         if len(seeds) != 1:
             raise ValueError("tabular-q fits one seed at a time")
         self.config = config if config is not None else TabularQConfig()
         self.seed = seeds[0]
         self.curve_: list[dict[str, float]] = []
 
-    def fit(self, transitions: Transitions, n_actions: int = 25, progress: Callable[..., None] | None = None,
-            on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
-            resume_from: dict[str, Any] | None = None) -> "TabularQ":
+    def fit(
+        self,
+        transitions: Transitions,
+        n_actions: int = 25,
+        progress: Callable[..., None] | None = None,
+        on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
+        resume_from: dict[str, Any] | None = None,
+    ) -> "TabularQ":
         """k-means, then value iteration; `on_checkpoint(state)` after k-means; resume from that state."""
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
         if resume_from is None:
-            centres, clusters = fit_clusters(transitions.states, config.n_clusters, self.seed, config.kmeans_iterations)
+            centres, clusters = fit_clusters(
+                transitions.states, config.n_clusters, self.seed, config.kmeans_iterations
+            )
             if on_checkpoint is not None:
-                on_checkpoint({"seed": self.seed, "centres": torch.from_numpy(centres),
-                               "clusters": torch.from_numpy(clusters)})
+                on_checkpoint(
+                    {
+                        "seed": self.seed,
+                        "centres": torch.from_numpy(centres),
+                        "clusters": torch.from_numpy(clusters),
+                    }
+                )
         else:
             centres, clusters = self._load_training_state(resume_from, len(transitions))
         if progress is not None:
@@ -94,18 +126,35 @@ class TabularQ(SavedPolicy):
         self.centres_ = centres.astype(np.float32)
         next_clusters = nearest_centre(transitions.next_states, centres)
         self.counts_ = action_counts(clusters, transitions.actions, len(centres), n_actions)
-        q, sweeps = value_iteration(clusters, transitions.actions, transitions.rewards.astype(np.float64),
-                                    next_clusters, transitions.dones, len(centres), n_actions, config.gamma,
-                                    config.tolerance, config.max_sweeps,
-                                    allowed_from_counts(self.counts_, config.support_threshold))
+        q, sweeps = value_iteration(
+            clusters,
+            transitions.actions,
+            transitions.rewards.astype(np.float64),
+            next_clusters,
+            transitions.dones,
+            len(centres),
+            n_actions,
+            config.gamma,
+            config.tolerance,
+            config.max_sweeps,
+            allowed_from_counts(self.counts_, config.support_threshold),
+        )
         self.q_table_ = np.where(np.isnan(q), np.nanmin(q) - 1.0, q)
-        self.curve_ = [{"step": sweeps, "seed": self.seed, "mean_q": float(np.nanmean(q)),
-                        "seen_pairs": float(np.isfinite(q).mean())}]
+        self.curve_ = [
+            {
+                "step": sweeps,
+                "seed": self.seed,
+                "mean_q": float(np.nanmean(q)),
+                "seen_pairs": float(np.isfinite(q).mean()),
+            }
+        ]
         if progress is not None:
             progress(2, 2)
         return self
 
-    def _load_training_state(self, state: dict[str, Any], n_transitions: int) -> tuple[np.ndarray, np.ndarray]:
+    def _load_training_state(
+        self, state: dict[str, Any], n_transitions: int
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The k-means centres (float64 [K, D]) and cluster of each transition [N] of a checkpoint."""
         centres, clusters = state["centres"].numpy(), state["clusters"].numpy()
         if state["seed"] != self.seed:
@@ -115,8 +164,11 @@ class TabularQ(SavedPolicy):
         return centres, clusters
 
     def weights(self) -> dict[str, torch.Tensor]:
-        return {"centres": torch.from_numpy(self.centres_), "q_table": torch.from_numpy(self.q_table_),
-                "action_counts": torch.from_numpy(self.counts_)}
+        return {
+            "centres": torch.from_numpy(self.centres_),
+            "q_table": torch.from_numpy(self.q_table_),
+            "action_counts": torch.from_numpy(self.counts_),
+        }
 
     @classmethod
     def from_weights(cls, config, seed, state_dim, n_actions, weights, device="cpu"):
@@ -130,4 +182,6 @@ class TabularQ(SavedPolicy):
         return self.q_table_[nearest_centre(states, self.centres_)]
 
     def allowed_actions(self, states: np.ndarray) -> np.ndarray:
-        return allowed_from_counts(self.counts_, self.config.support_threshold)[nearest_centre(states, self.centres_)]
+        return allowed_from_counts(self.counts_, self.config.support_threshold)[
+            nearest_centre(states, self.centres_)
+        ]

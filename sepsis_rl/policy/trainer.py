@@ -53,7 +53,8 @@ class GradientConfig(StrictConfig):
     log_every: int = pydantic.Field(100, gt=0, description="steps per point of the training curve")
     checkpoint_every: int = pydantic.Field(5_000, ge=0, description="steps between checkpoints, 0 = none")
     compile: Literal["auto", "on", "off"] = pydantic.Field(
-        "auto", description=f"torch.compile the gradient step; auto: from {COMPILE_FROM_STEPS:,} steps on")
+        "auto", description=f"torch.compile the gradient step; auto: from {COMPILE_FROM_STEPS:,} steps on"
+    )
 
 
 class _LossGraph(nn.Module):
@@ -74,8 +75,12 @@ class GradientLearner(SavedPolicy):
 
     config_class = GradientConfig
 
-    def __init__(self, config: GradientConfig | None = None, seeds: list[int] | tuple[int, ...] = (0,),
-                 device: str | torch.device = "cpu"):
+    def __init__(
+        self,
+        config: GradientConfig | None = None,
+        seeds: list[int] | tuple[int, ...] = (0,),
+        device: str | torch.device = "cpu",
+    ):
         self.config = config if config is not None else self.config_class()
         self.seeds = list(seeds)
         self.device = torch.device(device)
@@ -126,10 +131,12 @@ class GradientLearner(SavedPolicy):
         self._descend(torch.autograd.grad(loss.sum(), self.parameters_))
         return loss.detach(), metrics, feedback
 
-    def _functional_step(self, batch: Tensors, step_size: torch.Tensor, bias_correction2_sqrt: torch.Tensor
-                         ) -> StepOutput:
+    def _functional_step(
+        self, batch: Tensors, step_size: torch.Tensor, bias_correction2_sqrt: torch.Tensor
+    ) -> StepOutput:
         """The same step with the gradient by torch.func.grad and `_adam_in_graph`: forward, backward
         and update in one traceable graph for torch.compile."""
+
         def summed_loss(parameters: Tensors):
             loss, metrics, feedback = torch.func.functional_call(self.loss_graph_, parameters, (batch,))
             return loss.sum(), (loss, metrics, feedback)
@@ -146,13 +153,29 @@ class GradientLearner(SavedPolicy):
         """One Adam step by torch's fused kernel, then `_after_descent`. The functional `adam` on the
         optimiser's state: Optimizer.step's per-call bookkeeping costs twice the kernel here."""
         exp_avgs, exp_avg_sqs, steps = self.adam_state_
-        adam(self.parameter_data_, list(gradients), exp_avgs, exp_avg_sqs, [],
-             steps, foreach=False, fused=True, capturable=False, amsgrad=False, beta1=ADAM_BETAS[0],
-             beta2=ADAM_BETAS[1], lr=self.config.learning_rate, weight_decay=0.0, eps=ADAM_EPS, maximize=False)
+        adam(
+            self.parameter_data_,
+            list(gradients),
+            exp_avgs,
+            exp_avg_sqs,
+            [],
+            steps,
+            foreach=False,
+            fused=True,
+            capturable=False,
+            amsgrad=False,
+            beta1=ADAM_BETAS[0],
+            beta2=ADAM_BETAS[1],
+            lr=self.config.learning_rate,
+            weight_decay=0.0,
+            eps=ADAM_EPS,
+            maximize=False,
+        )
         self._after_descent()
 
-    def _adam_in_graph(self, gradients: list[torch.Tensor], step_size: torch.Tensor,
-                       bias_correction2_sqrt: torch.Tensor) -> None:
+    def _adam_in_graph(
+        self, gradients: list[torch.Tensor], step_size: torch.Tensor, bias_correction2_sqrt: torch.Tensor
+    ) -> None:
         """Torch's Adam update, with this step's bias corrections given as tensors: traced, torch's own
         implementation recomputes them (two pow) in every vector iteration of every parameter, which
         cost more than the update itself (measured: 0.55 ms of 2.3 ms a step for 10 seeds)."""
@@ -161,8 +184,9 @@ class GradientLearner(SavedPolicy):
         torch._foreach_lerp_(exp_avgs, gradients, 1.0 - ADAM_BETAS[0])
         torch._foreach_mul_(exp_avg_sqs, ADAM_BETAS[1])
         torch._foreach_addcmul_(exp_avg_sqs, gradients, gradients, 1.0 - ADAM_BETAS[1])
-        denominators = torch._foreach_add(torch._foreach_div(torch._foreach_sqrt(exp_avg_sqs), bias_correction2_sqrt),
-                                          ADAM_EPS)
+        denominators = torch._foreach_add(
+            torch._foreach_div(torch._foreach_sqrt(exp_avg_sqs), bias_correction2_sqrt), ADAM_EPS
+        )
         steps_taken = torch._foreach_div(torch._foreach_mul(exp_avgs, step_size), denominators)
         torch._foreach_sub_(self.parameter_data_, steps_taken)
 
@@ -170,8 +194,10 @@ class GradientLearner(SavedPolicy):
         """lr / (1 - beta1^t) and sqrt(1 - beta2^t) of the coming step t, as torch's Adam computes them.
         (t is read back from the device; the step's priorities are read back anyway.)"""
         t = float(self.adam_state_[2][0]) + 1.0
-        return (torch.tensor(self.config.learning_rate / (1.0 - ADAM_BETAS[0] ** t), device=self.device),
-                torch.tensor(math.sqrt(1.0 - ADAM_BETAS[1] ** t), device=self.device))
+        return (
+            torch.tensor(self.config.learning_rate / (1.0 - ADAM_BETAS[0] ** t), device=self.device),
+            torch.tensor(math.sqrt(1.0 - ADAM_BETAS[1] ** t), device=self.device),
+        )
 
     def _start_optimiser(self) -> None:
         """Adam with its state created now (as its first step would), so every step is the functional one."""
@@ -207,8 +233,11 @@ class GradientLearner(SavedPolicy):
                 outputs = compiled(batch)
             except Exception as error:  # the compiler's failures are many types; the eager step still runs
                 reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-                warnings.warn(f"{self.algo}: torch.compile failed ({reason[:200]}); training eagerly", RuntimeWarning,
-                              stacklevel=2)
+                warnings.warn(
+                    f"{self.algo}: torch.compile failed ({reason[:200]}); training eagerly",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
             else:
                 self.step_, self.compiled_ = compiled, True
                 return outputs
@@ -222,9 +251,14 @@ class GradientLearner(SavedPolicy):
             rng.bit_generator.state = rng_state
 
     # the loop ----------------------------------------------------------------------------------
-    def fit(self, transitions: Transitions, n_actions: int = 25, progress: Callable[..., None] | None = None,
-            on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
-            resume_from: dict[str, Any] | None = None) -> "GradientLearner":
+    def fit(
+        self,
+        transitions: Transitions,
+        n_actions: int = 25,
+        progress: Callable[..., None] | None = None,
+        on_checkpoint: Callable[[dict[str, Any]], None] | None = None,
+        resume_from: dict[str, Any] | None = None,
+    ) -> "GradientLearner":
         """Train for config.steps; `on_checkpoint(state)` every checkpoint_every steps; resume from a state."""
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
@@ -232,7 +266,9 @@ class GradientLearner(SavedPolicy):
         self._build(self.state_dim_, n_actions)
         self.loss_graph_ = _LossGraph(self._policy_modules(), self._loss)
         self.parameters_ = list(self.loss_graph_.parameters())
-        self.parameter_data_ = [parameter.detach() for parameter in self.parameters_]  # the same storage, for Adam
+        self.parameter_data_ = [
+            parameter.detach() for parameter in self.parameters_
+        ]  # the same storage, for Adam
         self._start_optimiser()
         self._start(transitions)
         first_step, self.curve_, self.window_ = 0, [], {}
@@ -249,11 +285,22 @@ class GradientLearner(SavedPolicy):
             if done % config.log_every == 0 or done == config.steps:
                 self._log(done, done - (done - 1) // config.log_every * config.log_every)
                 if progress is not None:
-                    last = self.curve_[-len(self.seeds):]
-                    progress(done, config.steps, **{name: float(np.mean([row[name] for row in last]))
-                                                    for name in last[0] if name not in ("step", "seed")})
-            if on_checkpoint is not None and config.checkpoint_every and done % config.checkpoint_every == 0 \
-                    and done < config.steps:
+                    last = self.curve_[-len(self.seeds) :]
+                    progress(
+                        done,
+                        config.steps,
+                        **{
+                            name: float(np.mean([row[name] for row in last]))
+                            for name in last[0]
+                            if name not in ("step", "seed")
+                        },
+                    )
+            if (
+                on_checkpoint is not None
+                and config.checkpoint_every
+                and done % config.checkpoint_every == 0
+                and done < config.steps
+            ):
                 on_checkpoint(self.training_state(done))
         if self.compiled_:
             torch.compiler.reset()  # drop the compiled step, whose guards hold this learner and its data
@@ -266,16 +313,24 @@ class GradientLearner(SavedPolicy):
         means = {name: (total / n_steps).cpu().numpy() for name, total in self.window_.items()}
         self.window_ = {}
         for index, seed in enumerate(self.seeds):
-            self.curve_.append({"step": step, "seed": seed, **{name: float(v[index]) for name, v in means.items()}})
+            self.curve_.append(
+                {"step": step, "seed": seed, **{name: float(v[index]) for name, v in means.items()}}
+            )
 
     def training_state(self, step: int) -> dict[str, Any]:
         """Everything a resumed fit needs (tensors, numbers and strings only: weights_only loads it),
         copied, so that training on does not change a checkpoint held in memory."""
-        return copy.deepcopy({
-            "step": step, "seeds": self.seeds, "curve": list(self.curve_), "window": dict(self.window_),
-            "modules": {name: module.state_dict() for name, module in self._training_modules().items()},
-            "optimiser": self.optimiser_.state_dict(), "sampler": self._sampler_state(),
-        })
+        return copy.deepcopy(
+            {
+                "step": step,
+                "seeds": self.seeds,
+                "curve": list(self.curve_),
+                "window": dict(self.window_),
+                "modules": {name: module.state_dict() for name, module in self._training_modules().items()},
+                "optimiser": self.optimiser_.state_dict(),
+                "sampler": self._sampler_state(),
+            }
+        )
 
     def _load_training_state(self, state: dict[str, Any]) -> int:
         if list(state["seeds"]) != self.seeds:
@@ -295,26 +350,39 @@ class GradientLearner(SavedPolicy):
         stacked = self.weights()
         policies = []
         for index, seed in enumerate(self.seeds):
-            weights = {name: tensor[index:index + 1].clone() for name, tensor in stacked.items()}
-            policy = self.from_weights(self.config, seed, self.state_dim_, self.n_actions, weights, self.device)
+            weights = {name: tensor[index : index + 1].clone() for name, tensor in stacked.items()}
+            policy = self.from_weights(
+                self.config, seed, self.state_dim_, self.n_actions, weights, self.device
+            )
             policy.curve_ = [row for row in self.curve_ if row["seed"] == seed]
             policies.append(policy)
         return policies
 
     def weights(self) -> dict[str, torch.Tensor]:
-        return {f"{name}.{key}": tensor for name, module in self._policy_modules().items()
-                for key, tensor in module.state_dict().items()}
+        return {
+            f"{name}.{key}": tensor
+            for name, module in self._policy_modules().items()
+            for key, tensor in module.state_dict().items()
+        }
 
     @classmethod
-    def from_weights(cls, config: Any, seed: int, state_dim: int, n_actions: int,
-                     weights: dict[str, torch.Tensor], device: str | torch.device = "cpu") -> "GradientLearner":
+    def from_weights(
+        cls,
+        config: Any,
+        seed: int,
+        state_dim: int,
+        n_actions: int,
+        weights: dict[str, torch.Tensor],
+        device: str | torch.device = "cpu",
+    ) -> "GradientLearner":
         policy = cls(config, seeds=[seed], device=device)
         policy.state_dim_, policy.n_actions = state_dim, n_actions
         policy._build(state_dim, n_actions)
         for name, module in policy._policy_modules().items():
             prefix = f"{name}."
-            module.load_state_dict({key[len(prefix):]: value for key, value in weights.items()
-                                    if key.startswith(prefix)})
+            module.load_state_dict(
+                {key[len(prefix) :]: value for key, value in weights.items() if key.startswith(prefix)}
+            )
             module.eval()
         return policy
 
@@ -327,9 +395,10 @@ class GradientLearner(SavedPolicy):
         states = np.asarray(states, dtype=np.float32)
         if states.ndim != 2 or states.shape[1] != self.state_dim_:
             raise ValueError(f"states must be [N, {self.state_dim_}], got {list(states.shape)}")
-        outputs = [module(torch.tensor(states[start:start + PREDICT_CHUNK], device=self.device)[None])[0]
-                   for start in range(0, len(states), PREDICT_CHUNK)]
+        outputs = [
+            module(torch.tensor(states[start : start + PREDICT_CHUNK], device=self.device)[None])[0]
+            for start in range(0, len(states), PREDICT_CHUNK)
+        ]
         if not outputs:
             return np.zeros((0, self.n_actions))
         return torch.cat(outputs).double().cpu().numpy()
-

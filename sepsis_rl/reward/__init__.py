@@ -9,7 +9,19 @@ from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
 
 __all__ = [
-    "BAD", "GOOD", "LABEL_NAMES", "NEUTRAL", "PreferenceConfig", "PreferenceRewardModel", "RRDConfig",
-    "RRDRewardModel", "TrajectoryBatch", "class_weights", "ircr_rewards", "noisy_episodic_return",
-    "preference_labels", "rescale_returns", "uniform_rewards",
+    "BAD",
+    "GOOD",
+    "LABEL_NAMES",
+    "NEUTRAL",
+    "PreferenceConfig",
+    "PreferenceRewardModel",
+    "RRDConfig",
+    "RRDRewardModel",
+    "TrajectoryBatch",
+    "class_weights",
+    "ircr_rewards",
+    "noisy_episodic_return",
+    "preference_labels",
+    "rescale_returns",
+    "uniform_rewards",
 ]

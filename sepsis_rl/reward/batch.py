@@ -24,9 +24,15 @@ class TrajectoryBatch:
 
     def __post_init__(self) -> None:
         if self.states.ndim != 3 or self.actions.shape[:2] != self.states.shape[:2]:
-            raise ValueError(f"states {self.states.shape} and actions {self.actions.shape} do not match as [N,T,...]")
+            raise ValueError(
+                f"states {self.states.shape} and actions {self.actions.shape} do not match as [N,T,...]"
+            )
         n_trajectories, max_length = self.states.shape[:2]
-        if self.lengths.shape != (n_trajectories,) or (self.lengths < 1).any() or (self.lengths > max_length).any():
+        if (
+            self.lengths.shape != (n_trajectories,)
+            or (self.lengths < 1).any()
+            or (self.lengths > max_length).any()
+        ):
             raise ValueError(f"lengths must be N={n_trajectories} values in 1..{max_length}")
 
     @property
@@ -64,9 +70,13 @@ class TrajectoryBatch:
             raise UserInputError("trajectories: no rows")
         starts = np.flatnonzero(np.r_[True, episode_ids[1:] != episode_ids[:-1]])
         if len(np.unique(episode_ids)) != len(starts):
-            first_bad = next(i for i in range(1, len(starts)) if episode_ids[starts[i]] in episode_ids[: starts[i]])
-            raise UserInputError(f"trajectories: rows of episode {episode_ids[starts[first_bad]]} are not "
-                                 f"contiguous (row {starts[first_bad]}); sort by episode, then step")
+            first_bad = next(
+                i for i in range(1, len(starts)) if episode_ids[starts[i]] in episode_ids[: starts[i]]
+            )
+            raise UserInputError(
+                f"trajectories: rows of episode {episode_ids[starts[first_bad]]} are not "
+                f"contiguous (row {starts[first_bad]}); sort by episode, then step"
+            )
         lengths = np.diff(np.r_[starts, len(episode_ids)])
         row_episode = np.repeat(np.arange(len(starts)), lengths)
         row_step = np.arange(len(episode_ids)) - np.repeat(starts, lengths)

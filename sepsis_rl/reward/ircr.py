@@ -14,8 +14,9 @@ def _per_step(lengths: np.ndarray, per_trajectory: np.ndarray) -> np.ndarray:
     return np.where(mask, np.asarray(per_trajectory, dtype=np.float64)[:, None], 0.0)
 
 
-def ircr_rewards(lengths: np.ndarray, episodic_return: np.ndarray, low: float | None = None,
-                 high: float | None = None) -> np.ndarray:
+def ircr_rewards(
+    lengths: np.ndarray, episodic_return: np.ndarray, low: float | None = None, high: float | None = None
+) -> np.ndarray:
     """IRCR (Gangwani et al., 2020): every step gets its trajectory's min-max normalised
     episodic return over the data set (eq. 6's z; `low`/`high` as there)."""
     return _per_step(lengths, normalised_return(episodic_return, low, high))

@@ -10,7 +10,9 @@ GOOD, NEUTRAL, BAD = 0, 1, 2
 LABEL_NAMES = ("good", "neutral", "bad")
 
 
-def normalised_return(episodic_return: np.ndarray, low: float | None = None, high: float | None = None) -> np.ndarray:
+def normalised_return(
+    episodic_return: np.ndarray, low: float | None = None, high: float | None = None
+) -> np.ndarray:
     """eq. 6: z = (R_ep - min) / (max - min) over the trajectory space, clipped to [0, 1].
 
     `low`/`high` give the trajectory space's min and max (a replay buffer's, or the training
@@ -29,12 +31,16 @@ def normalised_return(episodic_return: np.ndarray, low: float | None = None, hig
 
 def check_thresholds(eta1: float, eta2: float) -> None:
     if not 0.0 <= eta1 < eta2 <= 1.0:
-        raise UserInputError(f"--eta1 {eta1} / --eta2 {eta2}: need 0 <= eta1 < eta2 <= 1 "
-                             f"(eta1 bounds bad, eta2 bounds good)")
+        raise UserInputError(
+            f"--eta1 {eta1} / --eta2 {eta2}: need 0 <= eta1 < eta2 <= 1 (eta1 bounds bad, eta2 bounds good)"
+        )
 
 
 def preference_labels(
-    episodic_return: np.ndarray, eta1: float = 0.3, eta2: float = 0.7, low: float | None = None,
+    episodic_return: np.ndarray,
+    eta1: float = 0.3,
+    eta2: float = 0.7,
+    low: float | None = None,
     high: float | None = None,
 ) -> np.ndarray:
     """eq. 7: GOOD if z > eta2, NEUTRAL if eta1 <= z <= eta2, BAD if z < eta1 (int64)."""

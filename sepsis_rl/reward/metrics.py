@@ -23,8 +23,11 @@ def log_loss(labels: np.ndarray, probabilities: np.ndarray) -> float:
 
 def brier(labels: np.ndarray, probabilities: np.ndarray) -> float:
     """Multi-class Brier score: mean over trajectories of sum_k (p_k - [y = k])^2, in [0, 2]."""
-    return float(metrics.brier_score_loss(labels, _rows_summing_to_one(probabilities), labels=ALL_LABELS,
-                                          scale_by_half=False))
+    return float(
+        metrics.brier_score_loss(
+            labels, _rows_summing_to_one(probabilities), labels=ALL_LABELS, scale_by_half=False
+        )
+    )
 
 
 def _rows_summing_to_one(probabilities: np.ndarray) -> np.ndarray:
@@ -52,8 +55,13 @@ def calibration_error(labels: np.ndarray, probabilities: np.ndarray) -> float:
     confidence = probabilities.max(axis=1)
     correct = probabilities.argmax(axis=1) == labels
     bins = np.minimum((confidence * 10).astype(int), 9)
-    return float(sum(np.mean(bins == b) * abs(correct[bins == b].mean() - confidence[bins == b].mean())
-                     for b in range(10) if (bins == b).any()))
+    return float(
+        sum(
+            np.mean(bins == b) * abs(correct[bins == b].mean() - confidence[bins == b].mean())
+            for b in range(10)
+            if (bins == b).any()
+        )
+    )
 
 
 def label_metrics(labels: np.ndarray, probabilities: np.ndarray, train_labels: np.ndarray) -> dict[str, Any]:

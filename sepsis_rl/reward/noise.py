@@ -17,7 +17,11 @@ def rescale_returns(episodic_return: np.ndarray, low: float = -15.0, high: float
 
 
 def noisy_episodic_return(
-    episodic_return: np.ndarray, noise: float, rng: np.random.Generator, low: float = -15.0, high: float = 15.0,
+    episodic_return: np.ndarray,
+    noise: float,
+    rng: np.random.Generator,
+    low: float = -15.0,
+    high: float = 15.0,
 ) -> np.ndarray:
     """One xi ~ Uniform(-noise, noise) per trajectory, then rescaled to [low, high] as the paper
     does for training. `noise == 0` returns the returns unchanged (no rescaling)."""
@@ -26,4 +30,6 @@ def noisy_episodic_return(
     episodic_return = np.asarray(episodic_return, dtype=np.float64)
     if noise == 0:
         return episodic_return.copy()
-    return rescale_returns(episodic_return + rng.uniform(-noise, noise, size=episodic_return.shape), low, high)
+    return rescale_returns(
+        episodic_return + rng.uniform(-noise, noise, size=episodic_return.shape), low, high
+    )

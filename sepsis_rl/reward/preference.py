@@ -24,8 +24,11 @@ from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopp
 
 INFERENCE_CHUNK = 128  # trajectories per forward pass when predicting (small chunks stay in cache)
 # selection_metric -> (its history column, whether higher is better)
-SELECTION = {"log-loss": ("val_log_loss", False), "macro-f1": ("val_macro_f1", True),
-             "weighted-loss": ("val_loss", False)}
+SELECTION = {
+    "log-loss": ("val_log_loss", False),
+    "macro-f1": ("val_macro_f1", True),
+    "weighted-loss": ("val_loss", False),
+}
 
 
 class PreferenceConfig(RewardTrainingConfig):
@@ -34,13 +37,16 @@ class PreferenceConfig(RewardTrainingConfig):
     eta1: float = pydantic.Field(0.3, description="z below eta1 is bad (eq. 7)")
     eta2: float = pydantic.Field(0.7, description="z above eta2 is good (eq. 7)")
     embed_dim: int = pydantic.Field(32, gt=0, description="token embedding size (Table 5: 32)")
-    feedforward_dim: int = pydantic.Field(128, gt=0, description="transformer feed-forward size (Table 5: 128)")
+    feedforward_dim: int = pydantic.Field(
+        128, gt=0, description="transformer feed-forward size (Table 5: 128)"
+    )
     n_heads: int = pydantic.Field(2, gt=0, description="attention heads (Table 5: 2)")
     n_layers: int = pydantic.Field(3, gt=0, description="transformer layers (Table 5: 3)")
     dropout: float = pydantic.Field(0.1, ge=0, lt=1, description="embedding, attention, residual dropout")
     max_length: int = pydantic.Field(256, gt=0, description="longest trajectory (positional encoding size)")
     class_weights: Literal["inverse", "paper"] = pydantic.Field(
-        "inverse", description="w(x) of eq. 9: 1/count normalised, or the printed softmax of 1/count")
+        "inverse", description="w(x) of eq. 9: 1/count normalised, or the printed softmax of 1/count"
+    )
     # The minority label is favoured once: stays drawn with probability w(y), loss unweighted. In
     # expectation that is the class-balanced risk, as uniform draws with the loss weighted by w(y)
     # (eq. 10) are, but every term of a batch weighs 1, so the gradient is less noisy when w is
@@ -49,18 +55,23 @@ class PreferenceConfig(RewardTrainingConfig):
     # proportional to 1 / count_k, the class prior inverted (on a cohort with 22% deaths the model
     # predicted "bad" for every stay); `loss_weights = "class"` keeps that.
     sampling: Literal["weighted", "uniform"] = pydantic.Field(
-        "weighted", description="training trajectories drawn with probability w(y) (Algorithm 1) or uniformly")
+        "weighted", description="training trajectories drawn with probability w(y) (Algorithm 1) or uniformly"
+    )
     loss_weights: Literal["none", "class"] = pydantic.Field(
-        "none", description="each prefix's loss unweighted, or multiplied by w(y) (eq. 10); `class` with "
-                            "weighted sampling is the paper's Algorithm 1, the minority label favoured twice")
+        "none",
+        description="each prefix's loss unweighted, or multiplied by w(y) (eq. 10); `class` with "
+        "weighted sampling is the paper's Algorithm 1, the minority label favoured twice",
+    )
     # The class-weighted val loss shares training's tilt to the minority, so it can keep a step
     # that predicts the minority label for every stay. The unweighted log-loss (each stay once)
     # and macro-F1 of the trajectory label cannot be won by a constant prediction: the majority
     # baseline is their best constant. `weighted-loss` is the selection before issue 11.
     selection_metric: Literal["log-loss", "macro-f1", "weighted-loss"] = pydantic.Field(
-        "log-loss", description="the val metric whose best step's weights are kept: the unweighted log-loss "
-                                "of the trajectory label (mean -log p_y over whole stays), its macro-F1, or "
-                                "eq. 10's class-weighted loss")
+        "log-loss",
+        description="the val metric whose best step's weights are kept: the unweighted log-loss "
+        "of the trajectory label (mean -log p_y over whole stays), its macro-F1, or "
+        "eq. 10's class-weighted loss",
+    )
 
     @pydantic.model_validator(mode="after")
     def _thresholds_and_heads(self) -> PreferenceConfig:
@@ -88,11 +99,21 @@ class CausalSelfAttention(nn.Module):
         """mask [N,1,2T,2T] (true: may attend) for packed rows; None: plain causal."""
         n_trajectories, length, width = tokens.shape
         queries, keys, values = (
-            part.view(n_trajectories, length, self.n_heads, -1).transpose(1, 2)  # [N, heads, 2T, width / heads]
-            for part in nn.functional.linear(tokens, self.in_proj_weight, self.in_proj_bias).split(width, dim=-1))
+            part.view(n_trajectories, length, self.n_heads, -1).transpose(
+                1, 2
+            )  # [N, heads, 2T, width / heads]
+            for part in nn.functional.linear(tokens, self.in_proj_weight, self.in_proj_bias).split(
+                width, dim=-1
+            )
+        )
         attended = nn.functional.scaled_dot_product_attention(
-            queries, keys, values, attn_mask=mask, dropout_p=self.dropout if self.training else 0.0,
-            is_causal=mask is None)
+            queries,
+            keys,
+            values,
+            attn_mask=mask,
+            dropout_p=self.dropout if self.training else 0.0,
+            is_causal=mask is None,
+        )
         return self.out_proj(attended.transpose(1, 2).reshape(n_trajectories, length, width))
 
 
@@ -105,7 +126,9 @@ class CausalBlock(nn.Module):
         self.attention_norm = nn.LayerNorm(width)
         self.attention = CausalSelfAttention(width, n_heads, dropout)
         self.feedforward_norm = nn.LayerNorm(width)
-        self.feedforward = nn.Sequential(nn.Linear(width, feedforward_dim), nn.ReLU(inplace=True), nn.Linear(feedforward_dim, width))
+        self.feedforward = nn.Sequential(
+            nn.Linear(width, feedforward_dim), nn.ReLU(inplace=True), nn.Linear(feedforward_dim, width)
+        )
         self.residual_dropout = nn.Dropout(dropout)
 
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -124,20 +147,35 @@ class CausalPreferenceTransformer(nn.Module):
         # a discrete action is a one-hot vector; an embedding table is the same linear layer, indexed
         action_layer = nn.Embedding(action_size, width) if discrete else nn.Linear(action_size, width)
         self.action_embedding = nn.Sequential(action_layer, nn.LayerNorm(width))
-        self.position_embedding = nn.Embedding(config.max_length, width)  # one per step, shared by s_t and a_t
+        self.position_embedding = nn.Embedding(
+            config.max_length, width
+        )  # one per step, shared by s_t and a_t
         self.embedding_dropout = nn.Dropout(config.dropout)
         self.blocks = nn.ModuleList(
-            CausalBlock(width, config.n_heads, config.feedforward_dim, config.dropout) for _ in range(config.n_layers))
-        self.head = nn.Sequential(nn.LayerNorm(width), nn.Linear(width, width), nn.ReLU(inplace=True), nn.Linear(width, 3))
+            CausalBlock(width, config.n_heads, config.feedforward_dim, config.dropout)
+            for _ in range(config.n_layers)
+        )
+        self.head = nn.Sequential(
+            nn.LayerNorm(width), nn.Linear(width, width), nn.ReLU(inplace=True), nn.Linear(width, 3)
+        )
 
-    def forward(self, states: torch.Tensor, actions: torch.Tensor, positions: torch.Tensor | None = None,
-                segments: torch.Tensor | None = None) -> torch.Tensor:
+    def forward(
+        self,
+        states: torch.Tensor,
+        actions: torch.Tensor,
+        positions: torch.Tensor | None = None,
+        segments: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """states [N,T,D], actions [N,T] or [N,T,A] -> logits [N,T,3]. Padding after a trajectory's
         end never reaches its real steps: token i attends to tokens <= i only. Rows packed with
         several trajectories give each step's `positions` (its step index) and `segments` (which
         trajectory it is); then a token also attends only within its own trajectory."""
         n_trajectories, length = states.shape[:2]
-        position = self.position_embedding.weight[:length] if positions is None else self.position_embedding(positions)
+        position = (
+            self.position_embedding.weight[:length]
+            if positions is None
+            else self.position_embedding(positions)
+        )
         state_tokens = self.state_embedding(states) + position
         action_tokens = self.action_embedding(actions) + position
         tokens = torch.stack([state_tokens, action_tokens], dim=2).reshape(n_trajectories, 2 * length, -1)
@@ -168,8 +206,13 @@ def pack_rows(lengths: np.ndarray, capacity: int) -> tuple[np.ndarray, np.ndarra
 class PreferenceRewardModel:
     """scikit-learn-style estimator on TrajectoryBatch; no file IO (see state_dict)."""
 
-    def __init__(self, config: PreferenceConfig, action_size: int, discrete: bool = True,
-                 device: str | torch.device = "cpu"):
+    def __init__(
+        self,
+        config: PreferenceConfig,
+        action_size: int,
+        discrete: bool = True,
+        device: str | torch.device = "cpu",
+    ):
         self.config = config
         self.action_size = action_size  # number of actions (discrete) or action dimension (continuous)
         self.discrete = discrete
@@ -185,9 +228,13 @@ class PreferenceRewardModel:
         return preference_labels(episodic_return, self.config.eta1, self.config.eta2, self.low_, self.high_)
 
     # ---- training (eqs. 8-10, appendix B) -----------------------------------------------
-    def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray,
-            val: tuple[TrajectoryBatch, np.ndarray] | None = None,
-            progress: Callable[..., None] | None = None) -> PreferenceRewardModel:
+    def fit(
+        self,
+        batch: TrajectoryBatch,
+        episodic_return: np.ndarray,
+        val: tuple[TrajectoryBatch, np.ndarray] | None = None,
+        progress: Callable[..., None] | None = None,
+    ) -> PreferenceRewardModel:
         """Train from scratch on `batch` (its returns span the trajectory space); validate on `val`
         every `eval_every` steps, stop early on `selection_metric` and keep the weights of its best
         value (`best_step_`). Each history row has the class-weighted val loss of eq. 10
@@ -203,12 +250,24 @@ class PreferenceRewardModel:
             validate = lambda: self._validation_metrics(val_batch, val_labels, train["class_weights"])  # noqa: E731
         selected, higher_is_better = SELECTION[self.config.selection_metric]
         self.history_, self.best_step_ = fit_with_early_stopping(
-            self.network_, lambda n_steps: self._train_steps(train, n_steps), validate, self.config, progress,
-            selected, higher_is_better)
+            self.network_,
+            lambda n_steps: self._train_steps(train, n_steps),
+            validate,
+            self.config,
+            progress,
+            selected,
+            higher_is_better,
+        )
         return self
 
-    def partial_fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int,
-                    low: float | None = None, high: float | None = None) -> PreferenceRewardModel:
+    def partial_fit(
+        self,
+        batch: TrajectoryBatch,
+        episodic_return: np.ndarray,
+        n_steps: int,
+        low: float | None = None,
+        high: float | None = None,
+    ) -> PreferenceRewardModel:
         """Algorithm 1, online: continue training for `n_steps` on the current replay buffer, with
         labels against its trajectory space [low, high] (default: the returns given)."""
         if self.network_ is None:
@@ -224,24 +283,34 @@ class PreferenceRewardModel:
     def _start(self, batch: TrajectoryBatch) -> None:
         torch.manual_seed(self.config.seed)
         self.state_dim_ = batch.states.shape[2]
-        self.network_ = CausalPreferenceTransformer(self.state_dim_, self.action_size, self.discrete, self.config)
+        self.network_ = CausalPreferenceTransformer(
+            self.state_dim_, self.action_size, self.discrete, self.config
+        )
         self.network_.to(self.device)
         self._start_optimiser()
 
     def _start_optimiser(self) -> None:
         self.rng_ = np.random.default_rng(self.config.seed)
-        self.optimizer_ = torch.optim.Adam(self.network_.parameters(), lr=self.config.learning_rate, fused=True)
+        self.optimizer_ = torch.optim.Adam(
+            self.network_.parameters(), lr=self.config.learning_rate, fused=True
+        )
 
     def _training_data(self, batch: TrajectoryBatch, labels: np.ndarray) -> dict:
         if batch.max_length > self.config.max_length:
-            raise ValueError(f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}")
+            raise ValueError(
+                f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}"
+            )
         weights = class_weights(labels, self.config.class_weights)
         sampling = weights[labels] if self.config.sampling == "weighted" else np.ones(len(labels))
         cumulative_sampling = np.cumsum(sampling)
-        cumulative_sampling /= cumulative_sampling[-1]  # inverse-CDF sampling (searchsorted); ends at exactly 1
+        cumulative_sampling /= cumulative_sampling[
+            -1
+        ]  # inverse-CDF sampling (searchsorted); ends at exactly 1
         loss_weights = weights if self.config.loss_weights == "class" else np.ones_like(weights)
         return {
-            **self._tensors(batch), "lengths_numpy": batch.lengths, "class_weights": weights,
+            **self._tensors(batch),
+            "lengths_numpy": batch.lengths,
+            "class_weights": weights,
             "cumulative_sampling": cumulative_sampling,
             "labels": torch.as_tensor(labels, device=self.device),
             "loss_weights": torch.as_tensor(loss_weights, dtype=torch.float32, device=self.device),
@@ -282,7 +351,8 @@ class PreferenceRewardModel:
         segments[slot] = prefix
         source, prefix, step, positions, segments, slot_row, slot_column = (
             torch.as_tensor(values, device=self.device)
-            for values in (indices[prefix], prefix, step, positions, segments, *slot))
+            for values in (indices[prefix], prefix, step, positions, segments, *slot)
+        )
         slot = (slot_row, slot_column)
         inputs = {"positions": positions, "segments": segments}
         for name in ("states", "actions"):
@@ -307,12 +377,15 @@ class PreferenceRewardModel:
             total += loss.detach()  # no .item() per step: on CUDA it would wait for the GPU
         return total.item() / n_steps
 
-    def _validation_metrics(self, batch: TrajectoryBatch, labels: np.ndarray,
-                            weights: np.ndarray) -> dict[str, float]:
+    def _validation_metrics(
+        self, batch: TrajectoryBatch, labels: np.ndarray, weights: np.ndarray
+    ) -> dict[str, float]:
         """eq. 10 with the training class weights, the unweighted log-loss and macro-F1 of the
         trajectory label, from one causal pass over whole validation trajectories, no dropout."""
         probabilities = self.predict_trajectory_proba(batch)
-        probability_of_label = np.take_along_axis(probabilities, labels[:, None], axis=1)[:, 0].astype(np.float64)
+        probability_of_label = np.take_along_axis(probabilities, labels[:, None], axis=1)[:, 0].astype(
+            np.float64
+        )
         return {
             "val_loss": float(np.mean(-weights[labels] * np.log(np.maximum(probability_of_label, 1e-12)))),
             "val_log_loss": log_loss(labels, probabilities),
@@ -345,14 +418,19 @@ class PreferenceRewardModel:
         episodic_return = np.asarray(episodic_return, dtype=np.float64)
         probabilities = self.predict_proba(batch).astype(np.float64)
         probability_of_label = np.take_along_axis(
-            probabilities, self.labels(episodic_return)[:, None, None], axis=2)[..., 0]
+            probabilities, self.labels(episodic_return)[:, None, None], axis=2
+        )[..., 0]
         return episodic_return[:, None] * probability_of_label
 
     # ---- saving (the pipelines write it with torch.save; load with weights_only=True) ------
     def state_dict(self) -> dict:
         return {
-            "config": self.config.model_dump(), "action_size": self.action_size, "discrete": self.discrete,
-            "state_dim": self.state_dim_, "low": self.low_, "high": self.high_,
+            "config": self.config.model_dump(),
+            "action_size": self.action_size,
+            "discrete": self.discrete,
+            "state_dim": self.state_dim_,
+            "low": self.low_,
+            "high": self.high_,
             "network": self.network_.state_dict(),
         }
 
@@ -360,7 +438,9 @@ class PreferenceRewardModel:
     def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> PreferenceRewardModel:
         model = cls(PreferenceConfig(**state["config"]), state["action_size"], state["discrete"], device)
         model.state_dim_, model.low_, model.high_ = state["state_dim"], state["low"], state["high"]
-        model.network_ = CausalPreferenceTransformer(model.state_dim_, model.action_size, model.discrete, model.config)
+        model.network_ = CausalPreferenceTransformer(
+            model.state_dim_, model.action_size, model.discrete, model.config
+        )
         model.network_.load_state_dict(state["network"])
         model.network_.to(model.device)
         return model

@@ -25,8 +25,13 @@ class RRDConfig(RewardTrainingConfig):
     n_samples: int = pydantic.Field(64, gt=0, description="K: steps sampled per trajectory, min(K, T) used")
 
 
-def rrd_loss(sampled_rewards: torch.Tensor, sample_mask: torch.Tensor, lengths: torch.Tensor,
-             episodic_return: torch.Tensor, unbiased: bool) -> torch.Tensor:
+def rrd_loss(
+    sampled_rewards: torch.Tensor,
+    sample_mask: torch.Tensor,
+    lengths: torch.Tensor,
+    episodic_return: torch.Tensor,
+    unbiased: bool,
+) -> torch.Tensor:
     """Mean over trajectories of (R_ep / T - mean_K r)^2, less s^2 (1 - K/T) / K when unbiased.
 
     sampled_rewards, sample_mask: [B, K] the rewards of the sampled steps (mask: which are real);
@@ -49,8 +54,11 @@ class RewardNetwork(nn.Module):
         super().__init__()
         self.action_size, self.discrete = action_size, discrete
         self.layers = nn.Sequential(
-            nn.Linear(state_dim + action_size, hidden_dim), nn.ReLU(),
-            nn.Linear(hidden_dim, hidden_dim), nn.ReLU(), nn.Linear(hidden_dim, 1),
+            nn.Linear(state_dim + action_size, hidden_dim),
+            nn.ReLU(),
+            nn.Linear(hidden_dim, hidden_dim),
+            nn.ReLU(),
+            nn.Linear(hidden_dim, 1),
         )
 
     def forward(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -63,8 +71,14 @@ class RewardNetwork(nn.Module):
 class RRDRewardModel:
     """scikit-learn-style estimator on TrajectoryBatch; `unbiased` picks rrd-unbiased."""
 
-    def __init__(self, config: RRDConfig, action_size: int, discrete: bool = True, unbiased: bool = False,
-                 device: str | torch.device = "cpu"):
+    def __init__(
+        self,
+        config: RRDConfig,
+        action_size: int,
+        discrete: bool = True,
+        unbiased: bool = False,
+        device: str | torch.device = "cpu",
+    ):
         self.config = config
         self.action_size = action_size  # number of actions (discrete) or action dimension (continuous)
         self.discrete = discrete
@@ -75,9 +89,13 @@ class RRDRewardModel:
         self.history_: list[dict[str, float]] = []
         self.best_step_: int | None = None
 
-    def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray,
-            val: tuple[TrajectoryBatch, np.ndarray] | None = None,
-            progress: Callable[..., None] | None = None) -> RRDRewardModel:
+    def fit(
+        self,
+        batch: TrajectoryBatch,
+        episodic_return: np.ndarray,
+        val: tuple[TrajectoryBatch, np.ndarray] | None = None,
+        progress: Callable[..., None] | None = None,
+    ) -> RRDRewardModel:
         """Train from scratch; validate on `val` (all of each trajectory's steps) every
         `eval_every` steps, stop early on that loss (`val_loss`) and keep the weights of its best
         value (`best_step_`)."""
@@ -88,10 +106,13 @@ class RRDRewardModel:
             val_data = self._tensors(*val)
             validate = lambda: {"val_loss": self._validation_loss(val_data)}  # noqa: E731
         self.history_, self.best_step_ = fit_with_early_stopping(
-            self.network_, lambda n_steps: self._train_steps(train, n_steps), validate, self.config, progress)
+            self.network_, lambda n_steps: self._train_steps(train, n_steps), validate, self.config, progress
+        )
         return self
 
-    def partial_fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int) -> RRDRewardModel:
+    def partial_fit(
+        self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int
+    ) -> RRDRewardModel:
         """Online: continue training for `n_steps` on the current replay buffer."""
         if self.network_ is None:
             self._start(batch)
@@ -103,13 +124,17 @@ class RRDRewardModel:
     def _start(self, batch: TrajectoryBatch) -> None:
         torch.manual_seed(self.config.seed)
         self.state_dim_ = batch.states.shape[2]
-        self.network_ = RewardNetwork(self.state_dim_, self.action_size, self.discrete, self.config.hidden_dim)
+        self.network_ = RewardNetwork(
+            self.state_dim_, self.action_size, self.discrete, self.config.hidden_dim
+        )
         self.network_.to(self.device)
         self._start_optimiser()
 
     def _start_optimiser(self) -> None:
         self.rng_ = np.random.default_rng(self.config.seed)
-        self.optimizer_ = torch.optim.Adam(self.network_.parameters(), lr=self.config.learning_rate, foreach=True)
+        self.optimizer_ = torch.optim.Adam(
+            self.network_.parameters(), lr=self.config.learning_rate, foreach=True
+        )
 
     def _tensors(self, batch: TrajectoryBatch, episodic_return: np.ndarray) -> dict[str, torch.Tensor]:
         return {
@@ -126,8 +151,9 @@ class RRDRewardModel:
         generator = torch.Generator(device=self.device).manual_seed(int(self.rng_.integers(2**62)))
         total = 0.0
         for _ in range(n_steps):
-            chosen = torch.as_tensor(self.rng_.integers(0, len(data["lengths"]), self.config.batch_size),
-                                     device=self.device)
+            chosen = torch.as_tensor(
+                self.rng_.integers(0, len(data["lengths"]), self.config.batch_size), device=self.device
+            )
             lengths = data["lengths"][chosen]
             width = int(lengths.max())
             # a random order of each trajectory's real steps (padding sorts last); its first K are the sample
@@ -166,15 +192,23 @@ class RRDRewardModel:
 
     def state_dict(self) -> dict:
         return {
-            "config": self.config.model_dump(), "action_size": self.action_size, "discrete": self.discrete,
-            "unbiased": self.unbiased, "state_dim": self.state_dim_, "network": self.network_.state_dict(),
+            "config": self.config.model_dump(),
+            "action_size": self.action_size,
+            "discrete": self.discrete,
+            "unbiased": self.unbiased,
+            "state_dim": self.state_dim_,
+            "network": self.network_.state_dict(),
         }
 
     @classmethod
     def from_state_dict(cls, state: dict, device: str | torch.device = "cpu") -> RRDRewardModel:
-        model = cls(RRDConfig(**state["config"]), state["action_size"], state["discrete"], state["unbiased"], device)
+        model = cls(
+            RRDConfig(**state["config"]), state["action_size"], state["discrete"], state["unbiased"], device
+        )
         model.state_dim_ = state["state_dim"]
-        model.network_ = RewardNetwork(model.state_dim_, model.action_size, model.discrete, model.config.hidden_dim)
+        model.network_ = RewardNetwork(
+            model.state_dim_, model.action_size, model.discrete, model.config.hidden_dim
+        )
         model.network_.load_state_dict(state["network"])
         model.network_.to(model.device)
         return model

@@ -2,8 +2,18 @@ from typer.testing import CliRunner
 
 from cli.main import app
 
-COMMANDS = ["preprocess", "fit-reward", "relabel", "train-policy", "evaluate", "maze", "demo",
-            "cohort", "simulate", "recommend"]
+COMMANDS = [
+    "preprocess",
+    "fit-reward",
+    "relabel",
+    "train-policy",
+    "evaluate",
+    "maze",
+    "demo",
+    "cohort",
+    "simulate",
+    "recommend",
+]
 
 
 def test_every_command_has_help():

@@ -28,22 +28,51 @@ def test_a_valid_file_reads_with_typed_columns(tmp_path):
         assert pd.api.types.is_datetime64_any_dtype(frame["charttime"])
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda f: f.drop(columns=["HR"], inplace=True), "missing required column 'HR'"),
-    (lambda f: f.__setitem__("HR", [80, 80, "abc", 80, 80, 80]), "column 'HR' row 3: non-numeric value 'abc'"),
-    (lambda f: f.__setitem__("charttime", [f["charttime"][0]] * 2 + list(f["charttime"][2:])),
-     "column 'charttime' row 2: duplicated"),
-    (lambda f: f.__setitem__("charttime", list(f["charttime"][[0, 2, 1]]) + list(f["charttime"][3:])),
-     "column 'charttime' row 3: out of order"),
-    (lambda f: f.__setitem__("charttime", ["2130-01-01 00:00", "yesterday"] + list(f["charttime"][2:])),
-     "column 'charttime' row 2: not a timestamp"),
-    (lambda f: f.__setitem__("input_hourly", [0, 0, 0, 0, -5, 0]), "column 'input_hourly' row 5: negative dose"),
-    (lambda f: f.__setitem__("max_dose_vaso", [0, -0.1, 0, 0, 0, 0]), "column 'max_dose_vaso' row 2: negative dose"),
-    (lambda f: f.__setitem__("icustayid", [1, 1, np.nan, 2, 2, 2]), "column 'icustayid' row 3: missing value"),
-    (lambda f: f.__setitem__("icustayid", [1, 1, 1.5, 2, 2, 2]), "column 'icustayid' row 3: 1.5 is not an integer"),
-    (lambda f: f.__setitem__("age", 65 * 365.25), "column 'age': median 23741.2 is outside 0..120 years"),
-    (lambda f: f.__setitem__("Temp_C", [98.6, 99, 100, 98, 97, 98]), "column 'Temp_C': median 98.3 is outside 25..45"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda f: f.drop(columns=["HR"], inplace=True), "missing required column 'HR'"),
+        (
+            lambda f: f.__setitem__("HR", [80, 80, "abc", 80, 80, 80]),
+            "column 'HR' row 3: non-numeric value 'abc'",
+        ),
+        (
+            lambda f: f.__setitem__("charttime", [f["charttime"][0]] * 2 + list(f["charttime"][2:])),
+            "column 'charttime' row 2: duplicated",
+        ),
+        (
+            lambda f: f.__setitem__("charttime", list(f["charttime"][[0, 2, 1]]) + list(f["charttime"][3:])),
+            "column 'charttime' row 3: out of order",
+        ),
+        (
+            lambda f: f.__setitem__(
+                "charttime", ["2130-01-01 00:00", "yesterday"] + list(f["charttime"][2:])
+            ),
+            "column 'charttime' row 2: not a timestamp",
+        ),
+        (
+            lambda f: f.__setitem__("input_hourly", [0, 0, 0, 0, -5, 0]),
+            "column 'input_hourly' row 5: negative dose",
+        ),
+        (
+            lambda f: f.__setitem__("max_dose_vaso", [0, -0.1, 0, 0, 0, 0]),
+            "column 'max_dose_vaso' row 2: negative dose",
+        ),
+        (
+            lambda f: f.__setitem__("icustayid", [1, 1, np.nan, 2, 2, 2]),
+            "column 'icustayid' row 3: missing value",
+        ),
+        (
+            lambda f: f.__setitem__("icustayid", [1, 1, 1.5, 2, 2, 2]),
+            "column 'icustayid' row 3: 1.5 is not an integer",
+        ),
+        (lambda f: f.__setitem__("age", 65 * 365.25), "column 'age': median 23741.2 is outside 0..120 years"),
+        (
+            lambda f: f.__setitem__("Temp_C", [98.6, 99, 100, 98, 97, 98]),
+            "column 'Temp_C': median 98.3 is outside 25..45",
+        ),
+    ],
+)
 def test_bad_hourly_input_names_file_column_and_first_bad_row(tmp_path, change, message):
     path = hourly_file(tmp_path, broken(change))
     with pytest.raises(UserInputError) as error:
@@ -77,7 +106,9 @@ def test_interleaved_stays_are_fine_and_kept(tmp_path):
 
 
 def test_column_map_renames_user_columns_and_rejects_unknown_keys(tmp_path):
-    path = hourly_file(tmp_path, broken(lambda f: f.rename(columns={"HR": "heart_rate", "icustayid": "stay"}, inplace=True)))
+    path = hourly_file(
+        tmp_path, broken(lambda f: f.rename(columns={"HR": "heart_rate", "icustayid": "stay"}, inplace=True))
+    )
     mapping = tmp_path / "map.toml"
     mapping.write_text('HR = "heart_rate"\nicustayid = "stay"\n')
     assert read_hourly(path, mapping)["HR"].tolist() == [80.0] * 6

@@ -3,7 +3,6 @@
 import json
 
 import numpy as np
-
 import pandas as pd
 from typer.testing import CliRunner
 
@@ -19,14 +18,28 @@ def invoke(*args):
 
 def test_cohort_writes_csv_parquet_and_mimictable(tmp_path):
     run = tmp_path / "run"
-    result = invoke("cohort", "--patients", 40, "--seed", 2, "--out", tmp_path / "c.csv", "--run", run, "--quiet")
+    result = invoke(
+        "cohort", "--patients", 40, "--seed", 2, "--out", tmp_path / "c.csv", "--run", run, "--quiet"
+    )
     assert result.exit_code == 0, result.output
     csv = pd.read_csv(tmp_path / "c.csv")
     assert list(csv.columns) == [*HOURLY_COLUMNS, *OUTCOME_COLUMNS] and csv["icustayid"].nunique() == 40
     invoke("cohort", "--patients", 40, "--seed", 2, "--out", tmp_path / "c.parquet", "--run", run, "--quiet")
     assert len(pd.read_parquet(tmp_path / "c.parquet")) == len(csv)
-    result = invoke("cohort", "--patients", 40, "--seed", 2, "--out", tmp_path / "m.parquet", "--format", "mimictable",
-                    "--run", run, "--quiet")
+    result = invoke(
+        "cohort",
+        "--patients",
+        40,
+        "--seed",
+        2,
+        "--out",
+        tmp_path / "m.parquet",
+        "--format",
+        "mimictable",
+        "--run",
+        run,
+        "--quiet",
+    )
     assert result.exit_code == 0, result.output
     table = pd.read_parquet(tmp_path / "m.parquet")
     assert list(table.columns) == [*MIMICTABLE_COLUMNS, *OUTCOME_COLUMNS]
@@ -36,8 +49,11 @@ def test_cohort_writes_csv_parquet_and_mimictable(tmp_path):
     # bloc k of a stay: the means, fluid sum and vasopressor maximum of its hours 4(k-1) .. 4k-1
     csv["bloc"] = csv.groupby("icustayid").cumcount() // 4 + 1
     expected = csv.groupby(["icustayid", "bloc"]).agg(
-        MeanBP=("MeanBP", "mean"), input_4hourly=("input_hourly", "sum"), max_dose_vaso=("max_dose_vaso", "max"),
-        start=("charttime", "first"))
+        MeanBP=("MeanBP", "mean"),
+        input_4hourly=("input_hourly", "sum"),
+        max_dose_vaso=("max_dose_vaso", "max"),
+        start=("charttime", "first"),
+    )
     got = table.set_index(["icustayid", "bloc"]).loc[expected.index]
     assert np.allclose(got["MeanBP"], expected["MeanBP"], atol=1e-3, equal_nan=True)
     assert np.allclose(got["input_4hourly"], expected["input_4hourly"], atol=1e-2)
@@ -48,7 +64,9 @@ def test_cohort_writes_csv_parquet_and_mimictable(tmp_path):
 
 
 def test_simulate_prints_one_json_line(tmp_path):
-    result = invoke("simulate", "--policy", "no-treatment", "--patients", 50, "--seed", 1, "--run", tmp_path, "--quiet")
+    result = invoke(
+        "simulate", "--policy", "no-treatment", "--patients", 50, "--seed", 1, "--run", tmp_path, "--quiet"
+    )
     assert result.exit_code == 0, result.output
     line = result.output.strip()
     assert "\n" not in line
@@ -71,7 +89,9 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
     for case in cases:
         result = invoke(*case, "--quiet")
         assert result.exit_code == 2, (case, result.output)
-        assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1, result.output
+        assert "Traceback" not in result.output and len(result.output.strip().splitlines()) == 1, (
+            result.output
+        )
 
 
 def test_simulate_a_policy_folder_needs_the_runs_transform(tmp_path, monkeypatch):

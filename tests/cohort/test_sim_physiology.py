@@ -8,30 +8,50 @@ from sepsis_rl.cohort.physiology import CARDIOVASCULAR, RENAL, RESPIRATORY, Hidd
 
 def make_patients(n=1, **overrides):
     values = dict(
-        female=np.zeros(n, dtype=np.int64), age=np.full(n, 64.0), weight_kg=np.full(n, 80.0),
-        elixhauser=np.full(n, 4), re_admission=np.zeros(n, dtype=np.int64), frailty=np.zeros(n),
-        fluid_response=np.ones(n), vaso_sensitivity=np.ones(n), capillary_leak=np.full(n, 0.05),
-        infection_clearance=np.full(n, 0.02), baseline_creatinine=np.full(n, 0.9),
-        baseline_haemoglobin=np.full(n, 11.5), pulse_pressure=np.full(n, 50.0),
+        female=np.zeros(n, dtype=np.int64),
+        age=np.full(n, 64.0),
+        weight_kg=np.full(n, 80.0),
+        elixhauser=np.full(n, 4),
+        re_admission=np.zeros(n, dtype=np.int64),
+        frailty=np.zeros(n),
+        fluid_response=np.ones(n),
+        vaso_sensitivity=np.ones(n),
+        capillary_leak=np.full(n, 0.05),
+        infection_clearance=np.full(n, 0.02),
+        baseline_creatinine=np.full(n, 0.9),
+        baseline_haemoglobin=np.full(n, 11.5),
+        pulse_pressure=np.full(n, 50.0),
     )
-    values.update({key: np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy() for key, value in overrides.items()})
+    values.update(
+        {
+            key: np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
+            for key, value in overrides.items()
+        }
+    )
     return Patients(**values)
 
 
 def make_state(n=1, volume=0.0, infection=0.0, damage=0.0, oedema=0.0, lactate=1.0):
     damage = np.full((len(physiology.ORGANS), n), damage)
     return HiddenState(
-        volume=np.full(n, volume, dtype=float), oedema=np.full(n, oedema, dtype=float),
-        infection=np.full(n, infection, dtype=float), damage=damage, lab_damage=damage.copy(),
-        lactate=np.full(n, lactate, dtype=float), mechvent=np.zeros(n, dtype=bool),
-        cumulative_fluid_ml=np.zeros(n), cumulative_urine_ml=np.zeros(n),
+        volume=np.full(n, volume, dtype=float),
+        oedema=np.full(n, oedema, dtype=float),
+        infection=np.full(n, infection, dtype=float),
+        damage=damage,
+        lab_damage=damage.copy(),
+        lactate=np.full(n, lactate, dtype=float),
+        mechvent=np.zeros(n, dtype=bool),
+        cumulative_fluid_ml=np.zeros(n),
+        cumulative_urine_ml=np.zeros(n),
     )
 
 
 def run_hours(state, patients, hours, fluid_ml=0.0, vaso=0.0):
     n = patients.n
     for _ in range(hours):
-        state, _ = physiology.step_hour(state, patients, np.full(n, fluid_ml), np.full(n, vaso), HourNoise.zero(n))
+        state, _ = physiology.step_hour(
+            state, patients, np.full(n, fluid_ml), np.full(n, vaso), HourNoise.zero(n)
+        )
     return state
 
 
@@ -61,14 +81,20 @@ def test_fluids_help_the_hypovolaemic_and_harm_the_overloaded():
     dry = make_state(volume=-2.0, infection=0.5)
     filled, untreated = run_hours(dry, patients, 8, fluid_ml=250.0), run_hours(dry, patients, 8)
     assert filled.total_damage[0] < untreated.total_damage[0]
-    assert physiology.mean_arterial_pressure(filled, patients, np.zeros(1)) > physiology.mean_arterial_pressure(
-        untreated, patients, np.zeros(1))
+    assert physiology.mean_arterial_pressure(
+        filled, patients, np.zeros(1)
+    ) > physiology.mean_arterial_pressure(untreated, patients, np.zeros(1))
     wet = make_state(volume=1.5, oedema=2.5, infection=0.2)
     flooded, left = run_hours(wet, patients, 8, fluid_ml=250.0), run_hours(wet, patients, 8)
     assert flooded.damage[RESPIRATORY, 0] > left.damage[RESPIRATORY, 0]
     rng = np.random.default_rng(0)
-    pf = lambda s: np.mean([physiology.observe(s, patients, np.zeros(1), rng)["paO2"] /
-                            physiology.observe(s, patients, np.zeros(1), rng)["FiO2_1"] for _ in range(200)])
+    pf = lambda s: np.mean(
+        [
+            physiology.observe(s, patients, np.zeros(1), rng)["paO2"]
+            / physiology.observe(s, patients, np.zeros(1), rng)["FiO2_1"]
+            for _ in range(200)
+        ]
+    )
     assert pf(run_hours(flooded, patients, 12)) < pf(run_hours(left, patients, 12))
 
 
@@ -112,8 +138,13 @@ def test_step_is_vectorised_patient_by_patient_identical():
     together, urine = physiology.step_hour(state, patients, fluid, vaso, noise)
     for i in (0, 17, 49):
         index = np.array([i])
-        alone, urine_alone = physiology.step_hour(physiology.take(state, index), physiology.take(patients, index),
-                                                  fluid[index], vaso[index], physiology.take(noise, index))
+        alone, urine_alone = physiology.step_hour(
+            physiology.take(state, index),
+            physiology.take(patients, index),
+            fluid[index],
+            vaso[index],
+            physiology.take(noise, index),
+        )
         assert np.allclose(alone.damage[:, 0], together.damage[:, i]) and np.isclose(urine_alone[0], urine[i])
 
 

@@ -24,9 +24,15 @@ def cohort():
 @pytest.fixture(scope="module")
 def stays(cohort):
     return cohort.groupby("icustayid").agg(
-        died=("died_in_hosp", "first"), died_90d=("mortality_90d", "first"), hours=("charttime", "size"),
-        age=("age", "first"), female=("gender", "first"), weight=("Weight_kg", "first"),
-        readmission=("re_admission", "first"), elixhauser=("elixhauser", "first"), mechvent=("mechvent", "max"),
+        died=("died_in_hosp", "first"),
+        died_90d=("mortality_90d", "first"),
+        hours=("charttime", "size"),
+        age=("age", "first"),
+        female=("gender", "first"),
+        weight=("Weight_kg", "first"),
+        readmission=("re_admission", "first"),
+        elixhauser=("elixhauser", "first"),
+        mechvent=("mechvent", "max"),
     )
 
 
@@ -57,10 +63,14 @@ def test_same_seed_gives_a_byte_identical_cohort():
 
 def test_hourly_format_follows_the_design(cohort):
     assert list(cohort.columns) == [*HOURLY_COLUMNS, *OUTCOME_COLUMNS]
-    assert cohort["icustayid"].is_monotonic_increasing and cohort["icustayid"].nunique() == CALIBRATION_PATIENTS
+    assert (
+        cohort["icustayid"].is_monotonic_increasing and cohort["icustayid"].nunique() == CALIBRATION_PATIENTS
+    )
     hours = cohort.groupby("icustayid")["charttime"].diff().dropna()
     assert (hours == pd.Timedelta(hours=1)).all()
-    static = cohort.groupby("icustayid")[["gender", "age", "Weight_kg", "died_in_hosp", "mortality_90d"]].nunique()
+    static = cohort.groupby("icustayid")[
+        ["gender", "age", "Weight_kg", "died_in_hosp", "mortality_90d"]
+    ].nunique()
     assert (static == 1).all().all()
     assert (cohort["mortality_90d"] >= cohort["died_in_hosp"]).all()
     assert (cohort[["input_hourly", "max_dose_vaso", "output_hourly"]] >= 0).all().all()
@@ -69,10 +79,14 @@ def test_hourly_format_follows_the_design(cohort):
 
 def test_derived_columns_are_computed_like_the_extraction(cohort):
     both = cohort["HR"].notna() & cohort["SysBP"].notna()
-    assert np.allclose(cohort.loc[both, "Shock_Index"], cohort.loc[both, "HR"] / cohort.loc[both, "SysBP"], atol=2e-3)
+    assert np.allclose(
+        cohort.loc[both, "Shock_Index"], cohort.loc[both, "HR"] / cohort.loc[both, "SysBP"], atol=2e-3
+    )
     fio2 = cohort.groupby("icustayid")["FiO2_1"].ffill()
     measured = cohort["paO2"].notna()
-    assert np.allclose(cohort.loc[measured, "PaO2_FiO2"], cohort.loc[measured, "paO2"] / fio2[measured], rtol=2e-3)
+    assert np.allclose(
+        cohort.loc[measured, "PaO2_FiO2"], cohort.loc[measured, "paO2"] / fio2[measured], rtol=2e-3
+    )
     by_stay = cohort.groupby("icustayid")
     assert np.allclose(cohort["output_total"], by_stay["output_hourly"].cumsum(), rtol=1e-4, atol=0.5)
     balance = by_stay["input_hourly"].cumsum() - by_stay["output_hourly"].cumsum()
@@ -120,7 +134,11 @@ def test_treatment_matters_and_the_physician_is_beatable(stays, reference):
     assert mortality["no-treatment"] >= mortality["physician"] + 0.08
     assert mortality["random"] > mortality["physician"] + 0.01
     assert mortality["oracle"] <= mortality["physician"] - 0.04
-    assert reference["oracle"].mean_return > reference["physician"].mean_return > reference["no-treatment"].mean_return
+    assert (
+        reference["oracle"].mean_return
+        > reference["physician"].mean_return
+        > reference["no-treatment"].mean_return
+    )
 
 
 def test_rollout_result_intervals(reference):
@@ -191,7 +209,10 @@ def test_closed_loop_state_is_the_transform_of_the_completed_windows(transform):
 
 def test_closed_loop_gives_the_bins_median_doses_and_shares_the_patients(transform):
     always_nothing = RecordingPolicy(0, action_low=0, action_high=0)
-    assert rollout(always_nothing, 300, 8, transform=transform).mortality == rollout("no-treatment", 300, 8).mortality
+    assert (
+        rollout(always_nothing, 300, 8, transform=transform).mortality
+        == rollout("no-treatment", 300, 8).mortality
+    )
     policy = RecordingPolicy(transform.state_columns.index("s_MeanBP"), action_low=17, action_high=0)
     hourly = simulator._simulate(60, 8, policy, transform, None).hourly
     given = aggregate_to_steps(hourly)
@@ -233,9 +254,12 @@ def test_sampled_actions_follow_the_distribution_and_are_seeded(transform):
     given = aggregate_to_steps(hourly)
     fluid_share = (given["iv_fluid"] > 0).mean()
     assert 0.4 < fluid_share < 0.6
-    assert rollout(policy, 200, 9, transform=transform, action_distribution=coin) == \
-        rollout(policy, 200, 9, transform=transform, action_distribution=coin)
+    assert rollout(policy, 200, 9, transform=transform, action_distribution=coin) == rollout(
+        policy, 200, 9, transform=transform, action_distribution=coin
+    )
     with pytest.raises(UserInputError, match="action distribution"):
-        rollout(policy, 20, 9, transform=transform, action_distribution=lambda states: np.zeros((len(states), 25)))
+        rollout(
+            policy, 20, 9, transform=transform, action_distribution=lambda states: np.zeros((len(states), 25))
+        )
     with pytest.raises(UserInputError, match="learned policy only"):
         rollout("physician", 20, 9, action_distribution=coin)

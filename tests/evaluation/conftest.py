@@ -13,6 +13,8 @@ def two_trajectories() -> OffPolicyTerms:
     return OffPolicyTerms.from_rows(
         layout,
         rewards=np.array([0.0, 15.0, -15.0]),
-        pi_e=np.array([0.4, 0.3, 0.1]), pi_b=np.array([0.2, 0.3, 0.2]),
-        q_logged=np.array([1.0, 2.0, 5.0]), v=np.array([3.0, 4.0, 6.0]),
+        pi_e=np.array([0.4, 0.3, 0.1]),
+        pi_b=np.array([0.2, 0.3, 0.2]),
+        q_logged=np.array([1.0, 2.0, 5.0]),
+        v=np.array([3.0, 4.0, 6.0]),
     )

@@ -6,10 +6,14 @@ import pytest
 import torch
 from sklearn.neighbors import NearestNeighbors
 
-from sepsis_rl.evaluation.behaviour import (
-    KNNBehaviourConfig, KNNBehaviourPolicy, calibration, nearest_neighbours_torch, select_n_neighbors,
-)
 from sepsis_rl.errors import UserInputError
+from sepsis_rl.evaluation.behaviour import (
+    KNNBehaviourConfig,
+    KNNBehaviourPolicy,
+    calibration,
+    nearest_neighbours_torch,
+    select_n_neighbors,
+)
 from sepsis_rl.policy.base import Policy
 
 
@@ -17,7 +21,9 @@ def test_probabilities_by_hand_with_floor():
     # training states on a line; the 4 nearest to 0.1 are 0, 0.2, -0.3, 0.5 with actions 1, 1, 2, 3
     states = np.array([[0.0], [0.2], [-0.3], [0.5], [5.0], [6.0]])
     actions = np.array([1, 1, 2, 3, 24, 24])
-    policy = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=4, probability_floor=0.01)).fit(states, actions)
+    policy = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=4, probability_floor=0.01)).fit(
+        states, actions
+    )
     assert policy.action_counts(np.array([[0.1]]))[0, [1, 2, 3]].tolist() == [2, 1, 1]
     probabilities = policy.action_probabilities(np.array([[0.1]]))[0]
     total = 0.5 + 0.25 + 0.25 + 22 * 0.01  # 22 actions no neighbour took are raised to the floor
@@ -80,8 +86,11 @@ def test_k_is_chosen_by_validation_log_likelihood_by_hand():
     assert selection.log_likelihood[2] == pytest.approx((np.log(1 / 1.24) + np.log(0.01 / 1.24)) / 2)
     assert selection.log_likelihood[4] == pytest.approx((np.log(0.5 / 1.22) + np.log(0.25 / 1.22)) / 2)
     assert selection.n_neighbors == 4 and selection.chosen_by == "validation log-likelihood"
-    fixed = select_n_neighbors(policy.action_counts_by_k(val_states, [2]),
-                               val_actions, KNNBehaviourConfig(n_neighbors=2, probability_floor=0.01))
+    fixed = select_n_neighbors(
+        policy.action_counts_by_k(val_states, [2]),
+        val_actions,
+        KNNBehaviourConfig(n_neighbors=2, probability_floor=0.01),
+    )
     assert fixed.n_neighbors == 2 and fixed.chosen_by == "fixed"
 
 

@@ -9,7 +9,6 @@ from sepsis_rl.evaluation.estimators import wdr
 GAMMA = 0.5  # as in the hand computation of test_estimators
 
 
-
 def test_resample_counts_draw_n_patients_uniformly():
     counts = resample_counts(5, 4000, np.random.default_rng(0))
     assert counts.shape == (4000, 5)

@@ -37,11 +37,15 @@ def test_diagnostics_by_hand():
 
 def test_a_policy_without_q_gets_no_q_diagnostics():
     behaviour = np.full((2, 3), 1 / 3)
-    result = diagnose(FixedQ(None, greedy=np.array([2, 2])), np.zeros((2, 1)), np.array([0, 1]), np.zeros(2), behaviour)
+    result = diagnose(
+        FixedQ(None, greedy=np.array([2, 2])), np.zeros((2, 1)), np.array([0, 1]), np.zeros(2), behaviour
+    )
     assert result.mean_greedy_q is None and result.overestimation is None
     assert result.action_tv == 1.0 and result.agreement == 0.0
 
 
 def test_rows_must_agree():
     with pytest.raises(ValueError, match="same rows"):
-        diagnose(FixedQ(np.zeros((2, 3))), np.zeros((2, 1)), np.array([0]), np.zeros(2), np.full((2, 3), 1 / 3))
+        diagnose(
+            FixedQ(np.zeros((2, 3))), np.zeros((2, 1)), np.array([0]), np.zeros(2), np.full((2, 3), 1 / 3)
+        )

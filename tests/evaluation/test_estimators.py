@@ -4,8 +4,18 @@ import numpy as np
 import pytest
 
 from sepsis_rl.evaluation.estimators import (
-    REWARD_BOUND, OffPolicyTerms, StepLayout, direct_method, dr, effective_sample_size, estimator_weights,
-    observed_value, per_horizon_wis, trajectory_weights, wdr, wis,
+    REWARD_BOUND,
+    OffPolicyTerms,
+    StepLayout,
+    direct_method,
+    dr,
+    effective_sample_size,
+    estimator_weights,
+    observed_value,
+    per_horizon_wis,
+    trajectory_weights,
+    wdr,
+    wis,
 )
 
 GAMMA = 0.5  # a round discount keeps the hand computation short (see conftest.two_trajectories)
@@ -47,7 +57,9 @@ def test_wdr_by_hand(two_trajectories):
 
 def test_wdr_without_model_is_per_decision_wis(two_trajectories):
     terms = two_trajectories
-    no_model = OffPolicyTerms(terms.rewards, terms.ratios, np.zeros_like(terms.v), np.zeros_like(terms.v), terms.lengths)
+    no_model = OffPolicyTerms(
+        terms.rewards, terms.ratios, np.zeros_like(terms.v), np.zeros_like(terms.v), terms.lengths
+    )
     # t=0: 0.2 * -15 = -3; t=1: 0.5 * 0.8 * 15 = 6
     assert wdr(no_model, gamma=GAMMA) == pytest.approx([3.0])
 
@@ -78,7 +90,9 @@ def test_weighted_estimators_ignore_a_common_scale_and_survive_huge_products():
         assert estimator(random_terms(equal, 1e3)) == pytest.approx(estimator(random_terms(equal)), rel=1e-9)
     # unequal lengths: only per-horizon WIS normalises within stays of one length
     unequal = np.random.default_rng(1).integers(1, 19, size=40)
-    assert per_horizon_wis(random_terms(unequal, 1e3)) == pytest.approx(per_horizon_wis(random_terms(unequal)))
+    assert per_horizon_wis(random_terms(unequal, 1e3)) == pytest.approx(
+        per_horizon_wis(random_terms(unequal))
+    )
     assert wis(random_terms(unequal, 1e3)) != pytest.approx(wis(random_terms(unequal)))
 
 
@@ -103,7 +117,9 @@ def literal_wdr(rewards, ratios, q, v, lengths, gamma):
     rho = np.ones((n, horizon + 1))  # rho[i, t + 1]: product up to step t; rho[i, 0] = 1
     for i in range(n):
         for t in range(horizon):
-            rho[i, t + 1] = rho[i, t] * (ratios[i][t] if t < lengths[i] else 1.0)  # finished: keeps its weight
+            rho[i, t + 1] = rho[i, t] * (
+                ratios[i][t] if t < lengths[i] else 1.0
+            )  # finished: keeps its weight
     weights = rho / rho.sum(axis=0)  # normalised across stays at each step
     total = 0.0
     for i in range(n):
@@ -119,13 +135,21 @@ def test_vectorised_wdr_matches_eq_14_written_out_and_counts_match_duplicated_st
     ratios = [rng.uniform(0.1, 3, size=length).tolist() for length in lengths]
     rewards, q, v = ragged
     layout = StepLayout.from_episode_ids(np.repeat(np.arange(9), lengths))
-    terms = OffPolicyTerms.from_rows(layout, np.concatenate(rewards), np.concatenate(ratios), np.ones(lengths.sum()),
-                                     np.concatenate(q), np.concatenate(v))
+    terms = OffPolicyTerms.from_rows(
+        layout,
+        np.concatenate(rewards),
+        np.concatenate(ratios),
+        np.ones(lengths.sum()),
+        np.concatenate(q),
+        np.concatenate(v),
+    )
     assert wdr(terms, gamma=0.9)[0] == pytest.approx(literal_wdr(rewards, ratios, q, v, lengths, 0.9))
     # a resample that draws stay 0 three times and drops stays 1 and 2 = the data with those rows
     counts = np.array([[3, 0, 0, 1, 1, 1, 1, 1, 1]], dtype=float)
     picked = [0, 0, 0, 3, 4, 5, 6, 7, 8]
-    expected = literal_wdr(*([values[i] for i in picked] for values in (rewards, ratios, q, v)), lengths[picked], 0.9)
+    expected = literal_wdr(
+        *([values[i] for i in picked] for values in (rewards, ratios, q, v)), lengths[picked], 0.9
+    )
     assert wdr(terms, counts, gamma=0.9)[0] == pytest.approx(expected)
 
 
@@ -146,15 +170,22 @@ def two_step_mdp(pi_e_first, pi_e_second, q_model):
             ratio_e.append(pi_e[state][action])
             q_logged.append(q_model(state, action))
             v.append(sum(p * q_model(state, a) for a, p in enumerate(pi_e[state])))
-    return OffPolicyTerms.from_rows(layout, np.array(rewards), np.array(ratio_e), np.full(8, 0.5),
-                                    np.array(q_logged), np.array(v))
+    return OffPolicyTerms.from_rows(
+        layout, np.array(rewards), np.array(ratio_e), np.full(8, 0.5), np.array(q_logged), np.array(v)
+    )
 
 
 def true_q(pi_e_first, pi_e_second):
     """Q of pi_e in the two-step MDP, gamma 0.5: V(sA) = 2 pi_e(0 | sA), V(sB) = 1."""
     value_a = 2 * pi_e_second
-    table = {("sA", 0): 2.0, ("sA", 1): 0.0, ("sB", 0): 1.0, ("sB", 1): 1.0,
-             ("s0", 0): 0.0 + 0.5 * value_a, ("s0", 1): 1.0 + 0.5 * 1.0}
+    table = {
+        ("sA", 0): 2.0,
+        ("sA", 1): 0.0,
+        ("sB", 0): 1.0,
+        ("sB", 1): 1.0,
+        ("s0", 0): 0.0 + 0.5 * value_a,
+        ("s0", 1): 1.0 + 0.5 * 1.0,
+    }
     return lambda state, action: table[(state, action)]
 
 
@@ -196,7 +227,9 @@ def test_per_stay_clipping_by_hand(two_trajectories):
 def test_weights_and_ess_per_estimator(two_trajectories):
     assert estimator_weights("wis", two_trajectories) == pytest.approx([0.8, 0.2])
     assert estimator_weights("wdr", two_trajectories) == pytest.approx([0.8, 0.2])
-    assert estimator_weights("per_horizon_wis", two_trajectories) == pytest.approx([0.5, 0.5])  # one stay per length
+    assert estimator_weights("per_horizon_wis", two_trajectories) == pytest.approx(
+        [0.5, 0.5]
+    )  # one stay per length
     assert estimator_weights("dm", two_trajectories) == pytest.approx([0.5, 0.5])
     assert effective_sample_size(estimator_weights("dr", two_trajectories)) == pytest.approx(1 / 0.68)
     with pytest.raises(ValueError, match="estimator"):
@@ -206,8 +239,9 @@ def test_weights_and_ess_per_estimator(two_trajectories):
 def test_per_horizon_wis_is_undefined_where_a_horizon_has_no_weight():
     # B (the only 1-step stay) has ratio 0: its horizon's WIS is undefined, unless B is not drawn
     layout = StepLayout.from_episode_ids(np.array([7, 7, 9]))
-    terms = OffPolicyTerms.from_rows(layout, np.array([0.0, 15.0, -15.0]), np.array([0.4, 0.3, 0.0]),
-                                     np.array([0.2, 0.3, 0.2]))
+    terms = OffPolicyTerms.from_rows(
+        layout, np.array([0.0, 15.0, -15.0]), np.array([0.4, 0.3, 0.0]), np.array([0.2, 0.3, 0.2])
+    )
     values = per_horizon_wis(terms, np.array([[1.0, 1.0], [2.0, 0.0]]), gamma=GAMMA)
     assert np.isnan(values[0]) and values[1] == pytest.approx(7.5)
     assert estimator_weights("per_horizon_wis", terms) == pytest.approx([1.0, 0.0])

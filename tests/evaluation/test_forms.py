@@ -58,8 +58,12 @@ def test_form_errors_name_the_parameter():
 def test_action_distribution_for_the_simulator():
     policy = TwoStatePolicy()
     assert PolicyForm("greedy").action_distribution(policy) is None
-    distribution = PolicyForm("mixture", mixture_eps=0.5).action_distribution(policy, lambda states: BEHAVIOUR)
-    assert np.allclose(distribution(STATES), PolicyForm("mixture", mixture_eps=0.5).probabilities(policy, STATES, BEHAVIOUR))
+    distribution = PolicyForm("mixture", mixture_eps=0.5).action_distribution(
+        policy, lambda states: BEHAVIOUR
+    )
+    assert np.allclose(
+        distribution(STATES), PolicyForm("mixture", mixture_eps=0.5).probabilities(policy, STATES, BEHAVIOUR)
+    )
     with pytest.raises(ValueError, match="behaviour"):
         PolicyForm("mixture").action_distribution(policy)
 
@@ -74,8 +78,15 @@ def test_mixture_keeps_every_logged_ratio_at_least_eps():
     steps = LoggedSteps(states, actions, rewards, done, layout)
     behaviour = np.full((8, 25), 1 / 25)
     pi_b = behaviour[np.arange(8), actions]
-    mixture = evaluate_policy(TwoStatePolicy(), steps, steps, pi_b, q_model="none",
-                              form=PolicyForm("mixture", mixture_eps=0.1), behaviour_test=behaviour)
+    mixture = evaluate_policy(
+        TwoStatePolicy(),
+        steps,
+        steps,
+        pi_b,
+        q_model="none",
+        form=PolicyForm("mixture", mixture_eps=0.1),
+        behaviour_test=behaviour,
+    )
     greedy = evaluate_policy(TwoStatePolicy(), steps, steps, pi_b, q_model="none", form=PolicyForm("greedy"))
     ratios = mixture.terms.ratios[layout.mask]
     assert ratios.min() == pytest.approx(0.1) and ratios.max() == pytest.approx(25 * 0.9 + 0.1)

@@ -52,7 +52,9 @@ def test_linear_map_is_calibrated_at_the_mean_return():
     assert estimated_mortality("logistic", returns, died, returns.mean())[0] < died.mean() / 2
     # terminal rewards: a policy that halves deaths (same lengths) is read as half the mortality, up to gamma^(T-1)
     better = np.where(died & (np.arange(len(died)) % 2 == 0), -returns, returns)
-    assert estimated_mortality("linear", returns, died, better.mean())[0] == pytest.approx(died.mean() / 2, abs=0.01)
+    assert estimated_mortality("linear", returns, died, better.mean())[0] == pytest.approx(
+        died.mean() / 2, abs=0.01
+    )
     assert estimated_mortality("linear", returns, died, 100.0)[0] == 0.0  # clipped to [0, 1]
 
 
@@ -65,6 +67,7 @@ def test_maps_refit_on_each_resample():
         values = estimated_mortality(mapping, returns, died, np.zeros(3), counts)
         assert values.shape == (3,) and values[0] == pytest.approx(values[2]) and values[1] > values[0]
     assert estimated_mortality("bins", returns, died, [0.0])[0] == pytest.approx(
-        fit_mortality_curve(returns, died).estimate(0.0))
+        fit_mortality_curve(returns, died).estimate(0.0)
+    )
     with pytest.raises(ValueError, match="mapping"):
         estimated_mortality("spline", returns, died, [0.0])

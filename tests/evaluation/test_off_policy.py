@@ -6,7 +6,12 @@ import pytest
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.estimators import (
-    StepLayout, effective_sample_size, observed_value, trajectory_weights, wdr, wis,
+    StepLayout,
+    effective_sample_size,
+    observed_value,
+    trajectory_weights,
+    wdr,
+    wis,
 )
 from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy

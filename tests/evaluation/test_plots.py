@@ -6,7 +6,11 @@ from pipelines.artifacts import save_figure
 from sepsis_rl.evaluation.behaviour import calibration
 from sepsis_rl.evaluation.mortality import fit_mortality_curve
 from sepsis_rl.evaluation.plots import (
-    action_bar_chart, action_counts, action_heatmaps, mortality_curve_plot, reliability_plot,
+    action_bar_chart,
+    action_counts,
+    action_heatmaps,
+    mortality_curve_plot,
+    reliability_plot,
 )
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -14,7 +18,10 @@ PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
 def counts_by_policy():
     rng = np.random.default_rng(0)
-    return {name: action_counts(rng.integers(0, 25, size=200)) for name in ("physician", "d3qn-ec-preference", "bc")}
+    return {
+        name: action_counts(rng.integers(0, 25, size=200))
+        for name in ("physician", "d3qn-ec-preference", "bc")
+    }
 
 
 def assert_png(path):

@@ -7,7 +7,8 @@ from tests.features.cohort_fixture import hourly_stay
 
 def test_four_hour_means_sums_and_maxima_by_hand():
     hourly = hourly_stay(
-        1, [0, 1, 2, 3, 4, 7],
+        1,
+        [0, 1, 2, 3, 4, 7],
         HR=[80, 90, np.nan, 110, 120, 60],
         input_hourly=[0, 100, 50, np.nan, 25, 0],
         max_dose_vaso=[0, 0.05, 0.2, 0.1, np.nan, 0.02],

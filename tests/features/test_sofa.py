@@ -2,14 +2,27 @@ import numpy as np
 
 from sepsis_rl.features.sofa import sofa_components, sofa_score
 
-HEALTHY = {"PaO2_FiO2": 450.0, "mechvent": 0.0, "Platelets_count": 250.0, "Total_bili": 0.8, "MeanBP": 85.0,
-           "vaso_dose": 0.0, "GCS": 15.0, "Creatinine": 1.0, "urine_output": 400.0}
+HEALTHY = {
+    "PaO2_FiO2": 450.0,
+    "mechvent": 0.0,
+    "Platelets_count": 250.0,
+    "Total_bili": 0.8,
+    "MeanBP": 85.0,
+    "vaso_dose": 0.0,
+    "GCS": 15.0,
+    "Creatinine": 1.0,
+    "urine_output": 400.0,
+}
 
 
 def organ(name, **values):
-    columns = {key: np.atleast_1d(np.asarray(value, dtype=float)) for key, value in {**HEALTHY, **values}.items()}
+    columns = {
+        key: np.atleast_1d(np.asarray(value, dtype=float)) for key, value in {**HEALTHY, **values}.items()
+    }
     size = max(len(value) for value in columns.values())
-    return sofa_components({key: np.broadcast_to(value, size) for key, value in columns.items()})[name].tolist()
+    return sofa_components({key: np.broadcast_to(value, size) for key, value in columns.items()})[
+        name
+    ].tolist()
 
 
 def test_organ_thresholds_of_vincent_1996():

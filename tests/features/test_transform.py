@@ -25,7 +25,16 @@ def test_dose_bins_are_quartiles_of_the_non_zero_doses_with_their_medians():
     edges, medians = dose_bin_edges(np.array([0, 0, 100, 200, 300, 400, 500.0]), "iv_fluid")
     assert edges.tolist() == [200, 300, 400]
     assert medians.tolist() == [0, 150, 300, 400, 500]
-    assert dose_bins(np.array([0, 1, 200, 201, 300, 400, 401, 1e6]), edges).tolist() == [0, 1, 1, 2, 2, 3, 4, 4]
+    assert dose_bins(np.array([0, 1, 200, 201, 300, 400, 401, 1e6]), edges).tolist() == [
+        0,
+        1,
+        1,
+        2,
+        2,
+        3,
+        4,
+        4,
+    ]
 
 
 def test_tied_quartiles_leave_an_empty_bin_with_its_edge_as_median():
@@ -53,7 +62,9 @@ def test_train_states_are_z_scored_binaries_centred_and_actions_combine_bins(ste
     assert transform.iv_bin_median[0] == 0 and np.all(np.diff(transform.iv_bin_median) >= 0)
     # log feature: log(0.1 + creatinine), then z-scored
     encoded = np.log(0.1 + train["Creatinine"])
-    assert train["s_Creatinine"].to_numpy() == pytest.approx(((encoded - encoded.mean()) / encoded.std(ddof=0)).to_numpy(), abs=1e-5)
+    assert train["s_Creatinine"].to_numpy() == pytest.approx(
+        ((encoded - encoded.mean()) / encoded.std(ddof=0)).to_numpy(), abs=1e-5
+    )
 
 
 def test_missing_values_take_the_train_median(steps):

@@ -12,11 +12,13 @@ class ScriptedGoalEnv(gym.Env):
     """A stand-in for PointMaze: the ball's positions are scripted; it ends like the real map
     (terminated within 0.45 of the goal) or, with `fail_at`, terminated without success."""
 
-    observation_space = gym.spaces.Dict({
-        "observation": gym.spaces.Box(-np.inf, np.inf, (4,)),
-        "achieved_goal": gym.spaces.Box(-np.inf, np.inf, (2,)),
-        "desired_goal": gym.spaces.Box(-np.inf, np.inf, (2,)),
-    })
+    observation_space = gym.spaces.Dict(
+        {
+            "observation": gym.spaces.Box(-np.inf, np.inf, (4,)),
+            "achieved_goal": gym.spaces.Box(-np.inf, np.inf, (2,)),
+            "desired_goal": gym.spaces.Box(-np.inf, np.inf, (2,)),
+        }
+    )
     action_space = gym.spaces.Box(-1.0, 1.0, (2,))
 
     def __init__(self, positions, goal=(0.0, 0.0), fail_at=None):
@@ -26,7 +28,11 @@ class ScriptedGoalEnv(gym.Env):
 
     def _observation(self):
         position = self.positions[self.t]
-        return {"observation": np.r_[position, 0.0, 0.0], "achieved_goal": position, "desired_goal": self.goal}
+        return {
+            "observation": np.r_[position, 0.0, 0.0],
+            "achieved_goal": position,
+            "desired_goal": self.goal,
+        }
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -80,8 +86,11 @@ def test_reward_noise_is_uniform_on_the_last_step_only_and_seeded():
     positions = [(3.0, 0.0)] * 3 + [(0.0, 2.0)]
 
     def noisy_final_rewards(seed):
-        env = EpisodicReward(gym.wrappers.TimeLimit(ScriptedGoalEnv(positions), max_episode_steps=3),
-                             reward_noise=0.5, seed=seed)
+        env = EpisodicReward(
+            gym.wrappers.TimeLimit(ScriptedGoalEnv(positions), max_episode_steps=3),
+            reward_noise=0.5,
+            seed=seed,
+        )
         finals = []
         for _ in range(200):
             rewards, infos, _, _ = rollout(env)

@@ -13,8 +13,15 @@ from sepsis_rl.maze.online import METHODS, OnlineConfig, relabel, run_online
 def short_config(**overrides):
     """A few hundred steps: 100 warm-up, reward model updated every 100 steps on tiny batches."""
     values = dict(
-        maze="umaze", steps=300, eval_every=150, eval_episodes=2, reward_update_every=100,
-        reward_initial_steps=3, reward_update_steps=2, relabel_per_update=4, device="cpu",
+        maze="umaze",
+        steps=300,
+        eval_every=150,
+        eval_episodes=2,
+        reward_update_every=100,
+        reward_initial_steps=3,
+        reward_update_steps=2,
+        relabel_per_update=4,
+        device="cpu",
         sac={"warmup_steps": 100, "batch_size": 32},
         preference={"batch_size": 4, "n_layers": 1},
         rrd={"batch_size": 8},
@@ -23,9 +30,10 @@ def short_config(**overrides):
 
 
 def per_episode_rewards(replay):
-    for start, length, episodic_return in zip(replay.episode_starts, replay.episode_lengths,
-                                              replay.episodic_returns):
-        yield replay.rewards[start:start + length], episodic_return
+    for start, length, episodic_return in zip(
+        replay.episode_starts, replay.episode_lengths, replay.episodic_returns
+    ):
+        yield replay.rewards[start : start + length], episodic_return
 
 
 @pytest.fixture(scope="module")
@@ -50,9 +58,10 @@ def test_sac_stores_the_raw_episodic_reward(results):
 
 def test_sac_dense_stores_the_shifted_dense_reward(results):
     replay = results["sac-dense"].replay
-    rewards = replay.rewards[:replay.size]
-    distance = np.linalg.norm(replay.next_observations[:replay.size, :2] - replay.next_observations[:replay.size, 4:],
-                              axis=1)
+    rewards = replay.rewards[: replay.size]
+    distance = np.linalg.norm(
+        replay.next_observations[: replay.size, :2] - replay.next_observations[: replay.size, 4:], axis=1
+    )
     np.testing.assert_allclose(rewards, np.exp(-distance) - 1.0, atol=1e-4)
 
 
@@ -74,7 +83,7 @@ def test_ircr_gives_every_step_the_normalised_return(results):
 
 def test_rrd_rewards_are_its_per_step_predictions(results):
     for method in ("rrd-biased", "rrd-unbiased"):
-        rewards = results[method].replay.rewards[:results[method].replay.size]
+        rewards = results[method].replay.rewards[: results[method].replay.size]
         assert np.isfinite(rewards).all() and np.count_nonzero(rewards) == len(rewards), method
 
 
@@ -93,9 +102,9 @@ def test_relabel_rewrites_the_given_episodes_only(results):
     before = replay.rewards.copy()
     relabel(StepIndexCredit(), replay, np.array([1]))
     start, length = replay.episode_starts[1], replay.episode_lengths[1]
-    np.testing.assert_array_equal(replay.rewards[start:start + length], np.arange(length))
+    np.testing.assert_array_equal(replay.rewards[start : start + length], np.arange(length))
     untouched = np.ones(len(before), bool)
-    untouched[start:start + length] = False
+    untouched[start : start + length] = False
     np.testing.assert_array_equal(replay.rewards[untouched], before[untouched])
 
 
@@ -103,8 +112,9 @@ def test_relabel_rewrites_the_given_episodes_only(results):
 def test_sac_dense_on_umaze_beats_random():
     """A random policy reaches the goal in about 5% of umaze episodes; a few thousand steps of
     sac-dense (with a shortened warm-up) must do clearly better on 40 evaluation episodes."""
-    config = OnlineConfig(maze="umaze", steps=8000, eval_every=8000, eval_episodes=40, device="cpu",
-                          sac={"warmup_steps": 500})
+    config = OnlineConfig(
+        maze="umaze", steps=8000, eval_every=8000, eval_episodes=40, device="cpu", sac={"warmup_steps": 500}
+    )
     curve = run_online(config, "sac-dense", seed=0).curve
     assert curve["success_rate"].iloc[0] <= 0.1
     assert curve["success_rate"].iloc[-1] >= 0.2

@@ -32,8 +32,24 @@ def test_maze_command_writes_curves_figure_and_summary(tmp_path):
     config = tmp_path / "tiny.toml"
     config.write_text(TINY)
     run = tmp_path / "run"
-    result = invoke("--method", "sac,ircr", "--maze", "umaze", "--steps", "200", "--seeds", "0,1",
-                    "--eval-every", "100", "--reward-noise", "0.1", "--config", str(config), "--run", str(run))
+    result = invoke(
+        "--method",
+        "sac,ircr",
+        "--maze",
+        "umaze",
+        "--steps",
+        "200",
+        "--seeds",
+        "0,1",
+        "--eval-every",
+        "100",
+        "--reward-noise",
+        "0.1",
+        "--config",
+        str(config),
+        "--run",
+        str(run),
+    )
     assert result.exit_code == 0, result.output
     assert "sac success" in result.output and "ircr steps/s" in result.output
     for method in ("sac", "ircr"):
@@ -48,25 +64,63 @@ def test_maze_command_writes_curves_figure_and_summary(tmp_path):
     assert "| sac | 2 | 200 |" in summary and "| ircr | 2 | 200 |" in summary
 
     # a later method on the same maze and noise joins the comparison; another noise does not
-    assert invoke("--method", "sac-dense", "--maze", "umaze", "--steps", "200", "--seeds", "0",
-                  "--eval-every", "100", "--reward-noise", "0.1", "--config", str(config),
-                  "--run", str(run)).exit_code == 0
+    assert (
+        invoke(
+            "--method",
+            "sac-dense",
+            "--maze",
+            "umaze",
+            "--steps",
+            "200",
+            "--seeds",
+            "0",
+            "--eval-every",
+            "100",
+            "--reward-noise",
+            "0.1",
+            "--config",
+            str(config),
+            "--run",
+            str(run),
+        ).exit_code
+        == 0
+    )
     assert "| sac | 2 | 200 |" in (run / "maze" / "sac-dense" / "summary.md").read_text()
-    assert invoke("--method", "sac", "--maze", "umaze", "--steps", "200", "--seed", "3", "--eval-every", "100",
-                  "--config", str(config), "--run", str(run)).exit_code == 0
+    assert (
+        invoke(
+            "--method",
+            "sac",
+            "--maze",
+            "umaze",
+            "--steps",
+            "200",
+            "--seed",
+            "3",
+            "--eval-every",
+            "100",
+            "--config",
+            str(config),
+            "--run",
+            str(run),
+        ).exit_code
+        == 0
+    )
     assert "ircr" not in (run / "maze" / "sac" / "summary.md").read_text()
     stages = json.loads((run / "manifest.json").read_text())["stages"]
     assert [stage["stage"] for stage in stages] == ["maze"] * 3
     assert stages[0]["config"]["methods"] == ["sac", "ircr"] and stages[2]["config"]["seeds"] == [3]
 
 
-@pytest.mark.parametrize("arguments, named", [
-    (["--maze", "spiral"], "maze"),
-    (["--method", "sac,q-learning"], "methods"),
-    (["--seeds", "0,x"], "seeds"),
-    (["--steps", "0"], "steps"),
-    (["--reward-noise", "-1"], "--reward-noise"),
-])
+@pytest.mark.parametrize(
+    "arguments, named",
+    [
+        (["--maze", "spiral"], "maze"),
+        (["--method", "sac,q-learning"], "methods"),
+        (["--seeds", "0,x"], "seeds"),
+        (["--steps", "0"], "steps"),
+        (["--reward-noise", "-1"], "--reward-noise"),
+    ],
+)
 def test_bad_options_are_one_line_and_exit_2(tmp_path, arguments, named):
     result = invoke(*arguments, "--run", str(tmp_path))
     assert result.exit_code == 2

@@ -12,7 +12,9 @@ def add(replay, episode_id, length, terminated=True):
     actions = np.stack([steps / 10, -steps / 10], axis=1)
     rewards = np.zeros(length, np.float32)
     rewards[-1] = -episode_id
-    return replay.add_episode(observations, actions, rewards, observations + 1, terminated, float(-episode_id))
+    return replay.add_episode(
+        observations, actions, rewards, observations + 1, terminated, float(-episode_id)
+    )
 
 
 def test_trajectories_and_rewards_round_trip():

@@ -27,8 +27,13 @@ def test_target_critic_moves_by_tau():
     agent = SAC(config, obs_dim=2, action_dim=1)
     before = [parameter.clone() for parameter in agent.critic_target.parameters()]
     rng = np.random.default_rng(0)
-    batch = [rng.normal(size=(8, 2)), rng.uniform(-1, 1, (8, 1)), rng.normal(size=8), rng.normal(size=(8, 2)),
-             np.zeros(8)]
+    batch = [
+        rng.normal(size=(8, 2)),
+        rng.uniform(-1, 1, (8, 1)),
+        rng.normal(size=8),
+        rng.normal(size=(8, 2)),
+        np.zeros(8),
+    ]
     agent.update(*batch)
     for old, new, online in zip(before, agent.critic_target.parameters(), agent.critic.parameters()):
         torch.testing.assert_close(new, 0.75 * old + 0.25 * online)

@@ -43,8 +43,9 @@ def test_demo_runs_every_stage_and_reports_ground_truth(tmp_path):
     config_file = tmp_path / "tiny.toml"
     config_file.write_text(TINY)
     run = tmp_path / "run"
-    result = CliRunner().invoke(app, ["demo", "--run", str(run), "--config", str(config_file), "--quiet",
-                                      "--device", "cpu"])
+    result = CliRunner().invoke(
+        app, ["demo", "--run", str(run), "--config", str(config_file), "--quiet", "--device", "cpu"]
+    )
     assert result.exit_code == 0, result.output
     report_path = run / "eval" / "demo" / "report.md"
     assert result.output.strip().splitlines()[-1] == f"report: {report_path}"

@@ -9,12 +9,28 @@ from pipelines import policy_quality
 from pipelines.artifacts import RunFolder
 from pipelines.policy_quality import PolicyQualityConfig, Variant, build_report
 
-TINY = dict(patients=200, reward_steps=20, algos=["bcq", "bc"], rewards=["terminal", "preference"], seeds=[0, 1],
-            steps=60, rollout_patients=40, curve_patients=20, curves=["bcq-terminal"],
-            algo_configs={"bcq": {"checkpoint_every": 30, "log_every": 30}},
-            ablations=[Variant(name="bcq-terminal-free", algo="bcq", reward="terminal", knob="support off",
-                               algo_config={"support_threshold": 0.0, "checkpoint_every": 30, "log_every": 30},
-                               ensemble=True)])
+TINY = dict(
+    patients=200,
+    reward_steps=20,
+    algos=["bcq", "bc"],
+    rewards=["terminal", "preference"],
+    seeds=[0, 1],
+    steps=60,
+    rollout_patients=40,
+    curve_patients=20,
+    curves=["bcq-terminal"],
+    algo_configs={"bcq": {"checkpoint_every": 30, "log_every": 30}},
+    ablations=[
+        Variant(
+            name="bcq-terminal-free",
+            algo="bcq",
+            reward="terminal",
+            knob="support off",
+            algo_config={"support_threshold": 0.0, "checkpoint_every": 30, "log_every": 30},
+            ensemble=True,
+        )
+    ],
+)
 
 
 @pytest.mark.slow
@@ -23,14 +39,27 @@ def test_report_has_every_variant_reference_and_checkpoint_and_resumes(tmp_path,
     run, out = RunFolder(tmp_path / "run"), tmp_path / "reports"
     report = build_report(config, run, out, "the command", quiet=True).read_text()
     assert report.splitlines()[2] == "Regenerate: `the command`"
-    for name in ("bcq-terminal", "bcq-preference", "bc-terminal", "bcq-terminal-free", "physician",
-                 "observation rule", "oracle", "bcq-terminal-free-ensemble"):
+    for name in (
+        "bcq-terminal",
+        "bcq-preference",
+        "bc-terminal",
+        "bcq-terminal-free",
+        "physician",
+        "observation rule",
+        "oracle",
+        "bcq-terminal-free-ensemble",
+    ):
         assert name in report
-    assert {"policy_quality_mortality.png", "policy_quality_diagnostics.png", "policy_quality_training.png"} <= {
-        path.name for path in (out / "figures").iterdir()}
+    assert {
+        "policy_quality_mortality.png",
+        "policy_quality_diagnostics.png",
+        "policy_quality_training.png",
+    } <= {path.name for path in (out / "figures").iterdir()}
     seeds = pd.read_csv(run.root / "quality" / "seeds.csv")
     assert len(seeds) == 4 * 2 + 1 and seeds["mortality"].between(0, 1).all()
-    assert (seeds["mortality_low"] <= seeds["mortality"]).all() and (seeds["mortality"] <= seeds["mortality_high"]).all()
+    assert (seeds["mortality_low"] <= seeds["mortality"]).all() and (
+        seeds["mortality"] <= seeds["mortality_high"]
+    ).all()
     curve = json.loads((run.root / "quality" / "bcq-terminal.json").read_text())["results"]["curve"]
     assert sorted({row["step"] for row in curve}) == [30, 60]
 

@@ -19,19 +19,40 @@ ALL_TRAIN = dict(train_fraction=1.0, val_fraction=0.0, test_fraction=0.0)
 
 def hand_made_hourly() -> pd.DataFrame:
     nan = np.nan
-    return pd.concat([
-        hourly_stay(10, 8, died=1, HR=[80, 90, 100, 110, 120, 120, 120, 120],
-                    input_hourly=[100, 0, 0, 0, 0, 0, 200, 100], max_dose_vaso=[0, 0, 0, 0, 0, 0.3, 0.1, 0],
-                    Arterial_lactate=[2, nan, nan, 4, nan, 5, nan, nan], MeanBP=[85] * 4 + [60] * 4,
-                    Platelets_count=120),
-        hourly_stay(20, [0, 1, 2, 3, 8, 9, 10, 11], HR=80, GCS=14,
-                    input_hourly=[0, 0, 0, 400, 0, 0, 0, 500], max_dose_vaso=[0, 0, 0, 0.05, 0, 0, 0, 0]),
-        hourly_stay(30, 80, input_hourly=[200] + [0] * 79, max_dose_vaso=[0] * 5 + [0.2] + [0] * 74,
-                    Arterial_lactate=nan),
-        hourly_stay(40, 1, input_hourly=100),  # one step: too short
-        hourly_stay(50, 4, died=nan, input_hourly=100),  # no outcome
-        hourly_stay(60, 4, input_hourly=nan, max_dose_vaso=nan),  # no dose charted at all
-    ], ignore_index=True)
+    return pd.concat(
+        [
+            hourly_stay(
+                10,
+                8,
+                died=1,
+                HR=[80, 90, 100, 110, 120, 120, 120, 120],
+                input_hourly=[100, 0, 0, 0, 0, 0, 200, 100],
+                max_dose_vaso=[0, 0, 0, 0, 0, 0.3, 0.1, 0],
+                Arterial_lactate=[2, nan, nan, 4, nan, 5, nan, nan],
+                MeanBP=[85] * 4 + [60] * 4,
+                Platelets_count=120,
+            ),
+            hourly_stay(
+                20,
+                [0, 1, 2, 3, 8, 9, 10, 11],
+                HR=80,
+                GCS=14,
+                input_hourly=[0, 0, 0, 400, 0, 0, 0, 500],
+                max_dose_vaso=[0, 0, 0, 0.05, 0, 0, 0, 0],
+            ),
+            hourly_stay(
+                30,
+                80,
+                input_hourly=[200] + [0] * 79,
+                max_dose_vaso=[0] * 5 + [0.2] + [0] * 74,
+                Arterial_lactate=nan,
+            ),
+            hourly_stay(40, 1, input_hourly=100),  # one step: too short
+            hourly_stay(50, 4, died=nan, input_hourly=100),  # no outcome
+            hourly_stay(60, 4, input_hourly=nan, max_dose_vaso=nan),  # no dose charted at all
+        ],
+        ignore_index=True,
+    )
 
 
 @pytest.fixture()
@@ -58,7 +79,13 @@ def test_hand_made_hourly_fixture_gives_the_hand_computed_table(hand_run):
     assert stay10["action"].tolist() == [5, 14] and stay20["action"].tolist() == [16, 0, 20]
     assert stay30["action"].tolist()[:3] == [5, 2, 0]
     transform = json.loads(run.transform.read_text())
-    assert transform["iv_bin_edges"] == [200, 300, 400] and transform["iv_bin_median"] == [0, 150, 300, 400, 500]
+    assert transform["iv_bin_edges"] == [200, 300, 400] and transform["iv_bin_median"] == [
+        0,
+        150,
+        300,
+        400,
+        500,
+    ]
     assert transform["vaso_bin_edges"] == pytest.approx([0.125, 0.2, 0.25])
     assert transform["vaso_bin_median"] == pytest.approx([0, 0.05, 0.2, 0.25, 0.3])
     # SOFA: stay 10 platelets 120 (1), then MAP 60 on 0.3 vasopressor (4); stay 20 GCS 14 (1), vaso 0.05 (3)
@@ -79,8 +106,11 @@ def test_report_counts_every_row_and_every_dropped_stay(hand_run):
     report = json.loads((run.data / "report.json").read_text())
     assert report["stays_read"] == 6 and report["rows_read"] == 8 + 8 + 80 + 1 + 4 + 4
     assert report["rows_beyond_72h"] == 8
-    assert report["dropped"] == {"no dose charted": {"stays": 1, "steps": 1}, "no outcome": {"stays": 1, "steps": 1},
-                                 "too short (< 2 steps)": {"stays": 1, "steps": 1}}
+    assert report["dropped"] == {
+        "no dose charted": {"stays": 1, "steps": 1},
+        "no outcome": {"stays": 1, "steps": 1},
+        "too short (< 2 steps)": {"stays": 1, "steps": 1},
+    }
     assert report["stays_kept"] == 3 and report["steps_kept"] == 2 + 3 + 18
     assert report["missing_fraction_before_imputation"]["Arterial_lactate"] == round(18 / 23, 4)
     assert report["splits"]["train"]["mortality"] == pytest.approx(1 / 3)
@@ -97,7 +127,8 @@ def test_hand_made_mimictable_fixture_gives_the_hand_computed_table(tmp_path):
         (2, 0, [1, 2], [100, 0], [0, 0.2], [400, 400], [1.0, 1.0]),
     ]:
         frame = hourly_stay(stay, len(blocs), died=died, Creatinine=creatinine).drop(
-            columns=["input_hourly", "max_dose_vaso", "output_hourly"])
+            columns=["input_hourly", "max_dose_vaso", "output_hourly"]
+        )
         frame["charttime"] = [7_000_000 + 14_400 * bloc for bloc in blocs]
         frame = frame.assign(bloc=blocs, input_4hourly=fluid, max_dose_vaso=vaso, output_4hourly=urine)
         stays.append(frame)
@@ -136,7 +167,9 @@ def test_without_input_the_synthetic_cohort_is_generated_and_saved(tmp_path, mon
         calls.append((n_patients, seed))
         return hourly_cohort(n_patients, hours=12, seed=seed)
 
-    monkeypatch.setitem(sys.modules, "sepsis_rl.cohort.simulator", types.SimpleNamespace(generate_cohort=generate_cohort))
+    monkeypatch.setitem(
+        sys.modules, "sepsis_rl.cohort.simulator", types.SimpleNamespace(generate_cohort=generate_cohort)
+    )
     run = RunFolder(tmp_path / "run")
     summary = run_preprocess(PreprocessConfig(patients=12, seed=5), run, quiet=True)
     assert calls == [(12, 5)] and summary["stays read"] == 12
@@ -176,18 +209,23 @@ def cli_case(tmp_path, case):
     return ["--input", str(path), *extra]
 
 
-@pytest.mark.parametrize("case, expected", [
-    ("missing column", ["cohort.csv", "'GCS'"]),
-    ("non-numeric", ["cohort.csv", "'HR'", "row 8"]),
-    ("empty file", ["cohort.csv", "empty file"]),
-    ("duplicated", ["cohort.csv", "'charttime'", "row 9", "duplicated"]),
-    ("negative dose", ["cohort.csv", "'input_hourly'", "row 10"]),
-    ("out of order", ["cohort.csv", "'charttime'", "row 4", "out of order"]),
-    ("unknown format", ["format", "hourly"]),
-    ("unknown column-map key", ["map.toml", "unknown key 'heart_rate'"]),
-])
+@pytest.mark.parametrize(
+    "case, expected",
+    [
+        ("missing column", ["cohort.csv", "'GCS'"]),
+        ("non-numeric", ["cohort.csv", "'HR'", "row 8"]),
+        ("empty file", ["cohort.csv", "empty file"]),
+        ("duplicated", ["cohort.csv", "'charttime'", "row 9", "duplicated"]),
+        ("negative dose", ["cohort.csv", "'input_hourly'", "row 10"]),
+        ("out of order", ["cohort.csv", "'charttime'", "row 4", "out of order"]),
+        ("unknown format", ["format", "hourly"]),
+        ("unknown column-map key", ["map.toml", "unknown key 'heart_rate'"]),
+    ],
+)
 def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, case, expected):
-    result = CliRunner().invoke(app, ["preprocess", *cli_case(tmp_path, case), "--run", str(tmp_path / "run"), "--quiet"])
+    result = CliRunner().invoke(
+        app, ["preprocess", *cli_case(tmp_path, case), "--run", str(tmp_path / "run"), "--quiet"]
+    )
     assert result.exit_code == 2, result.output
     assert "Traceback" not in result.output
     lines = result.output.strip().splitlines()
@@ -199,8 +237,21 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, case, expected):
 def test_cli_writes_the_run_folder(tmp_path):
     path = tmp_path / "cohort.parquet"
     hourly_cohort(20, hours=12).to_parquet(path)
-    result = CliRunner().invoke(app, ["preprocess", "--input", str(path), "--outcome", "mortality_90d",
-                                      "--run", str(tmp_path / "run"), "--quiet", "--seed", "1"])
+    result = CliRunner().invoke(
+        app,
+        [
+            "preprocess",
+            "--input",
+            str(path),
+            "--outcome",
+            "mortality_90d",
+            "--run",
+            str(tmp_path / "run"),
+            "--quiet",
+            "--seed",
+            "1",
+        ],
+    )
     assert result.exit_code == 0, result.output
     assert "stays kept: 20" in result.output
     for name in ("train.parquet", "val.parquet", "test.parquet", "transform.json", "report.json"):
@@ -211,17 +262,43 @@ def test_config_file_sets_reward_constants_and_bad_fractions_are_one_line(tmp_pa
     path = tmp_path / "cohort.csv"
     hand_made_hourly().to_csv(path, index=False)
     config = tmp_path / "preprocess.toml"
-    config.write_text("[preprocess]\ntrain_fraction = 1.0\nval_fraction = 0.0\ntest_fraction = 0.0\n"
-                      "[preprocess.hand_reward]\nc1 = 0.0\nterminal = 1.0\n")
-    result = CliRunner().invoke(app, ["preprocess", "--input", str(path), "--config", str(config),
-                                      "--run", str(tmp_path / "run"), "--quiet"])
+    config.write_text(
+        "[preprocess]\ntrain_fraction = 1.0\nval_fraction = 0.0\ntest_fraction = 0.0\n"
+        "[preprocess.hand_reward]\nc1 = 0.0\nterminal = 1.0\n"
+    )
+    result = CliRunner().invoke(
+        app,
+        [
+            "preprocess",
+            "--input",
+            str(path),
+            "--config",
+            str(config),
+            "--run",
+            str(tmp_path / "run"),
+            "--quiet",
+        ],
+    )
     assert result.exit_code == 0, result.output
     table = pd.read_parquet(tmp_path / "run" / "data" / "train.parquet").set_index(["icustayid", "step"])
     assert table.loc[20, "reward_hand"].tolist() == pytest.approx([0.0, -0.025, 1.0])
     config.write_text("[preprocess]\ntrain_fraction = 0.9\n")
-    result = CliRunner().invoke(app, ["preprocess", "--input", str(path), "--config", str(config),
-                                      "--run", str(tmp_path / "run"), "--quiet"])
-    assert result.exit_code == 2 and "must be 1, got 1.2" in result.output and "Traceback" not in result.output
+    result = CliRunner().invoke(
+        app,
+        [
+            "preprocess",
+            "--input",
+            str(path),
+            "--config",
+            str(config),
+            "--run",
+            str(tmp_path / "run"),
+            "--quiet",
+        ],
+    )
+    assert (
+        result.exit_code == 2 and "must be 1, got 1.2" in result.output and "Traceback" not in result.output
+    )
 
 
 def test_mimictable_without_input_and_unknown_outcome_are_user_errors(tmp_path):

@@ -29,18 +29,28 @@ def test_relabel_adds_every_fitted_reward_beside_the_original_columns(tmp_path):
         relabelled = pd.read_parquet(run.split(name, relabelled=True))
         pd.testing.assert_frame_equal(relabelled[original.columns], original)
         added = set(relabelled.columns) - set(original.columns)
-        assert added == {"episodic_return", "preference_label", "reward_preference", "reward_preference_norm",
-                         "reward_rrd_unbiased", "reward_ircr", "reward_uniform"}
+        assert added == {
+            "episodic_return",
+            "preference_label",
+            "reward_preference",
+            "reward_preference_norm",
+            "reward_rrd_unbiased",
+            "reward_ircr",
+            "reward_uniform",
+        }
         stay_return = relabelled["episodic_return"]
-        np.testing.assert_allclose(stay_return, np.where(relabelled.groupby("icustayid")["died"].transform("first"),
-                                                         -15.0, 15.0))
+        np.testing.assert_allclose(
+            stay_return, np.where(relabelled.groupby("icustayid")["died"].transform("first"), -15.0, 15.0)
+        )
         preference = relabelled["reward_preference"]
         assert (np.sign(preference) == np.sign(stay_return)).all() and (preference.abs() <= 15).all()
         length = relabelled.groupby("icustayid")["step"].transform("size")
         np.testing.assert_allclose(relabelled["reward_preference_norm"], preference / length)
         assert set(relabelled["reward_ircr"]) == {0.0, 1.0}
-        np.testing.assert_allclose(relabelled.groupby("icustayid")["reward_uniform"].sum(),
-                                   relabelled.groupby("icustayid")["episodic_return"].first())
+        np.testing.assert_allclose(
+            relabelled.groupby("icustayid")["reward_uniform"].sum(),
+            relabelled.groupby("icustayid")["episodic_return"].first(),
+        )
         assert set(relabelled["preference_label"]) == {0, 2}
     assert json.loads(run.manifest.read_text())["stages"][-1]["stage"] == "relabel"
 
@@ -53,8 +63,12 @@ def test_a_stays_length_normalised_preference_reward_sums_to_r_ep_times_its_traj
     model = load_model(run.reward / "preference", torch.device("cpu"))
     probabilities = model.predict_trajectory_proba(trajectory_batch(test, state_columns(test)))
     per_stay = test.groupby("icustayid", sort=False).agg(
-        summed=("reward_preference_norm", "sum"), summed_eq_11=("reward_preference", "sum"), steps=("step", "size"),
-        episodic_return=("episodic_return", "first"), label=("preference_label", "first"))
+        summed=("reward_preference_norm", "sum"),
+        summed_eq_11=("reward_preference", "sum"),
+        steps=("step", "size"),
+        episodic_return=("episodic_return", "first"),
+        label=("preference_label", "first"),
+    )
     own = probabilities[np.arange(len(per_stay)), per_stay["label"].to_numpy()]
     np.testing.assert_allclose(per_stay["summed"], per_stay["episodic_return"] * own, rtol=1e-5)
     assert (per_stay["summed"].abs() <= 15).all()
@@ -70,7 +84,9 @@ def test_relabel_uses_the_noised_training_returns_the_model_was_fitted_on(tmp_pa
     train = pd.read_parquet(run.split("train", relabelled=True))
     test = pd.read_parquet(run.split("test", relabelled=True))
     assert train["episodic_return"].nunique() > 2
-    assert train["episodic_return"].min() == pytest.approx(-15) and train["episodic_return"].max() == pytest.approx(15)
+    assert train["episodic_return"].min() == pytest.approx(-15) and train[
+        "episodic_return"
+    ].max() == pytest.approx(15)
     assert set(test["episodic_return"]) <= {-15.0, 15.0}  # val and test stay clean
 
 
@@ -93,8 +109,21 @@ def test_cli_fit_reward_then_relabel_with_a_config_file(tmp_path):
     config = tmp_path / "reward.toml"
     config.write_text("[fit_reward]\nembed_dim = 8\nfeedforward_dim = 16\nn_layers = 1\neval_every = 5\n")
     runner = CliRunner()
-    fitted = runner.invoke(app, ["fit-reward", "--run", str(tmp_path), "--config", str(config), "--steps", "10",
-                                 "--device", "cpu", "--quiet"])
+    fitted = runner.invoke(
+        app,
+        [
+            "fit-reward",
+            "--run",
+            str(tmp_path),
+            "--config",
+            str(config),
+            "--steps",
+            "10",
+            "--device",
+            "cpu",
+            "--quiet",
+        ],
+    )
     assert fitted.exit_code == 0, fitted.output
     assert "steps_run: 10" in fitted.output and "val_macro_f1" in fitted.output
     saved = json.loads((tmp_path / "reward" / "preference" / "config.json").read_text())

@@ -21,9 +21,20 @@ def chain_table(n_episodes: int = 300, n_actions: int = 4, seed: int = 0) -> pd.
     for stay in range(n_episodes):
         first = int(rng.integers(n_actions))
         good = first == GOOD_ACTION
-        rows.append(dict(icustayid=stay, step=0, s_x=1.0, s_y=0.0, action=first, done=False, reward_terminal=0.0))
-        rows.append(dict(icustayid=stay, step=1, s_x=0.0 if good else -1.0, s_y=1.0 if good else 0.0,
-                         action=int(rng.integers(n_actions)), done=True, reward_terminal=15.0 if good else -15.0))
+        rows.append(
+            dict(icustayid=stay, step=0, s_x=1.0, s_y=0.0, action=first, done=False, reward_terminal=0.0)
+        )
+        rows.append(
+            dict(
+                icustayid=stay,
+                step=1,
+                s_x=0.0 if good else -1.0,
+                s_y=1.0 if good else 0.0,
+                action=int(rng.integers(n_actions)),
+                done=True,
+                reward_terminal=15.0 if good else -15.0,
+            )
+        )
     return pd.DataFrame(rows)
 
 
@@ -42,10 +53,17 @@ def cohort_table(n_stays: int = 400, seed: int = 0, n_features: int = 4, length:
             right += action == best
             done = step == length - 1
             survived = right >= length - 1
-            rows.append({"icustayid": stay, "step": step, **{f"s_{k}": state[k] for k in range(n_features)},
-                         "action": action, "done": done,
-                         "reward_terminal": (15.0 if survived else -15.0) if done else 0.0,
-                         "best_action": best})
+            rows.append(
+                {
+                    "icustayid": stay,
+                    "step": step,
+                    **{f"s_{k}": state[k] for k in range(n_features)},
+                    "action": action,
+                    "done": done,
+                    "reward_terminal": (15.0 if survived else -15.0) if done else 0.0,
+                    "best_action": best,
+                }
+            )
     return pd.DataFrame(rows)
 
 

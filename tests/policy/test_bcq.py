@@ -3,8 +3,8 @@ import torch
 
 from sepsis_rl.policy import BCQ
 from sepsis_rl.policy.bcq import BCQConfig
-from sepsis_rl.policy.support import allowed_from_logits
 from sepsis_rl.policy.replay import transitions_from_table
+from sepsis_rl.policy.support import allowed_from_logits
 
 from .conftest import cohort_table
 

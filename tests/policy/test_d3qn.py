@@ -16,8 +16,9 @@ def test_double_dqn_target_by_hand():
     """The online net picks a*, the target net values it: not max of the target."""
     next_q_online = torch.tensor([[[1.0, 5.0, 2.0], [0.0, 0.0, 9.0]]])
     next_q_target = torch.tensor([[[10.0, 3.0, 20.0], [1.0, 2.0, 4.0]]])
-    y = double_dqn_target(torch.tensor([[1.0, -2.0]]), torch.tensor([[0.0, 1.0]]), next_q_online,
-                          next_q_target, gamma=0.5)
+    y = double_dqn_target(
+        torch.tensor([[1.0, -2.0]]), torch.tensor([[0.0, 1.0]]), next_q_online, next_q_target, gamma=0.5
+    )
     assert y.tolist() == [[1.0 + 0.5 * 3.0, -2.0]]
 
 

@@ -1,7 +1,13 @@
 import torch
 from torch import nn
 
-from sepsis_rl.policy.networks import DuelingQNetwork, StackedBatchNorm, StackedLinear, dueling_q, seed_generators
+from sepsis_rl.policy.networks import (
+    DuelingQNetwork,
+    StackedBatchNorm,
+    StackedLinear,
+    dueling_q,
+    seed_generators,
+)
 
 
 def test_dueling_aggregation_by_hand():
@@ -26,8 +32,12 @@ def test_stacked_batch_norm_is_batch_norm_per_seed():
         torch.testing.assert_close(outputs[seed], reference(inputs[seed]))
         torch.testing.assert_close(stacked.running_var[seed], reference.running_var)
     stacked.eval()
-    torch.testing.assert_close(stacked(inputs)[0], ((inputs[0] - stacked.running_mean[0])
-                               / torch.sqrt(stacked.running_var[0] + 1e-5)) * stacked.weight[0] + stacked.bias[0])
+    torch.testing.assert_close(
+        stacked(inputs)[0],
+        ((inputs[0] - stacked.running_mean[0]) / torch.sqrt(stacked.running_var[0] + 1e-5))
+        * stacked.weight[0]
+        + stacked.bias[0],
+    )
 
 
 def test_a_seed_starts_the_same_whichever_seeds_share_its_stack():

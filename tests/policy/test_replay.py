@@ -7,11 +7,16 @@ from sepsis_rl.policy.replay import PrioritisedReplay, reward_column, transition
 
 
 def small_table():
-    return pd.DataFrame({
-        "icustayid": [7, 7, 7, 9, 9], "step": [0, 1, 2, 0, 1], "s_a": [1.0, 2.0, 3.0, 4.0, 5.0],
-        "action": [0, 24, 3, 1, 2], "done": [False, False, True, False, True],
-        "reward_rrd_biased": [0.5, 0.0, -1.0, 0.0, 2.0],
-    })
+    return pd.DataFrame(
+        {
+            "icustayid": [7, 7, 7, 9, 9],
+            "step": [0, 1, 2, 0, 1],
+            "s_a": [1.0, 2.0, 3.0, 4.0, 5.0],
+            "action": [0, 24, 3, 1, 2],
+            "done": [False, False, True, False, True],
+            "reward_rrd_biased": [0.5, 0.0, -1.0, 0.0, 2.0],
+        }
+    )
 
 
 def test_transitions_shift_next_states_within_stays_only():
@@ -32,13 +37,19 @@ def test_reward_names_map_to_columns():
         reward_column("sparse")
 
 
-@pytest.mark.parametrize("edit, message", [
-    (lambda f: f.drop(columns="s_a"), "missing column"),
-    (lambda f: f.assign(reward_rrd_biased=[0.5, np.nan, 0, 0, 0]), r"reward_rrd_biased: not a finite number \(first bad row 1"),
-    (lambda f: f.assign(action=[0, 25, 0, 0, 0]), r"action: not an integer in 0..24 \(first bad row 1"),
-    (lambda f: f.assign(done=[False, True, True, False, True]), r"done: .*first bad row 1"),
-    (lambda f: f.iloc[[0, 2, 1, 3, 4]], r"not sorted .*first bad row 1"),
-])
+@pytest.mark.parametrize(
+    "edit, message",
+    [
+        (lambda f: f.drop(columns="s_a"), "missing column"),
+        (
+            lambda f: f.assign(reward_rrd_biased=[0.5, np.nan, 0, 0, 0]),
+            r"reward_rrd_biased: not a finite number \(first bad row 1",
+        ),
+        (lambda f: f.assign(action=[0, 25, 0, 0, 0]), r"action: not an integer in 0..24 \(first bad row 1"),
+        (lambda f: f.assign(done=[False, True, True, False, True]), r"done: .*first bad row 1"),
+        (lambda f: f.iloc[[0, 2, 1, 3, 4]], r"not sorted .*first bad row 1"),
+    ],
+)
 def test_bad_tables_name_the_column_and_first_row(edit, message):
     with pytest.raises(UserInputError, match=message):
         transitions_from_table(edit(small_table()), ["s_a"], "rrd-biased", source="train.parquet")

@@ -36,13 +36,22 @@ def two_action_table():
     return table
 
 
-@pytest.mark.parametrize("cls, config", [
-    (D3QN, D3QNConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.3)),
-    (D3QNEC, D3QNECConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.3, n_clusters=10)),
-    (CQL, CQLConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.3)),
-    (TabularQ, TabularQConfig(n_clusters=10, support_threshold=0.3)),
-    (FittedQIterationForest, FQIForestConfig(n_trees=5, iterations=2, support_threshold=0.3, support_clusters=10)),
-])
+@pytest.mark.parametrize(
+    "cls, config",
+    [
+        (D3QN, D3QNConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.3)),
+        (
+            D3QNEC,
+            D3QNECConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.3, n_clusters=10),
+        ),
+        (CQL, CQLConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.3)),
+        (TabularQ, TabularQConfig(n_clusters=10, support_threshold=0.3)),
+        (
+            FittedQIterationForest,
+            FQIForestConfig(n_trees=5, iterations=2, support_threshold=0.3, support_clusters=10),
+        ),
+    ],
+)
 def test_a_support_constrained_policy_never_picks_an_unsupported_action(cls, config):
     transitions = transitions_from_table(two_action_table(), [f"s_{k}" for k in range(4)], "terminal")
     policy = cls(config, seeds=[0]).fit(transitions)
@@ -56,7 +65,9 @@ def test_a_support_constrained_policy_never_picks_an_unsupported_action(cls, con
 def test_support_off_lets_the_greedy_action_leave_the_data():
     """The same data without the constraint: the network's max lands on actions nobody took."""
     transitions = transitions_from_table(two_action_table(), [f"s_{k}" for k in range(4)], "terminal")
-    policy = D3QN(D3QNConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.0), seeds=[0]).fit(transitions)
+    policy = D3QN(
+        D3QNConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.0), seeds=[0]
+    ).fit(transitions)
     probe = np.random.default_rng(1).normal(size=(300, 4)).astype(np.float32)
     assert not set(policy.greedy_action(probe).tolist()) <= PHYSICIAN_ACTIONS
     assert policy.allowed_actions(probe) is None
@@ -80,10 +91,16 @@ def test_target_keeps_to_allowed_actions_and_clips_to_the_bound():
 def memory_table():
     """Stay 0: three steps with rewards 1, 2, 4 (gamma 0.5); stays 1 and 2: one step each, the
     same state far from stay 0's, the same action, returns -15 and +15."""
-    return pd.DataFrame({
-        "icustayid": [0, 0, 0, 1, 2], "step": [0, 1, 2, 0, 0], "s_a": [0.0, 0.1, 0.2, 50.0, 50.0],
-        "action": [1, 1, 1, 3, 3], "done": [False, False, True, True, True],
-        "reward_terminal": [1.0, 2.0, 4.0, -15.0, 15.0]})
+    return pd.DataFrame(
+        {
+            "icustayid": [0, 0, 0, 1, 2],
+            "step": [0, 1, 2, 0, 0],
+            "s_a": [0.0, 0.1, 0.2, 50.0, 50.0],
+            "action": [1, 1, 1, 3, 3],
+            "done": [False, False, True, True, True],
+            "reward_terminal": [1.0, 2.0, 4.0, -15.0, 15.0],
+        }
+    )
 
 
 def test_n_step_returns_are_cut_at_the_end_of_the_stay():
@@ -105,4 +122,3 @@ def test_knn_max_memory_is_still_available():
     policy = D3QNEC(D3QNECConfig(steps=5, log_every=5, memory="knn-max", n_neighbours=2), seeds=[0])
     policy.fit(transitions, 4)
     assert policy.memory_.tolist()[3:] == [15.0, 15.0]  # the best return of the two neighbours
-

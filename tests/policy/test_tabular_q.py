@@ -31,8 +31,14 @@ def test_tabular_q_on_the_chain(chain_transitions, tmp_path):
 
 def test_unseen_actions_rank_last():
     states = np.array([[0.0], [0.0], [1.0]], dtype=np.float32)
-    transitions = Transitions(states, np.array([0, 1, 0]), np.array([-5.0, -3.0, 2.0], np.float32), states,
-                              np.ones(3, np.float32), np.arange(3))
+    transitions = Transitions(
+        states,
+        np.array([0, 1, 0]),
+        np.array([-5.0, -3.0, 2.0], np.float32),
+        states,
+        np.ones(3, np.float32),
+        np.arange(3),
+    )
     policy = TabularQ(TabularQConfig(n_clusters=2)).fit(transitions, n_actions=3)
     q = policy.q_values(states)
     assert q[0].tolist() == [-5.0, -3.0, -6.0]  # action 2 never taken: lowest Q - 1

@@ -42,7 +42,9 @@ def test_absent_label_gets_zero_weight_in_both_schemes():
     labels = np.array([GOOD, GOOD, BAD])
     assert class_weights(labels) == pytest.approx([1 / 3, 0, 2 / 3])
     e_half, e_one = np.exp(0.5), np.exp(1.0)
-    assert class_weights(labels, "paper") == pytest.approx([e_half / (e_half + e_one), 0, e_one / (e_half + e_one)])
+    assert class_weights(labels, "paper") == pytest.approx(
+        [e_half / (e_half + e_one), 0, e_one / (e_half + e_one)]
+    )
 
 
 def test_paper_weights_are_nearly_uniform_at_real_counts():

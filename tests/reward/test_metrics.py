@@ -33,7 +33,11 @@ def test_a_perfect_model_scores_perfectly_and_beats_the_majority():
     metrics = label_metrics(LABELS, perfect, TRAIN_LABELS)
     assert metrics["val_log_loss"] == pytest.approx(0, abs=1e-12)
     assert metrics["val_brier"] == 0 and metrics["val_auc"] == 1
-    assert metrics["val_macro_f1"] == 1 and metrics["val_accuracy"] == 1 and metrics["val_calibration_error"] == 0
+    assert (
+        metrics["val_macro_f1"] == 1
+        and metrics["val_accuracy"] == 1
+        and metrics["val_calibration_error"] == 0
+    )
     assert metrics["beats_majority_log_loss"] and metrics["beats_majority_macro_f1"]
 
 
@@ -51,7 +55,9 @@ def test_predicting_the_minority_for_every_stay_loses_to_the_majority_on_both():
     minority = np.tile([0.3, 0.0, 0.7], (4, 1))
     metrics = label_metrics(np.array([GOOD, GOOD, GOOD, BAD]), minority, TRAIN_LABELS)
     # all bad: F1 of bad 1 / (1 + 0.5 * 3) = 0.4, of good 0; all good: F1 of good 3 / (3 + 0.5 * 1) = 6/7
-    assert metrics["val_macro_f1"] == pytest.approx(0.2) and metrics["majority_macro_f1"] == pytest.approx(3 / 7)
+    assert metrics["val_macro_f1"] == pytest.approx(0.2) and metrics["majority_macro_f1"] == pytest.approx(
+        3 / 7
+    )
     assert metrics["val_log_loss"] == pytest.approx(np.mean(-np.log([0.3, 0.3, 0.3, 0.7])))
     assert not metrics["beats_majority_log_loss"] and not metrics["beats_majority_macro_f1"]
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from sepsis_rl.errors import UserInputError
 from sepsis_rl.config import build_config
+from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.labels import BAD, GOOD, class_weights
 from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel, length_normalised, pack_rows
@@ -40,7 +40,9 @@ def test_relabel_is_eq_11_on_a_hand_case():
 def test_length_normalised_relabel_sums_to_r_ep_times_the_trajectory_probability_on_a_hand_case():
     batch = TrajectoryBatch(np.zeros((2, 2, 1), np.float32), np.zeros((2, 2), np.int64), np.array([2, 1]))
     model = untrained_model(batch)
-    model.predict_proba = lambda _: np.array([[[0.5, 0.3, 0.2], [0.9, 0.05, 0.05]], [[0.1, 0.1, 0.8], [0, 0, 0]]])
+    model.predict_proba = lambda _: np.array(
+        [[[0.5, 0.3, 0.2], [0.9, 0.05, 0.05]], [[0.1, 0.1, 0.8], [0, 0, 0]]]
+    )
     rewards = length_normalised(model.relabel(batch, np.array([15.0, -15.0])), batch.lengths)
     np.testing.assert_allclose(rewards, [[3.75, 6.75], [-12.0, 0.0]])  # [[7.5, 13.5], [-12, 0]] / T
     # summed: 15 * mean(0.5, 0.9) and -15 * 0.8, R_ep * P_traj(y | tau) of eq. 8
@@ -56,19 +58,28 @@ def test_the_default_favours_the_minority_once_by_the_draws_and_the_paper_twice(
     assert draw_probability[0] == pytest.approx(0.5)  # the bad stay is drawn as often as the nine good ones
     assert data["loss_weights"].tolist() == [1.0, 1.0, 1.0]
     paper = untrained_model(batch, loss_weights="class")
-    assert paper._training_data(batch, paper.labels(returns))["loss_weights"].tolist() == pytest.approx([0.1, 0, 0.9])
+    assert paper._training_data(batch, paper.labels(returns))["loss_weights"].tolist() == pytest.approx(
+        [0.1, 0, 0.9]
+    )
     by_the_loss = untrained_model(batch, sampling="uniform", loss_weights="class")
     cumulative = by_the_loss._training_data(batch, by_the_loss.labels(returns))["cumulative_sampling"]
     np.testing.assert_allclose(np.diff(np.r_[0.0, cumulative]), 0.1)
 
 
-@pytest.mark.parametrize("selection_metric, column, best", [
-    ("log-loss", "val_log_loss", min), ("weighted-loss", "val_loss", min), ("macro-f1", "val_macro_f1", max)])
+@pytest.mark.parametrize(
+    "selection_metric, column, best",
+    [
+        ("log-loss", "val_log_loss", min),
+        ("weighted-loss", "val_loss", min),
+        ("macro-f1", "val_macro_f1", max),
+    ],
+)
 def test_fit_keeps_the_weights_of_the_best_step_of_the_selection_metric(selection_metric, column, best):
     train, train_returns = early_action_data(0, 100)
     val, val_returns = early_action_data(1, 60)
-    config = PreferenceConfig(steps=120, eval_every=20, learning_rate=3e-3, seed=0, selection_metric=selection_metric,
-                              **SMALL)
+    config = PreferenceConfig(
+        steps=120, eval_every=20, learning_rate=3e-3, seed=0, selection_metric=selection_metric, **SMALL
+    )
     model = PreferenceRewardModel(config, 5).fit(train, train_returns, val=(val, val_returns))
     values = [row[column] for row in model.history_]
     assert model.best_step_ == model.history_[values.index(best(values))]["step"]
@@ -85,11 +96,11 @@ def test_causality_later_steps_never_change_earlier_rewards():
     before = model.relabel(batch, returns)
     for t in range(7):
         states, actions = batch.states.copy(), batch.actions.copy()
-        states[:, t + 1:] = rng.normal(size=states[:, t + 1:].shape)
-        actions[:, t + 1:] = (actions[:, t + 1:] + 1) % 5
+        states[:, t + 1 :] = rng.normal(size=states[:, t + 1 :].shape)
+        actions[:, t + 1 :] = (actions[:, t + 1 :] + 1) % 5
         after = model.relabel(TrajectoryBatch(states, actions, batch.lengths), returns)
         np.testing.assert_allclose(after[:, : t + 1], before[:, : t + 1], atol=1e-6)
-        assert not np.allclose(after[:, t + 1:], before[:, t + 1:], atol=1e-6)
+        assert not np.allclose(after[:, t + 1 :], before[:, t + 1 :], atol=1e-6)
 
 
 def test_relabel_alone_or_in_a_padded_batch_is_the_same():
@@ -99,7 +110,7 @@ def test_relabel_alone_or_in_a_padded_batch_is_the_same():
     returns = rng.uniform(-15, 15, 9)
     together = model.relabel(batch, returns)
     for i in range(9):
-        alone = model.relabel(batch.subset(np.array([i])), returns[i: i + 1])
+        alone = model.relabel(batch.subset(np.array([i])), returns[i : i + 1])
         np.testing.assert_allclose(alone[0], together[i, : batch.lengths[i]], atol=1e-6)
     assert (together[~batch.mask] == 0).all()
 
@@ -164,8 +175,11 @@ def test_partial_fit_continues_where_it_stopped_and_labels_against_the_given_spa
 
 def test_continuous_actions():
     rng = np.random.default_rng(0)
-    batch = TrajectoryBatch(rng.normal(size=(6, 5, 4)).astype(np.float32),
-                            rng.normal(size=(6, 5, 2)).astype(np.float32), np.array([5, 4, 3, 2, 1, 5]))
+    batch = TrajectoryBatch(
+        rng.normal(size=(6, 5, 4)).astype(np.float32),
+        rng.normal(size=(6, 5, 2)).astype(np.float32),
+        np.array([5, 4, 3, 2, 1, 5]),
+    )
     model = PreferenceRewardModel(PreferenceConfig(steps=3, **SMALL), 2, discrete=False)
     rewards = model.fit(batch, np.linspace(-1, 1, 6)).relabel(batch, np.linspace(-1, 1, 6))
     assert rewards.shape == (6, 5) and (rewards[~batch.mask] == 0).all()
@@ -193,7 +207,7 @@ def test_pack_rows_is_first_fit_decreasing_without_overlap():
     assert row.tolist() == [0, 2, 3, 2, 3, 1] and start.tolist() == [0, 4, 0, 0, 3, 0]
     used = np.zeros((row.max() + 1, 5), int)
     for r, s, n in zip(row, start, lengths):
-        used[r, s: s + n] += 1
+        used[r, s : s + n] += 1
     assert (used == 1).all()
 
 
@@ -209,6 +223,6 @@ def test_packed_training_loss_equals_each_prefix_alone():
     labels, weights = model.labels(returns), data["class_weights"]
     alone = []
     for i, n in enumerate(prefix_lengths):
-        prefix = TrajectoryBatch(batch.states[i: i + 1, :n], batch.actions[i: i + 1, :n], np.array([n]))
+        prefix = TrajectoryBatch(batch.states[i : i + 1, :n], batch.actions[i : i + 1, :n], np.array([n]))
         alone.append(-weights[labels[i]] * np.log(model.predict_trajectory_proba(prefix)[0, labels[i]]))
     np.testing.assert_allclose(packed, np.mean(alone), rtol=1e-5)

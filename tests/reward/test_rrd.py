@@ -32,7 +32,9 @@ def test_rrd_recovers_a_dense_reward_from_returns_only(unbiased):
     true_rewards = (actions == 0) * mask * 1.0
     batch = TrajectoryBatch(states, actions, lengths)
     config = RRDConfig(steps=600, eval_every=200, n_samples=4, hidden_dim=32)
-    model = RRDRewardModel(config, 5, unbiased=unbiased).fit(batch, true_rewards.sum(axis=1), val=(batch, true_rewards.sum(axis=1)))
+    model = RRDRewardModel(config, 5, unbiased=unbiased).fit(
+        batch, true_rewards.sum(axis=1), val=(batch, true_rewards.sum(axis=1))
+    )
     predicted = model.predict(batch)
     assert np.corrcoef(predicted[mask], true_rewards[mask])[0, 1] > 0.9
     assert (predicted[~mask] == 0).all()

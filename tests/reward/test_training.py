@@ -6,7 +6,9 @@ from torch import nn
 from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping
 
 
-def scripted_fit(metrics: dict[str, list[float]], selected: str, higher_is_better: bool = False, patience: int = 10):
+def scripted_fit(
+    metrics: dict[str, list[float]], selected: str, higher_is_better: bool = False, patience: int = 10
+):
     """A one-weight network whose weight is the number of steps trained; `validate` returns the
     next value of each scripted metric."""
     network = nn.Linear(1, 1, bias=False)
@@ -23,21 +25,34 @@ def scripted_fit(metrics: dict[str, list[float]], selected: str, higher_is_bette
 
     with torch.no_grad():
         network.weight.zero_()
-    config = RewardTrainingConfig(steps=10 * len(next(iter(metrics.values()))), eval_every=10, patience=patience)
-    history, best_step = fit_with_early_stopping(network, train_steps, validate, config, None, selected,
-                                                 higher_is_better)
+    config = RewardTrainingConfig(
+        steps=10 * len(next(iter(metrics.values()))), eval_every=10, patience=patience
+    )
+    history, best_step = fit_with_early_stopping(
+        network, train_steps, validate, config, None, selected, higher_is_better
+    )
     return network.weight.item(), history, best_step
 
 
 # the class-weighted loss is best after 20 steps, the unweighted log-loss after 30, macro-F1 after 20 (tied at 30)
-SCRIPT = {"val_loss": [3.0, 1.0, 2.0, 4.0], "val_log_loss": [0.5, 0.4, 0.3, 0.6], "val_macro_f1": [0.2, 0.6, 0.6, 0.5]}
+SCRIPT = {
+    "val_loss": [3.0, 1.0, 2.0, 4.0],
+    "val_log_loss": [0.5, 0.4, 0.3, 0.6],
+    "val_macro_f1": [0.2, 0.6, 0.6, 0.5],
+}
 
 
 def test_the_step_kept_is_the_best_of_the_selected_metric_not_of_the_weighted_loss():
     weight, history, best_step = scripted_fit(SCRIPT, "val_log_loss")
     assert best_step == 30 and weight == 30  # the weights of step 30 were restored
     assert [row["step"] for row in history] == [10, 20, 30, 40]
-    assert history[1] == {"step": 20, "train_loss": 0.0, "val_loss": 1.0, "val_log_loss": 0.4, "val_macro_f1": 0.6}
+    assert history[1] == {
+        "step": 20,
+        "train_loss": 0.0,
+        "val_loss": 1.0,
+        "val_log_loss": 0.4,
+        "val_macro_f1": 0.6,
+    }
     assert scripted_fit(SCRIPT, "val_loss")[2] == 20
 
 

@@ -17,12 +17,20 @@ def trajectory_table(n_stays: int, seed: int, first_id: int = 0) -> pd.DataFrame
         for step in range(length):
             last = step == length - 1
             terminal = (-15.0 if died else 15.0) if last else 0.0
-            rows.append({
-                "icustayid": stay, "step": step, "s_HR": rng.normal(), "s_MeanBP": rng.normal(),
-                "s_lactate": rng.normal() + died, "action": int(actions[step]),
-                "reward_terminal": terminal, "reward_hand": terminal + rng.normal(0, 0.5) * (not last),
-                "done": last, "died": died,
-            })
+            rows.append(
+                {
+                    "icustayid": stay,
+                    "step": step,
+                    "s_HR": rng.normal(),
+                    "s_MeanBP": rng.normal(),
+                    "s_lactate": rng.normal() + died,
+                    "action": int(actions[step]),
+                    "reward_terminal": terminal,
+                    "reward_hand": terminal + rng.normal(0, 0.5) * (not last),
+                    "done": last,
+                    "died": died,
+                }
+            )
     frame = pd.DataFrame(rows)
     frame[["s_HR", "s_MeanBP", "s_lactate"]] = frame[["s_HR", "s_MeanBP", "s_lactate"]].astype(np.float32)
     return frame
