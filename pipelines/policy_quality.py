@@ -226,8 +226,13 @@ def variant_results(
     gradient = issubclass(ALGORITHMS[variant.algo], GradientLearner)
     seeds = config.algo_seeds.get(variant.algo, config.seeds)
     steps = (variant.steps or config.steps) if gradient else None
+    # the algorithm's settings with its defaults filled in: a changed default makes the results stale
+    resolved = (
+        ALGORITHMS[variant.algo].config_class.model_validate(variant.algo_config).model_dump(mode="json")
+    )
     settings = {
         "variant": variant.model_dump(mode="json"),
+        "algo_settings": resolved,
         "seeds": seeds,
         "steps": steps,
         "patients": config.rollout_patients,

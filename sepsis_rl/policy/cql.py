@@ -4,10 +4,10 @@
 
 which pushes down Q on actions the physicians did not take and up on those they took, so the
 greedy policy does not chase over-estimated, unseen actions. The mechanism is d3qn's `cql_alpha`
-(d3qn.py); cql is d3qn with it on by default. Table 5's alpha = 0.003 is tiny next to TD errors
-of rewards of +-15 (the squared error is in units of reward squared, the penalty in units of
-reward), so it barely changes d3qn; the default here is 1.0, as measured in
-reports/policy_quality.md (the ablation rows over alpha).
+(d3qn.py); cql is d3qn with it on by default, at Table 5's alpha = 0.003. That is tiny next to TD
+errors on rewards of +-15, but with the support constraint on (every Q-learner's default) larger
+alphas did not do better on the simulator: 1.0 was level with 0.003 and 3.0 worse
+(reports/policy_quality.md, the alpha rows), so the paper's value stays.
 """
 
 from __future__ import annotations
@@ -18,9 +18,7 @@ from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
 
 
 class CQLConfig(D3QNConfig):
-    cql_alpha: float = pydantic.Field(
-        1.0, ge=0, description="weight of the conservative term (Table 5: 0.003)"
-    )
+    cql_alpha: float = pydantic.Field(0.003, ge=0, description="weight of the conservative term (Table 5)")
 
 
 class CQL(D3QN):
