@@ -62,6 +62,7 @@ class Variant(StrictConfig):
     select: Selector = "none"
     steps: int | None = None  # gradient steps; None: the report's `steps`
     ensemble: bool = False  # also roll out the seeds' ensemble (the mean Q of the seeds, see SeedEnsemble)
+    against: str | None = None  # the variant it is compared with; None: the grid's <algo>-<reward>
 
 
 class PolicyQualityConfig(StrictConfig):
@@ -85,6 +86,15 @@ class PolicyQualityConfig(StrictConfig):
     rollout_seed: int = pydantic.Field(1, ge=0, description="which new patients")
     curve_patients: int = pydantic.Field(1000, gt=0, description="new patients per checkpoint")
     device: str = "cpu"
+
+    def baselines(self) -> dict[str, str]:
+        """Each variant's (and seed ensemble's) comparison in the report."""
+        baselines = {}
+        for variant in self.grid():
+            baselines[variant.name] = variant.against or f"{variant.algo}-{variant.reward}"
+            if variant.ensemble:
+                baselines[f"{variant.name}-ensemble"] = variant.name
+        return baselines
 
     def grid(self) -> list[Variant]:
         """Every algo x reward with the algorithm's defaults; bc ignores the reward, so it runs once."""
@@ -231,7 +241,9 @@ def variant_results(
         ALGORITHMS[variant.algo].config_class.model_validate(variant.algo_config).model_dump(mode="json")
     )
     settings = {
-        "variant": variant.model_dump(mode="json"),
+        "variant": variant.model_dump(
+            mode="json", exclude={"against"}
+        ),  # `against` only places it in the report
         "algo_settings": resolved,
         "seeds": seeds,
         "steps": steps,
@@ -426,7 +438,7 @@ def render(
         "discounted return of the logged stays (all on the policy's own reward); `TV` = total variation between "
         "the greedy and the logged action histograms; `agree` = share of states where greedy = logged.\n",
         _goal_section(grid, references, run),
-        _findings(summary, physician),
+        _findings(summary, physician, config.baselines()),
         "## Every algorithm x reward, defaults\n",
         "![true mortality](figures/policy_quality_mortality.png)\n",
         _pivot(grid, physician),
@@ -434,7 +446,7 @@ def render(
         "![diagnostics](figures/policy_quality_diagnostics.png)\n",
         _diagnostic_table(grid),
         "\n## Ablations: one knob away from a default\n",
-        _ablation_table(summary),
+        _ablation_table(summary, config.baselines()),
     ]
     if not curves.empty:
         lines += [
@@ -494,7 +506,7 @@ def _goal_section(grid: pd.DataFrame, references: dict[str, dict], run: RunFolde
     return "\n".join(lines) + "\n"
 
 
-def _findings(summary: pd.DataFrame, physician: float) -> str:
+def _findings(summary: pd.DataFrame, physician: float, baselines: dict[str, str]) -> str:
     """What the numbers below say, computed from them: the best variants, and what each knob did."""
     grid = summary[summary["knob"] == "default"]
     best = summary.sort_values("mortality").head(3)
@@ -522,7 +534,7 @@ def _findings(summary: pd.DataFrame, physician: float) -> str:
             )
     by_name = summary.set_index("variant")
     for name, row in by_name[by_name["knob"] != "default"].iterrows():
-        baseline = f"{row['algo']}-{row['reward']}"
+        baseline = baselines[name]
         if baseline in by_name.index:
             change = 100 * (row["mortality"] - by_name.loc[baseline, "mortality"])
             lines.append(
@@ -600,15 +612,15 @@ def _diagnostic_table(summary: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _ablation_table(summary: pd.DataFrame) -> str:
-    """Each ablation beside the default of its algo and reward (the grid's cell)."""
+def _ablation_table(summary: pd.DataFrame, baselines: dict[str, str]) -> str:
+    """Each ablation beside the variant it is one knob away from (by default the grid's cell)."""
     by_name = summary.set_index("variant")
     lines = [
         "| variant | knob | default's mortality | mortality | change | seeds | unsupported | TV | max-Q - G |",
         "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name, row in by_name[by_name["knob"] != "default"].iterrows():
-        baseline = f"{row['algo']}-{row['reward']}"
+        baseline = baselines[name]
         default = by_name.loc[baseline, "mortality"] if baseline in by_name.index else np.nan
         change = f"{100 * (row['mortality'] - default):+.1f} points" if np.isfinite(default) else ""
         lines.append(
