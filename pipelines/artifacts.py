@@ -7,6 +7,7 @@ crash never leaves a half-written file under the final name. Every stage appends
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
 import platform
@@ -177,3 +178,18 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
+
+
+def report_arguments(doc: str, name: str, only_help: str) -> argparse.Namespace:
+    """The command line every report generator (`python -m pipelines.<name>`) shares."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
+    parser.add_argument("--config", type=Path, default=Path(f"pipelines/configs/{name}.toml"))
+    parser.add_argument("--run", type=Path, default=Path("runs/policy-quality"))
+    parser.add_argument("--out", type=Path, default=Path("reports"))
+    parser.add_argument(
+        "--only",
+        default=None,
+        help=f"{only_help} (no report): two processes with disjoint globs share the two cores",
+    )
+    parser.add_argument("--quiet", action="store_true")
+    return parser.parse_args()

@@ -161,7 +161,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         for folder, policy in policies.items()
     }
     paper = (
-        _paper_protocol(run, policies, physician, train, test, state_columns, device)
+        paper_protocol(run, policies, physician, train, test, state_columns, device)
         if config.protocol == "paper"
         else {}
     )
@@ -213,8 +213,8 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         "warnings": _setting_warnings(config, train, curve) + _selection_warnings(physician),
     }
     report["headline"] = _headline(report)
-    json_path = write_json(out / "report.json", _finite_or_none(report))
-    markdown_path = write_text(out / "report.md", _markdown(_finite_or_none(report)))
+    json_path = write_json(out / "report.json", finite_or_none(report))
+    markdown_path = write_text(out / "report.md", _markdown(finite_or_none(report)))
     inputs = [*paths.values()] + [
         folder / name for folder in folders for name in ("config.json", "weights.pt")
     ]
@@ -365,7 +365,7 @@ def _group_row(
     return row
 
 
-def _paper_protocol(
+def paper_protocol(
     run: RunFolder,
     policies: dict[Path, Policy],
     physician: RunPhysician,
@@ -751,12 +751,12 @@ def _steps_table(
     return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=columns)
 
 
-def _finite_or_none(value: Any) -> Any:
+def finite_or_none(value: Any) -> Any:
     """JSON has no NaN: an undefined number (e.g. an ESS of no consistent trajectory) becomes null."""
     if isinstance(value, dict):
-        return {key: _finite_or_none(item) for key, item in value.items()}
+        return {key: finite_or_none(item) for key, item in value.items()}
     if isinstance(value, list):
-        return [_finite_or_none(item) for item in value]
+        return [finite_or_none(item) for item in value]
     if isinstance(value, (float, np.floating)):
         return float(value) if np.isfinite(value) else None
     if isinstance(value, np.integer):

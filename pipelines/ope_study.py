@@ -24,7 +24,6 @@ run once with `--only none` first, so that the KNN counts are searched and cache
 
 from __future__ import annotations
 
-import argparse
 import fnmatch
 import hashlib
 import json
@@ -37,9 +36,17 @@ import pandas as pd
 import pydantic
 import torch
 
-from pipelines.artifacts import RunFolder, file_sha256, save_figure, write_json, write_table, write_text
+from pipelines.artifacts import (
+    RunFolder,
+    file_sha256,
+    report_arguments,
+    save_figure,
+    write_json,
+    write_table,
+    write_text,
+)
 from pipelines.behaviour_cache import RunPhysician, fit_run_physician
-from pipelines.evaluate import SEED_SUFFIX, EvaluateConfig, _finite_or_none, _paper_protocol, logged_steps
+from pipelines.evaluate import SEED_SUFFIX, EvaluateConfig, finite_or_none, logged_steps, paper_protocol
 from pipelines.progress import progress_bar
 from pipelines.simulator_report import ObservationRule
 from sepsis_rl.cohort.simulator import Z_95, rollout
@@ -172,18 +179,7 @@ class StudyContext:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, default=Path("pipelines/configs/ope_study.toml"))
-    parser.add_argument("--run", type=Path, default=Path("runs/policy-quality"))
-    parser.add_argument("--out", type=Path, default=Path("reports"))
-    parser.add_argument(
-        "--only",
-        default=None,
-        help="compute only the zoo members matching this glob (the report waits for all): "
-        "two processes with disjoint globs share the two cores",
-    )
-    parser.add_argument("--quiet", action="store_true")
-    args = parser.parse_args()
+    args = report_arguments(__doc__, "ope_study", "compute only the zoo members matching this glob")
     config = OPEStudyConfig.model_validate(read_toml(args.config))
     command = (
         f".venv/bin/python -m pipelines.ope_study --run {args.run} --out {args.out} --config {args.config}"
@@ -326,7 +322,7 @@ def member_result(
     )
     # the paper deploys the greedy policy and reports this number for it; policies without Q are left out
     paper = (
-        _paper_protocol(
+        paper_protocol(
             context.run,
             {member.folder: policy},
             context.physician,
@@ -354,7 +350,7 @@ def member_result(
         "estimates": bootstrapped_estimates(evaluation.terms, config),
         "paper": paper,
     }
-    write_json(path, _finite_or_none({"key": key, "settings": settings, "result": result}))
+    write_json(path, finite_or_none({"key": key, "settings": settings, "result": result}))
     return json.loads(path.read_text())["result"]  # as a rerun reads it (None for NaN)
 
 

@@ -18,7 +18,6 @@ made with, and a rerun skips every variant whose settings are unchanged.
 
 from __future__ import annotations
 
-import argparse
 import fnmatch
 import hashlib
 import json
@@ -30,7 +29,7 @@ import numpy as np
 import pandas as pd
 import pydantic
 
-from pipelines.artifacts import RunFolder, save_figure, write_json, write_table, write_text
+from pipelines.artifacts import RunFolder, report_arguments, save_figure, write_json, write_table, write_text
 from pipelines.behaviour_cache import fit_run_physician
 from pipelines.evaluate import logged_steps
 from pipelines.fit_reward import FitRewardConfig, run_fit_reward
@@ -46,8 +45,7 @@ from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import ALGORITHMS, load_policy, reward_column
-from sepsis_rl.policy.storage import softmax
-from sepsis_rl.policy.support import restrict
+from sepsis_rl.policy.storage import SavedPolicy
 from sepsis_rl.policy.trainer import GradientLearner
 
 REFERENCES = ("physician", "observation rule", "no-treatment", "oracle")
@@ -115,18 +113,9 @@ class PolicyQualityConfig(StrictConfig):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--config", type=Path, default=Path("pipelines/configs/policy_quality.toml"))
-    parser.add_argument("--run", type=Path, default=Path("runs/policy-quality"))
-    parser.add_argument("--out", type=Path, default=Path("reports"))
-    parser.add_argument(
-        "--only",
-        default=None,
-        help="train and roll out only the variants matching this glob (the report waits for all): "
-        "two processes with disjoint globs share the two cores",
+    args = report_arguments(
+        __doc__, "policy_quality", "train and roll out only the variants matching this glob"
     )
-    parser.add_argument("--quiet", action="store_true")
-    args = parser.parse_args()
     config = PolicyQualityConfig.model_validate(tomllib.loads(args.config.read_text()))
     command = f".venv/bin/python -m pipelines.policy_quality --config {args.config} --run {args.run} --out {args.out}"
     build_report(config, RunFolder(args.run), args.out, command, args.quiet, args.only)
@@ -326,9 +315,10 @@ def variant_results(
     return results
 
 
-class SeedEnsemble:
+class SeedEnsemble(SavedPolicy):
     """One policy from several seeds of one variant: Q is the seeds' mean; an action is allowed where
-    a majority of the seeds allows it (where no action has a majority, where any seed allows it)."""
+    a majority of the seeds allows it (where no action has a majority, where any seed allows it).
+    SavedPolicy gives the greedy action and softmax over the allowed actions."""
 
     def __init__(self, policies: list) -> None:
         self.policies, self.n_actions = policies, policies[0].n_actions
@@ -343,14 +333,6 @@ class SeedEnsemble:
         votes = np.sum(masks, axis=0)
         majority = votes * 2 > len(masks)
         return np.where(majority.any(axis=1, keepdims=True), majority, votes > 0)
-
-    def action_probabilities(self, states: np.ndarray, temperature: float = 1.0) -> np.ndarray:
-        return softmax(restrict(self.q_values(states), self.allowed_actions(states)), temperature)
-
-    def greedy_action(self, states: np.ndarray) -> np.ndarray:
-        return np.argmax(restrict(self.q_values(states), self.allowed_actions(states)), axis=1).astype(
-            np.int64
-        )
 
 
 # the report ------------------------------------------------------------------------------------------------
