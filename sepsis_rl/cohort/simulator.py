@@ -58,7 +58,7 @@ from sepsis_rl.cohort.schema import (
     STAY_COLUMN,
     TIME_COLUMN,
 )
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.policy.base import Policy
 
 REFERENCE_POLICIES = ("physician", "no-treatment", "random", "oracle")
@@ -155,9 +155,9 @@ def rollout(
     sampled from it: seeded by `seed`, one uniform draw per patient and window, so two forms rolled
     out with one seed share the draws as they share the patients."""
     if not 0 < gamma <= 1:
-        raise UserInputError(f"--gamma: must be in (0, 1], got {gamma}")
+        raise ParameterError("gamma", f"must be in (0, 1], got {gamma}")
     if action_distribution is not None and isinstance(policy, str):
-        raise UserInputError(f"--policy {policy}: an action distribution applies to a learned policy only")
+        raise ParameterError("policy", f"{policy}: an action distribution applies to a learned policy only")
     name = policy if isinstance(policy, str) else type(policy).__name__
     outcome = _simulate(n_patients, seed, policy, transform, progress, action_distribution)
     died = outcome.died_in_hosp.astype(np.float64)
@@ -191,6 +191,16 @@ class _Simulation:
     n_steps: np.ndarray
 
 
+def latest_steps(history: pd.DataFrame, transform) -> pd.DataFrame:
+    """Each stay's latest 4-hour step as a trajectory-table row (normalised state, raw features,
+    SOFA), built from its hourly chart so far with `aggregate_to_steps` + `transform.transform`:
+    what a learned policy reads. One row per stay, in stay order."""
+    # features sits above cohort (it reads cohort.schema): imported only when a learned policy runs
+    from sepsis_rl.features.aggregation import aggregate_to_steps
+
+    return transform.transform(aggregate_to_steps(history)).groupby(STAY_COLUMN, sort=True).tail(1)
+
+
 class _LearnedPolicy:
     """A fitted Policy in the loop: hourly history -> aggregate_to_steps -> transform -> state of
     the latest step -> greedy bin (or a bin sampled from `action_distribution`) -> the bin's median
@@ -204,16 +214,13 @@ class _LearnedPolicy:
         seed: int,
         action_distribution: Callable[[np.ndarray], np.ndarray] | None = None,
     ) -> None:
-        # features sits above cohort (it reads cohort.schema): imported only when a learned policy runs
-        from sepsis_rl.features.aggregation import aggregate_to_steps
-
-        self.policy, self.transform, self.aggregate_to_steps = policy, transform, aggregate_to_steps
+        self.policy, self.transform = policy, transform
         self.n_patients, self.seed, self.action_distribution = n_patients, seed, action_distribution
 
     def doses(self, view: WindowView) -> tuple[np.ndarray, np.ndarray]:
-        trajectories = self.transform.transform(self.aggregate_to_steps(view.history()))
-        latest = trajectories.groupby(STAY_COLUMN, sort=True).tail(1)
-        states = latest[self.transform.state_columns].to_numpy(np.float32)
+        states = latest_steps(view.history(), self.transform)[self.transform.state_columns].to_numpy(
+            np.float32
+        )
         if self.action_distribution is None:
             action = np.asarray(self.policy.greedy_action(states), dtype=np.int64)
         else:
@@ -264,21 +271,21 @@ def _treating_policy(
         if policy == "oracle":
             return Oracle(iv_median, vaso_median)
         names = ", ".join(REFERENCE_POLICIES)
-        raise UserInputError(f"--policy: unknown policy {policy!r} (use {names} or a policy folder)")
+        raise ParameterError("policy", f"unknown policy {policy!r} (use {names} or a policy folder)")
     if not isinstance(policy, Policy):
-        raise UserInputError(f"--policy: {type(policy).__name__} is not a Policy")
+        raise ParameterError("policy", f"{type(policy).__name__} is not a Policy")
     if transform is None:
-        raise UserInputError(
-            "--policy: a learned policy needs the run's data/transform.json (run preprocess first)"
+        raise ParameterError(
+            "policy", "a learned policy needs the run's data/transform.json (run preprocess first)"
         )
     return _LearnedPolicy(policy, transform, n_patients, seed, action_distribution)
 
 
 def _check_counts(n_patients: int, seed: int) -> None:
     if isinstance(n_patients, bool) or not isinstance(n_patients, (int, np.integer)) or n_patients < 1:
-        raise UserInputError(f"--patients: must be a whole number >= 1, got {n_patients!r}")
+        raise ParameterError("patients", f"must be a whole number >= 1, got {n_patients!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise UserInputError(f"--seed: must be a whole number >= 0, got {seed!r}")
+        raise ParameterError("seed", f"must be a whole number >= 0, got {seed!r}")
 
 
 def _simulate(
@@ -290,39 +297,86 @@ def _simulate(
     action_distribution: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> _Simulation:
     _check_counts(n_patients, seed)
-    n = int(n_patients)
-    treating = _treating_policy(policy, n, seed, transform, action_distribution)
-    cohort_rng = np.random.default_rng([seed, 0])
-    patients = physiology.sample_patients(n, cohort_rng)
-    state = physiology.initial_state(patients, cohort_rng)
-    chart = _Chart(n, np.random.default_rng([seed, 3]))
-    in_icu = np.ones(n, dtype=bool)
-    last_hour = np.full(n, MAX_HOURS - 1)
-    died_in_icu = np.zeros(n, dtype=bool)
-    post_stay_death, later_death = np.zeros(n), np.zeros(n)
-    window_fluid, window_vaso, running_vaso = np.zeros(n), np.zeros(n), np.zeros(n)
+    treating = _treating_policy(policy, int(n_patients), seed, transform, action_distribution)
+    loop = ClosedLoop(n_patients, seed)
+    while not loop.finished:
+        loop.treat(*treating.doses(loop.view()))
+        if progress is not None:
+            progress(loop.step, MAX_STEPS)
+    return _Simulation(loop.hourly(), loop.died_in_hosp, loop.mortality_90d, loop.n_steps)
 
-    for window in range(MAX_STEPS):
-        active = np.flatnonzero(in_icu)
-        if active.size == 0:
-            break
-        if window == 0:  # the admission hour, charted before any treatment
-            chart.record(0, active, state, patients, running_vaso, np.random.default_rng([seed, 2, 0]))
-        view = WindowView(
-            step=window,
-            stay_index=active,
-            patients=physiology.take(patients, active),
-            state=physiology.take(state, active),
-            recent=chart.recent(active),
-            last_known=chart.last_known(active),
-            previous_fluid_ml=window_fluid[active],
-            previous_vaso_dose=window_vaso[active],
-            history=lambda active=active: chart.history(active),
+
+class ClosedLoop:
+    """`n_patients` admitted together and treated one 4-hour window at a time: `view()` is what the
+    treating policy reads before window `step`, `treat(fluid_4h, vaso)` gives that window's doses to
+    the stays in the ICU and runs its four hours. `rollout`, `generate_cohort` and the gymnasium
+    environment (`sepsis_rl.cohort.gym`) all drive this one loop."""
+
+    def __init__(self, n_patients: int, seed: int) -> None:
+        _check_counts(n_patients, seed)
+        n = self.n = int(n_patients)
+        self.seed = seed
+        cohort_rng = np.random.default_rng([seed, 0])
+        self.patients = physiology.sample_patients(n, cohort_rng)
+        self.state = physiology.initial_state(self.patients, cohort_rng)
+        self.chart = _Chart(n, np.random.default_rng([seed, 3]))
+        self.in_icu = np.ones(n, dtype=bool)
+        self.last_hour = np.full(n, MAX_HOURS - 1)
+        self.died_in_icu = np.zeros(n, dtype=bool)
+        self.post_stay_death, self.later_death = np.zeros(n), np.zeros(n)
+        self.window_fluid, self.window_vaso, self.running_vaso = np.zeros(n), np.zeros(n), np.zeros(n)
+        outcome_rng = np.random.default_rng([seed, 5])  # drawn now: a stay's outcome is known when it ends
+        self.outcome_draws = (outcome_rng.random(n), outcome_rng.random(n))
+        self.step = 0  # the window treated next
+        # the admission hour, charted before any treatment
+        self.chart.record(
+            0, np.arange(n), self.state, self.patients, self.running_vaso, np.random.default_rng([seed, 2, 0])
         )
-        fluid_4h, vaso = treating.doses(view)
+
+    @property
+    def finished(self) -> bool:
+        return self.step >= MAX_STEPS or not self.in_icu.any()
+
+    @property
+    def died_in_hosp(self) -> np.ndarray:
+        """Death in the ICU (P14) or after it (P15); final for the stays that have left."""
+        return self.died_in_icu | (self.outcome_draws[0] < self.post_stay_death)
+
+    @property
+    def mortality_90d(self) -> np.ndarray:
+        return self.died_in_hosp | (self.outcome_draws[1] < self.later_death)
+
+    @property
+    def n_steps(self) -> np.ndarray:
+        """4-hour steps of each stay (so far, for the stays still in the ICU)."""
+        return self.last_hour // HOURS_PER_STEP + 1
+
+    def view(self) -> WindowView:
+        active = np.flatnonzero(self.in_icu)
+        return WindowView(
+            step=self.step,
+            stay_index=active,
+            patients=physiology.take(self.patients, active),
+            state=physiology.take(self.state, active),
+            recent=self.chart.recent(active),
+            last_known=self.chart.last_known(active),
+            previous_fluid_ml=self.window_fluid[active],
+            previous_vaso_dose=self.window_vaso[active],
+            history=lambda: self.chart.history(active),
+        )
+
+    def history(self, stay_index: np.ndarray) -> pd.DataFrame:
+        """The hourly chart so far of the stays at `stay_index`, in the ICU or not."""
+        return self.chart.history(stay_index)
+
+    def treat(self, fluid_4h: np.ndarray, vaso: np.ndarray) -> None:
+        """Give window `step`'s doses (mL over the 4 hours, mcg/kg/min) to the stays in the ICU, in
+        `view().stay_index` order, and run its hours: some stays die or leave on the way."""
+        n, seed, state, in_icu = self.n, self.seed, self.state, self.in_icu
         window_fluid, window_vaso = np.zeros(n), np.zeros(n)
+        active = np.flatnonzero(in_icu)
         window_fluid[active], window_vaso[active] = fluid_4h, vaso
-        for hour in range(window * HOURS_PER_STEP, (window + 1) * HOURS_PER_STEP):
+        for hour in range(self.step * HOURS_PER_STEP, (self.step + 1) * HOURS_PER_STEP):
             hour_rng = np.random.default_rng([seed, 1, hour])  # drawn for all n: common random numbers
             noise = HourNoise.draw(n, hour_rng)
             leave_draws = hour_rng.random((2, n))
@@ -330,37 +384,42 @@ def _simulate(
             if active.size == 0:
                 break
             if hour > 0:
-                chart.record(
-                    hour, active, state, patients, running_vaso, np.random.default_rng([seed, 2, hour])
+                self.chart.record(
+                    hour,
+                    active,
+                    state,
+                    self.patients,
+                    self.running_vaso,
+                    np.random.default_rng([seed, 2, hour]),
                 )
             fluid_ml = np.where(in_icu, window_fluid / HOURS_PER_STEP, 0.0)
             vaso_dose = np.where(in_icu, window_vaso, 0.0)
-            mean_bp = physiology.mean_arterial_pressure(state, patients, vaso_dose)
-            state, urine_ml = physiology.step_hour(state, patients, fluid_ml, vaso_dose, noise)
-            chart.close_hour(active, fluid_ml[active], vaso_dose[active], urine_ml[active])
-            running_vaso = vaso_dose
-            dies = in_icu & (leave_draws[0] < physiology.death_hazard(state, patients))
+            mean_bp = physiology.mean_arterial_pressure(state, self.patients, vaso_dose)
+            state, urine_ml = physiology.step_hour(state, self.patients, fluid_ml, vaso_dose, noise)
+            self.chart.close_hour(active, fluid_ml[active], vaso_dose[active], urine_ml[active])
+            self.running_vaso = vaso_dose
+            dies = in_icu & (leave_draws[0] < physiology.death_hazard(state, self.patients))
             discharge = physiology.discharge_hazard(state, mean_bp, vaso_dose, hour)
             discharged = in_icu & ~dies & (leave_draws[1] < discharge)
             leaving = dies | discharged | (in_icu & (hour == MAX_HOURS - 1))
-            last_hour[leaving] = hour
-            died_in_icu |= dies
-            post_stay_death[leaving] = physiology.post_stay_death_probability(state, patients)[leaving]
-            later_death[leaving] = physiology.later_death_probability(state, patients)[leaving]
+            self.last_hour[leaving] = hour
+            self.died_in_icu |= dies
+            self.post_stay_death[leaving] = physiology.post_stay_death_probability(state, self.patients)[
+                leaving
+            ]
+            self.later_death[leaving] = physiology.later_death_probability(state, self.patients)[leaving]
             in_icu &= ~leaving
-        chart.close_window()
-        if progress is not None:
-            progress(window + 1, MAX_STEPS)
+        self.chart.close_window()
+        self.state, self.window_fluid, self.window_vaso = state, window_fluid, window_vaso
+        self.step += 1
 
-    outcome_rng = np.random.default_rng([seed, 5])
-    died_in_hosp = died_in_icu | (outcome_rng.random(n) < post_stay_death)
-    mortality_90d = died_in_hosp | (outcome_rng.random(n) < later_death)
-    admission_hour = np.random.default_rng([seed, 6]).integers(
-        0, 60 * 365 * 24, n
-    )  # shifted dates, as MIMIC's
-    admission = ADMISSION_EPOCH + admission_hour * np.timedelta64(1, "h")
-    hourly = chart.table(admission, {"died_in_hosp": died_in_hosp, "mortality_90d": mortality_90d})
-    return _Simulation(hourly, died_in_hosp, mortality_90d, last_hour // HOURS_PER_STEP + 1)
+    def hourly(self) -> pd.DataFrame:
+        """The whole chart in the `hourly` format with each stay's outcome (shifted admission dates, as MIMIC's)."""
+        admission_hour = np.random.default_rng([self.seed, 6]).integers(0, 60 * 365 * 24, self.n)
+        admission = ADMISSION_EPOCH + admission_hour * np.timedelta64(1, "h")
+        return self.chart.table(
+            admission, {"died_in_hosp": self.died_in_hosp, "mortality_90d": self.mortality_90d}
+        )
 
 
 class _Chart:
