@@ -1,1 +1,19 @@
-"""cohort"""
+"""The synthetic cohort (simulator, physician, physiology), the input readers and their schema.
+
+With gymnasium installed, importing this package registers the environment `SepsisRL/Sepsis-v0`
+(`sepsis_rl.cohort.gym`, loaded only when `gymnasium.make` builds it), as gymnasium documents for
+third-party environments.
+"""
+
+import importlib.util
+
+GYM_ENV_ID = "SepsisRL/Sepsis-v0"
+
+if importlib.util.find_spec("gymnasium") is not None:
+    import gymnasium
+
+    gymnasium.register(
+        id=GYM_ENV_ID,
+        entry_point="sepsis_rl.cohort.gym:SepsisEnv",
+        vector_entry_point="sepsis_rl.cohort.gym:SepsisVectorEnv",
+    )
