@@ -30,4 +30,5 @@ def demo(
     """
     config_file = config if config is not None else (QUICK_CONFIG if quick else DEMO_CONFIG)
     settings = build_config(DemoConfig, config_file, seed=seed, device=device)
-    echo_summary(run_demo(settings, RunFolder(run), quiet=quiet))
+    with RunFolder(run).lock() as folder:  # one writer per run folder
+        echo_summary(run_demo(settings, folder, quiet=quiet))

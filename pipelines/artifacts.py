@@ -2,26 +2,34 @@
 
 Every artifact is written to a temporary file in the same folder and renamed into place, so a
 crash never leaves a half-written file under the final name. Every stage appends one entry to
-`manifest.json`: its config, seed, input hashes, package versions and git commit.
+`manifest.json`: its config, seed, input hashes, package versions and git commit. A command that
+writes the run folder holds `DIR/.lock` while it runs (`RunFolder.lock`), and a stage that can be
+resumed keeps its checkpoint through `checkpoint`.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
 import hashlib
 import json
+import os
 import platform
+import shlex
 import subprocess
+import sys
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from importlib import metadata
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Iterator
 
 import pandas as pd
 
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.files import atomic_path
+from sepsis_rl.files import TEMPORARY_GLOB, atomic_path
 
 DEFAULT_RUN = Path("runs/default")
 SPLITS = ("train", "val", "test")
@@ -73,6 +81,66 @@ class RunFolder:
         if not path.exists():
             raise UserInputError(f"{path}: not found; run `sepsis-rl {made_by} --run {self.root}` first")
         return path
+
+    @property
+    def lock_file(self) -> Path:
+        return self.root / ".lock"
+
+    @contextmanager
+    def lock(self, command: str | None = None) -> Iterator[RunFolder]:
+        """Hold `DIR/.lock` while a command writes this run: a second writer gets a one-line error
+        naming the running command (`command`, default this process's command line).
+
+        The lock is an flock on the file, which the kernel drops however its process ends, so a
+        lock file left by a killed command (its pid dead) is simply taken over, and the temporary
+        files that command's interrupted atomic writes left are removed."""
+        command = command or shlex.join(["sepsis-rl", *sys.argv[1:]])
+        created = not self.root.exists()
+        handle = self._acquire_lock()
+        try:
+            left_by = _lock_holder(handle)
+            if left_by:  # a killed holder's lock: its interrupted atomic writes left temporary files
+                for temporary in self.root.rglob(TEMPORARY_GLOB):
+                    temporary.unlink(missing_ok=True)
+            handle.seek(0)
+            handle.truncate()
+            holder = {"pid": os.getpid(), "command": command, "started_at": _now()}
+            handle.write(json.dumps(holder) + "\n")
+            handle.flush()
+            yield self
+        finally:
+            self.lock_file.unlink(missing_ok=True)
+            handle.close()
+            if created and not any(self.root.iterdir()):
+                self.root.rmdir()  # a command that failed at once leaves no empty run folder
+
+    def _acquire_lock(self):
+        """The open lock file, flocked by this process; the running holder's command as an error."""
+        while True:
+            try:
+                self.root.mkdir(parents=True, exist_ok=True)
+                handle = open(self.lock_file, "a+")
+            except OSError as error:
+                raise UserInputError(
+                    f"--run {self.root}: cannot write the run folder ({error.strerror})"
+                ) from None
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = _lock_holder(handle, wait=True)
+                handle.close()
+                running = (
+                    f"`{holder['command']}` (pid {holder['pid']}, since {holder['started_at']})"
+                    if holder
+                    else "another command"
+                )
+                raise UserInputError(
+                    f"--run {self.root}: in use by {running}; wait for it to finish or use another --run"
+                ) from None
+            # the holder before us may have removed the file between our open and our flock
+            if self.lock_file.exists() and os.stat(self.lock_file).st_ino == os.fstat(handle.fileno()).st_ino:
+                return handle
+            handle.close()
 
 
 def write_text(path: Path | str, text: str) -> Path:
@@ -156,7 +224,7 @@ def record_stage(
     """Append this stage's entry to the run manifest (rewritten atomically) and return it."""
     entry = {
         "stage": stage,
-        "finished_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "finished_at": _now(),
         "config": config.model_dump(mode="json") if hasattr(config, "model_dump") else config,
         "seed": seed,
         "inputs": {str(path): file_sha256(path) for path in inputs or [] if Path(path).is_file()},
@@ -170,6 +238,54 @@ def record_stage(
     manifest["stages"].append(entry)
     write_json(run.manifest, manifest)
     return entry
+
+
+def checkpoint(
+    path: Path, settings: dict[str, Any], resume: bool, device: Any = "cpu"
+) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
+    """A resumable stage's checkpoint at `path`: the state to resume from (None: start afresh; only
+    with `resume`) and the function that saves a state there, atomically, with the `settings` a
+    resume must share (a checkpoint of other settings is an error, not a silent mix)."""
+    import torch  # here, so that the lock and the writers load without it
+    resume_from = None
+    if resume and path.is_file():
+        try:
+            resume_from = torch.load(path, map_location=device, weights_only=True)
+        except Exception as error:  # torch raises several types for a damaged file
+            raise UserInputError(
+                f"--resume: {path} is not a readable checkpoint ({str(error).splitlines()[0]}); "
+                "rerun without --resume to start again"
+            ) from None
+        if not isinstance(resume_from, dict) or resume_from.get("config") != settings:
+            raise UserInputError(
+                f"--resume: {path} was written with other settings; rerun without --resume to start again"
+            )
+
+    def save_checkpoint(state: dict[str, Any]) -> None:
+        with atomic_path(path) as temporary:
+            torch.save({**state, "config": settings}, temporary)
+
+    return resume_from, save_checkpoint
+
+
+def _lock_holder(handle: Any, wait: bool = False) -> dict[str, Any] | None:
+    """The pid, command and start of the lock's holder, as written in the file; None when empty or
+    unreadable (with `wait`, read again for a moment: the holder writes it just after its flock)."""
+    for _ in range(20 if wait else 1):
+        handle.seek(0)
+        try:
+            holder = json.loads(handle.read())
+            if isinstance(holder, dict) and {"pid", "command", "started_at"} <= holder.keys():
+                return holder
+        except ValueError:
+            pass
+        if wait:
+            time.sleep(0.05)
+    return None
+
+
+def _now() -> str:
+    return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
 def _json_default(value: Any) -> Any:

@@ -1,5 +1,7 @@
 """Stage `fit-reward`: DIR/data/{train,val}.parquet -> DIR/reward/<method>/ (model.pt, config.json,
-metrics.csv, metrics.json, training_curve.png).
+metrics.csv, metrics.json, training_curve.png). A checkpoint after each validation goes to
+DIR/reward/.checkpoints/<method>.pt; `--resume` continues from it and ends with the same model as
+an uninterrupted run.
 
 The episodic return R_ep of a stay is its terminal reward (`terminal`) or the sum of its
 hand-designed rewards clipped to [-15, 15] (`hand-sum`). With `noise` n > 0 the training returns
@@ -24,7 +26,16 @@ import pandas as pd
 import pydantic
 import torch
 
-from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table
+from pipelines.artifacts import (
+    RunFolder,
+    atomic_path,
+    checkpoint,
+    file_sha256,
+    record_stage,
+    save_figure,
+    write_json,
+    write_table,
+)
 from pipelines.progress import progress_bar
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.errors import UserInputError
@@ -51,6 +62,9 @@ class FitRewardConfig(PreferenceConfig, RRDConfig):
     )
     noise: float = pydantic.Field(0.0, ge=0, description="n of xi ~ Uniform(-n, n) added to training R_ep")
     device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
+    resume: bool = pydantic.Field(
+        False, description="Continue from the last checkpoint of the same settings and data."
+    )
 
     def reward_model_config(self) -> PreferenceConfig | RRDConfig:
         model_class = PreferenceConfig if self.method == "preference" else RRDConfig
@@ -151,8 +165,23 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
     val_return = episodic_return(val_frame, config.episodic)
 
     model = build_model(config, device)
+    # a checkpoint after each validation; one of other settings or other data is refused
+    settings = {
+        **config.model_dump(mode="json", exclude={"device", "resume"}),
+        "inputs": [file_sha256(train_path), file_sha256(val_path)],
+    }
+    resume_from, save_checkpoint = checkpoint(
+        run.reward / ".checkpoints" / f"{config.method}.pt", settings, config.resume, device
+    )
     with progress_bar(f"fit-reward {config.method}", total=config.steps, quiet=quiet) as progress:
-        model.fit(train, train_return, val=(val, val_return), progress=progress)
+        model.fit(
+            train,
+            train_return,
+            val=(val, val_return),
+            progress=progress,
+            on_checkpoint=save_checkpoint,
+            resume_from=resume_from,
+        )
 
     folder = run.reward / config.method
     history = pd.DataFrame(model.history_)

@@ -28,7 +28,7 @@ import pyarrow.parquet
 import pydantic
 import torch
 
-from pipelines.artifacts import RunFolder, atomic_path, record_stage, save_figure, write_json, write_table
+from pipelines.artifacts import RunFolder, checkpoint, record_stage, save_figure, write_json, write_table
 from pipelines.behaviour_cache import fit_run_physician
 from pipelines.progress import progress_bar
 from pipelines.selection import CheckpointScore, Selector, ValidationScorer
@@ -344,27 +344,15 @@ def _checkpoint(
 ) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
     """The checkpoint of these seeds: the state to resume from (None: start afresh) and the function
     that saves a state there, atomically, with the settings a resume must share."""
-    checkpoint = run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
-    settings = _resumable(algo_config)
-    resume_from = None
-    if config.resume and checkpoint.is_file():
-        resume_from = torch.load(checkpoint, map_location=device, weights_only=True)
-        if resume_from.get("config") != settings:
-            raise UserInputError(
-                f"--resume: {checkpoint} was written with other settings; "
-                "rerun without --resume to start again"
-            )
+    path = run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
+    resume_from, save_checkpoint = checkpoint(path, _resumable(algo_config), config.resume, device)
+    if resume_from is not None:
         asked = next((getattr(algo_config, key) for key in LENGTH_FIELDS if hasattr(algo_config, key)), None)
         if asked is not None and resume_from["step"] >= asked:  # what its last step learned is not in it
             raise UserInputError(
-                f"--resume: {checkpoint} is after step {resume_from['step']}; ask for more "
+                f"--resume: {path} is after step {resume_from['step']}; ask for more "
                 f"--steps than {asked}, or rerun without --resume to start again"
             )
-
-    def save_checkpoint(state: dict[str, Any]) -> None:
-        with atomic_path(checkpoint) as temporary:
-            torch.save({**state, "config": settings}, temporary)
-
     return resume_from, save_checkpoint
 
 

@@ -2,7 +2,8 @@
 
 A crash or a kill never leaves a half-written file under the final name, and the file gets the
 usual mode (0666 less the umask; `mkstemp` alone makes it 0600). Every artifact of every stage
-and every saved policy is written through `atomic_path`.
+and every saved policy is written through `atomic_path`. A folder that cannot be created or written
+is a UserInputError naming the file (a one-line error in the CLI).
 """
 
 from __future__ import annotations
@@ -13,6 +14,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Iterator
 
+from sepsis_rl.errors import UserInputError
+
+TEMPORARY_GLOB = ".*.tmp"  # the temporary files of atomic_path; a killed writer leaves them behind
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
@@ -21,13 +25,22 @@ os.umask(_UMASK)
 def atomic_path(path: Path | str) -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it onto `path` only if the block succeeds."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UserInputError(f"{path}: cannot create the folder {path.parent} ({error.strerror})") from None
+    try:
+        handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as error:
+        raise UserInputError(f"{path}: cannot write in {path.parent} ({error.strerror})") from None
     os.close(handle)
     temporary_path = Path(temporary)
     try:
         yield temporary_path
         os.chmod(temporary_path, 0o666 & ~_UMASK)
-        os.replace(temporary_path, path)
+        try:
+            os.replace(temporary_path, path)
+        except OSError as error:  # e.g. a folder of that name
+            raise UserInputError(f"{path}: cannot write it ({error.strerror})") from None
     finally:
         temporary_path.unlink(missing_ok=True)

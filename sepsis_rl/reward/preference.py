@@ -234,11 +234,14 @@ class PreferenceRewardModel:
         episodic_return: np.ndarray,
         val: tuple[TrajectoryBatch, np.ndarray] | None = None,
         progress: Callable[..., None] | None = None,
+        on_checkpoint: Callable[[dict], None] | None = None,
+        resume_from: dict | None = None,
     ) -> PreferenceRewardModel:
         """Train from scratch on `batch` (its returns span the trajectory space); validate on `val`
         every `eval_every` steps, stop early on `selection_metric` and keep the weights of its best
         value (`best_step_`). Each history row has the class-weighted val loss of eq. 10
-        (`val_loss`), the unweighted `val_log_loss` and `val_macro_f1`, all on whole val stays."""
+        (`val_loss`), the unweighted `val_log_loss` and `val_macro_f1`, all on whole val stays.
+        `on_checkpoint(state)` after each validation; `resume_from` such a state continues the fit."""
         self._start(batch)
         episodic_return = np.asarray(episodic_return, dtype=np.float64)
         self.low_, self.high_ = float(episodic_return.min()), float(episodic_return.max())
@@ -257,6 +260,9 @@ class PreferenceRewardModel:
             progress,
             selected,
             higher_is_better,
+            sampling=(self.optimizer_, self.rng_),
+            on_checkpoint=on_checkpoint,
+            resume_from=resume_from,
         )
         return self
 

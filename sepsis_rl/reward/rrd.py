@@ -95,10 +95,13 @@ class RRDRewardModel:
         episodic_return: np.ndarray,
         val: tuple[TrajectoryBatch, np.ndarray] | None = None,
         progress: Callable[..., None] | None = None,
+        on_checkpoint: Callable[[dict], None] | None = None,
+        resume_from: dict | None = None,
     ) -> RRDRewardModel:
         """Train from scratch; validate on `val` (all of each trajectory's steps) every
         `eval_every` steps, stop early on that loss (`val_loss`) and keep the weights of its best
-        value (`best_step_`)."""
+        value (`best_step_`). `on_checkpoint(state)` after each validation; `resume_from` such a
+        state continues the fit."""
         self._start(batch)
         train = self._tensors(batch, episodic_return)
         validate = None
@@ -106,7 +109,14 @@ class RRDRewardModel:
             val_data = self._tensors(*val)
             validate = lambda: {"val_loss": self._validation_loss(val_data)}  # noqa: E731
         self.history_, self.best_step_ = fit_with_early_stopping(
-            self.network_, lambda n_steps: self._train_steps(train, n_steps), validate, self.config, progress
+            self.network_,
+            lambda n_steps: self._train_steps(train, n_steps),
+            validate,
+            self.config,
+            progress,
+            sampling=(self.optimizer_, self.rng_),
+            on_checkpoint=on_checkpoint,
+            resume_from=resume_from,
         )
         return self
 

@@ -1,0 +1,115 @@
+"""What the hardening tests and `benchmarks/reliability.py` share: real `sepsis-rl` subprocesses,
+a process that holds a run's lock, SIGKILL at a random moment, and snapshots of a run folder."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pyarrow.parquet
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+CLI = [sys.executable, "-c", "from cli.main import app; app()"]
+ENVIRONMENT = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+# holds `DIR/.lock` as the command given, prints "held", then sleeps until killed
+HOLD_LOCK = (
+    "import sys, time; from pathlib import Path; from pipelines.artifacts import RunFolder\n"
+    "with RunFolder(Path(sys.argv[1])).lock(sys.argv[2]):\n"
+    "    print('held', flush=True); time.sleep(600)"
+)
+
+
+def sepsis_rl(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    """`sepsis-rl ARGS` in a fresh process (as a user runs it), its output captured."""
+    return subprocess.run(
+        [*CLI, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=ENVIRONMENT
+    )
+
+
+def start_sepsis_rl(*args: str) -> subprocess.Popen:
+    return subprocess.Popen(
+        [*CLI, *args], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=ENVIRONMENT
+    )
+
+
+def hold_lock(run: Path, command: str) -> subprocess.Popen:
+    """A process holding `run`'s lock as `command`, returned once it holds it."""
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLD_LOCK, str(run), command],
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+        env=ENVIRONMENT,
+    )
+    assert holder.stdout.readline().strip() == "held"
+    return holder
+
+
+def dead_pid() -> int:
+    """The pid of a process that has exited."""
+    process = subprocess.Popen([sys.executable, "-c", "pass"])
+    process.wait()
+    return process.pid
+
+
+def kill_after(process: subprocess.Popen, seconds: float) -> bool:
+    """SIGKILL `process` after `seconds` unless it ended first; whether it was killed."""
+    try:
+        process.wait(timeout=seconds)
+        return False
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+        return True
+
+
+def run_files(run: Path) -> dict[str, str]:
+    """sha256 of every file of the run a user sees (hidden checkpoints, caches and the lock aside),
+    by path relative to the run; the manifest, which holds times, is checked apart."""
+    return {
+        str(path.relative_to(run)): hashlib.sha256(path.read_bytes()).hexdigest()
+        for path in sorted(run.rglob("*"))
+        if path.is_file()
+        and path.name != "manifest.json"
+        and not any(part.startswith(".") for part in path.relative_to(run).parts)
+    }
+
+
+def unreadable_artifacts(run: Path) -> list[str]:
+    """Every visible artifact that does not load whole: a partial file under a final name."""
+    bad = []
+    for path in sorted(run.rglob("*")):
+        if not path.is_file() or any(part.startswith(".") for part in path.relative_to(run).parts):
+            continue
+        try:
+            if path.suffix == ".json":
+                json.loads(path.read_text())
+            elif path.suffix == ".parquet":
+                pyarrow.parquet.read_table(path)
+            elif path.suffix == ".pt":
+                torch.load(path, weights_only=True)
+            elif path.suffix == ".png":
+                assert path.read_bytes().endswith(b"IEND\xaeB`\x82")
+            elif path.suffix in (".csv", ".md"):
+                assert path.read_bytes().endswith(b"\n")
+        except Exception:
+            bad.append(str(path.relative_to(run)))
+    return bad
+
+
+def leftover_temporaries(run: Path) -> list[str]:
+    return [str(path.relative_to(run)) for path in run.rglob(".*.tmp")]
+
+
+def wait_for(path: Path, timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while not path.exists():
+        assert time.monotonic() < deadline, f"{path} did not appear"
+        time.sleep(0.05)
