@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sepsis_rl.cohort.presets import column_preset
 from sepsis_rl.cohort.schema import (
     BLOC_COLUMN,
     FEATURE_COLUMNS,
@@ -117,6 +118,9 @@ def read_mimictable(path: Path | str, column_map: Path | str | None = None) -> p
 
 
 def read_cohort(path: Path | str, input_format: str, column_map: Path | str | None = None) -> pd.DataFrame:
+    preset = column_preset(column_map)
+    if preset is not None:
+        preset.check_format(input_format)
     if input_format == "hourly":
         return read_hourly(path, column_map)
     if input_format == "mimictable":
@@ -140,6 +144,10 @@ def require_outcome(frame: pd.DataFrame, outcome: str, path: Path | str) -> None
 
 def _read_renamed(path: Path, column_map: Path | str | None, known_columns: tuple[str, ...]) -> pd.DataFrame:
     frame = read_table(path)
+    preset = column_preset(column_map)
+    if preset is not None:
+        frame = apply_column_map(frame, preset.renames_in(frame), path, preset.name)
+        return preset.convert_units(frame, path)
     if column_map is not None:
         frame = apply_column_map(frame, read_column_map(column_map, known_columns), path, Path(column_map))
     return frame
