@@ -27,8 +27,9 @@ learner's bound, so a Q-value that has drifted out of the reward's range is not 
 Q(s, .) and the online Q(s', .) that picks a* come from one pass of the online network over the
 batch's s and s' rows together (the s' rows detached): one forward, one set of batch-norm
 statistics. The target network also runs on batch statistics, so only the online network's
-running statistics are ever used (for prediction). bcq and cql only change defaults; d3qn-ec
-overrides `_start` (its memory, built once) and `_extra_loss` (the memory term).
+running statistics are ever used (for prediction). The variants override nothing else: bcq is
+this learner with its defaults, cql changes the default of `cql_alpha`, and d3qn-ec overrides
+`_start` (its memory, built once) and `_extra_loss` (the memory term).
 """
 
 from __future__ import annotations
@@ -219,7 +220,8 @@ class D3QN(GradientLearner):
         return loss, {"mean_q": q_taken.detach().mean(dim=1)}, {"td_error": td_error.detach()}
 
     def _after_descent(self) -> None:
-        torch._foreach_lerp_(self.target_parameters_, self.online_parameters_, self.config.tau)
+        for target, online in zip(self.target_parameters_, self.online_parameters_):
+            target.lerp_(online, self.config.tau)
 
     def _after_step(self, indices: np.ndarray, feedback: Tensors) -> None:
         self.replay_.update(indices, feedback["td_error"].cpu().numpy())

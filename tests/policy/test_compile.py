@@ -1,4 +1,4 @@
-"""The compiled gradient step (torch.compile of forward, backward and Adam) against the eager one."""
+"""The compiled gradient (torch.compile of forward and backward) against the eager one, in the step."""
 
 import copy
 import re
@@ -7,15 +7,22 @@ import pytest
 import torch
 
 from sepsis_rl.policy import BCQ, CQL, D3QN, D3QNEC, BehaviourCloning, trainer
-from sepsis_rl.policy.trainer import COMPILE_FROM_STEPS
+from sepsis_rl.policy.compiled_step import (
+    COMPILE_FROM_STEPS,
+    compiled_gradients,
+    compiles,
+    functional_gradients,
+)
+from sepsis_rl.policy.trainer import Trainer
 
 
 def built(cls, transitions, n_actions):
-    """A learner after one eager step, in training mode, with its state to come back to."""
-    learner = cls(cls.config_class(steps=1, compile="off"), seeds=[0, 1]).fit(transitions, n_actions)
-    for module in learner._training_modules().values():
+    """A trainer after one eager step, in training mode, with its state to come back to."""
+    trainer = Trainer(cls(cls.config_class(steps=1, compile="off"), seeds=[0, 1]), transitions, n_actions)
+    trainer.run()
+    for module in trainer.learner._training_modules().values():
         module.train()
-    return learner, learner.training_state(1)
+    return trainer, trainer.state(1)
 
 
 ALGORITHMS = [D3QNEC, CQL, BCQ, BehaviourCloning]
@@ -36,23 +43,19 @@ def before_batch_norm(name: str) -> bool:
     ],
 )
 def test_the_functional_step_is_the_eager_step(cls, compiled, cohort_transitions):
-    """torch.func.grad + `_adam_in_graph`, traced as it runs (uncompiled) and compiled, against autograd +
-    torch's fused Adam, from the same state on the same batch."""
-    learner, state = built(cls, cohort_transitions, 25)
-    batch, _ = learner._sample()
-    eager_loss, eager_metrics, eager_feedback = learner._eager_step(batch)
-    eager = copy.deepcopy(learner.training_state(2)["modules"])
-    eager_adam = copy.deepcopy(learner.optimiser_.state_dict()["state"])
-    learner._load_training_state(state)
-    step = (
-        learner._compiled_step()
-        if compiled
-        else lambda batch: learner._functional_step(batch, *learner._adam_scalars())
-    )
-    loss, metrics, feedback = step(batch)
-    functional = learner.training_state(2)["modules"]
-    names = [name for name, _ in learner.loss_graph_.named_parameters()]
-    for index, values in learner.optimiser_.state_dict()["state"].items():
+    """The step with torch.func.grad's gradient, run as it is (uncompiled) and compiled, against the step
+    with autograd's, from the same state on the same batch."""
+    trainer, state = built(cls, cohort_transitions, 25)
+    batch, _ = trainer.learner._sample()
+    eager_loss, eager_metrics, eager_feedback = trainer.step(batch)
+    eager = copy.deepcopy(trainer.state(2)["modules"])
+    eager_adam = copy.deepcopy(trainer.optimiser.state_dict()["state"])
+    trainer.load_state(state)
+    trainer.gradients = (compiled_gradients if compiled else functional_gradients)(trainer.loss_module)
+    loss, metrics, feedback = trainer.step(batch)
+    functional = trainer.state(2)["modules"]
+    names = [name for name, _ in trainer.loss_module.named_parameters()]
+    for index, values in trainer.optimiser.state_dict()["state"].items():
         assert values["step"] == eager_adam[index]["step"] == 2
         for moment in ("exp_avg", "exp_avg_sq") if not before_batch_norm(names[index]) else ():
             expected = eager_adam[index][moment]
@@ -88,12 +91,11 @@ def test_the_functional_step_is_the_eager_step(cls, compiled, cohort_transitions
 
 
 def test_compile_auto_compiles_long_runs_only(chain_transitions):
-    short = D3QN(D3QN.config_class(steps=30), seeds=[0])
-    assert not short._compiles()
-    assert D3QN(D3QN.config_class(steps=COMPILE_FROM_STEPS), seeds=[0])._compiles()
-    assert D3QN(D3QN.config_class(steps=30, compile="on"), seeds=[0])._compiles()
-    assert not D3QN(D3QN.config_class(steps=10 * COMPILE_FROM_STEPS, compile="off"), seeds=[0])._compiles()
-    assert not short.fit(chain_transitions, 4).compiled_
+    assert not compiles("auto", 30)
+    assert compiles("auto", COMPILE_FROM_STEPS)
+    assert compiles("on", 30)
+    assert not compiles("off", 10 * COMPILE_FROM_STEPS)
+    assert not D3QN(D3QN.config_class(steps=30), seeds=[0]).fit(chain_transitions, 4).compiled_
 
 
 def test_a_compiler_failure_trains_eagerly_with_one_warning(chain_transitions, monkeypatch):
@@ -130,10 +132,15 @@ def test_compiled_training_is_repeatable_and_resumes_exactly(chain_transitions):
     assert first.curve_ == again.curve_ == resumed.curve_
 
 
-def test_the_adam_scalars_are_the_bias_corrections_of_the_coming_step(chain_transitions):
-    learner = D3QN(D3QN.config_class(steps=2, learning_rate=0.01, compile="off"), seeds=[0]).fit(
-        chain_transitions, 4
-    )
-    step_size, bias_correction2_sqrt = learner._adam_scalars()  # two steps taken: t = 3
-    assert float(step_size) == pytest.approx(0.01 / (1 - 0.9**3))  # 0.01 / 0.271
-    assert float(bias_correction2_sqrt) == pytest.approx((1 - 0.999**3) ** 0.5)  # sqrt(0.002997)
+def test_the_first_adam_step_moves_each_weight_by_the_step_size(chain_transitions):
+    """Bias-corrected, Adam's first step is lr * g / (|g| + eps): lr for every weight whose gradient is
+    far above eps (uncorrected, it would be lr * 0.1 / sqrt(0.001), 3.2 lr)."""
+    untrained = D3QN(D3QN.config_class(steps=1, learning_rate=0.01, compile="off"), seeds=[0])
+    trainer = Trainer(untrained, chain_transitions, 4)
+    before = copy.deepcopy(untrained.online.state_dict())
+    trainer.run()
+    for name, weight in untrained.online.named_parameters():
+        change = (weight.detach() - before[name]).abs()
+        assert float(change.max()) <= 0.01 * (1 + 1e-5), name
+        if not before_batch_norm(name):
+            assert float(change.median()) == pytest.approx(0.01, rel=1e-3), name

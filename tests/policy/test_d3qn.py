@@ -40,8 +40,8 @@ def test_resume_ends_with_the_weights_of_an_uninterrupted_run(chain_transitions)
     uninterrupted = D3QN(config, seeds=[0, 1]).fit(chain_transitions, 4, on_checkpoint=checkpoints.append)
     assert [state["step"] for state in checkpoints] == [40, 80]
     resumed = D3QN(config, seeds=[0, 1]).fit(chain_transitions, 4, resume_from=checkpoints[0])
-    for name, tensor in uninterrupted.training_state(120)["modules"]["online"].items():
-        assert torch.equal(tensor, resumed.training_state(120)["modules"]["online"][name]), name
+    for name, tensor in uninterrupted.weights().items():
+        assert torch.equal(tensor, resumed.weights()[name]), name
     assert uninterrupted.curve_ == resumed.curve_
 
 

@@ -1,0 +1,181 @@
+"""Gradient steps per second of d3qn-ec and cql training, eager and compiled, for the trainer of the
+working tree against the trainer of a baseline commit, side by side in one run.
+
+    nice -n 10 .venv/bin/python benchmarks/trainer_step.py [--steps 1500] [--repeats 5] [--seeds 3]
+                                                           [--baseline COMMIT]
+
+The baseline is the package's `sepsis_rl/policy/` at BASELINE (the trainer with its hand-written
+Adam on torch internals), written by `git show` into a temporary package and imported beside
+today's; nothing of it is kept in the repository. Both fit the same synthetic transitions with the
+same settings and seeds. Each repeat measures old and new one after the other for every
+(algorithm, compile) pair, so a burst of load from other users of the machine hits both; the ratio
+new / old is taken per repeat, and its median and range are reported. Rates are steps per second
+of the process's CPU time from the first point of the training curve (after the set-up and the
+compile) to the last. One torch thread. Writes reports/benchmarks/trainer.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import platform
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import torch
+
+import sepsis_rl.policy
+from sepsis_rl.policy.replay import Transitions
+
+BASELINE = "6dd1ad5"  # the last commit before the trainer was split into policy, trainer and compiled step
+N_TRANSITIONS, STATE_DIM, N_ACTIONS, STAY_LENGTH = 20_000, 48, 25, 18
+ALGORITHMS = ("d3qn-ec", "cql")
+# d3qn-ec's memory is a per-index lookup during training: fewer clusters only shorten the set-up
+SETTINGS = {"d3qn-ec": {"n_clusters": 50}, "cql": {}}
+AGREEMENT_STEPS = 300
+REPORT = Path("reports/benchmarks/trainer.md")
+
+
+def synthetic_transitions(seed: int = 0) -> Transitions:
+    rng = np.random.default_rng(seed)
+    states = rng.normal(size=(N_TRANSITIONS, STATE_DIM)).astype(np.float32)
+    dones = (np.arange(N_TRANSITIONS) % STAY_LENGTH == STAY_LENGTH - 1).astype(np.float32)
+    rewards = (dones * rng.choice([-15.0, 15.0], N_TRANSITIONS)).astype(np.float32)
+    next_states = np.roll(states, -1, axis=0)
+    next_states[dones > 0] = states[dones > 0]
+    return Transitions(
+        states,
+        rng.integers(0, N_ACTIONS, N_TRANSITIONS),
+        rewards,
+        next_states,
+        dones,
+        np.arange(N_TRANSITIONS) // STAY_LENGTH,
+    )
+
+
+def baseline_package(commit: str, folder: Path) -> ModuleType:
+    """`sepsis_rl/policy/` at `commit` as the package `baseline_policy` (its own imports redirected)."""
+    package = folder / "baseline_policy"
+    package.mkdir()
+    names = subprocess.run(
+        ["git", "ls-tree", "--name-only", f"{commit}:sepsis_rl/policy/"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    for name in (name for name in names if name.endswith(".py")):
+        source = subprocess.run(
+            ["git", "show", f"{commit}:sepsis_rl/policy/{name}"], capture_output=True, text=True, check=True
+        ).stdout
+        (package / name).write_text(re.sub(r"\bsepsis_rl\.policy\b", "baseline_policy", source))
+    sys.path.insert(0, str(folder))
+    return importlib.import_module("baseline_policy")
+
+
+def timed_fit(cls, transitions: Transitions, steps: int, seeds: list[int], compile: str) -> float:
+    """Gradient steps per CPU second of `fit`, from the first point of the training curve to the last."""
+    marks: list[float] = []
+    config = cls.config_class(
+        steps=steps + 100, log_every=100, checkpoint_every=0, compile=compile, **SETTINGS[cls.algo]
+    )
+    learner = cls(config, seeds=seeds).fit(
+        transitions, N_ACTIONS, progress=lambda done, total, **metrics: marks.append(time.process_time())
+    )
+    if compile == "on" and not learner.compiled_:
+        raise SystemExit(f"{cls.algo}: torch.compile failed here, so the compiled rows cannot be measured")
+    return steps / (marks[-1] - marks[0])
+
+
+def largest_difference(old_cls, new_cls, transitions: Transitions, seeds: list[int], compile: str) -> float:
+    """max |w_new - w_old| over every weight after AGREEMENT_STEPS steps from the same seeds."""
+    config = {
+        "steps": AGREEMENT_STEPS,
+        "log_every": 100,
+        "checkpoint_every": 0,
+        "compile": compile,
+        **SETTINGS[new_cls.algo],
+    }
+    old = old_cls(old_cls.config_class(**config), seeds=seeds).fit(transitions, N_ACTIONS).weights()
+    new = new_cls(new_cls.config_class(**config), seeds=seeds).fit(transitions, N_ACTIONS).weights()
+    return max(float((new[name] - old[name]).abs().max()) for name in old)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--steps", type=int, default=1500, help="gradient steps per measurement")
+    parser.add_argument("--repeats", type=int, default=5, help="interleaved old/new measurements per row")
+    parser.add_argument("--seeds", type=int, default=3, help="stacked seeds (train-policy --seeds 0,1,2)")
+    parser.add_argument("--baseline", default=BASELINE, help="the commit whose trainer is the old one")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    transitions, seeds = synthetic_transitions(), list(range(args.seeds))
+    with tempfile.TemporaryDirectory() as folder:
+        baseline = baseline_package(args.baseline, Path(folder))
+        implementations = {"old": baseline.ALGORITHMS, "new": sepsis_rl.policy.ALGORITHMS}
+        rows = [(algo, compile) for algo in ALGORITHMS for compile in ("off", "on")]
+        rates = {(impl, *row): [] for impl in implementations for row in rows}
+        for _ in range(args.repeats):
+            for algo, compile in rows:
+                for impl, registry in implementations.items():
+                    rates[impl, algo, compile].append(
+                        timed_fit(registry[algo], transitions, args.steps, seeds, compile)
+                    )
+        differences = {
+            row: largest_difference(
+                baseline.ALGORITHMS[row[0]], sepsis_rl.policy.ALGORITHMS[row[0]], transitions, seeds, row[1]
+            )
+            for row in rows
+        }
+
+    lines = [
+        "# Trainer step benchmark: the split trainer against the baseline",
+        "",
+        f"`{' '.join(['nice -n 10 .venv/bin/python benchmarks/trainer_step.py', *sys.argv[1:]])}`",
+        "",
+        f"On {platform.machine()}, torch {torch.__version__}, one torch thread; {N_TRANSITIONS:,} synthetic "
+        f"transitions x {STATE_DIM} features, {N_ACTIONS} actions, {len(seeds)} stacked seeds, the "
+        f"algorithms' default networks and batch; old: `sepsis_rl/policy/` at {args.baseline}, new: the "
+        f"working tree. {args.repeats} repeat(s) of {args.steps:,} steps, old and new side by side in each.",
+        "Rates are gradient steps per second of the process's CPU time (the machine is shared); the ratio",
+        "new / old is taken within each repeat: median [smallest, largest].",
+        "",
+        "| algorithm | step | old steps/s | new steps/s | new / old |",
+        "| --- | --- | ---: | ---: | ---: |",
+    ]
+    for algo, compile in rows:
+        old, new = rates["old", algo, compile], rates["new", algo, compile]
+        ratios = [n / o for n, o in zip(new, old)]
+        lines.append(
+            f"| {algo} | {'compiled' if compile == 'on' else 'eager'} | {statistics.median(old):,.0f} | "
+            f"{statistics.median(new):,.0f} | {statistics.median(ratios):.3f} "
+            f"[{min(ratios):.3f}, {max(ratios):.3f}] |"
+        )
+    lines += [
+        "",
+        f"Agreement: the largest |weight difference| between old and new after {AGREEMENT_STEPS} steps "
+        "from the same seeds (0 = bit for bit).",
+        "",
+        "| algorithm | step | max abs difference |",
+        "| --- | --- | ---: |",
+        *[
+            f"| {algo} | {'compiled' if compile == 'on' else 'eager'} | {differences[algo, compile]:.3g} |"
+            for algo, compile in rows
+        ],
+        "",
+    ]
+    REPORT.parent.mkdir(parents=True, exist_ok=True)
+    REPORT.write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
