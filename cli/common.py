@@ -10,7 +10,7 @@ from typing import Annotated, Any, Callable, Optional
 
 import typer
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 
 RunOption = Annotated[Path, typer.Option("--run", help="Run folder that this command reads and writes.")]
 SeedOption = Annotated[Optional[int], typer.Option("--seed", help="Random seed (same seed, same numbers).")]
@@ -23,9 +23,15 @@ ConfigOption = Annotated[
 QuietOption = Annotated[bool, typer.Option("--quiet", help="No progress bars, only the summary.")]
 
 
-def guarded(command: Callable[..., Any]) -> Callable[..., Any]:
+def guarded(
+    command: Callable[..., Any] | None = None, *, flag_of: dict[str, str] | None = None
+) -> Callable[..., Any]:
     """Run a command; a UserInputError becomes `error: <message>` on stderr and exit code 2, and a
-    warning `warning: <message>` on stderr (not Python's file:line and source line)."""
+    warning `warning: <message>` on stderr (not Python's file:line and source line). A
+    ParameterError names each parameter by its flag: `flag_of[name]`, else `--name-with-dashes`."""
+    if command is None:
+        return functools.partial(guarded, flag_of=flag_of)
+    flags = flag_of or {}
 
     @functools.wraps(command)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -33,6 +39,10 @@ def guarded(command: Callable[..., Any]) -> Callable[..., Any]:
             warnings.showwarning = _warning_line
             try:
                 return command(*args, **kwargs)
+            except ParameterError as error:
+                message = error.renamed(lambda name: flags.get(name, "--" + name.replace("_", "-")))
+                typer.echo(f"error: {message}", err=True)
+                raise typer.Exit(code=2) from None
             except UserInputError as error:
                 typer.echo(f"error: {error}", err=True)
                 raise typer.Exit(code=2) from None

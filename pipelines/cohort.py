@@ -39,18 +39,26 @@ MAX_PATIENTS = 1_000_000  # about 60 GB of hourly rows; beyond that no machine h
 
 
 class CohortConfig(StrictConfig):
-    patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS)  # stays to generate
-    seed: int = pydantic.Field(0, ge=0)  # same seed, byte-identical cohort
-    out: Path = Path("cohort.parquet")  # output file, .csv or .parquet
-    format: Literal["hourly", "mimictable"] = "hourly"  # one row per hour, or per 4-hour bloc
+    patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS, description="Stays to generate")
+    seed: int = pydantic.Field(0, ge=0, description="Same seed, byte-identical cohort")
+    out: Path = pydantic.Field(Path("cohort.parquet"), description="Output file, .csv or .parquet")
+    format: Literal["hourly", "mimictable"] = pydantic.Field(
+        "hourly", description="One row per hour, or per 4-hour bloc"
+    )
 
 
 class SimulateConfig(StrictConfig):
-    policy: str = "physician"  # physician, no-treatment, random, oracle, or a trained policy folder
-    patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS)  # new simulated patients
-    seed: int = pydantic.Field(0, ge=0)  # which patients (the same seed gives every policy the same ones)
-    gamma: float = pydantic.Field(0.99, gt=0, le=1)  # discount of the terminal +-15 in mean_return
-    device: str = "cpu"  # where a trained policy's network runs
+    policy: str = pydantic.Field(
+        "physician", description="physician, no-treatment, random, oracle, or a trained policy folder"
+    )
+    patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS, description="New simulated patients")
+    seed: int = pydantic.Field(
+        0, ge=0, description="Which new patients (the same seed gives every policy the same ones)"
+    )
+    gamma: float = pydantic.Field(
+        0.99, gt=0, le=1, description="Discount of the terminal +-15 in mean_return"
+    )
+    device: str = pydantic.Field("cpu", description="Where a trained policy's network runs")
 
 
 def run_cohort(config: CohortConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

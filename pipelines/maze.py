@@ -32,17 +32,9 @@ from pipelines.artifacts import (
     write_text,
 )
 from pipelines.progress import progress_bar
+from sepsis_rl.config import Seeds, comma_list
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.maze.online import METHODS, Method, OnlineConfig, run_online
-
-
-def comma_list(value: Any) -> Any:
-    """`a,b,c` from the command line or TOML as a list; lists pass through."""
-    if isinstance(value, str):
-        return [part.strip() for part in value.split(",") if part.strip()]
-    if isinstance(value, int):
-        return [value]
-    return value
 
 
 class MazeConfig(OnlineConfig):
@@ -51,7 +43,7 @@ class MazeConfig(OnlineConfig):
     methods: list[Method] = pydantic.Field(
         default_factory=lambda: ["preference"], description="methods to run, comma-separated, or `all`"
     )
-    seeds: list[pydantic.NonNegativeInt] = pydantic.Field(
+    seeds: Seeds = pydantic.Field(
         default_factory=lambda: [0, 1, 2, 3, 4], description="one run per seed (Figure 2: five)"
     )
 
@@ -60,11 +52,6 @@ class MazeConfig(OnlineConfig):
     def _methods(cls, value: Any) -> Any:
         value = comma_list(value)
         return list(METHODS) if value == ["all"] else value
-
-    @pydantic.field_validator("seeds", mode="before")
-    @classmethod
-    def _seeds(cls, value: Any) -> Any:
-        return comma_list(value)
 
     @pydantic.model_validator(mode="after")
     def _not_empty(self) -> MazeConfig:

@@ -16,6 +16,7 @@ import pydantic
 from pipelines.artifacts import RunFolder, record_stage, write_json, write_parquet
 from pipelines.progress import progress_bar
 from sepsis_rl.actions import N_ACTIONS
+from sepsis_rl.cohort.presets import COLUMNS_DESCRIPTION
 from sepsis_rl.cohort.readers import read_cohort, require_outcome
 from sepsis_rl.cohort.schema import (
     FEATURE_COLUMNS,
@@ -37,19 +38,27 @@ from sepsis_rl.features.transform import CohortTransform, TransformConfig, out_o
 
 
 class PreprocessConfig(StrictConfig):
-    input: Path | None = (
-        None  # hourly or mimictable file (.csv or .parquet); None: generate the synthetic cohort
+    input: Path | None = pydantic.Field(
+        None, description="Cohort file (.csv or .parquet); unset: generate the synthetic cohort."
     )
-    format: Literal["hourly", "mimictable"] = "hourly"  # layout of --input
-    columns: Path | None = None  # TOML `design_name = "user column"` renaming the input's columns
-    outcome: Literal["died_in_hosp", "mortality_90d"] = "died_in_hosp"  # outcome behind `died` and rewards
-    patients: int = pydantic.Field(5000, gt=0)  # synthetic stays to generate when --input is omitted
-    seed: int = pydantic.Field(0, ge=0)  # split shuffle (and the synthetic cohort)
-    train_fraction: float = pydantic.Field(0.7, gt=0, le=1)  # share of stays in train
-    val_fraction: float = pydantic.Field(0.1, ge=0, lt=1)  # share of stays in val
-    test_fraction: float = pydantic.Field(0.2, ge=0, lt=1)  # share of stays in test
-    min_steps: int = pydantic.Field(2, ge=1)  # stays with fewer 4-hour steps are dropped ("too short")
-    hand_reward: HandRewardConfig = HandRewardConfig()  # eq. 15 constants of reward_hand
+    format: Literal["hourly", "mimictable"] = pydantic.Field("hourly", description="Layout of --input")
+    columns: Path | None = pydantic.Field(None, description=COLUMNS_DESCRIPTION)
+    outcome: Literal["died_in_hosp", "mortality_90d"] = pydantic.Field(
+        "died_in_hosp", description="Outcome behind `died` and rewards"
+    )
+    patients: int = pydantic.Field(
+        5000, gt=0, description="Synthetic stays to generate when --input is omitted"
+    )
+    seed: int = pydantic.Field(0, ge=0, description="Split shuffle (and the synthetic cohort)")
+    train_fraction: float = pydantic.Field(0.7, gt=0, le=1, description="Share of stays in train")
+    val_fraction: float = pydantic.Field(0.1, ge=0, lt=1, description="Share of stays in val")
+    test_fraction: float = pydantic.Field(0.2, ge=0, lt=1, description="Share of stays in test")
+    min_steps: int = pydantic.Field(
+        2, ge=1, description='Stays with fewer 4-hour steps are dropped ("too short")'
+    )
+    hand_reward: HandRewardConfig = pydantic.Field(
+        HandRewardConfig(), description="Eq. 15 constants of reward_hand"
+    )
 
     @pydantic.model_validator(mode="after")
     def _fractions_sum_to_one(self) -> PreprocessConfig:

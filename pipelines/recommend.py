@@ -14,10 +14,12 @@ from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
+import pydantic
 
 from pipelines.artifacts import RunFolder, record_stage, write_table
 from pipelines.progress import progress_bar
 from sepsis_rl.actions import bins_of
+from sepsis_rl.cohort.presets import COLUMNS_DESCRIPTION
 from sepsis_rl.cohort.readers import read_cohort
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
@@ -28,12 +30,14 @@ from sepsis_rl.runtime import resolve_device
 
 
 class RecommendConfig(StrictConfig):
-    policy: Path  # a policy folder from train-policy (DIR/policies/<algo>-<reward>-s<seed>)
-    input: Path  # the new patients' cohort (.csv or .parquet)
-    format: Literal["hourly", "mimictable"] = "hourly"  # layout of --input
-    columns: Path | None = None  # TOML `design_name = "user column"` renaming the input's columns
-    out: Path  # the recommendations, .csv or .parquet
-    device: str = "cpu"  # where the policy runs
+    policy: Path = pydantic.Field(
+        description="Policy folder from train-policy (DIR/policies/<algo>-<reward>-s<seed>)."
+    )
+    input: Path = pydantic.Field(description="New patients' cohort (.csv or .parquet).")
+    format: Literal["hourly", "mimictable"] = pydantic.Field("hourly", description="Layout of --input")
+    columns: Path | None = pydantic.Field(None, description=COLUMNS_DESCRIPTION)
+    out: Path = pydantic.Field(description="Recommendations file, .csv or .parquet.")
+    device: str = pydantic.Field("cpu", description="Where the policy runs")
 
 
 def run_recommend(config: RecommendConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

@@ -33,7 +33,7 @@ from pipelines.behaviour_cache import fit_run_physician
 from pipelines.progress import progress_bar
 from pipelines.selection import CheckpointScore, Selector, ValidationScorer
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.config import StrictConfig, format_validation_error
+from sepsis_rl.config import Seeds, StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.fqe import FQEConfig
@@ -48,33 +48,51 @@ LENGTH_FIELDS = ("steps", "iterations")  # what --steps sets: gradient steps, fq
 
 
 class TrainPolicyConfig(StrictConfig):
-    algo: AlgoName = "d3qn-ec"  # the learner; d3qn-ec is the paper's
-    reward: RewardName = "preference"  # the reward column `reward_<name>` to learn from
-    seeds: list[pydantic.NonNegativeInt] = pydantic.Field(default=[0], min_length=1)  # one policy per seed
+    algo: AlgoName = pydantic.Field("d3qn-ec", description="The learner; d3qn-ec is the paper's.")
+    reward: RewardName = pydantic.Field(
+        "preference", description="The reward column reward_<name> of the trajectory table to learn from."
+    )
+    seeds: Seeds = pydantic.Field(
+        default=[0],
+        min_length=1,
+        description="Comma-separated seeds, one policy each, trained together: 0,1,2.",
+    )
     steps: int | None = pydantic.Field(
-        None, gt=0
-    )  # gradient steps (or fqi iterations); None: the algo's default
-    device: str = "auto"  # auto, cpu, cuda or cuda:N
-    compile: Literal["auto", "on", "off"] | None = (
-        None  # gradient learners' torch.compile; None: algo_config's (auto)
+        None,
+        gt=0,
+        description="Gradient steps (fqi-rf: iterations); unset: the algorithm's default (70,000).",
     )
-    resume: bool = False  # continue from DIR/policies/.checkpoints/ when a checkpoint is there
-    data: Path | None = (
-        None  # trajectory table to train on; None: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet)
+    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
+    compile: Literal["auto", "on", "off"] | None = pydantic.Field(
+        None,
+        description="torch.compile each gradient step; unset: the algorithm's setting (auto: from 10,000 steps).",
     )
-    algo_config: dict[str, Any] = {}  # the algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name
-    select: Selector = (
-        "none"  # gradient learners: keep each seed's best checkpoint on the val split by this estimate
+    resume: bool = pydantic.Field(
+        False, description="Continue from the last checkpoint of the same settings."
     )
-    keep_checkpoints: bool = (
-        False  # gradient learners: also write each checkpoint's policy to <folder>/checkpoints/
+    data: Path | None = pydantic.Field(
+        None,
+        description="Trajectory table to train on; unset: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet).",
     )
-    fqe: FQEConfig = (
-        FQEConfig()
-    )  # the fitted Q evaluation of --select fqe / wis-fqe ([train_policy.fqe] in TOML)
+    algo_config: dict[str, Any] = pydantic.Field(
+        {}, description="The algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name."
+    )
+    select: Selector = pydantic.Field(
+        "none",
+        description="Gradient learners: keep each seed's checkpoint with the best estimate on the val split.",
+    )
+    keep_checkpoints: bool = pydantic.Field(
+        False, description="Also write each checkpoint's policy to <folder>/checkpoints/step-<n>/."
+    )
+    fqe: FQEConfig = pydantic.Field(
+        FQEConfig(),
+        description="The fitted Q evaluation of select fqe / wis-fqe ([train_policy.fqe] in TOML).",
+    )
     name: str | None = pydantic.Field(
-        None, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
-    )  # folder stem; None: <algo>-<reward>
+        None,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
+        description="Policy folder stem instead of <algo>-<reward> (folders <name>-s<seed>).",
+    )
 
     @property
     def stem(self) -> str:
@@ -168,7 +186,7 @@ def _algo_config(cls: type, config: TrainPolicyConfig) -> StrictConfig:
     try:
         return cls.config_class.model_validate(values)
     except pydantic.ValidationError as error:
-        raise UserInputError(format_validation_error(error, f"algo_config of {config.algo}")) from None
+        raise format_validation_error(error, f"algo_config of {config.algo}") from None
 
 
 def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:

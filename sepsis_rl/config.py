@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import tomllib
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import pydantic
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 
 
 class StrictConfig(pydantic.BaseModel):
@@ -22,6 +22,19 @@ class StrictConfig(pydantic.BaseModel):
 
 
 ConfigT = TypeVar("ConfigT", bound=StrictConfig)
+
+
+def comma_list(value: Any) -> Any:
+    """`a,b,c` from the command line or TOML as a list; a single number is a list of one; lists pass."""
+    if isinstance(value, str):
+        return [part.strip() for part in value.split(",") if part.strip()]
+    if isinstance(value, int):
+        return [value]
+    return value
+
+
+# Seeds, one run each: a list, or `0,1,2` as the command line gives it (the one parser of seeds).
+Seeds = Annotated[list[pydantic.NonNegativeInt], pydantic.BeforeValidator(comma_list)]
 
 
 def read_toml(path: Path | str, what: str = "config") -> dict[str, Any]:
@@ -35,20 +48,28 @@ def read_toml(path: Path | str, what: str = "config") -> dict[str, Any]:
         raise UserInputError(f"{what} file {path}: not valid TOML ({error})") from None
 
 
-def format_validation_error(error: pydantic.ValidationError, source: str | None) -> str:
-    """One line naming each offending key: `config.toml: steps: Input should be > 0` for a file,
-    `--steps: Input should be > 0` for flags alone (flags are the keys with dashes)."""
-    parts = []
+def format_validation_error(error: pydantic.ValidationError, source: str | None) -> UserInputError:
+    """The error naming each offending key: `config.toml: steps: Input should be > 0` for a file,
+    a ParameterError (`steps: Input should be > 0`, which the CLI shows as `--steps: ...`) for
+    values given directly."""
+    problems = []
     for issue in error.errors():
-        key = ".".join(str(part) for part in issue["loc"]) or "<root>"
-        flag = "--" + str(issue["loc"][0]).replace("_", "-") if issue["loc"] else key
-        if issue["type"] == "extra_forbidden":
-            parts.append(f"{key}: unknown key")
+        key = ".".join(str(part) for part in issue["loc"] if not isinstance(part, int)) or "<root>"
+        items = [part for part in issue["loc"] if isinstance(part, int)]
+        if items:  # a list's item: `seeds: item 1: Input should be a valid integer`
+            issue = {**issue, "msg": f"item {items[-1]}: {issue['msg']}"}
+        error_inside = issue.get("ctx", {}).get("error")
+        if isinstance(error_inside, ParameterError):  # a validator's own, naming its parameters
+            problems.extend(error_inside.problems)
+        elif issue["type"] == "extra_forbidden":
+            problems.append((key, "unknown key"))
         elif issue["type"] == "missing":
-            parts.append(f"{flag}: required (a flag, or `{key}` in the config file)")
+            problems.append((key, f"required (a flag, or `{key}` in the config file)"))
         else:
-            parts.append(f"{key if source else flag}: {issue['msg']}")
-    return (f"{source}: " if source else "") + "; ".join(parts)
+            problems.append((key, issue["msg"]))
+    if source is None:
+        return ParameterError(*problems[0], *problems[1:])
+    return UserInputError(f"{source}: " + "; ".join(f"{key}: {message}" for key, message in problems))
 
 
 def build_config(
@@ -65,8 +86,17 @@ def build_config(
         source = str(config_file)
         if section is not None and section in values and isinstance(values[section], dict):
             values = values[section]
-    values.update({key: value for key, value in overrides.items() if value is not None})
+    _merge(values, {key: value for key, value in overrides.items() if value is not None})
     try:
         return model.model_validate(values)
     except pydantic.ValidationError as error:
-        raise UserInputError(format_validation_error(error, source)) from None
+        raise format_validation_error(error, source) from None
+
+
+def _merge(values: dict[str, Any], overrides: dict[str, Any]) -> None:
+    """Overrides into values; a table of overrides sets only its own keys of the file's table."""
+    for key, value in overrides.items():
+        if isinstance(value, dict) and isinstance(values.get(key), dict):
+            _merge(values[key], value)
+        else:
+            values[key] = value

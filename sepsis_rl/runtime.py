@@ -8,7 +8,7 @@ import random
 import numpy as np
 import torch
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError
 
 
 def seed_everything(seed: int) -> np.random.Generator:
@@ -18,7 +18,7 @@ def seed_everything(seed: int) -> np.random.Generator:
     exist (warn_only, since a few CUDA kernels have no deterministic variant).
     """
     if seed < 0:
-        raise UserInputError(f"--seed: must be >= 0, got {seed}")
+        raise ParameterError("seed", f"must be >= 0, got {seed}")
     random.seed(seed)
     np.random.seed(seed % 2**32)
     torch.manual_seed(seed)
@@ -34,9 +34,9 @@ def resolve_device(name: str = "auto") -> torch.device:
     try:
         device = torch.device(name)
     except RuntimeError:
-        raise UserInputError(f"--device: unknown device {name!r} (use auto, cpu or cuda)") from None
+        raise ParameterError("device", f"unknown device {name!r} (use auto, cpu or cuda)") from None
     if device.type == "cuda" and not torch.cuda.is_available():
-        raise UserInputError("--device: cuda asked for but no CUDA device is available")
+        raise ParameterError("device", "cuda asked for but no CUDA device is available")
     if device.type not in {"cpu", "cuda"}:
-        raise UserInputError(f"--device: unsupported device {name!r} (use auto, cpu or cuda)")
+        raise ParameterError("device", f"unsupported device {name!r} (use auto, cpu or cuda)")
     return device

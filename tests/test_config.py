@@ -1,7 +1,7 @@
 import pytest
 
-from sepsis_rl.config import StrictConfig, build_config
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.config import Seeds, StrictConfig, build_config
+from sepsis_rl.errors import ParameterError, UserInputError
 
 
 class ExampleConfig(StrictConfig):
@@ -41,18 +41,43 @@ def test_bad_value_and_bad_toml_and_missing_file(tmp_path):
         build_config(ExampleConfig, tmp_path / "absent.toml")
 
 
-def test_missing_required_value_names_the_flag():
+def test_missing_required_value_names_the_parameter():
     class NeedsPolicy(StrictConfig):
         policy_folder: str
 
-    with pytest.raises(UserInputError, match="--policy-folder: required"):
+    with pytest.raises(ParameterError, match="^policy_folder: required") as raised:
         build_config(NeedsPolicy, None)
+    assert raised.value.problems[0][0] == "policy_folder"
 
 
-def test_bad_flag_value_names_the_flag_and_a_bad_file_value_names_file_and_key(tmp_path):
-    with pytest.raises(UserInputError, match=r"^--learning-rate: "):
+def test_bad_given_value_names_the_parameter_and_a_bad_file_value_names_file_and_key(tmp_path):
+    with pytest.raises(ParameterError, match=r"^learning_rate: "):
         build_config(ExampleConfig, None, learning_rate="fast")
     path = tmp_path / "c.toml"
     path.write_text('learning_rate = "fast"\n')
     with pytest.raises(UserInputError, match=r"c\.toml: learning_rate: "):
         build_config(ExampleConfig, path)
+
+
+def test_a_given_table_sets_only_its_own_keys_of_the_files_table(tmp_path):
+    class Inner(StrictConfig):
+        k: int = 1
+        floor: float = 0.5
+
+    class Outer(StrictConfig):
+        inner: Inner = Inner()
+
+    path = tmp_path / "c.toml"
+    path.write_text("[inner]\nfloor = 0.25\n")
+    config = build_config(Outer, path, inner={"k": 7})
+    assert (config.inner.k, config.inner.floor) == (7, 0.25)
+
+
+def test_seeds_parse_from_commas_in_one_place():
+    class WithSeeds(StrictConfig):
+        seeds: Seeds = [0]
+
+    assert build_config(WithSeeds, None, seeds="3, 1,2").seeds == [3, 1, 2]
+    assert build_config(WithSeeds, None, seeds=4).seeds == [4]
+    with pytest.raises(ParameterError, match=r"^seeds: item 1: "):
+        build_config(WithSeeds, None, seeds="0,x")

@@ -16,9 +16,9 @@ def test_same_seed_same_numbers():
 def test_devices():
     assert resolve_device("cpu").type == "cpu"
     assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
-    with pytest.raises(UserInputError, match="--device"):
+    with pytest.raises(UserInputError, match="^device: "):
         resolve_device("tpu")
-    with pytest.raises(UserInputError, match="--seed"):
+    with pytest.raises(UserInputError, match="^seed: "):
         seed_everything(-1)
     if not torch.cuda.is_available():
         with pytest.raises(UserInputError, match="no CUDA"):

@@ -6,6 +6,7 @@ the first bad row. Rows are numbered from 1 = the first data row (line 2 of a CS
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +26,7 @@ from sepsis_rl.cohort.schema import (
     TIME_COLUMN,
 )
 from sepsis_rl.config import read_toml
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.features.transform import CLIP_BOUNDS
 
 FORMATS = ("hourly", "mimictable")
@@ -35,10 +36,10 @@ def read_table(path: Path | str) -> pd.DataFrame:
     """A CSV or parquet file (by suffix) as a frame with at least one data row."""
     path = Path(path)
     if not path.is_file():
-        raise UserInputError(f"--input {path}: not found")
+        raise ParameterError("input", f"{path}: not found")
     suffix = path.suffix.lower()
     if suffix not in {".csv", ".parquet"}:
-        raise UserInputError(f"--input {path}: unknown suffix {suffix!r} (use .csv or .parquet)")
+        raise ParameterError("input", f"{path}: unknown suffix {suffix!r} (use .csv or .parquet)")
     try:
         frame = pd.read_csv(path, low_memory=False) if suffix == ".csv" else pd.read_parquet(path)
     except pd.errors.EmptyDataError:
@@ -49,21 +50,50 @@ def read_table(path: Path | str) -> pd.DataFrame:
         ) from None
     if frame.empty:
         raise UserInputError(f"{path}: empty file (no data rows)")
+    if suffix == ".csv":
+        _check_csv_fields(path)
     return frame
+
+
+def _check_csv_fields(path: Path) -> None:
+    """Every row holds the header's number of fields and no column is named twice: pandas pads a
+    short row (a file cut in its last row) with NaN and renames a second `HR` to `HR.1`, without a
+    word. Counted on the bytes (fast) when no field is quoted; else row by row."""
+    with open(path, newline="", encoding="utf-8-sig", errors="replace") as handle:
+        header = next(csv.reader(handle))
+    repeated = next((name for name in header if header.count(name) > 1), None)
+    if repeated is not None:
+        raise UserInputError(f"{path}: column {repeated!r} is named twice in the header")
+    data = np.fromfile(path, dtype=np.uint8)
+    if not (data == ord('"')).any():
+        lines = np.count_nonzero(data == ord("\n")) + int(data[-1] != ord("\n"))
+        # pandas refuses a row with too many fields, so no row has more: equal totals, equal rows
+        if np.count_nonzero(data == ord(",")) == lines * (len(header) - 1):
+            return
+    with open(path, newline="", encoding="utf-8-sig", errors="replace") as handle:
+        rows = (row for row in csv.reader(handle) if row)  # pandas skips blank lines
+        next(rows)
+        for number, row in enumerate(rows, start=1):
+            if len(row) != len(header):
+                after = f"after column {header[len(row) - 1]!r}" if len(row) < len(header) else "too long"
+                raise UserInputError(
+                    f"{path}: row {number}: {len(row)} fields where the header has {len(header)} "
+                    f"(the row ends {after}: cut short or shifted)"
+                )
 
 
 def read_column_map(path: Path | str, known_columns: tuple[str, ...]) -> dict[str, str]:
     """A TOML file of `design_name = "user column"` pairs, as {user column: design name}."""
-    mapping = read_toml(path, what="--columns")
+    mapping = read_toml(path, what="column map")
     renames = {}
     for design_name, user_column in mapping.items():
         if design_name not in known_columns:
-            raise UserInputError(
-                f"--columns {path}: unknown key {design_name!r} (not a column of the format)"
+            raise ParameterError(
+                "columns", f"{path}: unknown key {design_name!r} (not a column of the format)"
             )
         if not isinstance(user_column, str):
-            raise UserInputError(
-                f"--columns {path}: key {design_name!r} must map to a column name (a string)"
+            raise ParameterError(
+                "columns", f"{path}: key {design_name!r} must map to a column name (a string)"
             )
         renames[user_column] = design_name
     return renames
@@ -74,13 +104,14 @@ def apply_column_map(
 ) -> pd.DataFrame:
     for user_column, design_name in renames.items():
         if user_column not in frame.columns:
-            raise UserInputError(
-                f"--columns {map_path}: column {user_column!r} (for {design_name}) not in {source}"
+            raise ParameterError(
+                "columns", f"{map_path}: column {user_column!r} (for {design_name}) not in {source}"
             )
         if design_name in frame.columns and design_name != user_column:
-            raise UserInputError(
-                f"--columns {map_path}: {source} already has a column {design_name!r}; "
-                f"mapping {user_column!r} onto it would duplicate it"
+            raise ParameterError(
+                "columns",
+                f"{map_path}: {source} already has a column {design_name!r}; "
+                f"mapping {user_column!r} onto it would duplicate it",
             )
     return frame.rename(columns=renames)
 
@@ -125,7 +156,7 @@ def read_cohort(path: Path | str, input_format: str, column_map: Path | str | No
         return read_hourly(path, column_map)
     if input_format == "mimictable":
         return read_mimictable(path, column_map)
-    raise UserInputError(f"--format: unknown format {input_format!r} (use {' or '.join(FORMATS)})")
+    raise ParameterError("format", f"unknown format {input_format!r} (use {' or '.join(FORMATS)})")
 
 
 def require_outcome(frame: pd.DataFrame, outcome: str, path: Path | str) -> None:

@@ -21,7 +21,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 
 MAZE_IDS = {
     "umaze": "PointMaze_UMaze-v3",
@@ -38,7 +38,7 @@ class EpisodicReward(gym.Wrapper):
     def __init__(self, env: gym.Env, reward_noise: float = 0.0, seed: int | None = None):
         super().__init__(env)
         if reward_noise < 0:
-            raise UserInputError(f"--reward-noise: must be >= 0, got {reward_noise}")
+            raise ParameterError("reward_noise", f"must be >= 0, got {reward_noise}")
         self.reward_noise = reward_noise
         self.noise_rng = np.random.default_rng(seed)
 
@@ -71,7 +71,7 @@ class GoalObservation(gym.ObservationWrapper):
 def make_maze_env(maze: str = "medium", reward_noise: float = 0.0, seed: int | None = None) -> gym.Env:
     """The PointMaze map `maze` with the episodic reward and the goal-joined observation."""
     if maze not in MAZE_IDS:
-        raise UserInputError(f"--maze: unknown maze {maze!r} (use {', '.join(MAZE_IDS)})")
+        raise ParameterError("maze", f"unknown maze {maze!r} (use {', '.join(MAZE_IDS)})")
     try:
         with contextlib.redirect_stderr(io.StringIO()):  # its import prints a notice about the Adroit envs
             import gymnasium_robotics

@@ -9,7 +9,7 @@ from __future__ import annotations
 import pickle
 from pathlib import Path
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError
 from sepsis_rl.policy.base import Policy
 from sepsis_rl.policy.bc import BehaviourCloning
 from sepsis_rl.policy.bcq import BCQ
@@ -31,8 +31,8 @@ def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
     folder = Path(folder)
     for name in ("config.json", "weights.pt"):
         if not (folder / name).is_file():
-            raise UserInputError(
-                f"--policy {folder}: no {name}; is it a policy folder from `sepsis-rl train-policy`?"
+            raise ParameterError(
+                "policy", f"{folder}: no {name}; is it a policy folder from `sepsis-rl train-policy`?"
             )
     try:
         description, weights = read_policy_files(folder)
@@ -42,12 +42,12 @@ def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
         EOFError,
         pickle.UnpicklingError,
     ) as error:  # JSONDecodeError is a ValueError
-        raise UserInputError(
-            f"--policy {folder}: unreadable policy files ({str(error).splitlines()[0]})"
+        raise ParameterError(
+            "policy", f"{folder}: unreadable policy files ({str(error).splitlines()[0]})"
         ) from None
     if description.get("algo") not in ALGORITHMS:
-        raise UserInputError(
-            f"--policy {folder}: config.json names unknown algorithm {description.get('algo')!r}"
+        raise ParameterError(
+            "policy", f"{folder}: config.json names unknown algorithm {description.get('algo')!r}"
         )
     cls = ALGORITHMS[description["algo"]]
     config = cls.config_class.model_validate(description["config"])

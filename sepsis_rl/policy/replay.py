@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 
 REWARD_NAMES = (
     "terminal",
@@ -30,7 +30,7 @@ REWARD_NAMES = (
 def reward_column(reward: str) -> str:
     """`--reward rrd-biased` -> the trajectory table's column `reward_rrd_biased`."""
     if reward not in REWARD_NAMES:
-        raise UserInputError(f"--reward: unknown reward {reward!r} (use {', '.join(REWARD_NAMES)})")
+        raise ParameterError("reward", f"unknown reward {reward!r} (use {', '.join(REWARD_NAMES)})")
     return "reward_" + reward.replace("-", "_")
 
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError
 
 GOOD, NEUTRAL, BAD = 0, 1, 2
 LABEL_NAMES = ("good", "neutral", "bad")
@@ -31,8 +31,8 @@ def normalised_return(
 
 def check_thresholds(eta1: float, eta2: float) -> None:
     if not 0.0 <= eta1 < eta2 <= 1.0:
-        raise UserInputError(
-            f"--eta1 {eta1} / --eta2 {eta2}: need 0 <= eta1 < eta2 <= 1 (eta1 bounds bad, eta2 bounds good)"
+        raise ParameterError(
+            "eta1", f"{eta1} with eta2 {eta2}: need 0 <= eta1 < eta2 <= 1 (eta1 bounds bad, eta2 bounds good)"
         )
 
 
@@ -70,5 +70,5 @@ def class_weights(labels: np.ndarray, scheme: str = "inverse") -> np.ndarray:
         exponentials = np.exp(inverse_count[present] - inverse_count[present].max())
         weights[present] = exponentials / exponentials.sum()
     else:
-        raise UserInputError(f"--class-weights {scheme!r}: use inverse or paper")
+        raise ParameterError("class_weights", f"{scheme!r}: use inverse or paper")
     return weights

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError
 
 
 def rescale_returns(episodic_return: np.ndarray, low: float = -15.0, high: float = 15.0) -> np.ndarray:
@@ -26,7 +26,7 @@ def noisy_episodic_return(
     """One xi ~ Uniform(-noise, noise) per trajectory, then rescaled to [low, high] as the paper
     does for training. `noise == 0` returns the returns unchanged (no rescaling)."""
     if noise < 0:
-        raise UserInputError(f"--noise {noise}: must be >= 0")
+        raise ParameterError("noise", f"must be >= 0, got {noise}")
     episodic_return = np.asarray(episodic_return, dtype=np.float64)
     if noise == 0:
         return episodic_return.copy()

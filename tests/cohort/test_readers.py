@@ -96,7 +96,7 @@ def test_empty_files_and_unknown_suffix_or_format(tmp_path):
         read_hourly(spreadsheet)
     with pytest.raises(UserInputError, match="missing.csv: not found"):
         read_hourly(tmp_path / "missing.csv")
-    with pytest.raises(UserInputError, match="--format: unknown format 'wide'"):
+    with pytest.raises(UserInputError, match="^format: unknown format 'wide'"):
         read_cohort(hourly_file(tmp_path), "wide")
 
 

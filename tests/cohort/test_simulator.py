@@ -225,15 +225,15 @@ def test_closed_loop_gives_the_bins_median_doses_and_shares_the_patients(transfo
 
 def test_bad_input_is_a_user_error(transform):
     for bad_patients in (0, -5, 2.5, True):
-        with pytest.raises(UserInputError, match="--patients"):
+        with pytest.raises(UserInputError, match="^patients: "):
             generate_cohort(bad_patients, 0)
-    with pytest.raises(UserInputError, match="--seed"):
+    with pytest.raises(UserInputError, match="^seed: "):
         rollout("physician", 10, -1)
-    with pytest.raises(UserInputError, match="--policy"):
+    with pytest.raises(UserInputError, match="^policy: "):
         rollout("clinician", 10, 0)
     with pytest.raises(UserInputError, match="transform"):
         rollout(RecordingPolicy(0), 10, 0)
-    with pytest.raises(UserInputError, match="--gamma"):
+    with pytest.raises(UserInputError, match="^gamma: "):
         rollout("random", 10, 0, gamma=1.5)
 
 

@@ -103,7 +103,7 @@ def test_reward_noise_is_uniform_on_the_last_step_only_and_seeded():
     assert finals.min() >= -2.5 and finals.max() <= -1.5
     assert finals.std() > 0.2  # U(-0.5, 0.5) has sd 0.29
     np.testing.assert_array_equal(finals, noisy_final_rewards(seed=3))
-    with pytest.raises(UserInputError, match="--reward-noise"):
+    with pytest.raises(UserInputError, match="^reward_noise: "):
         EpisodicReward(ScriptedGoalEnv(positions), reward_noise=-1.0)
 
 
@@ -135,5 +135,5 @@ def test_real_pointmaze_episodes_end_within_100_steps_with_the_episodic_reward()
 
 
 def test_unknown_maze_names_the_option():
-    with pytest.raises(UserInputError, match="--maze"):
+    with pytest.raises(UserInputError, match="^maze: "):
         make_maze_env("spiral")

@@ -115,7 +115,7 @@ def test_maze_command_writes_curves_figure_and_summary(tmp_path):
     "arguments, named",
     [
         (["--maze", "spiral"], "maze"),
-        (["--method", "sac,q-learning"], "methods"),
+        (["--method", "sac,q-learning"], "--method: item 1"),
         (["--seeds", "0,x"], "seeds"),
         (["--steps", "0"], "steps"),
         (["--reward-noise", "-1"], "--reward-noise"),

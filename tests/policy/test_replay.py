@@ -33,7 +33,7 @@ def test_discounted_returns_by_hand():
 
 def test_reward_names_map_to_columns():
     assert reward_column("rrd-unbiased") == "reward_rrd_unbiased"
-    with pytest.raises(UserInputError, match="--reward"):
+    with pytest.raises(UserInputError, match="^reward: "):
         reward_column("sparse")
 
 

@@ -54,5 +54,5 @@ def test_paper_weights_are_nearly_uniform_at_real_counts():
 
 
 def test_unknown_scheme_is_a_user_error():
-    with pytest.raises(UserInputError, match="class-weights"):
+    with pytest.raises(UserInputError, match="^class_weights: "):
         class_weights(np.array([GOOD]), "softmax")

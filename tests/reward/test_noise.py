@@ -25,5 +25,5 @@ def test_rescale_hand_case():
 
 
 def test_negative_noise_is_a_user_error():
-    with pytest.raises(UserInputError, match="--noise"):
+    with pytest.raises(UserInputError, match="^noise: "):
         noisy_episodic_return(np.zeros(2), -1, np.random.default_rng(0))

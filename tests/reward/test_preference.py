@@ -186,7 +186,7 @@ def test_continuous_actions():
 
 
 def test_config_rejects_unordered_thresholds_as_one_line():
-    with pytest.raises(UserInputError, match="eta1 0.8 / --eta2 0.55"):
+    with pytest.raises(UserInputError, match=r"^eta1: 0.8 with eta2 0.55: need 0 <= eta1 < eta2"):
         build_config(PreferenceConfig, eta1=0.8, eta2=0.55)
 
 
