@@ -247,6 +247,7 @@ def checkpoint(
     with `resume`) and the function that saves a state there, atomically, with the `settings` a
     resume must share (a checkpoint of other settings is an error, not a silent mix)."""
     import torch  # here, so that the lock and the writers load without it
+
     resume_from = None
     if resume and path.is_file():
         try:

@@ -200,7 +200,7 @@ def _check_common(
     frame[STAY_COLUMN] = _numeric(frame, STAY_COLUMN, path)
     _check_no_missing(frame, STAY_COLUMN, path)
     ids = frame[STAY_COLUMN].to_numpy()
-    not_integer = ids != np.round(ids)
+    not_integer = (ids != np.round(ids)) | (np.abs(ids) >= 2**53)  # beyond 2**53 a float is no exact id
     if not_integer.any():
         row = int(np.flatnonzero(not_integer)[0])
         raise UserInputError(
