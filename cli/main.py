@@ -8,12 +8,14 @@ from cli import (
     cohort,
     demo,
     evaluate,
+    export,
     fit_reward,
     maze,
     preprocess,
     recommend,
     relabel,
     simulate,
+    status,
     train_policy,
 )
 
@@ -36,6 +38,8 @@ app.command("demo")(demo.demo)
 app.command("cohort")(cohort.cohort)
 app.command("simulate")(simulate.simulate)
 app.command("recommend")(recommend.recommend)
+app.command("export")(export.export)
+app.command("status")(status.status)
 
 if __name__ == "__main__":
     app()
