@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup lint format test test-fast demo bench reports policy-quality clean
+.PHONY: setup lint format test test-fast demo bench docs reports policy-quality clean
 
 setup: $(STAMP)
 
@@ -35,6 +35,10 @@ demo: setup
 
 bench: setup
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
+
+# docs/cli.md from the commands and config models (a test fails when it is stale)
+docs: setup
+	$(BIN)/python -m cli.reference
 
 reports: setup
 	$(BIN)/python -m pipelines.simulator_report --patients 17898 --rollout-patients 5000 --seed 0

@@ -19,11 +19,15 @@ from sepsis_rl.config import StrictConfig
 
 class HandRewardConfig(StrictConfig):
     terminal: float = pydantic.Field(
-        15.0, gt=0
-    )  # +terminal at the last step of a survivor, -terminal of a death
-    c0: float = -0.025  # eq. 15 C0: per step whose SOFA stays the same and > 0
-    c1: float = -0.125  # eq. 15 C1: on SOFA_{t+1} - SOFA_t (negative: a rise is penalised)
-    c2: float = -2.0  # eq. 15 C2: on tanh(lactate_{t+1} - lactate_t), lactate in mmol/L
+        15.0, gt=0, description="+terminal at the last step of a survivor, -terminal of a death"
+    )
+    c0: float = pydantic.Field(-0.025, description="eq. 15 C0: per step whose SOFA stays the same and > 0")
+    c1: float = pydantic.Field(
+        -0.125, description="eq. 15 C1: on SOFA_{t+1} - SOFA_t (negative: a rise is penalised)"
+    )
+    c2: float = pydantic.Field(
+        -2.0, description="eq. 15 C2: on tanh(lactate_{t+1} - lactate_t), lactate in mmol/L"
+    )
 
 
 def last_step_mask(stay_ids: np.ndarray) -> np.ndarray:

@@ -1,0 +1,113 @@
+"""docs/cli.md, the reference of every command and config table, written from the commands and the
+config models themselves, so no option's default or meaning is typed twice.
+
+    python -m cli.reference            # rewrite docs/cli.md
+    python -m cli.reference --check    # exit 1 when docs/cli.md is stale (CI's test does this)
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pydantic
+import typer
+from pydantic_core import PydanticUndefined
+
+from cli.main import app
+from pipelines.evaluate import EvaluateConfig
+from pipelines.fit_reward import FitRewardConfig
+from pipelines.maze import MazeConfig
+from pipelines.preprocess import PreprocessConfig
+from pipelines.train_policy import TrainPolicyConfig
+from sepsis_rl.files import atomic_path
+from sepsis_rl.policy import ALGORITHMS
+
+REFERENCE = Path(__file__).resolve().parent.parent / "docs" / "cli.md"
+
+# The TOML tables of a `--config` file: every field, TOML-only ones included, nested tables below.
+CONFIG_TABLES = {
+    "preprocess": PreprocessConfig,
+    "fit_reward": FitRewardConfig,
+    "train_policy": TrainPolicyConfig,
+    "evaluate": EvaluateConfig,
+    "maze": MazeConfig,
+}
+
+
+def render() -> str:
+    group = typer.main.get_command(app)
+    lines = [
+        "# Command and config reference",
+        "",
+        "Written by `python -m cli.reference` from the commands and their config models (do not edit by hand;",
+        "a test fails when it is stale). Every flag is also a key of the command's table in a `--config` TOML",
+        "file, with underscores: `--eval-every` is `eval_every`.",
+        "",
+    ]
+    for name, command in group.commands.items():
+        lines += [f"## `sepsis-rl {name}`", "", _first_paragraph(command.help or ""), ""]
+        lines += ["| flag | default | meaning |", "| --- | --- | --- |"]
+        for parameter in command.params:
+            if parameter.param_type_name == "option" and parameter.name != "help":
+                lines.append(_option_row(parameter))
+        lines.append("")
+    lines += ["## Algorithm settings (`[train_policy.algo_config]`)", ""]
+    for algo, cls in ALGORITHMS.items():
+        lines += _table_sections("train_policy.algo_config", cls.config_class, heading=f"### `{algo}`")
+    lines += ["## Config tables", ""]
+    for table, model in CONFIG_TABLES.items():
+        lines += _table_sections(table, model)
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def _first_paragraph(text: str) -> str:
+    return " ".join(text.split("\n\n")[0].split())
+
+
+def _option_row(option) -> str:
+    flags = " / ".join(f"`{flag}`" for flag in [*option.opts, *option.secondary_opts])
+    default = option.show_default if isinstance(option.show_default, str) else ""
+    if not default and option.default not in (None, False, ()) and option.show_default:
+        default = str(option.default)
+    return f"| {flags} | {_cell(default)} | {_cell(option.help or '')} |"
+
+
+def _table_sections(table: str, model: type[pydantic.BaseModel], heading: str | None = None) -> list[str]:
+    """`[table]`'s keys, then each nested config field as its own `[table.field]`."""
+    rows, nested = ["| key | default | meaning |", "| --- | --- | --- |"], []
+    for name, field in model.model_fields.items():
+        if isinstance(field.annotation, type) and issubclass(field.annotation, pydantic.BaseModel):
+            nested += _table_sections(f"{table}.{name}", field.annotation)
+            continue
+        default = field.get_default(call_default_factory=True)
+        shown = (
+            "required"
+            if default is PydanticUndefined
+            else repr(default)
+            if isinstance(default, str)
+            else default
+        )
+        rows.append(f"| `{name}` | {_cell(str(shown))} | {_cell(field.description or '')} |")
+    return [heading or f"### `[{table}]`", "", *rows, "", *nested]
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def main(argv: list[str]) -> int:
+    text = render()
+    if "--check" in argv:
+        if not REFERENCE.is_file() or REFERENCE.read_text() != text:
+            print(f"{REFERENCE} is stale: run `python -m cli.reference`", file=sys.stderr)
+            return 1
+        return 0
+    with atomic_path(REFERENCE) as temporary:
+        temporary.write_text(text)
+    print(f"wrote {REFERENCE}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
