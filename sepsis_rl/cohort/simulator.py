@@ -31,6 +31,7 @@ so two policies rolled out with one seed treat the same patients under the same 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Callable
 
 import numpy as np
@@ -62,6 +63,29 @@ from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.policy.base import Policy
 
 REFERENCE_POLICIES = ("physician", "no-treatment", "random", "oracle")
+
+
+class Stream(IntEnum):
+    """The simulator's independent random streams, one per purpose, so that changing how one is
+    used leaves the others' draws (and every other number) as they were. The values are part of
+    the seed: never renumber them."""
+
+    PATIENTS = 0  # who is admitted: baseline traits and initial state
+    HOURLY_DYNAMICS = 1  # per hour: physiology noise and the leave / die draws (common random numbers)
+    MEASUREMENT = 2  # per hour: measurement noise of the charted values
+    CHART_SCHEDULE = 3  # when each lab panel is drawn
+    TREATING_POLICY = 4  # the physician's and the random policy's own draws
+    OUTCOMES = 5  # the post-stay and later deaths, drawn at admission
+    ADMISSION_TIME = 6  # the charted admission date
+    ACTION_DRAWS = 7  # per window: the draws that sample a stochastic learned policy's actions
+
+
+def random_stream(seed: int, stream: Stream, *index: int) -> np.random.Generator:
+    """The generator of `stream` for a run's `seed` (and, for per-hour or per-window streams, the
+    hour or window `index`)."""
+    return np.random.default_rng([seed, int(stream), *index])
+
+
 FIRST_STAY_ID = 200001
 ADMISSION_EPOCH = np.datetime64("2100-01-01T00:00:00", "s")
 # charted every hour of the stay; vitals hourly with some gaps; the lab panels below
@@ -245,7 +269,9 @@ class _LearnedPolicy:
                 f"policy {type(self.policy).__name__}: the action distribution must give "
                 f"{N_ACTIONS} probabilities >= 0, not all 0, per state"
             )
-        uniforms = np.random.default_rng([self.seed, 7, view.step]).random(self.n_patients)[view.stay_index]
+        uniforms = random_stream(self.seed, Stream.ACTION_DRAWS, view.step).random(self.n_patients)[
+            view.stay_index
+        ]
         cumulative = np.cumsum(probabilities, axis=1)
         cumulative /= cumulative[:, -1:]
         return np.minimum((cumulative < uniforms[:, None]).sum(axis=1), N_ACTIONS - 1).astype(np.int64)
@@ -260,7 +286,7 @@ def _treating_policy(
 ):
     iv_median = DEFAULT_IV_BIN_MEDIAN if transform is None else np.asarray(transform.iv_bin_median)
     vaso_median = DEFAULT_VASO_BIN_MEDIAN if transform is None else np.asarray(transform.vaso_bin_median)
-    rng = np.random.default_rng([seed, 4])
+    rng = random_stream(seed, Stream.TREATING_POLICY)
     if isinstance(policy, str):
         if policy == "physician":
             return Physician(n_patients, rng)
@@ -316,21 +342,28 @@ class ClosedLoop:
         _check_counts(n_patients, seed)
         n = self.n = int(n_patients)
         self.seed = seed
-        cohort_rng = np.random.default_rng([seed, 0])
+        cohort_rng = random_stream(seed, Stream.PATIENTS)
         self.patients = physiology.sample_patients(n, cohort_rng)
         self.state = physiology.initial_state(self.patients, cohort_rng)
-        self.chart = _Chart(n, np.random.default_rng([seed, 3]))
+        self.chart = _Chart(n, random_stream(seed, Stream.CHART_SCHEDULE))
         self.in_icu = np.ones(n, dtype=bool)
         self.last_hour = np.full(n, MAX_HOURS - 1)
         self.died_in_icu = np.zeros(n, dtype=bool)
         self.post_stay_death, self.later_death = np.zeros(n), np.zeros(n)
         self.window_fluid, self.window_vaso, self.running_vaso = np.zeros(n), np.zeros(n), np.zeros(n)
-        outcome_rng = np.random.default_rng([seed, 5])  # drawn now: a stay's outcome is known when it ends
+        outcome_rng = random_stream(
+            seed, Stream.OUTCOMES
+        )  # drawn now: a stay's outcome is known when it ends
         self.outcome_draws = (outcome_rng.random(n), outcome_rng.random(n))
         self.step = 0  # the window treated next
         # the admission hour, charted before any treatment
         self.chart.record(
-            0, np.arange(n), self.state, self.patients, self.running_vaso, np.random.default_rng([seed, 2, 0])
+            0,
+            np.arange(n),
+            self.state,
+            self.patients,
+            self.running_vaso,
+            random_stream(seed, Stream.MEASUREMENT, 0),
         )
 
     @property
@@ -377,7 +410,9 @@ class ClosedLoop:
         active = np.flatnonzero(in_icu)
         window_fluid[active], window_vaso[active] = fluid_4h, vaso
         for hour in range(self.step * HOURS_PER_STEP, (self.step + 1) * HOURS_PER_STEP):
-            hour_rng = np.random.default_rng([seed, 1, hour])  # drawn for all n: common random numbers
+            hour_rng = random_stream(
+                seed, Stream.HOURLY_DYNAMICS, hour
+            )  # drawn for all n: common random numbers
             noise = HourNoise.draw(n, hour_rng)
             leave_draws = hour_rng.random((2, n))
             active = np.flatnonzero(in_icu)
@@ -390,7 +425,7 @@ class ClosedLoop:
                     state,
                     self.patients,
                     self.running_vaso,
-                    np.random.default_rng([seed, 2, hour]),
+                    random_stream(seed, Stream.MEASUREMENT, hour),
                 )
             fluid_ml = np.where(in_icu, window_fluid / HOURS_PER_STEP, 0.0)
             vaso_dose = np.where(in_icu, window_vaso, 0.0)
@@ -415,7 +450,7 @@ class ClosedLoop:
 
     def hourly(self) -> pd.DataFrame:
         """The whole chart in the `hourly` format with each stay's outcome (shifted admission dates, as MIMIC's)."""
-        admission_hour = np.random.default_rng([self.seed, 6]).integers(0, 60 * 365 * 24, self.n)
+        admission_hour = random_stream(self.seed, Stream.ADMISSION_TIME).integers(0, 60 * 365 * 24, self.n)
         admission = ADMISSION_EPOCH + admission_hour * np.timedelta64(1, "h")
         return self.chart.table(
             admission, {"died_in_hosp": self.died_in_hosp, "mortality_90d": self.mortality_90d}
