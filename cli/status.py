@@ -1,14 +1,12 @@
-"""`sepsis-rl status`."""
+"""`sepsis-rl status`: read-only, so it takes no run lock (it shows the command that holds one)."""
 
-from cli.options import stage_command
+from cli.common import RunOption, echo_summary, guarded
+from pipelines.artifacts import DEFAULT_RUN, RunFolder
 from pipelines.status import StatusConfig, run_status
 
-status = stage_command(
-    StatusConfig,
-    run_status,
-    section=None,
-    flags=[],
-    shared=("run",),
-    doc="""Show the stages a run folder holds (settings, seed, when), which are stale (an input
-    changed after the stage read it) and the next command to run. Reads DIR/manifest.json only.""",
-)
+
+@guarded
+def status(run: RunOption = DEFAULT_RUN) -> None:
+    """Show the stages a run folder holds (settings, seed, when), which are stale (an input
+    changed after the stage read it) and the next command to run. Reads DIR/manifest.json only."""
+    echo_summary(run_status(StatusConfig(), RunFolder(run)))

@@ -10,6 +10,7 @@ spreadsheet), with the reward column of `--reward`.
 - `csv`: one row per transition: `episode_id`, `step`, the state columns, `action`, `reward`,
   `terminal`, `timeout`.
 
+The export is recorded in the run's manifest (so `status` shows it stale when its table changes).
 Every stay ends with its outcome (the +-15 of the terminal reward), so `terminals` is the table's
 `done` and `timeouts` are all false; the transitions are those `train-policy` learns from
 (`transitions_from_table`).
@@ -26,7 +27,7 @@ import pandas as pd
 import pyarrow.parquet
 import pydantic
 
-from pipelines.artifacts import SPLITS, RunFolder, write_table
+from pipelines.artifacts import SPLITS, RunFolder, record_stage, write_table
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
@@ -71,6 +72,7 @@ def run_export(config: ExportConfig, run: RunFolder, quiet: bool = False) -> dic
     transitions = transitions_from_table(frame, transform.state_columns, config.reward, N_ACTIONS, str(path))
     writer = {"d3rlpy": write_d3rlpy, "npz": write_npz, "csv": write_csv}[export_format]
     writer(config.out, transitions, transform.state_columns, frame["step"].to_numpy())
+    record_stage(run, "export", config, None, inputs=[path, run.transform], outputs=[config.out])
     return {
         "transitions": len(transitions),
         "stays": int(transitions.dones.sum()),

@@ -4,12 +4,14 @@ Each stage run (the latest of each stage and outputs) with the settings that tel
 seed and when it finished; whether it is stale: an input it read has changed or gone since (its
 hash in the manifest no longer matches), or it read the outputs of a stage that is stale; and the
 next command to run: the earliest stale stage again, else the first pipeline stage not yet run.
-Paths are those the stages recorded, so run `status` from the folder they ran in.
+Paths are those the stages recorded, so run `status` from the folder they ran in. It takes no
+lock: it can look at a run while a stage writes it, and names that stage.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,7 @@ IDENTITY = {
     "recommend": {"policy": "--policy", "input": "--input", "out": "--out"},
     "cohort": {"out": "--out"},
     "simulate": {"policy": "--policy"},
+    "export": {"split": "--split", "reward": "--reward", "format": "--format", "out": "--out"},
 }
 
 
@@ -58,6 +61,11 @@ class StageRun:
 def run_status(config: StatusConfig, run: RunFolder, quiet: bool = False) -> str:
     runs = stage_runs(run)
     lines = [f"run {run.root}: {len(runs)} stage run(s) in {run.manifest}"]
+    holder = running_command(run)
+    if holder is not None:
+        lines.append(
+            f"running now: `{holder['command']}` (pid {holder['pid']}, since {holder['started_at']})"
+        )
     if runs:
         rows = [
             (
@@ -75,6 +83,16 @@ def run_status(config: StatusConfig, run: RunFolder, quiet: bool = False) -> str
             lines.append("  ".join(cell.ljust(width) for cell, width in zip(row, widths)) + "  " + row[4])
     lines.append(f"next: {next_command(run, runs)}")
     return "\n".join(lines)
+
+
+def running_command(run: RunFolder) -> dict[str, Any] | None:
+    """The command holding `DIR/.lock` (pid, command, started_at), if its process is alive."""
+    try:
+        holder = json.loads(run.lock_file.read_text())
+        os.kill(int(holder["pid"]), 0)
+    except (OSError, ValueError, KeyError, TypeError):  # no lock, unreadable, or its process is gone
+        return None
+    return holder
 
 
 def stage_runs(run: RunFolder) -> list[StageRun]:

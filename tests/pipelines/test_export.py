@@ -7,6 +7,7 @@ import pytest
 from pipelines.artifacts import RunFolder
 from pipelines.export import ExportConfig, run_export
 from pipelines.preprocess import PreprocessConfig, run_preprocess
+from pipelines.status import stage_runs
 from sepsis_rl.errors import UserInputError
 from tests.features.cohort_fixture import hourly_cohort
 
@@ -43,6 +44,8 @@ def test_npz_holds_the_tables_transitions(run, tmp_path):
     np.testing.assert_array_equal(data["next_observations"][inside], states[1:][inside[:-1]])
     assert list(data["state_columns"]) == [c for c in table.columns if c.startswith("s_")]
     assert summary["transitions"] == len(table)
+    recorded = stage_runs(run)[-1]
+    assert (recorded.stage, recorded.outputs, recorded.stale) == ("export", [str(out)], None)
 
 
 def test_csv_is_the_same_transitions_as_npz(run, tmp_path):

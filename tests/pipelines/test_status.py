@@ -1,5 +1,9 @@
 """`status`: stages from the manifest, staleness by input hashes (direct and upstream), the next command."""
 
+import json
+import os
+import subprocess
+
 import pytest
 
 from pipelines.artifacts import RunFolder, record_stage
@@ -92,3 +96,16 @@ def test_cli_prints_the_status(chain):
     result = CliRunner().invoke(app, ["status", "--run", str(run.root)], terminal_width=200)
     assert result.exit_code == 0, result.output
     assert "next: sepsis-rl evaluate" in result.output
+
+
+def test_the_command_holding_the_lock_is_shown_while_it_lives(chain):
+    run, _, _ = chain
+    holder = {"pid": os.getpid(), "command": "sepsis-rl train-policy --run x", "started_at": "t0"}
+    write(run.lock_file, json.dumps(holder))
+    assert f"running now: `sepsis-rl train-policy --run x` (pid {os.getpid()}, since t0)" in run_status(
+        StatusConfig(), run
+    )
+    gone = subprocess.Popen(["true"])
+    gone.wait()  # a process that has exited: its lock file is a leftover
+    write(run.lock_file, json.dumps({**holder, "pid": gone.pid}))
+    assert "running now" not in run_status(StatusConfig(), run)
