@@ -31,7 +31,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium import spaces
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from sepsis_rl.actions import N_ACTIONS, bins_of
@@ -43,6 +43,12 @@ from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.rewards import HandRewardConfig, hand_shaping, terminal_reward
 from sepsis_rl.features.transform import LACTATE_COLUMN, CohortTransform, TransformConfig
 
+try:
+    from gymnasium.vector import AutoresetMode
+
+    AUTORESET = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+except ImportError:  # gymnasium 1.0 (d3rlpy's pin) has next-step autoreset only, and no such key
+    AUTORESET = {}
 OBSERVATIONS = ("normalised", "raw")
 REWARDS = ("terminal", "hand")
 REFERENCE_PATIENTS = 1000
@@ -206,7 +212,7 @@ class SepsisEnv(gymnasium.Env):
 class SepsisVectorEnv(VectorEnv):
     """`num_envs` patients treated at once; a slot whose stay ended admits a new patient on the next step."""
 
-    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": [], **AUTORESET}
 
     def __init__(
         self,
