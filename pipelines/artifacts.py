@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterator
 
 import pandas as pd
+import pyarrow.parquet
 
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.files import TEMPORARY_GLOB, atomic_path
@@ -75,6 +76,14 @@ class RunFolder:
 
     def split(self, name: str, relabelled: bool = False) -> Path:
         return (self.relabelled if relabelled else self.data) / f"{name}.parquet"
+
+    def table_with_column(self, split: str, column: str) -> Path | None:
+        """The split's table that holds `column`: the relabelled one (learned rewards), else the
+        preprocessed one (terminal, hand); None when neither exists with it."""
+        for table in (self.split(split, relabelled=True), self.split(split)):
+            if table.is_file() and column in pyarrow.parquet.read_schema(table).names:
+                return table
+        return None
 
     def require(self, path: Path, made_by: str) -> Path:
         """The path if it exists, else a one-line error telling which command makes it."""

@@ -24,7 +24,6 @@ from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet
 import pydantic
 
 from pipelines.artifacts import SPLITS, RunFolder, record_stage, write_table
@@ -85,10 +84,9 @@ def trajectory_table(run: RunFolder, split: str, reward: str) -> Path:
     """The split's table that holds the reward's column: the relabelled one for a learned reward,
     else the preprocessed one (terminal, hand)."""
     column = reward_column(reward)
-    tables = (run.split(split, relabelled=True), run.split(split))
-    for table in tables:
-        if table.is_file() and column in pyarrow.parquet.read_schema(table).names:
-            return table
+    table = run.table_with_column(split, column)
+    if table is not None:
+        return table
     run.require(run.split(split), "preprocess")
     raise UserInputError(
         f"--reward {reward}: no {split} table has column {column}; "

@@ -24,7 +24,6 @@ from pathlib import Path
 from typing import Any, Callable, Literal
 
 import pandas as pd
-import pyarrow.parquet
 import pydantic
 import torch
 
@@ -196,9 +195,10 @@ def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
             raise UserInputError(f"--data {config.data}: not found")
         return config.data
     column = reward_column(config.reward)
+    table = run.table_with_column("train", column)
+    if table is not None:
+        return table
     relabelled = run.split("train", relabelled=True)
-    if relabelled.is_file() and column in pyarrow.parquet.read_schema(relabelled).names:
-        return relabelled
     if config.reward in ("terminal", "hand"):
         return run.require(run.split("train"), "preprocess")
     if relabelled.is_file():
