@@ -93,18 +93,15 @@ def timed_fit(cls, transitions: Transitions, steps: int, seeds: list[int], compi
     return steps / (marks[-1] - marks[0])
 
 
-def largest_difference(old_cls, new_cls, transitions: Transitions, seeds: list[int], compile: str) -> float:
-    """max |w_new - w_old| over every weight after AGREEMENT_STEPS steps from the same seeds."""
-    config = {
-        "steps": AGREEMENT_STEPS,
-        "log_every": 100,
-        "checkpoint_every": 0,
-        "compile": compile,
-        **SETTINGS[new_cls.algo],
-    }
-    old = old_cls(old_cls.config_class(**config), seeds=seeds).fit(transitions, N_ACTIONS).weights()
-    new = new_cls(new_cls.config_class(**config), seeds=seeds).fit(transitions, N_ACTIONS).weights()
-    return max(float((new[name] - old[name]).abs().max()) for name in old)
+def trained_weights(cls, transitions: Transitions, seeds: list[int], compile: str) -> dict[str, torch.Tensor]:
+    config = cls.config_class(
+        steps=AGREEMENT_STEPS, log_every=100, checkpoint_every=0, compile=compile, **SETTINGS[cls.algo]
+    )
+    return cls(config, seeds=seeds).fit(transitions, N_ACTIONS).weights()
+
+
+def largest_difference(first: dict[str, torch.Tensor], second: dict[str, torch.Tensor]) -> float:
+    return max(float((first[name] - second[name]).abs().max()) for name in first)
 
 
 def main() -> None:
@@ -129,10 +126,9 @@ def main() -> None:
                     rates[impl, algo, compile].append(
                         timed_fit(registry[algo], transitions, args.steps, seeds, compile)
                     )
-        differences = {
-            row: largest_difference(
-                baseline.ALGORITHMS[row[0]], sepsis_rl.policy.ALGORITHMS[row[0]], transitions, seeds, row[1]
-            )
+        weights = {
+            (impl, *row): trained_weights(registry[row[0]], transitions, seeds, row[1])
+            for impl, registry in implementations.items()
             for row in rows
         }
 
@@ -161,14 +157,17 @@ def main() -> None:
         )
     lines += [
         "",
-        f"Agreement: the largest |weight difference| between old and new after {AGREEMENT_STEPS} steps "
-        "from the same seeds (0 = bit for bit).",
+        f"Agreement: the largest |weight difference| after {AGREEMENT_STEPS} steps from the same seeds "
+        "(0: bit for bit). The last column is the scale of float rounding here: the old trainer's two",
+        "paths (the same maths) against each other.",
         "",
-        "| algorithm | step | max abs difference |",
-        "| --- | --- | ---: |",
+        "| algorithm | new eager - old eager | new compiled - old compiled | old compiled - old eager |",
+        "| --- | ---: | ---: | ---: |",
         *[
-            f"| {algo} | {'compiled' if compile == 'on' else 'eager'} | {differences[algo, compile]:.3g} |"
-            for algo, compile in rows
+            f"| {algo} | {largest_difference(weights['new', algo, 'off'], weights['old', algo, 'off']):.3g} | "
+            f"{largest_difference(weights['new', algo, 'on'], weights['old', algo, 'on']):.3g} | "
+            f"{largest_difference(weights['old', algo, 'on'], weights['old', algo, 'off']):.3g} |"
+            for algo in ALGORITHMS
         ],
         "",
     ]

@@ -3,7 +3,7 @@
 The seeds share no parameters, so the gradient of the summed per-seed losses trains each seed on
 its own loss. `eager_gradients` is autograd's. `compiled_gradients` is `torch.func.grad` of the same
 loss under torch.compile, forward and backward in one graph: these networks are small, and an eager
-step is mostly the fixed cost of ~150 separate kernels, so fused it costs about half. The Adam step
+step is mostly the fixed cost of ~150 separate kernels (reports/benchmarks/trainer.md). The Adam step
 that follows is torch's fused kernel either way (trainer.py), so the two paths differ only in the
 gradient's float rounding, not bit for bit; each is deterministic.
 
