@@ -2,6 +2,7 @@
 
 import copy
 import re
+from pathlib import Path
 
 import pytest
 import torch
@@ -144,3 +145,13 @@ def test_the_first_adam_step_moves_each_weight_by_the_step_size(chain_transition
         assert float(change.max()) <= 0.01 * (1 + 1e-5), name
         if not before_batch_norm(name):
             assert float(change.median()) == pytest.approx(0.01, rel=1e-3), name
+
+
+def test_the_learners_use_public_torch_api_only():
+    """Private torch functions (torch._foreach_*, torch.optim.adam.adam) change without notice between
+    releases; the learners keep to torch's public API."""
+    package = Path(trainer.__file__).parent
+    private = re.compile(r"torch\._[a-z]|torch\.optim\.[a-z_]+\.[a-z_]+\(|from torch\.optim\.[a-z_]+ import")
+    for source in sorted(package.glob("*.py")):
+        for number, line in enumerate(source.read_text().splitlines(), 1):
+            assert not private.search(line), f"{source.name}:{number}: {line.strip()}"
