@@ -72,9 +72,12 @@ def kill_after(process: subprocess.Popen, seconds: float) -> bool:
 
 def run_files(run: Path) -> dict[str, str]:
     """sha256 of every file of the run a user sees (hidden checkpoints, caches and the lock aside),
-    by path relative to the run; the manifest, which holds times, is checked apart."""
+    by path relative to the run, with the run's own path written as DIR (two runs live in two
+    folders); the manifest, which holds times, is checked apart."""
     return {
-        str(path.relative_to(run)): hashlib.sha256(path.read_bytes()).hexdigest()
+        str(path.relative_to(run)): hashlib.sha256(
+            path.read_bytes().replace(str(run).encode(), b"DIR")
+        ).hexdigest()
         for path in sorted(run.rglob("*"))
         if path.is_file()
         and path.name != "manifest.json"

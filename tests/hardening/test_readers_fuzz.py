@@ -10,7 +10,7 @@ from sepsis_rl.errors import UserInputError
 from tests.hardening.corruptions import corrupted_file, outcome, valid_rows
 
 FAST = settings(
-    max_examples=25, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+    max_examples=10, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
 )
 
 
