@@ -1,0 +1,86 @@
+"""`sepsis-rl experiment FILE.toml` (the grid) and `sepsis-rl experiment report DIR` (reports/paper/).
+
+A typer group whose default command is `run`: `experiment FILE.toml` is `experiment run FILE.toml`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+from typer.core import TyperGroup
+
+from cli.common import QuietOption, echo_summary, guarded
+from pipelines.artifacts import RunFolder
+from pipelines.executors import ExecutionConfig, make_executor
+from pipelines.experiment import ExperimentConfig, run_experiment
+from pipelines.paper_report import PAPER_REPORTS, write_paper_report
+from sepsis_rl.config import build_config
+
+
+class _RunByDefault(TyperGroup):
+    """`experiment FILE ...` runs the grid; `experiment report DIR` (and `experiment run FILE`) as named."""
+
+    def parse_args(self, ctx, args):
+        if args and args[0] not in self.commands and not args[0].startswith("-"):
+            args = ["run", *args]
+        return super().parse_args(ctx, args)
+
+
+app = typer.Typer(
+    cls=_RunByDefault,
+    no_args_is_help=True,
+    help="The paper's experiments as one resumable grid (local process pool or Ray), and their report.",
+)
+
+
+def _help(field: str) -> str:
+    return ExecutionConfig.model_fields[field].description
+
+
+@app.command("run")
+@guarded
+def run(
+    grid: Annotated[
+        Path, typer.Argument(help="The grid's TOML file (pipelines/configs/paper.toml, paper_small.toml).")
+    ],
+    run_dir: Annotated[
+        Optional[Path], typer.Option("--run", help="Run folder of the grid; default runs/<FILE's stem>.")
+    ] = None,
+    executor: Annotated[str, typer.Option("--executor", help=_help("executor"))] = "local",
+    address: Annotated[Optional[str], typer.Option("--address", help=_help("address"))] = None,
+    workers: Annotated[int, typer.Option("--workers", help=_help("workers"))] = 1,
+    retries: Annotated[int, typer.Option("--retries", help=_help("retries"))] = 2,
+    only: Annotated[
+        Optional[str],
+        typer.Option(
+            "--only", help="Only the cells whose id matches one of these comma-separated globs, e.g. '*-s0'."
+        ),
+    ] = None,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="List the cells and what is already done.")
+    ] = False,
+    quiet: QuietOption = False,
+) -> None:
+    """Run every cell of the grid not finished yet (train-policy + evaluate per seed, after the shared
+    preprocess and one reward fit per setting), then write DIR/experiment/results.parquet."""
+    config = build_config(ExperimentConfig, grid)
+    execution = build_config(
+        ExecutionConfig, executor=executor, address=address, workers=workers, retries=retries
+    )
+    pool = make_executor(execution, config.cpus_per_cell, config.gpus_per_cell)
+    folder = RunFolder(run_dir if run_dir is not None else Path("runs") / grid.stem)
+    echo_summary(run_experiment(config, folder, pool, only=only, dry_run=dry_run, quiet=quiet))
+
+
+@app.command("report")
+@guarded
+def report(
+    run_dir: Annotated[
+        Path, typer.Argument(help="The grid's run folder (holding experiment/results.parquet).")
+    ],
+    out: Annotated[Path, typer.Option("--out", help="Folder of the report and its figures.")] = PAPER_REPORTS,
+) -> None:
+    """Write the paper's Figure 3, Tables 1, 6, 7, Figure 4 and Figure 7 from a grid's results, beside the paper's numbers."""
+    echo_summary(write_paper_report(RunFolder(run_dir), out))
