@@ -8,6 +8,7 @@ from cli import (
     cohort,
     demo,
     evaluate,
+    experiment,
     export,
     fit_reward,
     maze,
@@ -38,6 +39,7 @@ app.command("demo")(demo.demo)
 app.command("cohort")(cohort.cohort)
 app.command("simulate")(simulate.simulate)
 app.command("recommend")(recommend.recommend)
+app.add_typer(experiment.app, name="experiment")
 app.command("export")(export.export)
 app.command("status")(status.status)
 
