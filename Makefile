@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup lint format test test-fast demo bench docs reports policy-quality clean
+.PHONY: setup lint format test test-fast demo bench docs reports policy-quality paper-small clean
 
 setup: $(STAMP)
 
@@ -46,6 +46,11 @@ reports: setup
 # reports/policy_quality.md: every learner x reward on the simulator, in truth (about an hour on 2 cores)
 policy-quality: setup
 	$(BIN)/python -m pipelines.policy_quality --config pipelines/configs/policy_quality.toml --run runs/policy-quality --out reports
+
+# the paper's grid in small (a few minutes on 2 cores), then its report in runs/paper_small/report/
+paper-small: setup
+	$(BIN)/sepsis-rl experiment pipelines/configs/paper_small.toml --run runs/paper_small --workers 2
+	$(BIN)/sepsis-rl experiment report runs/paper_small --out runs/paper_small/report
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -71,7 +71,11 @@ def run(
     )
     pool = make_executor(execution, config.cpus_per_cell, config.gpus_per_cell)
     folder = RunFolder(run_dir if run_dir is not None else Path("runs") / grid.stem)
-    echo_summary(run_experiment(config, folder, pool, only=only, dry_run=dry_run, quiet=quiet))
+    if dry_run:
+        echo_summary(run_experiment(config, folder, pool, only=only, dry_run=True))
+        return
+    with folder.lock():  # one driver per grid; its workers write the cells' own files
+        echo_summary(run_experiment(config, folder, pool, only=only, quiet=quiet))
 
 
 @app.command("report")

@@ -241,11 +241,14 @@ def record_stage(
         "versions": package_versions(),
         "git_commit": git_commit(),
     }
-    manifest = {"stages": []}
-    if run.manifest.exists():
-        manifest = json.loads(run.manifest.read_text())
-    manifest["stages"].append(entry)
-    write_json(run.manifest, manifest)
+    run.root.mkdir(parents=True, exist_ok=True)
+    with open(run.root / ".manifest.lock", "a") as guard:  # parallel workers of one run append in turn
+        fcntl.flock(guard, fcntl.LOCK_EX)
+        manifest = {"stages": []}
+        if run.manifest.exists():
+            manifest = json.loads(run.manifest.read_text())
+        manifest["stages"].append(entry)
+        write_json(run.manifest, manifest)
     return entry
 
 

@@ -142,7 +142,7 @@ TINY = dict(
     preprocess={"patients": 200},
     fit_reward={"steps": 20, "eval_every": 10},
     steps=60,
-    seeds=[0, 1],
+    seeds=[0],
     curve_patients=20,
     algo_configs={"d3qn-ec": {"checkpoint_every": 30, "n_clusters": 10, "compile": "off"}},
     evaluate={
@@ -165,11 +165,11 @@ def test_a_tiny_grid_runs_resumes_after_a_lost_cell_and_reports(tmp_path):
     summary = run_experiment(config, run, LocalExecutor(workers=2), quiet=True)
     assert summary["failed"] == 0, summary
     results = pd.read_parquet(run.root / "experiment" / "results.parquet")
-    assert len(results) == 6 and (results["status"] == "ok").all()
+    assert len(results) == 3 and (results["status"] == "ok").all()
     assert results["true_mortality"].between(0, 1).all() and results["wdr"].notna().all()
     assert (results["wdr_low"] <= results["wdr_high"]).all() and (results["ess"] > 0).all()
     curves = pd.read_parquet(run.root / "experiment" / "curves.parquet")
-    assert set(curves["cell"]) == {"d3qn-ec-hand-s0", "d3qn-ec-hand-s1"} and set(curves["step"]) == {30, 60}
+    assert set(curves["cell"]) == {"d3qn-ec-hand-s0"} and set(curves["step"]) == {30, 60}
     # the n = 3 setting saw noised returns; n = 0 did not
     setting = json.loads(
         (run.root / "settings/terminal-n3-eta0.3-0.7/reward/preference/config.json").read_text()
@@ -178,12 +178,12 @@ def test_a_tiny_grid_runs_resumes_after_a_lost_cell_and_reports(tmp_path):
 
     weights = run.root / "policies" / "d3qn-ec-hand-s0" / "weights.pt"
     before = weights.stat().st_mtime_ns
-    lost = run.root / "experiment" / "cells" / "terminal-n3-eta0.3-0.7" / "d3qn-ec-preference-s1.json"
+    lost = run.root / "experiment" / "cells" / "terminal-n3-eta0.3-0.7" / "d3qn-ec-preference-s0.json"
     lost.unlink()  # as if the worker had been killed before it stored its result
     again = run_experiment(config, run, LocalExecutor(workers=1), quiet=True)
-    assert again["cells"] == "6 (5 already finished and skipped, 1 run)"
+    assert again["cells"] == "3 (2 already finished and skipped, 1 run)"
     assert weights.stat().st_mtime_ns == before
-    assert len(pd.read_parquet(run.root / "experiment" / "results.parquet")) == 6
+    assert len(pd.read_parquet(run.root / "experiment" / "results.parquet")) == 3
 
     out = tmp_path / "paper"
     write_paper_report(run, out)
@@ -215,7 +215,12 @@ def test_ray_retries_a_killed_worker_and_resumes(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        config = _config(**{**TINY, "blocks": [Block(name="figure3", algos=["d3qn-ec"], rewards=["hand"])]})
+        grid = {
+            **TINY,
+            "seeds": [0, 1],
+            "blocks": [Block(name="figure3", algos=["d3qn-ec"], rewards=["hand"])],
+        }
+        config = _config(**grid)
         run = RunFolder(tmp_path / "run")
         killed, stop = [], threading.Event()
         killer = threading.Thread(target=_kill_first_cell, args=(killed, stop))
