@@ -19,7 +19,6 @@ made with, and a rerun skips every variant whose settings are unchanged.
 from __future__ import annotations
 
 import fnmatch
-import hashlib
 import json
 import tomllib
 from pathlib import Path
@@ -36,6 +35,7 @@ from pipelines.fit_reward import FitRewardConfig, run_fit_reward
 from pipelines.preprocess import PreprocessConfig, run_preprocess
 from pipelines.progress import progress_bar
 from pipelines.relabel import RelabelConfig, run_relabel
+from pipelines.resumable import resolved_algo_settings, settings_key, stored_if_current
 from pipelines.selection import Selector
 from pipelines.simulator_report import ObservationRule
 from pipelines.train_policy import TrainPolicyConfig, policy_name, run_train_policy
@@ -226,9 +226,7 @@ def variant_results(
     seeds = config.algo_seeds.get(variant.algo, config.seeds)
     steps = (variant.steps or config.steps) if gradient else None
     # the algorithm's settings with its defaults filled in: a changed default makes the results stale
-    resolved = (
-        ALGORITHMS[variant.algo].config_class.model_validate(variant.algo_config).model_dump(mode="json")
-    )
+    resolved = resolved_algo_settings(variant.algo, variant.algo_config)
     settings = {
         "variant": variant.model_dump(
             mode="json", exclude={"against"}
@@ -241,9 +239,10 @@ def variant_results(
         "curve": variant.name in config.curves,
         "curve_patients": config.curve_patients,
     }
-    key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-    if path.is_file() and json.loads(path.read_text())["key"] == key:
-        return json.loads(path.read_text())["results"]
+    key = settings_key(settings)
+    stored = stored_if_current(path, key)
+    if stored is not None:
+        return stored["results"]
     train = TrainPolicyConfig(
         algo=variant.algo,
         reward=variant.reward,
