@@ -3,9 +3,11 @@
 Synthetic arrays shaped like the design's trajectory table (45 state columns, stays of 1..18
 four-hour steps, 25 actions that depend on the state). Times, in one run: the KNN physician
 policy (k = 300, fit + probabilities of every test state), the 1,000-resample patient bootstrap of
-WDR, the whole first `run_evaluate` of one saved D3QN policy (k chosen on val, KNN of val and test,
-FQE, bootstrap, figures, report), and a second `run_evaluate` of another policy on the same run,
-which reads pi_b from the run's cache. Prints a table and writes reports/benchmarks/evaluate.md.
+WDR, one FQE fit, the whole first `run_evaluate` of one saved D3QN policy (k chosen on val, KNN of
+val, test and train, FQE and its refits, bootstrap, figures, report), a second `run_evaluate` of
+another policy on the same run (pi_b from the run's cache; its FQE fits are new), the same without
+refits (a third policy), and a re-evaluation of the second policy under another report name (every
+FQE fit from the cache). Prints a table and writes reports/benchmarks/evaluate.md.
 
     .venv/bin/python benchmarks/evaluate.py
 """
@@ -24,15 +26,20 @@ import pandas as pd
 import torch
 
 from pipelines.artifacts import RunFolder, write_text
-from pipelines.evaluate import EvaluateConfig, run_evaluate
+from pipelines.evaluate import EvaluateConfig, logged_steps, run_evaluate
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
+from sepsis_rl.evaluation.fqe import FQEConfig
+from sepsis_rl.evaluation.off_policy import fqe_model_terms
 from sepsis_rl.policy import D3QN, transitions_from_table
 from sepsis_rl.policy.d3qn import D3QNConfig
 
 N_STATES = 45
-TARGETS = {"knn": 30.0, "bootstrap": 10.0, "evaluate": 120.0, "second": 15.0}  # seconds, issues 6 and 12
+# seconds, issues 6 and 12; the second evaluate's goal is also the yardstick of the rows that show
+# where its time goes (one FQE fit, no refits, everything cached)
+TARGETS = {"knn": 30.0, "bootstrap": 10.0, "evaluate": 120.0, "second": 15.0}
+TARGETS |= {"fqe": TARGETS["second"], "no_refits": TARGETS["second"], "again": TARGETS["second"]}
 
 
 def trajectory_table(n_transitions: int, seed: int, first_stay: int) -> pd.DataFrame:
@@ -92,6 +99,12 @@ def main() -> None:
         rng.normal(size=len(test)),
     )
     bootstrap_seconds, _ = timed(lambda: bootstrap(lambda counts: wdr(terms, counts), layout.shape[0], 1000))
+    train_steps, test_steps = (
+        logged_steps(frame, Path(name), state_columns, "reward_terminal")
+        for frame, name in ((train, "train"), (test, "test"))
+    )
+    uniform = (np.full((len(frame), 25), 1 / 25) for frame in (train, test))
+    fqe_seconds, _ = timed(lambda: fqe_model_terms(train_steps, test_steps, *uniform, FQEConfig()))
 
     with tempfile.TemporaryDirectory() as root:
         run = RunFolder(Path(root))
@@ -99,7 +112,7 @@ def main() -> None:
         train.to_parquet(run.split("train"))
         val.to_parquet(run.split("val"))
         test.to_parquet(run.split("test"))
-        learner = D3QN(D3QNConfig(steps=200, checkpoint_every=0), seeds=(0, 1))
+        learner = D3QN(D3QNConfig(steps=200, checkpoint_every=0), seeds=(0, 1, 2))
         learner.fit(transitions_from_table(train, state_columns, "terminal"))
         for policy in learner.split():
             policy.save(run.policies / f"d3qn-terminal-s{policy.seed}")
@@ -107,19 +120,35 @@ def main() -> None:
         evaluate_seconds, _ = timed(lambda: run_evaluate(first, run, quiet=True))
         second = first.model_copy(update={"policies": ["d3qn-terminal-s1"], "name": "second"})
         second_seconds, _ = timed(lambda: run_evaluate(second, run, quiet=True))
+        no_refits = first.model_copy(
+            update={"policies": ["d3qn-terminal-s2"], "name": "third", "fqe_refits": 0}
+        )
+        no_refits_seconds, _ = timed(lambda: run_evaluate(no_refits, run, quiet=True))
+        again_seconds, _ = timed(
+            lambda: run_evaluate(second.model_copy(update={"name": "again"}), run, quiet=True)
+        )
 
     measured = {
         "knn": knn_seconds,
         "bootstrap": bootstrap_seconds,
+        "fqe": fqe_seconds,
         "evaluate": evaluate_seconds,
         "second": second_seconds,
+        "no_refits": no_refits_seconds,
+        "again": again_seconds,
     }
+    refits = EvaluateConfig().fqe_refits
     labels = {
         "knn": "KNN physician policy (k = 300): fit on train, pi_b of every test state",
         "bootstrap": f"patient bootstrap of WDR, 1,000 resamples of {layout.shape[0]} test stays",
-        "evaluate": "first run_evaluate, one D3QN policy (k on val, KNN of val and test, FQE, bootstrap, report)",
-        "second": "second run_evaluate, another D3QN policy on the same run (pi_b from the cache)",
+        "fqe": "one FQE fit on train (24 iterations x 300 steps), read on test",
+        "evaluate": f"first run_evaluate, one D3QN policy (k on val, KNN of val, test and train, 1 + {refits} FQE fits, "
+        "bootstrap, report)",
+        "second": f"second run_evaluate, another D3QN policy on the same run (pi_b cached, 1 + {refits} new FQE fits)",
+        "no_refits": "the same for a third policy with fqe_refits = 0 (pi_b cached, 1 new FQE fit)",
+        "again": "the second policy again, another report name (pi_b and every FQE fit from the cache)",
     }
+
     table = [
         "| what | wall s | CPU s | target (wall, 2 cores) | wall / target |",
         "| --- | --- | --- | --- | --- |",

@@ -3,21 +3,20 @@
 pi_b of a split is a property of the data, not of the policy evaluated: the neighbour counts of
 each split's states are computed once and kept in `DIR/eval/.cache/pi_b-<split>-<key>.npz`, the
 key hashing the transform file, the train table, the split's table, the k counted and the cache
-format. Any change to those gives a new key, so a stale cache is never read; the older file of
-that split is removed when the new one is written. Every policy, form and estimator of every later
+format (pipelines/run_cache.py: any change gives a new key, so a stale cache is never read; the
+older file of that split is removed when the new one is written). Every policy, form and estimator of every later
 `evaluate` (and `train-policy --select`) reads the same counts.
 """
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from pipelines.artifacts import RunFolder, atomic_path, file_sha256
+from pipelines.artifacts import RunFolder
 from pipelines.progress import progress_bar
+from pipelines.run_cache import cache_key, cached_arrays
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import (
     PAPER_N_NEIGHBORS,
@@ -97,23 +96,16 @@ def cached_counts(
     quiet: bool = True,
 ) -> dict[int, np.ndarray]:
     """N(a|s) of the split's states at each k, read from the cache or searched once and cached."""
-    key = _cache_key(run, split, ks)
-    path = run.eval / ".cache" / f"pi_b-{split}-{key}.npz"
-    if path.is_file():
-        with np.load(path) as stored:
-            return {k: stored[f"k{k}"] for k in ks}
-    with progress_bar(f"physician (KNN) on {split}", total=len(steps.actions), quiet=quiet) as progress:
-        counts = policy.action_counts_by_k(steps.states, ks, progress)
-    for stale in path.parent.glob(f"pi_b-{split}-*.npz"):
-        stale.unlink()
-    with atomic_path(path) as temporary, open(temporary, "wb") as handle:
-        np.savez_compressed(handle, **{f"k{k}": values.astype(np.int32) for k, values in counts.items()})
-    return counts
 
+    def search() -> dict[str, np.ndarray]:
+        with progress_bar(f"physician (KNN) on {split}", total=len(steps.actions), quiet=quiet) as progress:
+            counts = policy.action_counts_by_k(steps.states, ks, progress)
+        return {f"k{k}": values.astype(np.int32) for k, values in counts.items()}
 
-def _cache_key(run: RunFolder, split: str, ks: list[int]) -> str:
-    """16 hex digits of a hash over what the counts depend on (the transform only where the run has one)."""
-    parts = [f"format {CACHE_FORMAT}", f"k {','.join(map(str, sorted(ks)))}"]
-    for path in (run.transform, run.split("train"), run.split(split)):
-        parts.append(f"{Path(path).name} {file_sha256(path) if Path(path).is_file() else 'absent'}")
-    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:16]
+    # the transform only where the run has one
+    key = cache_key(
+        [f"format {CACHE_FORMAT}", f"k {','.join(map(str, sorted(ks)))}"],
+        [run.transform, run.split("train"), run.split(split)],
+    )
+    counts = cached_arrays(run, f"pi_b-{split}", key, search)
+    return {k: counts[f"k{k}"] for k in ks}

@@ -19,6 +19,7 @@ from __future__ import annotations
 import glob
 import json
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -29,13 +30,14 @@ import pydantic
 
 from pipelines.artifacts import RunFolder, record_stage, save_figure, write_json, write_parquet, write_text
 from pipelines.behaviour_cache import RunPhysician, fit_run_physician
+from pipelines.fqe_cache import RunFQE, folder_identity
 from pipelines.progress import progress_bar
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import PAPER_N_NEIGHBORS, KNNBehaviourConfig
-from sepsis_rl.evaluation.bootstrap import bootstrap
+from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
@@ -71,30 +73,81 @@ PAPER_ZERO_PROBABILITY = 1e-3  # the paper's code divides by this where pi_b is 
 
 
 class EvaluateConfig(StrictConfig):
-    policies: list[str] = []  # policy folders, names under DIR/policies, or globs of either
-    name: str = pydantic.Field("default", pattern=r"^[A-Za-z0-9_.+-]+$")  # report folder DIR/eval/<name>
-    wdr: bool = (
-        True  # WDR, DR and DM with a Q-model (FQE or the policy's own); off: WIS and per-horizon WIS only
+    policies: list[str] = pydantic.Field(
+        [], description="Policy folder, name under DIR/policies, or a glob of either (repeatable)."
     )
-    eval_reward: Literal["terminal", "hand"] = "terminal"  # the real reward every value is computed on
-    q_model: Literal["fqe", "own"] = "fqe"  # Q-hat of WDR: FQE of pi_e on train, or the policy's own Q
-    # the distribution evaluated and rolled out; mixture: every logged action keeps weight >= eps,
-    # so the estimate rests on many stays, and it is what the ground truth then treats with
-    policy_form: Literal["greedy", "softmax", "mixture"] = "mixture"
-    temperature: float = pydantic.Field(1.0, gt=0)  # softmax form: softmax(Q / temperature)
-    mixture_eps: float = pydantic.Field(0.5, ge=0, le=1)  # mixture form: (1 - eps) greedy + eps pi_b
-    clip_stays: bool = False  # clip each stay's estimate to [-15, 15] (the paper's code) before the mean
-    protocol: Literal["ours", "paper"] = "ours"  # paper: add the paper's WDR (own Q, learned reward, clipped)
-    mortality_map: Literal["linear", "logistic", "bins"] = "linear"  # value -> mortality (mortality.py)
-    ground_truth: bool = False  # true mortality by closed-loop rollout (simulator data only)
-    ground_truth_patients: int = pydantic.Field(1000, gt=1)  # new simulated patients per rollout
-    bootstrap: int = pydantic.Field(1000, ge=10)  # patient-level resamples per interval
-    # "cannot tell" (and a warning) when a policy's ESS is below this share of the test stays
-    small_ess_fraction: float = pydantic.Field(0.05, gt=0, le=1)
-    behaviour: KNNBehaviourConfig = KNNBehaviourConfig()  # the KNN physician policy (k, grid, floor)
-    fqe: FQEConfig = FQEConfig()  # fitted Q evaluation
-    seed: int = pydantic.Field(0, ge=0)  # bootstrap resamples, FQE initialisation, rollout patients and draws
-    device: str = "auto"  # KNN search, FQE and policy networks: auto, cpu, cuda
+    name: str = pydantic.Field(
+        "default", pattern=r"^[A-Za-z0-9_.+-]+$", description="Report folder DIR/eval/NAME."
+    )
+    wdr: bool = pydantic.Field(
+        True,
+        description="WDR, DR and DM with a Q-model (FQE or the policy's own); off: WIS and per-horizon WIS only.",
+    )
+    eval_reward: Literal["terminal", "hand"] = pydantic.Field(
+        "terminal", description="The real reward every value is computed on."
+    )
+    q_model: Literal["fqe", "own"] = pydantic.Field(
+        "fqe", description="Q-hat of WDR: FQE of the evaluated policy on train, or the policy's own Q."
+    )
+    # mixture: every logged action keeps weight >= eps, so the estimate rests on many stays
+    policy_form: Literal["greedy", "softmax", "mixture"] = pydantic.Field(
+        "mixture",
+        description="The form evaluated and rolled out: greedy, softmax(Q / T) or (1 - eps) greedy + eps pi_b.",
+    )
+    temperature: float = pydantic.Field(1.0, gt=0, description="softmax form: softmax(Q / temperature).")
+    mixture_eps: float = pydantic.Field(
+        0.5, ge=0, le=1, description="mixture form: (1 - eps) greedy + eps pi_b."
+    )
+    clip_stays: bool = pydantic.Field(
+        False, description="Clip each stay's estimate to [-15, 15] (the paper's code) before the mean."
+    )
+    protocol: Literal["ours", "paper"] = pydantic.Field(
+        "ours", description="paper: add the paper's WDR (own Q, learned reward, clipped)."
+    )
+    mortality_map: Literal["linear", "logistic", "bins"] = pydantic.Field(
+        "linear", description="Value -> mortality map (bins: the paper's 30 bins)."
+    )
+    ground_truth: bool = pydantic.Field(
+        False, description="True mortality by closed-loop rollout (simulated data only)."
+    )
+    ground_truth_patients: int = pydantic.Field(1000, gt=1, description="New simulated patients per rollout.")
+    bootstrap: int = pydantic.Field(
+        1000, ge=10, description="Patient-level bootstrap resamples per interval."
+    )
+    small_ess_fraction: float = pydantic.Field(
+        0.05, gt=0, le=1, description="'Cannot tell' (and a warning) below this ESS share of the test stays."
+    )
+    behaviour: KNNBehaviourConfig = pydantic.Field(
+        KNNBehaviourConfig(), description="The KNN physician policy (k, grid, floor)."
+    )
+    fqe: FQEConfig = pydantic.Field(FQEConfig(), description="Fitted Q evaluation.")
+    fqe_refits: int = pydantic.Field(
+        4,
+        ge=0,
+        description="FQE refits on bootstrap resamples of the training stays, whose spread widens the "
+        "intervals of WDR, DR and DM by the Q-model's error (0: the test-stay bootstrap only; else at least 2).",
+    )
+    headline: str = pydantic.Field(
+        "dm", description="The estimator of the headline and the main table (WIS without a Q-model)."
+    )
+    seed: int = pydantic.Field(
+        0, ge=0, description="Bootstrap resamples, FQE initialisation, rollout patients and draws."
+    )
+    device: str = pydantic.Field("auto", description="KNN search, FQE and policy networks: auto, cpu, cuda.")
+
+    @pydantic.field_validator("fqe_refits")
+    @classmethod
+    def _refits_give_a_spread(cls, refits: int) -> int:
+        if refits == 1:
+            raise ValueError("fqe_refits: one refit has no spread; use 0 or at least 2")
+        return refits
+
+    @pydantic.field_validator("headline")
+    @classmethod
+    def _headline_is_an_estimator(cls, headline: str) -> str:
+        if headline not in ESTIMATORS:
+            raise ValueError(f"headline: unknown estimator {headline!r} (use {', '.join(ESTIMATORS)})")
+        return headline
 
     @property
     def form(self) -> PolicyForm:
@@ -107,7 +160,128 @@ class EvaluateConfig(StrictConfig):
 
     @property
     def headline_estimator(self) -> str:
-        return "wdr" if self.wdr else "wis"
+        return self.headline if self.wdr or self.headline not in MODEL_ESTIMATORS else "wis"
+
+    @property
+    def refits(self) -> int:
+        """FQE refits fitted: only where FQE is the Q-model."""
+        return self.fqe_refits if self.wdr and self.q_model == "fqe" else 0
+
+
+@dataclass
+class EstimateSummary:
+    """One estimator of one report row: the estimate (mean over seeds) with its spread, interval and weights."""
+
+    value: float
+    value_sd: float | None  # sd over seeds (0 for one seed; None for the physician's observed value)
+    interval: list[float]  # 95%: [low, high], of the seed-mean
+    lower_bound: float  # the 5th percentile: a one-sided 95% lower bound
+    max_weight: float  # the largest normalised stay weight (mean over seeds)
+    ess: float  # Kish's effective sample size (mean over seeds)
+    per_seed: list[float] | None = None  # each seed's estimate (None for the physician)
+
+    def to_dict(self) -> dict[str, Any]:
+        values = {"value": self.value, "value_sd": self.value_sd}
+        if self.per_seed is not None:
+            values["per_seed"] = self.per_seed
+        return {
+            **values,
+            "interval": self.interval,
+            "lower_bound": self.lower_bound,
+            "max_weight": self.max_weight,
+            "ess": self.ess,
+        }
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """A row's true outcome by closed-loop rollout (the mean over its seeds)."""
+
+    mortality: float
+    mortality_ci: list[float]
+    mean_return: float
+
+
+@dataclass
+class ReportRow:
+    """One row of the report: the physicians, or one policy group over its seeds."""
+
+    policy: str  # the group's name (folders less their -s<seed>), or "physician"
+    folders: list[str]  # its policy folders (none for the physician)
+    headline: EstimateSummary  # the headline estimator's (the physician's: the observed value)
+    estimators: dict[str, EstimateSummary]  # every estimator reported (the physician's: "observed")
+    estimated_mortality: float  # the headline value through the mortality map
+    estimated_mortality_interval: list[float]
+    small_ess: bool = False  # the headline's ESS below the threshold (or undefined)
+    observed_mortality: float | None = None  # the physician's row: the test stays' mortality
+    paper_wdr: list[float] | None = (
+        None  # with --protocol paper: the paper's number per seed with a Q-function
+    )
+    diagnostics: dict[str, float | None] | None = None  # policies: why it ranks where it does
+    truth: GroundTruth | None = None  # with --ground-truth
+
+    @property
+    def is_physician(self) -> bool:
+        return not self.folders
+
+    @property
+    def seeds(self) -> int:
+        return len(self.folders)
+
+    @property
+    def value(self) -> float:
+        return self.headline.value
+
+    @property
+    def interval(self) -> list[float]:
+        return self.headline.interval
+
+    @property
+    def ess(self) -> float:
+        return self.headline.ess
+
+    @property
+    def paper_value(self) -> float | None:
+        """The paper's number, the mean over the seeds that have one (None: no seed has a Q-function)."""
+        return float(np.mean(self.paper_wdr)) if self.paper_wdr else None
+
+    def estimate(self, estimator: str) -> float:
+        """An estimator's value; every one is the observed value for the physician (every ratio is 1)."""
+        return self.headline.value if self.is_physician else self.estimators[estimator].value
+
+    def to_dict(self) -> dict[str, Any]:
+        """The row as report.json holds it."""
+        values = {
+            "policy": self.policy,
+            "folders": self.folders,
+            "seeds": self.seeds,
+            **self.headline.to_dict(),
+            "per_seed": self.headline.per_seed or [],
+            "wis": self.estimate("wis"),
+            "per_horizon_wis": self.estimate("per_horizon_wis"),
+            "small_ess": self.small_ess,
+            "estimators": {name: summary.to_dict() for name, summary in self.estimators.items()},
+            "estimated_mortality": self.estimated_mortality,
+            "estimated_mortality_interval": self.estimated_mortality_interval,
+        }
+        if self.observed_mortality is not None:
+            values["observed_mortality"] = self.observed_mortality
+        if self.paper_wdr is not None:
+            values["paper_wdr"] = self.paper_value
+            values["paper_wdr_sd"] = (
+                float(np.std(self.paper_wdr, ddof=1)) if len(self.paper_wdr) > 1 else None
+            )
+        if self.diagnostics is not None:
+            values["diagnostics"] = self.diagnostics
+        if self.truth is not None:
+            values |= {
+                "true_mortality": self.truth.mortality,
+                "true_mortality_ci": self.truth.mortality_ci,
+                "true_return": self.truth.mean_return,
+                "mortality_difference": self.estimated_mortality - self.truth.mortality,
+                "value_difference": self.value - self.truth.mean_return,
+            }
+        return values
 
 
 def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
@@ -139,24 +313,10 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     died = _stay_outcome(frames["test"], test.layout)
     stay_returns = discounted_returns(physician_terms.rewards, GAMMA)
     curve = fit_mortality_curve(stay_returns, died)
-    behaviour_train = (
-        physician.probabilities("train", train)
-        if form.needs_behaviour and config.wdr and config.q_model == "fqe"
-        else None
-    )
-
+    fqe = RunFQE(run, train, test, reward, physician, config.fqe, config.seed, device, quiet)
     evaluations = {
         folder: _evaluate_folder(
-            folder,
-            policy,
-            config,
-            train,
-            test,
-            pi_b,
-            device,
-            quiet,
-            behaviour_train,
-            pi_b_all if form.needs_behaviour else None,
+            folder, policy, config, train, test, pi_b, fqe, pi_b_all if form.needs_behaviour else None
         )
         for folder, policy in policies.items()
     }
@@ -206,15 +366,15 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         "small_ess": config.small_ess_fraction * test.layout.shape[0],
         "behaviour": {**config.behaviour.model_dump(), **physician.selection.to_dict()},
         "bootstrap": config.bootstrap,
-        "rows": rows,
+        "rows": [row.to_dict() for row in rows],
         "mortality_curve": curve.to_dict(),
         "figures": [str(path.relative_to(out)) for path in figures],
         "steps": str(steps_path.relative_to(out)),
         "warnings": _setting_warnings(config, train, curve) + _selection_warnings(physician),
     }
-    report["headline"] = _headline(report)
+    report["headline"] = _headline(rows, report)
     json_path = write_json(out / "report.json", finite_or_none(report))
-    markdown_path = write_text(out / "report.md", _markdown(finite_or_none(report)))
+    markdown_path = write_text(out / "report.md", _markdown(finite_or_none(report), rows))
     inputs = [*paths.values()] + [
         folder / name for folder in folders for name in ("config.json", "weights.pt")
     ]
@@ -226,7 +386,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         inputs=inputs,
         outputs=[json_path, markdown_path, steps_path, *figures],
     )
-    summary = {row["policy"]: _summary_line(row, report["estimator"]) for row in rows}
+    summary = {row.policy: _summary_line(row, report["estimator"]) for row in rows}
     return {"headline": report["headline"], **summary, "report": str(markdown_path)}
 
 
@@ -270,7 +430,7 @@ def _selection_warnings(physician: RunPhysician) -> list[str]:
 
 def _physician_row(
     terms: OffPolicyTerms, config: EvaluateConfig, mortality_data: dict[str, Any], resamples: dict[str, int]
-) -> dict[str, Any]:
+) -> ReportRow:
     """The physician's value: the observed mean discounted return (every ratio 1, ESS = stays)."""
     clip = REWARD_BOUND if config.clip_stays else None
     value = bootstrap(lambda counts: observed_value(terms, counts, clip=clip), **resamples)
@@ -281,28 +441,16 @@ def _physician_row(
         **resamples,
     )
     n = float(terms.n_patients)
-    summary = {
-        "value": value.estimate,
-        "value_sd": None,
-        "interval": [value.low, value.high],
-        "lower_bound": value.lower_bound,
-        "max_weight": 1.0 / n,
-        "ess": n,
-    }
-    return {
-        "policy": "physician",
-        "folders": [],
-        "seeds": 0,
-        **summary,
-        "per_seed": [],
-        "wis": value.estimate,
-        "per_horizon_wis": value.estimate,
-        "small_ess": False,
-        "estimators": {"observed": summary},
-        "estimated_mortality": mortality.estimate,
-        "estimated_mortality_interval": [mortality.low, mortality.high],
-        "observed_mortality": float(mortality_data["died"].mean()),
-    }
+    summary = EstimateSummary(value.estimate, None, [value.low, value.high], value.lower_bound, 1.0 / n, n)
+    return ReportRow(
+        policy="physician",
+        folders=[],
+        headline=summary,
+        estimators={"observed": summary},
+        estimated_mortality=mortality.estimate,
+        estimated_mortality_interval=[mortality.low, mortality.high],
+        observed_mortality=float(mortality_data["died"].mean()),
+    )
 
 
 def _group_row(
@@ -313,56 +461,59 @@ def _group_row(
     mortality_data: dict[str, Any],
     resamples: dict[str, int],
     paper: list[float],
-) -> dict[str, Any]:
+) -> ReportRow:
     """One policy over its seeds, for every estimator: mean +- sd of the estimate, bootstrap interval
-    and 5th percentile of the seed-mean, the largest normalised weight and the ESS (mean over seeds)."""
+    and 5th percentile of the seed-mean (widened by the Q-model's error where FQE was refitted),
+    the largest normalised weight and the ESS (mean over seeds)."""
     clip = REWARD_BOUND if config.clip_stays else None
     terms = [evaluation.terms for evaluation in evaluations]
+    # refit r of every seed's Q-model, side by side: the seed-mean under refit r
+    refits = list(zip(*(evaluation.refit_terms for evaluation in evaluations)))
+
+    def seed_mean(name: str, counts: np.ndarray | None = None, fitted: tuple[OffPolicyTerms, ...] = ()):
+        return np.mean([ESTIMATORS[name](term, counts, clip=clip) for term in fitted or terms], axis=0)
+
+    def with_refits(name: str, result: BootstrapResult, to_value=lambda value: value) -> BootstrapResult:
+        if name not in MODEL_ESTIMATORS or not refits:
+            return result
+        return with_model_error(result, [to_value(seed_mean(name, fitted=fitted))[0] for fitted in refits])
+
     estimators = {}
     for name in config.estimators:
-        estimator = ESTIMATORS[name]
-        per_seed = np.array([estimator(term, clip=clip)[0] for term in terms])
-        seed_mean = bootstrap(
-            lambda counts: np.mean([estimator(term, counts, clip=clip) for term in terms], axis=0),
-            **resamples,
-        )
+        per_seed = np.array([ESTIMATORS[name](term, clip=clip)[0] for term in terms])
+        interval = with_refits(name, bootstrap(lambda counts: seed_mean(name, counts), **resamples))
         weights = [estimator_weights(name, term) for term in terms]
-        estimators[name] = {
-            "value": float(per_seed.mean()),
-            "value_sd": float(per_seed.std(ddof=1)) if len(members) > 1 else 0.0,
-            "per_seed": per_seed.tolist(),
-            "interval": [seed_mean.low, seed_mean.high],
-            "lower_bound": seed_mean.lower_bound,
-            "max_weight": float(np.mean([w.max() for w in weights])),
-            "ess": float(np.mean([effective_sample_size(w) for w in weights])),
-        }
-    headline = estimators[config.headline_estimator]
-    headline_estimator = ESTIMATORS[config.headline_estimator]
-    mortality = bootstrap(
-        lambda counts: estimated_mortality(
-            values=np.mean([headline_estimator(term, counts, clip=clip) for term in terms], axis=0),
-            counts=counts,
-            **mortality_data,
+        estimators[name] = EstimateSummary(
+            value=float(per_seed.mean()),
+            value_sd=float(per_seed.std(ddof=1)) if len(members) > 1 else 0.0,
+            per_seed=per_seed.tolist(),
+            interval=[interval.low, interval.high],
+            lower_bound=interval.lower_bound,
+            max_weight=float(np.mean([w.max() for w in weights])),
+            ess=float(np.mean([effective_sample_size(w) for w in weights])),
+        )
+    headline = config.headline_estimator
+    mortality = with_refits(
+        headline,
+        bootstrap(
+            lambda counts: estimated_mortality(
+                values=seed_mean(headline, counts), counts=counts, **mortality_data
+            ),
+            **resamples,
         ),
-        **resamples,
+        lambda value: estimated_mortality(values=value, **mortality_data),
     )
-    row = {
-        "policy": group,
-        "folders": [str(folder) for folder in members],
-        "seeds": len(members),
-        **headline,
-        "wis": estimators["wis"]["value"],
-        "per_horizon_wis": estimators["per_horizon_wis"]["value"],
+    return ReportRow(
+        policy=group,
+        folders=[str(folder) for folder in members],
+        headline=estimators[headline],
+        estimators=estimators,
+        estimated_mortality=mortality.estimate,
+        estimated_mortality_interval=[mortality.low, mortality.high],
         # NaN (no stay carries weight) counts as small
-        "small_ess": not headline["ess"] >= config.small_ess_fraction * terms[0].n_patients,
-        "estimators": estimators,
-        "estimated_mortality": mortality.estimate,
-        "estimated_mortality_interval": [mortality.low, mortality.high],
-    }
-    if config.protocol == "paper":
-        row["paper_wdr"] = float(np.mean(paper)) if paper else None
-        row["paper_wdr_sd"] = float(np.std(paper, ddof=1)) if len(paper) > 1 else None
-    return row
+        small_ess=not estimators[headline].ess >= config.small_ess_fraction * terms[0].n_patients,
+        paper_wdr=paper if config.protocol == "paper" else None,
+    )
 
 
 def paper_protocol(
@@ -406,7 +557,7 @@ def paper_protocol(
 
 
 def _add_diagnostics(
-    rows: list[dict[str, Any]],
+    rows: list[ReportRow],
     policies: dict[Path, Policy],
     run: RunFolder,
     test: LoggedSteps,
@@ -416,7 +567,7 @@ def _add_diagnostics(
     against the logged returns of the reward it was trained on, where a test table holds that reward."""
     for row in rows[1:]:
         found = []
-        for folder in map(Path, row["folders"]):
+        for folder in map(Path, row.folders):
             training = folder / "training.json"
             column = json.loads(training.read_text()).get("reward_column") if training.is_file() else None
             path = next(
@@ -433,7 +584,7 @@ def _add_diagnostics(
                 else np.full(len(test.actions), np.nan)
             )
             found.append(diagnose(policies[folder], test.states, test.actions, returns, pi_b_all).to_dict())
-        row["diagnostics"] = {
+        row.diagnostics = {
             name: (
                 float(np.mean([values[name] for values in found]))
                 if all(values[name] is not None for values in found)
@@ -456,49 +607,48 @@ def _trained_reward_column(folder: Path) -> str:
 
 def _reward_table(run: RunFolder, column: str, folder: Path) -> Path:
     """The test table that holds `column`: the relabelled one for a learned reward, else data/test."""
-    for path in (run.split("test", relabelled=True), run.split("test")):
-        if path.is_file() and column in pq.read_schema(path).names:
-            return path
+    table = run.table_with_column("test", column)
+    if table is not None:
+        return table
     raise UserInputError(
         f"--protocol paper: no test table has column {column} (the reward {folder.name} was "
         f"trained on); run `sepsis-rl relabel --run {run.root}` first"
     )
 
 
-def _headline(report: dict[str, Any]) -> str:
+def _headline(rows: list[ReportRow], report: dict[str, Any]) -> str:
     """One line: a ranking against the physicians only where it is supported, else "cannot tell" and what would help."""
-    rows = report["rows"]
     physician, policies = rows[0], rows[1:]
     estimator = report["estimator"].upper()
     if not policies:
         return (
-            f"Physician (observed): {physician['value']:.2f} [{physician['interval'][0]:.2f}, "
-            f"{physician['interval'][1]:.2f}]; no policy evaluated."
+            f"Physician (observed): {physician.value:.2f} [{physician.interval[0]:.2f}, "
+            f"{physician.interval[1]:.2f}]; no policy evaluated."
         )
-    low, high = physician["interval"]
+    low, high = physician.interval
     decided, undecided = [], []
     for row in policies:
-        interval = row["interval"]
-        if row["ess"] is None or row["small_ess"]:
-            undecided.append(f"{row['policy']} (ESS {_number(row['ess'], 1)} < {report['small_ess']:.0f})")
+        interval = row.interval
+        if row.small_ess:
+            undecided.append(f"{row.policy} (ESS {_number(row.ess, 1)} < {report['small_ess']:.0f})")
         elif not np.all(np.isfinite(interval)) or (interval[0] <= high and low <= interval[1]):
-            undecided.append(f"{row['policy']} (its interval overlaps the physician's)")
+            undecided.append(f"{row.policy} (its interval overlaps the physician's)")
         else:
             decided.append(row)
     parts = []
     if decided:
-        ranked = sorted(decided, key=lambda row: -row["value"])
+        ranked = sorted(decided, key=lambda row: -row.value)
         parts.append(
             ", ".join(
-                f"{row['policy']} {'better' if row['interval'][0] > high else 'worse'} than the physicians "
-                f"({row['value']:.2f} [{row['interval'][0]:.2f}, {row['interval'][1]:.2f}])"
+                f"{row.policy} {'better' if row.interval[0] > high else 'worse'} than the physicians "
+                f"({row.value:.2f} [{row.interval[0]:.2f}, {row.interval[1]:.2f}])"
                 for row in ranked
             )
         )
     if undecided:
         parts.append("cannot tell for " + ", ".join(undecided))
     line = (
-        f"{estimator} of the {report['form']} form vs the physicians' {physician['value']:.2f} "
+        f"{estimator} of the {report['form']} form vs the physicians' {physician.value:.2f} "
         f"[{low:.2f}, {high:.2f}]: " + "; ".join(parts) + "."
     )
     if not decided:
@@ -593,33 +743,29 @@ def _evaluate_folder(
     train: LoggedSteps,
     test: LoggedSteps,
     pi_b: np.ndarray,
-    device: str,
-    quiet: bool,
-    behaviour_train: np.ndarray | None,
+    fqe: RunFQE,
     behaviour_test: np.ndarray | None,
 ) -> PolicyEvaluation:
+    """One policy folder in the configured form; FQE's fits (and refits) from the run's cache."""
     if config.wdr and config.q_model == "own" and policy.q_values(test.states[:1]) is None:
         raise UserInputError(f"--q-model own: {folder} has no Q-function; use --q-model fqe")
     q_model = config.q_model if config.wdr else "none"
-    total = config.fqe.n_iterations if q_model == "fqe" else 1
-    with progress_bar(f"evaluate {folder.name}", total=total, quiet=quiet) as progress:
-        evaluation = evaluate_policy(
-            policy,
-            train,
-            test,
-            pi_b,
-            config.temperature,
-            q_model,
-            config.fqe,
-            config.seed,
-            device,
-            progress,
-            config.form,
-            behaviour_train,
-            behaviour_test,
-        )
-        progress(total)
-    return evaluation
+    fits = (
+        fqe.model_terms(folder.name, folder_identity(folder), policy, config.form, range(1 + config.refits))
+        if q_model == "fqe"
+        else [None]
+    )
+    return evaluate_policy(
+        policy,
+        train,
+        test,
+        pi_b,
+        q_model=q_model,
+        form=config.form,
+        behaviour_test=behaviour_test,
+        model=fits[0],
+        refits=fits[1:],
+    )
 
 
 def _stay_outcome(frame: pd.DataFrame, layout: StepLayout) -> np.ndarray:
@@ -643,7 +789,7 @@ def _simulator_transform(run: RunFolder) -> CohortTransform:
 
 
 def _add_ground_truth(
-    rows: list[dict[str, Any]],
+    rows: list[ReportRow],
     policies: dict[Path, Policy],
     config: EvaluateConfig,
     transform: CohortTransform,
@@ -654,8 +800,8 @@ def _add_ground_truth(
     action draws (one seed) for every policy; the mixture's pi_b is the run's KNN on the simulator's states."""
     form = config.form
     for row in rows:
-        is_physician = row["policy"] == "physician"
-        members = ["physician"] if is_physician else [policies[Path(folder)] for folder in row["folders"]]
+        is_physician = row.is_physician
+        members = ["physician"] if is_physician else [policies[Path(folder)] for folder in row.folders]
         results = []
         for policy in members:
             distribution = (
@@ -664,7 +810,7 @@ def _add_ground_truth(
                 else form.action_distribution(policy, physician.policy.action_probabilities)
             )
             with progress_bar(
-                f"rollout {row['policy']}", total=config.ground_truth_patients, quiet=quiet
+                f"rollout {row.policy}", total=config.ground_truth_patients, quiet=quiet
             ) as progress:
                 results.append(
                     rollout(
@@ -677,18 +823,16 @@ def _add_ground_truth(
                         action_distribution=distribution,
                     )
                 )
-        row["true_mortality"] = float(np.mean([result.mortality for result in results]))
-        row["true_mortality_ci"] = [
-            float(np.mean([result.mortality_ci[end] for result in results])) for end in (0, 1)
-        ]
-        row["true_return"] = float(np.mean([result.mean_return for result in results]))
-        row["mortality_difference"] = row["estimated_mortality"] - row["true_mortality"]
-        row["value_difference"] = row["value"] - row["true_return"]
+        row.truth = GroundTruth(
+            mortality=float(np.mean([result.mortality for result in results])),
+            mortality_ci=[float(np.mean([result.mortality_ci[end] for result in results])) for end in (0, 1)],
+            mean_return=float(np.mean([result.mean_return for result in results])),
+        )
 
 
 def _write_figures(
     out: Path,
-    rows: list[dict[str, Any]],
+    rows: list[ReportRow],
     test: LoggedSteps,
     evaluations: dict[Path, PolicyEvaluation],
     groups: dict[str, list[Path]],
@@ -702,7 +846,7 @@ def _write_figures(
         counts[group] = np.mean(
             [action_counts(evaluations[folder].greedy_action) for folder in members], axis=0
         )
-    values = {row["policy"]: row["value"] for row in rows}
+    values = {row.policy: row.value for row in rows}
     selection = physician.selection
     return [
         save_figure(out / "figures" / "actions.png", action_bar_chart(counts)),
@@ -776,26 +920,25 @@ def _interval(bounds: list[float | None], show=_number) -> str:
     return f"[{show(bounds[0])}, {show(bounds[1])}]"
 
 
-def _spread(row: dict[str, Any]) -> str:
+def _spread(row: ReportRow) -> str:
     """` +- sd` over seeds where there are several."""
-    return f" +- {_number(row['value_sd'])}" if row["seeds"] > 1 else ""
+    return f" +- {_number(row.headline.value_sd)}" if row.seeds > 1 else ""
 
 
-def _summary_line(row: dict[str, Any], estimator: str) -> str:
-    label = "observed" if row["policy"] == "physician" else estimator
+def _summary_line(row: ReportRow, estimator: str) -> str:
+    label = "observed" if row.is_physician else estimator
     text = (
-        f"{label} {_number(row['value'])}{_spread(row)} {_interval(row['interval'])}, "
-        f"est. mortality {_percent(row['estimated_mortality'])}"
+        f"{label} {_number(row.value)}{_spread(row)} {_interval(row.interval)}, "
+        f"est. mortality {_percent(row.estimated_mortality)}"
     )
-    if "true_mortality" in row:
-        text += f", true {_percent(row['true_mortality'])}"
-    return text + (", ESS small" if row["small_ess"] else "")
+    if row.truth is not None:
+        text += f", true {_percent(row.truth.mortality)}"
+    return text + (", ESS small" if row.small_ess else "")
 
 
-def _markdown(report: dict[str, Any]) -> str:
+def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
     estimator = report["estimator"].upper()
-    rows = report["rows"]
-    truth = any("true_mortality" in row for row in rows)
+    truth = any(row.truth is not None for row in rows)
     paper = report["protocol"] == "paper"
     behaviour = report["behaviour"]
     header = [
@@ -830,27 +973,28 @@ def _markdown(report: dict[str, Any]) -> str:
     warnings = [f"- {warning}" for warning in report["warnings"]]
     for row in rows:
         cells = [
-            row["policy"],
-            str(row["seeds"] or "-"),
-            f"{_number(row['value'])}{_spread(row)}",
-            _interval(row["interval"]),
-            _number(row["lower_bound"]),
-            _number(row["ess"], 1),
-            _number(row["max_weight"], 3),
-            f"{_percent(row['estimated_mortality'])} {_interval(row['estimated_mortality_interval'], _percent)}",
+            row.policy,
+            str(row.seeds or "-"),
+            f"{_number(row.value)}{_spread(row)}",
+            _interval(row.interval),
+            _number(row.headline.lower_bound),
+            _number(row.ess, 1),
+            _number(row.headline.max_weight, 3),
+            f"{_percent(row.estimated_mortality)} {_interval(row.estimated_mortality_interval, _percent)}",
         ]
         if paper:
-            cells.append("-" if row["policy"] == "physician" else _number(row.get("paper_wdr")))
+            cells.append("-" if row.is_physician else _number(row.paper_value))
         if truth:
-            cells += [_percent(row.get("true_mortality")), _percent(row.get("mortality_difference"))]
+            true = row.truth.mortality if row.truth is not None else None
+            cells += [_percent(true), _percent(None if true is None else row.estimated_mortality - true)]
         lines.append("| " + " | ".join(cells) + " |")
-        if row["small_ess"]:
+        if row.small_ess:
             warnings.append(
-                f"- **{row['policy']}**: effective sample size {_number(row['ess'], 1)} of "
+                f"- **{row.policy}**: effective sample size {_number(row.ess, 1)} of "
                 f"{report['test_stays']} stays; the estimate rests on few trajectories."
             )
-    if "observed_mortality" in rows[0]:
-        lines += ["", f"Observed test mortality: {_percent(rows[0]['observed_mortality'])}."]
+    if rows[0].observed_mortality is not None:
+        lines += ["", f"Observed test mortality: {_percent(rows[0].observed_mortality)}."]
     if paper:
         lines += [
             "",
@@ -867,11 +1011,11 @@ def _markdown(report: dict[str, Any]) -> str:
         "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for row in rows:
-        for name, values in row["estimators"].items():
+        for name, summary in row.estimators.items():
             lines.append(
-                f"| {row['policy']} | {name} | {_number(values['value'])} | {_interval(values['interval'])} | "
-                f"{_number(values['lower_bound'])} | {_number(values['ess'], 1)} | "
-                f"{_number(values['max_weight'], 3)} |"
+                f"| {row.policy} | {name} | {_number(summary.value)} | {_interval(summary.interval)} | "
+                f"{_number(summary.lower_bound)} | {_number(summary.ess, 1)} | "
+                f"{_number(summary.max_weight, 3)} |"
             )
     lines += [
         "",
@@ -888,9 +1032,9 @@ def _markdown(report: dict[str, Any]) -> str:
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for row in rows[1:]:
-        values = row["diagnostics"]
+        values = row.diagnostics
         lines.append(
-            f"| {row['policy']} | {_percent(values['unsupported_share'])} | "
+            f"| {row.policy} | {_percent(values['unsupported_share'])} | "
             f"{_number(values['physician_probability'])} | {_number(values['mean_greedy_q'], 1)} | "
             f"{_number(values['mean_logged_q'], 1)} | {_number(values['mean_return'], 1)} | "
             f"{_number(values['action_tv'])} | {_number(values['agreement'])} |"

@@ -8,7 +8,9 @@ seed 0 of every variant, training checkpoints) and reference policies (the run's
 policy, `ObservationRule`). For every member and form (greedy, softmax(Q / T), or the mixture with
 the physicians) it computes, on the test split against the run's cached KNN pi_b: every estimator
 of `sepsis_rl.evaluation.estimators` with Q-hat by FQE of that form, a 95% patient-bootstrap
-interval and the 5th-percentile lower bound; for the greedy form also the paper's protocol
+interval and the 5th-percentile lower bound; for the forms given `fqe_refits`, the model-based
+estimators' intervals with the model's error too (`bootstrap.with_model_error`, from FQE refitted on
+resamples of the training stays); for the greedy form also the paper's protocol
 (`pipelines.evaluate`'s: own Q, softmax(Q), the learned reward, each stay clipped); and the truth,
 a closed-loop rollout of the same form on new simulated patients. DIR/quality/*.json holds no
 rollout return (its `mean_return` is the logged return of the diagnostics), so the greedy truth
@@ -17,7 +19,9 @@ form: Spearman's rank correlation with the true value, the regret of deploying t
 policy, the mean absolute error, the interval's coverage of the truth and the median ESS.
 
 Resumable: each (member, form) result goes to DIR/ope_study/<member>--<form>.json with the settings
-it was made with, and a rerun skips every result whose settings are unchanged. `--only GLOB`
+it was made with (its refits' estimates to <member>--<form>--refits.json), and a rerun skips every
+result whose settings are unchanged; the FQE fits themselves are cached in the run folder
+(pipelines/fqe_cache.py), shared with `evaluate`. `--only GLOB`
 computes just the members whose name matches (no report), so two processes share the two cores;
 run once with `--only none` first, so that the KNN counts are searched and cached by one process.
 """
@@ -27,7 +31,7 @@ from __future__ import annotations
 import fnmatch
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -47,15 +51,17 @@ from pipelines.artifacts import (
 )
 from pipelines.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.evaluate import SEED_SUFFIX, EvaluateConfig, finite_or_none, logged_steps, paper_protocol
+from pipelines.fqe_cache import RunFQE
 from pipelines.progress import progress_bar
 from pipelines.simulator_report import ObservationRule
 from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.config import StrictConfig, read_toml
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
-from sepsis_rl.evaluation.bootstrap import bootstrap
+from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
     GAMMA,
+    MODEL_ESTIMATORS,
     REWARD_BOUND,
     OffPolicyTerms,
     effective_sample_size,
@@ -63,7 +69,7 @@ from sepsis_rl.evaluation.estimators import (
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FQEConfig
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
+from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, logged_terms
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import Policy, load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
@@ -81,10 +87,15 @@ LABELS = {
     "wdr_clipped": "WDR clipped",
     "wdr_lower_bound": "WDR lower bound",
     "paper": "paper protocol",
+    "wdr_refit": "WDR + FQE refits",
+    "dr_refit": "DR + FQE refits",
+    "dm_refit": "DM + FQE refits",
 }
 BOOTSTRAPPED = {**{name: (name, None) for name in ESTIMATORS}, "wdr_clipped": ("wdr", REWARD_BOUND)}
+# the estimators whose interval gets the model's error from FQE refits: the same estimate, wider interval
+REFITTED = {f"{name}_refit": name for name in MODEL_ESTIMATORS}
 # what a deployment decision can rest on: an estimate of the value with a two-sided interval
-RECOMMENDABLE = tuple(BOOTSTRAPPED)
+RECOMMENDABLE = (*BOOTSTRAPPED, *REFITTED)
 Reference = Literal["physician", "observation-rule"]
 REFERENCE_NAMES = {"physician": "physician-knn", "observation-rule": "observation-rule"}
 
@@ -95,6 +106,12 @@ class FormSetting(StrictConfig):
     name: Literal["greedy", "softmax", "mixture"] = "greedy"
     temperature: float = pydantic.Field(1.0, gt=0)  # softmax only
     mixture_eps: float = pydantic.Field(EvaluateConfig.model_fields["mixture_eps"].default, ge=0, le=1)
+    fqe_refits: int = pydantic.Field(
+        0,
+        ge=0,
+        description="FQE refits on resampled training stays, for the model-error intervals of WDR, DR and "
+        "DM in this form (0: none; 2 or more; each costs one FQE fit per policy)",
+    )
 
     @property
     def form(self) -> PolicyForm:
@@ -134,6 +151,11 @@ class OPEStudyConfig(StrictConfig):
     )
     bootstrap: int = pydantic.Field(1000, ge=10, description="patient-level resamples per interval")
     seed: int = pydantic.Field(0, ge=0, description="bootstrap resamples and FQE initialisation")
+    refit_members: list[str] = pydantic.Field(
+        ["*"],
+        description="globs of the member names whose forms get FQE refits (each refit is one FQE fit per "
+        "member and form, so a subset bounds the study's time)",
+    )
     behaviour: KNNBehaviourConfig = KNNBehaviourConfig()  # the KNN physician (k by val log-likelihood)
     fqe: FQEConfig = FQEConfig()
     device: str = "cpu"
@@ -171,6 +193,7 @@ class StudyContext:
     transform: CohortTransform
     data: dict[str, str]  # hashes of the tables and transform every result depends on
     device: str
+    fqe: RunFQE  # the run's cached FQE fits
 
     @property
     def pi_b(self) -> np.ndarray:
@@ -205,11 +228,14 @@ def run_study(
     with progress_bar("OPE study", total=len(selected) * len(config.forms), quiet=quiet) as progress:
         for member in selected:
             for setting in config.forms:
-                results.append(member_result(config, context, member, setting))
+                result = member_result(config, context, member, setting)
+                results.append({**result, "refits": refit_result(config, context, member, setting)})
                 progress(len(results), member=member.name)
     if only is not None:
         return None
-    table = long_table(results)
+    table = long_table(
+        results, [setting.form.describe() for setting in config.forms if setting.fqe_refits >= 2]
+    )
     write_table(run.root / "ope_study" / "estimates.csv", table)
     metrics = metric_table(table)
     figures = [
@@ -233,6 +259,9 @@ def load_context(config: OPEStudyConfig, run: RunFolder, quiet: bool) -> StudyCo
     steps = {split: logged_steps(frames[split], paths[split], state_columns, EVAL_REWARD) for split in paths}
     physician = fit_run_physician(run, steps["train"], steps["val"], config.behaviour, device, quiet)
     mixture = any(setting.form.needs_behaviour for setting in config.forms)
+    fqe = RunFQE(
+        run, steps["train"], steps["test"], EVAL_REWARD, physician, config.fqe, config.seed, device, quiet
+    )
     hashed = [
         run.transform,
         *paths.values(),
@@ -252,6 +281,7 @@ def load_context(config: OPEStudyConfig, run: RunFolder, quiet: bool) -> StudyCo
             for path in hashed
         },
         device=device,
+        fqe=fqe,
     )
 
 
@@ -313,12 +343,9 @@ def member_result(
         context.test,
         context.pi_b,
         q_model="fqe",
-        fqe_config=config.fqe,
-        seed=config.seed,
-        device=context.device,
         form=form,
-        behaviour_train=context.behaviour_train,
         behaviour_test=context.behaviour_test,
+        model=context.fqe.model_terms(member.name, member.identity(), policy, form, range(1))[0],
     )
     # the paper deploys the greedy policy and reports this number for it; policies without Q are left out
     paper = (
@@ -352,6 +379,38 @@ def member_result(
     }
     write_json(path, finite_or_none({"key": key, "settings": settings, "result": result}))
     return json.loads(path.read_text())["result"]  # as a rerun reads it (None for NaN)
+
+
+def refit_result(
+    config: OPEStudyConfig, context: StudyContext, member: Member, setting: FormSetting
+) -> dict[str, list[float]] | None:
+    """Each model-based estimator's value under each FQE refit of the member's form (None without
+    refits), from DIR/ope_study/ when its settings are unchanged."""
+    if setting.fqe_refits < 2 or not any(fnmatch.fnmatch(member.name, glob) for glob in config.refit_members):
+        return None
+    path = context.run.root / "ope_study" / f"{member.name}--{setting.slug}--refits.json"
+    settings = {
+        "member": member.identity(),
+        "form": setting.settings(),
+        "data": context.data,
+        "behaviour": {**config.behaviour.model_dump(), "chosen_k": context.physician.n_neighbors},
+        "fqe": config.fqe.model_dump(),
+        "seed": config.seed,
+        "refits": setting.fqe_refits,
+    }
+    key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
+    if path.is_file() and json.loads(path.read_text())["key"] == key:
+        return json.loads(path.read_text())["result"]
+    policy, form = member_policy(member, context), setting.form
+    pi_e = form.probabilities(policy, context.test.states, context.behaviour_test)
+    pi_e = pi_e[np.arange(len(context.test.actions)), context.test.actions]
+    fits = context.fqe.model_terms(
+        member.name, member.identity(), policy, form, range(1, setting.fqe_refits + 1)
+    )
+    terms = [logged_terms(context.test, pi_e, context.pi_b, fit) for fit in fits]
+    result = {label: [float(ESTIMATORS[name](term)[0]) for term in terms] for label, name in REFITTED.items()}
+    write_json(path, finite_or_none({"key": key, "settings": settings, "result": result}))
+    return json.loads(path.read_text())["result"]
 
 
 def bootstrapped_estimates(terms: OffPolicyTerms, config: OPEStudyConfig) -> dict[str, dict[str, float]]:
@@ -404,8 +463,10 @@ def coverage(low: np.ndarray, high: np.ndarray, truths: np.ndarray) -> float:
     return float(np.mean((low[defined] <= truths[defined]) & (truths[defined] <= high[defined])))
 
 
-def long_table(results: list[dict[str, Any]]) -> pd.DataFrame:
-    """One row per member, form and LABELS row: estimate, interval, ESS, largest weight, truth."""
+def long_table(results: list[dict[str, Any]], refit_forms: list[str] = ()) -> pd.DataFrame:
+    """One row per member, form and LABELS row: estimate, interval, ESS, largest weight, truth. In
+    `refit_forms`, every member has the `*_refit` rows too: the plain estimate, with the interval
+    widened by the refits where the member has them (else undefined, left out of the coverage)."""
     rows = []
     for result in results:
         truth = result["truth"]
@@ -426,6 +487,29 @@ def long_table(results: list[dict[str, Any]]) -> pd.DataFrame:
                     "estimate": values["estimate"],
                     "low": values["low"],
                     "high": values["high"],
+                    "ess": values["ess"] or 0.0,
+                    "max_weight": values["max_weight"],
+                }
+            )
+        for label, name in REFITTED.items() if result["form"] in refit_forms else ():
+            values = result["estimates"][name]
+            tested = BootstrapResult(
+                **{field: np.nan if values[field] is None else values[field] for field in _BOOTSTRAP_FIELDS}
+            )
+            # a refit whose estimate is undefined (stored as None) leaves the model's error undefined
+            refits = [np.nan if value is None else value for value in (result["refits"] or {}).get(label, [])]
+            widened = (
+                with_model_error(tested, np.array(refits))
+                if refits
+                else replace(tested, low=np.nan, high=np.nan)
+            )
+            rows.append(
+                {
+                    **common,
+                    "estimator": label,
+                    "estimate": widened.estimate,
+                    "low": widened.low,
+                    "high": widened.high,
                     "ess": values["ess"] or 0.0,
                     "max_weight": values["max_weight"],
                 }
@@ -458,6 +542,9 @@ def long_table(results: list[dict[str, Any]]) -> pd.DataFrame:
     return pd.DataFrame(rows).astype({"estimate": float, "low": float, "high": float, "ess": float})
 
 
+_BOOTSTRAP_FIELDS = ("estimate", "low", "high", "sd", "n_resamples", "lower_bound")
+
+
 def metric_table(table: pd.DataFrame) -> pd.DataFrame:
     """Per form and estimator: n scored, Spearman, regret (points), MAE, coverage, median ESS, goals met."""
     rows = []
@@ -473,6 +560,7 @@ def metric_table(table: pd.DataFrame) -> pd.DataFrame:
             "regret": regret_points(estimates, group["true_mortality"].to_numpy()),
             "mae": float(np.mean(np.abs(estimates[finite] - truths[finite]))) if finite.any() else np.nan,
             "coverage": coverage(group["low"].to_numpy(), group["high"].to_numpy(), truths),
+            "intervals": int((group["low"].notna() & group["high"].notna()).sum()),
             "median_ess": float(group["ess"].median()),
         }
         row["goals_met"] = (
@@ -514,10 +602,17 @@ def _points(value: float) -> str:
     return "n/a" if not np.isfinite(value) else f"{value:.1f}"
 
 
+def _coverage(row: pd.Series) -> str:
+    """The coverage, and over how many policies where only some have an interval."""
+    return _percent(row["coverage"]) + (
+        f" (of {row['intervals']})" if 0 < row["intervals"] < row["n"] else ""
+    )
+
+
 def _reaches(row: pd.Series) -> str:
     return (
         f"Spearman {_number(row['spearman'])}, regret {_points(row['regret'])} points, "
-        f"coverage {_percent(row['coverage'])}"
+        f"coverage {_coverage(row)}"
     )
 
 
@@ -577,8 +672,11 @@ def render(
 ) -> str:
     best = recommendation(metrics)
     defaults = EvaluateConfig()
+    default_estimator = defaults.headline_estimator + (
+        "_refit" if defaults.headline_estimator in MODEL_ESTIMATORS and defaults.fqe_refits >= 2 else ""
+    )
     default_row = metrics[
-        (metrics["form"] == defaults.form.describe()) & (metrics["estimator"] == defaults.headline_estimator)
+        (metrics["form"] == defaults.form.describe()) & (metrics["estimator"] == default_estimator)
     ]
     kinds = pd.Series([member.kind for member in members]).value_counts()
     selection = context.physician.selection
@@ -636,6 +734,16 @@ def render(
         f"- pi_b: the run's KNN physician, k = {selection.n_neighbors} ({selection.chosen_by}), cached per split. "
         f"Q-hat: FQE of each form on train ({config.fqe.n_iterations} iterations). Intervals: {config.bootstrap} "
         f"patient-level bootstrap resamples (seed {config.seed}), the same for every estimator.",
+        "- `+ FQE refits`: the same estimate, its interval widened by the Q-model's error: the estimator "
+        "recomputed with FQE refitted on bootstrap resamples of the training stays (each with its own "
+        "initialisation), its spread over the refits (Student's t) added in quadrature to the test-stay "
+        "bootstrap's half-widths (`sepsis_rl.evaluation.bootstrap.with_model_error`); refits per form: "
+        + ", ".join(
+            f"{setting.form.describe()} {setting.fqe_refits}"
+            for setting in config.forms
+            if setting.fqe_refits
+        )
+        + f", for the members matching `{'`, `'.join(config.refit_members)}`.",
         (
             f"- Truth: the mean discounted return (and mortality) of a closed-loop rollout of the form on "
             f"{config.rollout_patients:,} new simulated patients (seed {config.rollout_seed}, the same for every "
@@ -665,7 +773,7 @@ def render(
         lines.append(
             f"| {row['form']} | {LABELS[row['estimator']]} | {row['n']}/{row['zoo']} | "
             f"{_number(row['spearman'])} | {_points(row['regret'])} | {_number(row['mae'])} | "
-            f"{_percent(row['coverage'])} | {_number(row['median_ess'], 1)} | {row['goals_met']} |"
+            f"{_coverage(row)} | {_number(row['median_ess'], 1)} | {row['goals_met']} |"
         )
     lines += [
         "",

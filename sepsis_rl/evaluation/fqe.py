@@ -7,6 +7,10 @@ so after k iterations Q_k has propagated the outcome reward k steps back; with s
 18 steps, `n_iterations` must be at least that. The network is warm-started from Q_k, so each
 regression needs only a few hundred steps. Rewards are divided by their largest magnitude while
 fitting (and Q multiplied back), so the same learning rate suits +-15 and +-1 rewards.
+
+Refitting on `resampled_rows` (a bootstrap resample of the training stays) with another seed gives
+the spread of Q-hat over draws of the data and of the fit, the model's error that
+`sepsis_rl.evaluation.bootstrap.with_model_error` adds to an estimate's interval.
 """
 
 from __future__ import annotations
@@ -110,3 +114,15 @@ class FittedQEvaluation:
         with torch.no_grad():
             q = self.network_(torch.tensor(states, dtype=torch.float32, device=device))
         return q.cpu().numpy().astype(np.float64) * self.reward_scale_
+
+
+def resampled_rows(lengths: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Row indices of a bootstrap resample of stays (`lengths` [N] steps each, rows grouped by stay):
+    N stays drawn with replacement, each kept whole and in step order, so row t + 1 of the resample
+    is still s_{t+1} unless done_t, as `fit` reads it."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    starts = np.cumsum(lengths) - lengths
+    chosen = rng.integers(0, len(lengths), size=len(lengths))
+    drawn = lengths[chosen]
+    step = np.arange(drawn.sum()) - np.repeat(np.cumsum(drawn) - drawn, drawn)  # position within its stay
+    return np.repeat(starts[chosen], drawn) + step

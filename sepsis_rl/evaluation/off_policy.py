@@ -5,19 +5,21 @@ mixture with the physicians); without a form it is softmax(Q(s, .) / temperature
 choice (a policy without Q gives its own probabilities). Q-hat comes from fitted Q evaluation
 of pi_e on the training split (`fqe`, default: a model of pi_e's value on the real outcome reward),
 from the policy's own Q-function (`own`, the paper's reading, on whatever reward the policy was
-trained with), or is left out (`none`: the WDR terms reduce to per-decision WIS).
+trained with), or is left out (`none`: the WDR terms reduce to per-decision WIS). FQE's terms can
+be given precomputed (`model`, e.g. from a cache), with those of refits on resampled training stays
+(`refits`), from which an interval gets the model's error (`bootstrap.with_model_error`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Callable, Literal, Sequence
 
 import numpy as np
 
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig, resampled_rows
 from sepsis_rl.policy.base import Policy
 
 QModel = Literal["fqe", "own", "none"]
@@ -35,14 +37,61 @@ class LoggedSteps:
 
 
 @dataclass(frozen=True)
+class ModelTerms:
+    """What a Q-model gives the estimators on a split, per row: Q-hat(s_t, a_t) of the logged action
+    and V-hat(s_t) = sum_a pi_e(a | s_t) Q-hat(s_t, a)."""
+
+    q_hat: np.ndarray
+    v_hat: np.ndarray
+
+    @classmethod
+    def from_q(cls, q_all: np.ndarray, pi_e_all: np.ndarray, actions: np.ndarray) -> ModelTerms:
+        """Q-hat of every action [rows, n_actions] and pi_e of every action -> the terms."""
+        return cls(q_all[np.arange(len(actions)), actions], (pi_e_all * q_all).sum(axis=1))
+
+
+@dataclass(frozen=True)
 class PolicyEvaluation:
-    """Per test row: pi_e of the logged action, Q-hat, V-hat, greedy action; and the padded terms."""
+    """Per test row: pi_e of the logged action, Q-hat, V-hat, greedy action; the padded terms, and
+    the terms under each refit of the Q-model (empty without refits)."""
 
     pi_e: np.ndarray
     q_hat: np.ndarray
     v_hat: np.ndarray
     greedy_action: np.ndarray
     terms: OffPolicyTerms
+    refit_terms: tuple[OffPolicyTerms, ...] = ()
+
+
+def fqe_model_terms(
+    train: LoggedSteps,
+    test: LoggedSteps,
+    pi_e_train: np.ndarray,
+    pi_e_test: np.ndarray,
+    config: FQEConfig | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+    refit: int = 0,
+    progress: Callable[..., None] | None = None,
+) -> ModelTerms:
+    """FQE of pi_e (`pi_e_train`, `pi_e_test`: [rows, n_actions] of each split) read on the test rows.
+    Fit 0 is on the whole training split with `seed`; refit r >= 1 on bootstrap resample r of its
+    stays, initialised with seed + r, so the refits vary both the data and the fit."""
+    rows = (
+        np.arange(len(train.actions))
+        if refit == 0
+        else resampled_rows(train.layout.lengths, np.random.default_rng([seed, refit]))
+    )
+    fqe = FittedQEvaluation(config, seed=seed + refit, device=device)
+    fqe.fit(
+        train.states[rows],
+        train.actions[rows],
+        train.rewards[rows],
+        train.done[rows],
+        pi_e_train[rows],
+        progress,
+    )
+    return ModelTerms.from_q(fqe.q_values(test.states), pi_e_test, test.actions)
 
 
 def evaluate_policy(
@@ -59,29 +108,40 @@ def evaluate_policy(
     form: PolicyForm | None = None,
     behaviour_train: np.ndarray | None = None,
     behaviour_test: np.ndarray | None = None,
+    model: ModelTerms | None = None,
+    refits: Sequence[ModelTerms] = (),
 ) -> PolicyEvaluation:
     """`pi_b` [test rows] is the behaviour probability of each logged test action.
 
     `form` is the distribution evaluated (default: softmax at `temperature`); the mixture form
     reads pi_b(. | s) of every test row (`behaviour_test`, [rows, 25]) and, for FQE, of every
-    training row (`behaviour_train`)."""
+    training row (`behaviour_train`). With `q_model` fqe, `model` is FQE's terms when already
+    fitted (else FQE is fitted here), and `refits` those of its refits on resampled training stays."""
     form = form or PolicyForm("softmax", temperature=temperature)
-    rows = np.arange(len(test.actions))
     pi_e_all = form.probabilities(policy, test.states, behaviour_test)
     if q_model == "none":
-        q_all = np.zeros_like(pi_e_all)
+        model = ModelTerms.from_q(np.zeros_like(pi_e_all), pi_e_all, test.actions)
     elif q_model == "own":
         q_all = policy.q_values(test.states)
         if q_all is None:
             raise ValueError("q_model 'own' needs a policy with a Q-function")
-        q_all = np.asarray(q_all, dtype=np.float64)
-    else:
+        model = ModelTerms.from_q(np.asarray(q_all, dtype=np.float64), pi_e_all, test.actions)
+    elif model is None:
         pi_e_train = form.probabilities(policy, train.states, behaviour_train)
-        fqe = FittedQEvaluation(fqe_config, seed=seed, device=device)
-        fqe.fit(train.states, train.actions, train.rewards, train.done, pi_e_train, progress)
-        q_all = fqe.q_values(test.states)
-    pi_e = pi_e_all[rows, test.actions]
-    q_hat = q_all[rows, test.actions]
-    v_hat = (pi_e_all * q_all).sum(axis=1)  # V(s) = sum_a pi_e(a|s) Q(s, a)
-    terms = OffPolicyTerms.from_rows(test.layout, test.rewards, pi_e, pi_b, q_hat, v_hat)
-    return PolicyEvaluation(pi_e, q_hat, v_hat, np.asarray(policy.greedy_action(test.states)), terms)
+        model = fqe_model_terms(
+            train, test, pi_e_train, pi_e_all, fqe_config, seed, device, progress=progress
+        )
+    pi_e = pi_e_all[np.arange(len(test.actions)), test.actions]
+    return PolicyEvaluation(
+        pi_e,
+        model.q_hat,
+        model.v_hat,
+        np.asarray(policy.greedy_action(test.states)),
+        logged_terms(test, pi_e, pi_b, model),
+        tuple(logged_terms(test, pi_e, pi_b, refit) for refit in refits),
+    )
+
+
+def logged_terms(test: LoggedSteps, pi_e: np.ndarray, pi_b: np.ndarray, model: ModelTerms) -> OffPolicyTerms:
+    """The padded terms of the test split under one Q-model; `pi_e`, `pi_b` [rows] of the logged actions."""
+    return OffPolicyTerms.from_rows(test.layout, test.rewards, pi_e, pi_b, model.q_hat, model.v_hat)

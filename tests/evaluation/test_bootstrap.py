@@ -1,9 +1,10 @@
-"""The patient-level bootstrap on the hand-computed two-trajectory case, and its count matrices."""
+"""The patient-level bootstrap on the hand-computed two-trajectory case, its count matrices, and
+the model-error widening of an interval."""
 
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.bootstrap import bootstrap, resample_counts
+from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, resample_counts, with_model_error
 from sepsis_rl.evaluation.estimators import wdr
 
 GAMMA = 0.5  # as in the hand computation of test_estimators
@@ -61,3 +62,39 @@ def test_lower_bound_is_the_fifth_percentile(two_trajectories):
     # for a mean: about estimate - 1.645 standard errors
     assert mean.lower_bound == pytest.approx(mean.estimate - 1.645 * mean.sd, abs=0.2 * mean.sd)
     assert mean.low < mean.lower_bound < mean.estimate
+
+
+def test_model_error_adds_the_refits_spread_in_quadrature_by_hand():
+    tested = BootstrapResult(estimate=10.0, low=9.0, high=11.5, sd=0.5, n_resamples=1000, lower_bound=9.2)
+    refits = np.array([9.0, 10.0, 11.0])  # sd 1 over 2 degrees of freedom
+    t_two_sided, t_one_sided = 4.302653, 2.919986  # Student's t, 2 dof: 97.5th and 95th percentiles
+    widened = with_model_error(tested, refits)
+    assert widened.estimate == 10.0  # the estimate stays the fit on all training stays
+    assert widened.low == pytest.approx(10.0 - np.hypot(1.0, t_two_sided))
+    assert widened.high == pytest.approx(10.0 + np.hypot(1.5, t_two_sided))
+    assert widened.lower_bound == pytest.approx(10.0 - np.hypot(0.8, t_one_sided))
+    assert widened.sd == pytest.approx(np.hypot(0.5, 1.0))
+    # refits that agree add nothing; fewer than two cannot estimate a spread
+    assert with_model_error(tested, np.full(4, 3.0)) == tested
+    assert with_model_error(tested, np.array([12.0])) is tested
+
+
+def test_model_error_restores_coverage_when_the_model_varies():
+    """An estimate = mean of N test values + a model error drawn once per training sample (sd 0.5,
+    five times the test mean's): the test-stay bootstrap alone covers the truth rarely, with the
+    spread of 4 refits (each a fresh draw of the model error) it covers it about 95% of the time."""
+    rng = np.random.default_rng(0)
+    n_patients, truth, model_sd = 100, 0.0, 0.5
+    covered = {"test stays only": 0, "with refits": 0}
+    repeats = 400
+    for _ in range(repeats):
+        values = rng.normal(truth, 1.0, n_patients)
+        model_error, refit_errors = rng.normal(0.0, model_sd), rng.normal(0.0, model_sd, 4)
+        tested = bootstrap(
+            lambda counts: counts @ values / n_patients + model_error, n_patients, 200, int(rng.integers(1e9))
+        )
+        refits = values.mean() + refit_errors
+        for name, result in (("test stays only", tested), ("with refits", with_model_error(tested, refits))):
+            covered[name] += result.low <= truth <= result.high
+    assert covered["test stays only"] / repeats < 0.5
+    assert 0.9 <= covered["with refits"] / repeats <= 0.995

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig, resampled_rows
 
 
 def two_step_stays(n_stays, seed=0):
@@ -39,3 +39,21 @@ def test_fqe_is_reproducible():
     first = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
     again = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
     assert np.array_equal(first, again)
+
+
+def test_resampled_rows_keep_whole_stays_in_step_order():
+    lengths = np.array([2, 3, 1, 4])
+    stay_of_row = np.repeat(np.arange(4), lengths)
+    step_of_row = np.concatenate([np.arange(length) for length in lengths])
+    rows = resampled_rows(lengths, np.random.default_rng(0))
+    stays, steps = stay_of_row[rows], step_of_row[rows]
+    starts = np.flatnonzero(steps == 0)
+    assert len(starts) == 4  # as many stays as the data has, drawn with replacement
+    for start, end in zip(starts, [*starts[1:], len(rows)]):
+        stay = stays[start]
+        assert np.array_equal(stays[start:end], np.full(lengths[stay], stay))  # the whole stay
+        assert np.array_equal(steps[start:end], np.arange(lengths[stay]))  # in step order
+    # over many resamples every stay is drawn once on average
+    drawn = [stay_of_row[resampled_rows(lengths, np.random.default_rng(seed))] for seed in range(2000)]
+    rows_per_stay = np.bincount(np.concatenate(drawn), minlength=4) / 2000
+    assert rows_per_stay == pytest.approx(lengths, rel=0.1)

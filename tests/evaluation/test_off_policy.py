@@ -7,14 +7,16 @@ from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolic
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.estimators import (
     StepLayout,
+    direct_method,
     effective_sample_size,
     observed_value,
     trajectory_weights,
     wdr,
     wis,
 )
-from sepsis_rl.evaluation.fqe import FQEConfig
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
+from sepsis_rl.evaluation.forms import PolicyForm
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig
+from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, fqe_model_terms
 
 CLUSTER_ACTIONS = np.array([0, 6, 12, 24])  # the physician's action in each cluster
 
@@ -108,3 +110,26 @@ def test_own_q_model_needs_a_q_function():
     physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=10)).fit(train.states, train.actions)
     with pytest.raises(ValueError, match="Q-function"):
         evaluate_policy(physician, train, train, np.ones(len(train.actions)), q_model="own")
+
+
+def test_fqe_refits_vary_the_model_and_given_terms_are_not_refitted(monkeypatch):
+    train, test = logged_stays(150, seed=5), logged_stays(60, seed=6)
+    physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=30)).fit(train.states, train.actions)
+    pi_b = behaviour_probabilities(physician, test)
+    form = PolicyForm("softmax")
+    pi_e_train, pi_e_test = (form.probabilities(physician, steps.states) for steps in (train, test))
+    config = FQEConfig(n_iterations=9, steps_per_iteration=30, hidden=16, batch_size=128)
+    fits = [fqe_model_terms(train, test, pi_e_train, pi_e_test, config, refit=refit) for refit in range(3)]
+    fitted_here = evaluate_policy(physician, train, test, pi_b, fqe_config=config, form=form)
+    assert np.array_equal(fitted_here.v_hat, fits[0].v_hat)  # fit 0 is the FQE evaluate_policy fits
+    assert not np.allclose(fits[1].v_hat, fits[2].v_hat)  # other stays and seeds: another model
+
+    def no_fit(*args, **kwargs):
+        raise AssertionError("FQE was fitted although its terms were given")
+
+    monkeypatch.setattr(FittedQEvaluation, "fit", no_fit)
+    given = evaluate_policy(physician, train, test, pi_b, form=form, model=fits[0], refits=fits[1:])
+    assert direct_method(given.terms)[0] == direct_method(fitted_here.terms)[0]
+    assert len(given.refit_terms) == 2
+    assert np.array_equal(given.refit_terms[1].v, test.layout.pad(fits[2].v_hat))
+    assert np.array_equal(given.refit_terms[1].ratios, given.terms.ratios)  # only the model differs

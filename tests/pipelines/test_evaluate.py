@@ -15,12 +15,14 @@ from cli.main import app
 from pipelines.artifacts import RunFolder, write_json
 from pipelines.evaluate import EvaluateConfig, group_by_seed, run_evaluate
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
+from sepsis_rl.evaluation.estimators import ESTIMATORS, OffPolicyTerms, StepLayout, wdr
+from sepsis_rl.evaluation.fqe import FittedQEvaluation
 
 SMALL = dict(
     behaviour={"n_neighbors": 40},
     fqe={"n_iterations": 9, "steps_per_iteration": 40, "hidden": 16},
     bootstrap=200,
+    fqe_refits=2,
 )
 
 
@@ -121,7 +123,9 @@ def test_evaluate_writes_a_report_that_the_steps_table_reproduces(run_folder):
         one["q_hat"].to_numpy(),
         one["v_hat"].to_numpy(),
     )
-    assert wdr(terms)[0] == pytest.approx(rows["other-hand"]["value"])
+    assert wdr(terms)[0] == pytest.approx(rows["other-hand"]["estimators"]["wdr"]["value"])
+    headline = ESTIMATORS[report["estimator"]]
+    assert headline(terms)[0] == pytest.approx(rows["other-hand"]["value"])
     for figure in report["figures"]:
         assert (out / figure).read_bytes()[:4] == b"\x89PNG"
     markdown = (out / "report.md").read_text()
@@ -284,7 +288,9 @@ def test_physician_counts_are_cached_and_invalidated(run_folder, monkeypatch):
 
 
 def test_forms_clipping_and_the_headline(run_folder):
-    greedy = EvaluateConfig(policies=["other-hand-s3"], policy_form="greedy", clip_stays=True, **SMALL)
+    greedy = EvaluateConfig(
+        policies=["other-hand-s3"], policy_form="greedy", clip_stays=True, headline="wdr", **SMALL
+    )
     run_evaluate(greedy, run_folder, quiet=True)
     report = json.loads((run_folder.eval / "default" / "report.json").read_text())
     row = report["rows"][1]
@@ -375,3 +381,39 @@ def test_cli_form_and_knn_flags(run_folder):
     ):
         result = CliRunner().invoke(app, ["evaluate", "--run", str(run_folder.root), "--quiet", *flags])
         assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
+
+
+def test_fqe_fits_are_cached_and_refits_widen_the_model_based_intervals(run_folder, monkeypatch):
+    fits = []
+    original = FittedQEvaluation.fit
+
+    def counting_fit(self, *args, **kwargs):
+        fits.append(self.seed)
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(FittedQEvaluation, "fit", counting_fit)
+    config = EvaluateConfig(policies=["other-hand-s3"], name="refits", **{**SMALL, "fqe_refits": 2})
+    run_evaluate(config, run_folder, quiet=True)
+    assert fits == [0, 1, 2]  # the fit on all training stays, then two refits on resampled stays
+    assert len(list((run_folder.eval / ".cache").glob("fqe-*.npz"))) == 3
+
+    # a hit: another report of the same policy and form fits nothing, and gives the same point estimates
+    fits.clear()
+    run_evaluate(config.model_copy(update={"fqe_refits": 0, "name": "no-refits"}), run_folder, quiet=True)
+    assert fits == []
+    widened, narrow = (
+        json.loads((run_folder.eval / name / "report.json").read_text())["rows"][1]["estimators"]
+        for name in ("refits", "no-refits")
+    )
+    for name in ("wdr", "dr", "dm"):  # the model's error widens the interval around the same estimate
+        assert widened[name]["value"] == narrow[name]["value"]
+        assert widened[name]["interval"][0] < narrow[name]["interval"][0]
+        assert widened[name]["interval"][1] > narrow[name]["interval"][1]
+    assert widened["wis"] == narrow["wis"]  # no Q-model, nothing to widen
+
+    # a changed training table is a miss: every fit again, the stale files replaced
+    train = pd.read_parquet(run_folder.split("train"))
+    train.assign(s_x1=train["s_x1"] + 0.5).to_parquet(run_folder.split("train"))
+    run_evaluate(config, run_folder, quiet=True)
+    assert fits == [0, 1, 2]
+    assert len(list((run_folder.eval / ".cache").glob("fqe-*.npz"))) == 3

@@ -113,7 +113,7 @@ def test_study_end_to_end_on_a_tiny_run_and_resumes(tmp_path, monkeypatch):
         )
     config = OPEStudyConfig(
         policies=["*-s0", "*-s0/checkpoints/step-20"],
-        forms=[FormSetting(), FormSetting(name="mixture")],
+        forms=[FormSetting(), FormSetting(name="mixture", fqe_refits=2)],
         rollout_patients=30,
         bootstrap=20,
         fqe=FQEConfig(n_iterations=20, steps_per_iteration=5),
@@ -136,10 +136,13 @@ def test_study_end_to_end_on_a_tiny_run_and_resumes(tmp_path, monkeypatch):
         "observation-rule",
         "paper protocol",
         "WDR lower bound",
+        "| mixture (eps = 0.5) | DM + FQE refits | 5/5 |",
     ):
         assert name in report
+    assert "| greedy | DM + FQE refits |" not in report  # no refits in that form
     names = {path.name for path in (run.root / "ope_study").glob("*.json")}
-    assert len(names) == 5 * 2 and "physician-knn--mixture-eps0.5.json" in names
+    assert len(names) == 5 * 2 + 5 and "physician-knn--mixture-eps0.5.json" in names
+    assert "physician-knn--mixture-eps0.5--refits.json" in names
     assert {"ope_greedy.png", "ope_mixture-eps0.5.png"} <= {path.name for path in (out / "figures").iterdir()}
 
     def recomputed(*args, **kwargs):
@@ -147,4 +150,5 @@ def test_study_end_to_end_on_a_tiny_run_and_resumes(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ope_study, "evaluate_policy", recomputed)
     monkeypatch.setattr(ope_study, "rollout", recomputed)
+    monkeypatch.setattr(ope_study.RunFQE, "model_terms", recomputed)
     assert run_study(config, run, out, "the command", quiet=True).read_text() == report
