@@ -111,7 +111,8 @@ def race_outcomes(rounds: int) -> dict[str, tuple[int, int]]:
             run = RunFolder(root / f"stale-{index}")
             run.root.mkdir()
             run.lock_file.write_text(f'{{"pid": {dead_pid()}, "command": "x", "started_at": "then"}}')
-            (run.root / ".report.json.abc.tmp").write_text("{")
+            (run.root / ".report.json.abc.tmp").mkdir()
+            (run.root / ".report.json.abc.tmp" / "report.json").write_text("{")
             with run.lock("sepsis-rl preprocess"):
                 expected += not list(run.root.glob(".*.tmp"))
         results["a stale lock of a dead pid (and its temporary file): taken over, removed"] = (

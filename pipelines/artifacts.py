@@ -16,6 +16,7 @@ import json
 import os
 import platform
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -109,8 +110,8 @@ class RunFolder:
         try:
             left_by = _lock_holder(handle)
             if left_by:  # a killed holder's lock: its interrupted atomic writes left temporary files
-                for temporary in self.root.rglob(TEMPORARY_GLOB):
-                    temporary.unlink(missing_ok=True)
+                for temporary in list(self.root.rglob(TEMPORARY_GLOB)):
+                    shutil.rmtree(temporary, ignore_errors=True)
             handle.seek(0)
             handle.truncate()
             holder = {"pid": os.getpid(), "command": command, "started_at": _now()}

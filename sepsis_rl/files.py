@@ -9,6 +9,7 @@ is a UserInputError naming the file (a one-line error in the CLI).
 from __future__ import annotations
 
 import os
+import shutil
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,25 +17,27 @@ from typing import Iterator
 
 from sepsis_rl.errors import UserInputError
 
-TEMPORARY_GLOB = ".*.tmp"  # the temporary files of atomic_path; a killed writer leaves them behind
+TEMPORARY_GLOB = ".*.tmp"  # the temporary folders of atomic_path; a killed writer leaves them behind
 _UMASK = os.umask(0)
 os.umask(_UMASK)
 
 
 @contextmanager
 def atomic_path(path: Path | str) -> Iterator[Path]:
-    """Yield a temporary path beside `path`; rename it onto `path` only if the block succeeds."""
+    """Yield a temporary path beside `path`; rename it onto `path` only if the block succeeds.
+
+    The temporary file has the final name, in a hidden folder beside it: a writer that records its
+    file's name (torch.save names its zip records after it) writes the same bytes every time."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         raise UserInputError(f"{path}: cannot create the folder {path.parent} ({error.strerror})") from None
     try:
-        handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        folder = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
     except OSError as error:
         raise UserInputError(f"{path}: cannot write in {path.parent} ({error.strerror})") from None
-    os.close(handle)
-    temporary_path = Path(temporary)
+    temporary_path = folder / path.name
     try:
         yield temporary_path
         os.chmod(temporary_path, 0o666 & ~_UMASK)
@@ -43,4 +46,4 @@ def atomic_path(path: Path | str) -> Iterator[Path]:
         except OSError as error:  # e.g. a folder of that name
             raise UserInputError(f"{path}: cannot write it ({error.strerror})") from None
     finally:
-        temporary_path.unlink(missing_ok=True)
+        shutil.rmtree(folder, ignore_errors=True)

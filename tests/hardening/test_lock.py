@@ -42,7 +42,8 @@ def test_a_stale_lock_of_a_dead_pid_is_taken_over_and_its_temporaries_removed(tm
     run.data.mkdir(parents=True)
     left = {"pid": dead_pid(), "command": "sepsis-rl preprocess", "started_at": "2020-01-01T00:00:00"}
     run.lock_file.write_text(json.dumps(left))
-    (run.data / ".train.parquet.k3j2.tmp").write_bytes(b"PAR1 half")
+    (run.data / ".train.parquet.k3j2.tmp").mkdir()
+    (run.data / ".train.parquet.k3j2.tmp" / "train.parquet").write_bytes(b"PAR1 half")
     (run.data / "train.parquet").write_bytes(b"kept")
     with run.lock("sepsis-rl preprocess --run run"):
         assert json.loads(run.lock_file.read_text())["pid"] == os.getpid()
