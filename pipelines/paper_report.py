@@ -19,6 +19,7 @@ import pandas as pd
 
 from pipelines.artifacts import RunFolder, save_figure, write_text
 from pipelines.experiment import ExperimentConfig, grid_cells
+from sepsis_rl.cohort.schema import MAX_STEPS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
 
@@ -82,7 +83,7 @@ def write_paper_report(run: RunFolder, out: Path = PAPER_REPORTS) -> dict[str, A
         _scale(config, results),
         _figure3(ok),
         _table1(ok),
-        _table6(ok),
+        _table6(ok, config.fit_reward.n_samples),
         _table7(ok),
         _figure4(ok, run, figures),
         _figure7(curves, figures),
@@ -240,7 +241,7 @@ def _figure3_claims(rows: dict[tuple[str, str], pd.DataFrame], physician: pd.Ser
                 + (
                     "**agrees** with the paper."
                     if holds
-                    else "**contradicts** the paper (13.15 vs 12.35 WDR)."
+                    else "**contradicts** the paper (its WDR: 13.15 vs 12.35)."
                 )
             )
     if OURS in rows:
@@ -297,7 +298,7 @@ def _table1(ok: pd.DataFrame) -> str:
             "",
             f"Spearman correlation of our WDR with n: {correlation:+.2f} (the paper: WDR falls as n grows, -1.00): "
             + (
-                "**agrees**."
+                "**agrees** in direction."
                 if correlation < 0
                 else "**contradicts** the paper: our WDR does not fall with the noise."
             ),
@@ -305,7 +306,7 @@ def _table1(ok: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _table6(ok: pd.DataFrame) -> str:
+def _table6(ok: pd.DataFrame, n_samples: int) -> str:
     cells = ok[ok["blocks"].str.contains("table6") & (ok["noise"] == 0)]
     lines = [
         "## Table 6: RRD on the one-step and the accumulated episodic return (d3qn-ec)\n",
@@ -321,6 +322,19 @@ def _table6(ok: pd.DataFrame) -> str:
             f"| {reward} | {episodic} | "
             + " | ".join(_summary_cells(group))
             + f" | {PAPER_TABLE6.get((reward, episodic), '')} |"
+        )
+    same = [
+        episodic
+        for episodic in ("terminal", "hand-sum")
+        if {("rrd-unbiased", episodic), ("rrd-biased", episodic)} <= set(means)
+        and means[("rrd-unbiased", episodic)] == means[("rrd-biased", episodic)]
+    ]
+    if same and n_samples >= MAX_STEPS:
+        lines.append(
+            f"\nrrd-biased and rrd-unbiased give the same policies here: RRD samples K = min({n_samples}, T) steps "
+            f"of each stay, and no stay is longer than {MAX_STEPS} steps, so K = T, the unbiased loss's variance "
+            "correction s^2 (1 - K/T) / K is 0 and the two losses are one (`[fit_reward] n_samples` below 18 would "
+            "separate them). The paper's two PointMaze rows differ because its episodes are longer than K."
         )
     for reward in ("rrd-unbiased", "rrd-biased"):
         if (reward, "terminal") in means and (reward, "hand-sum") in means:
@@ -353,7 +367,14 @@ def _table7(ok: pd.DataFrame) -> str:
             + " | ".join(_summary_cells(group))
             + f" | {f'{paper[0]:.2f} +- {paper[1]:.2f}' if paper else ''} |"
         )
-    if len(means) > 1:
+    if len(means) > 1 and len(set(means.values())) == 1:
+        lines.append(
+            "\nEvery (eta1, eta2) gives the same policy: on the terminal +-15 alone R_ep takes two values, which "
+            "normalise to 0 and 1, so every death is labelled bad and every survivor good whatever the thresholds "
+            "in (0, 1). On this return the labels, and so the reward, cannot depend on (eta1, eta2); the paper's "
+            "Table 7 differences cannot come from its labels unless its returns had more than two values."
+        )
+    elif len(means) > 1:
         best = max(means, key=means.get)
         lines.append(
             f"\nOur best WDR at ({best[0]:g}, {best[1]:g}): "
