@@ -117,6 +117,20 @@ def test_without_ray_the_ray_executor_says_how_to_install_it(monkeypatch, tmp_pa
     ]
 
 
+def test_experiment_file_is_short_for_experiment_run_file(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text('seeds = [0, 1]\n[[blocks]]\nname = "x"\nalgos = ["bc"]\nrewards = ["hand"]\n')
+    for command in (["experiment", str(grid)], ["experiment", "run", str(grid)]):
+        result = CliRunner().invoke(app, [*command, "--dry-run", "--run", str(tmp_path / "r")])
+        assert result.exit_code == 0, result.output
+        assert result.output.splitlines() == [
+            "preprocess: to run",
+            "bc-hand-s0: to run",
+            "bc-hand-s1: to run",
+            "cells: 2 (0 done, 2 to run)",
+        ]
+
+
 def test_cli_errors_are_one_line(tmp_path):
     grid = tmp_path / "grid.toml"
     grid.write_text('steps = 0\n[[blocks]]\nname = "x"\nalgos = ["bc"]\nrewards = ["hand"]\n')
