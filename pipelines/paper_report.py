@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from pipelines.artifacts import RunFolder, save_figure, write_text
-from pipelines.experiment import ExperimentConfig, grid_cells
+from pipelines.experiment import ExperimentConfig, _Plan, grid_cells
 from sepsis_rl.cohort.schema import MAX_STEPS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
@@ -80,7 +80,7 @@ def write_paper_report(run: RunFolder, out: Path = PAPER_REPORTS) -> dict[str, A
     sections = [
         "# The paper's sepsis experiments, rerun\n",
         f"Regenerate: `{command}` (after `sepsis-rl experiment FILE.toml --run {run.root}`).\n",
-        _scale(config, results),
+        _scale(config, results, folder / "stages"),
         _figure3(ok),
         _table1(ok),
         _table6(ok, config.fit_reward.n_samples),
@@ -96,7 +96,7 @@ def write_paper_report(run: RunFolder, out: Path = PAPER_REPORTS) -> dict[str, A
     }
 
 
-def _scale(config: ExperimentConfig, results: pd.DataFrame) -> str:
+def _scale(config: ExperimentConfig, results: pd.DataFrame, stages: Path) -> str:
     """What this run is against the paper's: its size, and the cells of paper.toml it lacks."""
     ours = {
         "stays": config.preprocess.patients,
@@ -129,13 +129,25 @@ def _scale(config: ExperimentConfig, results: pd.DataFrame) -> str:
     for cell in missing:
         for block in cell.blocks:
             by_block[block] = by_block.get(block, 0) + 1
-    if missing:
-        lines.append(
-            f"\nOf paper.toml's {len(wanted)} cells (its names; a smaller grid's cells are other runs), "
-            f"{len(wanted) - len(missing)} are in this run; missing per table: "
-            + ", ".join(f"{block} {count}" for block, count in by_block.items())
-            + "."
+    ok = results[results["status"] == "ok"]
+    blocks = dict.fromkeys(block.name for block in paper.blocks)
+    seeds = {
+        block: ok.loc[ok["blocks"].str.split(",").apply(lambda names: block in names), "seed"].nunique()
+        for block in blocks
+    }
+    lines.append(
+        f"\npaper.toml's grid has {len(wanted)} cells ({len(_Plan(paper, Path('.'), 1).settings)} reward "
+        f"settings); {len(wanted) - len(missing)} of them ran here, at the scale above"
+        + (
+            "; missing per table: " + ", ".join(f"{block} {count}" for block, count in by_block.items())
+            if missing
+            else ""
         )
+        + ". Seeds per table: "
+        + ", ".join(f"{block} {count}" for block, count in seeds.items())
+        + "."
+    )
+    lines.append(_cost(results, stages, paper, wanted))
     failed = results[results["status"] != "ok"]
     if len(failed):
         lines.append(
@@ -143,6 +155,30 @@ def _scale(config: ExperimentConfig, results: pd.DataFrame) -> str:
             + "; ".join(f"`{row.cell}` ({row.error})" for row in failed.itertuples())
         )
     return "\n".join(lines) + "\n"
+
+
+def _cost(results: pd.DataFrame, stages: Path, paper: ExperimentConfig, wanted: dict) -> str:
+    """The measured cost of this run, and paper.toml's whole grid at this scale, one worker: each
+    reward setting at the mean measured time of one (the stamps' times, which a worker writes one
+    after another), each cell at the measured mean of its algorithm."""
+    ok = results[results["status"] == "ok"]
+    stamps = sorted(
+        path.stat().st_mtime for path in stages.glob("*.json") if path.stem not in ("preprocess",)
+    )
+    settings = len(stamps) - 1  # after the physician's stamp, one per reward setting
+    per_setting = (stamps[-1] - stamps[0]) / settings if settings > 0 else float("nan")
+    per_algo = ok.groupby("algo")["wall_seconds"].mean()
+    cells_hours = sum(per_algo.get(cell.algo, per_algo.mean()) for cell in wanted.values()) / 3600
+    settings_hours = len(_Plan(paper, Path("."), 1).settings) * per_setting / 3600
+    return (
+        f"\n**Cost.** {len(ok)} cells took {ok['wall_seconds'].sum() / 3600:.2f} worker-hours "
+        f"({3600 / ok['wall_seconds'].mean():.0f} cells per hour on one worker; per cell: "
+        + ", ".join(f"{algo} {seconds:.0f} s" for algo, seconds in per_algo.items())
+        + f"), {settings} reward settings {per_setting / 60:.1f} minutes each. paper.toml's whole grid at this "
+        f"scale: about {cells_hours + settings_hours:.1f} worker-hours ({cells_hours:.1f} h of cells, "
+        f"{settings_hours:.1f} h of reward settings); at Table 5's scale, the cost of one cell is in "
+        "[reports/benchmarks/experiment.md](../benchmarks/experiment.md)."
+    )
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
