@@ -1,8 +1,8 @@
 """Gradient steps per second of d3qn-ec and cql training, eager and compiled, for the trainer of the
 working tree against the trainer of a baseline commit, side by side in one run.
 
-    nice -n 10 .venv/bin/python benchmarks/trainer_step.py [--steps 1500] [--repeats 5] [--seeds 3]
-                                                           [--baseline COMMIT]
+    nice -n 10 .venv/bin/python benchmarks/trainer_step.py [--steps 1500] [--repeats 5] [--blocks 30]
+                                                           [--seeds 3] [--baseline COMMIT]
 
 The baseline is the package's `sepsis_rl/policy/` at BASELINE (the trainer with its hand-written
 Adam on torch internals), written by `git show` into a temporary package and imported beside
@@ -11,7 +11,10 @@ same settings and seeds. Each repeat measures old and new one after the other fo
 (algorithm, compile) pair, so a burst of load from other users of the machine hits both; the ratio
 new / old is taken per repeat, and its median and range are reported. Rates are steps per second
 of the process's CPU time from the first point of the training curve (after the set-up and the
-compile) to the last. One torch thread. Writes reports/benchmarks/trainer.md.
+compile) to the last. The step alone is timed too, old and new alternating in blocks of
+BLOCK_STEPS steps in one process (a finer interleaving, so the ratio's spread is smaller); the
+old one is driven by its own internals, the new one by `Trainer.step`. One torch thread. Writes
+reports/benchmarks/trainer.md.
 """
 
 from __future__ import annotations
@@ -33,6 +36,7 @@ import torch
 
 import sepsis_rl.policy
 from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.policy.trainer import Trainer
 
 BASELINE = "6dd1ad5"  # the last commit before the trainer was split into policy, trainer and compiled step
 N_TRANSITIONS, STATE_DIM, N_ACTIONS, STAY_LENGTH = 20_000, 48, 25, 18
@@ -40,6 +44,7 @@ ALGORITHMS = ("d3qn-ec", "cql")
 # d3qn-ec's memory is a per-index lookup during training: fewer clusters only shorten the set-up
 SETTINGS = {"d3qn-ec": {"n_clusters": 50}, "cql": {}}
 AGREEMENT_STEPS = 300
+BLOCK_STEPS = 100
 REPORT = Path("reports/benchmarks/trainer.md")
 
 
@@ -93,6 +98,48 @@ def timed_fit(cls, transitions: Transitions, steps: int, seeds: list[int], compi
     return steps / (marks[-1] - marks[0])
 
 
+def old_steps(cls, transitions: Transitions, seeds: list[int], compile: str):
+    """n steps (sample, gradient step, priorities) of the baseline's trainer, through its internals."""
+    learner = cls(cls.config_class(steps=1, compile="off", **SETTINGS[cls.algo]), seeds=seeds)
+    learner.fit(transitions, N_ACTIONS)
+    for module in learner._training_modules().values():
+        module.train()
+    step = learner._compiled_step() if compile == "on" else learner._eager_step
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            batch, draw = learner._sample()
+            learner._after_step(draw, step(batch)[2])
+
+    return run
+
+
+def new_steps(cls, transitions: Transitions, seeds: list[int], compile: str):
+    """n steps (sample, gradient step, priorities) of today's trainer."""
+    learner = cls(cls.config_class(compile=compile, **SETTINGS[cls.algo]), seeds=seeds)
+    trainer = Trainer(learner, transitions, N_ACTIONS)
+
+    def run(n: int) -> None:
+        for _ in range(n):
+            batch, draw = learner._sample()
+            learner._after_step(draw, trainer.step(batch)[2])
+
+    return run
+
+
+def block_times(runs: dict, blocks: int) -> dict[str, list[float]]:
+    """CPU seconds per block of BLOCK_STEPS steps, the runs alternating block by block."""
+    for run in runs.values():
+        run(20)  # the compile, and the first steps' allocations
+    times = {name: [] for name in runs}
+    for _ in range(blocks):
+        for name, run in runs.items():
+            start = time.process_time()
+            run(BLOCK_STEPS)
+            times[name].append(time.process_time() - start)
+    return times
+
+
 def trained_weights(cls, transitions: Transitions, seeds: list[int], compile: str) -> dict[str, torch.Tensor]:
     config = cls.config_class(
         steps=AGREEMENT_STEPS, log_every=100, checkpoint_every=0, compile=compile, **SETTINGS[cls.algo]
@@ -110,6 +157,7 @@ def main() -> None:
     )
     parser.add_argument("--steps", type=int, default=1500, help="gradient steps per measurement")
     parser.add_argument("--repeats", type=int, default=5, help="interleaved old/new measurements per row")
+    parser.add_argument("--blocks", type=int, default=30, help="alternating blocks of the step alone")
     parser.add_argument("--seeds", type=int, default=3, help="stacked seeds (train-policy --seeds 0,1,2)")
     parser.add_argument("--baseline", default=BASELINE, help="the commit whose trainer is the old one")
     args = parser.parse_args()
@@ -126,6 +174,17 @@ def main() -> None:
                     rates[impl, algo, compile].append(
                         timed_fit(registry[algo], transitions, args.steps, seeds, compile)
                     )
+        step_times = {
+            row: block_times(
+                {
+                    "old": old_steps(baseline.ALGORITHMS[row[0]], transitions, seeds, row[1]),
+                    "new": new_steps(sepsis_rl.policy.ALGORITHMS[row[0]], transitions, seeds, row[1]),
+                },
+                args.blocks,
+            )
+            for row in rows
+        }
+        torch.compiler.reset()
         weights = {
             (impl, *row): trained_weights(registry[row[0]], transitions, seeds, row[1])
             for impl, registry in implementations.items()
@@ -154,6 +213,25 @@ def main() -> None:
             f"| {algo} | {'compiled' if compile == 'on' else 'eager'} | {statistics.median(old):,.0f} | "
             f"{statistics.median(new):,.0f} | {statistics.median(ratios):.3f} "
             f"[{min(ratios):.3f}, {max(ratios):.3f}] |"
+        )
+    lines += [
+        "",
+        f"The step alone: {args.blocks} blocks of {BLOCK_STEPS} steps each, old and new alternating in one "
+        "process; milliseconds of CPU time per step (median) and the speed ratio new / old per pair of",
+        "blocks: median [lower quartile, upper quartile].",
+        "",
+        "| algorithm | step | old ms/step | new ms/step | new / old |",
+        "| --- | --- | ---: | ---: | ---: |",
+    ]
+    for algo, compile in rows:
+        times = step_times[algo, compile]
+        ratios = [old / new for old, new in zip(times["old"], times["new"])]
+        lower, median, upper = statistics.quantiles(ratios, n=4)
+        lines.append(
+            f"| {algo} | {'compiled' if compile == 'on' else 'eager'} | "
+            f"{1000 * statistics.median(times['old']) / BLOCK_STEPS:.2f} | "
+            f"{1000 * statistics.median(times['new']) / BLOCK_STEPS:.2f} | "
+            f"{median:.3f} [{lower:.3f}, {upper:.3f}] |"
         )
     lines += [
         "",
