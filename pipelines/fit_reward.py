@@ -207,7 +207,7 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
         torch.save(model.state_dict(), temporary)
     outputs = [
         weights_path,
-        write_json(folder / "config.json", config.model_dump(mode="json")),
+        write_json(folder / "config.json", config.model_dump(mode="json", exclude={"resume"})),
         write_table(folder / "metrics.csv", history),
         write_json(folder / "metrics.json", summary),
         save_figure(folder / "training_curve.png", training_curve(history, config.method, model.best_step_)),

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
 import pyarrow.parquet
 import torch
 
@@ -70,19 +71,32 @@ def kill_after(process: subprocess.Popen, seconds: float) -> bool:
         return True
 
 
+TIMING_COLUMNS = ("wall_seconds", "steps_per_second")  # how fast, not what: they differ run to run
+
+
 def run_files(run: Path) -> dict[str, str]:
     """sha256 of every file of the run a user sees (hidden checkpoints, caches and the lock aside),
-    by path relative to the run, with the run's own path written as DIR (two runs live in two
-    folders); the manifest, which holds times, is checked apart."""
-    return {
-        str(path.relative_to(run)): hashlib.sha256(
-            path.read_bytes().replace(str(run).encode(), b"DIR")
-        ).hexdigest()
-        for path in sorted(run.rglob("*"))
-        if path.is_file()
-        and path.name != "manifest.json"
-        and not any(part.startswith(".") for part in path.relative_to(run).parts)
-    }
+    by path relative to the run, with the run's own path and name written as DIR (two runs live in
+    two folders) and timing columns left out; the manifest, which holds times, is checked apart."""
+    digests = {}
+    for path in sorted(run.rglob("*")):
+        relative = path.relative_to(run)
+        if (
+            not path.is_file()
+            or path.name == "manifest.json"
+            or any(p.startswith(".") for p in relative.parts)
+        ):
+            continue
+        data = path.read_bytes()
+        if path.suffix == ".csv" and any(
+            column.encode() in data.split(b"\n")[0] for column in TIMING_COLUMNS
+        ):
+            frame = pd.read_csv(path)
+            data = frame.drop(columns=[c for c in TIMING_COLUMNS if c in frame]).to_csv(index=False).encode()
+        if path.suffix in (".json", ".md", ".csv"):
+            data = data.replace(str(run).encode(), b"DIR").replace(run.name.encode(), b"DIR")
+        digests[str(relative)] = hashlib.sha256(data).hexdigest()
+    return digests
 
 
 def unreadable_artifacts(run: Path) -> list[str]:

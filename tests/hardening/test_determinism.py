@@ -54,7 +54,7 @@ def cohort(tmp_path_factory):
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:fit-reward")
 def test_same_seed_gives_the_same_bytes_from_preprocess_to_evaluate(cohort, tmp_path):
-    runs = [RunFolder(tmp_path / name) for name in ("first", "second")]
+    runs = [RunFolder(tmp_path / name) for name in ("same-seed-one", "same-seed-two")]
     for run in runs:
         run_preprocess(PreprocessConfig(input=cohort), run, quiet=True)
         downstream(run)
