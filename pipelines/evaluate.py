@@ -128,7 +128,7 @@ class EvaluateConfig(StrictConfig):
         "intervals of WDR, DR and DM by the Q-model's error (0: the test-stay bootstrap only; else at least 2).",
     )
     headline: str = pydantic.Field(
-        "dm", description="The estimator of the headline and the main table (WIS without a Q-model)."
+        "wdr", description="The estimator of the headline and the main table (WIS without a Q-model)."
     )
     seed: int = pydantic.Field(
         0, ge=0, description="Bootstrap resamples, FQE initialisation, rollout patients and draws."

@@ -51,7 +51,7 @@ from pipelines.artifacts import (
 )
 from pipelines.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.evaluate import SEED_SUFFIX, EvaluateConfig, finite_or_none, logged_steps, paper_protocol
-from pipelines.fqe_cache import RunFQE
+from pipelines.fqe_cache import RunFQE, folder_identity
 from pipelines.progress import progress_bar
 from pipelines.simulator_report import ObservationRule
 from sepsis_rl.cohort.simulator import Z_95, rollout
@@ -177,6 +177,10 @@ class Member:
             "folder": self.name,
             **{name: file_sha256(self.folder / name) for name in ("config.json", "weights.pt")},
         }
+
+    def fqe_identity(self) -> dict[str, str]:
+        """What its FQE fits depend on, as `evaluate` keys them, so the two share the run's cached fits."""
+        return self.identity() if self.folder is None else folder_identity(self.folder)
 
 
 @dataclass(frozen=True)
@@ -345,7 +349,7 @@ def member_result(
         q_model="fqe",
         form=form,
         behaviour_test=context.behaviour_test,
-        model=context.fqe.model_terms(member.name, member.identity(), policy, form, range(1))[0],
+        model=context.fqe.model_terms(member.name, member.fqe_identity(), policy, form, range(1))[0],
     )
     # the paper deploys the greedy policy and reports this number for it; policies without Q are left out
     paper = (
@@ -405,7 +409,7 @@ def refit_result(
     pi_e = form.probabilities(policy, context.test.states, context.behaviour_test)
     pi_e = pi_e[np.arange(len(context.test.actions)), context.test.actions]
     fits = context.fqe.model_terms(
-        member.name, member.identity(), policy, form, range(1, setting.fqe_refits + 1)
+        member.name, member.fqe_identity(), policy, form, range(1, setting.fqe_refits + 1)
     )
     terms = [logged_terms(context.test, pi_e, context.pi_b, fit) for fit in fits]
     result = {label: [float(ESTIMATORS[name](term)[0]) for term in terms] for label, name in REFITTED.items()}
