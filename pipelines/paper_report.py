@@ -147,6 +147,16 @@ def _scale(config: ExperimentConfig, results: pd.DataFrame, stages: Path) -> str
         + ", ".join(f"{block} {count}" for block, count in seeds.items())
         + "."
     )
+    differences = _differences(config.model_dump(mode="json"), paper.model_dump(mode="json"))
+    if differences:
+        lines.append(
+            "\nEvery setting of this run that differs from paper.toml's: "
+            + "; ".join(
+                f"`{key}` {'(default)' if theirs is None else theirs} -> {ours}"
+                for key, theirs, ours in differences
+            )
+            + "."
+        )
     lines.append(_cost(results, stages, paper, wanted))
     failed = results[results["status"] != "ok"]
     if len(failed):
@@ -155,6 +165,20 @@ def _scale(config: ExperimentConfig, results: pd.DataFrame, stages: Path) -> str
             + "; ".join(f"`{row.cell}` ({row.error})" for row in failed.itertuples())
         )
     return "\n".join(lines) + "\n"
+
+
+def _differences(ours: dict[str, Any], paper: dict[str, Any], prefix: str = "") -> list[tuple[str, Any, Any]]:
+    """(key, paper's value, ours) of every setting outside the blocks where the two grids differ."""
+    found = []
+    for key in sorted(set(ours) | set(paper)):
+        if key == "blocks":
+            continue
+        mine, theirs = ours.get(key), paper.get(key)
+        if isinstance(mine, dict) and isinstance(theirs, dict):
+            found += _differences(mine, theirs, f"{prefix}{key}.")
+        elif mine != theirs:
+            found.append((f"{prefix}{key}", theirs, mine))
+    return found
 
 
 def _cost(results: pd.DataFrame, stages: Path, paper: ExperimentConfig, wanted: dict) -> str:
