@@ -25,6 +25,9 @@ from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedO
 from pipelines.artifacts import DEFAULT_RUN, RunFolder
 from sepsis_rl.config import StrictConfig, build_config
 
+# Every stage command's `--config` table: one TOML file may hold several, each command reads its own.
+SECTIONS: set[str] = set()
+
 
 @dataclass(frozen=True)
 class Flag:
@@ -61,6 +64,8 @@ def stage_command(
     and `--seed` / `--device` where the model has those fields.
     """
     specs = [Flag(spec) if isinstance(spec, str) else spec for spec in flags]
+    if section is not None:
+        SECTIONS.add(section)
     fields = {spec.field: _field_info(model, spec.field) for spec in specs}
     if shared is None:
         shared = (
@@ -93,7 +98,8 @@ def stage_command(
         overrides.update(values)  # seed, device
         if adjust is not None:
             overrides = adjust(overrides, config_file)
-        settings = build_config(model, config_file, section=section, **overrides)
+        others = SECTIONS - {section}
+        settings = build_config(model, config_file, section=section, other_sections=others, **overrides)
         with RunFolder(run_dir).lock() as run:  # one writer per run folder
             summary(pipeline(settings, run, quiet=quiet))
 

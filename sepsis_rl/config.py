@@ -7,6 +7,7 @@ model's defaults, a TOML file (`--config FILE.toml`) and the command-line flags.
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Collection
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -76,16 +77,24 @@ def build_config(
     model: type[ConfigT],
     config_file: Path | str | None = None,
     section: str | None = None,
+    other_sections: Collection[str] = (),
     **overrides: Any,
 ) -> ConfigT:
-    """Defaults < TOML file (optionally one `[section]` of it) < flags that were given (not None)."""
+    """Defaults < TOML file (its `[section]` table, else its top level less the tables named in
+    `other_sections`, which other commands read) < values given here that are not None."""
     values: dict[str, Any] = {}
     source = None
     if config_file is not None:
         values = read_toml(config_file)
         source = str(config_file)
-        if section is not None and section in values and isinstance(values[section], dict):
+        if section is not None and isinstance(values.get(section), dict):
             values = values[section]
+        else:
+            values = {
+                key: value
+                for key, value in values.items()
+                if not (key in other_sections and isinstance(value, dict))
+            }
     _merge(values, {key: value for key, value in overrides.items() if value is not None})
     try:
         return model.model_validate(values)

@@ -101,3 +101,30 @@ def test_a_bad_value_and_a_core_parameter_error_name_the_flag(tmp_path):
 def test_a_choice_outside_the_literal_is_refused_by_name(tmp_path):
     result = CliRunner().invoke(_app(lambda config, run, quiet: {}), ["example", "--algo", "z"])
     assert result.exit_code == 2 and "--algo" in result.output
+
+
+def test_one_config_file_serves_several_commands(tmp_path):
+    """A file with `[example]` and `[other_stage]` tables: each command reads its own."""
+    seen = {}
+    other = stage_command(
+        Inner,
+        lambda config, run, quiet: seen.update(k=config.k) or {},
+        section="other_stage",
+        flags=[],
+        doc="x",
+    )
+    config_file = tmp_path / "c.toml"
+    config_file.write_text("[example]\nsteps = 4\n[other_stage]\nk = 9\n")
+    app = _app(lambda config, run, quiet: seen.update(steps=config.steps) or {})
+    app.command("other-stage")(other)
+    for command in ("example", "other-stage"):
+        result = CliRunner().invoke(
+            app, [command, "--config", str(config_file), "--run", str(tmp_path / "r")]
+        )
+        assert result.exit_code == 0, result.output
+    assert seen == {"steps": 4, "k": 9}
+    # a file without the command's table: the other commands' tables are theirs, not unknown keys
+    only_other = tmp_path / "o.toml"
+    only_other.write_text("[other_stage]\nk = 2\n")
+    result = CliRunner().invoke(app, ["example", "--config", str(only_other), "--run", str(tmp_path / "r")])
+    assert result.exit_code == 0, result.output
