@@ -161,6 +161,8 @@ def main() -> None:
         [
             "# Benchmark: evaluate",
             "",
+            "Regenerate: `.venv/bin/python benchmarks/evaluate.py`",
+            "",
             f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
             f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
             f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
@@ -169,8 +171,6 @@ def main() -> None:
             "is a brute-force search (about 50k x 200k x 45 multiply-adds) on every core.",
             "",
             *table,
-            "",
-            "Regenerate: `.venv/bin/python benchmarks/evaluate.py`",
             "",
         ]
     )
