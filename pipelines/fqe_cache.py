@@ -6,9 +6,9 @@ each fit's terms on the test split (Q-hat of the logged action and V-hat, per ro
 and fits 1..R on resamples of its stays (`sepsis_rl.evaluation.off_policy.fqe_model_terms`). The
 key hashes the policy's files (or a reference policy's name), the form, the train and test tables,
 the transform, the reward column, the physician model where the form reads it (the mixture), the
-FQE settings, the seed and the device kind; any change is a new fit. Another `evaluate` of the
-same policy and form (another report, bootstrap, ground truth, more refits) and the OPE study read
-the fits instead of repeating them.
+FQE settings, the seed, the device kind and torch's thread count (a fit's sums depend on both);
+any change is a new fit. Another `evaluate` of the same policy and form (another report,
+bootstrap, ground truth, more refits) and the OPE study read the fits instead of repeating them.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from pipelines.artifacts import RunFolder, file_sha256
 from pipelines.behaviour_cache import RunPhysician
@@ -115,7 +116,9 @@ class RunFQE:
             "fqe": self.config.model_dump(),
             "gamma": GAMMA,
             "seed": self.seed,
+            # a fit's floating-point sums depend on the device kind and the thread count
             "device": self.device.split(":")[0],
+            "threads": torch.get_num_threads(),
         }
 
     @cached_property

@@ -21,7 +21,7 @@ policy, the mean absolute error, the interval's coverage of the truth and the me
 Resumable: each (member, form) result goes to DIR/ope_study/<member>--<form>.json with the settings
 it was made with (its refits' estimates to <member>--<form>--refits.json), and a rerun skips every
 result whose settings are unchanged; the FQE fits themselves are cached in the run folder
-(pipelines/fqe_cache.py), shared with `evaluate`. `--only GLOB`
+(pipelines/fqe_cache.py), shared with an `evaluate` that runs with the same torch thread count. `--only GLOB`
 computes just the members whose name matches (no report), so two processes share the two cores;
 run once with `--only none` first, so that the KNN counts are searched and cached by one process.
 """
