@@ -383,6 +383,7 @@ def test_cli_form_and_knn_flags(run_folder):
         assert result.exit_code == 2 and message in result.output and "Traceback" not in result.output
 
 
+@pytest.mark.slow  # three evaluates
 def test_fqe_fits_are_cached_and_refits_widen_the_model_based_intervals(run_folder, monkeypatch):
     fits = []
     original = FittedQEvaluation.fit
@@ -392,7 +393,12 @@ def test_fqe_fits_are_cached_and_refits_widen_the_model_based_intervals(run_fold
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(FittedQEvaluation, "fit", counting_fit)
-    config = EvaluateConfig(policies=["other-hand-s3"], name="refits", **{**SMALL, "fqe_refits": 2})
+    quick = {
+        "fqe": {"n_iterations": 9, "steps_per_iteration": 5, "hidden": 8},
+        "bootstrap": 50,
+        "fqe_refits": 2,
+    }
+    config = EvaluateConfig(policies=["other-hand-s3"], name="refits", **{**SMALL, **quick})
     run_evaluate(config, run_folder, quiet=True)
     assert fits == [0, 1, 2]  # the fit on all training stays, then two refits on resampled stays
     assert len(list((run_folder.eval / ".cache").glob("fqe-*.npz"))) == 3
