@@ -29,6 +29,8 @@ evaluate = stage_command(
         "protocol",
         "mortality_map",
         "small_ess_fraction",
+        "headline",
+        "fqe_refits",
         "ground_truth",
         "bootstrap",
     ],

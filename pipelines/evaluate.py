@@ -127,7 +127,7 @@ class EvaluateConfig(StrictConfig):
         description="FQE refits on bootstrap resamples of the training stays, whose spread widens the "
         "intervals of WDR, DR and DM by the Q-model's error (0: the test-stay bootstrap only; else at least 2).",
     )
-    headline: str = pydantic.Field(
+    headline: Literal[tuple(ESTIMATORS)] = pydantic.Field(
         "wdr", description="The estimator of the headline and the main table (WIS without a Q-model)."
     )
     seed: int = pydantic.Field(
@@ -141,13 +141,6 @@ class EvaluateConfig(StrictConfig):
         if refits == 1:
             raise ValueError("fqe_refits: one refit has no spread; use 0 or at least 2")
         return refits
-
-    @pydantic.field_validator("headline")
-    @classmethod
-    def _headline_is_an_estimator(cls, headline: str) -> str:
-        if headline not in ESTIMATORS:
-            raise ValueError(f"headline: unknown estimator {headline!r} (use {', '.join(ESTIMATORS)})")
-        return headline
 
     @property
     def form(self) -> PolicyForm:
