@@ -23,8 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 import torch
+from synthetic_data import synthetic_transitions
 from torch import nn
 
 from sepsis_rl.policy import D3QN, D3QNEC
@@ -56,23 +56,6 @@ for _ in range(repeats):
     rates.append(steps / (time.process_time() - start))
 print("RATES", " ".join(f"{rate:.3f}" for rate in rates))
 """
-
-
-def synthetic_transitions(seed: int = 0) -> Transitions:
-    rng = np.random.default_rng(seed)
-    states = rng.normal(size=(N_TRANSITIONS, STATE_DIM)).astype(np.float32)
-    dones = (np.arange(N_TRANSITIONS) % STAY_LENGTH == STAY_LENGTH - 1).astype(np.float32)
-    rewards = (dones * rng.choice([-15.0, 15.0], N_TRANSITIONS)).astype(np.float32)
-    next_states = np.roll(states, -1, axis=0)
-    next_states[dones > 0] = states[dones > 0]
-    return Transitions(
-        states,
-        rng.integers(0, N_ACTIONS, N_TRANSITIONS),
-        rewards,
-        next_states,
-        dones,
-        np.arange(N_TRANSITIONS) // STAY_LENGTH,
-    )
 
 
 def plain_double_dqn(transitions: Transitions, steps: int) -> float:
@@ -163,10 +146,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.compile_seconds:
-        print(compile_seconds(synthetic_transitions()))
+        print(compile_seconds(synthetic_transitions(N_TRANSITIONS, STATE_DIM, STAY_LENGTH)))
         return
     load_at_start = os.getloadavg()
-    transitions = synthetic_transitions()
+    transitions = synthetic_transitions(N_TRANSITIONS, STATE_DIM, STAY_LENGTH)
     methods = {
         "plain PyTorch double DQN": None,
         "d3qn, eager": (D3QN, "off"),

@@ -31,8 +31,8 @@ import time
 from pathlib import Path
 from types import ModuleType
 
-import numpy as np
 import torch
+from synthetic_data import synthetic_transitions
 
 import sepsis_rl.policy
 from sepsis_rl.policy.replay import Transitions
@@ -46,23 +46,6 @@ SETTINGS = {"d3qn-ec": {"n_clusters": 50}, "cql": {}}
 AGREEMENT_STEPS = 300
 BLOCK_STEPS = 100
 REPORT = Path("reports/benchmarks/trainer.md")
-
-
-def synthetic_transitions(seed: int = 0) -> Transitions:
-    rng = np.random.default_rng(seed)
-    states = rng.normal(size=(N_TRANSITIONS, STATE_DIM)).astype(np.float32)
-    dones = (np.arange(N_TRANSITIONS) % STAY_LENGTH == STAY_LENGTH - 1).astype(np.float32)
-    rewards = (dones * rng.choice([-15.0, 15.0], N_TRANSITIONS)).astype(np.float32)
-    next_states = np.roll(states, -1, axis=0)
-    next_states[dones > 0] = states[dones > 0]
-    return Transitions(
-        states,
-        rng.integers(0, N_ACTIONS, N_TRANSITIONS),
-        rewards,
-        next_states,
-        dones,
-        np.arange(N_TRANSITIONS) // STAY_LENGTH,
-    )
 
 
 def baseline_package(commit: str, folder: Path) -> ModuleType:
@@ -162,7 +145,7 @@ def main() -> None:
     parser.add_argument("--baseline", default=BASELINE, help="the commit whose trainer is the old one")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    transitions, seeds = synthetic_transitions(), list(range(args.seeds))
+    transitions, seeds = synthetic_transitions(N_TRANSITIONS, STATE_DIM, STAY_LENGTH), list(range(args.seeds))
     with tempfile.TemporaryDirectory() as folder:
         baseline = baseline_package(args.baseline, Path(folder))
         implementations = {"old": baseline.ALGORITHMS, "new": sepsis_rl.policy.ALGORITHMS}
