@@ -321,17 +321,26 @@ def member_policy(member: Member, context: StudyContext) -> Policy:
     return ObservationRule(context.transform)
 
 
+def _member_settings(
+    config: OPEStudyConfig, context: StudyContext, member: Member, setting: FormSetting
+) -> dict[str, Any]:
+    """What a member's cached result depends on: the policy, its form, the data, pi_b and FQE."""
+    return {
+        "member": member.identity(),
+        "form": setting.settings(),
+        "data": context.data,
+        "behaviour": {**config.behaviour.model_dump(), "chosen_k": context.physician.n_neighbors},
+        "fqe": config.fqe.model_dump(),
+    }
+
+
 def member_result(
     config: OPEStudyConfig, context: StudyContext, member: Member, setting: FormSetting
 ) -> dict[str, Any]:
     """Estimates and truth of one member in one form, from DIR/ope_study/ when its settings are unchanged."""
     path = context.run.root / "ope_study" / f"{member.name}--{setting.slug}.json"
     settings = {
-        "member": member.identity(),
-        "form": setting.settings(),
-        "data": context.data,
-        "behaviour": {**config.behaviour.model_dump(), "chosen_k": context.physician.n_neighbors},
-        "fqe": config.fqe.model_dump(),
+        **_member_settings(config, context, member, setting),
         "bootstrap": config.bootstrap,
         "seed": config.seed,
         "rollout_patients": config.rollout_patients,
@@ -394,11 +403,7 @@ def refit_result(
         return None
     path = context.run.root / "ope_study" / f"{member.name}--{setting.slug}--refits.json"
     settings = {
-        "member": member.identity(),
-        "form": setting.settings(),
-        "data": context.data,
-        "behaviour": {**config.behaviour.model_dump(), "chosen_k": context.physician.n_neighbors},
-        "fqe": config.fqe.model_dump(),
+        **_member_settings(config, context, member, setting),
         "seed": config.seed,
         "refits": setting.fqe_refits,
     }
