@@ -465,10 +465,9 @@ def run_experiment(
             if outcome.error is not None:
                 _store_failure(job, outcome.error)
                 cell_failures += 1
+            _write_tables(plan, run.root)  # after every cell: an interrupted grid has its table too
             progress(index + 1, failed=cell_failures)
-    results, curves = results_table(plan, run.root)
-    write_parquet(run.root / "experiment" / "results.parquet", results)
-    write_parquet(run.root / "experiment" / "curves.parquet", curves)
+    results = _write_tables(plan, run.root)
     errors = results[results["status"] == "failed"] if len(results) else results
     return {
         "cells": f"{len(jobs)} ({len(done)} already finished and skipped, {len(todo)} run)",
@@ -476,6 +475,14 @@ def run_experiment(
         **{f"failed {row.cell}": row.error for row in errors.itertuples()},
         "results": str(run.root / "experiment" / "results.parquet"),
     }
+
+
+def _write_tables(plan: _Plan, root: Path) -> pd.DataFrame:
+    """DIR/experiment/results.parquet and curves.parquet from the stored cells; the results."""
+    results, curves = results_table(plan, root)
+    write_parquet(root / "experiment" / "results.parquet", results)
+    write_parquet(root / "experiment" / "curves.parquet", curves)
+    return results
 
 
 def _finished(job: CellJob) -> bool:
