@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import threading
+import time
 import traceback
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -49,11 +51,20 @@ def attempt(function: Callable[[Any], Any], job: Any) -> Outcome:
         return Outcome(error=f"{type(error).__name__}: {error}{where}")
 
 
-def _one_thread() -> None:
-    """Pool worker start: one torch thread each, so N workers use N cores and do not contend."""
+def _pool_worker_start() -> None:
+    """One torch thread each, so N workers use N cores and do not contend; and a worker whose
+    driver is gone (killed) exits rather than run the cells still queued to it."""
     import torch
 
     torch.set_num_threads(1)
+    driver = os.getppid()
+
+    def exit_with_the_driver() -> None:
+        while os.getppid() == driver:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=exit_with_the_driver, daemon=True).start()
 
 
 class LocalExecutor:
@@ -69,7 +80,9 @@ class LocalExecutor:
         context = multiprocessing.get_context("spawn")  # fork would copy the parent's torch threads
         while pending:
             retry = []
-            with ProcessPoolExecutor(self.workers, mp_context=context, initializer=_one_thread) as pool:
+            with ProcessPoolExecutor(
+                self.workers, mp_context=context, initializer=_pool_worker_start
+            ) as pool:
                 futures = {pool.submit(attempt, function, job): job for job in pending}
                 while futures:
                     finished, _ = wait(futures, return_when=FIRST_COMPLETED)

@@ -228,6 +228,7 @@ def setting_folder(root: Path, setting: RewardSetting | None) -> RunFolder:
 def fit_setting(job: SettingJob) -> dict[str, Any]:
     """fit-reward of each method on this setting's R_ep, then relabel, in the setting's run folder."""
     torch.set_num_threads(1)
+    started = time.perf_counter()
     root, run = RunFolder(job.root), setting_folder(job.root, job.setting)
     _link_shared_data(root, run)
     for method in job.methods:
@@ -239,7 +240,8 @@ def fit_setting(job: SettingJob) -> dict[str, Any]:
         }
         run_fit_reward(FitRewardConfig.model_validate(fit), run, quiet=True)
     run_relabel(RelabelConfig(device=job.device), run, quiet=True)
-    write_json(_stage_path(job.root, job.setting.id), {"key": job.key})
+    seconds = time.perf_counter() - started
+    write_json(_stage_path(job.root, job.setting.id), {"key": job.key, "wall_seconds": seconds})
     return {"setting": job.setting.id, "methods": job.methods}
 
 

@@ -186,11 +186,21 @@ def _cost(results: pd.DataFrame, stages: Path, paper: ExperimentConfig, wanted: 
     reward setting at the mean measured time of one (the stamps' times, which a worker writes one
     after another), each cell at the measured mean of its algorithm."""
     ok = results[results["status"] == "ok"]
+    # each setting's time: its recorded one, else the gap after the stamp before it where no cell
+    # ended in between (one worker writes them one after another)
     stamps = sorted(
-        path.stat().st_mtime for path in stages.glob("*.json") if path.stem not in ("preprocess",)
+        (path.stat().st_mtime, path) for path in stages.glob("*.json") if path.stem != "preprocess"
     )
-    settings = len(stamps) - 1  # after the physician's stamp, one per reward setting
-    per_setting = (stamps[-1] - stamps[0]) / settings if settings > 0 else float("nan")
+    cells = [path.stat().st_mtime for path in (stages.parent / "cells").rglob("*.json")]
+    durations = []
+    for (before, _), (after, path) in zip(stamps, stamps[1:]):
+        recorded = json.loads(path.read_text()).get("wall_seconds")
+        if recorded is not None:
+            durations.append(recorded)
+        elif not any(before < ended < after for ended in cells):
+            durations.append(after - before)
+    settings = len(durations)
+    per_setting = float(np.mean(durations)) if durations else float("nan")
     per_algo = ok.groupby("algo")["wall_seconds"].mean()
     cells_hours = sum(per_algo.get(cell.algo, per_algo.mean()) for cell in wanted.values()) / 3600
     settings_hours = len(_Plan(paper, Path("."), 1).settings) * per_setting / 3600
@@ -198,7 +208,7 @@ def _cost(results: pd.DataFrame, stages: Path, paper: ExperimentConfig, wanted: 
         f"\n**Cost.** {len(ok)} cells took {ok['wall_seconds'].sum() / 3600:.2f} worker-hours "
         f"({3600 / ok['wall_seconds'].mean():.0f} cells per hour on one worker; per cell: "
         + ", ".join(f"{algo} {seconds:.0f} s" for algo, seconds in per_algo.items())
-        + f"), {settings} reward settings {per_setting / 60:.1f} minutes each. paper.toml's whole grid at this "
+        + f"), reward settings {per_setting / 60:.1f} minutes each ({settings} timed). paper.toml's whole grid at this "
         f"scale: about {cells_hours + settings_hours:.1f} worker-hours ({cells_hours:.1f} h of cells, "
         f"{settings_hours:.1f} h of reward settings); at Table 5's scale, the cost of one cell is in "
         "[reports/benchmarks/experiment.md](../benchmarks/experiment.md)."

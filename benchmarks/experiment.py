@@ -1,0 +1,227 @@
+"""Benchmark the experiment grid: cells per hour with each executor, the executor's own cost per
+job, and the paper-scale pipeline of one cell, extrapolated to the paper's 10 seeds.
+
+    .venv/bin/python benchmarks/experiment.py [--workers 2] [--paper-reward-steps 1000] [--paper-policy-steps 5000]
+
+1. The same grid (paper_small.toml's Figure 3 learners on the hand reward, 2 seeds: 10 cells) with
+   the local pool and with Ray, side by side: the shared stages (preprocess, the KNN physician) are
+   made once, then each executor runs every cell of its own copy of that run folder.
+2. Overhead: 40 no-op jobs through each executor, less the time of one (the start of the pool or
+   of Ray), per job.
+3. Paper scale (17,898 stays, paper.toml's settings), each stage timed: fit-reward at two lengths
+   and d3qn-ec (compiled) at two lengths give a rate and a fixed cost, which extrapolate to Table
+   5's 30,000 and 70,000 steps; the first cell's evaluate (the KNN physician searched) and a second
+   one (cached) give the per-cell cost. The total of the paper's 10 seeds is set against the goal
+   of 15 minutes on 2 cores.
+
+Writes reports/benchmarks/experiment.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import platform
+import shutil
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from pipelines.artifacts import RunFolder, write_text
+from pipelines.evaluate import run_evaluate
+from pipelines.executors import LocalExecutor, RayExecutor
+from pipelines.experiment import ExperimentConfig, run_experiment
+from pipelines.fit_reward import run_fit_reward
+from pipelines.preprocess import run_preprocess
+from pipelines.relabel import RelabelConfig, run_relabel
+from pipelines.train_policy import TrainPolicyConfig, run_train_policy
+from sepsis_rl.config import build_config
+
+CONFIGS = Path(__file__).resolve().parent.parent / "pipelines" / "configs"
+GRID_CELLS = "*-hand-s*"  # Figure 3's five learners on the hand reward, 2 seeds: no reward model needed
+PREPARE_CELL = "d3qn-hand-s0"  # the prepared run's one cell (preprocess and the KNN physician come with it)
+GOAL_MINUTES = 15.0
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--paper-reward-steps", type=int, default=1000)
+    parser.add_argument("--paper-policy-steps", type=int, default=5000)
+    parser.add_argument("--out", type=Path, default=Path("reports/benchmarks/experiment.md"))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    load_start = os.getloadavg()
+    with tempfile.TemporaryDirectory() as scratch:
+        grid = executor_rows(Path(scratch), args.workers)
+        overhead = overhead_rows(args.workers)
+        paper = paper_scale_rows(Path(scratch), args.paper_reward_steps, args.paper_policy_steps)
+    command = (
+        f"`.venv/bin/python benchmarks/experiment.py --workers {args.workers} --paper-reward-steps "
+        f"{args.paper_reward_steps} --paper-policy-steps {args.paper_policy_steps}`"
+    )
+    write_text(args.out, render(command, grid, overhead, paper, load_start, os.getloadavg()))
+    print(args.out.read_text())
+
+
+def executor_rows(scratch: Path, workers: int) -> list[tuple[str, int, float]]:
+    """(executor, cells, seconds) of the same cells on copies of one prepared run folder."""
+    config = build_config(ExperimentConfig, CONFIGS / "paper_small.toml")
+    prepared = RunFolder(scratch / "prepared")
+    run_experiment(config, prepared, LocalExecutor(workers), only=PREPARE_CELL, quiet=True)
+    rows = []
+    for name, executor in (("local", LocalExecutor(workers)), ("ray", RayExecutor(None, workers))):
+        run = RunFolder(scratch / name)
+        shutil.copytree(prepared.root, run.root, symlinks=True)
+        shutil.rmtree(run.root / "experiment" / "cells")  # every cell to run again, the shared stages kept
+        started = time.perf_counter()
+        summary = run_experiment(config, run, executor, only=GRID_CELLS, quiet=True)
+        seconds = time.perf_counter() - started
+        if summary["failed"]:
+            raise RuntimeError(f"{name}: {summary}")
+        rows.append((name, int(summary["cells"].split()[0]), seconds))
+    return rows
+
+
+def overhead_rows(workers: int, jobs: int = 40) -> list[tuple[str, float, float]]:
+    """(executor, seconds to start and run one no-op job, seconds per further no-op job)."""
+    rows = []
+    for name, make in (
+        ("local", lambda: LocalExecutor(workers)),
+        ("ray", lambda: RayExecutor(None, workers)),
+    ):
+        timings = []
+        for count in (1, jobs + 1):
+            started = time.perf_counter()
+            outcomes = list(make().map(math.sqrt, [float(index) for index in range(count)]))
+            timings.append(time.perf_counter() - started)
+            assert all(outcome.error is None for _, outcome in outcomes)
+        rows.append((name, timings[0], (timings[1] - timings[0]) / jobs))
+    return rows
+
+
+def _timed(function, *args) -> float:
+    started = time.perf_counter()
+    function(*args)
+    return time.perf_counter() - started
+
+
+def paper_scale_rows(scratch: Path, reward_steps: int, policy_steps: int) -> dict[str, float]:
+    """Seconds of each stage of one cell at the paper's scale, with paper.toml's settings."""
+    config = build_config(ExperimentConfig, CONFIGS / "paper.toml")
+    run = RunFolder(scratch / "paper")
+    seconds = {"preprocess": _timed(run_preprocess, config.preprocess, run, True)}
+    for steps in (reward_steps // 2, reward_steps):
+        fit = config.fit_reward.model_copy(update={"steps": steps, "patience": 10**6, "device": "cpu"})
+        seconds[f"fit-reward {steps}"] = _timed(run_fit_reward, fit, run, True)
+    seconds["relabel"] = _timed(run_relabel, RelabelConfig(device="cpu"), run, True)
+    for steps in (policy_steps // 2, policy_steps):
+        train = TrainPolicyConfig(
+            algo="d3qn-ec",
+            reward="preference",
+            seeds=[0],
+            steps=steps,
+            device="cpu",
+            compile="on",  # as the paper's 70,000 steps run (compile auto: on from 10,000)
+            name=f"d3qn-ec-preference-{steps}",
+        )
+        seconds[f"train {steps}"] = _timed(run_train_policy, train, run, True)
+    for index, steps in enumerate((policy_steps, policy_steps // 2)):
+        evaluate = config.evaluate.model_copy(
+            update={"policies": [f"d3qn-ec-preference-{steps}-s0"], "name": f"cell-{index}", "device": "cpu"}
+        )
+        seconds[f"evaluate {'first' if index == 0 else 'second'}"] = _timed(run_evaluate, evaluate, run, True)
+    seconds["reward_steps"], seconds["policy_steps"] = reward_steps, policy_steps
+    return seconds
+
+
+def _extrapolate(short: float, long: float, steps: int, target: int) -> tuple[float, float]:
+    """(fixed seconds, seconds at `target` steps) from the times at steps / 2 and steps."""
+    rate = (long - short) / (steps - steps // 2)
+    fixed = max(long - rate * steps, 0.0)
+    return fixed, fixed + rate * target
+
+
+def render(command, grid, overhead, paper, load_start, load_end) -> str:
+    lines = [
+        "# Benchmark: the experiment grid\n",
+        f"Regenerate: {command}\n",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores shared with the other engineers' jobs, torch "
+        f"{torch.__version__}, one torch thread per worker. Load average (1, 5, 15 min) "
+        f"{', '.join(f'{value:.1f}' for value in load_start)} at the start, "
+        f"{', '.join(f'{value:.1f}' for value in load_end)} at the end: with the cores shared, absolute times "
+        "are pessimistic; the ratios, measured side by side in this run, are what to read.\n",
+        "## Cells per hour: the same grid with each executor\n",
+        f"paper_small.toml's cells `{GRID_CELLS}` (Figure 3's learners on the hand reward, 2 seeds), the shared "
+        "stages made once before; each cell trains one seed and evaluates it with ground truth.\n",
+        "| executor | cells | wall s | cells per hour | time / local's |",
+        "| --- | ---: | ---: | ---: | ---: |",
+    ]
+    local_seconds = grid[0][2]
+    for name, cells, seconds in grid:
+        lines.append(
+            f"| {name} | {cells} | {seconds:.1f} | {3600 * cells / seconds:.0f} | {seconds / local_seconds:.2f} |"
+        )
+    lines += [
+        "",
+        "## The executor's own cost\n",
+        "| executor | start + one no-op job, s | each further no-op job, ms |",
+        "| --- | ---: | ---: |",
+        *(f"| {name} | {start:.2f} | {1000 * per_job:.1f} |" for name, start, per_job in overhead),
+        "",
+        "Against cells of tens of seconds to minutes, either executor's cost per cell is small; the start "
+        "(spawning workers that import torch, or a Ray instance) is paid once per grid phase.\n",
+    ]
+    reward_steps, policy_steps = int(paper["reward_steps"]), int(paper["policy_steps"])
+    fit_fixed, fit_full = _extrapolate(
+        paper[f"fit-reward {reward_steps // 2}"], paper[f"fit-reward {reward_steps}"], reward_steps, 30_000
+    )
+    train_fixed, train_full = _extrapolate(
+        paper[f"train {policy_steps // 2}"], paper[f"train {policy_steps}"], policy_steps, 70_000
+    )
+    first, second = paper["evaluate first"], paper["evaluate second"]
+    physician_search = max(first - second, 0.0)
+    total = paper["preprocess"] + fit_full + paper["relabel"] + physician_search + 10 * (train_full + second)
+    lines += [
+        "## Paper scale: 17,898 stays, one cell timed, 10 seeds extrapolated\n",
+        "paper.toml's settings (Table 5; evaluate with ground truth on 2,000 patients and the paper's protocol). "
+        "Each length-dependent stage is timed at two lengths: the difference gives its rate, the rest its fixed cost.\n",
+        "| stage | measured | s | extrapolated to the paper | s |",
+        "| --- | --- | ---: | --- | ---: |",
+        f"| preprocess (generate and aggregate 17,898 stays) | all | {paper['preprocess']:.1f} | the same | {paper['preprocess']:.1f} |",
+        f"| fit-reward (preference) | {reward_steps // 2:,} and {reward_steps:,} steps | {paper[f'fit-reward {reward_steps // 2}']:.1f}, "
+        f"{paper[f'fit-reward {reward_steps}']:.1f} | 30,000 steps (fixed {fit_fixed:.1f} s) | {fit_full:.1f} |",
+        f"| relabel | all splits | {paper['relabel']:.1f} | the same | {paper['relabel']:.1f} |",
+        f"| train-policy d3qn-ec, compiled | {policy_steps // 2:,} and {policy_steps:,} steps | {paper[f'train {policy_steps // 2}']:.1f}, "
+        f"{paper[f'train {policy_steps}']:.1f} | 70,000 steps (fixed {train_fixed:.1f} s) | {train_full:.1f} |",
+        f"| evaluate, first cell (KNN physician searched) | one policy | {first:.1f} | once per grid: the search | {physician_search:.1f} |",
+        f"| evaluate, a later cell (physician cached) | one policy | {second:.1f} | per seed | {second:.1f} |",
+        f"| **the paper's 10 seeds, one worker** | | | preprocess + fit + relabel + search + 10 x (train + evaluate) | **{total:.0f}** |",
+        "",
+        f"10 seeds end to end: {total / 60:.1f} minutes on one worker; with both cores working (2 cells at a time, "
+        f"the shared stages still one after another) about "
+        f"{(paper['preprocess'] + fit_full + paper['relabel'] + physician_search + 5 * (train_full + second)) / 60:.1f} minutes, "
+        f"against the goal of {GOAL_MINUTES:.0f} minutes: "
+        + (
+            "**met**."
+            if (
+                paper["preprocess"]
+                + fit_full
+                + paper["relabel"]
+                + physician_search
+                + 5 * (train_full + second)
+            )
+            / 60
+            < GOAL_MINUTES
+            else "**not met** on these shared cores."
+        ),
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    main()
