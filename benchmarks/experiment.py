@@ -6,8 +6,8 @@ job, and the paper-scale pipeline of one cell, extrapolated to the paper's 10 se
 1. The same grid (paper_small.toml's Figure 3 learners on the hand reward, 2 seeds: 10 cells) with
    the local pool and with Ray, side by side: the shared stages (preprocess, the KNN physician) are
    made once, then each executor runs every cell of its own copy of that run folder.
-2. Overhead: 40 no-op jobs through each executor, less the time of one (the start of the pool or
-   of Ray), per job.
+2. Overhead: the executor's start (a pool of workers; `ray.init`), and 400 no-op jobs less one,
+   per job.
 3. Paper scale (17,898 stays, paper.toml's settings), each stage timed: fit-reward at two lengths
    and d3qn-ec (compiled) at two lengths give a rate and a fixed cost, which extrapolate to Table
    5's 30,000 and 70,000 steps; the first cell's evaluate (the KNN physician searched) and a second
@@ -86,20 +86,28 @@ def executor_rows(scratch: Path, workers: int) -> list[tuple[str, int, float]]:
     return rows
 
 
-def overhead_rows(workers: int, jobs: int = 40) -> list[tuple[str, float, float]]:
-    """(executor, seconds to start and run one no-op job, seconds per further no-op job)."""
-    rows = []
-    for name, make in (
-        ("local", lambda: LocalExecutor(workers)),
-        ("ray", lambda: RayExecutor(None, workers)),
-    ):
-        timings = []
-        for count in (1, jobs + 1):
-            started = time.perf_counter()
-            outcomes = list(make().map(math.sqrt, [float(index) for index in range(count)]))
-            timings.append(time.perf_counter() - started)
-            assert all(outcome.error is None for _, outcome in outcomes)
-        rows.append((name, timings[0], (timings[1] - timings[0]) / jobs))
+def overhead_rows(workers: int, jobs: int = 400) -> list[tuple[str, float, float]]:
+    """(executor, seconds to start it, seconds per no-op job on it once started). The pool starts
+    anew for every map: its start is one job's time; Ray's is `ray.init`, timed on its own, and its
+    jobs then run on the instance already up."""
+    import ray
+
+    def run(executor, count: int) -> float:
+        started = time.perf_counter()
+        outcomes = list(executor.map(math.sqrt, [float(index) for index in range(count)]))
+        assert all(outcome.error is None for _, outcome in outcomes)
+        return time.perf_counter() - started
+
+    one, many = run(LocalExecutor(workers), 1), run(LocalExecutor(workers), jobs + 1)
+    rows = [("local", one, (many - one) / jobs)]
+    started = time.perf_counter()
+    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    start = time.perf_counter() - started
+    try:
+        one, many = run(RayExecutor(None, workers), 1), run(RayExecutor(None, workers), jobs + 1)
+    finally:
+        ray.shutdown()
+    rows.append(("ray", start, (many - one) / jobs))
     return rows
 
 
@@ -168,7 +176,7 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
     lines += [
         "",
         "## The executor's own cost\n",
-        "| executor | start + one no-op job, s | each further no-op job, ms |",
+        "| executor | start (pool: with one no-op job), s | each further no-op job, ms |",
         "| --- | ---: | ---: |",
         *(f"| {name} | {start:.2f} | {1000 * per_job:.1f} |" for name, start, per_job in overhead),
         "",
