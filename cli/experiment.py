@@ -3,8 +3,6 @@
 A typer group whose default command is `run`: `experiment FILE.toml` is `experiment run FILE.toml`.
 """
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Annotated, Optional
 
@@ -12,6 +10,7 @@ import typer
 from typer.core import TyperGroup
 
 from cli.common import QuietOption, echo_summary, guarded
+from cli.options import config_option
 from pipelines.artifacts import RunFolder
 from pipelines.executors import ExecutionConfig, make_executor
 from pipelines.experiment import ExperimentConfig, run_experiment
@@ -35,10 +34,6 @@ app = typer.Typer(
 )
 
 
-def _help(field: str) -> str:
-    return ExecutionConfig.model_fields[field].description
-
-
 @app.command("run")
 @guarded
 def run(
@@ -48,10 +43,10 @@ def run(
     run_dir: Annotated[
         Optional[Path], typer.Option("--run", help="Run folder of the grid; default runs/<FILE's stem>.")
     ] = None,
-    executor: Annotated[str, typer.Option("--executor", help=_help("executor"))] = "local",
-    address: Annotated[Optional[str], typer.Option("--address", help=_help("address"))] = None,
-    workers: Annotated[int, typer.Option("--workers", help=_help("workers"))] = 1,
-    retries: Annotated[int, typer.Option("--retries", help=_help("retries"))] = 2,
+    executor: config_option(ExecutionConfig, "executor") = None,
+    address: config_option(ExecutionConfig, "address") = None,
+    workers: config_option(ExecutionConfig, "workers") = None,
+    retries: config_option(ExecutionConfig, "retries") = None,
     only: Annotated[
         Optional[str],
         typer.Option(

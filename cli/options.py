@@ -111,6 +111,12 @@ def stage_command(
     return guarded(command, flag_of=flag_of)
 
 
+def config_option(model: type[StrictConfig], field: str, name: str | None = None) -> Any:
+    """The typer annotation of one config field as a flag (`Optional[T]`, default None), for a
+    command that is not a stage: its help, default and choices come from the field."""
+    return _parameter(Flag(field, name=name), _field_info(model, field)).annotation
+
+
 def _field_info(model: type[pydantic.BaseModel], path: str) -> pydantic.fields.FieldInfo:
     """The field `a.b` of a model: field b of the config model that field a holds."""
     head, _, rest = path.partition(".")

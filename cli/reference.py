@@ -45,8 +45,11 @@ def render() -> str:
         "file, with underscores: `--eval-every` is `eval_every`.",
         "",
     ]
-    for name, command in group.commands.items():
-        lines += [f"## `sepsis-rl {name}`", "", _first_paragraph(command.help or ""), ""]
+    for name, command in _commands(group, "sepsis-rl"):
+        lines += [f"## `{name}`", "", _first_paragraph(command.help or ""), ""]
+        arguments = [parameter for parameter in command.params if parameter.param_type_name == "argument"]
+        lines += [f"Argument `{argument.name.upper()}`: {argument.help}" for argument in arguments]
+        lines += [""] if arguments else []
         lines += ["| flag | default | meaning |", "| --- | --- | --- |"]
         for parameter in command.params:
             if parameter.param_type_name == "option" and parameter.name != "help":
@@ -59,6 +62,15 @@ def render() -> str:
     for table, model in CONFIG_TABLES.items():
         lines += _table_sections(table, model)
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _commands(group, prefix: str):
+    """(`sepsis-rl name [sub]`, command) of every command, a group's subcommands in its place."""
+    for name, command in group.commands.items():
+        if hasattr(command, "commands"):
+            yield from _commands(command, f"{prefix} {name}")
+        else:
+            yield f"{prefix} {name}", command
 
 
 def _first_paragraph(text: str) -> str:
