@@ -82,7 +82,7 @@ def write_paper_report(run: RunFolder, out: Path = PAPER_REPORTS) -> dict[str, A
         f"Regenerate: `{command}` (after `sepsis-rl experiment FILE.toml --run {run.root}`).\n",
         _scale(config, results, folder / "stages"),
         _figure3(ok),
-        _table1(ok),
+        _table1(ok, run),
         _table6(ok, config.fit_reward.n_samples),
         _table7(ok),
         _figure4(ok, run, figures),
@@ -344,19 +344,21 @@ def _figure3_claims(rows: dict[tuple[str, str], pd.DataFrame], physician: pd.Ser
     return claims + [""]
 
 
-def _table1(ok: pd.DataFrame) -> str:
+def _table1(ok: pd.DataFrame, run: RunFolder) -> str:
     cells = ok[ok["blocks"].str.contains("table1") & (ok["eta1"] == 0.3) & (ok["episodic"] == "terminal")]
     lines = [
         "## Table 1: noise n on the training stays' episodic return (d3qn-ec, preference reward)\n",
-        "| n | " + SUMMARY_HEADER.removeprefix("| ") + " paper WDR |",
-        "| ---: |" + " ---: |" * 7,
+        "The reward model's quality beside each row: its log-loss of the val stays' labels (from their"
+        " clean return; the majority label's in brackets), so the policy's change can be read against it.\n",
+        "| n | reward val log-loss | " + SUMMARY_HEADER.removeprefix("| ") + " paper WDR |",
+        "| ---: | ---: |" + " ---: |" * 7,
     ]
     means = {}
     for noise, group in cells.groupby("noise"):
         means[noise] = group["wdr"].mean()
         paper = PAPER_TABLE1.get(int(noise) if float(noise).is_integer() else noise)
         lines.append(
-            f"| {noise:g} | "
+            f"| {noise:g} | {_reward_log_loss(run, group['setting'].iloc[0])} | "
             + " | ".join(_summary_cells(group))
             + f" | {f'{paper[0]:.2f} +- {paper[1]:.2f}' if paper else ''} |"
         )
@@ -374,6 +376,15 @@ def _table1(ok: pd.DataFrame) -> str:
             ),
         ]
     return "\n".join(lines) + "\n"
+
+
+def _reward_log_loss(run: RunFolder, setting: str) -> str:
+    """The preference model's val log-loss (and the majority label's) of one reward setting."""
+    path = run.root / "settings" / setting / "reward" / "preference" / "metrics.json"
+    if not path.is_file():
+        return "-"
+    metrics = json.loads(path.read_text())
+    return f"{metrics['val_log_loss']:.3f} ({metrics['majority_log_loss']:.3f})"
 
 
 def _table6(ok: pd.DataFrame, n_samples: int) -> str:
