@@ -29,7 +29,6 @@ run once with `--only none` first, so that the KNN counts are searched and cache
 from __future__ import annotations
 
 import fnmatch
-import hashlib
 import json
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -53,6 +52,7 @@ from pipelines.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.evaluate import SEED_SUFFIX, EvaluateConfig, finite_or_none, logged_steps, paper_protocol
 from pipelines.fqe_cache import RunFQE, folder_identity
 from pipelines.progress import progress_bar
+from pipelines.resumable import settings_key, stored_if_current
 from pipelines.simulator_report import ObservationRule
 from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.config import StrictConfig, read_toml
@@ -346,9 +346,9 @@ def member_result(
         "rollout_patients": config.rollout_patients,
         "rollout_seed": config.rollout_seed,
     }
-    key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-    if path.is_file() and json.loads(path.read_text())["key"] == key:
-        return json.loads(path.read_text())["result"]
+    key = settings_key(settings)
+    if (stored := stored_if_current(path, key)) is not None:
+        return stored["result"]
     policy, form = member_policy(member, context), setting.form
     evaluation = evaluate_policy(
         policy,
@@ -407,9 +407,9 @@ def refit_result(
         "seed": config.seed,
         "refits": setting.fqe_refits,
     }
-    key = hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()
-    if path.is_file() and json.loads(path.read_text())["key"] == key:
-        return json.loads(path.read_text())["result"]
+    key = settings_key(settings)
+    if (stored := stored_if_current(path, key)) is not None:
+        return stored["result"]
     policy, form = member_policy(member, context), setting.form
     pi_e = form.probabilities(policy, context.test.states, context.behaviour_test)
     pi_e = pi_e[np.arange(len(context.test.actions)), context.test.actions]
