@@ -126,7 +126,9 @@ def paper_scale_rows(scratch: Path, reward_steps: int, policy_steps: int) -> dic
         fit = config.fit_reward.model_copy(update={"steps": steps, "patience": 10**6, "device": "cpu"})
         seconds[f"fit-reward {steps}"] = _timed(run_fit_reward, fit, run, True)
     seconds["relabel"] = _timed(run_relabel, RelabelConfig(device="cpu"), run, True)
-    for steps in (policy_steps // 2, policy_steps):
+    # a first, untimed run fills torch.compile's on-disk cache, so both timed lengths pay the same
+    # warm compile (as every cell after a grid's first does) and their difference is the step rate
+    for steps, timed in ((policy_steps // 2, False), (policy_steps // 2, True), (policy_steps, True)):
         train = TrainPolicyConfig(
             algo="d3qn-ec",
             reward="preference",
@@ -134,9 +136,10 @@ def paper_scale_rows(scratch: Path, reward_steps: int, policy_steps: int) -> dic
             steps=steps,
             device="cpu",
             compile="on",  # as the paper's 70,000 steps run (compile auto: on from 10,000)
-            name=f"d3qn-ec-preference-{steps}",
+            name=f"d3qn-ec-preference-{steps}" if timed else "d3qn-ec-preference-warmup",
         )
-        seconds[f"train {steps}"] = _timed(run_train_policy, train, run, True)
+        elapsed = _timed(run_train_policy, train, run, True)
+        seconds[f"train {steps}" if timed else "train cold compile"] = elapsed
     for index, steps in enumerate((policy_steps, policy_steps // 2)):
         evaluate = config.evaluate.model_copy(
             update={"policies": [f"d3qn-ec-preference-{steps}-s0"], "name": f"cell-{index}", "device": "cpu"}
@@ -147,8 +150,12 @@ def paper_scale_rows(scratch: Path, reward_steps: int, policy_steps: int) -> dic
 
 
 def _extrapolate(short: float, long: float, steps: int, target: int) -> tuple[float, float]:
-    """(fixed seconds, seconds at `target` steps) from the times at steps / 2 and steps."""
+    """(fixed seconds, seconds at `target` steps) from the times at steps / 2 and steps. Where noise
+    makes the longer run no slower, the rate is not measurable: the upper bound `long / steps` per
+    step with no fixed cost is used instead."""
     rate = (long - short) / (steps - steps // 2)
+    if rate <= 0:
+        return 0.0, long / steps * target
     fixed = max(long - rate * steps, 0.0)
     return fixed, fixed + rate * target
 
@@ -192,7 +199,9 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
     )
     first, second = paper["evaluate first"], paper["evaluate second"]
     physician_search = max(first - second, 0.0)
-    total = paper["preprocess"] + fit_full + paper["relabel"] + physician_search + 10 * (train_full + second)
+    cold_compile = max(paper["train cold compile"] - paper[f"train {policy_steps // 2}"], 0.0)
+    shared = paper["preprocess"] + fit_full + paper["relabel"] + physician_search + cold_compile
+    total = shared + 10 * (train_full + second)
     lines += [
         "## Paper scale: 17,898 stays, one cell timed, 10 seeds extrapolated\n",
         "paper.toml's settings (Table 5; evaluate with ground truth on 2,000 patients and the paper's protocol). "
@@ -204,26 +213,20 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
         f"{paper[f'fit-reward {reward_steps}']:.1f} | 30,000 steps (fixed {fit_fixed:.1f} s) | {fit_full:.1f} |",
         f"| relabel | all splits | {paper['relabel']:.1f} | the same | {paper['relabel']:.1f} |",
         f"| train-policy d3qn-ec, compiled | {policy_steps // 2:,} and {policy_steps:,} steps | {paper[f'train {policy_steps // 2}']:.1f}, "
-        f"{paper[f'train {policy_steps}']:.1f} | 70,000 steps (fixed {train_fixed:.1f} s) | {train_full:.1f} |",
+        f"{paper[f'train {policy_steps}']:.1f} | 70,000 steps (fixed {train_fixed:.1f} s, compile cache warm) | {train_full:.1f} |",
+        f"| train-policy, the first run (compile cache cold) | {policy_steps // 2:,} steps | {paper['train cold compile']:.1f} "
+        f"| once per machine: its extra over the warm run | {cold_compile:.1f} |",
         f"| evaluate, first cell (KNN physician searched) | one policy | {first:.1f} | once per grid: the search | {physician_search:.1f} |",
         f"| evaluate, a later cell (physician cached) | one policy | {second:.1f} | per seed | {second:.1f} |",
-        f"| **the paper's 10 seeds, one worker** | | | preprocess + fit + relabel + search + 10 x (train + evaluate) | **{total:.0f}** |",
+        f"| **the paper's 10 seeds, one worker** | | | preprocess + fit + relabel + search + cold compile + 10 x (train + evaluate) | **{total:.0f}** |",
         "",
         f"10 seeds end to end: {total / 60:.1f} minutes on one worker; with both cores working (2 cells at a time, "
         f"the shared stages still one after another) about "
-        f"{(paper['preprocess'] + fit_full + paper['relabel'] + physician_search + 5 * (train_full + second)) / 60:.1f} minutes, "
+        f"{(shared + 5 * (train_full + second)) / 60:.1f} minutes, "
         f"against the goal of {GOAL_MINUTES:.0f} minutes: "
         + (
             "**met**."
-            if (
-                paper["preprocess"]
-                + fit_full
-                + paper["relabel"]
-                + physician_search
-                + 5 * (train_full + second)
-            )
-            / 60
-            < GOAL_MINUTES
+            if 0 < (shared + 5 * (train_full + second)) / 60 < GOAL_MINUTES
             else "**not met** on these shared cores."
         ),
         "",
