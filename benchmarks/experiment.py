@@ -149,15 +149,18 @@ def paper_scale_rows(scratch: Path, reward_steps: int, policy_steps: int) -> dic
     return seconds
 
 
-def _extrapolate(short: float, long: float, steps: int, target: int) -> tuple[float, float]:
-    """(fixed seconds, seconds at `target` steps) from the times at steps / 2 and steps. Where noise
-    makes the longer run no slower, the rate is not measurable: the upper bound `long / steps` per
-    step with no fixed cost is used instead."""
+def _extrapolate(short: float, long: float, steps: int, target: int) -> tuple[str, float]:
+    """(how, seconds at `target` steps) from the times at steps / 2 and steps. Where noise makes the
+    longer run no slower, the rate is not measurable: the upper bound `long / steps` per step, with
+    no fixed cost, is used instead."""
     rate = (long - short) / (steps - steps // 2)
     if rate <= 0:
-        return 0.0, long / steps * target
+        return (
+            f"upper bound: the {steps:,}-step run's time per step (the two lengths differ by less than the noise)",
+            (long / steps * target),
+        )
     fixed = max(long - rate * steps, 0.0)
-    return fixed, fixed + rate * target
+    return f"fixed {fixed:.1f} s", fixed + rate * target
 
 
 def render(command, grid, overhead, paper, load_start, load_end) -> str:
@@ -191,10 +194,10 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
         "(spawning workers that import torch, or a Ray instance) is paid once per grid phase.\n",
     ]
     reward_steps, policy_steps = int(paper["reward_steps"]), int(paper["policy_steps"])
-    fit_fixed, fit_full = _extrapolate(
+    fit_how, fit_full = _extrapolate(
         paper[f"fit-reward {reward_steps // 2}"], paper[f"fit-reward {reward_steps}"], reward_steps, 30_000
     )
-    train_fixed, train_full = _extrapolate(
+    train_how, train_full = _extrapolate(
         paper[f"train {policy_steps // 2}"], paper[f"train {policy_steps}"], policy_steps, 70_000
     )
     first, second = paper["evaluate first"], paper["evaluate second"]
@@ -210,10 +213,10 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
         "| --- | --- | ---: | --- | ---: |",
         f"| preprocess (generate and aggregate 17,898 stays) | all | {paper['preprocess']:.1f} | the same | {paper['preprocess']:.1f} |",
         f"| fit-reward (preference) | {reward_steps // 2:,} and {reward_steps:,} steps | {paper[f'fit-reward {reward_steps // 2}']:.1f}, "
-        f"{paper[f'fit-reward {reward_steps}']:.1f} | 30,000 steps (fixed {fit_fixed:.1f} s) | {fit_full:.1f} |",
+        f"{paper[f'fit-reward {reward_steps}']:.1f} | 30,000 steps ({fit_how}) | {fit_full:.1f} |",
         f"| relabel | all splits | {paper['relabel']:.1f} | the same | {paper['relabel']:.1f} |",
         f"| train-policy d3qn-ec, compiled | {policy_steps // 2:,} and {policy_steps:,} steps | {paper[f'train {policy_steps // 2}']:.1f}, "
-        f"{paper[f'train {policy_steps}']:.1f} | 70,000 steps (fixed {train_fixed:.1f} s, compile cache warm) | {train_full:.1f} |",
+        f"{paper[f'train {policy_steps}']:.1f} | 70,000 steps ({train_how}; compile cache warm) | {train_full:.1f} |",
         f"| train-policy, the first run (compile cache cold) | {policy_steps // 2:,} steps | {paper['train cold compile']:.1f} "
         f"| once per machine: its extra over the warm run | {cold_compile:.1f} |",
         f"| evaluate, first cell (KNN physician searched) | one policy | {first:.1f} | once per grid: the search | {physician_search:.1f} |",
