@@ -21,33 +21,9 @@ from sepsis_rl.cohort.schema import FEATURE_COLUMNS
 from sepsis_rl.features.transform import CLIP_BOUNDS
 
 REPORT = Path("reports/benchmarks/preprocess.md")
+# the laboratory values: the schema's block from Potassium to Arterial_lactate, and the derived P/F ratio
 LABS = (
-    "Potassium",
-    "Sodium",
-    "Chloride",
-    "Glucose",
-    "BUN",
-    "Creatinine",
-    "Magnesium",
-    "Calcium",
-    "Ionised_Ca",
-    "CO2_mEqL",
-    "SGOT",
-    "SGPT",
-    "Total_bili",
-    "Albumin",
-    "Hb",
-    "WBC_count",
-    "Platelets_count",
-    "PTT",
-    "PT",
-    "INR",
-    "Arterial_pH",
-    "paO2",
-    "paCO2",
-    "Arterial_BE",
-    "HCO3",
-    "Arterial_lactate",
+    *FEATURE_COLUMNS[FEATURE_COLUMNS.index("Potassium") : FEATURE_COLUMNS.index("Arterial_lactate") + 1],
     "PaO2_FiO2",
 )
 

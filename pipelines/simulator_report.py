@@ -41,7 +41,7 @@ def build_report(patients: int, rollout_patients: int, seed: int, out: Path) -> 
     steps = aggregate_to_steps(hourly)
     transform = CohortTransform.fit(steps, steps[STAY_COLUMN].unique(), TransformConfig())
     table = transform.transform(steps)
-    stays = _stays(hourly)
+    stays = stay_summary(hourly)
     results = {name: rollout(name, rollout_patients, seed + 1) for name in REFERENCE_POLICIES}
     results["observation rule"] = rollout(ObservationRule(transform), rollout_patients, seed + 1, transform)
 
@@ -121,7 +121,8 @@ class WithheldStart(ObservationRule):
         return super().greedy_action(states)
 
 
-def _stays(hourly: pd.DataFrame) -> pd.DataFrame:
+def stay_summary(hourly: pd.DataFrame) -> pd.DataFrame:
+    """One row per stay of an hourly cohort: outcomes, length, demographics, ventilation."""
     return hourly.groupby(STAY_COLUMN, sort=True).agg(
         died=("died_in_hosp", "first"),
         died_90d=("mortality_90d", "first"),

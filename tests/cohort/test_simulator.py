@@ -6,6 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from pipelines.simulator_report import stay_summary
 from sepsis_rl.cohort import simulator
 from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURLY_COLUMNS, OUTCOME_COLUMNS
 from sepsis_rl.cohort.simulator import LAB_PANELS, generate_cohort, rollout
@@ -23,17 +24,7 @@ def cohort():
 
 @pytest.fixture(scope="module")
 def stays(cohort):
-    return cohort.groupby("icustayid").agg(
-        died=("died_in_hosp", "first"),
-        died_90d=("mortality_90d", "first"),
-        hours=("charttime", "size"),
-        age=("age", "first"),
-        female=("gender", "first"),
-        weight=("Weight_kg", "first"),
-        readmission=("re_admission", "first"),
-        elixhauser=("elixhauser", "first"),
-        mechvent=("mechvent", "max"),
-    )
+    return stay_summary(cohort)
 
 
 @pytest.fixture(scope="module")
