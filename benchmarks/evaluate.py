@@ -25,8 +25,8 @@ import numpy as np
 import pandas as pd
 import torch
 
-from pipelines.artifacts import RunFolder, write_text
-from pipelines.evaluate import EvaluateConfig, logged_steps, run_evaluate
+from pipelines.run.artifacts import RunFolder, write_text
+from pipelines.stages.evaluate import EvaluateConfig, logged_steps, run_evaluate
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr

@@ -30,8 +30,8 @@ LABS = (
 PREPROCESS = """
 import sys, time, resource
 from pathlib import Path
-from pipelines.artifacts import RunFolder
-from pipelines.preprocess import PreprocessConfig, run_preprocess
+from pipelines.run.artifacts import RunFolder
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
 start = time.perf_counter()
 run_preprocess(PreprocessConfig(input=Path(sys.argv[1])), RunFolder(Path(sys.argv[2])), quiet=True)
 print(time.perf_counter() - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)

@@ -26,7 +26,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 
-from pipelines.artifacts import RunFolder, write_text  # noqa: E402
+from pipelines.run.artifacts import RunFolder, write_text  # noqa: E402
 from sepsis_rl.errors import UserInputError  # noqa: E402
 from tests.hardening import test_kill, test_lock  # noqa: E402
 from tests.hardening.corruptions import corrupted_file, outcome  # noqa: E402

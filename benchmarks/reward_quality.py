@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from pipelines.artifacts import SPLITS, RunFolder, write_parquet, write_text
-from pipelines.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.preprocess import PreprocessConfig, run_preprocess
+from pipelines.run.artifacts import SPLITS, RunFolder, write_parquet, write_text
+from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
 
 REPORT = Path("reports/reward_quality.md")
 VARIANTS = {

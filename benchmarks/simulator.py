@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipelines.artifacts import write_text
+from pipelines.run.artifacts import write_text
 from sepsis_rl.cohort.simulator import generate_cohort, rollout
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import CohortTransform, TransformConfig

@@ -1,7 +1,7 @@
 """`sepsis-rl cohort`."""
 
 from cli.options import stage_command
-from pipelines.cohort import CohortConfig, run_cohort
+from pipelines.stages.cohort import CohortConfig, run_cohort
 
 cohort = stage_command(
     CohortConfig,

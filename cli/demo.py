@@ -7,8 +7,8 @@ from typing import Annotated
 import typer
 
 from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
-from pipelines.artifacts import DEFAULT_RUN, RunFolder
-from pipelines.demo import DEMO_CONFIG, QUICK_CONFIG, DemoConfig, run_demo
+from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
+from pipelines.studies.demo import DEMO_CONFIG, QUICK_CONFIG, DemoConfig, run_demo
 from sepsis_rl.config import build_config
 
 

@@ -1,7 +1,7 @@
 """`sepsis-rl evaluate`."""
 
 from cli.options import Flag, stage_command
-from pipelines.evaluate import EvaluateConfig, run_evaluate
+from pipelines.stages.evaluate import EvaluateConfig, run_evaluate
 from sepsis_rl.errors import UserInputError
 
 

@@ -11,10 +11,10 @@ from typer.core import TyperGroup
 
 from cli.common import QuietOption, echo_summary, guarded
 from cli.options import config_option
-from pipelines.artifacts import RunFolder
-from pipelines.executors import ExecutionConfig, make_executor
-from pipelines.experiment import ExperimentConfig, run_experiment
-from pipelines.paper_report import PAPER_REPORTS, write_paper_report
+from pipelines.run.artifacts import RunFolder
+from pipelines.studies.executors import ExecutionConfig, make_executor
+from pipelines.studies.experiment import ExperimentConfig, run_experiment
+from pipelines.studies.paper_report import PAPER_REPORTS, write_paper_report
 from sepsis_rl.config import build_config
 
 

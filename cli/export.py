@@ -1,7 +1,7 @@
 """`sepsis-rl export`."""
 
 from cli.options import stage_command
-from pipelines.export import ExportConfig, run_export
+from pipelines.stages.export import ExportConfig, run_export
 
 export = stage_command(
     ExportConfig,

@@ -4,7 +4,7 @@ from pathlib import Path
 from typing import Any
 
 from cli.options import Flag, stage_command
-from pipelines.maze import MazeConfig, run_maze
+from pipelines.stages.maze import MazeConfig, run_maze
 
 
 def _seed_is_seeds(values: dict[str, Any], config_file: Path | None) -> dict[str, Any]:

@@ -22,7 +22,7 @@ import typer
 from pydantic_core import PydanticUndefined
 
 from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
-from pipelines.artifacts import DEFAULT_RUN, RunFolder
+from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
 from sepsis_rl.config import StrictConfig, build_config
 
 # Every stage command's `--config` table: one TOML file may hold several, each command reads its own.

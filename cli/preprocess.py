@@ -1,7 +1,7 @@
 """`sepsis-rl preprocess`."""
 
 from cli.options import stage_command
-from pipelines.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
 
 preprocess = stage_command(
     PreprocessConfig,

@@ -1,7 +1,7 @@
 """`sepsis-rl recommend`."""
 
 from cli.options import stage_command
-from pipelines.recommend import RecommendConfig, run_recommend
+from pipelines.stages.recommend import RecommendConfig, run_recommend
 
 recommend = stage_command(
     RecommendConfig,

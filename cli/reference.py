@@ -15,11 +15,11 @@ import typer
 from pydantic_core import PydanticUndefined
 
 from cli.main import app
-from pipelines.evaluate import EvaluateConfig
-from pipelines.fit_reward import FitRewardConfig
-from pipelines.maze import MazeConfig
-from pipelines.preprocess import PreprocessConfig
-from pipelines.train_policy import TrainPolicyConfig
+from pipelines.stages.evaluate import EvaluateConfig
+from pipelines.stages.fit_reward import FitRewardConfig
+from pipelines.stages.maze import MazeConfig
+from pipelines.stages.preprocess import PreprocessConfig
+from pipelines.stages.train_policy import TrainPolicyConfig
 from sepsis_rl.files import atomic_path
 from sepsis_rl.policy import ALGORITHMS
 

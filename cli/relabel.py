@@ -1,7 +1,7 @@
 """`sepsis-rl relabel`."""
 
 from cli.options import stage_command
-from pipelines.relabel import RelabelConfig, run_relabel
+from pipelines.stages.relabel import RelabelConfig, run_relabel
 
 relabel = stage_command(
     RelabelConfig,

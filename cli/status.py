@@ -1,8 +1,8 @@
 """`sepsis-rl status`: read-only, so it takes no run lock (it shows the command that holds one)."""
 
 from cli.common import RunOption, echo_summary, guarded
-from pipelines.artifacts import DEFAULT_RUN, RunFolder
-from pipelines.status import StatusConfig, run_status
+from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
+from pipelines.stages.status import StatusConfig, run_status
 
 
 @guarded

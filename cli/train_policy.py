@@ -3,7 +3,7 @@
 from typing import Any
 
 from cli.options import Flag, stage_command
-from pipelines.train_policy import TrainPolicyConfig, run_train_policy
+from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
 from sepsis_rl.errors import UserInputError
 
 

@@ -1,1 +1,2 @@
-"""Stage functions the CLI calls: they own paths, file formats, manifests and progress bars."""
+"""The pipelines: `stages/` (one module per command), `studies/` (what chains stages and writes
+reports) and `run/` (the run folder: artifacts, caches, progress)."""

@@ -106,7 +106,7 @@ def test_simulate_a_policy_folder_needs_the_runs_transform(tmp_path, monkeypatch
 
 def test_simulate_a_policy_folder_with_the_runs_transform(tmp_path, monkeypatch):
     import sepsis_rl.policy
-    from pipelines.artifacts import write_json
+    from pipelines.run.artifacts import write_json
     from sepsis_rl.cohort.simulator import generate_cohort
     from sepsis_rl.features.aggregation import aggregate_to_steps
     from sepsis_rl.features.transform import CohortTransform, TransformConfig

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipelines.simulator_report import stay_summary
+from pipelines.studies.simulator_report import stay_summary
 from sepsis_rl.cohort import simulator
 from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURLY_COLUMNS, OUTCOME_COLUMNS
 from sepsis_rl.cohort.simulator import LAB_PANELS, generate_cohort, rollout

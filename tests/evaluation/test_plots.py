@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from pipelines.artifacts import save_figure
+from pipelines.run.artifacts import save_figure
 from sepsis_rl.evaluation.behaviour import calibration
 from sepsis_rl.evaluation.mortality import fit_mortality_curve
 from sepsis_rl.evaluation.plots import (

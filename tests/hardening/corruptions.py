@@ -13,9 +13,9 @@ from pathlib import Path
 
 from hypothesis import strategies as st
 
-from pipelines.artifacts import RunFolder
-from pipelines.cohort import to_mimictable
-from pipelines.preprocess import PreprocessConfig, run_preprocess
+from pipelines.run.artifacts import RunFolder
+from pipelines.stages.cohort import to_mimictable
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
 from sepsis_rl.cohort.readers import read_cohort
 from sepsis_rl.cohort.simulator import generate_cohort
 from sepsis_rl.errors import UserInputError

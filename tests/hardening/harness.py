@@ -21,7 +21,7 @@ CLI = [sys.executable, "-c", "from cli.main import app; app()"]
 ENVIRONMENT = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
 # holds `DIR/.lock` as the command given, prints "held", then sleeps until killed
 HOLD_LOCK = (
-    "import sys, time; from pathlib import Path; from pipelines.artifacts import RunFolder\n"
+    "import sys, time; from pathlib import Path; from pipelines.run.artifacts import RunFolder\n"
     "with RunFolder(Path(sys.argv[1])).lock(sys.argv[2]):\n"
     "    print('held', flush=True); time.sleep(600)"
 )

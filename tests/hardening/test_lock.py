@@ -7,7 +7,7 @@ import sys
 
 import pytest
 
-from pipelines.artifacts import RunFolder
+from pipelines.run.artifacts import RunFolder
 from sepsis_rl.errors import UserInputError
 from tests.hardening.harness import ENVIRONMENT, ROOT, dead_pid, hold_lock, sepsis_rl
 
@@ -75,7 +75,7 @@ def test_an_unwritable_run_folder_is_one_line_naming_the_option():
 
 
 RACE = (
-    "import sys, time; from pathlib import Path; from pipelines.artifacts import RunFolder\n"
+    "import sys, time; from pathlib import Path; from pipelines.run.artifacts import RunFolder\n"
     "from sepsis_rl.errors import UserInputError\n"
     "sys.stdin.readline()\n"  # all start together
     "try:\n"

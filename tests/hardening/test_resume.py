@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from pipelines.fit_reward import FitRewardConfig, episodic_return, run_fit_reward, trajectory_batch
+from pipelines.stages.fit_reward import FitRewardConfig, episodic_return, run_fit_reward, trajectory_batch
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel

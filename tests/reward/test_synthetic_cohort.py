@@ -5,10 +5,10 @@ import json
 import pandas as pd
 import pytest
 
-from pipelines.artifacts import RunFolder
-from pipelines.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.preprocess import PreprocessConfig, run_preprocess
-from pipelines.relabel import RelabelConfig, run_relabel
+from pipelines.run.artifacts import RunFolder
+from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.relabel import RelabelConfig, run_relabel
 
 
 @pytest.mark.slow

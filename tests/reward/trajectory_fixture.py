@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 
-from pipelines.artifacts import RunFolder, write_parquet
+from pipelines.run.artifacts import RunFolder, write_parquet
 
 
 def trajectory_table(n_stays: int, seed: int, first_id: int = 0) -> pd.DataFrame:

@@ -1,0 +1,1 @@
+"""The run folder: paths, atomic writes, manifests, locks, caches, progress."""

@@ -1,0 +1,1 @@
+"""The stages: one module per command. Each imports the core and `pipelines.run`, never another stage."""

@@ -1,0 +1,1068 @@
+"""Stage `evaluate`: policies -> DIR/eval/<name>/{report.md, report.json, steps.parquet, figures/*.png}.
+
+Off-policy evaluation on the test split against the KNN physician policy fitted on train (k chosen
+on val, the neighbour counts cached per run and split: pipelines/run/behaviour_cache.py), always on the
+real outcome reward (`reward_terminal`, or `reward_hand`) with gamma 0.99, never on a learned
+reward. What is evaluated is one form of each policy (greedy, softmax, or the mixture with the
+physicians), and the ground-truth rollout treats with that same form. Policy folders that differ
+only by their `-s<seed>` suffix form one row: the mean +- sd over seeds, and a bootstrap interval
+of that seed-mean (the same patient resamples for every seed and estimator). The headline says
+"cannot tell" where the effective sample size is small or the interval overlaps the physician's.
+`protocol = "paper"` adds the paper's own number beside ours: WDR with the policy's own Q and
+softmax(Q), on the learned reward it was trained on, each stay clipped to [-15, 15].
+With `ground_truth`, the data must come from the simulator, and each policy's true mortality is
+measured by closed-loop rollout on new simulated patients.
+"""
+
+from __future__ import annotations
+
+import glob
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pydantic
+
+from pipelines.run.artifacts import (
+    RunFolder,
+    record_stage,
+    save_figure,
+    write_json,
+    write_parquet,
+    write_text,
+)
+from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
+from pipelines.run.fqe_cache import RunFQE, folder_identity
+from pipelines.run.progress import progress_bar
+from sepsis_rl.actions import N_ACTIONS
+from sepsis_rl.cohort.simulator import rollout
+from sepsis_rl.config import StrictConfig
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.evaluation.behaviour import PAPER_N_NEIGHBORS, KNNBehaviourConfig
+from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
+from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
+from sepsis_rl.evaluation.estimators import (
+    ESTIMATORS,
+    GAMMA,
+    MODEL_ESTIMATORS,
+    REWARD_BOUND,
+    OffPolicyTerms,
+    StepLayout,
+    discounted_returns,
+    effective_sample_size,
+    estimator_weights,
+    observed_value,
+    wdr,
+)
+from sepsis_rl.evaluation.forms import PolicyForm
+from sepsis_rl.evaluation.fqe import FQEConfig
+from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
+from sepsis_rl.evaluation.off_policy import LoggedSteps, PolicyEvaluation, evaluate_policy
+from sepsis_rl.evaluation.plots import (
+    action_bar_chart,
+    action_counts,
+    action_heatmaps,
+    mortality_curve_plot,
+    reliability_plot,
+)
+from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.policy import Policy, load_policy
+from sepsis_rl.runtime import resolve_device, seed_everything
+
+SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")
+PAPER_FORM = PolicyForm("softmax", temperature=1.0)  # the paper's pi_e: softmax(Q)
+PAPER_ZERO_PROBABILITY = 1e-3  # the paper's code divides by this where pi_b is 0
+
+
+class EvaluateConfig(StrictConfig):
+    policies: list[str] = pydantic.Field(
+        [], description="Policy folder, name under DIR/policies, or a glob of either (repeatable)."
+    )
+    name: str = pydantic.Field(
+        "default", pattern=r"^[A-Za-z0-9_.+-]+$", description="Report folder DIR/eval/NAME."
+    )
+    wdr: bool = pydantic.Field(
+        True,
+        description="WDR, DR and DM with a Q-model (FQE or the policy's own); off: WIS and per-horizon WIS only.",
+    )
+    eval_reward: Literal["terminal", "hand"] = pydantic.Field(
+        "terminal", description="The real reward every value is computed on."
+    )
+    q_model: Literal["fqe", "own"] = pydantic.Field(
+        "fqe", description="Q-hat of WDR: FQE of the evaluated policy on train, or the policy's own Q."
+    )
+    # mixture: every logged action keeps weight >= eps, so the estimate rests on many stays
+    policy_form: Literal["greedy", "softmax", "mixture"] = pydantic.Field(
+        "mixture",
+        description="The form evaluated and rolled out: greedy, softmax(Q / T) or (1 - eps) greedy + eps pi_b.",
+    )
+    temperature: float = pydantic.Field(1.0, gt=0, description="softmax form: softmax(Q / temperature).")
+    mixture_eps: float = pydantic.Field(
+        0.5, ge=0, le=1, description="mixture form: (1 - eps) greedy + eps pi_b."
+    )
+    clip_stays: bool = pydantic.Field(
+        False, description="Clip each stay's estimate to [-15, 15] (the paper's code) before the mean."
+    )
+    protocol: Literal["ours", "paper"] = pydantic.Field(
+        "ours", description="paper: add the paper's WDR (own Q, learned reward, clipped)."
+    )
+    mortality_map: Literal["linear", "logistic", "bins"] = pydantic.Field(
+        "linear", description="Value -> mortality map (bins: the paper's 30 bins)."
+    )
+    ground_truth: bool = pydantic.Field(
+        False, description="True mortality by closed-loop rollout (simulated data only)."
+    )
+    ground_truth_patients: int = pydantic.Field(1000, gt=1, description="New simulated patients per rollout.")
+    bootstrap: int = pydantic.Field(
+        1000, ge=10, description="Patient-level bootstrap resamples per interval."
+    )
+    small_ess_fraction: float = pydantic.Field(
+        0.05, gt=0, le=1, description="'Cannot tell' (and a warning) below this ESS share of the test stays."
+    )
+    behaviour: KNNBehaviourConfig = pydantic.Field(
+        KNNBehaviourConfig(), description="The KNN physician policy (k, grid, floor)."
+    )
+    fqe: FQEConfig = pydantic.Field(FQEConfig(), description="Fitted Q evaluation.")
+    fqe_refits: int = pydantic.Field(
+        4,
+        ge=0,
+        description="FQE refits on bootstrap resamples of the training stays, whose spread widens the "
+        "intervals of WDR, DR and DM by the Q-model's error (0: the test-stay bootstrap only; else at least 2).",
+    )
+    headline: Literal[tuple(ESTIMATORS)] = pydantic.Field(
+        "wdr", description="The estimator of the headline and the main table (WIS without a Q-model)."
+    )
+    seed: int = pydantic.Field(
+        0, ge=0, description="Bootstrap resamples, FQE initialisation, rollout patients and draws."
+    )
+    device: str = pydantic.Field("auto", description="KNN search, FQE and policy networks: auto, cpu, cuda.")
+
+    @pydantic.field_validator("fqe_refits")
+    @classmethod
+    def _refits_give_a_spread(cls, refits: int) -> int:
+        if refits == 1:
+            raise ValueError("fqe_refits: one refit has no spread; use 0 or at least 2")
+        return refits
+
+    @property
+    def form(self) -> PolicyForm:
+        return PolicyForm(self.policy_form, self.temperature, self.mixture_eps)
+
+    @property
+    def estimators(self) -> list[str]:
+        """Those reported: the model-based ones only with a Q-model."""
+        return [name for name in ESTIMATORS if self.wdr or name not in MODEL_ESTIMATORS]
+
+    @property
+    def headline_estimator(self) -> str:
+        return self.headline if self.wdr or self.headline not in MODEL_ESTIMATORS else "wis"
+
+    @property
+    def refits(self) -> int:
+        """FQE refits fitted: only where FQE is the Q-model."""
+        return self.fqe_refits if self.wdr and self.q_model == "fqe" else 0
+
+
+@dataclass
+class EstimateSummary:
+    """One estimator of one report row: the estimate (mean over seeds) with its spread, interval and weights."""
+
+    value: float
+    value_sd: float | None  # sd over seeds (0 for one seed; None for the physician's observed value)
+    interval: list[float]  # 95%: [low, high], of the seed-mean
+    lower_bound: float  # the 5th percentile: a one-sided 95% lower bound
+    max_weight: float  # the largest normalised stay weight (mean over seeds)
+    ess: float  # Kish's effective sample size (mean over seeds)
+    per_seed: list[float] | None = None  # each seed's estimate (None for the physician)
+
+    def to_dict(self) -> dict[str, Any]:
+        values = {"value": self.value, "value_sd": self.value_sd}
+        if self.per_seed is not None:
+            values["per_seed"] = self.per_seed
+        return {
+            **values,
+            "interval": self.interval,
+            "lower_bound": self.lower_bound,
+            "max_weight": self.max_weight,
+            "ess": self.ess,
+        }
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """A row's true outcome by closed-loop rollout (the mean over its seeds)."""
+
+    mortality: float
+    mortality_ci: list[float]
+    mean_return: float
+
+
+@dataclass
+class ReportRow:
+    """One row of the report: the physicians, or one policy group over its seeds."""
+
+    policy: str  # the group's name (folders less their -s<seed>), or "physician"
+    folders: list[str]  # its policy folders (none for the physician)
+    headline: EstimateSummary  # the headline estimator's (the physician's: the observed value)
+    estimators: dict[str, EstimateSummary]  # every estimator reported (the physician's: "observed")
+    estimated_mortality: float  # the headline value through the mortality map
+    estimated_mortality_interval: list[float]
+    small_ess: bool = False  # the headline's ESS below the threshold (or undefined)
+    observed_mortality: float | None = None  # the physician's row: the test stays' mortality
+    paper_wdr: list[float] | None = (
+        None  # with --protocol paper: the paper's number per seed with a Q-function
+    )
+    diagnostics: dict[str, float | None] | None = None  # policies: why it ranks where it does
+    truth: GroundTruth | None = None  # with --ground-truth
+
+    @property
+    def is_physician(self) -> bool:
+        return not self.folders
+
+    @property
+    def seeds(self) -> int:
+        return len(self.folders)
+
+    @property
+    def value(self) -> float:
+        return self.headline.value
+
+    @property
+    def interval(self) -> list[float]:
+        return self.headline.interval
+
+    @property
+    def ess(self) -> float:
+        return self.headline.ess
+
+    @property
+    def paper_value(self) -> float | None:
+        """The paper's number, the mean over the seeds that have one (None: no seed has a Q-function)."""
+        return float(np.mean(self.paper_wdr)) if self.paper_wdr else None
+
+    def estimate(self, estimator: str) -> float:
+        """An estimator's value; every one is the observed value for the physician (every ratio is 1)."""
+        return self.headline.value if self.is_physician else self.estimators[estimator].value
+
+    def to_dict(self) -> dict[str, Any]:
+        """The row as report.json holds it."""
+        values = {
+            "policy": self.policy,
+            "folders": self.folders,
+            "seeds": self.seeds,
+            **self.headline.to_dict(),
+            "per_seed": self.headline.per_seed or [],
+            "wis": self.estimate("wis"),
+            "per_horizon_wis": self.estimate("per_horizon_wis"),
+            "small_ess": self.small_ess,
+            "estimators": {name: summary.to_dict() for name, summary in self.estimators.items()},
+            "estimated_mortality": self.estimated_mortality,
+            "estimated_mortality_interval": self.estimated_mortality_interval,
+        }
+        if self.observed_mortality is not None:
+            values["observed_mortality"] = self.observed_mortality
+        if self.paper_wdr is not None:
+            values["paper_wdr"] = self.paper_value
+            values["paper_wdr_sd"] = (
+                float(np.std(self.paper_wdr, ddof=1)) if len(self.paper_wdr) > 1 else None
+            )
+        if self.diagnostics is not None:
+            values["diagnostics"] = self.diagnostics
+        if self.truth is not None:
+            values |= {
+                "true_mortality": self.truth.mortality,
+                "true_mortality_ci": self.truth.mortality_ci,
+                "true_return": self.truth.mean_return,
+                "mortality_difference": self.estimated_mortality - self.truth.mortality,
+                "value_difference": self.value - self.truth.mean_return,
+            }
+        return values
+
+
+def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
+    """Fit pi_b, evaluate every policy folder, write the report, steps table and figures."""
+    seed_everything(config.seed)
+    device = str(resolve_device(config.device))
+    reward = f"reward_{config.eval_reward}"
+    paths = {split: run.require(run.split(split), "preprocess") for split in ("train", "val", "test")}
+    frames = {split: pd.read_parquet(path) for split, path in paths.items()}
+    state_columns = [column for column in frames["train"].columns if column.startswith("s_")]
+    for split in ("val", "test"):
+        if [column for column in frames[split].columns if column.startswith("s_")] != state_columns:
+            raise UserInputError(f"{paths[split]}: state columns (s_*) differ from those of {paths['train']}")
+    train, val, test = (
+        logged_steps(frames[split], paths[split], state_columns, reward) for split in ("train", "val", "test")
+    )
+    folders = resolve_policy_folders(config.policies, run)
+    for folder in folders:
+        _check_state_columns(folder, state_columns, paths["test"])
+    policies = {folder: load_policy(folder, device=device) for folder in folders}
+    transform = _simulator_transform(run) if config.ground_truth else None
+    out = run.eval / config.name
+    form = config.form
+
+    physician = fit_run_physician(run, train, val, config.behaviour, device, quiet)
+    pi_b_all = physician.probabilities("test", test)
+    pi_b = pi_b_all[np.arange(len(test.actions)), test.actions]  # the logged action's probability
+    physician_terms = OffPolicyTerms.from_rows(test.layout, test.rewards, pi_b, pi_b)
+    died = _stay_outcome(frames["test"], test.layout)
+    stay_returns = discounted_returns(physician_terms.rewards, GAMMA)
+    curve = fit_mortality_curve(stay_returns, died)
+    fqe = RunFQE(run, train, test, reward, physician, config.fqe, config.seed, device, quiet)
+    evaluations = {
+        folder: _evaluate_folder(
+            folder, policy, config, train, test, pi_b, fqe, pi_b_all if form.needs_behaviour else None
+        )
+        for folder, policy in policies.items()
+    }
+    paper = (
+        paper_protocol(run, policies, physician, train, test, state_columns, device)
+        if config.protocol == "paper"
+        else {}
+    )
+
+    resamples = dict(n_patients=test.layout.shape[0], n_resamples=config.bootstrap, seed=config.seed)
+    mortality_data = dict(mapping=config.mortality_map, returns=stay_returns, died=died)
+    rows = [_physician_row(physician_terms, config, mortality_data, resamples)]
+    rows += [
+        _group_row(
+            group,
+            [evaluations[folder] for folder in members],
+            members,
+            config,
+            mortality_data,
+            resamples,
+            [paper[folder] for folder in members if folder in paper],
+        )
+        for group, members in group_by_seed(folders).items()
+    ]
+    _add_diagnostics(rows, policies, run, test, pi_b_all)
+    if config.ground_truth:
+        _add_ground_truth(rows, policies, config, transform, physician, quiet)
+
+    figures = _write_figures(out, rows, test, evaluations, group_by_seed(folders), curve, physician)
+    steps_path = write_parquet(out / "steps.parquet", _steps_table(frames["test"], test, pi_b, evaluations))
+    report = {
+        "run": str(run.root),
+        "estimator": config.headline_estimator,
+        "estimators": config.estimators,
+        "eval_reward": reward,
+        "gamma": GAMMA,
+        "q_model": config.q_model if config.wdr else None,
+        "form": form.describe(),
+        "policy_form": form.name,
+        "temperature": config.temperature,
+        "mixture_eps": config.mixture_eps,
+        "clip_stays": REWARD_BOUND if config.clip_stays else None,
+        "protocol": config.protocol,
+        "mortality_map": config.mortality_map,
+        "test_stays": int(test.layout.shape[0]),
+        "test_steps": len(test.actions),
+        "small_ess": config.small_ess_fraction * test.layout.shape[0],
+        "behaviour": {**config.behaviour.model_dump(), **physician.selection.to_dict()},
+        "bootstrap": config.bootstrap,
+        "rows": [row.to_dict() for row in rows],
+        "mortality_curve": curve.to_dict(),
+        "figures": [str(path.relative_to(out)) for path in figures],
+        "steps": str(steps_path.relative_to(out)),
+        "warnings": _setting_warnings(config, train, curve) + _selection_warnings(physician),
+    }
+    report["headline"] = _headline(rows, report)
+    json_path = write_json(out / "report.json", finite_or_none(report))
+    markdown_path = write_text(out / "report.md", _markdown(finite_or_none(report), rows))
+    inputs = [*paths.values()] + [
+        folder / name for folder in folders for name in ("config.json", "weights.pt")
+    ]
+    record_stage(
+        run,
+        "evaluate",
+        config,
+        config.seed,
+        inputs=inputs,
+        outputs=[json_path, markdown_path, steps_path, *figures],
+    )
+    summary = {row.policy: _summary_line(row, report["estimator"]) for row in rows}
+    return {"headline": report["headline"], **summary, "report": str(markdown_path)}
+
+
+def _setting_warnings(config: EvaluateConfig, train: LoggedSteps, curve: MortalityCurve) -> list[str]:
+    """Settings and data under which an estimate is known to be off."""
+    warnings = []
+    longest = train.layout.shape[1]
+    if config.wdr and config.q_model == "fqe" and config.fqe.n_iterations < longest:
+        warnings.append(
+            f"FQE ran {config.fqe.n_iterations} iterations but stays last up to {longest} steps: "
+            "Q-hat has not propagated the outcome back to the first steps (raise fqe.n_iterations)."
+        )
+    if curve.degenerate:
+        consequence = (
+            "and the bins map used here is only the value rescaled"
+            if config.mortality_map == "bins"
+            else f"and this report maps values with the fitted `{config.mortality_map}` map instead"
+        )
+        warnings.append(
+            "The 30-bin return -> mortality curve is degenerate: every filled bin is 0% or 100% (the "
+            "returns separate deaths from survivors, as terminal-only rewards do), so between the two "
+            f"clusters it is a straight line, {consequence}."
+        )
+    return warnings
+
+
+def _selection_warnings(physician: RunPhysician) -> list[str]:
+    """A k chosen at the top of its grid may not be the best: the likelihood could still be rising."""
+    selection = physician.selection
+    if (
+        selection.chosen_by == "fixed"
+        or len(selection.log_likelihood) < 2
+        or selection.n_neighbors != max(selection.log_likelihood)
+    ):
+        return []
+    return [
+        f"The KNN physician's k = {selection.n_neighbors} is the largest of the grid tried; the validation "
+        "log-likelihood may rise further with a larger k (`[evaluate.behaviour] n_neighbors_grid`)."
+    ]
+
+
+def _physician_row(
+    terms: OffPolicyTerms, config: EvaluateConfig, mortality_data: dict[str, Any], resamples: dict[str, int]
+) -> ReportRow:
+    """The physician's value: the observed mean discounted return (every ratio 1, ESS = stays)."""
+    clip = REWARD_BOUND if config.clip_stays else None
+    value = bootstrap(lambda counts: observed_value(terms, counts, clip=clip), **resamples)
+    mortality = bootstrap(
+        lambda counts: estimated_mortality(
+            values=observed_value(terms, counts, clip=clip), counts=counts, **mortality_data
+        ),
+        **resamples,
+    )
+    n = float(terms.n_patients)
+    summary = EstimateSummary(value.estimate, None, [value.low, value.high], value.lower_bound, 1.0 / n, n)
+    return ReportRow(
+        policy="physician",
+        folders=[],
+        headline=summary,
+        estimators={"observed": summary},
+        estimated_mortality=mortality.estimate,
+        estimated_mortality_interval=[mortality.low, mortality.high],
+        observed_mortality=float(mortality_data["died"].mean()),
+    )
+
+
+def _group_row(
+    group: str,
+    evaluations: list[PolicyEvaluation],
+    members: list[Path],
+    config: EvaluateConfig,
+    mortality_data: dict[str, Any],
+    resamples: dict[str, int],
+    paper: list[float],
+) -> ReportRow:
+    """One policy over its seeds, for every estimator: mean +- sd of the estimate, bootstrap interval
+    and 5th percentile of the seed-mean (widened by the Q-model's error where FQE was refitted),
+    the largest normalised weight and the ESS (mean over seeds)."""
+    clip = REWARD_BOUND if config.clip_stays else None
+    terms = [evaluation.terms for evaluation in evaluations]
+    # refit r of every seed's Q-model, side by side: the seed-mean under refit r
+    refits = list(zip(*(evaluation.refit_terms for evaluation in evaluations)))
+
+    def seed_mean(name: str, counts: np.ndarray | None = None, fitted: tuple[OffPolicyTerms, ...] = ()):
+        return np.mean([ESTIMATORS[name](term, counts, clip=clip) for term in fitted or terms], axis=0)
+
+    def with_refits(name: str, result: BootstrapResult, to_value=lambda value: value) -> BootstrapResult:
+        if name not in MODEL_ESTIMATORS or not refits:
+            return result
+        return with_model_error(result, [to_value(seed_mean(name, fitted=fitted))[0] for fitted in refits])
+
+    estimators = {}
+    for name in config.estimators:
+        per_seed = np.array([ESTIMATORS[name](term, clip=clip)[0] for term in terms])
+        interval = with_refits(name, bootstrap(lambda counts: seed_mean(name, counts), **resamples))
+        weights = [estimator_weights(name, term) for term in terms]
+        estimators[name] = EstimateSummary(
+            value=float(per_seed.mean()),
+            value_sd=float(per_seed.std(ddof=1)) if len(members) > 1 else 0.0,
+            per_seed=per_seed.tolist(),
+            interval=[interval.low, interval.high],
+            lower_bound=interval.lower_bound,
+            max_weight=float(np.mean([w.max() for w in weights])),
+            ess=float(np.mean([effective_sample_size(w) for w in weights])),
+        )
+    headline = config.headline_estimator
+    mortality = with_refits(
+        headline,
+        bootstrap(
+            lambda counts: estimated_mortality(
+                values=seed_mean(headline, counts), counts=counts, **mortality_data
+            ),
+            **resamples,
+        ),
+        lambda value: estimated_mortality(values=value, **mortality_data),
+    )
+    return ReportRow(
+        policy=group,
+        folders=[str(folder) for folder in members],
+        headline=estimators[headline],
+        estimators=estimators,
+        estimated_mortality=mortality.estimate,
+        estimated_mortality_interval=[mortality.low, mortality.high],
+        # NaN (no stay carries weight) counts as small
+        small_ess=not estimators[headline].ess >= config.small_ess_fraction * terms[0].n_patients,
+        paper_wdr=paper if config.protocol == "paper" else None,
+    )
+
+
+def paper_protocol(
+    run: RunFolder,
+    policies: dict[Path, Policy],
+    physician: RunPhysician,
+    train: LoggedSteps,
+    test: LoggedSteps,
+    state_columns: list[str],
+    device: str,
+) -> dict[Path, float]:
+    """The paper's number per policy folder (Sepsisrl/Ours.py, WDR_estimator and its training loop):
+    WDR on test with the policy's own Q and softmax(Q) as pi_e, on the reward column the policy was
+    trained on (the relabelled, learned reward), pi_b the raw shares of the k = 300 nearest
+    neighbours with a share of 0 read as 0.001, each stay's estimate clipped to [-15, 15]. Policies
+    without a Q-function are left out."""
+    if PAPER_N_NEIGHBORS > len(train.actions):
+        raise UserInputError(
+            f"--protocol paper: the paper's KNN counts k = {PAPER_N_NEIGHBORS} neighbours, "
+            f"more than the {len(train.actions)} training states"
+        )
+    counts = physician.counts("test", test, PAPER_N_NEIGHBORS)[np.arange(len(test.actions)), test.actions]
+    shares = counts / PAPER_N_NEIGHBORS
+    pi_b = np.where(shares == 0, PAPER_ZERO_PROBABILITY, shares)
+    steps_by_column: dict[str, LoggedSteps] = {}  # one read per reward column, shared by its policies
+    values = {}
+    for folder, policy in policies.items():
+        if policy.q_values(test.states[:1]) is None:
+            continue
+        column = _trained_reward_column(folder)
+        if column not in steps_by_column:
+            table = _reward_table(run, column, folder)
+            steps_by_column[column] = logged_steps(pd.read_parquet(table), table, state_columns, column)
+            if not np.array_equal(steps_by_column[column].actions, test.actions):
+                raise UserInputError(f"--protocol paper: {table} does not hold the rows of the test split")
+        evaluation = evaluate_policy(
+            policy, train, steps_by_column[column], pi_b, q_model="own", form=PAPER_FORM, device=device
+        )
+        values[folder] = float(wdr(evaluation.terms, clip=REWARD_BOUND)[0])
+    return values
+
+
+def _add_diagnostics(
+    rows: list[ReportRow],
+    policies: dict[Path, Policy],
+    run: RunFolder,
+    test: LoggedSteps,
+    pi_b_all: np.ndarray,
+) -> None:
+    """Why a policy ranks where it does (sepsis_rl.evaluation.diagnostics), the mean over its seeds; Q
+    against the logged returns of the reward it was trained on, where a test table holds that reward."""
+    for row in rows[1:]:
+        found = []
+        for folder in map(Path, row.folders):
+            training = folder / "training.json"
+            column = json.loads(training.read_text()).get("reward_column") if training.is_file() else None
+            path = next(
+                (
+                    path
+                    for path in (run.split("test", relabelled=True), run.split("test"))
+                    if column and path.is_file() and column in pq.read_schema(path).names
+                ),
+                None,
+            )
+            returns = (
+                returns_to_go(pd.read_parquet(path, columns=[column])[column].to_numpy(), test.layout)
+                if path is not None
+                else np.full(len(test.actions), np.nan)
+            )
+            found.append(diagnose(policies[folder], test.states, test.actions, returns, pi_b_all).to_dict())
+        row.diagnostics = {
+            name: (
+                float(np.mean([values[name] for values in found]))
+                if all(values[name] is not None for values in found)
+                else None
+            )
+            for name in found[0]
+        }
+
+
+def _trained_reward_column(folder: Path) -> str:
+    training = folder / "training.json"
+    column = json.loads(training.read_text()).get("reward_column") if training.is_file() else None
+    if column is None:
+        raise UserInputError(
+            f"--protocol paper: {training} does not name the reward the policy was trained on "
+            "(reward_column); train it with `sepsis-rl train-policy`"
+        )
+    return column
+
+
+def _reward_table(run: RunFolder, column: str, folder: Path) -> Path:
+    """The test table that holds `column`: the relabelled one for a learned reward, else data/test."""
+    table = run.table_with_column("test", column)
+    if table is not None:
+        return table
+    raise UserInputError(
+        f"--protocol paper: no test table has column {column} (the reward {folder.name} was "
+        f"trained on); run `sepsis-rl relabel --run {run.root}` first"
+    )
+
+
+def _headline(rows: list[ReportRow], report: dict[str, Any]) -> str:
+    """One line: a ranking against the physicians only where it is supported, else "cannot tell" and what would help."""
+    physician, policies = rows[0], rows[1:]
+    estimator = report["estimator"].upper()
+    if not policies:
+        return (
+            f"Physician (observed): {physician.value:.2f} [{physician.interval[0]:.2f}, "
+            f"{physician.interval[1]:.2f}]; no policy evaluated."
+        )
+    low, high = physician.interval
+    decided, undecided = [], []
+    for row in policies:
+        interval = row.interval
+        if row.small_ess:
+            undecided.append(f"{row.policy} (ESS {_number(row.ess, 1)} < {report['small_ess']:.0f})")
+        elif not np.all(np.isfinite(interval)) or (interval[0] <= high and low <= interval[1]):
+            undecided.append(f"{row.policy} (its interval overlaps the physician's)")
+        else:
+            decided.append(row)
+    parts = []
+    if decided:
+        ranked = sorted(decided, key=lambda row: -row.value)
+        parts.append(
+            ", ".join(
+                f"{row.policy} {'better' if row.interval[0] > high else 'worse'} than the physicians "
+                f"({row.value:.2f} [{row.interval[0]:.2f}, {row.interval[1]:.2f}])"
+                for row in ranked
+            )
+        )
+    if undecided:
+        parts.append("cannot tell for " + ", ".join(undecided))
+    line = (
+        f"{estimator} of the {report['form']} form vs the physicians' {physician.value:.2f} "
+        f"[{low:.2f}, {high:.2f}]: " + "; ".join(parts) + "."
+    )
+    if not decided:
+        line = "Cannot tell: " + line
+    if undecided:
+        line += (
+            " What would help: a softer form (`--policy-form mixture` with a larger `--mixture-eps`, or "
+            "`softmax` with a higher `--temperature`) raises the ESS; more test stays narrow the intervals."
+        )
+    return line
+
+
+def logged_steps(frame: pd.DataFrame, path: Path, state_columns: list[str], reward: str) -> LoggedSteps:
+    """The design's trajectory table -> arrays, checking what the estimators rely on."""
+    required = ["icustayid", "step", "action", "done", "died", reward]
+    missing = [column for column in required if column not in frame.columns]
+    if missing:
+        raise UserInputError(f"{path}: missing column(s) {', '.join(missing)}")
+    if not state_columns:
+        raise UserInputError(f"{path}: no state columns (s_*)")
+    if frame.empty:
+        raise UserInputError(f"{path}: no rows")
+    stays = frame["icustayid"].to_numpy()
+    steps = frame["step"].to_numpy()
+    same_stay = stays[1:] == stays[:-1]
+    unsorted = np.flatnonzero((stays[1:] < stays[:-1]) | (same_stay & (steps[1:] <= steps[:-1])))
+    if len(unsorted):
+        raise UserInputError(f"{path}: rows not sorted by (icustayid, step) at row {unsorted[0] + 1}")
+    done = frame["done"].to_numpy(dtype=bool)
+    last = np.r_[~same_stay, True]
+    wrong_done = np.flatnonzero(done != last)
+    if len(wrong_done):
+        raise UserInputError(
+            f"{path}: column done must be true exactly on each stay's last step (row {wrong_done[0]})"
+        )
+    actions = frame["action"].to_numpy()
+    bad_action = np.flatnonzero((actions < 0) | (actions >= N_ACTIONS))
+    if len(bad_action):
+        raise UserInputError(f"{path}: column action must be 0..{N_ACTIONS - 1} (row {bad_action[0]})")
+    rewards = frame[reward].to_numpy(dtype=np.float64)
+    if not np.isfinite(rewards).all():
+        first = np.flatnonzero(~np.isfinite(rewards))[0]
+        raise UserInputError(f"{path}: column {reward} has missing values (row {first})")
+    states = frame[state_columns].to_numpy(dtype=np.float32)
+    if not np.isfinite(states).all():
+        first = np.flatnonzero(~np.isfinite(states).all(axis=1))[0]
+        raise UserInputError(f"{path}: state columns have missing values (row {first})")
+    return LoggedSteps(states, actions.astype(np.int64), rewards, done, StepLayout.from_episode_ids(stays))
+
+
+def resolve_policy_folders(specs: list[str], run: RunFolder) -> list[Path]:
+    """Each spec is a folder, a name under DIR/policies, or a glob of either; order kept, no repeats."""
+    folders: list[Path] = []
+    for spec in specs:
+        if glob.has_magic(spec):
+            matches = sorted(Path(path) for path in glob.glob(str(run.policies / spec))) or sorted(
+                Path(path) for path in glob.glob(spec)
+            )
+            matches = [path for path in matches if path.is_dir()]
+        else:
+            matches = [path for path in (Path(spec), run.policies / spec) if path.is_dir()][:1]
+        if not matches:
+            raise UserInputError(
+                f"--policy {spec}: no policy folder {spec} or {run.policies / spec}; "
+                f"run `sepsis-rl train-policy --run {run.root}` first"
+            )
+        folders += [path for path in matches if path not in folders]
+    return folders
+
+
+def _check_state_columns(folder: Path, state_columns: list[str], test_path: Path) -> None:
+    """A policy reads states by position: it must have been trained on the same columns in the same order."""
+    training = folder / "training.json"
+    trained_on = json.loads(training.read_text()).get("state_columns") if training.is_file() else None
+    if trained_on is not None and trained_on != state_columns:
+        raise UserInputError(f"--policy {folder}: trained on state columns other than those of {test_path}")
+
+
+def group_by_seed(folders: list[Path]) -> dict[str, list[Path]]:
+    """`d3qn-ec-preference-s0`, `...-s1` -> one group `d3qn-ec-preference`; other names stand alone."""
+    groups: dict[str, list[Path]] = {}
+    for folder in folders:
+        match = SEED_SUFFIX.fullmatch(folder.name)
+        groups.setdefault(match["group"] if match else folder.name, []).append(folder)
+    return groups
+
+
+def _evaluate_folder(
+    folder: Path,
+    policy: Policy,
+    config: EvaluateConfig,
+    train: LoggedSteps,
+    test: LoggedSteps,
+    pi_b: np.ndarray,
+    fqe: RunFQE,
+    behaviour_test: np.ndarray | None,
+) -> PolicyEvaluation:
+    """One policy folder in the configured form; FQE's fits (and refits) from the run's cache."""
+    if config.wdr and config.q_model == "own" and policy.q_values(test.states[:1]) is None:
+        raise UserInputError(f"--q-model own: {folder} has no Q-function; use --q-model fqe")
+    q_model = config.q_model if config.wdr else "none"
+    fits = (
+        fqe.model_terms(folder.name, folder_identity(folder), policy, config.form, range(1 + config.refits))
+        if q_model == "fqe"
+        else [None]
+    )
+    return evaluate_policy(
+        policy,
+        train,
+        test,
+        pi_b,
+        q_model=q_model,
+        form=config.form,
+        behaviour_test=behaviour_test,
+        model=fits[0],
+        refits=fits[1:],
+    )
+
+
+def _stay_outcome(frame: pd.DataFrame, layout: StepLayout) -> np.ndarray:
+    """`died` on each stay's last row, one per stay in layout order."""
+    return frame["died"].to_numpy(dtype=bool)[np.cumsum(layout.lengths) - 1]
+
+
+def _simulator_transform(run: RunFolder) -> CohortTransform:
+    """The run's fitted transform, after checking that its data came from the simulator."""
+    manifest = json.loads(run.require(run.manifest, "preprocess").read_text())
+    preprocess = [entry for entry in manifest["stages"] if entry["stage"] == "preprocess"]
+    if not preprocess:
+        raise UserInputError(f"--ground-truth: {run.manifest} records no preprocess stage")
+    source = preprocess[-1]["config"].get("input")
+    if source is not None:
+        raise UserInputError(
+            f"--ground-truth: the data of {run.root} came from {source}, not the simulator; "
+            "true mortality is known only for a simulated cohort"
+        )
+    return CohortTransform.from_dict(json.loads(run.require(run.transform, "preprocess").read_text()))
+
+
+def _add_ground_truth(
+    rows: list[ReportRow],
+    policies: dict[Path, Policy],
+    config: EvaluateConfig,
+    transform: CohortTransform,
+    physician: RunPhysician,
+    quiet: bool,
+) -> None:
+    """True mortality by closed-loop rollout of the evaluated form: the same simulated patients and
+    action draws (one seed) for every policy; the mixture's pi_b is the run's KNN on the simulator's states."""
+    form = config.form
+    for row in rows:
+        is_physician = row.is_physician
+        members = ["physician"] if is_physician else [policies[Path(folder)] for folder in row.folders]
+        results = []
+        for policy in members:
+            distribution = (
+                None
+                if is_physician
+                else form.action_distribution(policy, physician.policy.action_probabilities)
+            )
+            with progress_bar(
+                f"rollout {row.policy}", total=config.ground_truth_patients, quiet=quiet
+            ) as progress:
+                results.append(
+                    rollout(
+                        policy,
+                        config.ground_truth_patients,
+                        config.seed,
+                        transform,
+                        GAMMA,
+                        progress,
+                        action_distribution=distribution,
+                    )
+                )
+        row.truth = GroundTruth(
+            mortality=float(np.mean([result.mortality for result in results])),
+            mortality_ci=[float(np.mean([result.mortality_ci[end] for result in results])) for end in (0, 1)],
+            mean_return=float(np.mean([result.mean_return for result in results])),
+        )
+
+
+def _write_figures(
+    out: Path,
+    rows: list[ReportRow],
+    test: LoggedSteps,
+    evaluations: dict[Path, PolicyEvaluation],
+    groups: dict[str, list[Path]],
+    curve: MortalityCurve,
+    physician: RunPhysician,
+) -> list[Path]:
+    """Action bar chart and heatmaps (a group's counts are the mean over its seeds), mortality curve,
+    and the reliability of the KNN physician on val."""
+    counts = {"physician": action_counts(test.actions)}
+    for group, members in groups.items():
+        counts[group] = np.mean(
+            [action_counts(evaluations[folder].greedy_action) for folder in members], axis=0
+        )
+    values = {row.policy: row.value for row in rows}
+    selection = physician.selection
+    return [
+        save_figure(out / "figures" / "actions.png", action_bar_chart(counts)),
+        save_figure(out / "figures" / "action_heatmaps.png", action_heatmaps(counts)),
+        save_figure(out / "figures" / "mortality.png", mortality_curve_plot(curve, values)),
+        save_figure(
+            out / "figures" / "behaviour_reliability.png",
+            reliability_plot(selection.calibration, f"KNN physician, k = {selection.n_neighbors} (val)"),
+        ),
+    ]
+
+
+def _steps_table(
+    frame: pd.DataFrame, test: LoggedSteps, pi_b: np.ndarray, evaluations: dict[Path, PolicyEvaluation]
+) -> pd.DataFrame:
+    """One row per test step and policy folder: every term behind the estimate, to audit or recompute."""
+    columns = [
+        "policy",
+        "icustayid",
+        "step",
+        "action",
+        "reward",
+        "pi_b",
+        "pi_e",
+        "q_hat",
+        "v_hat",
+        "greedy_action",
+    ]
+    tables = [
+        pd.DataFrame(
+            {
+                "policy": folder.name,
+                "icustayid": frame["icustayid"].to_numpy(),
+                "step": frame["step"].to_numpy(),
+                "action": test.actions,
+                "reward": test.rewards,
+                "pi_b": pi_b,
+                "pi_e": evaluation.pi_e,
+                "q_hat": evaluation.q_hat,
+                "v_hat": evaluation.v_hat,
+                "greedy_action": evaluation.greedy_action,
+            }
+        )
+        for folder, evaluation in evaluations.items()
+    ]
+    return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=columns)
+
+
+def finite_or_none(value: Any) -> Any:
+    """JSON has no NaN: an undefined number (e.g. an ESS of no consistent trajectory) becomes null."""
+    if isinstance(value, dict):
+        return {key: finite_or_none(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [finite_or_none(item) for item in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
+
+
+def _percent(value: float | None) -> str:
+    return "n/a" if value is None or not np.isfinite(value) else f"{100 * value:.1f}%"
+
+
+def _number(value: float | None, digits: int = 2) -> str:
+    return "n/a" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
+
+
+def _interval(bounds: list[float | None], show=_number) -> str:
+    return f"[{show(bounds[0])}, {show(bounds[1])}]"
+
+
+def _spread(row: ReportRow) -> str:
+    """` +- sd` over seeds where there are several."""
+    return f" +- {_number(row.headline.value_sd)}" if row.seeds > 1 else ""
+
+
+def _summary_line(row: ReportRow, estimator: str) -> str:
+    label = "observed" if row.is_physician else estimator
+    text = (
+        f"{label} {_number(row.value)}{_spread(row)} {_interval(row.interval)}, "
+        f"est. mortality {_percent(row.estimated_mortality)}"
+    )
+    if row.truth is not None:
+        text += f", true {_percent(row.truth.mortality)}"
+    return text + (", ESS small" if row.small_ess else "")
+
+
+def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
+    estimator = report["estimator"].upper()
+    truth = any(row.truth is not None for row in rows)
+    paper = report["protocol"] == "paper"
+    behaviour = report["behaviour"]
+    header = [
+        "policy",
+        "seeds",
+        f"{estimator} (mean +- sd over seeds)",
+        "95% interval",
+        "lower bound (5th pct)",
+        "ESS",
+        "largest weight",
+        f"est. mortality ({report['mortality_map']})",
+    ]
+    header += ["paper's WDR"] if paper else []
+    header += ["true mortality", "est. - true"] if truth else []
+    clip = f", each stay clipped to +-{report['clip_stays']:g}" if report["clip_stays"] else ""
+    lines = [
+        f"# Evaluation: {Path(report['run']).name} / {report['eval_reward']}",
+        "",
+        f"**Headline.** {report['headline']}",
+        "",
+        f"{estimator} of the **{report['form']}** form of each policy on the test split ({report['test_stays']} "
+        f"stays, {report['test_steps']} steps), reward `{report['eval_reward']}`, gamma {report['gamma']}, "
+        f"Q-model {report['q_model']}{clip}; KNN physician k = {behaviour['n_neighbors']} "
+        f"({behaviour['chosen_by']}, floor {behaviour['probability_floor']}); {report['bootstrap']} "
+        "patient-level bootstrap resamples; the physician's value is the observed mean discounted return. "
+        f"'Cannot tell' below an ESS of {report['small_ess']:.0f} stays or where the 95% interval overlaps "
+        "the physician's.",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + " --- |" * len(header),
+    ]
+    warnings = [f"- {warning}" for warning in report["warnings"]]
+    for row in rows:
+        cells = [
+            row.policy,
+            str(row.seeds or "-"),
+            f"{_number(row.value)}{_spread(row)}",
+            _interval(row.interval),
+            _number(row.headline.lower_bound),
+            _number(row.ess, 1),
+            _number(row.headline.max_weight, 3),
+            f"{_percent(row.estimated_mortality)} {_interval(row.estimated_mortality_interval, _percent)}",
+        ]
+        if paper:
+            cells.append("-" if row.is_physician else _number(row.paper_value))
+        if truth:
+            true = row.truth.mortality if row.truth is not None else None
+            cells += [_percent(true), _percent(None if true is None else row.estimated_mortality - true)]
+        lines.append("| " + " | ".join(cells) + " |")
+        if row.small_ess:
+            warnings.append(
+                f"- **{row.policy}**: effective sample size {_number(row.ess, 1)} of "
+                f"{report['test_stays']} stays; the estimate rests on few trajectories."
+            )
+    if rows[0].observed_mortality is not None:
+        lines += ["", f"Observed test mortality: {_percent(rows[0].observed_mortality)}."]
+    if paper:
+        lines += [
+            "",
+            "The paper's WDR (its public code, Sepsisrl/Ours.py): the policy's own Q and softmax(Q) as "
+            "pi_e, on the learned reward it was trained on, pi_b the shares of k = 300 neighbours (0 read as "
+            "0.001), each stay clipped to [-15, 15]: a number on the policy's own reward scale, not an "
+            "estimate of the outcome value in the other columns.",
+        ]
+    lines += [
+        "",
+        "## Every estimator",
+        "",
+        "| policy | estimator | value | 95% interval | lower bound (5th pct) | ESS | largest weight |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for row in rows:
+        for name, summary in row.estimators.items():
+            lines.append(
+                f"| {row.policy} | {name} | {_number(summary.value)} | {_interval(summary.interval)} | "
+                f"{_number(summary.lower_bound)} | {_number(summary.ess, 1)} | "
+                f"{_number(summary.max_weight, 3)} |"
+            )
+    lines += [
+        "",
+        "## Why: support, optimism, distance to the physicians",
+        "",
+        "On the test split (mean over seeds): `unsupported` = share of states whose greedy action the "
+        "physicians take with probability < 0.01 there (KNN); `pi_b(greedy)` = their mean probability of "
+        "it; `max-Q` / `logged Q` / `G` = the policy's Q of its greedy action, of the logged action, and the "
+        "logged stays' realised discounted return on the reward it was trained on; `TV` = total variation "
+        "between its greedy actions and the logged ones; `agree` = share of states where they are equal. "
+        "A high unsupported share with max-Q far above G is the signature of extrapolation.",
+        "",
+        "| policy | unsupported | pi_b(greedy) | max-Q | logged Q | G | TV | agree |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for row in rows[1:]:
+        values = row.diagnostics
+        lines.append(
+            f"| {row.policy} | {_percent(values['unsupported_share'])} | "
+            f"{_number(values['physician_probability'])} | {_number(values['mean_greedy_q'], 1)} | "
+            f"{_number(values['mean_logged_q'], 1)} | {_number(values['mean_return'], 1)} | "
+            f"{_number(values['action_tv'])} | {_number(values['agreement'])} |"
+        )
+    likelihood = behaviour["val_log_likelihood"]
+    lines += [
+        "",
+        "## Physician policy (KNN)",
+        "",
+        f"k = {behaviour['n_neighbors']} ({behaviour['chosen_by']}); mean log-likelihood of the logged "
+        "validation actions per k:",
+        "",
+        "| k | " + " | ".join(likelihood) + " |",
+        "|" + " --- |" * (len(likelihood) + 1),
+        "| val log-likelihood | " + " | ".join(_number(value, 3) for value in likelihood.values()) + " |",
+        "",
+        "Calibration on val (every state and action; predicted pi_b against how often it was the logged "
+        f"action): expected calibration error {_number(behaviour['calibration']['expected_calibration_error'], 4)}"
+        ", figure `figures/behaviour_reliability.png`.",
+    ]
+    if warnings:
+        lines += ["", "## Warnings", *warnings]
+    lines += [
+        "",
+        "## Figures",
+        *(f"![{Path(path).stem}]({path})" for path in report["figures"]),
+        "",
+        f"Every weight and model term behind the estimates: `{report['steps']}`.",
+        "",
+    ]
+    return "\n".join(lines)

@@ -1,0 +1,255 @@
+"""Stage `fit-reward`: DIR/data/{train,val}.parquet -> DIR/reward/<method>/ (model.pt, config.json,
+metrics.csv, metrics.json, training_curve.png). A checkpoint after each validation goes to
+DIR/reward/.checkpoints/<method>.pt; `--resume` continues from it and ends with the same model as
+an uninterrupted run.
+
+The episodic return R_ep of a stay is its terminal reward (`terminal`) or the sum of its
+hand-designed rewards clipped to [-15, 15] (`hand-sum`). With `noise` n > 0 the training returns
+get xi ~ Uniform(-n, n) each and are rescaled to [-15, 15] (Table 1); val and test stay clean. The
+relabel stage recomputes the same returns from the saved config.
+
+The weights kept are those of the best validation step: for the preference model on
+`selection_metric` (unweighted log-loss or macro-F1 of the trajectory label on whole val stays,
+which a constant predictor cannot win), for RRD on its val loss. metrics.json compares the
+preference model on val with the constant baselines (sepsis_rl/reward/metrics.py); when it does not
+beat them on log-loss or macro-F1 the stage warns: its eq. 11 reward is then mostly noise.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pydantic
+import torch
+
+from pipelines.run.artifacts import (
+    RunFolder,
+    atomic_path,
+    checkpoint,
+    file_sha256,
+    record_stage,
+    save_figure,
+    write_json,
+    write_table,
+)
+from pipelines.run.progress import progress_bar
+from sepsis_rl.actions import N_ACTIONS
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.metrics import label_metrics
+from sepsis_rl.reward.noise import noisy_episodic_return
+from sepsis_rl.reward.preference import SELECTION, PreferenceConfig, PreferenceRewardModel
+from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
+from sepsis_rl.runtime import resolve_device, seed_everything
+
+METHODS = ("preference", "rrd-biased", "rrd-unbiased")
+RETURN_BOUND = 15.0  # the terminal reward is +-15; hand-sum returns are clipped to this
+
+
+class FitRewardConfig(PreferenceConfig, RRDConfig):
+    """fit-reward: the method, the episodic return and its noise, and the model's fields (flat,
+    so one TOML section and the flags set them all; each model takes the fields it knows)."""
+
+    method: Literal["preference", "rrd-biased", "rrd-unbiased"] = pydantic.Field(
+        "preference", description="the preference transformer (eqs. 6-10) or RRD"
+    )
+    episodic: Literal["terminal", "hand-sum"] = pydantic.Field(
+        "terminal", description="R_ep: the terminal reward, or the clipped sum of reward_hand"
+    )
+    noise: float = pydantic.Field(0.0, ge=0, description="n of xi ~ Uniform(-n, n) added to training R_ep")
+    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
+    resume: bool = pydantic.Field(
+        False, description="Continue from the last checkpoint of the same settings and data."
+    )
+
+    def reward_model_config(self) -> PreferenceConfig | RRDConfig:
+        model_class = PreferenceConfig if self.method == "preference" else RRDConfig
+        return model_class(**self.model_dump(include=set(model_class.model_fields)))
+
+
+# ---- the trajectory table -> TrajectoryBatch and R_ep (shared with the relabel stage) ------------
+def read_trajectories(path: Path, episodic: str) -> pd.DataFrame:
+    """Read a trajectory table and check what the reward core needs, naming the first bad row."""
+    frame = pd.read_parquet(path)
+    needed = ["icustayid", "step", "action", "reward_hand" if episodic == "hand-sum" else "reward_terminal"]
+    missing = [column for column in needed if column not in frame.columns]
+    if missing:
+        raise UserInputError(f"{path}: missing column(s) {', '.join(missing)}")
+    if frame.empty:
+        raise UserInputError(f"{path}: no rows")
+    if not state_columns(frame):
+        raise UserInputError(f"{path}: no state columns (s_<feature>)")
+    expected_step = frame.groupby("icustayid", sort=False).cumcount().to_numpy()
+    stay_order_ok = np.r_[True, np.diff(frame["icustayid"].to_numpy()) >= 0]
+    bad = np.flatnonzero((frame["step"].to_numpy() != expected_step) | ~stay_order_ok)
+    if len(bad):
+        raise UserInputError(
+            f"{path}: row {bad[0]}: rows must be sorted by (icustayid, step) with steps 0, 1, ..."
+        )
+    for column in [*state_columns(frame), "action", needed[-1]]:
+        bad = np.flatnonzero(frame[column].isna().to_numpy())
+        if len(bad):
+            raise UserInputError(f"{path}: column {column}: missing value at row {bad[0]}")
+    bad = np.flatnonzero(~frame["action"].between(0, N_ACTIONS - 1).to_numpy())
+    if len(bad):
+        raise UserInputError(
+            f"{path}: column action: {frame['action'].iloc[bad[0]]} at row {bad[0]} "
+            f"is outside 0..{N_ACTIONS - 1}"
+        )
+    return frame
+
+
+def state_columns(frame: pd.DataFrame) -> list[str]:
+    return [column for column in frame.columns if column.startswith("s_")]
+
+
+def trajectory_batch(frame: pd.DataFrame, states: list[str]) -> TrajectoryBatch:
+    return TrajectoryBatch.from_flat(
+        frame["icustayid"].to_numpy(), frame[states].to_numpy(np.float32), frame["action"].to_numpy(np.int64)
+    )
+
+
+def episodic_return(frame: pd.DataFrame, episodic: str) -> np.ndarray:
+    """R_ep per stay, in the stays' order in the table."""
+    column = "reward_hand" if episodic == "hand-sum" else "reward_terminal"
+    per_stay = frame.groupby("icustayid", sort=False)[column].sum().to_numpy(np.float64)
+    return np.clip(per_stay, -RETURN_BOUND, RETURN_BOUND) if episodic == "hand-sum" else per_stay
+
+
+def training_return(frame: pd.DataFrame, episodic: str, noise: float, seed: int) -> np.ndarray:
+    """R_ep of the training stays with the seeded noise: what every reward method is fit on."""
+    rng = np.random.default_rng(seed)
+    return noisy_episodic_return(episodic_return(frame, episodic), noise, rng, -RETURN_BOUND, RETURN_BOUND)
+
+
+def build_model(config: FitRewardConfig, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
+    if config.method == "preference":
+        return PreferenceRewardModel(config.reward_model_config(), N_ACTIONS, discrete=True, device=device)
+    return RRDRewardModel(
+        config.reward_model_config(),
+        N_ACTIONS,
+        discrete=True,
+        unbiased=config.method == "rrd-unbiased",
+        device=device,
+    )
+
+
+def load_model(folder: Path, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
+    state = torch.load(folder / "model.pt", map_location=device, weights_only=True)
+    model_class = PreferenceRewardModel if folder.name == "preference" else RRDRewardModel
+    return model_class.from_state_dict(state, device=device)
+
+
+# ---- the stage -----------------------------------------------------------------------------------
+def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
+    """Fit the chosen reward model on train, validate and stop early on val, write DIR/reward/<method>/."""
+    seed_everything(config.seed)
+    device = resolve_device(config.device)
+    if device.type == "cpu":
+        torch.set_num_threads(
+            1
+        )  # these models are small: more threads only contend (and far worse under load)
+    train_path = run.require(run.split("train"), "preprocess")
+    val_path = run.require(run.split("val"), "preprocess")
+    train_frame = read_trajectories(train_path, config.episodic)
+    val_frame = read_trajectories(val_path, config.episodic)
+    states = state_columns(train_frame)
+    if state_columns(val_frame) != states:
+        raise UserInputError(f"{val_path}: state columns differ from {train_path}")
+    train, val = trajectory_batch(train_frame, states), trajectory_batch(val_frame, states)
+    train_return = training_return(train_frame, config.episodic, config.noise, config.seed)
+    val_return = episodic_return(val_frame, config.episodic)
+
+    model = build_model(config, device)
+    # a checkpoint after each validation; one of other settings or other data is refused
+    settings = {
+        **config.model_dump(mode="json", exclude={"device", "resume"}),
+        "inputs": [file_sha256(train_path), file_sha256(val_path)],
+    }
+    resume_from, save_checkpoint = checkpoint(
+        run.reward / ".checkpoints" / f"{config.method}.pt", settings, config.resume, device
+    )
+    with progress_bar(f"fit-reward {config.method}", total=config.steps, quiet=quiet) as progress:
+        model.fit(
+            train,
+            train_return,
+            val=(val, val_return),
+            progress=progress,
+            on_checkpoint=save_checkpoint,
+            resume_from=resume_from,
+        )
+
+    folder = run.reward / config.method
+    history = pd.DataFrame(model.history_)
+    selected = SELECTION[config.selection_metric][0] if config.method == "preference" else "val_loss"
+    summary: dict[str, Any] = {
+        "method": config.method,
+        "train_stays": train.n_trajectories,
+        "val_stays": val.n_trajectories,
+        "steps_run": int(history["step"].iloc[-1]),
+        "selection_metric": selected,
+        "best_step": model.best_step_,  # the weights kept
+    }
+    if config.method == "preference":
+        summary.update(
+            label_metrics(
+                model.labels(val_return), model.predict_trajectory_proba(val), model.labels(train_return)
+            )
+        )
+    else:
+        summary["best_val_loss"] = float(history.loc[history["step"] == model.best_step_, "val_loss"].iloc[0])
+    weights_path = folder / "model.pt"
+    with atomic_path(weights_path) as temporary:
+        torch.save(model.state_dict(), temporary)
+    outputs = [
+        weights_path,
+        write_json(folder / "config.json", config.model_dump(mode="json", exclude={"resume"})),
+        write_table(folder / "metrics.csv", history),
+        write_json(folder / "metrics.json", summary),
+        save_figure(folder / "training_curve.png", training_curve(history, config.method, model.best_step_)),
+    ]
+    record_stage(run, "fit-reward", config, config.seed, inputs=[train_path, val_path], outputs=outputs)
+    if config.method == "preference":
+        warn_unless_beats_majority(summary)
+    shown = {key: round(value, 4) if isinstance(value, float) else value for key, value in summary.items()}
+    return {**shown, "written": str(folder)}
+
+
+def warn_unless_beats_majority(metrics: dict[str, Any]) -> None:
+    """A warning (one `warning:` line in the CLI) when the model is no better on val than the
+    constant baselines in log-loss or in macro-F1."""
+    failed = [
+        f"{name} {metrics[f'val_{key}']:.4f} vs {metrics[f'majority_{key}']:.4f}"
+        for name, key in (("log-loss", "log_loss"), ("macro-F1", "macro_f1"))
+        if not metrics[f"beats_majority_{key}"]
+    ]
+    if failed:
+        warnings.warn(
+            f"fit-reward: the preference model does not beat the majority baseline on val "
+            f"({'; '.join(failed)}): its eq. 11 reward is close to noise",
+            UserWarning,
+            stacklevel=2,
+        )
+
+
+def training_curve(history: pd.DataFrame, method: str, best_step: int):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(6, 3.5))
+    axis.plot(history["step"], history["train_loss"], label="train (sampled prefixes)")
+    axis.plot(history["step"], history["val_loss"], label="val (whole stays)")
+    if method == "preference":
+        axis.plot(history["step"], history["val_log_loss"], label="val log-loss, unweighted")
+    axis.axvline(best_step, color="grey", linestyle=":", label="weights kept")
+    axis.set_xlabel("gradient step")
+    axis.set_ylabel("loss (eq. 10)" if method == "preference" else "RRD loss")
+    axis.set_title(f"fit-reward {method}")
+    axis.legend()
+    return figure

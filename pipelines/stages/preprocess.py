@@ -1,0 +1,205 @@
+"""Stage `preprocess`: a MIMIC-style cohort -> DIR/data/{train,val,test}.parquet, transform.json and
+report.json (stays and rows read, kept, dropped with a reason each, missingness, actions, mortality).
+
+Without `--input` the synthetic cohort is generated and saved as DIR/data/cohort_hourly.parquet first.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pydantic
+
+from pipelines.run.artifacts import RunFolder, record_stage, write_json, write_parquet
+from pipelines.run.progress import progress_bar
+from sepsis_rl.actions import N_ACTIONS
+from sepsis_rl.cohort.presets import COLUMNS_DESCRIPTION
+from sepsis_rl.cohort.readers import read_cohort, require_outcome
+from sepsis_rl.cohort.schema import (
+    FEATURE_COLUMNS,
+    HOURLY_COLUMNS,
+    HOURLY_DOSE_COLUMNS,
+    MAX_STEPS,
+    MIMICTABLE_COLUMNS,
+    MIMICTABLE_DOSE_COLUMNS,
+    MIMICTABLE_OPTIONAL_COLUMNS,
+    OUTCOME_COLUMNS,
+    STAY_COLUMN,
+)
+from sepsis_rl.config import StrictConfig
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.features.aggregation import aggregate_to_steps, bloc_index, blocs_to_steps, step_index
+from sepsis_rl.features.rewards import HandRewardConfig
+from sepsis_rl.features.splits import SPLIT_NAMES, split_stays
+from sepsis_rl.features.transform import CohortTransform, TransformConfig, out_of_bounds_counts
+
+
+class PreprocessConfig(StrictConfig):
+    input: Path | None = pydantic.Field(
+        None, description="Cohort file (.csv or .parquet); unset: generate the synthetic cohort."
+    )
+    format: Literal["hourly", "mimictable"] = pydantic.Field("hourly", description="Layout of --input")
+    columns: Path | None = pydantic.Field(None, description=COLUMNS_DESCRIPTION)
+    outcome: Literal["died_in_hosp", "mortality_90d"] = pydantic.Field(
+        "died_in_hosp", description="Outcome behind `died` and rewards"
+    )
+    patients: int = pydantic.Field(
+        5000, gt=0, description="Synthetic stays to generate when --input is omitted"
+    )
+    seed: int = pydantic.Field(0, ge=0, description="Split shuffle (and the synthetic cohort)")
+    train_fraction: float = pydantic.Field(0.7, gt=0, le=1, description="Share of stays in train")
+    val_fraction: float = pydantic.Field(0.1, ge=0, lt=1, description="Share of stays in val")
+    test_fraction: float = pydantic.Field(0.2, ge=0, lt=1, description="Share of stays in test")
+    min_steps: int = pydantic.Field(
+        2, ge=1, description='Stays with fewer 4-hour steps are dropped ("too short")'
+    )
+    hand_reward: HandRewardConfig = pydantic.Field(
+        HandRewardConfig(), description="Eq. 15 constants of reward_hand"
+    )
+
+    @pydantic.model_validator(mode="after")
+    def _fractions_sum_to_one(self) -> PreprocessConfig:
+        total = self.train_fraction + self.val_fraction + self.test_fraction
+        if abs(total - 1) > 1e-6:
+            raise ValueError(f"train_fraction + val_fraction + test_fraction must be 1, got {total:g}")
+        return self
+
+
+def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
+    """Read (or generate), aggregate, drop with reasons, split, fit on train, transform, write."""
+    input_path = config.input if config.input is not None else _generate_cohort(config, run, quiet)
+    cohort = read_cohort(input_path, config.format, config.columns)
+    require_outcome(cohort, config.outcome, input_path)
+    with progress_bar("preprocess", total=3, quiet=quiet) as progress:
+        hourly = config.format == "hourly"
+        window = step_index(cohort) if hourly else bloc_index(cohort)
+        steps = aggregate_to_steps(cohort) if hourly else blocs_to_steps(cohort)
+        doses = HOURLY_DOSE_COLUMNS[:2] if hourly else MIMICTABLE_DOSE_COLUMNS[:2]
+        reasons = _drop_reasons(cohort, steps, config, list(doses))
+        kept = steps.loc[~steps[STAY_COLUMN].isin(reasons.index)]
+        if kept.empty:
+            raise UserInputError(
+                f"{input_path}: no stay left after dropping ({_reason_counts(reasons, steps)})"
+            )
+        progress(1, stage="aggregate")
+        stay_outcome = kept.groupby(STAY_COLUMN, sort=True)[config.outcome].first()
+        fractions = (config.train_fraction, config.val_fraction, config.test_fraction)
+        split_ids = split_stays(
+            stay_outcome.index.to_numpy(), stay_outcome.to_numpy(), fractions, config.seed
+        )
+        transform_config = TransformConfig(outcome=config.outcome, hand_reward=config.hand_reward)
+        transform = CohortTransform.fit(kept, split_ids["train"], transform_config)
+        table = transform.transform(kept)
+        progress(2, stage="transform")
+        outputs = [run.transform, run.data / "report.json"]
+        write_json(run.transform, transform.to_dict())
+        splits = {}
+        for name in SPLIT_NAMES:
+            splits[name] = table.loc[table[STAY_COLUMN].isin(split_ids[name])].reset_index(drop=True)
+            outputs.append(write_parquet(run.split(name), splits[name]))
+        report = {
+            "input": str(input_path),
+            "format": config.format,
+            "outcome": config.outcome,
+            "stays_read": int(cohort[STAY_COLUMN].nunique()),
+            "rows_read": len(cohort),
+            "ignored_columns": _ignored_columns(cohort, hourly),
+            "rows_beyond_72h": int(np.count_nonzero(window >= MAX_STEPS)),
+            "steps_made": len(steps),
+            "stays_kept": int(kept[STAY_COLUMN].nunique()),
+            "steps_kept": len(kept),
+            "dropped": _reason_counts(reasons, steps),
+            "doses_missing_counted_as_zero": {column: int(cohort[column].isna().sum()) for column in doses},
+            "values_clipped": out_of_bounds_counts(cohort[list(FEATURE_COLUMNS)]),
+            "missing_fraction_input_rows": _missing_fraction(cohort),
+            "missing_fraction_before_imputation": _missing_fraction(kept),
+            "imputation": "carry-forward within the stay, then the train median",
+            "splits": {name: _split_summary(split) for name, split in splits.items()},
+        }
+        write_json(run.data / "report.json", report)
+        progress(3, stage="write")
+    inputs = [input_path] + ([config.columns] if config.columns is not None else [])
+    record_stage(run, "preprocess", config, config.seed, inputs=inputs, outputs=outputs)
+    return {
+        "stays read": report["stays_read"],
+        "stays kept": report["stays_kept"],
+        "dropped": ", ".join(f"{reason} {count['stays']}" for reason, count in report["dropped"].items())
+        or "none",
+        **{
+            f"{name} stays / mortality": f"{summary['stays']} / {_rounded(summary['mortality'])}"
+            for name, summary in report["splits"].items()
+        },
+        "written": str(run.data),
+    }
+
+
+def _rounded(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def _generate_cohort(config: PreprocessConfig, run: RunFolder, quiet: bool) -> Path:
+    if config.format != "hourly":
+        raise UserInputError("--format mimictable needs --input (the synthetic cohort is generated hourly)")
+    try:
+        from sepsis_rl.cohort.simulator import generate_cohort
+    except ModuleNotFoundError as error:
+        if error.name != "sepsis_rl.cohort.simulator":
+            raise
+        raise UserInputError(
+            "--input not given and the synthetic cohort simulator is not built yet; pass --input FILE"
+        ) from None
+    with progress_bar("synthetic cohort", total=config.patients, quiet=quiet) as progress:
+        cohort = generate_cohort(n_patients=config.patients, seed=config.seed, progress=progress)
+    return write_parquet(run.data / "cohort_hourly.parquet", cohort)
+
+
+def _ignored_columns(cohort: pd.DataFrame, hourly: bool) -> list[str]:
+    known = {
+        *(HOURLY_COLUMNS if hourly else (*MIMICTABLE_COLUMNS, *MIMICTABLE_OPTIONAL_COLUMNS)),
+        *OUTCOME_COLUMNS,
+    }
+    return [column for column in cohort.columns if column not in known]
+
+
+def _drop_reasons(
+    cohort: pd.DataFrame, steps: pd.DataFrame, config: PreprocessConfig, doses: list[str]
+) -> pd.Series:
+    """The first reason that drops each dropped stay (index: stay id)."""
+    by_stay = steps.groupby(STAY_COLUMN, sort=True)
+    no_outcome = by_stay[config.outcome].first().isna()
+    no_dose = ~cohort[doses].notna().any(axis=1).groupby(cohort[STAY_COLUMN], sort=True).any()
+    too_short = by_stay.size() < config.min_steps
+    reason = pd.Series(
+        np.select(
+            [no_outcome, no_dose.reindex(no_outcome.index), too_short],
+            ["no outcome", "no dose charted", f"too short (< {config.min_steps} steps)"],
+            default="",
+        ),
+        index=no_outcome.index,
+    )
+    return reason[reason != ""]
+
+
+def _reason_counts(reasons: pd.Series, steps: pd.DataFrame) -> dict[str, dict[str, int]]:
+    steps_per_stay = steps.groupby(STAY_COLUMN, sort=True).size()
+    return {
+        reason: {"stays": len(ids), "steps": int(steps_per_stay.loc[ids].sum())}
+        for reason, ids in reasons.groupby(reasons).groups.items()
+    }
+
+
+def _missing_fraction(frame: pd.DataFrame) -> dict[str, float]:
+    return {column: round(float(frame[column].isna().mean()), 4) for column in FEATURE_COLUMNS}
+
+
+def _split_summary(split: pd.DataFrame) -> dict[str, Any]:
+    last = split.loc[split["done"]]
+    return {
+        "stays": len(last),
+        "steps": len(split),
+        "mortality": float(last["died"].mean()) if len(last) else None,
+        "action_counts": np.bincount(split["action"].to_numpy(), minlength=N_ACTIONS).tolist(),
+    }

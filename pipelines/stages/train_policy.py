@@ -1,0 +1,432 @@
+"""Stage `train-policy`: a trajectory table -> DIR/policies/<algo>-<reward>-s<seed>/ per seed.
+
+Each policy folder holds `weights.pt` + `config.json` (written by `policy.save`, read back by
+`sepsis_rl.policy.load_policy`), `training.json` (reward, seed, state columns, data), and the
+training curve as `curve.csv` + `curve.png`. Several seeds of a gradient algorithm train as one
+stacked model in one process; fqi-rf and tabular-q fit the seeds one after the other. Checkpoints go
+to DIR/policies/.checkpoints/ (one per stack, or per seed); `--resume` continues from the latest one
+and ends with the same weights as an uninterrupted run.
+
+Gradient learners also offer, at each checkpoint (every `checkpoint_every` steps) and at the end:
+`--select ESTIMATOR` keeps, per seed, the step whose validation-split estimate is best
+(selection.py; the scores go to `selection.csv`, the kept step to `training.json`), and
+`--keep-checkpoints` writes each step's policy to `<folder>/checkpoints/step-<n>/` (for diagnostics
+along training). `--name` replaces the folder stem `<algo>-<reward>`, so variants of one algorithm
+and reward (ablations) live side by side in one run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any, Callable, Literal
+
+import pandas as pd
+import pydantic
+import torch
+
+from pipelines.run.artifacts import RunFolder, checkpoint, record_stage, save_figure, write_json, write_table
+from pipelines.run.behaviour_cache import fit_run_physician
+from pipelines.run.progress import progress_bar
+from pipelines.run.selection import CheckpointScore, Selector, ValidationScorer
+from sepsis_rl.actions import N_ACTIONS
+from sepsis_rl.config import Seeds, StrictConfig, format_validation_error
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
+from sepsis_rl.evaluation.fqe import FQEConfig
+from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.policy import ALGORITHMS, REWARD_NAMES, reward_column, transitions_from_table
+from sepsis_rl.policy.trainer import GradientLearner
+from sepsis_rl.runtime import resolve_device, seed_everything
+
+AlgoName = Literal[tuple(ALGORITHMS)]  # the registries are the one source of the choices
+RewardName = Literal[REWARD_NAMES]
+LENGTH_FIELDS = ("steps", "iterations")  # what --steps sets: gradient steps, fqi-rf's iterations
+
+
+class TrainPolicyConfig(StrictConfig):
+    algo: AlgoName = pydantic.Field("d3qn-ec", description="The learner; d3qn-ec is the paper's.")
+    reward: RewardName = pydantic.Field(
+        "preference", description="The reward column reward_<name> of the trajectory table to learn from."
+    )
+    seeds: Seeds = pydantic.Field(
+        default=[0],
+        min_length=1,
+        description="Comma-separated seeds, one policy each, trained together: 0,1,2.",
+    )
+    steps: int | None = pydantic.Field(
+        None,
+        gt=0,
+        description="Gradient steps (fqi-rf: iterations); unset: the algorithm's default (70,000).",
+    )
+    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
+    compile: Literal["auto", "on", "off"] | None = pydantic.Field(
+        None,
+        description="torch.compile each gradient step; unset: the algorithm's setting (auto: from 10,000 steps).",
+    )
+    resume: bool = pydantic.Field(
+        False, description="Continue from the last checkpoint of the same settings."
+    )
+    data: Path | None = pydantic.Field(
+        None,
+        description="Trajectory table to train on; unset: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet).",
+    )
+    algo_config: dict[str, Any] = pydantic.Field(
+        {}, description="The algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name."
+    )
+    select: Selector = pydantic.Field(
+        "none",
+        description="Gradient learners: keep each seed's checkpoint with the best estimate on the val split.",
+    )
+    keep_checkpoints: bool = pydantic.Field(
+        False, description="Also write each checkpoint's policy to <folder>/checkpoints/step-<n>/."
+    )
+    fqe: FQEConfig = pydantic.Field(
+        FQEConfig(),
+        description="The fitted Q evaluation of select fqe / wis-fqe ([train_policy.fqe] in TOML).",
+    )
+    name: str | None = pydantic.Field(
+        None,
+        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
+        description="Policy folder stem instead of <algo>-<reward> (folders <name>-s<seed>).",
+    )
+
+    @property
+    def stem(self) -> str:
+        return self.name or f"{self.algo}-{self.reward}"
+
+    @pydantic.field_validator("seeds")
+    @classmethod
+    def _distinct(cls, seeds: list[int]) -> list[int]:
+        if len(set(seeds)) != len(seeds):
+            raise ValueError(f"seeds must be distinct, got {seeds}")
+        return seeds
+
+
+def policy_name(stem: str, seed: int) -> str:
+    return f"{stem}-s{seed}"
+
+
+def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
+    """Read the table, fit every seed (stacked where the algorithm allows), write the policy folders."""
+    torch.set_num_threads(1)  # these networks are small: one thread is as fast as two
+    device = resolve_device(config.device)
+    seed_everything(config.seeds[0])
+    data_path = _training_table(config, run)
+    frame = pd.read_parquet(data_path)
+    state_columns = (
+        CohortTransform.from_dict(json.loads(run.transform.read_text())).state_columns
+        if run.transform.is_file()
+        else [column for column in frame.columns if column.startswith("s_")]
+    )
+    if not state_columns:
+        raise UserInputError(
+            f"{data_path}: no state columns (s_*); is it a trajectory table from preprocess?"
+        )
+    transitions = transitions_from_table(
+        frame, state_columns, config.reward, N_ACTIONS, source=str(data_path)
+    )
+    cls = ALGORITHMS[config.algo]
+    algo_config = _algo_config(cls, config)
+    started = time.perf_counter()
+    step = ""
+    selections: dict[int, list[CheckpointScore]] = {}
+    if issubclass(cls, GradientLearner):
+        policies, compiled, selections = _fit_stacked(
+            cls, algo_config, config, run, transitions, device, quiet, state_columns
+        )
+        step = ", compiled step" if compiled else ", eager step"
+    else:
+        if config.select != "none" or config.keep_checkpoints:
+            raise UserInputError(
+                f"--select / --keep-checkpoints: only for the gradient learners, not {config.algo}"
+            )
+        policies = _fit_each_seed(cls, algo_config, config, run, transitions, quiet)
+    seconds = time.perf_counter() - started
+    outputs = [
+        _write_policy(policy, config, run, state_columns, data_path, selections.get(policy.seed))
+        for policy in policies
+    ]
+    record_stage(run, "train-policy", config, config.seeds[0], inputs=[data_path], outputs=outputs)
+    last = {policy.seed: policy.curve_[-1] for policy in policies}
+    kept = {seed: _kept(scores) for seed, scores in selections.items()}
+    return {
+        "algorithm": config.algo,
+        "reward": f"{config.reward} ({reward_column(config.reward)})",
+        **(
+            {"selected on val": ", ".join(f"seed {seed}: step {score.step}" for seed, score in kept.items())}
+            if kept
+            else {}
+        ),
+        "transitions": len(transitions),
+        "seeds": ",".join(map(str, config.seeds)),
+        "training time": f"{seconds:.1f} s on {device}{step}",
+        **{
+            f"seed {seed} final": ", ".join(
+                f"{name} {value:.4g}" for name, value in row.items() if name not in ("step", "seed")
+            )
+            for seed, row in last.items()
+        },
+        "written": ", ".join(str(path) for path in outputs),
+    }
+
+
+def _algo_config(cls: type, config: TrainPolicyConfig) -> StrictConfig:
+    """The algorithm's config from `algo_config`, with --steps as its steps (fqi-rf: iterations) and
+    --compile as its compile (gradient learners; the others have no compiled step)."""
+    values = dict(config.algo_config)
+    fields = cls.config_class.model_fields
+    if config.steps is not None:
+        values.update({key: config.steps for key in LENGTH_FIELDS if key in fields})
+    if config.compile is not None and "compile" in fields:
+        values["compile"] = config.compile
+    try:
+        return cls.config_class.model_validate(values)
+    except pydantic.ValidationError as error:
+        raise format_validation_error(error, f"algo_config of {config.algo}") from None
+
+
+def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
+    """--data, else the relabelled table when it has the reward column, else (terminal, hand) data/train."""
+    if config.data is not None:
+        if not config.data.is_file():
+            raise UserInputError(f"--data {config.data}: not found")
+        return config.data
+    column = reward_column(config.reward)
+    table = run.table_with_column("train", column)
+    if table is not None:
+        return table
+    relabelled = run.split("train", relabelled=True)
+    if config.reward in ("terminal", "hand"):
+        return run.require(run.split("train"), "preprocess")
+    if relabelled.is_file():
+        raise UserInputError(
+            f"--reward {config.reward}: {relabelled} has no column {column}; "
+            f"run `sepsis-rl relabel --run {run.root}` for that reward first"
+        )
+    return run.require(relabelled, "relabel")
+
+
+def _fit_stacked(
+    cls,
+    algo_config,
+    config: TrainPolicyConfig,
+    run: RunFolder,
+    transitions,
+    device,
+    quiet,
+    state_columns: list[str],
+):
+    """Fit the stack; with --select / --keep-checkpoints, score and keep each checkpoint's policies.
+    Returns the policies (each seed's selected step, else the last), whether compiled, the scores."""
+    resume_from, save_checkpoint = _checkpoint(algo_config, config, run, config.seeds, device)
+    scorer = _validation_scorer(config, run, state_columns, device) if config.select != "none" else None
+    learner = cls(algo_config, seeds=config.seeds, device=device)
+    selection = _SelectionState(config.seeds, resume_from)
+
+    def visit(step: int) -> None:
+        """Score and keep the policies of this step; not on the test split."""
+        for policy in learner.split():
+            if config.keep_checkpoints:
+                _write_policy(
+                    policy,
+                    config,
+                    run,
+                    state_columns,
+                    None,
+                    None,
+                    folder=run.policies
+                    / policy_name(config.stem, policy.seed)
+                    / "checkpoints"
+                    / f"step-{step}",
+                )
+            if scorer is not None:
+                selection.add(policy, scorer.score(policy, step))
+
+    def on_checkpoint(state: dict[str, Any]) -> None:
+        visit(state["step"])
+        save_checkpoint({**state, "selection": selection.state_dict()})
+
+    with progress_bar(f"train {config.algo}", total=algo_config.steps, quiet=quiet) as progress:
+        learner.fit(
+            transitions, N_ACTIONS, progress=progress, on_checkpoint=on_checkpoint, resume_from=resume_from
+        )
+    if scorer is None and not config.keep_checkpoints:
+        return learner.split(), learner.compiled_, {}
+    visit(algo_config.steps)
+    policies = learner.split()
+    if scorer is None:
+        return policies, learner.compiled_, {}
+    return [selection.best_policy(policy, scorer) for policy in policies], learner.compiled_, selection.scores
+
+
+class _SelectionState:
+    """Each seed's checkpoint scores and the weights of every scored step (kept in the checkpoint
+    file, so a resumed run selects among the steps before the interruption too)."""
+
+    def __init__(self, seeds: list[int], resume_from: dict[str, Any] | None) -> None:
+        self.scores: dict[int, list[CheckpointScore]] = {seed: [] for seed in seeds}
+        self.weights: dict[int, dict[int, dict[str, torch.Tensor]]] = {seed: {} for seed in seeds}
+        if resume_from is not None and "selection" in resume_from:
+            saved = resume_from["selection"]
+            for seed in seeds:
+                self.scores[seed] = [CheckpointScore(**row) for row in saved["scores"][str(seed)]]
+                self.weights[seed] = {
+                    int(step): weights for step, weights in saved["weights"][str(seed)].items()
+                }
+
+    def add(self, policy, score: CheckpointScore) -> None:
+        self.scores[policy.seed].append(score)
+        self.weights[policy.seed][score.step] = {
+            name: tensor.detach().cpu().clone() for name, tensor in policy.weights().items()
+        }
+
+    def best_policy(self, policy, scorer: ValidationScorer):
+        best = scorer.best(self.scores[policy.seed])
+        self.scores[policy.seed] = [
+            dataclasses.replace(score, kept=score.step == best.step) for score in self.scores[policy.seed]
+        ]
+        selected = type(policy).from_weights(
+            policy.config,
+            policy.seed,
+            policy.state_dim_,
+            policy.n_actions,
+            self.weights[policy.seed][best.step],
+            policy.device,
+        )
+        selected.curve_ = policy.curve_
+        return selected
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "scores": {str(seed): [vars(score) for score in scores] for seed, scores in self.scores.items()},
+            "weights": {
+                str(seed): {str(step): weights for step, weights in by_step.items()}
+                for seed, by_step in self.weights.items()
+            },
+        }
+
+
+def _validation_scorer(
+    config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], device
+) -> ValidationScorer:
+    """pi_b and FQE read train and val only, each with the real outcome reward."""
+    from pipelines.stages.evaluate import logged_steps
+
+    splits = {}
+    for name in ("train", "val"):
+        path = run.require(run.split(name), "preprocess")
+        splits[name] = logged_steps(pd.read_parquet(path), path, state_columns, "reward_terminal")
+    physician = fit_run_physician(
+        run, splits["train"], splits["val"], KNNBehaviourConfig(), device=str(device)
+    )
+    return ValidationScorer(
+        config.select,
+        splits["train"],
+        splits["val"],
+        physician,
+        seed=config.seeds[0],
+        device=str(device),
+        fqe_config=config.fqe,
+    )
+
+
+def _kept(scores: list[CheckpointScore]) -> CheckpointScore | None:
+    return next((score for score in scores if score.kept), None)
+
+
+def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, transitions, quiet):
+    # every seed's checkpoint is read (and refused) before the first fit
+    checkpoints = [_checkpoint(algo_config, config, run, [seed], "cpu") for seed in config.seeds]
+    policies = []
+    for seed, (resume_from, save_checkpoint) in zip(config.seeds, checkpoints):
+        with progress_bar(
+            f"{config.algo} seed {seed}", total=1, quiet=quiet
+        ) as progress:  # fit sets the total
+            policies.append(
+                cls(algo_config, seeds=[seed]).fit(
+                    transitions,
+                    N_ACTIONS,
+                    progress=progress,
+                    on_checkpoint=save_checkpoint,
+                    resume_from=resume_from,
+                )
+            )
+    return policies
+
+
+def _checkpoint(
+    algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: list[int], device
+) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
+    """The checkpoint of these seeds: the state to resume from (None: start afresh) and the function
+    that saves a state there, atomically, with the settings a resume must share."""
+    path = run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
+    resume_from, save_checkpoint = checkpoint(path, _resumable(algo_config), config.resume, device)
+    if resume_from is not None:
+        asked = next((getattr(algo_config, key) for key in LENGTH_FIELDS if hasattr(algo_config, key)), None)
+        if asked is not None and resume_from["step"] >= asked:  # what its last step learned is not in it
+            raise UserInputError(
+                f"--resume: {path} is after step {resume_from['step']}; ask for more "
+                f"--steps than {asked}, or rerun without --resume to start again"
+            )
+    return resume_from, save_checkpoint
+
+
+def _resumable(algo_config) -> dict[str, Any]:
+    """The settings a checkpoint must share with the run that resumes it: all but the run's length
+    (more steps or iterations may be asked) and compile (a speed choice; the numbers agree to rounding)."""
+    return algo_config.model_dump(mode="json", exclude={*LENGTH_FIELDS, "compile"})
+
+
+def _write_policy(
+    policy,
+    config: TrainPolicyConfig,
+    run: RunFolder,
+    state_columns: list[str],
+    data_path: Path | None,
+    scores: list[CheckpointScore] | None,
+    folder: Path | None = None,
+) -> Path:
+    """The policy folder; a checkpoint's folder (given) gets the weights and training.json only."""
+    name = policy_name(config.stem, policy.seed)
+    final = folder is None
+    folder = folder or run.policies / name
+    policy.save(folder)
+    description = {
+        "algo": config.algo,
+        "reward": config.reward,
+        "reward_column": reward_column(config.reward),
+        "seed": policy.seed,
+        "state_columns": state_columns,
+        "data": str(data_path) if data_path is not None else None,
+    }
+    if scores:
+        description["selected_by"] = config.select
+        description["selected_step"] = next(score.step for score in scores if score.kept)
+    write_json(folder / "training.json", description)
+    if final:
+        curve = pd.DataFrame(policy.curve_)
+        write_table(folder / "curve.csv", curve)
+        save_figure(folder / "curve.png", _curve_figure(curve, name))
+        if scores:
+            write_table(folder / "selection.csv", pd.DataFrame([vars(score) for score in scores]))
+    return folder
+
+
+def _curve_figure(curve: pd.DataFrame, title: str):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = [column for column in curve.columns if column not in ("step", "seed")]
+    figure, axes = plt.subplots(1, len(metrics), figsize=(4.5 * len(metrics), 3.2), squeeze=False)
+    for axis, metric in zip(axes[0], metrics):
+        axis.plot(curve["step"], curve[metric], marker="." if len(curve) < 20 else None)
+        axis.set_xlabel("step")
+        axis.set_ylabel(metric)
+        axis.grid(alpha=0.3)
+    figure.suptitle(title)
+    return figure

@@ -1,0 +1,584 @@
+"""`experiment`: the paper's experiments as one resumable grid, run on a local process pool or Ray.
+
+A TOML file (pipelines/configs/paper.toml, paper_small.toml) names the stages' settings and a list
+of blocks, one per table or figure of the paper; each block is a small product of algorithms,
+rewards, noise levels n, (eta1, eta2) pairs and episodic-return definitions. A **cell** is one
+(reward setting, algorithm, reward, seed): `train-policy` for that seed, then `evaluate` of that
+policy with WDR and the simulator's ground truth, with the stages' own functions. Cells that
+several blocks share (Figure 3's d3qn-ec/preference is Table 1's n = 0) run once.
+
+The run folder (`--run DIR`):
+
+    DIR/data/ ...                       preprocess, once per grid
+    DIR/policies/, DIR/eval/            the cells on a logged reward (terminal, hand): no reward model
+    DIR/settings/<setting>/             one run folder per reward setting (episodic, n, eta1, eta2):
+                                        data/ links to DIR/data, its own reward/ and data/relabelled/
+                                        (fit-reward of the methods its cells need, relabel: once), and
+                                        the policies/ and eval/ of its cells
+    DIR/experiment/grid.json            the grid's config
+    DIR/experiment/stages/*.json        each shared stage's key: done when it matches
+    DIR/experiment/cells/<cell id>.json each cell's result (or error) with its key
+    DIR/experiment/results.parquet      one row per cell; curves.parquet: checkpoints along training
+
+A cell id is `<setting>/<algo>-<reward>-s<seed>` (`<algo>-<reward>-s<seed>` on a logged reward).
+A cell whose stored key matches (a hash of every setting it depends on, upstream stages included)
+is skipped, so an interrupted grid resumes; a failed cell is stored with its error and run again
+next time; the others go on.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import shutil
+import time
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import pandas as pd
+import pydantic
+import torch
+
+from pipelines.run.artifacts import RunFolder, write_json, write_parquet
+from pipelines.run.behaviour_cache import fit_run_physician
+from pipelines.run.progress import progress_bar
+from pipelines.stages.evaluate import EvaluateConfig, logged_steps, paper_protocol, run_evaluate
+from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.relabel import RelabelConfig, run_relabel
+from pipelines.stages.train_policy import (
+    AlgoName,
+    RewardName,
+    TrainPolicyConfig,
+    policy_name,
+    run_train_policy,
+)
+from pipelines.studies.executors import LocalExecutor, RayExecutor
+from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
+from sepsis_rl.cohort.simulator import rollout
+from sepsis_rl.config import StrictConfig
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.evaluation.plots import action_counts
+from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.policy import ALGORITHMS, load_policy
+from sepsis_rl.policy.trainer import GradientLearner
+
+LOGGED_REWARDS = ("terminal", "hand")  # in the data from preprocess: no reward model, no setting
+# the fitted model behind each learned reward column (ircr and uniform need only R_ep, but relabel
+# needs one fitted model: they get the cheaper RRD)
+REWARD_MODEL = {
+    "preference": "preference",
+    "preference-norm": "preference",
+    "rrd-biased": "rrd-biased",
+    "rrd-unbiased": "rrd-unbiased",
+    "ircr": None,
+    "uniform": None,
+}
+FALLBACK_MODEL = "rrd-unbiased"
+SHARED_DATA = ("train.parquet", "val.parquet", "test.parquet", "transform.json", "report.json")
+
+
+class RewardSetting(StrictConfig):
+    """What a reward model is fitted on: R_ep's definition, its training noise and the label thresholds."""
+
+    episodic: Literal["terminal", "hand-sum"] = "terminal"
+    noise: float = pydantic.Field(0.0, ge=0)
+    eta1: float = 0.3
+    eta2: float = 0.7
+
+    @property
+    def id(self) -> str:
+        return f"{self.episodic}-n{self.noise:g}-eta{self.eta1:g}-{self.eta2:g}"
+
+
+class Block(StrictConfig):
+    """One table or figure of the paper: every algorithm x reward x n x (eta1, eta2) x episodic x seed."""
+
+    name: str = pydantic.Field(description="the table or figure it feeds (figure3, table1, table6, table7)")
+    algos: list[AlgoName] = pydantic.Field(min_length=1, description="the learners")
+    rewards: list[RewardName] = pydantic.Field(min_length=1, description="the reward columns learned from")
+    noise: list[float] = pydantic.Field([0.0], min_length=1, description="n of the training R_ep's noise")
+    etas: list[tuple[float, float]] = pydantic.Field(
+        [(0.3, 0.7)], min_length=1, description="(eta1, eta2) label thresholds of the preference model"
+    )
+    episodic: list[Literal["terminal", "hand-sum"]] = pydantic.Field(
+        ["terminal"], min_length=1, description="R_ep: the terminal reward or the clipped sum of reward_hand"
+    )
+    curves: list[str] = pydantic.Field(
+        [], description="<algo>-<reward> whose checkpoints are evaluated along training (Figure 7)"
+    )
+
+
+class ExperimentConfig(StrictConfig):
+    preprocess: PreprocessConfig = pydantic.Field(
+        PreprocessConfig(), description="the simulated cohort (input must stay empty: ground truth)"
+    )
+    fit_reward: FitRewardConfig = pydantic.Field(
+        FitRewardConfig(),
+        description="every reward model's training; method, noise, eta and episodic come from the grid",
+    )
+    steps: int = pydantic.Field(
+        70_000, gt=0, description="gradient steps of every gradient learner (Table 5)"
+    )
+    algo_configs: dict[str, dict[str, Any]] = pydantic.Field(
+        {}, description="each algorithm's own settings, by --algo name (e.g. fqi-rf's n_trees)"
+    )
+    seeds: list[pydantic.NonNegativeInt] = pydantic.Field([0], min_length=1, description="one cell per seed")
+    evaluate: EvaluateConfig = pydantic.Field(
+        EvaluateConfig(ground_truth=True),
+        description="each cell's evaluation (policies and name are the cell's)",
+    )
+    curve_patients: int = pydantic.Field(500, gt=0, description="new patients per checkpoint (Figure 7)")
+    device: str = pydantic.Field("cpu", description="every stage's device: auto, cpu, cuda or cuda:N")
+    cpus_per_cell: float = pydantic.Field(1.0, gt=0, description="CPUs a Ray task asks for")
+    gpus_per_cell: float = pydantic.Field(0.0, ge=0, description="GPUs a Ray task asks for")
+    blocks: list[Block] = pydantic.Field(min_length=1, description="the tables and figures")
+
+    @pydantic.field_validator("algo_configs")
+    @classmethod
+    def _known_algos(cls, value: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+        unknown = sorted(set(value) - set(ALGORITHMS))
+        if unknown:
+            raise ValueError(
+                f"unknown algorithm(s) {', '.join(unknown)}; choose from {', '.join(ALGORITHMS)}"
+            )
+        return value
+
+    @pydantic.model_validator(mode="after")
+    def _simulated(self) -> ExperimentConfig:
+        if self.preprocess.input is not None and self.evaluate.ground_truth:
+            raise ValueError(
+                "preprocess.input: the grid's ground truth needs the simulated cohort (leave it out)"
+            )
+        return self
+
+
+class Cell(StrictConfig):
+    setting: RewardSetting | None  # None: a logged reward, trained in DIR itself
+    algo: str
+    reward: str
+    seed: int
+    curve: bool = False
+    blocks: list[str] = []
+
+    @property
+    def stem(self) -> str:
+        return f"{self.algo}-{self.reward}"
+
+    @property
+    def name(self) -> str:
+        return policy_name(self.stem, self.seed)
+
+    @property
+    def id(self) -> str:
+        return self.name if self.setting is None else f"{self.setting.id}/{self.name}"
+
+
+def grid_cells(config: ExperimentConfig) -> list[Cell]:
+    """Every block's cells, each once (in the order first met), with the blocks it belongs to."""
+    cells: dict[str, Cell] = {}
+    for block in config.blocks:
+        for algo in block.algos:
+            for reward in block.rewards:
+                settings = (
+                    [None]
+                    if reward in LOGGED_REWARDS
+                    else [
+                        RewardSetting(episodic=episodic, noise=noise, eta1=eta1, eta2=eta2)
+                        for episodic in block.episodic
+                        for noise in block.noise
+                        for eta1, eta2 in block.etas
+                    ]
+                )
+                for setting in settings:
+                    for seed in config.seeds:
+                        cell = Cell(
+                            setting=setting,
+                            algo=algo,
+                            reward=reward,
+                            seed=seed,
+                            curve=f"{algo}-{reward}" in block.curves,
+                        )
+                        known = cells.setdefault(cell.id, cell)
+                        known.curve = known.curve or cell.curve
+                        if block.name not in known.blocks:
+                            known.blocks = [*known.blocks, block.name]
+    return list(cells.values())
+
+
+# ---- the jobs (module level, so that pool and Ray workers can import them) -----------------------
+class SettingJob(StrictConfig):
+    root: Path
+    setting: RewardSetting
+    methods: list[str]
+    fit_reward: FitRewardConfig
+    device: str
+    key: str
+
+
+class CellJob(StrictConfig):
+    root: Path  # the grid's run folder
+    cell: Cell
+    train: TrainPolicyConfig
+    evaluate: EvaluateConfig
+    curve_patients: int
+    threads: int
+    key: str
+
+
+def setting_folder(root: Path, setting: RewardSetting | None) -> RunFolder:
+    return RunFolder(root if setting is None else root / "settings" / setting.id)
+
+
+def fit_setting(job: SettingJob) -> dict[str, Any]:
+    """fit-reward of each method on this setting's R_ep, then relabel, in the setting's run folder."""
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    root, run = RunFolder(job.root), setting_folder(job.root, job.setting)
+    _link_shared_data(root, run)
+    for method in job.methods:
+        fit = {
+            **job.fit_reward.model_dump(),
+            "method": method,
+            "device": job.device,
+            **job.setting.model_dump(),
+        }
+        run_fit_reward(FitRewardConfig.model_validate(fit), run, quiet=True)
+    run_relabel(RelabelConfig(device=job.device), run, quiet=True)
+    seconds = time.perf_counter() - started
+    write_json(_stage_path(job.root, job.setting.id), {"key": job.key, "wall_seconds": seconds})
+    return {"setting": job.setting.id, "methods": job.methods}
+
+
+def _link_shared_data(root: RunFolder, run: RunFolder) -> None:
+    """The setting reads the grid's preprocessed tables through links (one copy on disk), shares its
+    KNN physician cache, and starts its manifest from the grid's preprocess entry (where the data
+    came from: evaluate's ground truth checks it)."""
+    run.data.mkdir(parents=True, exist_ok=True)
+    for name in SHARED_DATA:
+        link = run.data / name
+        if not link.is_symlink():
+            link.unlink(missing_ok=True)
+            link.symlink_to(Path("../../..") / "data" / name)
+    (root.eval / ".cache").mkdir(parents=True, exist_ok=True)
+    cache = run.eval / ".cache"
+    if not cache.is_symlink():
+        run.eval.mkdir(parents=True, exist_ok=True)
+        shutil.rmtree(cache, ignore_errors=True)
+        cache.symlink_to(Path("../../..") / "eval" / ".cache")
+    stages = json.loads(root.manifest.read_text())["stages"]
+    write_json(run.manifest, {"stages": [entry for entry in stages if entry["stage"] == "preprocess"][-1:]})
+
+
+def run_cell(job: CellJob) -> dict[str, Any]:
+    """Train one seed, evaluate it (WDR, ESS, estimated and true mortality), store the result."""
+    torch.set_num_threads(job.threads)
+    started = time.perf_counter()
+    cell, run = job.cell, setting_folder(job.root, job.cell.setting)
+    run_train_policy(job.train, run, quiet=True)
+    folder = run.policies / cell.name
+    evaluate = job.evaluate.model_copy(update={"policies": [str(folder)], "name": cell.name})
+    run_evaluate(evaluate, run, quiet=True)
+    report = json.loads((run.eval / cell.name / "report.json").read_text())
+    physician, row = report["rows"]
+    wdr = row["estimators"]["wdr"]  # whichever estimator the report leads with
+    truth = row.get("true_mortality_ci", [None, None])
+    steps = pd.read_parquet(run.eval / cell.name / "steps.parquet", columns=["greedy_action"])
+    result = {
+        "wdr": wdr["value"],
+        "wdr_low": wdr["interval"][0],
+        "wdr_high": wdr["interval"][1],
+        "ess": wdr["ess"],
+        "estimator": report["estimator"],
+        "estimated_mortality": row["estimated_mortality"],
+        "true_mortality": row.get("true_mortality"),
+        "true_mortality_low": truth[0],
+        "true_mortality_high": truth[1],
+        "paper_wdr": row.get("paper_wdr"),
+        "physician_wdr": physician["value"],
+        "physician_estimated_mortality": physician["estimated_mortality"],
+        "physician_true_mortality": physician.get("true_mortality"),
+        "greedy_action_counts": action_counts(steps["greedy_action"].to_numpy()).tolist(),
+        "curve": _training_curve(job, run, folder) if cell.curve else [],
+    }
+    result["wall_seconds"] = time.perf_counter() - started
+    write_json(_cell_path(job.root, cell), {"key": job.key, "status": "ok", "result": result})
+    return result
+
+
+def _training_curve(job: CellJob, run: RunFolder, folder: Path) -> list[dict[str, Any]]:
+    """Figure 7: each checkpoint's WDR as the paper computed it (its own Q, the learned reward) and
+    its true mortality (greedy, on `curve_patients` new patients)."""
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    state_columns = transform.state_columns
+    steps = {
+        split: logged_steps(
+            pd.read_parquet(run.split(split)), run.split(split), state_columns, "reward_terminal"
+        )
+        for split in ("train", "val", "test")
+    }
+    physician = fit_run_physician(run, steps["train"], steps["val"], job.evaluate.behaviour)
+    checkpoints = sorted((folder / "checkpoints").glob("step-*"), key=lambda path: int(path.name[5:]))
+    policies = {checkpoint: load_policy(checkpoint) for checkpoint in checkpoints}
+    wdr = paper_protocol(run, policies, physician, steps["train"], steps["test"], state_columns, "cpu")
+    return [
+        {
+            "step": int(checkpoint.name[5:]),
+            "paper_wdr": wdr.get(checkpoint),
+            "true_mortality": rollout(policy, job.curve_patients, job.evaluate.seed, transform).mortality,
+        }
+        for checkpoint, policy in policies.items()
+    ]
+
+
+# ---- the grid --------------------------------------------------------------------------------------
+def _stage_path(root: Path, name: str) -> Path:
+    return root / "experiment" / "stages" / f"{name}.json"
+
+
+def _cell_path(root: Path, cell: Cell) -> Path:
+    return root / "experiment" / "cells" / f"{cell.id}.json"
+
+
+class _Plan:
+    """The keys of the grid's stages and cells, and the jobs they make."""
+
+    def __init__(self, config: ExperimentConfig, root: Path, threads: int) -> None:
+        self.config, self.root, self.threads = config, root, threads
+        self.cells = grid_cells(config)
+        self.preprocess = config.preprocess
+        self.preprocess_key = settings_key({"preprocess": self.preprocess.model_dump(mode="json")})
+        self.physician_key = settings_key(
+            {"data": self.preprocess_key, "behaviour": config.evaluate.behaviour.model_dump(mode="json")}
+        )
+        models: dict[str, tuple[RewardSetting, set[str]]] = {}
+        for cell in self.cells:
+            if cell.setting is not None:
+                models.setdefault(cell.setting.id, (cell.setting, set()))[1].add(REWARD_MODEL[cell.reward])
+        self.settings = {
+            setting_id: self._setting_job(setting, sorted(needed - {None}) or [FALLBACK_MODEL])
+            for setting_id, (setting, needed) in models.items()
+        }
+
+    def _setting_job(self, setting: RewardSetting, methods: list[str]) -> SettingJob:
+        fit = self.config.fit_reward.model_dump(
+            mode="json", exclude={"method", "device", *RewardSetting.model_fields}
+        )
+        key = settings_key(
+            {"data": self.preprocess_key, "setting": setting.model_dump(), "methods": methods, "fit": fit}
+        )
+        return SettingJob(
+            root=self.root,
+            setting=setting,
+            methods=methods,
+            fit_reward=self.config.fit_reward,
+            device=self.config.device,
+            key=key,
+        )
+
+    def cell_job(self, cell: Cell) -> CellJob:
+        config = self.config
+        gradient = issubclass(ALGORITHMS[cell.algo], GradientLearner)
+        algo_config = config.algo_configs.get(cell.algo, {})
+        train = TrainPolicyConfig(
+            algo=cell.algo,
+            reward=cell.reward,
+            seeds=[cell.seed],
+            steps=config.steps if gradient else None,
+            device=config.device,
+            algo_config=algo_config,
+            keep_checkpoints=gradient and cell.curve,
+        )
+        evaluate = config.evaluate.model_copy(update={"device": config.device})
+        upstream = self.settings[cell.setting.id].key if cell.setting else self.preprocess_key
+        key = settings_key(
+            {
+                "upstream": upstream,
+                "train": train.model_dump(mode="json"),
+                "algo_settings": resolved_algo_settings(cell.algo, algo_config),
+                "evaluate": evaluate.model_dump(mode="json", exclude={"policies", "name"}),
+                "curve_patients": config.curve_patients if cell.curve else None,
+            }
+        )
+        return CellJob(
+            root=self.root,
+            cell=cell,
+            train=train,
+            evaluate=evaluate,
+            curve_patients=config.curve_patients,
+            threads=self.threads,
+            key=key,
+        )
+
+
+def run_experiment(
+    config: ExperimentConfig,
+    run: RunFolder,
+    executor: LocalExecutor | RayExecutor,
+    only: str | None = None,
+    dry_run: bool = False,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Run every cell of the grid (those matching `only`, comma-separated globs) not done yet, seed by
+    seed, after the shared stages they need; write the results table. With `dry_run`, only say what is done and what would run."""
+    threads = int(executor.cpus) if isinstance(executor, RayExecutor) else 1
+    plan = _Plan(config, run.root, max(1, threads))
+    globs = only.split(",") if only is not None else ["*"]
+    cells = [cell for cell in plan.cells if any(fnmatch.fnmatch(cell.id, glob) for glob in globs)]
+    if not cells:
+        raise UserInputError(f"--only {only}: matches none of the grid's {len(plan.cells)} cells")
+    jobs = {cell.id: plan.cell_job(cell) for cell in cells}
+    done = {cell_id for cell_id, job in jobs.items() if _finished(job)}
+    # seed by seed: an interrupted grid has every table at the same number of seeds
+    todo = sorted((jobs[cell.id] for cell in cells if cell.id not in done), key=lambda job: job.cell.seed)
+    settings = {job.cell.setting.id: plan.settings[job.cell.setting.id] for job in todo if job.cell.setting}
+    stale_settings = [
+        job
+        for job in settings.values()
+        if stored_if_current(_stage_path(run.root, job.setting.id), job.key) is None
+    ]
+    preprocess_done = stored_if_current(_stage_path(run.root, "preprocess"), plan.preprocess_key) is not None
+    if dry_run:
+        return {
+            "preprocess": "done" if preprocess_done else "to run",
+            **{
+                f"reward setting {job.setting.id}": "to run (" + ", ".join(job.methods) + ")"
+                for job in stale_settings
+            },
+            **{cell_id: "done" if cell_id in done else "to run" for cell_id in jobs},
+            "cells": f"{len(jobs)} ({len(done)} done, {len(todo)} to run)",
+        }
+    write_json(run.root / "experiment" / "grid.json", config.model_dump(mode="json"))
+    if todo and not preprocess_done:
+        run_preprocess(plan.preprocess, run, quiet)
+        write_json(_stage_path(run.root, "preprocess"), {"key": plan.preprocess_key})
+    if todo and stored_if_current(_stage_path(run.root, "physician"), plan.physician_key) is None:
+        _cache_physician(config.evaluate, run, quiet)
+        write_json(_stage_path(run.root, "physician"), {"key": plan.physician_key})
+    failed: dict[str, str] = {}
+    if stale_settings:
+        with progress_bar("reward settings", total=len(stale_settings), quiet=quiet) as progress:
+            for index, (job, outcome) in enumerate(executor.map(fit_setting, stale_settings)):
+                if outcome.error is not None:
+                    failed[job.setting.id] = outcome.error
+                progress(index + 1, failed=len(failed))
+    blocked = [job for job in todo if job.cell.setting is not None and job.cell.setting.id in failed]
+    for job in blocked:
+        _store_failure(job, f"reward setting {job.cell.setting.id} failed: {failed[job.cell.setting.id]}")
+    runnable = [job for job in todo if job not in blocked]
+    cell_failures = 0
+    with progress_bar("experiment cells", total=len(runnable), quiet=quiet) as progress:
+        for index, (job, outcome) in enumerate(executor.map(run_cell, runnable)):
+            if outcome.error is not None:
+                _store_failure(job, outcome.error)
+                cell_failures += 1
+            _write_tables(plan, run.root)  # after every cell: an interrupted grid has its table too
+            progress(index + 1, failed=cell_failures)
+    results = _write_tables(plan, run.root)
+    errors = results[results["status"] == "failed"] if len(results) else results
+    return {
+        "cells": f"{len(jobs)} ({len(done)} already finished and skipped, {len(todo)} run)",
+        "failed": len(errors),
+        **{f"failed {row.cell}": row.error for row in errors.itertuples()},
+        "results": str(run.root / "experiment" / "results.parquet"),
+    }
+
+
+def _write_tables(plan: _Plan, root: Path) -> pd.DataFrame:
+    """DIR/experiment/results.parquet and curves.parquet from the stored cells; the results."""
+    results, curves = results_table(plan, root)
+    write_parquet(root / "experiment" / "results.parquet", results)
+    write_parquet(root / "experiment" / "curves.parquet", curves)
+    return results
+
+
+def _finished(job: CellJob) -> bool:
+    stored = stored_if_current(_cell_path(job.root, job.cell), job.key)
+    return stored is not None and stored["status"] == "ok"
+
+
+def _store_failure(job: CellJob, error: str) -> None:
+    write_json(_cell_path(job.root, job.cell), {"key": job.key, "status": "failed", "error": error})
+
+
+def _cache_physician(evaluate: EvaluateConfig, run: RunFolder, quiet: bool) -> None:
+    """The KNN physician's neighbour counts of every split a cell's evaluate reads, searched once
+    here rather than by the first cells at the same time."""
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    steps = {
+        split: logged_steps(
+            pd.read_parquet(run.split(split)),
+            run.split(split),
+            transform.state_columns,
+            f"reward_{evaluate.eval_reward}",
+        )
+        for split in ("train", "val", "test")
+    }
+    physician = fit_run_physician(run, steps["train"], steps["val"], evaluate.behaviour, quiet=quiet)
+    physician.counts("test", steps["test"])
+    if evaluate.form.needs_behaviour and evaluate.wdr and evaluate.q_model == "fqe":
+        physician.counts("train", steps["train"])
+
+
+RESULT_COLUMNS = (
+    "wdr",
+    "wdr_low",
+    "wdr_high",
+    "ess",
+    "estimated_mortality",
+    "true_mortality",
+    "true_mortality_low",
+    "true_mortality_high",
+    "paper_wdr",
+    "physician_wdr",
+    "physician_estimated_mortality",
+    "physician_true_mortality",
+    "wall_seconds",
+)
+
+
+def results_table(plan: _Plan, root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """One row per cell of the grid with a stored result of its current key; the curves' rows."""
+    rows, curves = [], []
+    for cell in plan.cells:
+        job = plan.cell_job(cell)
+        stored = stored_if_current(_cell_path(root, cell), job.key)
+        if stored is None:
+            continue
+        setting = cell.setting or RewardSetting()
+        described = {
+            "cell": cell.id,
+            "blocks": ",".join(cell.blocks),
+            "setting": cell.setting.id if cell.setting else "logged",
+            "episodic": setting.episodic if cell.setting else None,
+            "noise": setting.noise if cell.setting else None,
+            "eta1": setting.eta1 if cell.setting else None,
+            "eta2": setting.eta2 if cell.setting else None,
+            "algo": cell.algo,
+            "reward": cell.reward,
+            "seed": cell.seed,
+            "steps": job.train.steps,
+            "policy_form": job.evaluate.policy_form,
+        }
+        result = stored.get("result", {})
+        rows.append(
+            {
+                **described,
+                "status": stored["status"],
+                "error": stored.get("error"),
+                **{column: result.get(column, np.nan) for column in RESULT_COLUMNS},
+                "greedy_action_counts": result.get("greedy_action_counts"),
+            }
+        )
+        curves += [
+            {"cell": cell.id, "algo": cell.algo, "reward": cell.reward, "seed": cell.seed, **point}
+            for point in result.get("curve", [])
+        ]
+    results = pd.DataFrame(rows)
+    for column in RESULT_COLUMNS:  # None (no ground truth, no paper protocol) -> NaN, one dtype
+        if column in results:
+            results[column] = pd.to_numeric(results[column], errors="coerce")
+    return results, pd.DataFrame(
+        curves, columns=["cell", "algo", "reward", "seed", "step", "paper_wdr", "true_mortality"]
+    )

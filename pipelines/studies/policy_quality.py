@@ -1,0 +1,747 @@
+"""Regenerate reports/policy_quality.md and reports/figures/policy_quality_*.png: true mortality of
+every learner and reward on the simulator, with the diagnostics that explain the ranking.
+
+    .venv/bin/python -m pipelines.studies.policy_quality [--config FILE.toml] [--run DIR] [--out reports]
+
+One simulated run (preprocess, the preference and RRD reward models, relabel) is made in `--run`
+when it is not there. Then every variant (the algo x reward grid with each algorithm's defaults,
+and the ablation rows, each one knob away from a default) is trained with `train-policy` on the
+run's train split, 3 seeds, and each seed's greedy policy is rolled out in the simulator on the
+same new patients (common random numbers), beside the physician, `ObservationRule`, no treatment
+and the oracle. On the test split: the diagnostics of `sepsis_rl.evaluation.diagnostics` against
+the KNN physician policy (k by validation log-likelihood). Along training: each checkpoint's
+policy (`--keep-checkpoints`) is rolled out on fewer patients, for the variants in `curves`.
+
+Resumable: each variant's results go to DIR/quality/<variant>.json with the settings they were
+made with, and a rerun skips every variant whose settings are unchanged.
+"""
+
+from __future__ import annotations
+
+import fnmatch
+import json
+import tomllib
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import pydantic
+
+from pipelines.run.artifacts import (
+    RunFolder,
+    report_arguments,
+    save_figure,
+    write_json,
+    write_table,
+    write_text,
+)
+from pipelines.run.behaviour_cache import fit_run_physician
+from pipelines.run.progress import progress_bar
+from pipelines.run.selection import Selector
+from pipelines.stages.evaluate import logged_steps
+from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.relabel import RelabelConfig, run_relabel
+from pipelines.stages.train_policy import TrainPolicyConfig, policy_name, run_train_policy
+from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
+from pipelines.studies.simulator_report import ObservationRule
+from sepsis_rl.cohort.simulator import rollout
+from sepsis_rl.config import StrictConfig
+from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
+from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
+from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.policy import ALGORITHMS, load_policy, reward_column
+from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.trainer import GradientLearner
+
+REFERENCES = ("physician", "observation rule", "no-treatment", "oracle")
+
+
+class Variant(StrictConfig):
+    name: str  # policy folder stem
+    algo: str
+    reward: str
+    knob: str = "default"  # what the ablation changes, for the report
+    algo_config: dict[str, Any] = {}
+    select: Selector = "none"
+    steps: int | None = None  # gradient steps; None: the report's `steps`
+    ensemble: bool = False  # also roll out the seeds' ensemble (the mean Q of the seeds, see SeedEnsemble)
+    against: str | None = None  # the variant it is compared with; None: the grid's <algo>-<reward>
+
+
+class PolicyQualityConfig(StrictConfig):
+    patients: int = pydantic.Field(5000, gt=0, description="simulated stays of the run")
+    seed: int = pydantic.Field(0, ge=0, description="cohort and split seed")
+    reward_steps: int = pydantic.Field(
+        5000, gt=0, description="fit-reward steps (preference and rrd-unbiased)"
+    )
+    algos: list[str] = list(ALGORITHMS)
+    rewards: list[str] = ["terminal", "hand", "preference", "ircr", "rrd-unbiased"]
+    seeds: list[int] = [0, 1, 2]
+    steps: int = pydantic.Field(20_000, gt=0, description="gradient steps of every gradient learner")
+    algo_configs: dict[str, dict[str, Any]] = {}  # per algo, e.g. fewer trees for fqi-rf
+    algo_seeds: dict[str, list[int]] = {}  # per algo, where `seeds` would take too long (fqi-rf)
+    ablations: list[Variant] = []
+    curves: list[str] = []  # variant names whose checkpoints are rolled out along training
+    ensembles: list[str] = []  # grid variants whose seed ensemble is rolled out too
+    rollout_patients: int = pydantic.Field(
+        4000, gt=0, description="new patients per policy (common random numbers)"
+    )
+    rollout_seed: int = pydantic.Field(1, ge=0, description="which new patients")
+    curve_patients: int = pydantic.Field(1000, gt=0, description="new patients per checkpoint")
+    device: str = "cpu"
+
+    def baselines(self) -> dict[str, str]:
+        """Each variant's (and seed ensemble's) comparison in the report."""
+        baselines = {}
+        for variant in self.grid():
+            baselines[variant.name] = variant.against or f"{variant.algo}-{variant.reward}"
+            if variant.ensemble:
+                baselines[f"{variant.name}-ensemble"] = variant.name
+        return baselines
+
+    def grid(self) -> list[Variant]:
+        """Every algo x reward with the algorithm's defaults; bc ignores the reward, so it runs once."""
+        variants = []
+        for algo in self.algos:
+            for reward in self.rewards[:1] if algo == "bc" else self.rewards:
+                name = f"{algo}-{reward}"
+                variants.append(
+                    Variant(
+                        name=name,
+                        algo=algo,
+                        reward=reward,
+                        algo_config=self.algo_configs.get(algo, {}),
+                        ensemble=name in self.ensembles,
+                    )
+                )
+        return variants + list(self.ablations)
+
+
+def main() -> None:
+    args = report_arguments(
+        __doc__, "policy_quality", "train and roll out only the variants matching this glob"
+    )
+    config = PolicyQualityConfig.model_validate(tomllib.loads(args.config.read_text()))
+    command = f".venv/bin/python -m pipelines.studies.policy_quality --config {args.config} --run {args.run} --out {args.out}"
+    build_report(config, RunFolder(args.run), args.out, command, args.quiet, args.only)
+
+
+def build_report(
+    config: PolicyQualityConfig,
+    run: RunFolder,
+    out: Path,
+    command: str,
+    quiet: bool = False,
+    only: str | None = None,
+) -> Path | None:
+    """Run every variant not done yet and write the report; with `only`, just those variants (no report)."""
+    prepare_run(config, run, quiet)
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    references = reference_results(config, run, transform)
+    context = _DiagnosticContext(run, transform)
+    rows, curves = [], []
+    for variant in config.grid():
+        if only is not None and not fnmatch.fnmatch(variant.name, only):
+            continue
+        result = variant_results(config, variant, run, transform, context, quiet)
+        rows += result["seeds"]
+        curves += result["curve"]
+    if only is not None:
+        return None
+    seeds = pd.DataFrame(rows)
+    write_table(run.root / "quality" / "seeds.csv", seeds)
+    report = render(config, seeds, pd.DataFrame(curves), references, run, out, command)
+    return write_text(out / "policy_quality.md", report)
+
+
+def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> None:
+    """preprocess, fit-reward (preference, rrd-unbiased) and relabel, where not done yet."""
+    if not run.split("train").is_file():
+        run_preprocess(PreprocessConfig(patients=config.patients, seed=config.seed), run, quiet)
+    for method in ("preference", "rrd-unbiased"):
+        if not (run.reward / method / "model.pt").is_file():
+            run_fit_reward(
+                FitRewardConfig(
+                    method=method, steps=config.reward_steps, seed=config.seed, device=config.device
+                ),
+                run,
+                quiet,
+            )
+    if not run.split("test", relabelled=True).is_file():
+        run_relabel(RelabelConfig(device=config.device), run, quiet)
+
+
+def reference_results(
+    config: PolicyQualityConfig, run: RunFolder, transform: CohortTransform
+) -> dict[str, dict]:
+    path = run.root / "quality" / "references.json"
+    settings = {"patients": config.rollout_patients, "seed": config.rollout_seed}
+    if path.is_file() and json.loads(path.read_text())["settings"] == settings:
+        return json.loads(path.read_text())["results"]
+    policies = {
+        "physician": "physician",
+        "observation rule": ObservationRule(transform),
+        "no-treatment": "no-treatment",
+        "oracle": "oracle",
+    }
+    results = {
+        name: rollout(policy, config.rollout_patients, config.rollout_seed, transform).to_dict()
+        for name, policy in policies.items()
+    }
+    write_json(path, {"settings": settings, "results": results})
+    return results
+
+
+class _DiagnosticContext:
+    """The test split and the KNN pi_b of its states (fitted on train, k by val), computed once."""
+
+    def __init__(self, run: RunFolder, transform: CohortTransform) -> None:
+        self.frame = pd.read_parquet(run.split("test", relabelled=True))
+        steps = {
+            name: logged_steps(
+                pd.read_parquet(run.split(name, relabelled=True)),
+                run.split(name),
+                transform.state_columns,
+                "reward_terminal",
+            )
+            for name in ("train", "val", "test")
+        }
+        physician = fit_run_physician(run, steps["train"], steps["val"], KNNBehaviourConfig())
+        self.states, self.actions = steps["test"].states, steps["test"].actions
+        self.pi_b = physician.probabilities("test", steps["test"])
+        self.layout = steps["test"].layout
+
+    def diagnose(self, policy, reward: str) -> dict[str, Any]:
+        """On the test split, with the logged stays' returns on the policy's own reward."""
+        returns = returns_to_go(self.frame[reward_column(reward)].to_numpy(np.float64), self.layout)
+        return diagnose(policy, self.states, self.actions, returns, self.pi_b).to_dict()
+
+
+def variant_results(
+    config: PolicyQualityConfig,
+    variant: Variant,
+    run: RunFolder,
+    transform: CohortTransform,
+    context: _DiagnosticContext,
+    quiet: bool,
+) -> dict[str, list[dict]]:
+    """Train (3 seeds), roll out and diagnose one variant, or read its results when unchanged."""
+    path = run.root / "quality" / f"{variant.name}.json"
+    gradient = issubclass(ALGORITHMS[variant.algo], GradientLearner)
+    seeds = config.algo_seeds.get(variant.algo, config.seeds)
+    steps = (variant.steps or config.steps) if gradient else None
+    # the algorithm's settings with its defaults filled in: a changed default makes the results stale
+    resolved = resolved_algo_settings(variant.algo, variant.algo_config)
+    settings = {
+        "variant": variant.model_dump(
+            mode="json", exclude={"against"}
+        ),  # `against` only places it in the report
+        "algo_settings": resolved,
+        "seeds": seeds,
+        "steps": steps,
+        "patients": config.rollout_patients,
+        "rollout_seed": config.rollout_seed,
+        "curve": variant.name in config.curves,
+        "curve_patients": config.curve_patients,
+    }
+    key = settings_key(settings)
+    stored = stored_if_current(path, key)
+    if stored is not None:
+        return stored["results"]
+    train = TrainPolicyConfig(
+        algo=variant.algo,
+        reward=variant.reward,
+        seeds=seeds,
+        name=variant.name,
+        steps=steps,
+        device=config.device,
+        algo_config=variant.algo_config,
+        select=variant.select,
+        keep_checkpoints=gradient and variant.name in config.curves,
+    )
+    run_train_policy(train, run, quiet=quiet)
+    results: dict[str, list[dict]] = {"seeds": [], "curve": []}
+    described = {
+        "variant": variant.name,
+        "algo": variant.algo,
+        "reward": variant.reward,
+        "knob": variant.knob,
+    }
+    with progress_bar(f"roll out {variant.name}", total=len(seeds), quiet=quiet) as progress:
+        for index, seed in enumerate(seeds):
+            folder = run.policies / policy_name(variant.name, seed)
+            policy = load_policy(folder)
+            truth = rollout(policy, config.rollout_patients, config.rollout_seed, transform).to_dict()
+            training = json.loads((folder / "training.json").read_text())
+            results["seeds"].append(
+                {
+                    **described,
+                    "seed": seed,
+                    "mortality": truth["mortality"],
+                    "mortality_low": truth["mortality_ci"][0],
+                    "mortality_high": truth["mortality_ci"][1],
+                    "selected_step": training.get("selected_step"),
+                    **context.diagnose(policy, variant.reward),
+                }
+            )
+            for checkpoint in sorted((folder / "checkpoints").glob("step-*"), key=lambda p: int(p.name[5:])):
+                policy = load_policy(checkpoint)
+                truth = rollout(policy, config.curve_patients, config.rollout_seed, transform).to_dict()
+                results["curve"].append(
+                    {
+                        **described,
+                        "seed": seed,
+                        "step": int(checkpoint.name[5:]),
+                        "mortality": truth["mortality"],
+                        **context.diagnose(policy, variant.reward),
+                    }
+                )
+            progress(index + 1, len(seeds))
+    if variant.ensemble:
+        ensemble = SeedEnsemble(
+            [load_policy(run.policies / policy_name(variant.name, seed)) for seed in seeds]
+        )
+        truth = rollout(ensemble, config.rollout_patients, config.rollout_seed, transform).to_dict()
+        results["seeds"].append(
+            {
+                **described,
+                "variant": f"{variant.name}-ensemble",
+                "knob": "seed ensemble",
+                "seed": -1,
+                "mortality": truth["mortality"],
+                "mortality_low": truth["mortality_ci"][0],
+                "mortality_high": truth["mortality_ci"][1],
+                "selected_step": None,
+                **context.diagnose(ensemble, variant.reward),
+            }
+        )
+    write_json(path, {"key": key, "settings": settings, "results": results})
+    return results
+
+
+class SeedEnsemble(SavedPolicy):
+    """One policy from several seeds of one variant: Q is the seeds' mean; an action is allowed where
+    a majority of the seeds allows it (where no action has a majority, where any seed allows it).
+    SavedPolicy gives the greedy action and softmax over the allowed actions."""
+
+    def __init__(self, policies: list) -> None:
+        self.policies, self.n_actions = policies, policies[0].n_actions
+
+    def q_values(self, states: np.ndarray) -> np.ndarray:
+        return np.mean([policy.q_values(states) for policy in self.policies], axis=0)
+
+    def allowed_actions(self, states: np.ndarray) -> np.ndarray | None:
+        masks = [policy.allowed_actions(states) for policy in self.policies]
+        if any(mask is None for mask in masks):
+            return None
+        votes = np.sum(masks, axis=0)
+        majority = votes * 2 > len(masks)
+        return np.where(majority.any(axis=1, keepdims=True), majority, votes > 0)
+
+
+# the report ------------------------------------------------------------------------------------------------
+
+
+def _percent(value: float) -> str:
+    return f"{100 * value:.1f}%"
+
+
+def _number(value: Any, digits: int = 2) -> str:
+    return (
+        ""
+        if value is None or (isinstance(value, float) and not np.isfinite(value))
+        else f"{value:.{digits}f}"
+    )
+
+
+def summarise(seeds: pd.DataFrame) -> pd.DataFrame:
+    """One row per variant: mean over seeds, the seeds' range and the pooled 95% Wilson interval."""
+    rows = []
+    for name, group in seeds.groupby("variant", sort=False):
+        first = group.iloc[0]
+        rows.append(
+            {
+                "variant": name,
+                "algo": first["algo"],
+                "reward": first["reward"],
+                "knob": first["knob"],
+                "mortality": group["mortality"].mean(),
+                "seed_min": group["mortality"].min(),
+                "seed_max": group["mortality"].max(),
+                **{
+                    column: group[column].mean()
+                    for column in (
+                        "unsupported_share",
+                        "physician_probability",
+                        "mean_greedy_q",
+                        "mean_logged_q",
+                        "mean_return",
+                        "overestimation",
+                        "action_tv",
+                        "agreement",
+                    )
+                },
+            }
+        )
+    return pd.DataFrame(rows)
+
+
+def _reference_line(references: dict[str, dict]) -> str:
+    return ", ".join(
+        f"{name} {_percent(result['mortality'])} "
+        f"[{_percent(result['mortality_ci'][0])}, {_percent(result['mortality_ci'][1])}]"
+        for name, result in references.items()
+    )
+
+
+def render(
+    config: PolicyQualityConfig,
+    seeds: pd.DataFrame,
+    curves: pd.DataFrame,
+    references: dict[str, dict],
+    run: RunFolder,
+    out: Path,
+    command: str,
+) -> str:
+    summary = summarise(seeds)
+    physician = references["physician"]["mortality"]
+    grid = summary[summary["knob"] == "default"]
+    _figures(summary, seeds, curves, references, out / "figures")
+    lines = [
+        "# Policy quality on the simulator: true mortality and why\n",
+        f"Regenerate: `{command}`\n",
+        f"One simulated run of {config.patients:,} stays (seed {config.seed}); every policy trained on its train "
+        f"split ({config.steps:,} gradient steps for the gradient learners; seeds {config.seeds}"
+        + "".join(f", {algo}: seeds {seeds}" for algo, seeds in config.algo_seeds.items())
+        + "".join(f"; {algo} with {settings}" for algo, settings in config.algo_configs.items())
+        + ") and rolled out "
+        f"greedily on the same {config.rollout_patients:,} new patients (seed {config.rollout_seed}). Mortality is "
+        "the mean over seeds; `seeds` is their range; each seed's 95% Wilson interval is in "
+        f"`{run.root}/quality/seeds.csv`. References on the same patients: {_reference_line(references)}.\n",
+        "Diagnostics on the test split against the KNN physician policy: `unsupported` = share of test states "
+        "whose greedy action has pi_b < 0.01; `pi_b(greedy)` = mean physician probability of the greedy action; "
+        "`max-Q` / `logged Q` / `G` = mean Q of the greedy action, of the logged action, and the realised "
+        "discounted return of the logged stays (all on the policy's own reward); `TV` = total variation between "
+        "the greedy and the logged action histograms; `agree` = share of states where greedy = logged.\n",
+        _goal_section(grid, references, run),
+        _findings(summary, physician, config.baselines()),
+        "## Every algorithm x reward, defaults\n",
+        "![true mortality](figures/policy_quality_mortality.png)\n",
+        _pivot(grid, physician),
+        "\n## Diagnostics (defaults)\n",
+        "![diagnostics](figures/policy_quality_diagnostics.png)\n",
+        _diagnostic_table(grid),
+        "\n## Ablations: one knob away from a default\n",
+        _ablation_table(summary, config.baselines()),
+    ]
+    if not curves.empty:
+        lines += [
+            "\n## Along training (checkpoints)\n",
+            f"Each checkpoint's greedy policy on {config.curve_patients:,} new patients (seed "
+            f"{config.rollout_seed}).\n",
+            "![along training](figures/policy_quality_training.png)\n",
+            _curve_table(curves),
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _goal_section(grid: pd.DataFrame, references: dict[str, dict], run: RunFolder) -> str:
+    physician = references["physician"]["mortality"]
+    by_name = grid.set_index("variant")["mortality"]
+    lines = ["## The goals\n", "| goal | measured | met |", "| --- | --- | --- |"]
+    if "d3qn-ec-preference" in by_name:
+        ours = by_name["d3qn-ec-preference"]
+        lines.append(
+            f"| d3qn-ec/preference at least 3 points below the physician ({_percent(physician)}) | "
+            f"{_percent(ours)} ({100 * (ours - physician):+.1f} points) | "
+            f"{'yes' if ours <= physician - 0.03 else 'no'} |"
+        )
+        for other in ("hand", "terminal"):
+            if f"d3qn-ec-{other}" in by_name:
+                theirs = by_name[f"d3qn-ec-{other}"]
+                lines.append(
+                    f"| d3qn-ec/preference no worse than d3qn-ec/{other} | {_percent(ours)} vs "
+                    f"{_percent(theirs)} | {'yes' if ours <= theirs else 'no'} |"
+                )
+    q_learners = grid[grid["algo"] != "bc"]
+    worse = q_learners[q_learners["mortality"] > physician]
+    lines.append(
+        f"| every Q-learner at least level with the physician | {len(worse)} of {len(q_learners)} "
+        f"variants above {_percent(physician)}"
+        + (
+            f" (worst: {worse.sort_values('mortality').iloc[-1]['variant']} "
+            f"{_percent(worse['mortality'].max())})"
+            if len(worse)
+            else ""
+        )
+        + f" | {'yes' if worse.empty else 'no'} |"
+    )
+    metrics_path = run.reward / "preference" / "metrics.json"
+    if metrics_path.is_file():
+        metrics = json.loads(metrics_path.read_text())
+        pairs = [("val_macro_f1", "majority_macro_f1", True), ("val_log_loss", "majority_log_loss", False)]
+        for model_key, majority_key, higher_better in pairs:
+            if model_key in metrics and majority_key in metrics:
+                model, majority = metrics[model_key], metrics[majority_key]
+                beats = model > majority if higher_better else model < majority
+                lines.append(
+                    f"| reward model above the majority label on {model_key} (this cohort) | "
+                    f"{model:.3f} vs {majority:.3f} | {'yes' if beats else 'no'} |"
+                )
+    lines.append("| reward model on a cohort with 20-30% deaths | see reports/reward_quality.md | |")
+    return "\n".join(lines) + "\n"
+
+
+def _findings(summary: pd.DataFrame, physician: float, baselines: dict[str, str]) -> str:
+    """What the numbers below say, computed from them: the best variants, and what each knob did."""
+    grid = summary[summary["knob"] == "default"]
+    best = summary.sort_values("mortality").head(3)
+    lines = [
+        "## What the numbers say\n",
+        "- Best variants: "
+        + ", ".join(f"{row['variant']} {_percent(row['mortality'])}" for _, row in best.iterrows())
+        + f" (physician {_percent(physician)}); {int((grid['mortality'] < physician).sum())} of {len(grid)} "
+        "default variants are below the physician.",
+    ]
+    for reward, group in grid.groupby("reward", sort=False):
+        lines.append(
+            f"- Reward `{reward}`: mean over algorithms {_percent(group['mortality'].mean())}, best "
+            f"{group.sort_values('mortality').iloc[0]['variant']} {_percent(group['mortality'].min())}."
+        )
+    if len(grid) > 2:
+        for column, label in (
+            ("unsupported_share", "the unsupported share"),
+            ("action_tv", "the distance (TV) to the physicians' actions"),
+        ):
+            correlation = grid[[column, "mortality"]].corr(method="spearman").iloc[0, 1]
+            lines.append(
+                f"- Across the default variants, the Spearman correlation of {label} with true mortality "
+                f"is {correlation:+.2f}."
+            )
+    by_name = summary.set_index("variant")
+    for name, row in by_name[by_name["knob"] != "default"].iterrows():
+        baseline = baselines[name]
+        if baseline in by_name.index:
+            change = 100 * (row["mortality"] - by_name.loc[baseline, "mortality"])
+            lines.append(
+                f"- {row['knob']} ({name} against {baseline}): {change:+.1f} points, unsupported share "
+                f"{_percent(by_name.loc[baseline, 'unsupported_share'])} -> {_percent(row['unsupported_share'])}."
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _pivot(grid: pd.DataFrame, physician: float) -> str:
+    rewards = list(dict.fromkeys(grid["reward"]))
+    lines = ["| algo | " + " | ".join(rewards) + " |", "| --- |" + " --- |" * len(rewards)]
+    for algo, group in grid.groupby("algo", sort=False):
+        cells = []
+        for reward in rewards:
+            match = group[group["reward"] == reward]
+            if match.empty:
+                cells.append("(bc ignores the reward)" if algo == "bc" else "")
+                continue
+            row = match.iloc[0]
+            mark = "**" if row["mortality"] < physician else ""
+            cells.append(
+                f"{mark}{_percent(row['mortality'])}{mark} ({_percent(row['seed_min'])}-"
+                f"{_percent(row['seed_max'])})"
+            )
+        lines.append(f"| {algo} | " + " | ".join(cells) + " |")
+    return (
+        "\n".join(lines)
+        + f"\n\nBold: below the physician's {_percent(physician)}. In brackets: the seeds' range.\n"
+    )
+
+
+DIAGNOSTIC_COLUMNS = (
+    "mortality",
+    "unsupported_share",
+    "physician_probability",
+    "mean_greedy_q",
+    "mean_logged_q",
+    "mean_return",
+    "action_tv",
+    "agreement",
+)
+DIAGNOSTIC_HEADERS = (
+    "true mortality",
+    "unsupported",
+    "pi_b(greedy)",
+    "max-Q",
+    "logged Q",
+    "G",
+    "TV",
+    "agree",
+)
+
+
+def _diagnostic_row(row: pd.Series, label: str) -> str:
+    values = [
+        _percent(row["mortality"]),
+        _percent(row["unsupported_share"]),
+        _number(row["physician_probability"]),
+        _number(row["mean_greedy_q"], 1),
+        _number(row["mean_logged_q"], 1),
+        _number(row["mean_return"], 1),
+        _number(row["action_tv"]),
+        _number(row["agreement"]),
+    ]
+    return f"| {label} | " + " | ".join(values) + " |"
+
+
+def _diagnostic_table(summary: pd.DataFrame) -> str:
+    lines = [
+        "| variant | " + " | ".join(DIAGNOSTIC_HEADERS) + " |",
+        "| --- |" + " ---: |" * len(DIAGNOSTIC_HEADERS),
+    ]
+    lines += [_diagnostic_row(row, row["variant"]) for _, row in summary.sort_values("mortality").iterrows()]
+    return "\n".join(lines) + "\n"
+
+
+def _ablation_table(summary: pd.DataFrame, baselines: dict[str, str]) -> str:
+    """Each ablation beside the variant it is one knob away from (by default the grid's cell)."""
+    by_name = summary.set_index("variant")
+    lines = [
+        "| variant | knob | default's mortality | mortality | change | seeds | unsupported | TV | max-Q - G |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, row in by_name[by_name["knob"] != "default"].iterrows():
+        baseline = baselines[name]
+        default = by_name.loc[baseline, "mortality"] if baseline in by_name.index else np.nan
+        change = f"{100 * (row['mortality'] - default):+.1f} points" if np.isfinite(default) else ""
+        lines.append(
+            f"| {name} | {row['knob']} | {_percent(default) if np.isfinite(default) else ''} | "
+            f"{_percent(row['mortality'])} | {change} | {_percent(row['seed_min'])}-{_percent(row['seed_max'])} | "
+            f"{_percent(row['unsupported_share'])} | {_number(row['action_tv'])} | "
+            f"{_number(row['overestimation'], 1)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _curve_table(curves: pd.DataFrame) -> str:
+    table = (
+        curves.groupby(["variant", "step"], sort=False)[
+            ["mortality", "unsupported_share", "overestimation", "action_tv"]
+        ]
+        .mean()
+        .reset_index()
+    )
+    lines = [
+        "| variant | step | true mortality | unsupported | max-Q - G | TV |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for _, row in table.iterrows():
+        lines.append(
+            f"| {row['variant']} | {int(row['step']):,} | {_percent(row['mortality'])} | "
+            f"{_percent(row['unsupported_share'])} | {_number(row['overestimation'], 1)} | "
+            f"{_number(row['action_tv'])} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _figures(
+    summary: pd.DataFrame,
+    seeds: pd.DataFrame,
+    curves: pd.DataFrame,
+    references: dict[str, dict],
+    folder: Path,
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    grid = summary[summary["knob"] == "default"]
+    rewards = list(dict.fromkeys(grid["reward"]))
+    algos = list(dict.fromkeys(grid["algo"]))
+    colours = dict(zip(rewards, plt.get_cmap("tab10").colors))
+    figure, axis = plt.subplots(figsize=(8, 0.6 * len(algos) + 1.8))
+    for offset, reward in enumerate(rewards):
+        for row_index, algo in enumerate(algos):
+            points = seeds[
+                (seeds["knob"] == "default") & (seeds["algo"] == algo) & (seeds["reward"] == reward)
+            ]
+            if points.empty:
+                continue
+            y = row_index + (offset - (len(rewards) - 1) / 2) * 0.13
+            axis.scatter(
+                100 * points["mortality"],
+                [y] * len(points),
+                color=colours[reward],
+                s=14,
+                label=reward if row_index == 0 or algo == "bc" else None,
+            )
+    for name, style in zip(REFERENCES, ("-", "--", ":", "-.")):
+        axis.axvline(
+            100 * references[name]["mortality"],
+            color="black",
+            linestyle=style,
+            linewidth=1,
+            label=f"{name} {_percent(references[name]['mortality'])}",
+        )
+    axis.set_yticks(range(len(algos)), algos)
+    axis.invert_yaxis()
+    axis.set_xlabel("true in-hospital mortality, % (one dot per seed)")
+    handles, labels = axis.get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    axis.legend(unique.values(), unique.keys(), fontsize=7, loc="lower right")
+    axis.grid(alpha=0.3)
+    figure.tight_layout()
+    save_figure(folder / "policy_quality_mortality.png", figure)
+
+    figure, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    physician = 100 * references["physician"]["mortality"]
+    for axis, (column, label) in zip(
+        axes,
+        (
+            ("unsupported_share", "unsupported greedy actions (pi_b < 0.01)"),
+            ("overestimation", "mean max-Q minus realised return"),
+            ("action_tv", "TV distance to the physicians' actions"),
+        ),
+    ):
+        for reward in dict.fromkeys(seeds["reward"]):
+            colour = colours.get(reward, "grey")
+            for default, marker in ((True, "o"), (False, "x")):
+                points = seeds[((seeds["knob"] == "default") == default) & (seeds["reward"] == reward)]
+                axis.scatter(
+                    points[column],
+                    100 * points["mortality"],
+                    color=colour,
+                    s=14,
+                    marker=marker,
+                    label=f"{reward}{'' if default else ' (ablations)'}" if len(points) else None,
+                )
+        axis.axhline(physician, color="black", linewidth=1, label="physician")
+        axis.set_xlabel(label)
+        axis.set_ylabel("true mortality, %")
+        axis.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    figure.tight_layout()
+    save_figure(folder / "policy_quality_diagnostics.png", figure)
+
+    if curves.empty:
+        return
+    figure, axes = plt.subplots(1, 2, figsize=(11, 3.8))
+    table = (
+        curves.groupby(["variant", "step"], sort=False)[["mortality", "unsupported_share"]]
+        .mean()
+        .reset_index()
+    )
+    for name, group in table.groupby("variant", sort=False):
+        axes[0].plot(group["step"], 100 * group["mortality"], marker="o", label=name)
+        axes[1].plot(group["step"], group["unsupported_share"], marker="o", label=name)
+    axes[0].axhline(physician, color="black", linewidth=1, label="physician (the report's patients)")
+    axes[0].set_ylabel("true mortality, % (mean of seeds)")
+    axes[1].set_ylabel("unsupported greedy actions")
+    for axis in axes:
+        axis.set_xlabel("gradient step")
+        axis.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    figure.tight_layout()
+    save_figure(folder / "policy_quality_training.png", figure)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,383 @@
+"""Regenerate reports/simulator.md and reports/figures/simulator_*.png: the simulator's calibration.
+
+    .venv/bin/python -m pipelines.studies.simulator_report [--patients 17898] [--rollout-patients 5000]
+                                                   [--seed 0] [--out reports]
+
+Every number in the report comes from this run: the cohort's marginals against the paper's Table 3,
+missingness per feature, the physician's action mix (histogram and 5 x 5 heatmap, bins fitted on
+the cohort as preprocess does), the true mortality of each reference policy, the correlation of
+the eq. 15 hand reward with the outcome, and how early hypotension surfaces in the labs later.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from pipelines.run.artifacts import save_figure, write_text
+from sepsis_rl.actions import N_BINS, action_of
+from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
+from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
+from sepsis_rl.features.aggregation import aggregate_to_steps
+from sepsis_rl.features.transform import LOG_OFFSET, CohortTransform, TransformConfig
+
+# The paper's Table 3 (appendix D.1): survivors / non-survivors of the 17,898 MIMIC-III stays.
+PAPER_TABLE_3 = {
+    "survivors": {"% female": 43.6, "mean age": 63.2, "hours in ICU": 57.6, "population": 15583},
+    "non-survivors": {"% female": 47.0, "mean age": 69.9, "hours in ICU": 58.8, "population": 2315},
+}
+EARLY_HOURS = 12  # "early": the first 12 hours of the stay
+
+
+def build_report(patients: int, rollout_patients: int, seed: int, out: Path) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    figures = out / "figures"
+    hourly = generate_cohort(patients, seed)
+    steps = aggregate_to_steps(hourly)
+    transform = CohortTransform.fit(steps, steps[STAY_COLUMN].unique(), TransformConfig())
+    table = transform.transform(steps)
+    stays = stay_summary(hourly)
+    results = {name: rollout(name, rollout_patients, seed + 1) for name in REFERENCE_POLICIES}
+    results["observation rule"] = rollout(ObservationRule(transform), rollout_patients, seed + 1, transform)
+
+    sections = [
+        "# The synthetic cohort and its ground-truth simulator: calibration\n",
+        f"Regenerate: `.venv/bin/python -m pipelines.studies.simulator_report --patients {patients} "
+        f"--rollout-patients {rollout_patients} --seed {seed}`. Cohort: {patients:,} stays, seed {seed}, "
+        "treated by the simulated physician (timings: benchmarks/simulator.py). "
+        f"Policies: {rollout_patients:,} new patients, seed {seed + 1}, the same patients for "
+        "every policy. The model and its equations: `sepsis_rl/cohort/physiology.py` (P1-P16).\n",
+        _table_3_section(stays),
+        _policy_section(results, stays, figures),
+        _action_section(table, transform, figures),
+        _hand_reward_section(table),
+        _delayed_credit_section(hourly, stays, figures),
+        _withheld_start_section(transform, rollout_patients, seed + 1),
+        _missingness_section(hourly),
+    ]
+    return "\n".join(sections)
+
+
+class ObservationRule:
+    """A hand-written Policy on the normalised states only: a large fluid bolus while MAP < 70,
+    the balance under 4 L and PaO2/FiO2 over 150, a moderate vasopressor while MAP < 62. It shows
+    that the physician can be beaten from what is observed, without the hidden state."""
+
+    n_actions = N_BINS * N_BINS
+
+    def __init__(self, transform: CohortTransform) -> None:
+        def normalised(feature: str, value: float) -> float:
+            index = transform.features.index(feature)
+            assert transform.kinds[index] == "linear", feature
+            return (value - transform.means[index]) / transform.stds[index]
+
+        self.columns = [transform.features.index(f) for f in ("MeanBP", "cumulated_balance", "PaO2_FiO2")]
+        self.fluid_below_map, self.vaso_below_map = normalised("MeanBP", 70.0), normalised("MeanBP", 62.0)
+        self.balance_limit, self.pf_floor = (
+            normalised("cumulated_balance", 4000.0),
+            normalised("PaO2_FiO2", 150.0),
+        )
+
+    def q_values(self, states: np.ndarray) -> None:
+        return None
+
+    def action_probabilities(self, states: np.ndarray, temperature: float = 1.0) -> np.ndarray:
+        return np.eye(self.n_actions)[self.greedy_action(states)]
+
+    def greedy_action(self, states: np.ndarray) -> np.ndarray:
+        mean_bp, balance, pf_ratio = (states[:, column] for column in self.columns)
+        fill = (mean_bp < self.fluid_below_map) & (balance < self.balance_limit) & (pf_ratio > self.pf_floor)
+        iv_bin = np.where(fill, 4, 1)
+        vaso_bin = np.where(mean_bp < self.vaso_below_map, 2, 0)
+        return action_of(iv_bin, vaso_bin).astype(np.int64)
+
+
+class WithheldStart(ObservationRule):
+    """The observation rule, but no drug in the first `withheld` windows; keeps the raw MeanBP and
+    creatinine of the states it is shown (one array per window) to compare what the vitals show."""
+
+    def __init__(self, transform: CohortTransform, withheld: int) -> None:
+        super().__init__(transform)
+        self.withheld, self.seen = withheld, []
+        self.decode = {
+            f: (transform.features.index(f), transform.kinds[transform.features.index(f)], transform)
+            for f in ("MeanBP", "Creatinine")
+        }
+
+    def raw(self, states: np.ndarray, feature: str) -> np.ndarray:
+        index, kind, transform = self.decode[feature]
+        encoded = states[:, index] * transform.stds[index] + transform.means[index]
+        return np.exp(encoded) - LOG_OFFSET if kind == "log" else encoded
+
+    def greedy_action(self, states: np.ndarray) -> np.ndarray:
+        self.seen.append({f: self.raw(states, f).mean() for f in self.decode})
+        if len(self.seen) <= self.withheld:
+            return np.zeros(len(states), dtype=np.int64)
+        return super().greedy_action(states)
+
+
+def stay_summary(hourly: pd.DataFrame) -> pd.DataFrame:
+    """One row per stay of an hourly cohort: outcomes, length, demographics, ventilation."""
+    return hourly.groupby(STAY_COLUMN, sort=True).agg(
+        died=("died_in_hosp", "first"),
+        died_90d=("mortality_90d", "first"),
+        hours=("charttime", "size"),
+        age=("age", "first"),
+        female=("gender", "first"),
+        weight=("Weight_kg", "first"),
+        readmission=("re_admission", "first"),
+        elixhauser=("elixhauser", "first"),
+        mechvent=("mechvent", "max"),
+    )
+
+
+def _table_3_section(stays: pd.DataFrame) -> str:
+    lines = [
+        "## Patients against the paper's Table 3\n",
+        "| group | source | % female | mean age | hours in ICU | population |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for group, died in (("survivors", 0), ("non-survivors", 1)):
+        paper = PAPER_TABLE_3[group]
+        ours = stays[stays["died"] == died]
+        lines.append(
+            f"| {group} | paper | {paper['% female']} | {paper['mean age']} | {paper['hours in ICU']} | "
+            f"{paper['population']:,} |"
+        )
+        lines.append(
+            f"| {group} | simulated | {100 * ours['female'].mean():.1f} | {ours['age'].mean():.1f} | "
+            f"{ours['hours'].mean():.1f} | {len(ours):,} |"
+        )
+    paper_mortality = 100 * 2315 / (2315 + 15583)
+    steps = (stays["hours"] + HOURS_PER_STEP - 1) // HOURS_PER_STEP
+    lines += [
+        "",
+        f"In-hospital mortality: simulated {100 * stays['died'].mean():.2f}% (paper {paper_mortality:.2f}%); "
+        f"90-day {100 * stays['died_90d'].mean():.2f}%. Weight {stays['weight'].mean():.1f} kg, readmission "
+        f"{100 * stays['readmission'].mean():.1f}%, Elixhauser {stays['elixhauser'].mean():.2f}, ventilated at "
+        f"some point {100 * stays['mechvent'].mean():.1f}%. Stay length: {steps.min()}-{steps.max()} steps "
+        f"(mean {steps.mean():.2f}); {100 * (steps < 18).mean():.1f}% end before 72 h by death or discharge.\n",
+    ]
+    return "\n".join(lines)
+
+
+def _policy_section(results: dict, stays: pd.DataFrame, figures: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    observed = stays["died"].mean()
+    lines = [
+        "## True mortality of the reference policies\n",
+        "| policy | mortality | 95% interval | 90-day | mean return (gamma 0.99) | difference to physician |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    physician = results["physician"].mortality
+    for name, result in results.items():
+        low, high = result.mortality_ci
+        lines.append(
+            f"| {name} | {100 * result.mortality:.2f}% | {100 * low:.2f}-{100 * high:.2f}% | "
+            f"{100 * result.mortality_90d:.2f}% | {result.mean_return:.2f} | "
+            f"{100 * (result.mortality - physician):+.2f} points |"
+        )
+    lines += [
+        "",
+        f"Observed mortality of the cohort: {100 * observed:.2f}%; the physician in closed loop on new "
+        f"patients: {100 * physician:.2f}% ({100 * (physician - observed):+.2f} points; the cohort is that "
+        "same loop, so the gap is sampling). Random and oracle give the bins' median doses "
+        "(DEFAULT_IV_BIN_MEDIAN / DEFAULT_VASO_BIN_MEDIAN in `sepsis_rl/cohort/physician.py`). "
+        "The observation rule (`ObservationRule` in this module) is a three-line Policy on the "
+        "normalised observed state, run through the same closed loop as a trained policy "
+        "(aggregate_to_steps + the cohort's fitted transform, bins at the transform's medians): "
+        "the physician is beatable from what is observed, and the oracle shows how much more the "
+        "hidden state is worth.\n",
+        "![mortality](figures/simulator_policies.png)\n",
+    ]
+    figure, axis = plt.subplots(figsize=(6, 3.2))
+    names = list(results)
+    values = [100 * results[name].mortality for name in names]
+    errors = np.array(
+        [
+            [
+                100 * (results[n].mortality - results[n].mortality_ci[0]),
+                100 * (results[n].mortality_ci[1] - results[n].mortality),
+            ]
+            for n in names
+        ]
+    ).T
+    axis.bar(
+        names,
+        values,
+        yerr=errors,
+        color=["tab:blue", "tab:gray", "tab:orange", "tab:green", "tab:purple"],
+        capsize=4,
+    )
+    axis.tick_params(axis="x", labelrotation=20)
+    axis.axhline(100 * observed, color="black", linestyle="--", linewidth=1, label="cohort (observed)")
+    axis.set_ylabel("in-hospital mortality (%)")
+    axis.legend()
+    save_figure(figures / "simulator_policies.png", figure)
+    return "\n".join(lines)
+
+
+def _action_section(table: pd.DataFrame, transform: CohortTransform, figures: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    counts = np.bincount(table["action"], minlength=N_BINS * N_BINS)
+    share = counts / counts.sum()
+    fluid, vaso = table["iv_bin"].to_numpy() > 0, table["vaso_bin"].to_numpy() > 0
+    figure, (bars, heat) = plt.subplots(1, 2, figsize=(11, 3.6), gridspec_kw={"width_ratios": [2, 1]})
+    bars.bar(np.arange(N_BINS * N_BINS), counts, color="tab:blue")
+    bars.set_xlabel("action = 5 * iv_bin + vaso_bin")
+    bars.set_ylabel("4-hour steps")
+    bars.set_title("physician (simulated cohort)")
+    image = heat.imshow(counts.reshape(N_BINS, N_BINS), origin="lower", cmap="Blues")
+    heat.set_xlabel("vasopressor bin")
+    heat.set_ylabel("IV fluid bin")
+    figure.colorbar(image, ax=heat)
+    save_figure(figures / "simulator_actions.png", figure)
+    return "\n".join(
+        [
+            "## The physician's actions (compare the paper's Figure 4)\n",
+            "Bins fitted on the cohort as `preprocess` does: IV fluid medians "
+            f"{np.round(transform.iv_bin_median, 1).tolist()} "
+            f"mL/4 h, vasopressor medians {np.round(transform.vaso_bin_median, 3).tolist()} mcg/kg/min. "
+            f"Of {len(table):,} steps: no drug {100 * share[0]:.1f}%, fluid only {100 * (fluid & ~vaso).mean():.1f}%, "
+            f"vasopressor only {100 * (~fluid & vaso).mean():.1f}%, both {100 * (fluid & vaso).mean():.1f}%. "
+            f"Actions seen: {int((counts > 0).sum())} of 25 (rarest: {int(counts.min()):,} steps).\n",
+            "![actions](figures/simulator_actions.png)\n",
+        ]
+    )
+
+
+def _hand_reward_section(table: pd.DataFrame) -> str:
+    shaping = (table["reward_hand"] - table["reward_terminal"]).groupby(table[STAY_COLUMN]).sum()
+    survived = 1 - table.groupby(STAY_COLUMN)["died"].first()
+    final_sofa = table.groupby(STAY_COLUMN)["sofa"].last()
+    correlation = np.corrcoef(shaping, survived)[0, 1]
+    sofa_correlation = np.corrcoef(final_sofa, survived)[0, 1]
+    return "\n".join(
+        [
+            "## The hand-designed reward of eq. 15 against the outcome\n",
+            "SOFA and lactate as preprocess computes them (`sepsis_rl/features/sofa.py`, `rewards.py`, "
+            "C0 = -0.025, C1 = -0.125, C2 = -2).",
+            f"Pearson correlation between a stay's summed eq. 15 shaping and survival: **{correlation:.3f}** "
+            f"(final-step SOFA against survival: {sofa_correlation:.3f}). It correlates, but far from perfectly: the "
+            "outcome depends on hidden damage, frailty and chance that the observed SOFA/lactate changes miss.\n",
+        ]
+    )
+
+
+def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    hour = hourly.groupby(STAY_COLUMN).cumcount().to_numpy()
+    early = hourly[hour < EARLY_HOURS]
+    hypotensive_hours = (early["MeanBP"] < 65).groupby(early[STAY_COLUMN]).sum()
+    shocked = hypotensive_hours.reindex(stays.index).fillna(0).to_numpy() >= EARLY_HOURS / 2
+    groups = pd.Series(np.where(shocked, "early shock", "no early shock"), index=stays.index)
+    hourly_group = groups.reindex(hourly[STAY_COLUMN]).to_numpy()
+    figure, (creatinine, bp) = plt.subplots(1, 2, figsize=(10, 3.4))
+    lines = [
+        "## Delayed credit: early shock surfaces hours later\n",
+        f"Stays with at least {EARLY_HOURS // 2} hypotensive hours (MAP < 65) in their first {EARLY_HOURS} h "
+        "against the rest. The pressure recovers within hours under treatment; creatinine (renal damage, "
+        "P13) keeps rising for a day after, and death comes later still.\n",
+        "| group | stays | mortality | MAP h0-3 | MAP h20-23 | creatinine h0-3 | creatinine h20-23 "
+        "| creatinine h44-47 |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name in ("early shock", "no early shock"):
+        rows = hourly[hourly_group == name]
+        row_hour = hour[hourly_group == name]
+        by_hour_creatinine = rows["Creatinine"].groupby(row_hour).mean()
+        by_hour_bp = rows["MeanBP"].groupby(row_hour).mean()
+        window = lambda series, start: series.loc[start : start + 3].mean()
+        mortality = 100 * stays.loc[groups == name, "died"].mean()
+        lines.append(
+            f"| {name} | {int((groups == name).sum()):,} | {mortality:.1f}% | "
+            f"{window(by_hour_bp, 0):.1f} | {window(by_hour_bp, 20):.1f} | "
+            f"{window(by_hour_creatinine, 0):.2f} | {window(by_hour_creatinine, 20):.2f} | "
+            f"{window(by_hour_creatinine, 44):.2f} |"
+        )
+        creatinine.plot(by_hour_creatinine.rolling(6, min_periods=1).mean(), label=name)
+        bp.plot(by_hour_bp.rolling(3, min_periods=1).mean(), label=name)
+    creatinine.set_xlabel("hour of stay")
+    creatinine.set_ylabel("creatinine (mg/dL), 6 h mean")
+    bp.set_xlabel("hour of stay")
+    bp.set_ylabel("MAP (mmHg), 3 h mean")
+    bp.legend()
+    save_figure(figures / "simulator_delayed_credit.png", figure)
+    lines += ["", "![delayed credit](figures/simulator_delayed_credit.png)\n"]
+    return "\n".join(lines)
+
+
+def _withheld_start_section(transform: CohortTransform, rollout_patients: int, seed: int) -> str:
+    """An intervention on the same patients: withhold all drugs for the first 8 h, then treat."""
+    treated, withheld = WithheldStart(transform, withheld=0), WithheldStart(transform, withheld=2)
+    results = {policy: rollout(policy, rollout_patients, seed, transform) for policy in (treated, withheld)}
+    lines = [
+        "## Delayed credit, by intervention: withholding treatment for the first 8 hours\n",
+        "The observation rule against the same rule with no drug in windows 0-1, on the same "
+        f"{rollout_patients:,} patients (one seed). Means of what the policy is shown at each decision "
+        "(the state of the "
+        "last completed window, raw units):\n",
+        "| decision at hour | MAP, treated from h0 | MAP, withheld 8 h | creatinine, treated "
+        "| creatinine, withheld |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for window in (2, 3, 6, 12, 17):
+        a, b = treated.seen[window], withheld.seen[window]
+        lines.append(
+            f"| {4 * window} | {a['MeanBP']:.1f} | {b['MeanBP']:.1f} | "
+            f"{a['Creatinine']:.2f} | {b['Creatinine']:.2f} |"
+        )
+    difference = results[withheld].mortality - results[treated].mortality
+    lines += [
+        "",
+        f"Mortality: {100 * results[treated].mortality:.2f}% treated from the start, "
+        f"{100 * results[withheld].mortality:.2f}% withheld ({100 * difference:+.2f} points). "
+        "The pressure gap closes within hours of starting treatment, while the damage done in "
+        "those 8 hours stays in the outcome: credit for it belongs to the first two steps.\n",
+    ]
+    return "\n".join(lines)
+
+
+def _missingness_section(hourly: pd.DataFrame) -> str:
+    missing = hourly[list(FEATURE_COLUMNS)].isna().mean()
+    lines = [
+        "## Missingness per feature (share of hourly rows without a value)\n",
+        "| feature | missing | feature | missing | feature | missing |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    cells = [f"{feature} | {100 * share:.1f}%" for feature, share in missing.items()]
+    for start in range(0, len(cells), 3):
+        lines.append(
+            "| " + " | ".join(cells[start : start + 3] + [" | "] * (3 - len(cells[start : start + 3]))) + " |"
+        )
+    lines.append(
+        "\nVitals are charted hourly (3% gaps), temperature and GCS every 2-6 h, FiO2 hourly on the "
+        "ventilator, blood gases every 4-12 h, the other labs every 4-24 h.\n"
+    )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--patients", type=int, default=17898, help="cohort stays (the paper's 17,898)")
+    parser.add_argument(
+        "--rollout-patients", type=int, default=5000, help="new patients per reference policy"
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("reports"))
+    arguments = parser.parse_args()
+    report = build_report(arguments.patients, arguments.rollout_patients, arguments.seed, arguments.out)
+    write_text(arguments.out / "simulator.md", report)
+    print(f"wrote {arguments.out / 'simulator.md'}")
+
+
+if __name__ == "__main__":
+    main()

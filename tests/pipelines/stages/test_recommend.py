@@ -1,0 +1,158 @@
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipelines.run.artifacts import RunFolder
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from sepsis_rl.cohort.readers import read_hourly, read_mimictable
+from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
+from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.policy import load_policy
+from tests.features.cohort_fixture import hourly_cohort, hourly_stay
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    """A run folder with a (briefly) trained d3qn policy, and a new patients' file."""
+    folder = tmp_path_factory.mktemp("recommend")
+    hourly_cohort(40, seed=0).to_csv(folder / "cohort.csv", index=False)
+    run = RunFolder(folder / "run")
+    run_preprocess(PreprocessConfig(input=folder / "cohort.csv"), run, quiet=True)
+    run_train_policy(
+        TrainPolicyConfig(algo="d3qn", reward="terminal", steps=20, algo_config={"log_every": 10}),
+        run,
+        quiet=True,
+    )
+    new_patients = folder / "new.csv"
+    hourly_cohort(6, seed=9).drop(columns=["died_in_hosp", "mortality_90d"]).to_csv(new_patients, index=False)
+    return run, run.policies / "d3qn-terminal-s0", new_patients
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".parquet"])
+def test_recommendations_per_stay_and_step(trained, tmp_path, suffix):
+    run, policy_folder, new_patients = trained
+    out = tmp_path / f"recommendations{suffix}"
+    result = CliRunner().invoke(
+        app,
+        [
+            "recommend",
+            "--run",
+            str(run.root),
+            "--policy",
+            str(policy_folder),
+            "--input",
+            str(new_patients),
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    table = pd.read_csv(out) if suffix == ".csv" else pd.read_parquet(out)
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    expected = transform.transform(aggregate_to_steps(read_hourly(new_patients)))
+    assert table[["icustayid", "step"]].values.tolist() == expected[["icustayid", "step"]].values.tolist()
+    policy = load_policy(policy_folder)
+    assert (
+        table["recommended_action"].tolist()
+        == policy.greedy_action(expected[transform.state_columns].to_numpy(np.float32)).tolist()
+    )
+    assert (
+        table["recommended_action"] == 5 * table["recommended_iv_bin"] + table["recommended_vaso_bin"]
+    ).all()
+    np.testing.assert_allclose(
+        table["recommended_iv_fluid"], transform.iv_bin_median[table["recommended_iv_bin"]]
+    )
+    np.testing.assert_allclose(
+        table["recommended_vaso_dose"], transform.vaso_bin_median[table["recommended_vaso_bin"]]
+    )
+    assert table["physician_action"].tolist() == expected["action"].tolist()
+    np.testing.assert_allclose(table["physician_iv_fluid"], expected["iv_fluid"])
+    assert f"steps: {len(expected)}" in result.output
+
+
+def test_bad_inputs_are_one_line_and_exit_2(trained, tmp_path):
+    run, policy_folder, new_patients = trained
+    base = ["recommend", "--run", str(run.root), "--input", str(new_patients), "--quiet"]
+    cases = [
+        (["--policy", str(policy_folder), "--out", str(tmp_path / "r.xlsx")], "--out"),
+        (["--policy", str(tmp_path), "--out", str(tmp_path / "r.csv")], "no config.json"),
+        (["--policy", str(policy_folder), "--out", str(tmp_path / "r.csv"), "--format", "excel"], "format"),
+    ]
+    for arguments, message in cases:
+        result = CliRunner().invoke(app, base + arguments)
+        assert result.exit_code == 2, result.output
+        assert message in result.output and "Traceback" not in result.output
+
+
+def test_a_policy_from_another_transform_is_refused(trained, tmp_path):
+    run, policy_folder, new_patients = trained
+    other = tmp_path / "other"
+    other.mkdir()
+    for path in policy_folder.iterdir():
+        (other / path.name).write_bytes(path.read_bytes())
+    training = json.loads((other / "training.json").read_text())
+    training["state_columns"] = training["state_columns"][::-1]
+    (other / "training.json").write_text(json.dumps(training))
+    result = CliRunner().invoke(
+        app,
+        [
+            "recommend",
+            "--run",
+            str(run.root),
+            "--policy",
+            str(other),
+            "--input",
+            str(new_patients),
+            "--out",
+            str(tmp_path / "r.csv"),
+            "--quiet",
+        ],
+    )
+    assert result.exit_code == 2 and "state columns" in result.output
+
+
+def test_mimictable_input(trained, tmp_path):
+    run, policy_folder, _ = trained
+    stays = []
+    for stay, blocs, fluid, vaso in [
+        (1, [1, 2, 3], [0, 250, 500], [0, 0.1, 0.5]),
+        (2, [4, 5], [100, 0], [0, 0.2]),
+    ]:
+        frame = hourly_stay(stay, len(blocs)).drop(
+            columns=["input_hourly", "max_dose_vaso", "output_hourly", "died_in_hosp", "mortality_90d"]
+        )
+        frame["charttime"] = [7_000_000 + 14_400 * bloc for bloc in blocs]
+        stays.append(frame.assign(bloc=blocs, input_4hourly=fluid, max_dose_vaso=vaso, output_4hourly=400.0))
+    path = tmp_path / "mimictable.parquet"
+    pd.concat(stays).to_parquet(path)
+    out = tmp_path / "r.parquet"
+    result = CliRunner().invoke(
+        app,
+        [
+            "recommend",
+            "--run",
+            str(run.root),
+            "--policy",
+            str(policy_folder),
+            "--input",
+            str(path),
+            "--format",
+            "mimictable",
+            "--out",
+            str(out),
+            "--quiet",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    table = pd.read_parquet(out)
+    assert table["step"].tolist() == [0, 1, 2, 0, 1]
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    expected = transform.transform(blocs_to_steps(read_mimictable(path)))
+    assert table["physician_action"].tolist() == expected["action"].tolist()
+    np.testing.assert_allclose(table["physician_iv_fluid"], [0, 250, 500, 100, 0])

@@ -1,0 +1,438 @@
+import json
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from sklearn.ensemble import RandomForestRegressor
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipelines.run.artifacts import RunFolder
+from pipelines.run.selection import CheckpointScore, best_checkpoint
+from pipelines.stages import train_policy as stage
+from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from sepsis_rl.errors import UserInputError
+from sepsis_rl.policy import ALGORITHMS, fqi_rf, load_policy, tabular_q
+from tests.features.cohort_fixture import hourly_cohort
+
+FAST = {"learning_rate": 1e-3, "log_every": 10, "checkpoint_every": 20}
+
+
+@pytest.fixture(scope="module")
+def preprocessed(tmp_path_factory):
+    """A run folder after `preprocess` on 40 random hourly stays."""
+    folder = tmp_path_factory.mktemp("policy-run")
+    hourly_cohort(40, seed=0).to_csv(folder / "cohort.csv", index=False)
+    run = RunFolder(folder / "run")
+    run_preprocess(PreprocessConfig(input=folder / "cohort.csv"), run, quiet=True)
+    return run
+
+
+def fresh_run(preprocessed, tmp_path):
+    """A copy of the preprocessed run, so each test writes its own policies and manifest."""
+    run = RunFolder(tmp_path / "run")
+    (run.data).mkdir(parents=True)
+    for path in preprocessed.data.iterdir():
+        (run.data / path.name).write_bytes(path.read_bytes())
+    return run
+
+
+def test_cli_trains_stacked_seeds_into_one_folder_each(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    config = tmp_path / "train.toml"
+    config.write_text("[train_policy.algo_config]\nlearning_rate = 1e-3\nlog_every = 10\n")
+    result = CliRunner().invoke(
+        app,
+        [
+            "train-policy",
+            "--run",
+            str(run.root),
+            "--algo",
+            "d3qn",
+            "--reward",
+            "terminal",
+            "--steps",
+            "30",
+            "--seeds",
+            "0,1",
+            "--config",
+            str(config),
+            "--quiet",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    assert "eager step" in result.output  # compile="auto" leaves 30 steps eager
+    for seed in (0, 1):
+        folder = run.policies / f"d3qn-terminal-s{seed}"
+        assert {"weights.pt", "config.json", "training.json", "curve.csv", "curve.png"} <= {
+            p.name for p in folder.iterdir()
+        }
+        curve = pd.read_csv(folder / "curve.csv")
+        assert curve["step"].tolist() == [10, 20, 30] and {"loss", "mean_q"} <= set(curve.columns)
+        training = json.loads((folder / "training.json").read_text())
+        assert (
+            training["state_columns"][0].startswith("s_") and training["reward_column"] == "reward_terminal"
+        )
+        policy = load_policy(folder)
+        states = pd.read_parquet(run.split("train"))[training["state_columns"]].to_numpy(np.float32)
+        assert policy.q_values(states).shape == (len(states), 25)
+    manifest = json.loads(run.manifest.read_text())
+    assert manifest["stages"][-1]["stage"] == "train-policy"
+
+
+def test_resume_after_an_interruption_ends_with_the_uninterrupted_weights(
+    preprocessed, tmp_path, monkeypatch
+):
+    settings = dict(algo="d3qn-ec", reward="hand", steps=60, algo_config=FAST)
+    straight = fresh_run(preprocessed, tmp_path / "straight")
+    run_train_policy(TrainPolicyConfig(**settings), straight, quiet=True)
+
+    interrupted = fresh_run(preprocessed, tmp_path / "interrupted")
+    real_progress_bar = stage.progress_bar
+
+    @contextmanager
+    def stopping_bar(description, total, quiet=False):
+        def update(done, total=None, **metrics):
+            if done >= 50:
+                raise KeyboardInterrupt  # after the checkpoint of step 40
+
+        yield update
+
+    monkeypatch.setattr(stage, "progress_bar", stopping_bar)
+    with pytest.raises(KeyboardInterrupt):
+        run_train_policy(TrainPolicyConfig(**settings), interrupted, quiet=True)
+    assert not (interrupted.policies / "d3qn-ec-hand-s0").exists()
+    monkeypatch.setattr(stage, "progress_bar", real_progress_bar)
+    checkpoint = torch.load(next((interrupted.policies / ".checkpoints").iterdir()), weights_only=True)
+    assert checkpoint["step"] == 40
+    run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
+
+    def weights(run):
+        return torch.load(run.policies / "d3qn-ec-hand-s0" / "weights.pt", weights_only=True)
+
+    for name, tensor in weights(straight).items():
+        assert torch.equal(tensor, weights(interrupted)[name]), name
+    assert pd.read_csv(straight.policies / "d3qn-ec-hand-s0" / "curve.csv").equals(
+        pd.read_csv(interrupted.policies / "d3qn-ec-hand-s0" / "curve.csv")
+    )
+
+
+def test_learned_rewards_come_from_the_relabelled_table(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    result = CliRunner().invoke(
+        app, ["train-policy", "--run", str(run.root), "--reward", "preference", "--quiet"]
+    )
+    assert result.exit_code == 2 and "relabel" in result.output and "Traceback" not in result.output
+    table = pd.read_parquet(run.split("train"))
+    run.relabelled.mkdir(parents=True)
+    table.assign(reward_preference=table["reward_terminal"] / 2).to_parquet(
+        run.split("train", relabelled=True)
+    )
+    summary = run_train_policy(
+        TrainPolicyConfig(algo="bc", reward="preference", steps=20, algo_config=FAST), run, quiet=True
+    )
+    assert "reward_preference" in summary["reward"]
+    training = json.loads((run.policies / "bc-preference-s0" / "training.json").read_text())
+    assert training["data"].endswith("relabelled/train.parquet")
+    result = CliRunner().invoke(app, ["train-policy", "--run", str(run.root), "--reward", "ircr", "--quiet"])
+    assert result.exit_code == 2 and "reward_ircr" in result.output
+
+
+def test_unstacked_algorithms_fit_each_seed(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    summary = run_train_policy(
+        TrainPolicyConfig(
+            algo="fqi-rf", reward="terminal", seeds=[3, 4], steps=2, algo_config={"n_trees": 5}
+        ),
+        run,
+        quiet=True,
+    )
+    assert "seed 4 final" in summary
+    first, second = (load_policy(run.policies / f"fqi-rf-terminal-s{seed}") for seed in (3, 4))
+    states = np.random.default_rng(0).normal(size=(20, first.state_dim_)).astype(np.float32)
+    assert not np.allclose(first.q_values(states), second.q_values(states))
+
+
+@pytest.mark.parametrize(
+    "arguments, message",
+    [
+        (["--seeds", "0,x"], "--seeds"),
+        (["--seed", "1", "--seeds", "0,1"], "--seed and --seeds"),
+        (["--algo", "dqn"], "algo"),
+        (["--steps", "0"], "steps"),
+        (["--data", "missing.parquet"], "--data missing.parquet: not found"),
+        (["--device", "tpu"], "--device"),
+        (["--compile", "sometimes"], "--compile"),
+    ],
+)
+def test_bad_options_are_one_line_and_exit_2(preprocessed, tmp_path, arguments, message):
+    run = fresh_run(preprocessed, tmp_path)
+    result = CliRunner().invoke(
+        app, ["train-policy", "--run", str(run.root), "--reward", "terminal", "--quiet", *arguments]
+    )
+    assert result.exit_code == 2, result.output
+    assert message in result.output and "Traceback" not in result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_tabular_q_ignores_steps_and_bad_algorithm_settings_are_one_line(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    run_train_policy(
+        TrainPolicyConfig(algo="tabular-q", reward="terminal", steps=5, algo_config={"n_clusters": 5}),
+        run,
+        quiet=True,
+    )
+    assert (run.policies / "tabular-q-terminal-s0" / "weights.pt").is_file()
+    config = tmp_path / "bad.toml"
+    config.write_text("[train_policy.algo_config]\nmu = -1\n")
+    result = CliRunner().invoke(
+        app,
+        ["train-policy", "--run", str(run.root), "--reward", "terminal", "--config", str(config), "--quiet"],
+    )
+    assert result.exit_code == 2 and "algo_config of d3qn-ec: mu" in result.output, result.output
+
+
+def interrupt(monkeypatch, settings: dict, run: RunFolder, seed: int, at: int) -> None:
+    """run_train_policy stopped by Ctrl-C when the progress of `seed` reaches `at`."""
+
+    @contextmanager
+    def stopping_bar(description, total, quiet=False):
+        def update(done, total=None, **metrics):
+            if description.endswith(f"seed {seed}") and done >= at:
+                raise KeyboardInterrupt
+
+        yield update
+
+    with monkeypatch.context() as patch:
+        patch.setattr(stage, "progress_bar", stopping_bar)
+        with pytest.raises(KeyboardInterrupt):
+            run_train_policy(TrainPolicyConfig(**settings), run, quiet=True)
+
+
+def assert_same_policies(first: RunFolder, second: RunFolder, names: list[str]) -> None:
+    for name in names:
+        weights = [
+            torch.load(run.policies / name / "weights.pt", weights_only=True) for run in (first, second)
+        ]
+        assert weights[0].keys() == weights[1].keys()
+        for key, tensor in weights[0].items():
+            assert torch.equal(tensor, weights[1][key]), (name, key)
+        assert pd.read_csv(first.policies / name / "curve.csv").equals(
+            pd.read_csv(second.policies / name / "curve.csv")
+        )
+
+
+def test_fqi_resumes_each_seed_from_its_own_checkpoint(preprocessed, tmp_path, monkeypatch):
+    settings = dict(algo="fqi-rf", reward="hand", seeds=[0, 1], steps=4, algo_config={"n_trees": 5})
+    straight = fresh_run(preprocessed, tmp_path / "straight")
+    run_train_policy(TrainPolicyConfig(**settings), straight, quiet=True)
+
+    interrupted = fresh_run(preprocessed, tmp_path / "interrupted")
+    interrupt(
+        monkeypatch, settings, interrupted, seed=1, at=3
+    )  # seed 0 done, seed 1 checkpointed after iteration 2
+    assert not (interrupted.policies / "fqi-rf-hand-s0").exists()
+    checkpoints = interrupted.policies / ".checkpoints"
+    assert [
+        torch.load(checkpoints / f"fqi-rf-hand-s{seed}.pt", weights_only=True)["step"] for seed in (0, 1)
+    ] == [3, 2]
+    random_states = []
+
+    def recorded_forest(**forest_settings):
+        random_states.append(forest_settings["random_state"])
+        return RandomForestRegressor(**forest_settings)
+
+    monkeypatch.setattr(fqi_rf, "RandomForestRegressor", recorded_forest)
+    run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
+    assert random_states == [
+        0 + 3,
+        1 + 2,
+        1 + 3,
+    ]  # seed + iteration: only the iterations after each checkpoint
+    assert_same_policies(straight, interrupted, ["fqi-rf-hand-s0", "fqi-rf-hand-s1"])
+
+
+def test_tabular_q_resumes_without_k_means(preprocessed, tmp_path, monkeypatch):
+    settings = dict(algo="tabular-q", reward="hand", seeds=[0, 1], algo_config={"n_clusters": 5})
+    straight = fresh_run(preprocessed, tmp_path / "straight")
+    run_train_policy(TrainPolicyConfig(**settings), straight, quiet=True)
+
+    interrupted = fresh_run(preprocessed, tmp_path / "interrupted")
+    interrupt(monkeypatch, settings, interrupted, seed=1, at=1)  # after seed 1's k-means
+    assert {path.name for path in (interrupted.policies / ".checkpoints").iterdir()} == {
+        "tabular-q-hand-s0.pt",
+        "tabular-q-hand-s1.pt",
+    }
+
+    def k_means_again(*args, **kwargs):
+        raise AssertionError("a resumed fit ran k-means again")
+
+    monkeypatch.setattr(tabular_q, "fit_clusters", k_means_again)
+    run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
+    assert_same_policies(straight, interrupted, ["tabular-q-hand-s0", "tabular-q-hand-s1"])
+
+
+@pytest.mark.parametrize(
+    "algo, written, resumed, message",
+    [
+        (
+            "fqi-rf",
+            dict(steps=3, algo_config={"n_trees": 5}),
+            dict(steps=3, algo_config={"n_trees": 6}),
+            "was written with other settings",
+        ),
+        (
+            "tabular-q",
+            dict(algo_config={"n_clusters": 5}),
+            dict(algo_config={"n_clusters": 6}),
+            "was written with other settings",
+        ),
+        (
+            "fqi-rf",
+            dict(steps=3, algo_config={"n_trees": 5}),
+            dict(steps=2, algo_config={"n_trees": 5}),
+            "is after step 2; ask for more --steps than 2",
+        ),
+    ],
+    ids=["fqi-rf-other-settings", "tabular-q-other-settings", "fqi-rf-fewer-steps"],
+)
+def test_resume_refuses_a_checkpoint_it_cannot_continue(
+    preprocessed, tmp_path, algo, written, resumed, message
+):
+    run = fresh_run(preprocessed, tmp_path)
+    run_train_policy(
+        TrainPolicyConfig(algo=algo, reward="terminal", **written), run, quiet=True
+    )  # leaves a checkpoint
+    config = tmp_path / "resume.toml"
+    config.write_text(
+        "[train_policy.algo_config]\n"
+        + "".join(f"{key} = {value}\n" for key, value in resumed["algo_config"].items())
+    )
+    steps = ["--steps", str(resumed["steps"])] if "steps" in resumed else []
+    result = CliRunner().invoke(
+        app,
+        [
+            "train-policy",
+            "--run",
+            str(run.root),
+            "--algo",
+            algo,
+            "--reward",
+            "terminal",
+            "--resume",
+            "--config",
+            str(config),
+            "--quiet",
+            *steps,
+        ],
+    )
+    assert result.exit_code == 2 and message in result.output, result.output
+    assert len(result.output.strip().splitlines()) == 1
+
+
+def test_compile_reaches_the_gradient_learners_only():
+    assert stage._algo_config(ALGORITHMS["d3qn-ec"], TrainPolicyConfig(compile="off")).compile == "off"
+    assert stage._algo_config(ALGORITHMS["bc"], TrainPolicyConfig()).compile == "auto"
+    assert not hasattr(stage._algo_config(ALGORITHMS["fqi-rf"], TrainPolicyConfig(compile="on")), "compile")
+
+
+def test_a_compiler_failure_is_one_warning_line_and_the_run_goes_on(preprocessed, tmp_path, monkeypatch):
+    def no_compiler(function, **options):
+        def fails(*args):
+            raise RuntimeError("InvalidCxxCompiler: No working C++ compiler found")
+
+        return fails
+
+    monkeypatch.setattr(torch, "compile", no_compiler)
+    run = fresh_run(preprocessed, tmp_path)
+    result = CliRunner().invoke(
+        app,
+        [
+            "train-policy",
+            "--run",
+            str(run.root),
+            "--algo",
+            "d3qn",
+            "--reward",
+            "terminal",
+            "--steps",
+            "20",
+            "--compile",
+            "on",
+            "--quiet",
+        ],
+    )
+    assert result.exit_code == 0, result.output
+    warning = [line for line in result.output.splitlines() if "torch.compile" in line]
+    assert warning == [
+        "warning: d3qn: torch.compile failed (InvalidCxxCompiler: No working C++ compiler found); "
+        "training eagerly"
+    ]
+    assert "eager step" in result.output and (run.policies / "d3qn-terminal-s0" / "weights.pt").is_file()
+
+
+def test_select_keeps_the_best_val_checkpoint_and_never_reads_test(preprocessed, tmp_path, monkeypatch):
+    run = fresh_run(preprocessed, tmp_path)
+    run.split("test").write_bytes(b"not a parquet file: selection must never open it")
+    opened = []
+    read_parquet = pd.read_parquet
+
+    def recording_read(path, *args, **kwargs):
+        opened.append(str(path))
+        return read_parquet(path, *args, **kwargs)
+
+    monkeypatch.setattr(pd, "read_parquet", recording_read)
+    config = TrainPolicyConfig(
+        algo="bcq",
+        reward="terminal",
+        seeds=[0, 1],
+        steps=60,
+        select="wis-fqe",
+        keep_checkpoints=True,
+        name="bcq-picked",
+        fqe={"n_iterations": 3, "steps_per_iteration": 20},
+        algo_config={**FAST, "checkpoint_every": 20},
+    )
+    summary = run_train_policy(config, run, quiet=True)
+    assert opened and not any(Path(path).name == "test.parquet" for path in opened)
+    assert "selected on val" in summary
+    for seed in (0, 1):
+        folder = run.policies / f"bcq-picked-s{seed}"
+        scores = pd.read_csv(folder / "selection.csv")
+        assert scores["step"].tolist() == [20, 40, 60] and scores["kept"].sum() == 1
+        kept_step = int(scores.loc[scores["kept"], "step"].iloc[0])
+        assert json.loads((folder / "training.json").read_text())["selected_step"] == kept_step
+        # the kept policy is the checkpoint of that step, weight for weight
+        kept = load_policy(folder / "checkpoints" / f"step-{kept_step}")
+        for name, tensor in load_policy(folder).weights().items():
+            assert torch.equal(tensor, kept.weights()[name]), name
+
+
+def test_selection_prunes_with_wis_then_ranks_by_fqe():
+    scores = [
+        CheckpointScore(10, wis=9.0, wis_ess=3.0, fqe=1.0),
+        CheckpointScore(20, wis=2.0, wis_ess=3.0, fqe=8.0),
+        CheckpointScore(30, wis=float("nan"), wis_ess=0.0, fqe=9.0),
+        CheckpointScore(40, wis=6.0, wis_ess=2.0, fqe=4.0),
+    ]
+    # 20 and 30 pruned (WIS below the physicians' 5.0, or none), then 40 beats 10 on FQE
+    assert best_checkpoint("wis-fqe", scores, physician_value=5.0).step == 40
+    assert best_checkpoint("wis-fqe", scores, physician_value=50.0).step == 30  # all pruned: FQE alone
+    assert best_checkpoint("fqe", scores, physician_value=5.0).step == 30
+    assert best_checkpoint("wis", scores, physician_value=5.0).step == 10
+
+
+def test_select_is_refused_for_learners_without_gradient_checkpoints(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    with pytest.raises(UserInputError, match="--select"):
+        run_train_policy(
+            TrainPolicyConfig(
+                algo="tabular-q", reward="terminal", select="wis", algo_config={"n_clusters": 5}
+            ),
+            run,
+            quiet=True,
+        )

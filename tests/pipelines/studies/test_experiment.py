@@ -1,0 +1,255 @@
+"""The experiment grid: its cells and keys by hand, the executors' failures and retries, the CLI's
+one-line errors, and (slow) a tiny grid end to end that resumes and reports, locally and on Ray."""
+
+import json
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipelines.run.artifacts import RunFolder
+from pipelines.studies.executors import ExecutionConfig, LocalExecutor, make_executor
+from pipelines.studies.experiment import Block, ExperimentConfig, _Plan, grid_cells, run_experiment
+from pipelines.studies.paper_report import write_paper_report
+from sepsis_rl.errors import UserInputError
+
+
+def _config(**changes) -> ExperimentConfig:
+    values = dict(
+        seeds=[0, 1],
+        blocks=[
+            Block(name="figure3", algos=["d3qn-ec"], rewards=["preference", "hand"], curves=["d3qn-ec-hand"]),
+            Block(name="table1", algos=["d3qn-ec"], rewards=["preference"], noise=[0, 3]),
+        ],
+    )
+    return ExperimentConfig(**{**values, **changes})
+
+
+def test_cells_are_each_block_product_once_with_ids_ending_in_the_seed():
+    cells = {cell.id: cell for cell in grid_cells(_config())}
+    # preference at n = 0 is in both blocks; hand needs no reward setting; n = 3 only in table1
+    assert sorted(cells) == [
+        "d3qn-ec-hand-s0",
+        "d3qn-ec-hand-s1",
+        "terminal-n0-eta0.3-0.7/d3qn-ec-preference-s0",
+        "terminal-n0-eta0.3-0.7/d3qn-ec-preference-s1",
+        "terminal-n3-eta0.3-0.7/d3qn-ec-preference-s0",
+        "terminal-n3-eta0.3-0.7/d3qn-ec-preference-s1",
+    ]
+    assert cells["terminal-n0-eta0.3-0.7/d3qn-ec-preference-s0"].blocks == ["figure3", "table1"]
+    assert cells["terminal-n3-eta0.3-0.7/d3qn-ec-preference-s1"].blocks == ["table1"]
+    assert cells["d3qn-ec-hand-s1"].setting is None and cells["d3qn-ec-hand-s1"].curve
+    assert not cells["terminal-n0-eta0.3-0.7/d3qn-ec-preference-s0"].curve
+
+
+def test_each_setting_fits_only_the_reward_models_its_cells_need(tmp_path):
+    config = _config(
+        blocks=[
+            Block(name="a", algos=["bc"], rewards=["preference-norm", "rrd-biased"]),
+            Block(name="b", algos=["bc"], rewards=["ircr"], noise=[1]),
+        ]
+    )
+    plan = _Plan(config, tmp_path, 1)
+    assert {key: job.methods for key, job in plan.settings.items()} == {
+        "terminal-n0-eta0.3-0.7": ["preference", "rrd-biased"],
+        "terminal-n1-eta0.3-0.7": ["rrd-unbiased"],  # ircr needs R_ep only; relabel needs one model
+    }
+
+
+def test_a_key_changes_with_what_the_cell_depends_on_and_only_that(tmp_path):
+    def keys(config):
+        plan = _Plan(config, tmp_path, 1)
+        return {cell.id: plan.cell_job(cell).key for cell in plan.cells}
+
+    base = keys(_config())
+    longer = keys(_config(steps=1000))
+    assert all(base[cell] != longer[cell] for cell in base)
+    reward = keys(_config(fit_reward={"steps": 10}))
+    changed = {cell for cell in base if base[cell] != reward[cell]}
+    assert changed == {cell for cell in base if "preference" in cell}  # the hand cells use no reward model
+    mu = keys(_config(algo_configs={"d3qn-ec": {"mu": 0.3}}))
+    assert all(base[cell] != mu[cell] for cell in base)
+
+
+def test_grid_errors_name_the_key():
+    with pytest.raises(Exception, match="algos"):
+        _config(blocks=[Block(name="x", algos=["nope"], rewards=["hand"])])
+    with pytest.raises(Exception, match="preprocess.input"):
+        _config(preprocess={"input": "cohort.parquet"})
+    with pytest.raises(Exception, match="algo_configs"):
+        _config(algo_configs={"nope": {}})
+
+
+def test_dry_run_lists_every_cell_and_writes_nothing(tmp_path):
+    run = RunFolder(tmp_path / "run")
+    summary = run_experiment(_config(), run, LocalExecutor(), dry_run=True)
+    assert summary["preprocess"] == "to run"
+    assert summary["d3qn-ec-hand-s0"] == "to run"
+    assert summary["cells"] == "6 (0 done, 6 to run)"
+    assert "reward setting terminal-n3-eta0.3-0.7" in summary
+    assert not run.root.exists()
+    only = run_experiment(_config(), run, LocalExecutor(), only="*-hand-s1", dry_run=True)
+    assert only["cells"] == "1 (0 done, 1 to run)"
+    with pytest.raises(UserInputError, match="--only"):
+        run_experiment(_config(), run, LocalExecutor(), only="*-s7", dry_run=True)
+
+
+def test_without_ray_the_ray_executor_says_how_to_install_it(monkeypatch, tmp_path):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray then fails
+    with pytest.raises(UserInputError, match=r'pip install -e "\.\[ray\]"'):
+        make_executor(ExecutionConfig(executor="ray"))
+    grid = tmp_path / "grid.toml"
+    grid.write_text('[[blocks]]\nname = "x"\nalgos = ["bc"]\nrewards = ["hand"]\n')
+    result = CliRunner().invoke(
+        app, ["experiment", str(grid), "--executor", "ray", "--run", str(tmp_path / "r")]
+    )
+    assert result.exit_code == 2
+    assert result.output.strip().splitlines() == [
+        'error: --executor ray: Ray is not installed; install it with `pip install -e ".[ray]"`'
+    ]
+
+
+def test_experiment_file_is_short_for_experiment_run_file(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text('seeds = [0, 1]\n[[blocks]]\nname = "x"\nalgos = ["bc"]\nrewards = ["hand"]\n')
+    for command in (["experiment", str(grid)], ["experiment", "run", str(grid)]):
+        result = CliRunner().invoke(app, [*command, "--dry-run", "--run", str(tmp_path / "r")])
+        assert result.exit_code == 0, result.output
+        assert result.output.splitlines() == [
+            "preprocess: to run",
+            "bc-hand-s0: to run",
+            "bc-hand-s1: to run",
+            "cells: 2 (0 done, 2 to run)",
+        ]
+
+
+def test_cli_errors_are_one_line(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text('steps = 0\n[[blocks]]\nname = "x"\nalgos = ["bc"]\nrewards = ["hand"]\n')
+    result = CliRunner().invoke(app, ["experiment", str(grid), "--dry-run"])
+    assert result.exit_code == 2 and result.output.count("\n") == 1 and "steps" in result.output
+    result = CliRunner().invoke(app, ["experiment", "report", str(tmp_path / "nothing")])
+    assert result.exit_code == 2 and "results.parquet" in result.output
+    grid.write_text('[[blocks]]\nname = "x"\nalgos = ["bc"]\nrewards = ["hand"]\n')
+    result = CliRunner().invoke(app, ["experiment", str(grid), "--address", "auto"])
+    assert result.exit_code == 2 and "address" in result.output
+
+
+@pytest.mark.slow
+def test_local_pool_reports_a_failing_job_and_retries_a_dead_worker():
+    outcomes = dict(LocalExecutor(workers=2).map(math.sqrt, [4.0, -1.0, 9.0]))
+    assert (outcomes[4.0].value, outcomes[9.0].value) == (2.0, 3.0)
+    assert outcomes[-1.0].error.startswith("ValueError: math domain error")
+    (job, outcome), *_ = LocalExecutor(workers=1, retries=1).map(os._exit, [3])
+    assert outcome.error == "worker process died (2 tries)"
+
+
+TINY = dict(
+    preprocess={"patients": 200},
+    fit_reward={"steps": 20, "eval_every": 10},
+    steps=60,
+    seeds=[0],
+    curve_patients=20,
+    algo_configs={"d3qn-ec": {"checkpoint_every": 30, "n_clusters": 10, "compile": "off"}},
+    evaluate={
+        "ground_truth": True,
+        "ground_truth_patients": 30,
+        "bootstrap": 20,
+        "fqe_refits": 0,
+        "protocol": "paper",
+        "headline": "wdr",
+        "fqe": {"n_iterations": 18, "steps_per_iteration": 5},
+        "behaviour": {"n_neighbors_grid": [10, 25]},
+    },
+)
+
+
+@pytest.mark.slow
+def test_a_tiny_grid_runs_resumes_after_a_lost_cell_and_reports(tmp_path):
+    config = _config(**TINY)
+    run = RunFolder(tmp_path / "run")
+    summary = run_experiment(config, run, LocalExecutor(workers=2), quiet=True)
+    assert summary["failed"] == 0, summary
+    results = pd.read_parquet(run.root / "experiment" / "results.parquet")
+    assert len(results) == 3 and (results["status"] == "ok").all()
+    assert results["true_mortality"].between(0, 1).all() and results["wdr"].notna().all()
+    assert (results["wdr_low"] <= results["wdr_high"]).all() and (results["ess"] > 0).all()
+    curves = pd.read_parquet(run.root / "experiment" / "curves.parquet")
+    assert set(curves["cell"]) == {"d3qn-ec-hand-s0"} and set(curves["step"]) == {30, 60}
+    # the n = 3 setting saw noised returns; n = 0 did not
+    setting = json.loads(
+        (run.root / "settings/terminal-n3-eta0.3-0.7/reward/preference/config.json").read_text()
+    )
+    assert setting["noise"] == 3.0
+
+    weights = run.root / "policies" / "d3qn-ec-hand-s0" / "weights.pt"
+    before = weights.stat().st_mtime_ns
+    lost = run.root / "experiment" / "cells" / "terminal-n3-eta0.3-0.7" / "d3qn-ec-preference-s0.json"
+    lost.unlink()  # as if the worker had been killed before it stored its result
+    again = run_experiment(config, run, LocalExecutor(workers=1), quiet=True)
+    assert again["cells"] == "3 (2 already finished and skipped, 1 run)"
+    assert weights.stat().st_mtime_ns == before
+    assert len(pd.read_parquet(run.root / "experiment" / "results.parquet")) == 3
+
+    out = tmp_path / "paper"
+    write_paper_report(run, out)
+    report = (out / "README.md").read_text()
+    for section in ("Figure 3", "Table 1", "Table 6", "Table 7", "Figure 4", "Figure 7", "was cut"):
+        assert section in report
+    assert {"figure4_actions.png", "figure4_heatmaps.png", "figure7_training.png"} <= {
+        path.name for path in (out / "figures").iterdir()
+    }
+
+
+def _kill_first_cell(killed: list[int], stop: threading.Event) -> None:
+    """SIGKILL the first Ray worker seen running a cell (its process title is `ray::run_cell`)."""
+    while not stop.is_set() and not killed:
+        for pid in filter(str.isdigit, os.listdir("/proc")):
+            try:
+                title = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]
+            except OSError:
+                continue
+            if title.startswith(b"ray::run_cell"):
+                os.kill(int(pid), signal.SIGKILL)
+                killed.append(int(pid))
+                return
+        time.sleep(0.05)
+
+
+@pytest.mark.slow
+def test_ray_retries_a_killed_worker_and_resumes(tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        grid = {
+            **TINY,
+            "seeds": [0, 1],
+            "blocks": [Block(name="figure3", algos=["d3qn-ec"], rewards=["hand"])],
+        }
+        config = _config(**grid)
+        run = RunFolder(tmp_path / "run")
+        killed, stop = [], threading.Event()
+        killer = threading.Thread(target=_kill_first_cell, args=(killed, stop))
+        killer.start()
+        executor = make_executor(ExecutionConfig(executor="ray", retries=2))
+        try:
+            summary = run_experiment(config, run, executor, quiet=True)
+        finally:
+            stop.set()
+            killer.join()
+        assert killed, "no Ray worker ran a cell"
+        assert summary["failed"] == 0, summary  # the killed cell ran again
+        results = pd.read_parquet(run.root / "experiment" / "results.parquet")
+        assert len(results) == 2 and (results["status"] == "ok").all()
+        again = run_experiment(config, run, executor, quiet=True)
+        assert again["cells"] == "2 (2 already finished and skipped, 0 run)"
+    finally:
+        ray.shutdown()

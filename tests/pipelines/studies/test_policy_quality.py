@@ -1,0 +1,70 @@
+"""The policy-quality report end to end on a tiny simulated run (slow), and its resumability."""
+
+import json
+
+import pandas as pd
+import pytest
+
+from pipelines.run.artifacts import RunFolder
+from pipelines.studies import policy_quality
+from pipelines.studies.policy_quality import PolicyQualityConfig, Variant, build_report
+
+TINY = dict(
+    patients=200,
+    reward_steps=20,
+    algos=["bcq", "bc"],
+    rewards=["terminal", "preference"],
+    seeds=[0, 1],
+    steps=60,
+    rollout_patients=40,
+    curve_patients=20,
+    curves=["bcq-terminal"],
+    algo_configs={"bcq": {"checkpoint_every": 30, "log_every": 30}},
+    ablations=[
+        Variant(
+            name="bcq-terminal-free",
+            algo="bcq",
+            reward="terminal",
+            knob="support off",
+            algo_config={"support_threshold": 0.0, "checkpoint_every": 30, "log_every": 30},
+            ensemble=True,
+        )
+    ],
+)
+
+
+@pytest.mark.slow
+def test_report_has_every_variant_reference_and_checkpoint_and_resumes(tmp_path, monkeypatch):
+    config = PolicyQualityConfig(**TINY)
+    run, out = RunFolder(tmp_path / "run"), tmp_path / "reports"
+    report = build_report(config, run, out, "the command", quiet=True).read_text()
+    assert report.splitlines()[2] == "Regenerate: `the command`"
+    for name in (
+        "bcq-terminal",
+        "bcq-preference",
+        "bc-terminal",
+        "bcq-terminal-free",
+        "physician",
+        "observation rule",
+        "oracle",
+        "bcq-terminal-free-ensemble",
+    ):
+        assert name in report
+    assert {
+        "policy_quality_mortality.png",
+        "policy_quality_diagnostics.png",
+        "policy_quality_training.png",
+    } <= {path.name for path in (out / "figures").iterdir()}
+    seeds = pd.read_csv(run.root / "quality" / "seeds.csv")
+    assert len(seeds) == 4 * 2 + 1 and seeds["mortality"].between(0, 1).all()
+    assert (seeds["mortality_low"] <= seeds["mortality"]).all() and (
+        seeds["mortality"] <= seeds["mortality_high"]
+    ).all()
+    curve = json.loads((run.root / "quality" / "bcq-terminal.json").read_text())["results"]["curve"]
+    assert sorted({row["step"] for row in curve}) == [30, 60]
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished variant was trained again")
+
+    monkeypatch.setattr(policy_quality, "run_train_policy", no_training)
+    assert build_report(config, run, out, "the command", quiet=True).read_text() == report
