@@ -76,6 +76,7 @@ from sepsis_rl.evaluation.estimators import (
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, logged_terms
+from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import Policy, load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
@@ -446,34 +447,6 @@ def bootstrapped_estimates(terms: OffPolicyTerms, config: OPEStudyConfig) -> dic
             "max_weight": float(np.max(weights)),
         }
     return estimates
-
-
-# the metrics ------------------------------------------------------------------------------------------------
-
-
-def spearman(estimates: np.ndarray, truths: np.ndarray) -> float:
-    """Spearman's rank correlation (average ranks for ties) over the pairs with a finite estimate."""
-    finite = np.isfinite(estimates)
-    if finite.sum() < 3:
-        return float("nan")
-    ranks = [pd.Series(values[finite]).rank() for values in (estimates, truths)]
-    return float(ranks[0].corr(ranks[1]))
-
-
-def regret_points(estimates: np.ndarray, true_mortality: np.ndarray) -> float:
-    """True mortality of the top-estimated policy minus the best true mortality of the zoo, in points
-    (a policy without a finite estimate cannot be picked, but may be the best)."""
-    if not np.isfinite(estimates).any():
-        return float("nan")
-    return float(100 * (true_mortality[np.nanargmax(estimates)] - true_mortality.min()))
-
-
-def coverage(low: np.ndarray, high: np.ndarray, truths: np.ndarray) -> float:
-    """Share of the policies with an interval whose interval holds the truth (high may be +inf)."""
-    defined = ~np.isnan(low) & ~np.isnan(high)
-    if not defined.any():
-        return float("nan")
-    return float(np.mean((low[defined] <= truths[defined]) & (truths[defined] <= high[defined])))
 
 
 def long_table(results: list[dict[str, Any]], refit_forms: list[str] = ()) -> pd.DataFrame:
