@@ -15,9 +15,20 @@ def test_noise_is_seeded_bounded_and_rescaled_to_the_paper_range():
     noised = noisy_episodic_return(returns, 5, np.random.default_rng(3))
     np.testing.assert_array_equal(noised, noisy_episodic_return(returns, 5, np.random.default_rng(3)))
     assert noised.min() == pytest.approx(-15) and noised.max() == pytest.approx(15)
-    # before rescaling the noised returns span about [-20, 20]: each moved by at most 5 * 30/40
-    assert np.abs(noised - returns).max() <= 30 * 5 / 40 + 30 * 10 / 40 + 1e-9
-    assert not np.allclose(noised[:500], 15)
+
+
+@pytest.mark.parametrize("noise", [2.0, 5.0, 10.0])
+def test_the_noise_is_uniform_of_amplitude_n_before_the_rescaling(noise):
+    """Returns of +-15 plus xi ~ U(-n, n) span about [-15 - n, 15 + n]; the min-max map onto
+    [-15, 15] scales every xi by 30 / (30 + 2n). So each group's sd is 30 / (30 + 2n) * n / sqrt(3)
+    and its largest move 30 * 2n / (30 + 2n) (7.5 at n = 5; 4.3 and 10 were n scaled by 0.5, 1.5)."""
+    returns = np.repeat([15.0, -15.0], 500)
+    noised = noisy_episodic_return(returns, noise, np.random.default_rng(3))
+    scale = 30 / (30 + 2 * noise)
+    for group in (slice(0, 500), slice(500, 1000)):
+        moved = noised[group] - returns[group]
+        assert moved.std() == pytest.approx(scale * noise / np.sqrt(3), rel=0.05)
+        assert np.abs(moved).max() == pytest.approx(scale * 2 * noise, rel=0.01)
 
 
 def test_rescale_hand_case():
