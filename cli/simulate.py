@@ -5,7 +5,7 @@ from typing import Any
 
 from cli.common import echo_summary
 from cli.options import stage_command
-from pipelines.stages.cohort import SimulateConfig, run_simulate
+from pipelines.stages.simulate import SimulateConfig, run_simulate
 
 
 def _json_line(summary: dict[str, Any]) -> None:

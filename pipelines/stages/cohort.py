@@ -1,14 +1,11 @@
-"""Stages `cohort` (write the synthetic cohort) and `simulate` (a policy's true outcome on it).
+"""Stage `cohort`: write the synthetic cohort.
 
 `run_cohort` writes the physician-treated cohort to one file, CSV or parquet by suffix, in the
 `hourly` format or as the AI Clinician `mimictable` (4-hour blocs built with aggregate_to_steps).
-`run_simulate` rolls a reference policy or a trained policy folder out in closed loop and returns
-the JSON-ready summary (mortality with its 95% interval, mean discounted return).
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Literal
 
@@ -30,12 +27,10 @@ from sepsis_rl.cohort.schema import (
     URINE_COLUMN,
     VASO_DOSE_COLUMN,
 )
-from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
+from sepsis_rl.cohort.simulator import MAX_PATIENTS, generate_cohort
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps
-
-MAX_PATIENTS = 1_000_000  # about 60 GB of hourly rows; beyond that no machine here holds the table
 
 
 class CohortConfig(StrictConfig):
@@ -45,20 +40,6 @@ class CohortConfig(StrictConfig):
     format: Literal["hourly", "mimictable"] = pydantic.Field(
         "hourly", description="One row per hour, or per 4-hour bloc"
     )
-
-
-class SimulateConfig(StrictConfig):
-    policy: str = pydantic.Field(
-        "physician", description="physician, no-treatment, random, oracle, or a trained policy folder"
-    )
-    patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS, description="New simulated patients")
-    seed: int = pydantic.Field(
-        0, ge=0, description="Which new patients (the same seed gives every policy the same ones)"
-    )
-    gamma: float = pydantic.Field(
-        0.99, gt=0, le=1, description="Discount of the terminal +-15 in mean_return"
-    )
-    device: str = pydantic.Field("cpu", description="Where a trained policy's network runs")
 
 
 def run_cohort(config: CohortConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
@@ -107,36 +88,3 @@ def to_mimictable(hourly: pd.DataFrame) -> pd.DataFrame:
     )
     table.update({column: steps[column].to_numpy() for column in OUTCOME_COLUMNS})
     return pd.DataFrame(table)
-
-
-def run_simulate(config: SimulateConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
-    policy, transform, inputs = _resolve_policy(config, run)
-    with progress_bar(f"rollout {config.policy}", total=18, quiet=quiet) as progress:
-        result = rollout(
-            policy, config.patients, config.seed, transform=transform, gamma=config.gamma, progress=progress
-        )
-    record_stage(run, "simulate", config, config.seed, inputs=inputs, outputs=[])
-    return {**result.to_dict(), "policy": config.policy, "seed": config.seed}
-
-
-def _resolve_policy(config: SimulateConfig, run: RunFolder):
-    """A reference name as it is, or a policy folder loaded with the run's fitted transform."""
-    if config.policy in REFERENCE_POLICIES:
-        return config.policy, None, []
-    folder = Path(config.policy)
-    if not folder.is_dir():
-        raise UserInputError(
-            f"--policy {config.policy}: neither a reference policy ({', '.join(REFERENCE_POLICIES)}) "
-            "nor a policy folder"
-        )
-    from sepsis_rl.features.transform import CohortTransform
-    from sepsis_rl.policy import load_policy
-    from sepsis_rl.runtime import resolve_device
-
-    policy = load_policy(folder, device=str(resolve_device(config.device)))
-    transform_path = run.require(run.transform, "preprocess")
-    try:
-        payload = json.loads(transform_path.read_text())
-    except json.JSONDecodeError as error:
-        raise UserInputError(f"{transform_path}: not valid JSON ({error})") from None
-    return policy, CohortTransform.from_dict(payload), [transform_path, folder / "weights.pt"]

@@ -63,6 +63,7 @@ from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.policy.base import Policy
 
 REFERENCE_POLICIES = ("physician", "no-treatment", "random", "oracle")
+MAX_PATIENTS = 1_000_000  # the most stays of one cohort or rollout: about 60 GB of hourly rows
 
 
 class Stream(IntEnum):
