@@ -59,7 +59,6 @@ from pipelines.stages.evaluate import (
     paper_protocol,
 )
 from pipelines.studies.resumable import settings_key, stored_if_current
-from pipelines.studies.simulator_report import ObservationRule
 from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.config import StrictConfig, read_toml
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
@@ -79,6 +78,7 @@ from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, logged
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import Policy, load_policy
+from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 EVAL_REWARD = "reward_terminal"  # the real outcome reward; the rollout's mean_return is its value

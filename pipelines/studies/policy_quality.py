@@ -45,14 +45,14 @@ from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
 from pipelines.stages.relabel import RelabelConfig, run_relabel
 from pipelines.stages.train_policy import TrainPolicyConfig, policy_name, run_train_policy
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
-from pipelines.studies.simulator_report import ObservationRule
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy import ALGORITHMS, load_policy, reward_column
-from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.ensemble import SeedEnsemble
+from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.policy.trainer import GradientLearner
 
 REFERENCES = ("physician", "observation rule", "no-treatment", "oracle")
@@ -319,26 +319,6 @@ def variant_results(
         )
     write_json(path, {"key": key, "settings": settings, "results": results})
     return results
-
-
-class SeedEnsemble(SavedPolicy):
-    """One policy from several seeds of one variant: Q is the seeds' mean; an action is allowed where
-    a majority of the seeds allows it (where no action has a majority, where any seed allows it).
-    SavedPolicy gives the greedy action and softmax over the allowed actions."""
-
-    def __init__(self, policies: list) -> None:
-        self.policies, self.n_actions = policies, policies[0].n_actions
-
-    def q_values(self, states: np.ndarray) -> np.ndarray:
-        return np.mean([policy.q_values(states) for policy in self.policies], axis=0)
-
-    def allowed_actions(self, states: np.ndarray) -> np.ndarray | None:
-        masks = [policy.allowed_actions(states) for policy in self.policies]
-        if any(mask is None for mask in masks):
-            return None
-        votes = np.sum(masks, axis=0)
-        majority = votes * 2 > len(masks)
-        return np.where(majority.any(axis=1, keepdims=True), majority, votes > 0)
 
 
 # the report ------------------------------------------------------------------------------------------------

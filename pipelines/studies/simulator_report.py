@@ -18,11 +18,12 @@ import numpy as np
 import pandas as pd
 
 from pipelines.run.artifacts import save_figure, write_text
-from sepsis_rl.actions import N_BINS, action_of
+from sepsis_rl.actions import N_BINS
 from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
 from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import LOG_OFFSET, CohortTransform, TransformConfig
+from sepsis_rl.policy.reference import ObservationRule
 
 # The paper's Table 3 (appendix D.1): survivors / non-survivors of the 17,898 MIMIC-III stays.
 PAPER_TABLE_3 = {
@@ -61,40 +62,6 @@ def build_report(patients: int, rollout_patients: int, seed: int, out: Path) -> 
         _missingness_section(hourly),
     ]
     return "\n".join(sections)
-
-
-class ObservationRule:
-    """A hand-written Policy on the normalised states only: a large fluid bolus while MAP < 70,
-    the balance under 4 L and PaO2/FiO2 over 150, a moderate vasopressor while MAP < 62. It shows
-    that the physician can be beaten from what is observed, without the hidden state."""
-
-    n_actions = N_BINS * N_BINS
-
-    def __init__(self, transform: CohortTransform) -> None:
-        def normalised(feature: str, value: float) -> float:
-            index = transform.features.index(feature)
-            assert transform.kinds[index] == "linear", feature
-            return (value - transform.means[index]) / transform.stds[index]
-
-        self.columns = [transform.features.index(f) for f in ("MeanBP", "cumulated_balance", "PaO2_FiO2")]
-        self.fluid_below_map, self.vaso_below_map = normalised("MeanBP", 70.0), normalised("MeanBP", 62.0)
-        self.balance_limit, self.pf_floor = (
-            normalised("cumulated_balance", 4000.0),
-            normalised("PaO2_FiO2", 150.0),
-        )
-
-    def q_values(self, states: np.ndarray) -> None:
-        return None
-
-    def action_probabilities(self, states: np.ndarray, temperature: float = 1.0) -> np.ndarray:
-        return np.eye(self.n_actions)[self.greedy_action(states)]
-
-    def greedy_action(self, states: np.ndarray) -> np.ndarray:
-        mean_bp, balance, pf_ratio = (states[:, column] for column in self.columns)
-        fill = (mean_bp < self.fluid_below_map) & (balance < self.balance_limit) & (pf_ratio > self.pf_floor)
-        iv_bin = np.where(fill, 4, 1)
-        vaso_bin = np.where(mean_bp < self.vaso_below_map, 2, 0)
-        return action_of(iv_bin, vaso_bin).astype(np.int64)
 
 
 class WithheldStart(ObservationRule):
@@ -189,7 +156,7 @@ def _policy_section(results: dict, stays: pd.DataFrame, figures: Path) -> str:
         f"patients: {100 * physician:.2f}% ({100 * (physician - observed):+.2f} points; the cohort is that "
         "same loop, so the gap is sampling). Random and oracle give the bins' median doses "
         "(DEFAULT_IV_BIN_MEDIAN / DEFAULT_VASO_BIN_MEDIAN in `sepsis_rl/cohort/physician.py`). "
-        "The observation rule (`ObservationRule` in this module) is a three-line Policy on the "
+        "The observation rule (`ObservationRule` in `sepsis_rl/policy/reference.py`) is a three-line Policy on the "
         "normalised observed state, run through the same closed loop as a trained policy "
         "(aggregate_to_steps + the cohort's fitted transform, bins at the transform's medians): "
         "the physician is beatable from what is observed, and the oracle shows how much more the "

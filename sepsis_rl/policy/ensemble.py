@@ -1,0 +1,27 @@
+"""Several trained policies acting as one."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sepsis_rl.policy.storage import SavedPolicy
+
+
+class SeedEnsemble(SavedPolicy):
+    """One policy from several seeds of one variant: Q is the seeds' mean; an action is allowed where
+    a majority of the seeds allows it (where no action has a majority, where any seed allows it).
+    SavedPolicy gives the greedy action and softmax over the allowed actions."""
+
+    def __init__(self, policies: list) -> None:
+        self.policies, self.n_actions = policies, policies[0].n_actions
+
+    def q_values(self, states: np.ndarray) -> np.ndarray:
+        return np.mean([policy.q_values(states) for policy in self.policies], axis=0)
+
+    def allowed_actions(self, states: np.ndarray) -> np.ndarray | None:
+        masks = [policy.allowed_actions(states) for policy in self.policies]
+        if any(mask is None for mask in masks):
+            return None
+        votes = np.sum(masks, axis=0)
+        majority = votes * 2 > len(masks)
+        return np.where(majority.any(axis=1, keepdims=True), majority, votes > 0)
