@@ -32,7 +32,8 @@ from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
 from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import fqe_model_terms
-from sepsis_rl.policy import D3QN, transitions_from_table
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.replay import transitions_from_table
 from sepsis_rl.policy.d3qn import D3QNConfig
 
 N_STATES = 45

@@ -27,7 +27,8 @@ import torch
 from synthetic_data import synthetic_transitions
 from torch import nn
 
-from sepsis_rl.policy import D3QN, D3QNEC
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn_ec import D3QNEC
 from sepsis_rl.policy.d3qn_ec import episodic_memory_values
 from sepsis_rl.policy.replay import Transitions
 

@@ -34,7 +34,7 @@ from types import ModuleType
 import torch
 from synthetic_data import synthetic_transitions
 
-import sepsis_rl.policy
+import sepsis_rl.policy.registry
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.trainer import Trainer
 
@@ -148,7 +148,7 @@ def main() -> None:
     transitions, seeds = synthetic_transitions(N_TRANSITIONS, STATE_DIM, STAY_LENGTH), list(range(args.seeds))
     with tempfile.TemporaryDirectory() as folder:
         baseline = baseline_package(args.baseline, Path(folder))
-        implementations = {"old": baseline.ALGORITHMS, "new": sepsis_rl.policy.ALGORITHMS}
+        implementations = {"old": baseline.ALGORITHMS, "new": sepsis_rl.policy.registry.ALGORITHMS}
         rows = [(algo, compile) for algo in ALGORITHMS for compile in ("off", "on")]
         rates = {(impl, *row): [] for impl in implementations for row in rows}
         for _ in range(args.repeats):
@@ -161,7 +161,9 @@ def main() -> None:
             row: block_times(
                 {
                     "old": old_steps(baseline.ALGORITHMS[row[0]], transitions, seeds, row[1]),
-                    "new": new_steps(sepsis_rl.policy.ALGORITHMS[row[0]], transitions, seeds, row[1]),
+                    "new": new_steps(
+                        sepsis_rl.policy.registry.ALGORITHMS[row[0]], transitions, seeds, row[1]
+                    ),
                 },
                 args.blocks,
             )

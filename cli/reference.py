@@ -21,7 +21,7 @@ from pipelines.stages.maze import MazeConfig
 from pipelines.stages.preprocess import PreprocessConfig
 from pipelines.stages.train_policy import TrainPolicyConfig
 from sepsis_rl.files import atomic_path
-from sepsis_rl.policy import ALGORITHMS
+from sepsis_rl.policy.registry import ALGORITHMS
 
 REFERENCE = Path(__file__).resolve().parent.parent / "docs" / "cli.md"
 

@@ -71,7 +71,8 @@ from sepsis_rl.evaluation.plots import (
     reliability_plot,
 )
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy import Policy, load_policy
+from sepsis_rl.policy.base import Policy
+from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")

@@ -32,7 +32,7 @@ from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.files import atomic_path
-from sepsis_rl.policy import REWARD_NAMES, reward_column, transitions_from_table
+from sepsis_rl.policy.replay import REWARD_NAMES, reward_column, transitions_from_table
 from sepsis_rl.policy.replay import Transitions
 
 FORMAT_SUFFIXES = {"d3rlpy": ".h5", "npz": ".npz", "csv": ".csv"}

@@ -25,7 +25,7 @@ from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy import load_policy
+from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device
 
 

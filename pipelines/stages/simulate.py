@@ -15,7 +15,7 @@ import pydantic
 from pipelines.run.artifacts import RunFolder, record_stage
 from pipelines.run.progress import progress_bar
 from sepsis_rl.cohort.simulator import MAX_PATIENTS, REFERENCE_POLICIES, rollout
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.config import Discount, StrictConfig
 from sepsis_rl.errors import UserInputError
 
 
@@ -27,9 +27,7 @@ class SimulateConfig(StrictConfig):
     seed: int = pydantic.Field(
         0, ge=0, description="Which new patients (the same seed gives every policy the same ones)"
     )
-    gamma: float = pydantic.Field(
-        0.99, gt=0, le=1, description="Discount of the terminal +-15 in mean_return"
-    )
+    gamma: Discount = pydantic.Field(0.99, description="Discount of the terminal +-15 in mean_return")
     device: str = pydantic.Field("cpu", description="Where a trained policy's network runs")
 
 
@@ -54,7 +52,7 @@ def _resolve_policy(config: SimulateConfig, run: RunFolder):
             "nor a policy folder"
         )
     from sepsis_rl.features.transform import CohortTransform
-    from sepsis_rl.policy import load_policy
+    from sepsis_rl.policy.registry import load_policy
     from sepsis_rl.runtime import resolve_device
 
     policy = load_policy(folder, device=str(resolve_device(config.device)))

@@ -1,7 +1,7 @@
 """Stage `train-policy`: a trajectory table -> DIR/policies/<algo>-<reward>-s<seed>/ per seed.
 
 Each policy folder holds `weights.pt` + `config.json` (written by `policy.save`, read back by
-`sepsis_rl.policy.load_policy`), `training.json` (reward, seed, state columns, data), and the
+`sepsis_rl.policy.registry.load_policy`), `training.json` (reward, seed, state columns, data), and the
 training curve as `curve.csv` + `curve.png`. Several seeds of a gradient algorithm train as one
 stacked model in one process; fqi-rf and tabular-q fit the seeds one after the other. Checkpoints go
 to DIR/policies/.checkpoints/ (one per stack, or per seed); `--resume` continues from the latest one
@@ -37,7 +37,8 @@ from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy import ALGORITHMS, REWARD_NAMES, reward_column, transitions_from_table
+from sepsis_rl.policy.registry import ALGORITHMS
+from sepsis_rl.policy.replay import REWARD_NAMES, reward_column, transitions_from_table
 from sepsis_rl.policy.trainer import GradientLearner
 from sepsis_rl.runtime import resolve_device, seed_everything
 

@@ -61,7 +61,7 @@ from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_counts
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy import ALGORITHMS, load_policy
+from sepsis_rl.policy.registry import ALGORITHMS, load_policy
 from sepsis_rl.policy.trainer import GradientLearner
 
 LOGGED_REWARDS = ("terminal", "hand")  # in the data from preprocess: no reward model, no setting

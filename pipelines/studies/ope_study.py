@@ -77,7 +77,8 @@ from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, logged_terms
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy import Policy, load_policy
+from sepsis_rl.policy.base import Policy
+from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.runtime import resolve_device, seed_everything
 

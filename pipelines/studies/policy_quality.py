@@ -50,7 +50,8 @@ from sepsis_rl.config import StrictConfig
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy import ALGORITHMS, load_policy, reward_column
+from sepsis_rl.policy.registry import ALGORITHMS, load_policy
+from sepsis_rl.policy.replay import reward_column
 from sepsis_rl.policy.ensemble import SeedEnsemble
 from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.policy.trainer import GradientLearner

@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from sepsis_rl.policy import ALGORITHMS
+from sepsis_rl.policy.registry import ALGORITHMS
 
 
 def settings_key(settings: Any) -> str:

@@ -95,17 +95,17 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path):
 
 
 def test_simulate_a_policy_folder_needs_the_runs_transform(tmp_path, monkeypatch):
-    import sepsis_rl.policy
+    import sepsis_rl.policy.registry
 
     folder = tmp_path / "policies" / "bc-terminal-s0"
     folder.mkdir(parents=True)
-    monkeypatch.setattr(sepsis_rl.policy, "load_policy", lambda path, device="cpu": object())
+    monkeypatch.setattr(sepsis_rl.policy.registry, "load_policy", lambda path, device="cpu": object())
     result = invoke("simulate", "--policy", folder, "--run", tmp_path, "--quiet")
     assert result.exit_code == 2 and "transform.json" in result.output and "preprocess" in result.output
 
 
 def test_simulate_a_policy_folder_with_the_runs_transform(tmp_path, monkeypatch):
-    import sepsis_rl.policy
+    import sepsis_rl.policy.registry
     from pipelines.run.artifacts import write_json
     from sepsis_rl.cohort.simulator import generate_cohort
     from sepsis_rl.features.aggregation import aggregate_to_steps
@@ -130,7 +130,9 @@ def test_simulate_a_policy_folder_with_the_runs_transform(tmp_path, monkeypatch)
             assert states.shape[1] == len(transform.state_columns)
             return np.full(len(states), 15, dtype=np.int64)
 
-    monkeypatch.setattr(sepsis_rl.policy, "load_policy", lambda path, device="cpu": FluidsForEveryone())
+    monkeypatch.setattr(
+        sepsis_rl.policy.registry, "load_policy", lambda path, device="cpu": FluidsForEveryone()
+    )
     result = invoke("simulate", "--policy", folder, "--patients", 60, "--run", tmp_path, "--quiet")
     assert result.exit_code == 0, result.output
     summary = json.loads(result.output)

@@ -8,7 +8,7 @@ import pandas as pd
 import pytest
 import torch
 
-from sepsis_rl.policy import transitions_from_table
+from sepsis_rl.policy.replay import transitions_from_table
 
 GOOD_ACTION = 2  # the chain MDP: only this first action leads to the +15 state
 

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.policy import ALGORITHMS, Policy
+from sepsis_rl.policy.base import Policy
+from sepsis_rl.policy.registry import ALGORITHMS
 from sepsis_rl.policy.replay import transitions_from_table
 
 from .conftest import cohort_table

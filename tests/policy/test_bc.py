@@ -1,6 +1,7 @@
 import numpy as np
 
-from sepsis_rl.policy import BehaviourCloning, load_policy
+from sepsis_rl.policy.bc import BehaviourCloning
+from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.policy.bc import BCConfig
 from sepsis_rl.policy.replay import Transitions
 

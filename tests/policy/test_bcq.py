@@ -1,7 +1,7 @@
 import numpy as np
 import torch
 
-from sepsis_rl.policy import BCQ
+from sepsis_rl.policy.bcq import BCQ
 from sepsis_rl.policy.bcq import BCQConfig
 from sepsis_rl.policy.replay import transitions_from_table
 from sepsis_rl.policy.support import allowed_from_logits

@@ -7,7 +7,12 @@ from pathlib import Path
 import pytest
 import torch
 
-from sepsis_rl.policy import BCQ, CQL, D3QN, D3QNEC, BehaviourCloning, trainer
+from sepsis_rl.policy import trainer
+from sepsis_rl.policy.bc import BehaviourCloning
+from sepsis_rl.policy.bcq import BCQ
+from sepsis_rl.policy.cql import CQL
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn_ec import D3QNEC
 from sepsis_rl.policy.compiled_step import (
     COMPILE_FROM_STEPS,
     compiled_gradients,

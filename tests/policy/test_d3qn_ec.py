@@ -2,7 +2,8 @@ import numpy as np
 import pandas as pd
 import torch
 
-from sepsis_rl.policy import D3QN, D3QNEC
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn_ec import D3QNEC
 from sepsis_rl.policy.d3qn import D3QNConfig
 from sepsis_rl.policy.d3qn_ec import D3QNECConfig, episodic_memory_values
 from sepsis_rl.policy.replay import transitions_from_table

@@ -2,7 +2,7 @@ import os
 import stat
 
 from pipelines.run.artifacts import write_text
-from sepsis_rl.policy import D3QN
+from sepsis_rl.policy.d3qn import D3QN
 from sepsis_rl.policy.d3qn import D3QNConfig
 
 

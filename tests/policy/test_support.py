@@ -5,7 +5,11 @@ import pandas as pd
 import pytest
 import torch
 
-from sepsis_rl.policy import CQL, D3QN, D3QNEC, FittedQIterationForest, TabularQ
+from sepsis_rl.policy.cql import CQL
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn_ec import D3QNEC
+from sepsis_rl.policy.fqi_rf import FittedQIterationForest
+from sepsis_rl.policy.tabular_q import TabularQ
 from sepsis_rl.policy.cql import CQLConfig
 from sepsis_rl.policy.d3qn import D3QNConfig, double_dqn_target
 from sepsis_rl.policy.d3qn_ec import D3QNECConfig, cluster_memory_values, n_step_returns

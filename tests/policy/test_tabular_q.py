@@ -1,6 +1,8 @@
 import numpy as np
 
-from sepsis_rl.policy import TabularQ, load_policy, tabular_q
+from sepsis_rl.policy import tabular_q
+from sepsis_rl.policy.registry import load_policy
+from sepsis_rl.policy.tabular_q import TabularQ
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.tabular_q import TabularQConfig, value_iteration
 

@@ -12,7 +12,7 @@ from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
 from sepsis_rl.cohort.readers import read_hourly, read_mimictable
 from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy import load_policy
+from sepsis_rl.policy.registry import load_policy
 from tests.features.cohort_fixture import hourly_cohort, hourly_stay
 
 

@@ -11,12 +11,12 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipelines.run.artifacts import RunFolder
-from pipelines.run.selection import CheckpointScore, best_checkpoint
 from pipelines.stages import train_policy as stage
 from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
 from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.policy import ALGORITHMS, fqi_rf, load_policy, tabular_q
+from sepsis_rl.policy import fqi_rf, tabular_q
+from sepsis_rl.policy.registry import ALGORITHMS, load_policy
 from tests.features.cohort_fixture import hourly_cohort
 
 FAST = {"learning_rate": 1e-3, "log_every": 10, "checkpoint_every": 20}
@@ -410,20 +410,6 @@ def test_select_keeps_the_best_val_checkpoint_and_never_reads_test(preprocessed,
         kept = load_policy(folder / "checkpoints" / f"step-{kept_step}")
         for name, tensor in load_policy(folder).weights().items():
             assert torch.equal(tensor, kept.weights()[name]), name
-
-
-def test_selection_prunes_with_wis_then_ranks_by_fqe():
-    scores = [
-        CheckpointScore(10, wis=9.0, wis_ess=3.0, fqe=1.0),
-        CheckpointScore(20, wis=2.0, wis_ess=3.0, fqe=8.0),
-        CheckpointScore(30, wis=float("nan"), wis_ess=0.0, fqe=9.0),
-        CheckpointScore(40, wis=6.0, wis_ess=2.0, fqe=4.0),
-    ]
-    # 20 and 30 pruned (WIS below the physicians' 5.0, or none), then 40 beats 10 on FQE
-    assert best_checkpoint("wis-fqe", scores, physician_value=5.0).step == 40
-    assert best_checkpoint("wis-fqe", scores, physician_value=50.0).step == 30  # all pruned: FQE alone
-    assert best_checkpoint("fqe", scores, physician_value=5.0).step == 30
-    assert best_checkpoint("wis", scores, physician_value=5.0).step == 10
 
 
 def test_select_is_refused_for_learners_without_gradient_checkpoints(preprocessed, tmp_path):

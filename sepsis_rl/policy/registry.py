@@ -1,0 +1,52 @@
+"""The learners by name (`ALGORITHMS`, the class of each name in `ALGORITHM_NAMES`) and
+`load_policy`, which reads a policy folder back with no code from the run."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+
+from sepsis_rl.errors import ParameterError
+from sepsis_rl.policy.base import Policy
+from sepsis_rl.policy.bc import BehaviourCloning
+from sepsis_rl.policy.bcq import BCQ
+from sepsis_rl.policy.cql import CQL
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn_ec import D3QNEC
+from sepsis_rl.policy.fqi_rf import FittedQIterationForest
+from sepsis_rl.policy.storage import read_policy_files
+from sepsis_rl.policy.tabular_q import TabularQ
+
+ALGORITHMS = {
+    cls.algo: cls for cls in (D3QNEC, D3QN, CQL, BCQ, FittedQIterationForest, TabularQ, BehaviourCloning)
+}
+
+
+def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
+    """The policy saved in `folder` (config.json + weights.pt)."""
+    folder = Path(folder)
+    for name in ("config.json", "weights.pt"):
+        if not (folder / name).is_file():
+            raise ParameterError(
+                "policy", f"{folder}: no {name}; is it a policy folder from `sepsis-rl train-policy`?"
+            )
+    try:
+        description, weights = read_policy_files(folder)
+    except (
+        RuntimeError,
+        ValueError,
+        EOFError,
+        pickle.UnpicklingError,
+    ) as error:  # JSONDecodeError is a ValueError
+        raise ParameterError(
+            "policy", f"{folder}: unreadable policy files ({str(error).splitlines()[0]})"
+        ) from None
+    if description.get("algo") not in ALGORITHMS:
+        raise ParameterError(
+            "policy", f"{folder}: config.json names unknown algorithm {description.get('algo')!r}"
+        )
+    cls = ALGORITHMS[description["algo"]]
+    config = cls.config_class.model_validate(description["config"])
+    return cls.from_weights(
+        config, description["seed"], description["state_dim"], description["n_actions"], weights, device
+    )
