@@ -3,8 +3,9 @@ PY ?= python3.11
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+INTEROP := .venv-interop
 
-.PHONY: setup lint format test test-fast demo bench docs reports policy-quality paper-small clean
+.PHONY: setup lint format test test-interop test-fast demo bench docs reports policy-quality paper-small clean
 
 setup: $(STAMP)
 
@@ -24,8 +25,19 @@ format: setup
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-test: lint
+test: lint test-interop
 	$(BIN)/python -m pytest -q
+
+# d3rlpy pins an older gymnasium than the maze extra: its tests (marked interop) run in a venv of their own
+$(INTEROP)/.installed: pyproject.toml
+	test -x $(INTEROP)/bin/python || $(PY) -m venv $(INTEROP)
+	$(INTEROP)/bin/pip install -q --upgrade pip
+	$(INTEROP)/bin/pip install -q torch==2.13.0
+	$(INTEROP)/bin/pip install -q -e ".[interop]" pytest
+	touch $@
+
+test-interop: $(INTEROP)/.installed
+	$(INTEROP)/bin/python -m pytest -q -m interop tests/pipelines/stages/test_export.py
 
 test-fast: setup
 	$(BIN)/python -m pytest -q -m "not slow"
@@ -53,4 +65,4 @@ paper-small: setup
 	$(BIN)/sepsis-rl experiment report runs/paper_small --out runs/paper_small/report
 
 clean:
-	rm -rf $(VENV) runs .pytest_cache
+	rm -rf $(VENV) $(INTEROP) runs .pytest_cache

@@ -92,10 +92,10 @@ def test_errors_name_what_to_run_or_pass(run, tmp_path):
         export(RunFolder(tmp_path / "empty"), tmp_path, "x.npz")
 
 
-@pytest.mark.slow
+@pytest.mark.interop
 def test_d3rlpy_loads_the_file_and_trains_discrete_cql(run, tmp_path):
-    """Needs the interop extra (d3rlpy 2.x): it pins gymnasium 1.0, so this runs in an environment of
-    its own (`pip install -e ".[interop]"`), and is skipped where d3rlpy is not installed."""
+    """Needs the interop extra (d3rlpy 2.x): it pins gymnasium 1.0, so `make test-interop` runs this in
+    .venv-interop (part of `make test`); skipped where d3rlpy is not installed."""
     d3rlpy = pytest.importorskip("d3rlpy")
     out, _ = export(run, tmp_path, "train.h5", reward="hand")
     with open(out, "rb") as handle:
