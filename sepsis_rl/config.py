@@ -34,6 +34,20 @@ def comma_list(value: Any) -> Any:
     return value
 
 
+def check_discount(gamma: float) -> float:
+    """gamma in (0, 1), the one bound of every discount (learners, estimators, rollouts). 1 is left
+    out: with it the Bellman backup is no contraction, and a learner bootstrapping through a cycle
+    (a k-means cluster that leads back to itself, a maze episode cut at its time limit) diverges on
+    positive rewards."""
+    if not 0 < gamma < 1:
+        raise ParameterError("gamma", f"must be in (0, 1), got {gamma}")
+    return gamma
+
+
+# A discount as a config field: check_discount's bound.
+Discount = Annotated[float, pydantic.AfterValidator(check_discount)]
+
+
 # Seeds, one run each: a list, or `0,1,2` as the command line gives it (the one parser of seeds).
 Seeds = Annotated[list[pydantic.NonNegativeInt], pydantic.BeforeValidator(comma_list)]
 

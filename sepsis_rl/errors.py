@@ -14,7 +14,7 @@ class UserInputError(ValueError):
 
 
 class ParameterError(UserInputError):
-    """Bad values of named parameters (`gamma: must be in (0, 1]`). The core names the Python
+    """Bad values of named parameters (`gamma: must be in (0, 1)`). The core names the Python
     parameter; the CLI shows each problem under the flag that sets it (`--gamma: ...`)."""
 
     def __init__(self, parameter: str, message: str, *more: tuple[str, str]):

@@ -81,3 +81,25 @@ def test_seeds_parse_from_commas_in_one_place():
     assert build_config(WithSeeds, None, seeds=4).seeds == [4]
     with pytest.raises(ParameterError, match=r"^seeds: item 1: "):
         build_config(WithSeeds, None, seeds="0,x")
+
+
+def test_every_discount_has_one_bound():
+    """gamma in (0, 1) for every learner, the simulate stage and the simulator's rollout alike."""
+    from pipelines.stages.simulate import SimulateConfig
+    from sepsis_rl.cohort.simulator import rollout
+    from sepsis_rl.maze.sac import SACConfig
+    from sepsis_rl.policy.bcq import BCQConfig
+    from sepsis_rl.policy.cql import CQLConfig
+    from sepsis_rl.policy.d3qn import D3QNConfig
+    from sepsis_rl.policy.d3qn_ec import D3QNECConfig
+    from sepsis_rl.policy.fqi_rf import FQIForestConfig
+    from sepsis_rl.policy.tabular_q import TabularQConfig
+
+    models = (SACConfig, D3QNConfig, BCQConfig, CQLConfig, D3QNECConfig, FQIForestConfig, TabularQConfig)
+    for model in (*models, SimulateConfig):
+        assert build_config(model, gamma=0.999).gamma == 0.999
+        for outside in (0.0, 1.0, 1.5):
+            with pytest.raises(ParameterError, match=rf"^gamma: must be in \(0, 1\), got {outside}$"):
+                build_config(model, gamma=outside)
+    with pytest.raises(ParameterError, match=r"^gamma: must be in \(0, 1\), got 1$"):
+        rollout("random", 2, 0, gamma=1)

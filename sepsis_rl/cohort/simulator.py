@@ -59,6 +59,7 @@ from sepsis_rl.cohort.schema import (
     STAY_COLUMN,
     TIME_COLUMN,
 )
+from sepsis_rl.config import check_discount
 from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.policy.base import Policy
 
@@ -179,8 +180,7 @@ def rollout(
     states [N, D] -> probabilities [N, 25], e.g. `PolicyForm.action_distribution`), with an action
     sampled from it: seeded by `seed`, one uniform draw per patient and window, so two forms rolled
     out with one seed share the draws as they share the patients."""
-    if not 0 < gamma <= 1:
-        raise ParameterError("gamma", f"must be in (0, 1], got {gamma}")
+    check_discount(gamma)
     if action_distribution is not None and isinstance(policy, str):
         raise ParameterError("policy", f"{policy}: an action distribution applies to a learned policy only")
     name = policy if isinstance(policy, str) else type(policy).__name__

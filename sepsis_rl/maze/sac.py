@@ -14,7 +14,7 @@ import pydantic
 import torch
 from torch import nn
 
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.config import Discount, StrictConfig
 
 
 class SACConfig(StrictConfig):
@@ -24,7 +24,7 @@ class SACConfig(StrictConfig):
     learning_rate: float = pydantic.Field(1e-3, gt=0, description="Adam learning rate of actor and critics")
     tau: float = pydantic.Field(0.005, gt=0, le=1, description="Polyak smoothing of the target critics")
     temperature: float = pydantic.Field(0.2, ge=0, description="fixed entropy temperature alpha")
-    gamma: float = pydantic.Field(0.99, gt=0, lt=1, description="discount factor")
+    gamma: Discount = pydantic.Field(0.99, description="discount factor")
     batch_size: int = pydantic.Field(256, gt=0, description="transitions per update")
     warmup_steps: int = pydantic.Field(
         10_000, ge=0, description="uniform random actions, no updates, before this"

@@ -43,6 +43,7 @@ import torch
 from torch import nn
 from torch.nn import functional
 
+from sepsis_rl.config import Discount
 from sepsis_rl.policy.networks import DuelingQNetwork, StackedMLP, seed_generators
 from sepsis_rl.policy.replay import PrioritisedReplay, Transitions
 from sepsis_rl.policy.support import allowed_from_logits
@@ -50,7 +51,7 @@ from sepsis_rl.policy.trainer import GradientConfig, GradientLearner, StepOutput
 
 
 class D3QNConfig(GradientConfig):
-    gamma: float = pydantic.Field(0.99, gt=0, le=1, description="discount factor")
+    gamma: Discount = pydantic.Field(0.99, description="discount factor")
     tau: float = pydantic.Field(0.001, gt=0, le=1, description="soft target update rate, every step")
     priority_alpha: float = pydantic.Field(0.6, ge=0, description="prioritisation exponent alpha")
     priority_beta: float = pydantic.Field(0.9, ge=0, le=1, description="importance-weight exponent beta")

@@ -25,7 +25,7 @@ import pydantic
 import torch
 from sklearn.ensemble import RandomForestRegressor
 
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.config import Discount, StrictConfig
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import SavedPolicy
 from sepsis_rl.policy.support import (
@@ -42,7 +42,7 @@ TREE_ARRAYS = ("children_left", "children_right", "feature", "threshold", "value
 class FQIForestConfig(StrictConfig):
     n_trees: int = pydantic.Field(80, gt=0, description="trees of the forest (Table 5: 80)")
     iterations: int = pydantic.Field(10, gt=0, description="fitted-Q iterations (Bellman backups)")
-    gamma: float = pydantic.Field(0.99, gt=0, le=1, description="discount factor")
+    gamma: Discount = pydantic.Field(0.99, description="discount factor")
     min_samples_leaf: int = pydantic.Field(20, gt=0, description="smallest leaf of a tree")
     max_samples: float = pydantic.Field(0.5, gt=0, le=1, description="bootstrap fraction per tree")
     checkpoint_every: int = pydantic.Field(1, ge=0, description="iterations between checkpoints, 0 = none")

@@ -25,7 +25,7 @@ import numpy as np
 import pydantic
 import torch
 
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.config import Discount, StrictConfig
 from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import SavedPolicy
 from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clusters, nearest_centre
@@ -35,7 +35,7 @@ class TabularQConfig(StrictConfig):
     n_clusters: int = pydantic.Field(
         750, gt=1, description="k-means clusters of the state (AI Clinician: 750)"
     )
-    gamma: float = pydantic.Field(0.99, gt=0, lt=1, description="discount factor")
+    gamma: Discount = pydantic.Field(0.99, description="discount factor")
     kmeans_iterations: int = pydantic.Field(100, gt=0, description="most Lloyd iterations of k-means")
     tolerance: float = pydantic.Field(1e-6, gt=0, description="value iteration stops when max |dQ| is below")
     max_sweeps: int = pydantic.Field(10_000, gt=0, description="most value-iteration sweeps")
