@@ -9,10 +9,11 @@ and ends with the same weights as an uninterrupted run.
 
 Gradient learners also offer, at each checkpoint (every `checkpoint_every` steps) and at the end:
 `--select ESTIMATOR` keeps, per seed, the step whose validation-split estimate is best
-(selection.py; the scores go to `selection.csv`, the kept step to `training.json`), and
-`--keep-checkpoints` writes each step's policy to `<folder>/checkpoints/step-<n>/` (for diagnostics
-along training). `--name` replaces the folder stem `<algo>-<reward>`, so variants of one algorithm
-and reward (ablations) live side by side in one run.
+(`sepsis_rl/evaluation/selection.py`; the scores go to `selection.csv`, the kept step to
+`training.json`), and `--keep-checkpoints` writes each step's policy to
+`<folder>/checkpoints/step-<n>/` (for diagnostics along training). `--name` replaces the folder
+stem `<algo>-<reward>`, so variants of one algorithm and reward (ablations) live side by side in
+one run.
 """
 
 from __future__ import annotations
@@ -30,12 +31,12 @@ import torch
 from pipelines.run.artifacts import RunFolder, checkpoint, record_stage, save_figure, write_json, write_table
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
-from pipelines.run.selection import CheckpointScore, Selector, ValidationScorer
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.config import Seeds, StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.fqe import FQEConfig
+from sepsis_rl.evaluation.selection import CheckpointScore, Selector, ValidationScorer
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.registry import ALGORITHMS
 from sepsis_rl.policy.replay import REWARD_NAMES, reward_column, transitions_from_table
@@ -327,7 +328,7 @@ def _validation_scorer(
         config.select,
         splits["train"],
         splits["val"],
-        physician,
+        physician.probabilities("val", splits["val"]),
         seed=config.seeds[0],
         device=str(device),
         fqe_config=config.fqe,

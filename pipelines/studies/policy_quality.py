@@ -38,7 +38,6 @@ from pipelines.run.artifacts import (
 )
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
-from pipelines.run.selection import Selector
 from pipelines.stages.evaluate import logged_steps
 from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
 from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
@@ -49,6 +48,7 @@ from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
+from sepsis_rl.evaluation.selection import Selector
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.registry import ALGORITHMS, load_policy
 from sepsis_rl.policy.replay import reward_column

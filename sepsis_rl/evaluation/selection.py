@@ -14,7 +14,9 @@ follow Tang and Wiens (2021), who compared such rules on sepsis data:
 - `wis-fqe`, their two-stage recipe: drop the checkpoints that WIS puts below the physicians'
   observed val return, rank the rest by FQE (all of them when WIS drops every one).
 
-Only the validation (and training) split is read: `ValidationScorer` never opens the test split.
+Scoring logic on arrays, so it lives in the core: `ValidationScorer` is given the training and
+validation steps and the physicians' pi_b on val as probabilities (train-policy takes them from the
+run folder's cached KNN physician); it reads no file, and the test split never reaches it.
 """
 
 from __future__ import annotations
@@ -24,7 +26,6 @@ from typing import Literal
 
 import numpy as np
 
-from pipelines.run.behaviour_cache import RunPhysician
 from sepsis_rl.evaluation.estimators import (
     OffPolicyTerms,
     direct_method,
@@ -52,15 +53,16 @@ class CheckpointScore:
 
 
 class ValidationScorer:
-    """Scores policies on the validation split; pi_b of the val actions is the run's KNN physician
-    (fitted on train, k by val log-likelihood, its counts cached in the run folder)."""
+    """Scores policies on the validation split against `behaviour_val`, the physicians' pi_b(. | s)
+    of every val row, [rows, n_actions] (train-policy's: the KNN physician fitted on train, k by val
+    log-likelihood)."""
 
     def __init__(
         self,
         selector: Selector,
         train: LoggedSteps,
         val: LoggedSteps,
-        physician: RunPhysician,
+        behaviour_val: np.ndarray,
         seed: int = 0,
         device: str = "cpu",
         fqe_config: FQEConfig | None = None,
@@ -69,7 +71,7 @@ class ValidationScorer:
             raise ValueError("selector 'none' scores nothing")
         self.selector, self.train, self.val, self.seed, self.device = selector, train, val, seed, device
         self.fqe_config = fqe_config or FQEConfig()
-        self.pi_b_ = physician.probabilities("val", val)[np.arange(len(val.actions)), val.actions]
+        self.pi_b_ = behaviour_val[np.arange(len(val.actions)), val.actions]
         self.physician_value_ = float(observed_value(self._terms(self.pi_b_))[0])
 
     def _terms(self, pi_e: np.ndarray) -> OffPolicyTerms:
