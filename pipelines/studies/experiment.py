@@ -341,7 +341,7 @@ def _cell_path(root: Path, cell: Cell) -> Path:
     return root / "experiment" / "cells" / f"{cell.id}.json"
 
 
-class _Plan:
+class GridPlan:
     """The keys of the grid's stages and cells, and the jobs they make."""
 
     def __init__(self, config: ExperimentConfig, root: Path, threads: int) -> None:
@@ -423,7 +423,7 @@ def run_experiment(
     """Run every cell of the grid (those matching `only`, comma-separated globs) not done yet, seed by
     seed, after the shared stages they need; write the results table. With `dry_run`, only say what is done and what would run."""
     threads = int(executor.cpus) if isinstance(executor, RayExecutor) else 1
-    plan = _Plan(config, run.root, max(1, threads))
+    plan = GridPlan(config, run.root, max(1, threads))
     globs = only.split(",") if only is not None else ["*"]
     cells = [cell for cell in plan.cells if any(fnmatch.fnmatch(cell.id, glob) for glob in globs)]
     if not cells:
@@ -485,7 +485,7 @@ def run_experiment(
     }
 
 
-def _write_tables(plan: _Plan, root: Path) -> pd.DataFrame:
+def _write_tables(plan: GridPlan, root: Path) -> pd.DataFrame:
     """DIR/experiment/results.parquet and curves.parquet from the stored cells; the results."""
     results, curves = results_table(plan, root)
     write_parquet(root / "experiment" / "results.parquet", results)
@@ -538,7 +538,7 @@ RESULT_COLUMNS = (
 )
 
 
-def results_table(plan: _Plan, root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+def results_table(plan: GridPlan, root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     """One row per cell of the grid with a stored result of its current key; the curves' rows."""
     rows, curves = [], []
     for cell in plan.cells:

@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 from pipelines.run.artifacts import RunFolder, save_figure, write_text
-from pipelines.studies.experiment import ExperimentConfig, _Plan, grid_cells
+from pipelines.studies.experiment import ExperimentConfig, GridPlan, grid_cells
 from sepsis_rl.cohort.schema import MAX_STEPS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
@@ -136,7 +136,7 @@ def _scale(config: ExperimentConfig, results: pd.DataFrame, stages: Path) -> str
         for block in blocks
     }
     lines.append(
-        f"\npaper.toml's grid has {len(wanted)} cells ({len(_Plan(paper, Path('.'), 1).settings)} reward "
+        f"\npaper.toml's grid has {len(wanted)} cells ({len(GridPlan(paper, Path('.'), 1).settings)} reward "
         f"settings); {len(wanted) - len(missing)} of them ran here, at the scale above"
         + (
             "; missing per table: " + ", ".join(f"{block} {count}" for block, count in by_block.items())
@@ -203,7 +203,7 @@ def _cost(results: pd.DataFrame, stages: Path, paper: ExperimentConfig, wanted: 
     per_setting = float(np.mean(durations)) if durations else float("nan")
     per_algo = ok.groupby("algo")["wall_seconds"].mean()
     cells_hours = sum(per_algo.get(cell.algo, per_algo.mean()) for cell in wanted.values()) / 3600
-    settings_hours = len(_Plan(paper, Path("."), 1).settings) * per_setting / 3600
+    settings_hours = len(GridPlan(paper, Path("."), 1).settings) * per_setting / 3600
     return (
         f"\n**Cost.** {len(ok)} cells took {ok['wall_seconds'].sum() / 3600:.2f} worker-hours "
         f"({3600 / ok['wall_seconds'].mean():.0f} cells per hour on one worker; per cell: "

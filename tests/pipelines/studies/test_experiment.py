@@ -17,7 +17,7 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipelines.run.artifacts import RunFolder
 from pipelines.studies.executors import ExecutionConfig, LocalExecutor, make_executor
-from pipelines.studies.experiment import Block, ExperimentConfig, _Plan, grid_cells, run_experiment
+from pipelines.studies.experiment import Block, ExperimentConfig, GridPlan, grid_cells, run_experiment
 from pipelines.studies.paper_report import write_paper_report
 from sepsis_rl.errors import UserInputError
 
@@ -57,7 +57,7 @@ def test_each_setting_fits_only_the_reward_models_its_cells_need(tmp_path):
             Block(name="b", algos=["bc"], rewards=["ircr"], noise=[1]),
         ]
     )
-    plan = _Plan(config, tmp_path, 1)
+    plan = GridPlan(config, tmp_path, 1)
     assert {key: job.methods for key, job in plan.settings.items()} == {
         "terminal-n0-eta0.3-0.7": ["preference", "rrd-biased"],
         "terminal-n1-eta0.3-0.7": ["rrd-unbiased"],  # ircr needs R_ep only; relabel needs one model
@@ -66,7 +66,7 @@ def test_each_setting_fits_only_the_reward_models_its_cells_need(tmp_path):
 
 def test_a_key_changes_with_what_the_cell_depends_on_and_only_that(tmp_path):
     def keys(config):
-        plan = _Plan(config, tmp_path, 1)
+        plan = GridPlan(config, tmp_path, 1)
         return {cell.id: plan.cell_job(cell).key for cell in plan.cells}
 
     base = keys(_config())
