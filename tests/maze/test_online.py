@@ -7,6 +7,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from sepsis_rl.maze import online
 from sepsis_rl.maze.online import METHODS, OnlineConfig, relabel, run_online
 
 
@@ -81,10 +82,27 @@ def test_ircr_gives_every_step_the_normalised_return(results):
     assert replay.rewards[replay.episode_starts[best]] == pytest.approx(1.0)
 
 
-def test_rrd_rewards_are_its_per_step_predictions(results):
-    for method in ("rrd-biased", "rrd-unbiased"):
-        rewards = results[method].replay.rewards[: results[method].replay.size]
-        assert np.isfinite(rewards).all() and np.count_nonzero(rewards) == len(rewards), method
+@pytest.mark.parametrize("method", ["rrd-biased", "rrd-unbiased", "preference"])
+def test_stored_rewards_are_the_final_reward_model_s(method, monkeypatch):
+    """Every stored episode relabelled at each update, and each new one when it arrives: the buffer
+    ends holding exactly the last model's rewards, RRD's per-step predictions or eq. 11's
+    R_ep * P(y | tau_1:t), on every step of every episode."""
+    credits = []
+
+    def recorded(*args, **kwargs):
+        credits.append(make_credit_assignment(*args, **kwargs))
+        return credits[-1]
+
+    make_credit_assignment = online.make_credit_assignment
+    monkeypatch.setattr(online, "make_credit_assignment", recorded)
+    replay = run_online(short_config(relabel_per_update=1000), method, seed=0).replay
+    model, batch = credits[0].model, replay.trajectories()
+    expected = (
+        model.relabel(batch, replay.episodic_returns) if method == "preference" else model.predict(batch)
+    )
+    assert replay.n_episodes >= 3
+    for index, (rewards, _) in enumerate(per_episode_rewards(replay)):
+        np.testing.assert_allclose(rewards, expected[index, : len(rewards)], rtol=1e-5, atol=1e-7)
 
 
 def test_same_seed_same_curve(results):
