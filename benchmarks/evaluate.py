@@ -27,14 +27,13 @@ import torch
 
 from pipelines.run.artifacts import RunFolder, write_text
 from pipelines.stages.evaluate import EvaluateConfig, logged_steps, run_evaluate
-from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
+from sepsis_rl.evaluation.behaviour import KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
+from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
-from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import fqe_model_terms
-from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
 from sepsis_rl.policy.replay import transitions_from_table
-from sepsis_rl.policy.d3qn import D3QNConfig
 
 N_STATES = 45
 # seconds, issues 6 and 12; the second evaluate's goal is also the yardstick of the rows that show

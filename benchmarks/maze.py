@@ -23,7 +23,8 @@ from pathlib import Path
 import pandas as pd
 import torch
 
-from sepsis_rl.maze.online import METHODS, OnlineConfig, run_online
+from sepsis_rl.maze.config import METHODS, OnlineConfig
+from sepsis_rl.maze.online import run_online
 
 REPORT = Path("reports/benchmarks/maze.md")
 

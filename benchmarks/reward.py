@@ -22,8 +22,9 @@ import numpy as np
 import torch
 
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.preference import INFERENCE_CHUNK, PreferenceConfig, PreferenceRewardModel
-from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
+from sepsis_rl.reward.config import PreferenceConfig, RRDConfig
+from sepsis_rl.reward.preference import INFERENCE_CHUNK, PreferenceRewardModel
+from sepsis_rl.reward.rrd import RRDRewardModel
 from sepsis_rl.reward.training import in_chunks
 
 REPORT = Path("reports/benchmarks/reward.md")

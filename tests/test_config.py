@@ -87,7 +87,7 @@ def test_every_discount_has_one_bound():
     """gamma in (0, 1) for every learner, the simulate stage and the simulator's rollout alike."""
     from pipelines.stages.simulate import SimulateConfig
     from sepsis_rl.cohort.simulator import rollout
-    from sepsis_rl.maze.sac import SACConfig
+    from sepsis_rl.maze.config import SACConfig
     from sepsis_rl.policy.bcq import BCQConfig
     from sepsis_rl.policy.cql import CQLConfig
     from sepsis_rl.policy.d3qn import D3QNConfig

@@ -19,13 +19,12 @@ from pipelines.run.progress import progress_bar
 from pipelines.run.run_cache import cache_key, cached_arrays
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import (
-    PAPER_N_NEIGHBORS,
-    KNNBehaviourConfig,
     KNNBehaviourPolicy,
     NeighbourSelection,
     probabilities_from_counts,
     select_n_neighbors,
 )
+from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS, KNNBehaviourConfig
 from sepsis_rl.evaluation.off_policy import LoggedSteps
 
 CACHE_FORMAT = 1  # bump when what the cache holds changes meaning

@@ -27,9 +27,9 @@ from pipelines.run.artifacts import RunFolder, file_sha256
 from pipelines.run.behaviour_cache import RunPhysician
 from pipelines.run.progress import progress_bar
 from pipelines.run.run_cache import cache_key, cached_arrays
+from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.estimators import GAMMA
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import LoggedSteps, ModelTerms, fqe_model_terms
 from sepsis_rl.policy.base import Policy
 

@@ -43,8 +43,8 @@ from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.behaviour import PAPER_N_NEIGHBORS, KNNBehaviourConfig
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
+from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS, FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
@@ -60,7 +60,6 @@ from sepsis_rl.evaluation.estimators import (
     wdr,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
 from sepsis_rl.evaluation.off_policy import LoggedSteps, PolicyEvaluation, evaluate_policy
 from sepsis_rl.evaluation.plots import (

@@ -40,10 +40,11 @@ from pipelines.run.progress import progress_bar
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.config import SELECTION, PreferenceConfig, RRDConfig
 from sepsis_rl.reward.metrics import label_metrics
 from sepsis_rl.reward.noise import noisy_episodic_return
-from sepsis_rl.reward.preference import SELECTION, PreferenceConfig, PreferenceRewardModel
-from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
+from sepsis_rl.reward.preference import PreferenceRewardModel
+from sepsis_rl.reward.rrd import RRDRewardModel
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 METHODS = ("preference", "rrd-biased", "rrd-unbiased")

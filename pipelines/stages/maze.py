@@ -34,7 +34,8 @@ from pipelines.run.artifacts import (
 from pipelines.run.progress import progress_bar
 from sepsis_rl.config import Seeds, comma_list
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.maze.online import METHODS, Method, OnlineConfig, run_online
+from sepsis_rl.maze.config import METHODS, Method, OnlineConfig
+from sepsis_rl.maze.online import run_online
 
 
 class MazeConfig(OnlineConfig):

@@ -34,8 +34,7 @@ from pipelines.run.progress import progress_bar
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.config import Seeds, StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
-from sepsis_rl.evaluation.fqe import FQEConfig
+from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.selection import CheckpointScore, Selector, ValidationScorer
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.registry import ALGORITHMS

@@ -61,8 +61,8 @@ from pipelines.stages.evaluate import (
 from pipelines.studies.resumable import settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.config import StrictConfig, read_toml
-from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
+from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
     GAMMA,
@@ -73,13 +73,12 @@ from sepsis_rl.evaluation.estimators import (
     estimator_weights,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, logged_terms
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.base import Policy
-from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.policy.reference import ObservationRule
+from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 EVAL_REWARD = "reward_terminal"  # the real outcome reward; the rollout's mean_return is its value

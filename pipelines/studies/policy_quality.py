@@ -46,14 +46,14 @@ from pipelines.stages.train_policy import TrainPolicyConfig, policy_name, run_tr
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
-from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig
+from sepsis_rl.evaluation.config import KNNBehaviourConfig
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.evaluation.selection import Selector
 from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy.registry import ALGORITHMS, load_policy
-from sepsis_rl.policy.replay import reward_column
 from sepsis_rl.policy.ensemble import SeedEnsemble
 from sepsis_rl.policy.reference import ObservationRule
+from sepsis_rl.policy.registry import ALGORITHMS, load_policy
+from sepsis_rl.policy.replay import reward_column
 from sepsis_rl.policy.trainer import GradientLearner
 
 REFERENCES = ("physician", "observation rule", "no-treatment", "oracle")

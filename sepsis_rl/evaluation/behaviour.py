@@ -24,48 +24,13 @@ from dataclasses import dataclass
 from typing import Callable, Literal
 
 import numpy as np
-import pydantic
 import torch
 from sklearn.neighbors import NearestNeighbors
 from threadpoolctl import threadpool_limits
 
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
-
-PAPER_N_NEIGHBORS = 300  # appendix D.3
-
-
-class KNNBehaviourConfig(StrictConfig):
-    n_neighbors: int | Literal["auto"] = pydantic.Field(
-        "auto",
-        description="k, the neighbours counted per state; auto: the grid's best validation log-likelihood "
-        "(the paper: 300)",
-    )
-    n_neighbors_grid: list[int] = pydantic.Field(
-        [25, 50, 100, 200, 300, 500], min_length=1, description="the k tried when n_neighbors is auto"
-    )
-    probability_floor: float = pydantic.Field(
-        1e-3,
-        gt=0,
-        lt=1.0 / N_ACTIONS,
-        description="pi_b(a|s) is raised to at least this, then renormalised; bounds each ratio near 1/floor",
-    )
-    query_block: int = pydantic.Field(5000, gt=0, description="states per neighbour query (bounds memory)")
-
-    @pydantic.field_validator("n_neighbors")
-    @classmethod
-    def _positive_k(cls, value: int | str) -> int | str:
-        if isinstance(value, int) and value < 1:
-            raise ValueError("must be >= 1 or 'auto'")
-        return value
-
-    @pydantic.field_validator("n_neighbors_grid")
-    @classmethod
-    def _positive_grid(cls, value: list[int]) -> list[int]:
-        if min(value) < 1:
-            raise ValueError("every k must be >= 1")
-        return sorted(set(value))
+from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS, KNNBehaviourConfig
 
 
 def probabilities_from_counts(counts: np.ndarray, n_neighbors: int, floor: float) -> np.ndarray:

@@ -18,25 +18,12 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-import pydantic
 import torch
 from torch import nn
 
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.estimators import GAMMA
 from sepsis_rl.runtime import resolve_device
-
-
-class FQEConfig(StrictConfig):
-    n_iterations: int = pydantic.Field(
-        24, gt=0, description="fitted iterations (>= the longest stay in steps)"
-    )
-    steps_per_iteration: int = pydantic.Field(
-        300, gt=0, description="minibatch gradient steps per regression"
-    )
-    hidden: int = pydantic.Field(64, gt=0, description="width of the two hidden layers")
-    batch_size: int = pydantic.Field(1024, gt=0, description="transitions per gradient step")
-    learning_rate: float = pydantic.Field(1e-3, gt=0, description="Adam step size")
 
 
 class FittedQEvaluation:

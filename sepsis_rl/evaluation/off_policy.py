@@ -17,9 +17,10 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
+from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig, resampled_rows
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, resampled_rows
 from sepsis_rl.policy.base import Policy
 
 QModel = Literal["fqe", "own", "none"]

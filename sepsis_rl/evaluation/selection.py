@@ -26,6 +26,7 @@ from typing import Literal
 
 import numpy as np
 
+from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.estimators import (
     OffPolicyTerms,
     direct_method,
@@ -35,7 +36,6 @@ from sepsis_rl.evaluation.estimators import (
     wis,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FQEConfig
 from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
 from sepsis_rl.policy.base import Policy
 

@@ -20,73 +20,29 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import Callable, Literal, Protocol
+from typing import Callable, Protocol
 
 import numpy as np
 import pandas as pd
-import pydantic
 import torch
 
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.maze.config import OnlineConfig
 from sepsis_rl.maze.env import make_maze_env
 from sepsis_rl.maze.replay import EpisodeReplay
-from sepsis_rl.maze.sac import SAC, SACConfig
+from sepsis_rl.maze.sac import SAC
 from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.config import PreferenceConfig, RRDConfig
 from sepsis_rl.reward.ircr import ircr_rewards
-from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
-from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
+from sepsis_rl.reward.preference import PreferenceRewardModel
+from sepsis_rl.reward.rrd import RRDRewardModel
 from sepsis_rl.reward.training import in_chunks
 from sepsis_rl.runtime import resolve_device, seed_everything
-
-Method = Literal["preference", "sac", "sac-dense", "ircr", "rrd-biased", "rrd-unbiased"]
-METHODS: tuple[str, ...] = Method.__args__
-Maze = Literal["umaze", "open", "medium", "large"]
 
 # exp(-distance) is positive, so with an episode that ends at the goal an agent collects more by
 # hovering just outside the 0.45 radius than by arriving; exp(-distance) - 1 <= 0 makes arriving best.
 DENSE_SHIFT = -1.0
 RELABEL_CHUNK = 256  # trajectories per causal pass when the whole buffer is relabelled
 EVAL_SEED_OFFSET = 1_000_003  # evaluation episodes come from their own stream, the same at every evaluation
-# section 5.1 prints (eta1, eta2) = (0.8, 0.55); eq. 7 needs eta1 < eta2, so (0.55, 0.8). Batches of
-# 16 trajectories keep preference at least half as fast as sac on CPU (benchmarks/maze.py).
-ONLINE_PREFERENCE = {"eta1": 0.55, "eta2": 0.8, "batch_size": 16}
-
-
-class OnlineConfig(StrictConfig):
-    """One online run on PointMaze (everything but the method and the seed)."""
-
-    maze: Maze = pydantic.Field("medium", description="PointMaze map (section 5.1 uses medium)")
-    steps: int = pydantic.Field(100_000, gt=0, description="environment steps (the paper trains 30M)")
-    eval_every: int = pydantic.Field(5_000, gt=0, description="environment steps between evaluations")
-    eval_episodes: int = pydantic.Field(10, gt=0, description="deterministic-policy episodes per evaluation")
-    reward_noise: float = pydantic.Field(
-        0.0, ge=0, description="n of R'_ep = R_ep + U(-n, n) on training episodes"
-    )
-    reward_update_every: int = pydantic.Field(
-        1_000, gt=0, description="env steps between reward-model training and relabelling the buffer"
-    )
-    reward_update_steps: int = pydantic.Field(5, gt=0, description="reward-model gradient steps per update")
-    reward_initial_steps: int = pydantic.Field(
-        20, gt=0, description="reward-model gradient steps of the first update, at the end of the warm-up"
-    )
-    relabel_per_update: int = pydantic.Field(
-        50, gt=0, description="stored episodes relabelled per update, round-robin (the first update does all)"
-    )
-    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N (SAC and reward models)")
-    sac: SACConfig = pydantic.Field(default_factory=SACConfig, description="SAC (Table 2)")
-    preference: PreferenceConfig = pydantic.Field(
-        default_factory=lambda: PreferenceConfig(**ONLINE_PREFERENCE),
-        description="preference model; fields not given take ONLINE_PREFERENCE, then PreferenceConfig's; "
-        "`steps`, `eval_every`, `patience` and `seed` (the run's seed) unused",
-    )
-    rrd: RRDConfig = pydantic.Field(
-        default_factory=RRDConfig, description="RRD model; `steps`, `eval_every`, `patience`, `seed` unused"
-    )
-
-    @pydantic.field_validator("preference", mode="before")
-    @classmethod
-    def _online_preference_defaults(cls, value):
-        return {**ONLINE_PREFERENCE, **value} if isinstance(value, dict) else value
 
 
 class CreditAssignment(Protocol):

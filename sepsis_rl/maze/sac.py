@@ -10,27 +10,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pydantic
 import torch
 from torch import nn
 
-from sepsis_rl.config import Discount, StrictConfig
-
-
-class SACConfig(StrictConfig):
-    """Table 2 of the paper (common hyperparameters for PointMaze)."""
-
-    hidden: int = pydantic.Field(64, gt=0, description="width of the two hidden layers of actor and critics")
-    learning_rate: float = pydantic.Field(1e-3, gt=0, description="Adam learning rate of actor and critics")
-    tau: float = pydantic.Field(0.005, gt=0, le=1, description="Polyak smoothing of the target critics")
-    temperature: float = pydantic.Field(0.2, ge=0, description="fixed entropy temperature alpha")
-    gamma: Discount = pydantic.Field(0.99, description="discount factor")
-    batch_size: int = pydantic.Field(256, gt=0, description="transitions per update")
-    warmup_steps: int = pydantic.Field(
-        10_000, ge=0, description="uniform random actions, no updates, before this"
-    )
-    buffer_size: int = pydantic.Field(1_000_000, gt=0, description="replay capacity in transitions")
-
+from sepsis_rl.maze.config import SACConfig
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
 

@@ -10,75 +10,19 @@ Read top to bottom: config, network, estimator (labels -> training -> prediction
 
 from __future__ import annotations
 
-from typing import Callable, Literal
+from typing import Callable
 
 import numpy as np
-import pydantic
 import torch
 from torch import nn
 
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.labels import check_thresholds, class_weights, preference_labels
+from sepsis_rl.reward.config import SELECTION, PreferenceConfig
+from sepsis_rl.reward.labels import class_weights, preference_labels
 from sepsis_rl.reward.metrics import log_loss, macro_f1
-from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping, in_chunks
+from sepsis_rl.reward.training import fit_with_early_stopping, in_chunks
 
 INFERENCE_CHUNK = 128  # trajectories per forward pass when predicting (small chunks stay in cache)
-# selection_metric -> (its history column, whether higher is better)
-SELECTION = {
-    "log-loss": ("val_log_loss", False),
-    "macro-f1": ("val_macro_f1", True),
-    "weighted-loss": ("val_loss", False),
-}
-
-
-class PreferenceConfig(RewardTrainingConfig):
-    """The preference model (Tables 2 and 5) and its labels."""
-
-    eta1: float = pydantic.Field(0.3, description="z below eta1 is bad (eq. 7)")
-    eta2: float = pydantic.Field(0.7, description="z above eta2 is good (eq. 7)")
-    embed_dim: int = pydantic.Field(32, gt=0, description="token embedding size (Table 5: 32)")
-    feedforward_dim: int = pydantic.Field(
-        128, gt=0, description="transformer feed-forward size (Table 5: 128)"
-    )
-    n_heads: int = pydantic.Field(2, gt=0, description="attention heads (Table 5: 2)")
-    n_layers: int = pydantic.Field(3, gt=0, description="transformer layers (Table 5: 3)")
-    dropout: float = pydantic.Field(0.1, ge=0, lt=1, description="embedding, attention, residual dropout")
-    max_length: int = pydantic.Field(256, gt=0, description="longest trajectory (positional encoding size)")
-    class_weights: Literal["inverse", "paper"] = pydantic.Field(
-        "inverse", description="w(x) of eq. 9: 1/count normalised, or the printed softmax of 1/count"
-    )
-    # The minority label is favoured once: stays drawn with probability w(y), loss unweighted. In
-    # expectation that is the class-balanced risk, as uniform draws with the loss weighted by w(y)
-    # (eq. 10) are, but every term of a batch weighs 1, so the gradient is less noisy when w is
-    # unequal (resampling beats reweighting under SGD: An, Ying and Zhu, ICLR 2021). The paper does
-    # both, Algorithm 1's draws and eq. 10's weights: label k's share of the expected loss becomes
-    # proportional to 1 / count_k, the class prior inverted (on a cohort with 22% deaths the model
-    # predicted "bad" for every stay); `loss_weights = "class"` keeps that.
-    sampling: Literal["weighted", "uniform"] = pydantic.Field(
-        "weighted", description="training trajectories drawn with probability w(y) (Algorithm 1) or uniformly"
-    )
-    loss_weights: Literal["none", "class"] = pydantic.Field(
-        "none",
-        description="each prefix's loss unweighted, or multiplied by w(y) (eq. 10); `class` with "
-        "weighted sampling is the paper's Algorithm 1, the minority label favoured twice",
-    )
-    # The class-weighted val loss shares training's tilt to the minority, so it can keep a step
-    # that predicts the minority label for every stay. The unweighted log-loss (each stay once)
-    # and macro-F1 of the trajectory label cannot be won by a constant prediction: the majority
-    # baseline is their best constant. `weighted-loss` is the selection before issue 11.
-    selection_metric: Literal["log-loss", "macro-f1", "weighted-loss"] = pydantic.Field(
-        "log-loss",
-        description="the val metric whose best step's weights are kept: the unweighted log-loss "
-        "of the trajectory label (mean -log p_y over whole stays), its macro-F1, or "
-        "eq. 10's class-weighted loss",
-    )
-
-    @pydantic.model_validator(mode="after")
-    def _thresholds_and_heads(self) -> PreferenceConfig:
-        check_thresholds(self.eta1, self.eta2)
-        if self.embed_dim % self.n_heads:
-            raise ValueError(f"embed_dim {self.embed_dim} must be a multiple of n_heads {self.n_heads}")
-        return self
 
 
 class CausalSelfAttention(nn.Module):

@@ -8,21 +8,14 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
-import pydantic
 import torch
 from torch import nn
 
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping, in_chunks, sequence_mask
+from sepsis_rl.reward.config import RRDConfig
+from sepsis_rl.reward.training import fit_with_early_stopping, in_chunks, sequence_mask
 
 INFERENCE_CHUNK = 4096  # trajectories per forward pass when predicting
-
-
-class RRDConfig(RewardTrainingConfig):
-    """RRD's reward network and its step sampling."""
-
-    hidden_dim: int = pydantic.Field(128, gt=0, description="width of the two hidden layers of r(s, a)")
-    n_samples: int = pydantic.Field(64, gt=0, description="K: steps sampled per trajectory, min(K, T) used")
 
 
 def rrd_loss(

@@ -9,24 +9,10 @@ import math
 from typing import Any, Callable
 
 import numpy as np
-import pydantic
 import torch
 from torch import nn
 
-from sepsis_rl.config import StrictConfig
-
-
-class RewardTrainingConfig(StrictConfig):
-    """Optimisation settings common to every learned reward model (paper Table 5)."""
-
-    steps: int = pydantic.Field(30_000, gt=0, description="gradient steps (Table 5: 30,000)")
-    batch_size: int = pydantic.Field(
-        32, gt=0, description="trajectories per gradient step (H of Algorithm 1)"
-    )
-    learning_rate: float = pydantic.Field(1e-3, gt=0, description="Adam learning rate (Table 5)")
-    eval_every: int = pydantic.Field(500, gt=0, description="steps between validations")
-    patience: int = pydantic.Field(10, gt=0, description="validations without improvement before stopping")
-    seed: int = pydantic.Field(0, ge=0, description="seeds the initial weights, sampling and dropout")
+from sepsis_rl.reward.config import RewardTrainingConfig
 
 
 def fit_with_early_stopping(

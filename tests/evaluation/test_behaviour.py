@@ -8,12 +8,12 @@ from sklearn.neighbors import NearestNeighbors
 
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import (
-    KNNBehaviourConfig,
     KNNBehaviourPolicy,
     calibration,
     nearest_neighbours_torch,
     select_n_neighbors,
 )
+from sepsis_rl.evaluation.config import KNNBehaviourConfig
 from sepsis_rl.policy.base import Policy
 
 

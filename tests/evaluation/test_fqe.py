@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig, resampled_rows
+from sepsis_rl.evaluation.config import FQEConfig
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, resampled_rows
 
 
 def two_step_stays(n_stays, seed=0):

@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.behaviour import KNNBehaviourConfig, KNNBehaviourPolicy
+from sepsis_rl.evaluation.behaviour import KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
+from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
     StepLayout,
     direct_method,
@@ -15,7 +16,7 @@ from sepsis_rl.evaluation.estimators import (
     wis,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEConfig
+from sepsis_rl.evaluation.fqe import FittedQEvaluation
 from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, fqe_model_terms
 
 CLUSTER_ACTIONS = np.array([0, 6, 12, 24])  # the physician's action in each cluster

@@ -8,8 +8,9 @@ import torch
 
 from pipelines.stages.fit_reward import FitRewardConfig, episodic_return, run_fit_reward, trajectory_batch
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.reward.preference import PreferenceConfig, PreferenceRewardModel
-from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel
+from sepsis_rl.reward.config import PreferenceConfig, RRDConfig
+from sepsis_rl.reward.preference import PreferenceRewardModel
+from sepsis_rl.reward.rrd import RRDRewardModel
 from tests.reward.trajectory_fixture import trajectory_table, write_trajectory_run
 
 TINY = dict(steps=30, eval_every=10, patience=50, batch_size=8)

@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 
 from sepsis_rl.maze import online
-from sepsis_rl.maze.online import METHODS, OnlineConfig, relabel, run_online
+from sepsis_rl.maze.config import METHODS, OnlineConfig
+from sepsis_rl.maze.online import relabel, run_online
 
 
 def short_config(**overrides):

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from sepsis_rl.maze.sac import SAC, Actor, SACConfig
+from sepsis_rl.maze.config import SACConfig
+from sepsis_rl.maze.sac import SAC, Actor
 
 
 def test_tanh_gaussian_log_prob_matches_the_change_of_variables():

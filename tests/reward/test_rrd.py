@@ -3,7 +3,8 @@ import pytest
 import torch
 
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.rrd import RRDConfig, RRDRewardModel, rrd_loss
+from sepsis_rl.reward.config import RRDConfig
+from sepsis_rl.reward.rrd import RRDRewardModel, rrd_loss
 
 
 def test_rrd_loss_and_its_unbiased_correction_on_a_hand_case():

@@ -3,7 +3,8 @@ import math
 import torch
 from torch import nn
 
-from sepsis_rl.reward.training import RewardTrainingConfig, fit_with_early_stopping
+from sepsis_rl.reward.config import RewardTrainingConfig
+from sepsis_rl.reward.training import fit_with_early_stopping
 
 
 def scripted_fit(

@@ -17,7 +17,7 @@ from pipelines.studies.ope_study import (
     recommendation,
     run_study,
 )
-from sepsis_rl.evaluation.fqe import FQEConfig
+from sepsis_rl.evaluation.config import FQEConfig
 
 
 def _rows(form, estimator, estimates, truths, mortality, half_width):
