@@ -4,7 +4,7 @@ from typing import Any
 
 from cli.options import Flag, stage_command
 from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 
 
 def _one_seed_option(values: dict[str, Any], config_file: Any) -> dict[str, Any]:
@@ -12,6 +12,8 @@ def _one_seed_option(values: dict[str, Any], config_file: Any) -> dict[str, Any]
     seed = values.pop("seed", None)
     if seed is not None and values.get("seeds") is not None:
         raise UserInputError("--seed and --seeds: give one of them")
+    if seed is not None and seed < 0:  # checked here: as one of --seeds it would be blamed on --seeds
+        raise ParameterError("seed", f"{seed}: a seed is a whole number >= 0")
     if seed is not None:
         values["seeds"] = [seed]
     return values

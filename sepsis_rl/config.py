@@ -48,13 +48,26 @@ def check_discount(gamma: float) -> float:
 Discount = Annotated[float, pydantic.AfterValidator(check_discount)]
 
 
+def seed_list(value: Any) -> Any:
+    """`comma_list`, refusing an item that is not a whole number (`0-9` is no range syntax here)."""
+    items = comma_list(value)
+    for item in items if isinstance(items, list) else []:
+        if isinstance(item, str) and not item.lstrip("-").isdigit():
+            raise ParameterError(
+                "seeds", f"{item!r} is not a seed; give whole numbers >= 0 separated by commas, e.g. 0,1,2"
+            )
+    return items
+
+
 # Seeds, one run each: a list, or `0,1,2` as the command line gives it (the one parser of seeds).
-Seeds = Annotated[list[pydantic.NonNegativeInt], pydantic.BeforeValidator(comma_list)]
+Seeds = Annotated[list[pydantic.NonNegativeInt], pydantic.BeforeValidator(seed_list)]
 
 
 def read_toml(path: Path | str, what: str = "config") -> dict[str, Any]:
     """Read a TOML file into a dict, turning every failure into a one-line UserInputError."""
     path = Path(path)
+    if path.is_dir():
+        raise UserInputError(f"{what} file {path}: is a directory, not a file")
     if not path.is_file():
         raise UserInputError(f"{what} file {path}: not found")
     try:

@@ -3,11 +3,12 @@
 A crash or a kill never leaves a half-written file under the final name, and the file gets the
 usual mode (0666 less the umask; `mkstemp` alone makes it 0600). Every artifact of every stage
 and every saved policy is written through `atomic_path`. A folder that cannot be created or written
-is a UserInputError naming the file (a one-line error in the CLI).
+is a UserInputError naming the file (a one-line error in the CLI), and so is a full disk.
 """
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import tempfile
@@ -20,6 +21,7 @@ from sepsis_rl.errors import UserInputError
 TEMPORARY_GLOB = ".*.tmp"  # the temporary folders of atomic_path; a killed writer leaves them behind
 _UMASK = os.umask(0)
 os.umask(_UMASK)
+_DISK_FULL = (errno.ENOSPC, errno.EDQUOT)
 
 
 @contextmanager
@@ -39,7 +41,12 @@ def atomic_path(path: Path | str) -> Iterator[Path]:
         raise UserInputError(f"{path}: cannot write in {path.parent} ({error.strerror})") from None
     temporary_path = folder / path.name
     try:
-        yield temporary_path
+        try:
+            yield temporary_path
+        except OSError as error:
+            if error.errno not in _DISK_FULL:
+                raise
+            raise UserInputError(f"{path}: cannot write it ({os.strerror(error.errno)})") from None
         os.chmod(temporary_path, 0o666 & ~_UMASK)
         try:
             os.replace(temporary_path, path)

@@ -79,8 +79,12 @@ def test_seeds_parse_from_commas_in_one_place():
 
     assert build_config(WithSeeds, None, seeds="3, 1,2").seeds == [3, 1, 2]
     assert build_config(WithSeeds, None, seeds=4).seeds == [4]
-    with pytest.raises(ParameterError, match=r"^seeds: item 1: "):
+    with pytest.raises(ParameterError, match=r"^seeds: 'x' is not a seed; .* e\.g\. 0,1,2$"):
         build_config(WithSeeds, None, seeds="0,x")
+    with pytest.raises(ParameterError, match=r"^seeds: '0-9' is not a seed"):
+        build_config(WithSeeds, None, seeds="0-9")
+    with pytest.raises(ParameterError, match=r"^seeds: item 1: Input should be greater than or equal to 0"):
+        build_config(WithSeeds, None, seeds="0,-1")
 
 
 def test_every_discount_has_one_bound():

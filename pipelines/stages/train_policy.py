@@ -38,7 +38,7 @@ from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.selection import CheckpointScore, Selector, ValidationScorer
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.registry import ALGORITHMS
-from sepsis_rl.policy.replay import REWARD_NAMES, reward_column, transitions_from_table
+from sepsis_rl.policy.replay import REWARD_MODEL_OF, REWARD_NAMES, reward_column, transitions_from_table
 from sepsis_rl.policy.trainer import GradientLearner
 from sepsis_rl.runtime import resolve_device, seed_everything
 
@@ -116,7 +116,12 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     device = resolve_device(config.device)
     seed_everything(config.seeds[0])
     data_path = _training_table(config, run)
-    frame = pd.read_parquet(data_path)
+    try:
+        frame = pd.read_parquet(data_path)
+    except (OSError, ValueError) as error:  # pyarrow's ArrowInvalid is a ValueError
+        raise UserInputError(
+            f"{data_path}: not a readable parquet file ({str(error).splitlines()[0]})"
+        ) from None
     state_columns = (
         CohortTransform.from_dict(json.loads(run.transform.read_text())).state_columns
         if run.transform.is_file()
@@ -190,18 +195,31 @@ def _algo_config(cls: type, config: TrainPolicyConfig) -> StrictConfig:
 
 
 def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
-    """--data, else the relabelled table when it has the reward column, else (terminal, hand) data/train."""
+    """--data, else the relabelled table when it has the reward column, else (terminal, hand)
+    data/train. A missing table names the first stage still to run."""
     if config.data is not None:
         if not config.data.is_file():
             raise UserInputError(f"--data {config.data}: not found")
+        if config.data.suffix.lower() != ".parquet":
+            raise UserInputError(
+                f"--data {config.data}: not a .parquet file; give a trajectory table of preprocess "
+                "or relabel (DIR/data/train.parquet, DIR/data/relabelled/train.parquet)"
+            )
         return config.data
     column = reward_column(config.reward)
     table = run.table_with_column("train", column)
     if table is not None:
         return table
-    relabelled = run.split("train", relabelled=True)
+    preprocessed = run.require(run.split("train"), "preprocess")
     if config.reward in ("terminal", "hand"):
-        return run.require(run.split("train"), "preprocess")
+        return preprocessed
+    method = REWARD_MODEL_OF.get(config.reward)
+    if method is not None and not (run.reward / method / "model.pt").is_file():
+        raise UserInputError(
+            f"--reward {config.reward}: no {method} reward model in {run.reward}; run "
+            f"`sepsis-rl fit-reward --method {method} --run {run.root}`, then `sepsis-rl relabel --run {run.root}`"
+        )
+    relabelled = run.split("train", relabelled=True)
     if relabelled.is_file():
         raise UserInputError(
             f"--reward {config.reward}: {relabelled} has no column {column}; "

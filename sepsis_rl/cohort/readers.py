@@ -15,6 +15,7 @@ import pandas as pd
 from sepsis_rl.cohort.presets import column_preset
 from sepsis_rl.cohort.schema import (
     BLOC_COLUMN,
+    DOSE_BOUNDS,
     FEATURE_COLUMNS,
     HOURLY_COLUMNS,
     HOURLY_DOSE_COLUMNS,
@@ -30,11 +31,15 @@ from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.features.transform import CLIP_BOUNDS
 
 FORMATS = ("hourly", "mimictable")
+EXPECTED_TIME_FORMAT = "YYYY-MM-DD HH:MM[:SS], optionally with a UTC offset like -05:00, or epoch seconds"
+LATEST_YEAR = 2300  # MIMIC shifts its dates into 2100-2200
 
 
 def read_table(path: Path | str) -> pd.DataFrame:
     """A CSV or parquet file (by suffix) as a frame with at least one data row."""
     path = Path(path)
+    if path.is_dir():
+        raise ParameterError("input", f"{path}: is a directory, not a file")
     if not path.is_file():
         raise ParameterError("input", f"{path}: not found")
     suffix = path.suffix.lower()
@@ -194,7 +199,7 @@ def _require_columns(frame: pd.DataFrame, required: tuple[str, ...], path: Path)
 def _check_common(
     frame: pd.DataFrame, numeric: tuple[str, ...], doses: tuple[str, ...], time_key: str, path: Path
 ) -> None:
-    """Numeric columns, integer stay ids, no duplicated or backwards time keys, non-negative doses."""
+    """Numeric columns, integer stay ids, no duplicated or backwards time keys, doses in range."""
     for column in numeric:
         frame[column] = _numeric(frame, column, path)
     frame[STAY_COLUMN] = _numeric(frame, STAY_COLUMN, path)
@@ -215,6 +220,14 @@ def _check_common(
             row = int(np.flatnonzero(negative)[0])
             raise UserInputError(
                 f"{path}: column {column!r} row {row + 1}: negative dose {frame[column].iloc[row]:g}"
+            )
+        high, unit = DOSE_BOUNDS[column]
+        too_large = frame[column].to_numpy() > high
+        if too_large.any():
+            row = int(np.flatnonzero(too_large)[0])
+            raise UserInputError(
+                f"{path}: column {column!r} row {row + 1}: {frame[column].iloc[row]:g} is out of range "
+                f"(plausible: 0..{high:g} {unit}); check its unit"
             )
 
 
@@ -251,18 +264,23 @@ def _numeric(frame: pd.DataFrame, column: str, path: Path) -> pd.Series:
 
 
 def _timestamps(values: pd.Series, path: Path) -> pd.Series:
-    """Datetimes; numbers are read as epoch seconds."""
+    """Naive UTC datetimes from ISO 8601 text (a UTC offset may change within a file, as it does
+    at a daylight-saving change) or epoch seconds. Other text is refused rather than guessed:
+    `01/02/2154` is 1 February or 2 January depending on the guess."""
     if pd.api.types.is_datetime64_any_dtype(values):
         times = values
     elif pd.api.types.is_numeric_dtype(values):
         times = pd.to_datetime(values, unit="s", errors="coerce")
     else:
-        times = pd.to_datetime(values, errors="coerce", format="mixed")
+        times = pd.to_datetime(values, errors="coerce", format="ISO8601", utc=True)
     bad = (times.isna() & values.notna()).to_numpy()
+    if pd.api.types.is_numeric_dtype(values):  # epoch milliseconds or nanoseconds land past 2300
+        bad = bad | (times.dt.year > LATEST_YEAR).to_numpy()
     if bad.any():
         row = int(np.flatnonzero(bad)[0])
         raise UserInputError(
-            f"{path}: column {TIME_COLUMN!r} row {row + 1}: not a timestamp {_shown(values.iloc[row])}"
+            f"{path}: column {TIME_COLUMN!r} row {row + 1}: {_shown(values.iloc[row])} is not a timestamp "
+            f"in the expected format ({EXPECTED_TIME_FORMAT})"
         )
     if times.isna().any():
         row = int(np.flatnonzero(times.isna().to_numpy())[0])

@@ -70,6 +70,18 @@ MIMICTABLE_DOSE_COLUMNS = ("input_4hourly", "max_dose_vaso", "output_4hourly")
 MIMICTABLE_OPTIONAL_COLUMNS = ("median_dose_vaso",)
 MIMICTABLE_COLUMNS = (BLOC_COLUMN, STAY_COLUMN, TIME_COLUMN, *FEATURE_COLUMNS, *MIMICTABLE_DOSE_COLUMNS)
 
+# The largest dose or output a row can hold: (high, unit). Far above any treatment (an infusion
+# pump delivers at most a few litres an hour; 100 mcg/kg/min is some 30 times the largest
+# norepinephrine doses given), so a value above it is a unit or export error, not a patient.
+ML_PER_HOUR_MAX = 20_000
+DOSE_BOUNDS: dict[str, tuple[float, str]] = {
+    "input_hourly": (ML_PER_HOUR_MAX, "mL in the hour"),
+    "output_hourly": (ML_PER_HOUR_MAX, "mL in the hour"),
+    "input_4hourly": (4 * ML_PER_HOUR_MAX, "mL in the 4-hour bloc"),
+    "output_4hourly": (4 * ML_PER_HOUR_MAX, "mL in the 4-hour bloc"),
+    "max_dose_vaso": (100, "mcg/kg/min norepinephrine-equivalent"),
+}
+
 # Columns of the raw 4-hour steps that `aggregate_to_steps` returns besides the features.
 STEP_COLUMN = "step"
 IV_FLUID_COLUMN = "iv_fluid"  # mL of IV fluid in the 4-hour step (sum)

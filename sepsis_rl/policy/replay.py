@@ -26,6 +26,14 @@ REWARD_NAMES = (
     "uniform",
 )
 
+# The fit-reward model each learned reward is relabelled from (the others come from R_ep alone).
+REWARD_MODEL_OF = {
+    "preference": "preference",
+    "preference-norm": "preference",
+    "rrd-biased": "rrd-biased",
+    "rrd-unbiased": "rrd-unbiased",
+}
+
 
 def reward_column(reward: str) -> str:
     """`--reward rrd-biased` -> the trajectory table's column `reward_rrd_biased`."""

@@ -48,7 +48,7 @@ def test_a_valid_file_reads_with_typed_columns(tmp_path):
             lambda f: f.__setitem__(
                 "charttime", ["2130-01-01 00:00", "yesterday"] + list(f["charttime"][2:])
             ),
-            "column 'charttime' row 2: not a timestamp",
+            "column 'charttime' row 2: 'yesterday' is not a timestamp",
         ),
         (
             lambda f: f.__setitem__("input_hourly", [0, 0, 0, 0, -5, 0]),
