@@ -116,15 +116,28 @@ def test_relabel_alone_or_in_a_padded_batch_is_the_same():
     assert (together[~batch.mask] == 0).all()
 
 
-def test_rewards_have_the_sign_of_the_return_and_are_bounded_by_it():
+def own_label_rewards(model, batch, returns):
+    """eq. 11 for returns of +-1 or +-15 at the ends of the model's space: +R is labelled good and
+    -R bad, so r_t = R P(good | tau_1:t) or R P(bad | tau_1:t) (0 on padding)."""
+    probabilities = model.predict_proba(batch)
+    return returns[:, None] * np.where(
+        returns[:, None] > 0, probabilities[..., GOOD], probabilities[..., BAD]
+    )
+
+
+def test_rewards_are_the_return_times_the_probability_of_the_trajectory_s_own_label():
     rng = np.random.default_rng(2)
     batch = random_batch(rng, 50, 6)
-    model = untrained_model(batch)
-    returns = rng.uniform(-15, 15, 50)
+    model = untrained_model(batch)  # its space: [-15, 15]
+    returns = np.where(rng.random(50) < 0.5, 15.0, -15.0)
     rewards = model.relabel(batch, returns)
-    real = batch.mask
-    assert (np.sign(rewards[real]) == np.sign(np.broadcast_to(returns[:, None], rewards.shape)[real])).all()
-    assert (np.abs(rewards) <= np.abs(returns)[:, None]).all()
+    np.testing.assert_allclose(rewards, own_label_rewards(model, batch, returns), rtol=1e-6)
+    # divided by T and summed: R_ep P_traj(y | tau) of eq. 8
+    trajectory = model.predict_trajectory_proba(batch)
+    own = np.where(returns > 0, trajectory[:, GOOD], trajectory[:, BAD])
+    np.testing.assert_allclose(
+        length_normalised(rewards, batch.lengths).sum(axis=1), returns * own, rtol=1e-5
+    )
 
 
 def early_action_data(seed, n_trajectories):
@@ -182,8 +195,17 @@ def test_continuous_actions():
         np.array([5, 4, 3, 2, 1, 5]),
     )
     model = PreferenceRewardModel(PreferenceConfig(steps=3, **SMALL), 2, discrete=False)
-    rewards = model.fit(batch, np.linspace(-1, 1, 6)).relabel(batch, np.linspace(-1, 1, 6))
-    assert rewards.shape == (6, 5) and (rewards[~batch.mask] == 0).all()
+    returns = np.array([1.0, -1.0, 1.0, -1.0, 1.0, -1.0])
+    rewards = model.fit(batch, returns).relabel(batch, returns)
+    np.testing.assert_allclose(rewards, own_label_rewards(model, batch, returns), rtol=1e-6)
+    assert (rewards[~batch.mask] == 0).all()
+    # the actions are read, causally: a new action at step 2 changes r_t from t = 2 on, not before
+    actions = batch.actions.copy()
+    actions[0, 2] += 3.0
+    moved = model.relabel(TrajectoryBatch(batch.states, actions, batch.lengths), returns)
+    np.testing.assert_array_equal(moved[:, :2], rewards[:, :2])
+    np.testing.assert_array_equal(moved[1:], rewards[1:])
+    assert (np.abs(moved[0, 2:] - rewards[0, 2:]) > 1e-6).all()
 
 
 def test_config_rejects_unordered_thresholds_as_one_line():
