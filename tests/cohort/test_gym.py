@@ -45,9 +45,15 @@ def test_registered_id_makes_the_env_from_a_run_transform(tmp_path, transform):
     path = tmp_path / "transform.json"
     path.write_text(json.dumps(transform.to_dict()))
     env = gymnasium.make(GYM_ENV_ID, transform=str(path))
-    observation, _ = env.reset(seed=3)
-    assert observation.shape == (len(transform.features),) and observation.dtype == np.float32
     assert env.action_space.n == 25
+    # the same patient, observed through the same transform, as the env built from the object
+    made, direct = (
+        play(env, lambda step: 12, seed=3),
+        play(SepsisEnv(transform=transform), lambda step: 12, seed=3),
+    )
+    assert made[0].dtype == np.float32 and made[0].shape[1] == len(transform.features)
+    np.testing.assert_array_equal(made[0], direct[0])
+    np.testing.assert_array_equal(made[1], direct[1])
 
 
 def test_an_episode_is_the_rollout_closed_loop_and_ends_with_the_hidden_outcome(transform):
@@ -105,11 +111,16 @@ def test_vector_env_autoresets_finished_slots(transform):
 
 
 def test_vector_env_via_make_vec(transform):
-    env = gymnasium.make_vec(
+    """make_vec's entry point is SepsisVectorEnv: the same patients, steps and rewards."""
+    made = gymnasium.make_vec(
         GYM_ENV_ID, num_envs=3, vectorization_mode="vector_entry_point", transform=transform
     )
-    observations, _ = env.reset(seed=1)
-    assert observations.shape == (3, len(transform.features))
+    direct = SepsisVectorEnv(num_envs=3, transform=transform)
+    np.testing.assert_array_equal(made.reset(seed=1)[0], direct.reset(seed=1)[0])
+    for step in range(20):
+        actions = np.array([step % 25, 7, 24])
+        for ours, theirs in zip(made.step(actions)[:4], direct.step(actions)[:4]):
+            np.testing.assert_array_equal(ours, theirs)
 
 
 def test_bad_settings_are_one_line_errors(tmp_path, transform):
