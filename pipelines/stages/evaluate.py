@@ -57,11 +57,11 @@ from sepsis_rl.evaluation.estimators import (
     effective_sample_size,
     estimator_weights,
     observed_value,
-    wdr,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
 from sepsis_rl.evaluation.off_policy import LoggedSteps, PolicyEvaluation, evaluate_policy
+from sepsis_rl.evaluation.paper_protocol import paper_behaviour, paper_wdr
 from sepsis_rl.evaluation.plots import (
     action_bar_chart,
     action_counts,
@@ -75,8 +75,6 @@ from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")
-PAPER_FORM = PolicyForm("softmax", temperature=1.0)  # the paper's pi_e: softmax(Q)
-PAPER_ZERO_PROBABILITY = 1e-3  # the paper's code divides by this where pi_b is 0
 
 
 class EvaluateConfig(StrictConfig):
@@ -525,19 +523,16 @@ def paper_protocol(
     state_columns: list[str],
     device: str,
 ) -> dict[Path, float]:
-    """The paper's number per policy folder (Sepsisrl/Ours.py, WDR_estimator and its training loop):
-    WDR on test with the policy's own Q and softmax(Q) as pi_e, on the reward column the policy was
-    trained on (the relabelled, learned reward), pi_b the raw shares of the k = 300 nearest
-    neighbours with a share of 0 read as 0.001, each stay's estimate clipped to [-15, 15]. Policies
-    without a Q-function are left out."""
+    """The paper's number per policy folder (sepsis_rl.evaluation.paper_protocol), on the test table
+    that holds the reward each policy was trained on (its training.json's reward_column), pi_b from
+    the run's cached KNN counts. Policies without a Q-function are left out."""
     if PAPER_N_NEIGHBORS > len(train.actions):
         raise UserInputError(
             f"--protocol paper: the paper's KNN counts k = {PAPER_N_NEIGHBORS} neighbours, "
             f"more than the {len(train.actions)} training states"
         )
     counts = physician.counts("test", test, PAPER_N_NEIGHBORS)[np.arange(len(test.actions)), test.actions]
-    shares = counts / PAPER_N_NEIGHBORS
-    pi_b = np.where(shares == 0, PAPER_ZERO_PROBABILITY, shares)
+    pi_b = paper_behaviour(counts)
     steps_by_column: dict[str, LoggedSteps] = {}  # one read per reward column, shared by its policies
     values = {}
     for folder, policy in policies.items():
@@ -549,10 +544,7 @@ def paper_protocol(
             steps_by_column[column] = logged_steps(pd.read_parquet(table), table, state_columns, column)
             if not np.array_equal(steps_by_column[column].actions, test.actions):
                 raise UserInputError(f"--protocol paper: {table} does not hold the rows of the test split")
-        evaluation = evaluate_policy(
-            policy, train, steps_by_column[column], pi_b, q_model="own", form=PAPER_FORM, device=device
-        )
-        values[folder] = float(wdr(evaluation.terms, clip=REWARD_BOUND)[0])
+        values[folder] = paper_wdr(policy, train, steps_by_column[column], pi_b, device)
     return values
 
 
