@@ -184,7 +184,7 @@ def main() -> None:
     start = time.process_time()
     config = D3QNEC.config_class()
     episodic_memory_values(
-        transitions, config.gamma, config.key_dim, config.n_neighbours, config.memory_seed, N_ACTIONS
+        transitions, config.gamma, config.key_dim, config.n_neighbors, config.memory_seed, N_ACTIONS
     )
     memory_seconds = time.process_time() - start
     seed_steps = max(args.steps // 3, 200)

@@ -5,9 +5,9 @@ from pipelines.stages.evaluate import EvaluateConfig, run_evaluate
 from sepsis_rl.errors import UserInputError
 
 
-def _knn_k(text: str) -> str | int:
+def _n_neighbors(text: str) -> str | int:
     if text != "auto" and not (text.isdigit() and int(text) > 0):
-        raise UserInputError(f"--knn-k: must be auto or a whole number >= 1, got {text!r}")
+        raise UserInputError(f"--n-neighbors: must be auto or a whole number >= 1, got {text!r}")
     return text if text == "auto" else int(text)
 
 
@@ -24,7 +24,7 @@ evaluate = stage_command(
         "policy_form",
         "temperature",
         "mixture_eps",
-        Flag("behaviour.n_neighbors", name="--knn-k", parse=_knn_k),
+        Flag("behaviour.n_neighbors", parse=_n_neighbors),
         "clip_stays",
         "protocol",
         "mortality_map",

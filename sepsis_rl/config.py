@@ -24,6 +24,10 @@ class StrictConfig(pydantic.BaseModel):
 
 ConfigT = TypeVar("ConfigT", bound=StrictConfig)
 
+# Keys renamed so that one quantity has one spelling everywhere (the KNN k is `n_neighbors`, a
+# k-means cluster count `n_clusters`): a config file or saved policy with an old key is told its new one.
+RENAMED_KEYS = {"n_neighbours": "n_neighbors", "support_clusters": "n_clusters"}
+
 
 def comma_list(value: Any) -> Any:
     """`a,b,c` from the command line or TOML as a list; a single number is a list of one; lists pass."""
@@ -90,7 +94,8 @@ def format_validation_error(error: pydantic.ValidationError, source: str | None)
         if isinstance(error_inside, ParameterError):  # a validator's own, naming its parameters
             problems.extend(error_inside.problems)
         elif issue["type"] == "extra_forbidden":
-            problems.append((key, "unknown key"))
+            renamed = RENAMED_KEYS.get(key.rsplit(".", 1)[-1])
+            problems.append((key, f"unknown key; it is now `{renamed}`" if renamed else "unknown key"))
         elif issue["type"] == "missing":
             problems.append((key, f"required (a flag, or `{key}` in the config file)"))
         else:

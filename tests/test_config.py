@@ -107,3 +107,13 @@ def test_every_discount_has_one_bound():
                 build_config(model, gamma=outside)
     with pytest.raises(ParameterError, match=r"^gamma: must be in \(0, 1\), got 1$"):
         rollout("random", 2, 0, gamma=1)
+
+
+def test_a_renamed_key_names_its_new_spelling(tmp_path):
+    from sepsis_rl.policy.d3qn_ec import D3QNECConfig
+
+    path = tmp_path / "c.toml"
+    path.write_text("n_neighbours = 3\n")
+    with pytest.raises(UserInputError) as raised:
+        build_config(D3QNECConfig, path)
+    assert str(raised.value) == f"{path}: n_neighbours: unknown key; it is now `n_neighbors`"

@@ -334,7 +334,7 @@ def _member_settings(
         "member": member.identity(),
         "form": setting.settings(),
         "data": context.data,
-        "behaviour": {**config.behaviour.model_dump(), "chosen_k": context.physician.n_neighbors},
+        "behaviour": {**config.behaviour.model_dump(), "chosen_n_neighbors": context.physician.n_neighbors},
         "fqe": config.fqe.model_dump(),
     }
 

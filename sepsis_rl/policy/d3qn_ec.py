@@ -62,7 +62,7 @@ class D3QNECConfig(D3QNConfig):
     key_dim: int = pydantic.Field(
         8, gt=0, description="knn-max memory: dimensions of the random-projection key"
     )
-    n_neighbours: int = pydantic.Field(
+    n_neighbors: int = pydantic.Field(
         5, gt=0, description="knn-max memory: k nearest keys whose best return is H"
     )
     memory_seed: int = pydantic.Field(0, ge=0, description="seed of the k-means or of the random projection")
@@ -98,7 +98,7 @@ def episodic_memory_values(
     transitions: Transitions,
     gamma: float,
     key_dim: int,
-    n_neighbours: int,
+    n_neighbors: int,
     projection_seed: int,
     n_actions: int,
 ) -> np.ndarray:
@@ -113,7 +113,7 @@ def episodic_memory_values(
         rows = np.flatnonzero(transitions.actions == action)
         if len(rows) == 0:
             continue
-        k = min(n_neighbours, len(rows))
+        k = min(n_neighbors, len(rows))
         neighbours = (
             NearestNeighbors(n_neighbors=k).fit(keys[rows]).kneighbors(keys[rows], return_distance=False)
         )
@@ -142,7 +142,7 @@ class D3QNEC(D3QN):
                 transitions,
                 config.gamma,
                 config.key_dim,
-                config.n_neighbours,
+                config.n_neighbors,
                 config.memory_seed,
                 self.n_actions,
             )

@@ -3,7 +3,7 @@
     Q_0 = 0,   Q_k = forest fitted to  y = r + gamma (1 - done) max_a' Q_{k-1}(s', a')   on x = [s, onehot(a)]
 
 80 trees (Table 5). Support (support.py): with `support_threshold` > 0 the states are clustered
-(k-means, `support_clusters`) and both the max of the target and the greedy policy keep to the
+(k-means, `n_clusters`) and both the max of the target and the greedy policy keep to the
 actions with count(c, a) / max_a' count(c, a') >= threshold in the state's cluster: a forest
 predicts some value for every (s, a), and the max over 25 actions picks the extrapolated ones.
 
@@ -52,7 +52,7 @@ class FQIForestConfig(StrictConfig):
         le=1,
         description="allowed if count(c, a) / max count(c, .) >= this in the state's cluster; 0: off",
     )
-    support_clusters: int = pydantic.Field(750, gt=1, description="k-means clusters of the support counts")
+    n_clusters: int = pydantic.Field(750, gt=1, description="k-means clusters of the support counts")
 
 
 def forest_arrays(forest: RandomForestRegressor) -> dict[str, torch.Tensor]:
@@ -133,7 +133,7 @@ class FittedQIterationForest(SavedPolicy):
         inputs = self._inputs(transitions.states, transitions.actions)
         self.support_ = {}
         if config.support_threshold > 0:
-            centres, clusters = fit_clusters(transitions.states, config.support_clusters, self.seed)
+            centres, clusters = fit_clusters(transitions.states, config.n_clusters, self.seed)
             self.support_ = {
                 "centres": centres,
                 "counts": action_counts(clusters, transitions.actions, len(centres), n_actions),

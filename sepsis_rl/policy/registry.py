@@ -6,6 +6,9 @@ from __future__ import annotations
 import pickle
 from pathlib import Path
 
+import pydantic
+
+from sepsis_rl.config import format_validation_error
 from sepsis_rl.errors import ParameterError
 from sepsis_rl.policy.base import Policy
 from sepsis_rl.policy.bc import BehaviourCloning
@@ -46,7 +49,10 @@ def load_policy(folder: Path | str, device: str = "cpu") -> Policy:
             "policy", f"{folder}: config.json names unknown algorithm {description.get('algo')!r}"
         )
     cls = ALGORITHMS[description["algo"]]
-    config = cls.config_class.model_validate(description["config"])
+    try:
+        config = cls.config_class.model_validate(description["config"])
+    except pydantic.ValidationError as error:
+        raise format_validation_error(error, f"{folder / 'config.json'}") from None
     return cls.from_weights(
         config, description["seed"], description["state_dim"], description["n_actions"], weights, device
     )

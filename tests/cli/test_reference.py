@@ -10,6 +10,6 @@ def test_the_reference_is_current():
 def test_the_reference_lists_every_flag_with_its_generated_default():
     text = render()
     assert "| `--algo` | d3qn-ec |" in text  # TrainPolicyConfig.algo's default
-    assert "| `--knn-k` | auto |" in text  # a nested field, EvaluateConfig.behaviour.n_neighbors
+    assert "| `--n-neighbors` | auto |" in text  # a nested field, EvaluateConfig.behaviour.n_neighbors
     assert "### `[preprocess.hand_reward]`" in text and "| `c0` | -0.025 |" in text
     assert REFERENCE.name == "cli.md"

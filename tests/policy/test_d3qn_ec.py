@@ -28,18 +28,18 @@ def memory_table():
 def test_memory_is_the_best_return_among_the_k_nearest_keys_of_the_same_action():
     transitions = transitions_from_table(memory_table(), ["s_a"], "terminal", n_actions=2)
     nearest_two = episodic_memory_values(
-        transitions, 0.99, key_dim=4, n_neighbours=2, projection_seed=0, n_actions=2
+        transitions, 0.99, key_dim=4, n_neighbors=2, projection_seed=0, n_actions=2
     )
     assert nearest_two.tolist() == [15.0, 15.0, 15.0, 3.0]  # stay 2's nearest other key is stay 1's
     itself = episodic_memory_values(
-        transitions, 0.99, key_dim=4, n_neighbours=1, projection_seed=0, n_actions=2
+        transitions, 0.99, key_dim=4, n_neighbors=1, projection_seed=0, n_actions=2
     )
     assert itself.tolist() == [-15.0, 15.0, -15.0, 3.0]  # k = 1: each its own return; action 0 apart
 
 
 def test_memory_uses_discounted_monte_carlo_returns(chain_transitions):
     memory = episodic_memory_values(
-        chain_transitions, 0.9, key_dim=2, n_neighbours=1, projection_seed=0, n_actions=4
+        chain_transitions, 0.9, key_dim=2, n_neighbors=1, projection_seed=0, n_actions=4
     )
     first_steps = chain_transitions.dones == 0
     expected = np.where(chain_transitions.rewards[1:][first_steps[:-1]] > 0, 0.9 * 15, -0.9 * 15)

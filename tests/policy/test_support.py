@@ -52,7 +52,7 @@ def two_action_table():
         (TabularQ, TabularQConfig(n_clusters=10, support_threshold=0.3)),
         (
             FittedQIterationForest,
-            FQIForestConfig(n_trees=5, iterations=2, support_threshold=0.3, support_clusters=10),
+            FQIForestConfig(n_trees=5, iterations=2, support_threshold=0.3, n_clusters=10),
         ),
     ],
 )
@@ -123,6 +123,6 @@ def test_cluster_memory_is_the_mean_n_step_return_of_the_same_cluster_and_action
 
 def test_knn_max_memory_is_still_available():
     transitions = transitions_from_table(memory_table(), ["s_a"], "terminal", n_actions=4)
-    policy = D3QNEC(D3QNECConfig(steps=5, log_every=5, memory="knn-max", n_neighbours=2), seeds=[0])
+    policy = D3QNEC(D3QNECConfig(steps=5, log_every=5, memory="knn-max", n_neighbors=2), seeds=[0])
     policy.fit(transitions, 4)
     assert policy.memory_.tolist()[3:] == [15.0, 15.0]  # the best return of the two neighbours

@@ -360,7 +360,7 @@ def test_cli_form_and_knn_flags(run_folder):
             "softmax",
             "--temperature",
             "3",
-            "--knn-k",
+            "--n-neighbors",
             "30",
             "--no-wdr",
             "--mortality-map",
@@ -375,7 +375,7 @@ def test_cli_form_and_knn_flags(run_folder):
     assert report["form"] == "softmax (T = 3)" and report["behaviour"]["n_neighbors"] == 30
     assert report["mortality_map"] == "bins" and "headline:" in result.output
     for flags, message in (
-        (["--knn-k", "many"], "--knn-k: must be auto or a whole number"),
+        (["--n-neighbors", "many"], "--n-neighbors: must be auto or a whole number"),
         (["--policy-form", "boltzmann"], "--policy-form"),
         (["--mixture-eps", "2"], "--mixture-eps"),
     ):
