@@ -26,7 +26,8 @@ import pandas as pd
 import torch
 
 from pipelines.run.artifacts import RunFolder, write_text
-from pipelines.stages.evaluate import EvaluateConfig, logged_steps, run_evaluate
+from pipelines.stages.config import EvaluateConfig
+from pipelines.stages.evaluate import logged_steps, run_evaluate
 from sepsis_rl.evaluation.behaviour import KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig

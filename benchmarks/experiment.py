@@ -31,11 +31,12 @@ from pathlib import Path
 import torch
 
 from pipelines.run.artifacts import RunFolder, write_text
+from pipelines.stages.config import RelabelConfig, TrainPolicyConfig
 from pipelines.stages.evaluate import run_evaluate
 from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
-from pipelines.stages.relabel import RelabelConfig, run_relabel
-from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from pipelines.stages.relabel import run_relabel
+from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import LocalExecutor, RayExecutor
 from pipelines.studies.experiment import ExperimentConfig, run_experiment
 from sepsis_rl.config import build_config

@@ -31,7 +31,8 @@ PREPROCESS = """
 import sys, time, resource
 from pathlib import Path
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.config import PreprocessConfig
 start = time.perf_counter()
 run_preprocess(PreprocessConfig(input=Path(sys.argv[1])), RunFolder(Path(sys.argv[2])), quiet=True)
 print(time.perf_counter() - start, resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)

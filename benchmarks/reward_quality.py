@@ -26,8 +26,9 @@ import numpy as np
 import pandas as pd
 
 from pipelines.run.artifacts import SPLITS, RunFolder, write_parquet, write_text
-from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.config import FitRewardConfig, PreprocessConfig
+from pipelines.stages.fit_reward import run_fit_reward
+from pipelines.stages.preprocess import run_preprocess
 
 REPORT = Path("reports/reward_quality.md")
 VARIANTS = {

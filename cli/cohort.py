@@ -1,7 +1,8 @@
 """`sepsis-rl cohort`."""
 
 from cli.options import stage_command
-from pipelines.stages.cohort import CohortConfig, run_cohort
+from pipelines.stages.cohort import run_cohort
+from pipelines.stages.config import CohortConfig
 
 cohort = stage_command(
     CohortConfig,

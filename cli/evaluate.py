@@ -1,7 +1,8 @@
 """`sepsis-rl evaluate`."""
 
 from cli.options import Flag, stage_command
-from pipelines.stages.evaluate import EvaluateConfig, run_evaluate
+from pipelines.stages.config import EvaluateConfig
+from pipelines.stages.evaluate import run_evaluate
 from sepsis_rl.errors import UserInputError
 
 

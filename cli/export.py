@@ -1,7 +1,8 @@
 """`sepsis-rl export`."""
 
 from cli.options import stage_command
-from pipelines.stages.export import ExportConfig, run_export
+from pipelines.stages.config import ExportConfig
+from pipelines.stages.export import run_export
 
 export = stage_command(
     ExportConfig,

@@ -1,7 +1,8 @@
 """`sepsis-rl fit-reward`."""
 
 from cli.options import stage_command
-from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
+from pipelines.stages.config import FitRewardConfig
+from pipelines.stages.fit_reward import run_fit_reward
 
 fit_reward = stage_command(
     FitRewardConfig,

@@ -4,7 +4,8 @@ from pathlib import Path
 from typing import Any
 
 from cli.options import Flag, stage_command
-from pipelines.stages.maze import MazeConfig, run_maze
+from pipelines.stages.config import MazeConfig
+from pipelines.stages.maze import run_maze
 
 
 def _seed_is_seeds(values: dict[str, Any], config_file: Path | None) -> dict[str, Any]:

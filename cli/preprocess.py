@@ -1,7 +1,8 @@
 """`sepsis-rl preprocess`."""
 
 from cli.options import stage_command
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.config import PreprocessConfig
+from pipelines.stages.preprocess import run_preprocess
 
 preprocess = stage_command(
     PreprocessConfig,

@@ -1,7 +1,8 @@
 """`sepsis-rl recommend`."""
 
 from cli.options import stage_command
-from pipelines.stages.recommend import RecommendConfig, run_recommend
+from pipelines.stages.config import RecommendConfig
+from pipelines.stages.recommend import run_recommend
 
 recommend = stage_command(
     RecommendConfig,

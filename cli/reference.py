@@ -15,11 +15,13 @@ import typer
 from pydantic_core import PydanticUndefined
 
 from cli.main import app
-from pipelines.stages.evaluate import EvaluateConfig
-from pipelines.stages.fit_reward import FitRewardConfig
-from pipelines.stages.maze import MazeConfig
-from pipelines.stages.preprocess import PreprocessConfig
-from pipelines.stages.train_policy import TrainPolicyConfig
+from pipelines.stages.config import (
+    EvaluateConfig,
+    FitRewardConfig,
+    MazeConfig,
+    PreprocessConfig,
+    TrainPolicyConfig,
+)
 from sepsis_rl.files import atomic_path
 from sepsis_rl.policy.registry import ALGORITHMS
 

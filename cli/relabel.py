@@ -1,7 +1,8 @@
 """`sepsis-rl relabel`."""
 
 from cli.options import stage_command
-from pipelines.stages.relabel import RelabelConfig, run_relabel
+from pipelines.stages.config import RelabelConfig
+from pipelines.stages.relabel import run_relabel
 
 relabel = stage_command(
     RelabelConfig,

@@ -5,7 +5,8 @@ from typing import Any
 
 from cli.common import echo_summary
 from cli.options import stage_command
-from pipelines.stages.simulate import SimulateConfig, run_simulate
+from pipelines.stages.config import SimulateConfig
+from pipelines.stages.simulate import run_simulate
 
 
 def _json_line(summary: dict[str, Any]) -> None:

@@ -2,7 +2,8 @@
 
 from cli.common import RunOption, echo_summary, guarded
 from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
-from pipelines.stages.status import StatusConfig, run_status
+from pipelines.stages.config import StatusConfig
+from pipelines.stages.status import run_status
 
 
 @guarded

@@ -3,7 +3,8 @@
 from typing import Any
 
 from cli.options import Flag, stage_command
-from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from pipelines.stages.config import TrainPolicyConfig
+from pipelines.stages.train_policy import run_train_policy
 from sepsis_rl.errors import ParameterError, UserInputError
 
 

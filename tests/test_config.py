@@ -89,7 +89,7 @@ def test_seeds_parse_from_commas_in_one_place():
 
 def test_every_discount_has_one_bound():
     """gamma in (0, 1) for every learner, the simulate stage and the simulator's rollout alike."""
-    from pipelines.stages.simulate import SimulateConfig
+    from pipelines.stages.config import SimulateConfig
     from sepsis_rl.cohort.simulator import rollout
     from sepsis_rl.maze.config import SACConfig
     from sepsis_rl.policy.bcq import BCQConfig

@@ -6,15 +6,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
-import pydantic
 
 from pipelines.run.artifacts import RunFolder, record_stage, write_table
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import CohortConfig
 from sepsis_rl.cohort.schema import (
     BLOC_COLUMN,
     FEATURE_COLUMNS,
@@ -27,19 +26,9 @@ from sepsis_rl.cohort.schema import (
     URINE_COLUMN,
     VASO_DOSE_COLUMN,
 )
-from sepsis_rl.cohort.simulator import MAX_PATIENTS, generate_cohort
-from sepsis_rl.config import StrictConfig
+from sepsis_rl.cohort.simulator import generate_cohort
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps
-
-
-class CohortConfig(StrictConfig):
-    patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS, description="Stays to generate")
-    seed: int = pydantic.Field(0, ge=0, description="Same seed, byte-identical cohort")
-    out: Path = pydantic.Field(Path("cohort.parquet"), description="Output file, .csv or .parquet")
-    format: Literal["hourly", "mimictable"] = pydantic.Field(
-        "hourly", description="One row per hour, or per 4-hour bloc"
-    )
 
 
 def run_cohort(config: CohortConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

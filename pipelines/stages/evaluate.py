@@ -21,12 +21,11 @@ import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
-import pydantic
 
 from pipelines.run.artifacts import (
     RunFolder,
@@ -39,12 +38,12 @@ from pipelines.run.artifacts import (
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import EvaluateConfig
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort.simulator import rollout
-from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
-from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS, FQEConfig, KNNBehaviourConfig
+from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
@@ -58,7 +57,6 @@ from sepsis_rl.evaluation.estimators import (
     estimator_weights,
     observed_value,
 )
-from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
 from sepsis_rl.evaluation.off_policy import LoggedSteps, PolicyEvaluation, evaluate_policy
 from sepsis_rl.evaluation.paper_protocol import paper_behaviour, paper_wdr
@@ -75,95 +73,6 @@ from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")
-
-
-class EvaluateConfig(StrictConfig):
-    policies: list[str] = pydantic.Field(
-        [], description="Policy folder, name under DIR/policies, or a glob of either (repeatable)."
-    )
-    name: str = pydantic.Field(
-        "default", pattern=r"^[A-Za-z0-9_.+-]+$", description="Report folder DIR/eval/NAME."
-    )
-    wdr: bool = pydantic.Field(
-        True,
-        description="WDR, DR and DM with a Q-model (FQE or the policy's own); off: WIS and per-horizon WIS only.",
-    )
-    eval_reward: Literal["terminal", "hand"] = pydantic.Field(
-        "terminal", description="The real reward every value is computed on."
-    )
-    q_model: Literal["fqe", "own"] = pydantic.Field(
-        "fqe", description="Q-hat of WDR: FQE of the evaluated policy on train, or the policy's own Q."
-    )
-    # mixture: every logged action keeps weight >= eps, so the estimate rests on many stays
-    policy_form: Literal["greedy", "softmax", "mixture"] = pydantic.Field(
-        "mixture",
-        description="The form evaluated and rolled out: greedy, softmax(Q / T) or (1 - eps) greedy + eps pi_b.",
-    )
-    temperature: float = pydantic.Field(1.0, gt=0, description="softmax form: softmax(Q / temperature).")
-    mixture_eps: float = pydantic.Field(
-        0.5, ge=0, le=1, description="mixture form: (1 - eps) greedy + eps pi_b."
-    )
-    clip_stays: bool = pydantic.Field(
-        False, description="Clip each stay's estimate to [-15, 15] (the paper's code) before the mean."
-    )
-    protocol: Literal["ours", "paper"] = pydantic.Field(
-        "ours", description="paper: add the paper's WDR (own Q, learned reward, clipped)."
-    )
-    mortality_map: Literal["linear", "logistic", "bins"] = pydantic.Field(
-        "linear", description="Value -> mortality map (bins: the paper's 30 bins)."
-    )
-    ground_truth: bool = pydantic.Field(
-        False, description="True mortality by closed-loop rollout (simulated data only)."
-    )
-    ground_truth_patients: int = pydantic.Field(1000, gt=1, description="New simulated patients per rollout.")
-    bootstrap: int = pydantic.Field(
-        1000, ge=10, description="Patient-level bootstrap resamples per interval."
-    )
-    small_ess_fraction: float = pydantic.Field(
-        0.05, gt=0, le=1, description="'Cannot tell' (and a warning) below this ESS share of the test stays."
-    )
-    behaviour: KNNBehaviourConfig = pydantic.Field(
-        KNNBehaviourConfig(), description="The KNN physician policy (k, grid, floor)."
-    )
-    fqe: FQEConfig = pydantic.Field(FQEConfig(), description="Fitted Q evaluation.")
-    fqe_refits: int = pydantic.Field(
-        4,
-        ge=0,
-        description="FQE refits on bootstrap resamples of the training stays, whose spread widens the "
-        "intervals of WDR, DR and DM by the Q-model's error (0: the test-stay bootstrap only; else at least 2).",
-    )
-    headline: Literal[tuple(ESTIMATORS)] = pydantic.Field(
-        "wdr", description="The estimator of the headline and the main table (WIS without a Q-model)."
-    )
-    seed: int = pydantic.Field(
-        0, ge=0, description="Bootstrap resamples, FQE initialisation, rollout patients and draws."
-    )
-    device: str = pydantic.Field("auto", description="KNN search, FQE and policy networks: auto, cpu, cuda.")
-
-    @pydantic.field_validator("fqe_refits")
-    @classmethod
-    def _refits_give_a_spread(cls, refits: int) -> int:
-        if refits == 1:
-            raise ValueError("fqe_refits: one refit has no spread; use 0 or at least 2")
-        return refits
-
-    @property
-    def form(self) -> PolicyForm:
-        return PolicyForm(self.policy_form, self.temperature, self.mixture_eps)
-
-    @property
-    def estimators(self) -> list[str]:
-        """Those reported: the model-based ones only with a Q-model."""
-        return [name for name in ESTIMATORS if self.wdr or name not in MODEL_ESTIMATORS]
-
-    @property
-    def headline_estimator(self) -> str:
-        return self.headline if self.wdr or self.headline not in MODEL_ESTIMATORS else "wis"
-
-    @property
-    def refits(self) -> int:
-        """FQE refits fitted: only where FQE is the Q-model."""
-        return self.fqe_refits if self.wdr and self.q_model == "fqe" else 0
 
 
 @dataclass

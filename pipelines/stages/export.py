@@ -20,46 +20,20 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
-import pydantic
 
-from pipelines.run.artifacts import SPLITS, RunFolder, record_stage, write_table
+from pipelines.run.artifacts import RunFolder, record_stage, write_table
+from pipelines.stages.config import ExportConfig
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.files import atomic_path
-from sepsis_rl.policy.replay import REWARD_NAMES, reward_column, transitions_from_table
-from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.policy.replay import Transitions, reward_column, transitions_from_table
 
-FORMAT_SUFFIXES = {"d3rlpy": ".h5", "npz": ".npz", "csv": ".csv"}
 D3RLPY_DATASET_VERSION = "2.1"  # d3rlpy.dataset.io.DATASET_VERSION of d3rlpy 2.x
-
-
-class ExportConfig(StrictConfig):
-    split: Literal[SPLITS] = pydantic.Field("train", description="The split to export.")
-    reward: Literal[REWARD_NAMES] = pydantic.Field(
-        "terminal", description="The reward column reward_<name> the transitions carry."
-    )
-    format: Literal[tuple(FORMAT_SUFFIXES)] | None = pydantic.Field(
-        None, description="d3rlpy (.h5), npz or csv; unset: from the suffix of --out."
-    )
-    out: Path = pydantic.Field(description="The file to write.")
-
-    @property
-    def resolved_format(self) -> str:
-        if self.format is not None:
-            return self.format
-        by_suffix = {suffix: name for name, suffix in FORMAT_SUFFIXES.items()}
-        if self.out.suffix.lower() not in by_suffix:
-            raise UserInputError(
-                f"--out {self.out}: unknown suffix {self.out.suffix!r}; pass --format or use "
-                + ", ".join(f"{suffix} ({name})" for name, suffix in FORMAT_SUFFIXES.items())
-            )
-        return by_suffix[self.out.suffix.lower()]
 
 
 def run_export(config: ExportConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

@@ -19,11 +19,10 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
-import pydantic
 import torch
 
 from pipelines.run.artifacts import (
@@ -37,39 +36,18 @@ from pipelines.run.artifacts import (
     write_table,
 )
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import FitRewardConfig
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.batch import TrajectoryBatch
-from sepsis_rl.reward.config import SELECTION, PreferenceConfig, RRDConfig
+from sepsis_rl.reward.config import SELECTION
 from sepsis_rl.reward.metrics import label_metrics
 from sepsis_rl.reward.noise import noisy_episodic_return
 from sepsis_rl.reward.preference import PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDRewardModel
 from sepsis_rl.runtime import resolve_device, seed_everything
 
-METHODS = ("preference", "rrd-biased", "rrd-unbiased")
 RETURN_BOUND = 15.0  # the terminal reward is +-15; hand-sum returns are clipped to this
-
-
-class FitRewardConfig(PreferenceConfig, RRDConfig):
-    """fit-reward: the method, the episodic return and its noise, and the model's fields (flat,
-    so one TOML section and the flags set them all; each model takes the fields it knows)."""
-
-    method: Literal["preference", "rrd-biased", "rrd-unbiased"] = pydantic.Field(
-        "preference", description="the preference transformer (eqs. 6-10) or RRD"
-    )
-    episodic: Literal["terminal", "hand-sum"] = pydantic.Field(
-        "terminal", description="R_ep: the terminal reward, or the clipped sum of reward_hand"
-    )
-    noise: float = pydantic.Field(0.0, ge=0, description="n of xi ~ Uniform(-n, n) added to training R_ep")
-    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
-    resume: bool = pydantic.Field(
-        False, description="Continue from the last checkpoint of the same settings and data."
-    )
-
-    def reward_model_config(self) -> PreferenceConfig | RRDConfig:
-        model_class = PreferenceConfig if self.method == "preference" else RRDConfig
-        return model_class(**self.model_dump(include=set(model_class.model_fields)))
 
 
 # ---- the trajectory table -> TrajectoryBatch and R_ep (shared with the relabel stage) ------------

@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pydantic
 import torch
 
 from pipelines.run.artifacts import (
@@ -32,38 +31,9 @@ from pipelines.run.artifacts import (
     write_text,
 )
 from pipelines.run.progress import progress_bar
-from sepsis_rl.config import Seeds, comma_list
+from pipelines.stages.config import MazeConfig
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.maze.config import METHODS, Method, OnlineConfig
 from sepsis_rl.maze.online import run_online
-
-
-class MazeConfig(OnlineConfig):
-    """maze: which methods and seeds, and the online run's settings (OnlineConfig's fields)."""
-
-    methods: list[Method] = pydantic.Field(
-        default_factory=lambda: ["preference"], description="methods to run, comma-separated, or `all`"
-    )
-    seeds: Seeds = pydantic.Field(
-        default_factory=lambda: [0, 1, 2, 3, 4], description="one run per seed (Figure 2: five)"
-    )
-
-    @pydantic.field_validator("methods", mode="before")
-    @classmethod
-    def _methods(cls, value: Any) -> Any:
-        value = comma_list(value)
-        return list(METHODS) if value == ["all"] else value
-
-    @pydantic.model_validator(mode="after")
-    def _not_empty(self) -> MazeConfig:
-        if not self.methods or not self.seeds:
-            raise ValueError("--method and --seeds need at least one value each")
-        if len(set(self.methods)) < len(self.methods) or len(set(self.seeds)) < len(self.seeds):
-            raise ValueError("--method and --seeds must not repeat a value")
-        return self
-
-    def online_config(self) -> OnlineConfig:
-        return OnlineConfig(**self.model_dump(include=set(OnlineConfig.model_fields)))
 
 
 def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

@@ -7,16 +7,15 @@ Without `--input` the synthetic cohort is generated and saved as DIR/data/cohort
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
-import pydantic
 
 from pipelines.run.artifacts import RunFolder, record_stage, write_json, write_parquet
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import PreprocessConfig
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.cohort.presets import COLUMNS_DESCRIPTION
 from sepsis_rl.cohort.readers import read_cohort, require_outcome
 from sepsis_rl.cohort.schema import (
     FEATURE_COLUMNS,
@@ -29,43 +28,10 @@ from sepsis_rl.cohort.schema import (
     OUTCOME_COLUMNS,
     STAY_COLUMN,
 )
-from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps, bloc_index, blocs_to_steps, step_index
-from sepsis_rl.features.rewards import HandRewardConfig
 from sepsis_rl.features.splits import SPLIT_NAMES, split_stays
 from sepsis_rl.features.transform import CohortTransform, TransformConfig, out_of_bounds_counts
-
-
-class PreprocessConfig(StrictConfig):
-    input: Path | None = pydantic.Field(
-        None, description="Cohort file (.csv or .parquet); unset: generate the synthetic cohort."
-    )
-    format: Literal["hourly", "mimictable"] = pydantic.Field("hourly", description="Layout of --input")
-    columns: Path | None = pydantic.Field(None, description=COLUMNS_DESCRIPTION)
-    outcome: Literal["died_in_hosp", "mortality_90d"] = pydantic.Field(
-        "died_in_hosp", description="Outcome behind `died` and rewards"
-    )
-    patients: int = pydantic.Field(
-        5000, gt=0, description="Synthetic stays to generate when --input is omitted"
-    )
-    seed: int = pydantic.Field(0, ge=0, description="Split shuffle (and the synthetic cohort)")
-    train_fraction: float = pydantic.Field(0.7, gt=0, le=1, description="Share of stays in train")
-    val_fraction: float = pydantic.Field(0.1, ge=0, lt=1, description="Share of stays in val")
-    test_fraction: float = pydantic.Field(0.2, ge=0, lt=1, description="Share of stays in test")
-    min_steps: int = pydantic.Field(
-        2, ge=1, description='Stays with fewer 4-hour steps are dropped ("too short")'
-    )
-    hand_reward: HandRewardConfig = pydantic.Field(
-        HandRewardConfig(), description="Eq. 15 constants of reward_hand"
-    )
-
-    @pydantic.model_validator(mode="after")
-    def _fractions_sum_to_one(self) -> PreprocessConfig:
-        total = self.train_fraction + self.val_fraction + self.test_fraction
-        if abs(total - 1) > 1e-6:
-            raise ValueError(f"train_fraction + val_fraction + test_fraction must be 1, got {total:g}")
-        return self
 
 
 def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

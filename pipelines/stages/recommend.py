@@ -10,34 +10,21 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
-import pydantic
 
 from pipelines.run.artifacts import RunFolder, record_stage, write_table
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import RecommendConfig
 from sepsis_rl.actions import bins_of
-from sepsis_rl.cohort.presets import COLUMNS_DESCRIPTION
 from sepsis_rl.cohort.readers import read_cohort
-from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device
-
-
-class RecommendConfig(StrictConfig):
-    policy: Path = pydantic.Field(
-        description="Policy folder from train-policy (DIR/policies/<algo>-<reward>-s<seed>)."
-    )
-    input: Path = pydantic.Field(description="New patients' cohort (.csv or .parquet).")
-    format: Literal["hourly", "mimictable"] = pydantic.Field("hourly", description="Layout of --input")
-    columns: Path | None = pydantic.Field(None, description=COLUMNS_DESCRIPTION)
-    out: Path = pydantic.Field(description="Recommendations file, .csv or .parquet.")
-    device: str = pydantic.Field("cpu", description="Where the policy runs")
 
 
 def run_recommend(config: RecommendConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

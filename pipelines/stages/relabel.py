@@ -19,14 +19,12 @@ import time
 from typing import Any
 
 import numpy as np
-import pydantic
 import torch
 
 from pipelines.run.artifacts import SPLITS, RunFolder, record_stage, write_parquet
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import FitRewardConfig, RelabelConfig
 from pipelines.stages.fit_reward import (
-    METHODS,
-    FitRewardConfig,
     episodic_return,
     load_model,
     read_trajectories,
@@ -34,22 +32,18 @@ from pipelines.stages.fit_reward import (
     training_return,
     trajectory_batch,
 )
-from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
+from sepsis_rl.reward.config import REWARD_METHODS
 from sepsis_rl.reward.ircr import ircr_rewards, uniform_rewards
 from sepsis_rl.reward.labels import preference_labels
 from sepsis_rl.reward.preference import length_normalised
 from sepsis_rl.runtime import resolve_device
 
 
-class RelabelConfig(StrictConfig):
-    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
-
-
 def fitted_configs(run: RunFolder) -> dict[str, FitRewardConfig]:
     """The config of every fitted method; their R_ep settings (episodic, noise, seed) must agree."""
     configs = {}
-    for method in METHODS:
+    for method in REWARD_METHODS:
         config_path = run.reward / method / "config.json"
         if (run.reward / method / "model.pt").is_file() and config_path.is_file():
             configs[method] = FitRewardConfig(**json.loads(config_path.read_text()))

@@ -10,25 +10,11 @@ import json
 from pathlib import Path
 from typing import Any
 
-import pydantic
-
 from pipelines.run.artifacts import RunFolder, record_stage
 from pipelines.run.progress import progress_bar
-from sepsis_rl.cohort.simulator import MAX_PATIENTS, REFERENCE_POLICIES, rollout
-from sepsis_rl.config import Discount, StrictConfig
+from pipelines.stages.config import SimulateConfig
+from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, rollout
 from sepsis_rl.errors import UserInputError
-
-
-class SimulateConfig(StrictConfig):
-    policy: str = pydantic.Field(
-        "physician", description="physician, no-treatment, random, oracle, or a trained policy folder"
-    )
-    patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS, description="New simulated patients")
-    seed: int = pydantic.Field(
-        0, ge=0, description="Which new patients (the same seed gives every policy the same ones)"
-    )
-    gamma: Discount = pydantic.Field(0.99, description="Discount of the terminal +-15 in mean_return")
-    device: str = pydantic.Field("cpu", description="Where a trained policy's network runs")
 
 
 def run_simulate(config: SimulateConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:

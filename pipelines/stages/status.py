@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from pipelines.run.artifacts import RunFolder, file_sha256
-from sepsis_rl.config import StrictConfig
+from pipelines.stages.config import StatusConfig
 from sepsis_rl.errors import UserInputError
 
 PIPELINE = ("preprocess", "fit-reward", "relabel", "train-policy", "evaluate")
@@ -33,10 +33,6 @@ IDENTITY = {
     "simulate": {"policy": "--policy"},
     "export": {"split": "--split", "reward": "--reward", "format": "--format", "out": "--out"},
 }
-
-
-class StatusConfig(StrictConfig):
-    """`status` has no settings of its own: it reads `--run`."""
 
 
 @dataclass(frozen=True)

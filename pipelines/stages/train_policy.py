@@ -22,7 +22,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, Callable
 
 import pandas as pd
 import pydantic
@@ -31,79 +31,19 @@ import torch
 from pipelines.run.artifacts import RunFolder, checkpoint, record_stage, save_figure, write_json, write_table
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import TrainPolicyConfig
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.config import Seeds, StrictConfig, format_validation_error
+from sepsis_rl.config import StrictConfig, format_validation_error
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
-from sepsis_rl.evaluation.selection import CheckpointScore, Selector, ValidationScorer
+from sepsis_rl.evaluation.config import KNNBehaviourConfig
+from sepsis_rl.evaluation.selection import CheckpointScore, ValidationScorer
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.registry import ALGORITHMS
-from sepsis_rl.policy.replay import REWARD_MODEL_OF, REWARD_NAMES, reward_column, transitions_from_table
+from sepsis_rl.policy.replay import REWARD_MODEL_OF, reward_column, transitions_from_table
 from sepsis_rl.policy.trainer import GradientLearner
 from sepsis_rl.runtime import resolve_device, seed_everything
 
-AlgoName = Literal[tuple(ALGORITHMS)]  # the registries are the one source of the choices
-RewardName = Literal[REWARD_NAMES]
 LENGTH_FIELDS = ("steps", "iterations")  # what --steps sets: gradient steps, fqi-rf's iterations
-
-
-class TrainPolicyConfig(StrictConfig):
-    algo: AlgoName = pydantic.Field("d3qn-ec", description="The learner; d3qn-ec is the paper's.")
-    reward: RewardName = pydantic.Field(
-        "preference", description="The reward column reward_<name> of the trajectory table to learn from."
-    )
-    seeds: Seeds = pydantic.Field(
-        default=[0],
-        min_length=1,
-        description="Comma-separated seeds, one policy each, trained together: 0,1,2.",
-    )
-    steps: int | None = pydantic.Field(
-        None,
-        gt=0,
-        description="Gradient steps (fqi-rf: iterations); unset: the algorithm's default (70,000).",
-    )
-    device: str = pydantic.Field("auto", description="auto, cpu, cuda or cuda:N")
-    compile: Literal["auto", "on", "off"] | None = pydantic.Field(
-        None,
-        description="torch.compile each gradient step; unset: the algorithm's setting (auto: from 10,000 steps).",
-    )
-    resume: bool = pydantic.Field(
-        False, description="Continue from the last checkpoint of the same settings."
-    )
-    data: Path | None = pydantic.Field(
-        None,
-        description="Trajectory table to train on; unset: DIR/data/relabelled/train.parquet (or DIR/data/train.parquet).",
-    )
-    algo_config: dict[str, Any] = pydantic.Field(
-        {}, description="The algorithm's own settings (e.g. mu, cql_alpha, n_trees), by name."
-    )
-    select: Selector = pydantic.Field(
-        "none",
-        description="Gradient learners: keep each seed's checkpoint with the best estimate on the val split.",
-    )
-    keep_checkpoints: bool = pydantic.Field(
-        False, description="Also write each checkpoint's policy to <folder>/checkpoints/step-<n>/."
-    )
-    fqe: FQEConfig = pydantic.Field(
-        FQEConfig(),
-        description="The fitted Q evaluation of select fqe / wis-fqe ([train_policy.fqe] in TOML).",
-    )
-    name: str | None = pydantic.Field(
-        None,
-        pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$",
-        description="Policy folder stem instead of <algo>-<reward> (folders <name>-s<seed>).",
-    )
-
-    @property
-    def stem(self) -> str:
-        return self.name or f"{self.algo}-{self.reward}"
-
-    @pydantic.field_validator("seeds")
-    @classmethod
-    def _distinct(cls, seeds: list[int]) -> list[int]:
-        if len(set(seeds)) != len(seeds):
-            raise ValueError(f"seeds must be distinct, got {seeds}")
-        return seeds
 
 
 def policy_name(stem: str, seed: int) -> str:

@@ -15,11 +15,19 @@ from typing import Any
 import pydantic
 
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.evaluate import EvaluateConfig, run_evaluate
-from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.relabel import RelabelConfig, run_relabel
-from pipelines.stages.train_policy import RewardName, TrainPolicyConfig, policy_name, run_train_policy
+from pipelines.stages.config import (
+    EvaluateConfig,
+    FitRewardConfig,
+    PreprocessConfig,
+    RelabelConfig,
+    RewardName,
+    TrainPolicyConfig,
+)
+from pipelines.stages.evaluate import run_evaluate
+from pipelines.stages.fit_reward import run_fit_reward
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.relabel import run_relabel
+from pipelines.stages.train_policy import policy_name, run_train_policy
 from sepsis_rl.config import StrictConfig
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"

@@ -43,17 +43,20 @@ import torch
 from pipelines.run.artifacts import RunFolder, write_json, write_parquet
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
-from pipelines.stages.evaluate import EvaluateConfig, logged_steps, paper_protocol, run_evaluate
-from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.relabel import RelabelConfig, run_relabel
-from pipelines.stages.train_policy import (
+from pipelines.stages.config import (
     AlgoName,
+    EvaluateConfig,
+    FitRewardConfig,
+    PreprocessConfig,
+    RelabelConfig,
     RewardName,
     TrainPolicyConfig,
-    policy_name,
-    run_train_policy,
 )
+from pipelines.stages.evaluate import logged_steps, paper_protocol, run_evaluate
+from pipelines.stages.fit_reward import run_fit_reward
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.relabel import run_relabel
+from pipelines.stages.train_policy import policy_name, run_train_policy
 from pipelines.studies.executors import LocalExecutor, RayExecutor
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import rollout

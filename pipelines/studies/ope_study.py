@@ -51,13 +51,8 @@ from pipelines.run.artifacts import (
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
-from pipelines.stages.evaluate import (
-    SEED_SUFFIX,
-    EvaluateConfig,
-    finite_or_none,
-    logged_steps,
-    paper_protocol,
-)
+from pipelines.stages.config import EvaluateConfig
+from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, logged_steps, paper_protocol
 from pipelines.studies.resumable import settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.config import StrictConfig, read_toml

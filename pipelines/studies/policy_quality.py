@@ -38,17 +38,17 @@ from pipelines.run.artifacts import (
 )
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
+from pipelines.stages.config import FitRewardConfig, PreprocessConfig, RelabelConfig, TrainPolicyConfig
 from pipelines.stages.evaluate import logged_steps
-from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.relabel import RelabelConfig, run_relabel
-from pipelines.stages.train_policy import TrainPolicyConfig, policy_name, run_train_policy
+from pipelines.stages.fit_reward import run_fit_reward
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.relabel import run_relabel
+from pipelines.stages.train_policy import policy_name, run_train_policy
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
-from sepsis_rl.evaluation.config import KNNBehaviourConfig
+from sepsis_rl.evaluation.config import KNNBehaviourConfig, Selector
 from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
-from sepsis_rl.evaluation.selection import Selector
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.ensemble import SeedEnsemble
 from sepsis_rl.policy.reference import ObservationRule

@@ -56,3 +56,6 @@ class FQEConfig(StrictConfig):
     hidden: int = pydantic.Field(64, gt=0, description="width of the two hidden layers")
     batch_size: int = pydantic.Field(1024, gt=0, description="transitions per gradient step")
     learning_rate: float = pydantic.Field(1e-3, gt=0, description="Adam step size")
+
+
+Selector = Literal["none", "wis", "fqe", "wis-fqe"]

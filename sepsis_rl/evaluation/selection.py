@@ -22,11 +22,10 @@ run folder's cached KNN physician); it reads no file, and the test split never r
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
-from sepsis_rl.evaluation.config import FQEConfig
+from sepsis_rl.evaluation.config import FQEConfig, Selector
 from sepsis_rl.evaluation.estimators import (
     OffPolicyTerms,
     direct_method,
@@ -39,7 +38,6 @@ from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
 from sepsis_rl.policy.base import Policy
 
-Selector = Literal["none", "wis", "fqe", "wis-fqe"]
 GREEDY = PolicyForm("greedy")  # the deployed form: what the closed loop and `recommend` give
 
 

@@ -25,6 +25,7 @@ class RewardTrainingConfig(StrictConfig):
     seed: int = pydantic.Field(0, ge=0, description="seeds the initial weights, sampling and dropout")
 
 
+REWARD_METHODS = ("preference", "rrd-biased", "rrd-unbiased")  # what fit-reward fits; relabel applies each
 # selection_metric -> (its history column, whether higher is better)
 SELECTION = {
     "log-loss": ("val_log_loss", False),

@@ -4,7 +4,8 @@ import pandas as pd
 import pytest
 
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.config import PreprocessConfig
+from pipelines.stages.preprocess import run_preprocess
 from sepsis_rl.cohort.presets import COLUMN_PRESETS
 from sepsis_rl.cohort.readers import read_cohort
 from sepsis_rl.errors import UserInputError

@@ -15,7 +15,8 @@ from hypothesis import strategies as st
 
 from pipelines.run.artifacts import RunFolder
 from pipelines.stages.cohort import to_mimictable
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.config import PreprocessConfig
+from pipelines.stages.preprocess import run_preprocess
 from sepsis_rl.cohort.readers import read_cohort
 from sepsis_rl.cohort.simulator import generate_cohort
 from sepsis_rl.errors import UserInputError

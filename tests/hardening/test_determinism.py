@@ -8,12 +8,20 @@ import pandas as pd
 import pytest
 
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.cohort import CohortConfig, run_cohort
-from pipelines.stages.evaluate import EvaluateConfig, run_evaluate
-from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.relabel import RelabelConfig, run_relabel
-from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from pipelines.stages.cohort import run_cohort
+from pipelines.stages.config import (
+    CohortConfig,
+    EvaluateConfig,
+    FitRewardConfig,
+    PreprocessConfig,
+    RelabelConfig,
+    TrainPolicyConfig,
+)
+from pipelines.stages.evaluate import run_evaluate
+from pipelines.stages.fit_reward import run_fit_reward
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.relabel import run_relabel
+from pipelines.stages.train_policy import run_train_policy
 from tests.hardening.harness import run_files
 
 REWARD = FitRewardConfig(steps=100, eval_every=50, embed_dim=16, feedforward_dim=32, n_layers=1, device="cpu")

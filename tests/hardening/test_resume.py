@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from pipelines.stages.fit_reward import FitRewardConfig, episodic_return, run_fit_reward, trajectory_batch
+from pipelines.stages.config import FitRewardConfig
+from pipelines.stages.fit_reward import episodic_return, run_fit_reward, trajectory_batch
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.config import PreferenceConfig, RRDConfig
 from sepsis_rl.reward.preference import PreferenceRewardModel

@@ -7,7 +7,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipelines.stages.maze import MazeConfig
+from pipelines.stages.config import MazeConfig
 from sepsis_rl.config import build_config
 from sepsis_rl.errors import UserInputError
 

@@ -6,9 +6,10 @@ import pandas as pd
 import pytest
 
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.fit_reward import FitRewardConfig, run_fit_reward
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.relabel import RelabelConfig, run_relabel
+from pipelines.stages.config import FitRewardConfig, PreprocessConfig, RelabelConfig
+from pipelines.stages.fit_reward import run_fit_reward
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.relabel import run_relabel
 
 
 @pytest.mark.slow

@@ -13,7 +13,8 @@ import pipelines.run.behaviour_cache as behaviour_cache
 import pipelines.stages.evaluate as evaluate_stage
 from cli.main import app
 from pipelines.run.artifacts import RunFolder, write_json
-from pipelines.stages.evaluate import EvaluateConfig, group_by_seed, run_evaluate
+from pipelines.stages.config import EvaluateConfig
+from pipelines.stages.evaluate import group_by_seed, run_evaluate
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.estimators import ESTIMATORS, OffPolicyTerms, StepLayout, wdr
 from sepsis_rl.evaluation.fqe import FittedQEvaluation

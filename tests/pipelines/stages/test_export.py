@@ -5,8 +5,9 @@ import pandas as pd
 import pytest
 
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.export import ExportConfig, run_export
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.config import ExportConfig, PreprocessConfig
+from pipelines.stages.export import run_export
+from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.status import stage_runs
 from sepsis_rl.errors import UserInputError
 from tests.features.cohort_fixture import hourly_cohort

@@ -9,13 +9,8 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipelines.run.artifacts import write_parquet
-from pipelines.stages.fit_reward import (
-    FitRewardConfig,
-    episodic_return,
-    read_trajectories,
-    run_fit_reward,
-    training_return,
-)
+from pipelines.stages.config import FitRewardConfig
+from pipelines.stages.fit_reward import episodic_return, read_trajectories, run_fit_reward, training_return
 from sepsis_rl.errors import UserInputError
 from tests.reward.trajectory_fixture import trajectory_table, write_trajectory_run
 

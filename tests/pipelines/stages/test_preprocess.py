@@ -9,7 +9,8 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
+from pipelines.stages.config import PreprocessConfig
+from pipelines.stages.preprocess import run_preprocess
 from sepsis_rl.errors import UserInputError
 from tests.features.cohort_fixture import hourly_cohort, hourly_stay
 

@@ -7,8 +7,9 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from pipelines.stages.config import PreprocessConfig, TrainPolicyConfig
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.train_policy import run_train_policy
 from sepsis_rl.cohort.readers import read_hourly, read_mimictable
 from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
 from sepsis_rl.features.transform import CohortTransform

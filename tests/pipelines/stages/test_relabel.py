@@ -7,14 +7,9 @@ import torch
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipelines.stages.fit_reward import (
-    FitRewardConfig,
-    load_model,
-    run_fit_reward,
-    state_columns,
-    trajectory_batch,
-)
-from pipelines.stages.relabel import RelabelConfig, run_relabel
+from pipelines.stages.config import FitRewardConfig, RelabelConfig
+from pipelines.stages.fit_reward import load_model, run_fit_reward, state_columns, trajectory_batch
+from pipelines.stages.relabel import run_relabel
 from sepsis_rl.errors import UserInputError
 from tests.reward.trajectory_fixture import write_trajectory_run
 

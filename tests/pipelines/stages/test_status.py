@@ -7,7 +7,8 @@ import subprocess
 import pytest
 
 from pipelines.run.artifacts import RunFolder, record_stage
-from pipelines.stages.status import StatusConfig, next_command, run_status, stage_runs
+from pipelines.stages.config import StatusConfig
+from pipelines.stages.status import next_command, run_status, stage_runs
 from sepsis_rl.errors import UserInputError
 
 

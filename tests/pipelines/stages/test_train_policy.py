@@ -12,8 +12,9 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipelines.run.artifacts import RunFolder
 from pipelines.stages import train_policy as stage
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from pipelines.stages.config import PreprocessConfig, TrainPolicyConfig
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.train_policy import run_train_policy
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.policy import fqi_rf, tabular_q
 from sepsis_rl.policy.registry import ALGORITHMS, load_policy

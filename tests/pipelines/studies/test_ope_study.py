@@ -7,8 +7,9 @@ import pandas as pd
 import pytest
 
 from pipelines.run.artifacts import RunFolder
-from pipelines.stages.preprocess import PreprocessConfig, run_preprocess
-from pipelines.stages.train_policy import TrainPolicyConfig, run_train_policy
+from pipelines.stages.config import PreprocessConfig, TrainPolicyConfig
+from pipelines.stages.preprocess import run_preprocess
+from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies import ope_study
 from pipelines.studies.ope_study import (
     FormSetting,
