@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -55,6 +55,8 @@ class RunFQE:
     seed: int
     device: str
     quiet: bool = True
+    planned_fits: int | None = None  # the fits asked of this object in all: progress says "FQE fit k of N"
+    fits_asked: int = field(default=0, init=False)
 
     def model_terms(
         self, label: str, identity: dict[str, str], policy: Policy, form: PolicyForm, fits: range
@@ -72,9 +74,13 @@ class RunFQE:
         settings = self._settings(identity, form)
         found = []
         for fit in fits:
+            self.fits_asked += 1  # a cached fit counts too: k says how far through the N the work is
+            counted = f"FQE fit {self.fits_asked} of {self.planned_fits}:" if self.planned_fits else "FQE"
 
-            def compute(fit: int = fit) -> dict[str, np.ndarray]:
-                title = f"FQE {label} ({form.describe()}, " + ("all train)" if fit == 0 else f"refit {fit})")
+            def compute(fit: int = fit, counted: str = counted) -> dict[str, np.ndarray]:
+                title = f"{counted} {label} ({form.describe()}, " + (
+                    "all train)" if fit == 0 else f"refit {fit})"
+                )
                 with progress_bar(title, total=self.config.n_iterations, quiet=self.quiet) as progress:
                     terms = fqe_model_terms(
                         self.train,

@@ -220,7 +220,18 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     died = _stay_outcome(frames["test"], test.layout)
     stay_returns = discounted_returns(physician_terms.rewards, GAMMA)
     curve = fit_mortality_curve(stay_returns, died)
-    fqe = RunFQE(run, train, test, reward, physician, config.fqe, config.seed, device, quiet)
+    fqe = RunFQE(
+        run,
+        train,
+        test,
+        reward,
+        physician,
+        config.fqe,
+        config.seed,
+        device,
+        quiet,
+        planned_fits=len(folders) * (1 + config.refits) if config.wdr and config.q_model == "fqe" else 0,
+    )
     evaluations = {
         folder: _evaluate_folder(
             folder, policy, config, train, test, pi_b, fqe, pi_b_all if form.needs_behaviour else None

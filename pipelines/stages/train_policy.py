@@ -208,7 +208,8 @@ def _fit_stacked(
         visit(state["step"])
         save_checkpoint({**state, "selection": selection.state_dict()})
 
-    with progress_bar(f"train {config.algo}", total=algo_config.steps, quiet=quiet) as progress:
+    title = f"train {config.algo}" + _resumed_from(resume_from)
+    with progress_bar(title, total=algo_config.steps, quiet=quiet) as progress:
         learner.fit(
             transitions, N_ACTIONS, progress=progress, on_checkpoint=on_checkpoint, resume_from=resume_from
         )
@@ -301,9 +302,8 @@ def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, 
     checkpoints = [_checkpoint(algo_config, config, run, [seed], "cpu") for seed in config.seeds]
     policies = []
     for seed, (resume_from, save_checkpoint) in zip(config.seeds, checkpoints):
-        with progress_bar(
-            f"{config.algo} seed {seed}", total=1, quiet=quiet
-        ) as progress:  # fit sets the total
+        title = f"{config.algo} seed {seed}" + _resumed_from(resume_from)
+        with progress_bar(title, total=1, quiet=quiet) as progress:  # fit sets the total
             policies.append(
                 cls(algo_config, seeds=[seed]).fit(
                     transitions,
@@ -331,6 +331,11 @@ def _checkpoint(
                 f"--steps than {asked}, or rerun without --resume to start again"
             )
     return resume_from, save_checkpoint
+
+
+def _resumed_from(resume_from: dict[str, Any] | None) -> str:
+    """What a progress title adds for a resumed fit: the checkpoint's step."""
+    return "" if resume_from is None else f" (resumed from the checkpoint at step {resume_from['step']})"
 
 
 def _resumable(algo_config) -> dict[str, Any]:

@@ -423,3 +423,34 @@ def test_select_is_refused_for_learners_without_gradient_checkpoints(preprocesse
             run,
             quiet=True,
         )
+
+
+def test_a_resumed_fit_says_the_step_of_its_checkpoint(preprocessed, tmp_path, monkeypatch):
+    settings = dict(algo="d3qn-ec", reward="hand", algo_config=FAST)
+    run = fresh_run(preprocessed, tmp_path)
+    titles = []
+    real_progress_bar = stage.progress_bar
+
+    @contextmanager
+    def stopping_bar(description, total, quiet=False):
+        titles.append(description)
+
+        def update(done, total=None, **metrics):
+            if done >= 30:
+                raise KeyboardInterrupt  # after the checkpoint of step 20
+
+        yield update
+
+    monkeypatch.setattr(stage, "progress_bar", stopping_bar)
+    with pytest.raises(KeyboardInterrupt):
+        run_train_policy(TrainPolicyConfig(**settings, steps=40), run, quiet=True)
+
+    @contextmanager
+    def recording_bar(description, total, quiet=False):
+        titles.append(description)
+        with real_progress_bar(description, total, quiet) as update:
+            yield update
+
+    monkeypatch.setattr(stage, "progress_bar", recording_bar)
+    run_train_policy(TrainPolicyConfig(**settings, steps=40, resume=True), run, quiet=True)
+    assert titles == ["train d3qn-ec", "train d3qn-ec (resumed from the checkpoint at step 20)"]
