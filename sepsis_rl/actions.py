@@ -1,10 +1,13 @@
 """The action space of the design: 5 IV-fluid bins x 5 vasopressor bins = 25 discrete actions.
 
 Bin 0 of each drug is none given, bins 1-4 the quartiles of the non-zero doses of the training
-split (`features/transform.py` fits them); action = 5 * iv_bin + vaso_bin.
+split (`features/transform.py` fits them); action = 5 * iv_bin + vaso_bin. `IV_FLUID` and
+`VASOPRESSOR` say how each drug's dose is shown to a clinician (unit, charted precision, bin ranges).
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,3 +24,24 @@ def bins_of(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(iv_bin, vaso_bin) of each action index."""
     action = np.asarray(action)
     return action // N_BINS, action % N_BINS
+
+
+@dataclass(frozen=True)
+class Dose:
+    """How one drug's dose is shown to a clinician: its unit and the precision it is charted at."""
+
+    name: str
+    unit: str
+    decimals: int
+
+    def rounded(self, doses: np.ndarray) -> np.ndarray:
+        return np.round(np.asarray(doses, dtype=np.float64), self.decimals)
+
+    def bin_ranges(self, edges: np.ndarray) -> list[str]:
+        """The dose range of each bin (`dose_bins`: none, then (0, q25], (q25, q50], (q50, q75], > q75)."""
+        q25, q50, q75 = (f"{edge:.{self.decimals}f}" for edge in edges)
+        return ["none", f"≤{q25}", f"{q25}-{q50}", f"{q50}-{q75}", f">{q75}"]
+
+
+IV_FLUID = Dose("IV fluid", "mL per 4 h", 0)  # whole millilitres
+VASOPRESSOR = Dose("vasopressor", "mcg/kg/min", 2)  # a syringe pump's step of 0.01 mcg/kg/min

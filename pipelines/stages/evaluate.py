@@ -19,6 +19,7 @@ from __future__ import annotations
 import glob
 import json
 import re
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,7 +40,7 @@ from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
-from sepsis_rl.actions import N_ACTIONS
+from sepsis_rl.actions import IV_FLUID, N_ACTIONS, N_BINS, VASOPRESSOR
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
@@ -70,6 +71,14 @@ from sepsis_rl.evaluation.plots import (
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.base import Policy
 from sepsis_rl.policy.registry import load_policy
+from sepsis_rl.evaluation.verdict import (
+    MIN_TEST_STAYS,
+    Verdict,
+    feasible_return_range,
+    is_outside,
+    is_small_ess,
+    verdict,
+)
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")
@@ -89,6 +98,7 @@ class EstimateSummary:
 
     def to_dict(self) -> dict[str, Any]:
         values = {"value": self.value, "value_sd": self.value_sd}
+    outside_feasible_range: bool = False  # the value is a return no stay of the data can have
         if self.per_seed is not None:
             values["per_seed"] = self.per_seed
         return {
@@ -100,6 +110,7 @@ class EstimateSummary:
         }
 
 
+            "outside_feasible_range": self.outside_feasible_range,
 @dataclass(frozen=True)
 class GroundTruth:
     """A row's true outcome by closed-loop rollout (the mean over its seeds)."""
@@ -129,6 +140,7 @@ class ReportRow:
 
     @property
     def is_physician(self) -> bool:
+    verdict: Verdict | None = None  # policies: against the physicians
         return not self.folders
 
     @property
@@ -183,6 +195,8 @@ class ReportRow:
         if self.truth is not None:
             values |= {
                 "true_mortality": self.truth.mortality,
+        if self.verdict is not None:
+            values["verdict"] = self.verdict.to_dict()
                 "true_mortality_ci": self.truth.mortality_ci,
                 "true_return": self.truth.mean_return,
                 "mortality_difference": self.estimated_mortality - self.truth.mortality,
@@ -224,6 +238,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         run,
         train,
         test,
+    feasible = feasible_return_range(test.rewards, test.layout, GAMMA)
         reward,
         physician,
         config.fqe,
@@ -250,6 +265,12 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     rows += [
         _group_row(
             group,
+
+    def mortality_of(value: float) -> float:
+        """The report's map at one value (fitted to every test stay): what the tables' point
+        estimates and figures/mortality.png both read."""
+        return float(estimated_mortality(values=value, **mortality_data)[0])
+
             [evaluations[folder] for folder in members],
             members,
             config,
@@ -260,10 +281,32 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         for group, members in group_by_seed(folders).items()
     ]
     _add_diagnostics(rows, policies, run, test, pi_b_all)
+            feasible,
     if config.ground_truth:
         _add_ground_truth(rows, policies, config, transform, physician, quiet)
 
-    figures = _write_figures(out, rows, test, evaluations, group_by_seed(folders), curve, physician)
+    for row in rows[1:]:
+        row.verdict = verdict(
+            row.value,
+            row.interval,
+            rows[0].interval,
+            row.ess,
+            test.layout.shape[0],
+            config.small_ess_fraction,
+            feasible,
+        )
+    figures = _write_figures(
+        out,
+        rows,
+        test,
+        evaluations,
+        group_by_seed(folders),
+        curve,
+        mortality_of,
+        physician,
+        run,
+        config,
+    )
     steps_path = write_parquet(out / "steps.parquet", _steps_table(frames["test"], test, pi_b, evaluations))
     report = {
         "run": str(run.root),
@@ -286,9 +329,13 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         "bootstrap": config.bootstrap,
         "rows": [row.to_dict() for row in rows],
         "mortality_curve": curve.to_dict(),
+        "min_test_stays": MIN_TEST_STAYS,
+        "feasible_return_range": list(feasible),
         "figures": [str(path.relative_to(out)) for path in figures],
         "steps": str(steps_path.relative_to(out)),
-        "warnings": _setting_warnings(config, train, curve) + _selection_warnings(physician),
+        "warnings": _setting_warnings(config, train, test, curve)
+        + _selection_warnings(physician)
+        + _impossible_value_warnings(rows, config.headline_estimator, feasible),
     }
     report["headline"] = _headline(rows, report)
     json_path = write_json(out / "report.json", finite_or_none(report))
@@ -308,13 +355,22 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     return {"headline": report["headline"], **summary, "report": str(markdown_path)}
 
 
-def _setting_warnings(config: EvaluateConfig, train: LoggedSteps, curve: MortalityCurve) -> list[str]:
+def _setting_warnings(
+    config: EvaluateConfig, train: LoggedSteps, test: LoggedSteps, curve: MortalityCurve
+) -> list[str]:
     """Settings and data under which an estimate is known to be off."""
     warnings = []
     longest = train.layout.shape[1]
     if config.wdr and config.q_model == "fqe" and config.fqe.n_iterations < longest:
         warnings.append(
             f"FQE ran {config.fqe.n_iterations} iterations but stays last up to {longest} steps: "
+    n_test = test.layout.shape[0]
+    if n_test < MIN_TEST_STAYS:
+        warnings.append(
+            f"The test split has {n_test} stays, fewer than the {MIN_TEST_STAYS} a bootstrap interval "
+            "needs to mean anything: every policy is 'cannot tell' (preprocess more stays, or raise "
+            "`test_fraction`)."
+        )
             "Q-hat has not propagated the outcome back to the first steps (raise fqe.n_iterations)."
         )
     if curve.degenerate:
@@ -335,6 +391,30 @@ def _selection_warnings(physician: RunPhysician) -> list[str]:
     """A k chosen at the top of its grid may not be the best: the likelihood could still be rising."""
     selection = physician.selection
     if (
+def _impossible_value_warnings(
+    rows: list[ReportRow], headline: str, feasible: tuple[float, float]
+) -> list[str]:
+    """Every estimate outside the returns the data allows: the estimator is off there, and the
+    mortality map read at such a value is an extrapolation, not a reading."""
+    span = _interval(list(feasible))
+    warnings = []
+    for row in rows[1:]:
+        for name, summary in row.estimators.items():
+            if not summary.outside_feasible_range:
+                continue
+            mortality = (
+                f"; its estimated mortality {_percent(row.estimated_mortality)} is the map read outside the data"
+                if name == headline
+                else ""
+            )
+            warnings.append(
+                f"**{row.policy}**: {name} {_number(summary.value)} lies outside the returns possible on "
+                f"this data {span} (each step's reward within its column's range, over the stay lengths "
+                f"seen), so the estimator is off{mortality}."
+            )
+    return warnings
+
+
         selection.chosen_by == "fixed"
         or len(selection.log_likelihood) < 2
         or selection.n_neighbors != max(selection.log_likelihood)
@@ -383,6 +463,7 @@ def _group_row(
     """One policy over its seeds, for every estimator: mean +- sd of the estimate, bootstrap interval
     and 5th percentile of the seed-mean (widened by the Q-model's error where FQE was refitted),
     the largest normalised weight and the ESS (mean over seeds)."""
+    feasible: tuple[float, float],
     clip = REWARD_BOUND if config.clip_stays else None
     terms = [evaluation.terms for evaluation in evaluations]
     # refit r of every seed's Q-model, side by side: the seed-mean under refit r
@@ -413,6 +494,7 @@ def _group_row(
     headline = config.headline_estimator
     mortality = with_refits(
         headline,
+            outside_feasible_range=is_outside(float(per_seed.mean()), feasible),
         bootstrap(
             lambda counts: estimated_mortality(
                 values=seed_mean(headline, counts), counts=counts, **mortality_data
@@ -428,8 +510,7 @@ def _group_row(
         estimators=estimators,
         estimated_mortality=mortality.estimate,
         estimated_mortality_interval=[mortality.low, mortality.high],
-        # NaN (no stay carries weight) counts as small
-        small_ess=not estimators[headline].ess >= config.small_ess_fraction * terms[0].n_patients,
+        small_ess=is_small_ess(estimators[headline].ess, terms[0].n_patients, config.small_ess_fraction),
         paper_wdr=paper if config.protocol == "paper" else None,
     )
 
@@ -529,7 +610,8 @@ def _reward_table(run: RunFolder, column: str, folder: Path) -> Path:
 
 
 def _headline(rows: list[ReportRow], report: dict[str, Any]) -> str:
-    """One line: a ranking against the physicians only where it is supported, else "cannot tell" and what would help."""
+    """One line: each policy's verdict against the physicians (sepsis_rl/evaluation/verdict.py), the
+    ones it can tell ranked by value, and what would help where it cannot."""
     physician, policies = rows[0], rows[1:]
     estimator = report["estimator"].upper()
     if not policies:
@@ -538,21 +620,14 @@ def _headline(rows: list[ReportRow], report: dict[str, Any]) -> str:
             f"{physician.interval[1]:.2f}]; no policy evaluated."
         )
     low, high = physician.interval
-    decided, undecided = [], []
-    for row in policies:
-        interval = row.interval
-        if row.small_ess:
-            undecided.append(f"{row.policy} (ESS {_number(row.ess, 1)} < {report['small_ess']:.0f})")
-        elif not np.all(np.isfinite(interval)) or (interval[0] <= high and low <= interval[1]):
-            undecided.append(f"{row.policy} (its interval overlaps the physician's)")
-        else:
-            decided.append(row)
+    decided = [row for row in policies if row.verdict.comparison != "cannot tell"]
+    undecided = [f"{row.policy} ({row.verdict.reason})" for row in policies if row not in decided]
     parts = []
     if decided:
         ranked = sorted(decided, key=lambda row: -row.value)
         parts.append(
             ", ".join(
-                f"{row.policy} {'better' if row.interval[0] > high else 'worse'} than the physicians "
+                f"{row.policy} {row.verdict.comparison} than the physicians "
                 f"({row.value:.2f} [{row.interval[0]:.2f}, {row.interval[1]:.2f}])"
                 for row in ranked
             )
@@ -718,7 +793,10 @@ def _add_ground_truth(
         for policy in members:
             distribution = (
                 None
+    mortality_of: Callable[[float], float],
                 if is_physician
+    run: RunFolder,
+    config: EvaluateConfig,
                 else form.action_distribution(policy, physician.policy.action_probabilities)
             )
             with progress_bar(
@@ -729,6 +807,15 @@ def _add_ground_truth(
                         policy,
                         config.ground_truth_patients,
                         config.seed,
+    heatmaps = action_heatmaps(
+        counts,
+        *_dose_ranges(run),
+        counted="test steps (a policy group: mean over its seeds)",
+        title="The physicians' logged actions and each policy's greedy action on the test steps "
+        f"(evaluated: the {config.form.describe()} form)",
+    )
+    impossible = [row.policy for row in rows if row.headline.outside_feasible_range]
+    mortality = mortality_curve_plot(curve, config.mortality_map, mortality_of, values, impossible)
                         transform,
                         GAMMA,
                         progress,
@@ -740,6 +827,16 @@ def _add_ground_truth(
             mortality_ci=[float(np.mean([result.mortality_ci[end] for result in results])) for end in (0, 1)],
             mean_return=float(np.mean([result.mean_return for result in results])),
         )
+def _dose_ranges(run: RunFolder) -> tuple[list[str], list[str]]:
+    """Each IV-fluid and vasopressor bin's dose range from the run's transform; the bin numbers for
+    a run whose tables were made by hand (no DIR/data/transform.json)."""
+    if not run.transform.is_file():
+        bins = [f"bin {index}" for index in range(N_BINS)]
+        return bins, bins
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    return IV_FLUID.bin_ranges(transform.iv_bin_edges), VASOPRESSOR.bin_ranges(transform.vaso_bin_edges)
+
+
 
 
 def _write_figures(
@@ -751,8 +848,8 @@ def _write_figures(
     curve: MortalityCurve,
     physician: RunPhysician,
 ) -> list[Path]:
-    """Action bar chart and heatmaps (a group's counts are the mean over its seeds), mortality curve,
-    and the reliability of the KNN physician on val."""
+    """Action bar chart and heatmaps (a group's counts are the mean over its seeds), the mortality
+    curve with the report's own map, and the reliability of the KNN physician on val."""
     counts = {"physician": action_counts(test.actions)}
     for group, members in groups.items():
         counts[group] = np.mean(
@@ -762,8 +859,8 @@ def _write_figures(
     selection = physician.selection
     return [
         save_figure(out / "figures" / "actions.png", action_bar_chart(counts)),
-        save_figure(out / "figures" / "action_heatmaps.png", action_heatmaps(counts)),
-        save_figure(out / "figures" / "mortality.png", mortality_curve_plot(curve, values)),
+        save_figure(out / "figures" / "action_heatmaps.png", heatmaps),
+        save_figure(out / "figures" / "mortality.png", mortality),
         save_figure(
             out / "figures" / "behaviour_reliability.png",
             reliability_plot(selection.calibration, f"KNN physician, k = {selection.n_neighbors} (val)"),
@@ -806,6 +903,11 @@ def _steps_table(
     ]
     return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=columns)
 
+def _impossible(summary: EstimateSummary) -> str:
+    """The mark of a value outside the returns the data allows (the warnings say more)."""
+    return " (impossible)" if summary.outside_feasible_range else ""
+
+
 
 def finite_or_none(value: Any) -> Any:
     """JSON has no NaN: an undefined number (e.g. an ESS of no consistent trajectory) becomes null."""
@@ -840,7 +942,7 @@ def _spread(row: ReportRow) -> str:
 def _summary_line(row: ReportRow, estimator: str) -> str:
     label = "observed" if row.is_physician else estimator
     text = (
-        f"{label} {_number(row.value)}{_spread(row)} {_interval(row.interval)}, "
+        f"{label} {_number(row.value)}{_spread(row)}{_impossible(row.headline)} {_interval(row.interval)}, "
         f"est. mortality {_percent(row.estimated_mortality)}"
     )
     if row.truth is not None:
@@ -864,7 +966,7 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         f"est. mortality ({report['mortality_map']})",
     ]
     header += ["paper's WDR"] if paper else []
-    header += ["true mortality", "est. - true"] if truth else []
+    header += ["true mortality (95% interval)", "est. - true"] if truth else []
     clip = f", each stay clipped to +-{report['clip_stays']:g}" if report["clip_stays"] else ""
     lines = [
         f"# Evaluation: {Path(report['run']).name} / {report['eval_reward']}",
@@ -876,8 +978,10 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         f"Q-model {report['q_model']}{clip}; KNN physician k = {behaviour['n_neighbors']} "
         f"({behaviour['chosen_by']}, floor {behaviour['probability_floor']}); {report['bootstrap']} "
         "patient-level bootstrap resamples; the physician's value is the observed mean discounted return. "
-        f"'Cannot tell' below an ESS of {report['small_ess']:.0f} stays or where the 95% interval overlaps "
-        "the physician's.",
+        f"'Cannot tell' with fewer than {report['min_test_stays']} test stays, below an ESS of "
+        f"{report['small_ess']:.0f} stays, for an estimate outside the returns possible on this data "
+        f"{_interval(report['feasible_return_range'])} (marked 'impossible'), or where the 95% interval "
+        "touches or overlaps the physician's.",
         "",
         "| " + " | ".join(header) + " |",
         "|" + " --- |" * len(header),
@@ -887,18 +991,22 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         cells = [
             row.policy,
             str(row.seeds or "-"),
-            f"{_number(row.value)}{_spread(row)}",
+            f"{_number(row.value)}{_spread(row)}{_impossible(row.headline)}",
             _interval(row.interval),
             _number(row.headline.lower_bound),
             _number(row.ess, 1),
             _number(row.headline.max_weight, 3),
-            f"{_percent(row.estimated_mortality)} {_interval(row.estimated_mortality_interval, _percent)}",
+            f"{_percent(row.estimated_mortality)} {_interval(row.estimated_mortality_interval, _percent)}"
+            + (" (read at an impossible value)" if row.headline.outside_feasible_range else ""),
         ]
         if paper:
             cells.append("-" if row.is_physician else _number(row.paper_value))
         if truth:
             true = row.truth.mortality if row.truth is not None else None
-            cells += [_percent(true), _percent(None if true is None else row.estimated_mortality - true)]
+            shown = (
+                "n/a" if true is None else f"{_percent(true)} {_interval(row.truth.mortality_ci, _percent)}"
+            )
+            cells += [shown, _percent(None if true is None else row.estimated_mortality - true)]
         lines.append("| " + " | ".join(cells) + " |")
         if row.small_ess:
             warnings.append(
@@ -925,7 +1033,8 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
     for row in rows:
         for name, summary in row.estimators.items():
             lines.append(
-                f"| {row.policy} | {name} | {_number(summary.value)} | {_interval(summary.interval)} | "
+                f"| {row.policy} | {name} | {_number(summary.value)}{_impossible(summary)} | "
+                f"{_interval(summary.interval)} | "
                 f"{_number(summary.lower_bound)} | {_number(summary.ess, 1)} | "
                 f"{_number(summary.max_weight, 3)} |"
             )

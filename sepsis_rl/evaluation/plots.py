@@ -8,10 +8,12 @@ display); the pipeline saves it. Actions are 5 * iv_bin + vaso_bin, so an action
 
 from __future__ import annotations
 
+from collections.abc import Callable, Collection
+
 import numpy as np
 from matplotlib.figure import Figure
 
-from sepsis_rl.actions import N_BINS
+from sepsis_rl.actions import IV_FLUID, N_BINS, VASOPRESSOR
 from sepsis_rl.evaluation.behaviour import Calibration
 from sepsis_rl.evaluation.mortality import MortalityCurve
 
@@ -37,38 +39,68 @@ def action_bar_chart(counts_by_policy: dict[str, np.ndarray]) -> Figure:
     return figure
 
 
-def action_heatmaps(counts_by_policy: dict[str, np.ndarray]) -> Figure:
-    """Figure 4, lower: one 5 x 5 IV x vasopressor heatmap per policy, each with its colour bar
-    (so 2 axes per policy)."""
-    figure = Figure(figsize=(4.6 * len(counts_by_policy), 3.8), layout="constrained")
+def action_heatmaps(
+    counts_by_policy: dict[str, np.ndarray],
+    iv_ranges: list[str],
+    vaso_ranges: list[str],
+    counted: str,
+    title: str,
+) -> Figure:
+    """Figure 4, lower: one 5 x 5 IV x vasopressor heatmap per policy on one colour scale (0 to the
+    largest count of any panel, so colours compare across panels) with one colour bar labelled
+    `counted`; the ticks are each bin's dose range (`iv_ranges`, `vaso_ranges`, units in the axis
+    labels). Axes: one per policy, then the colour bar's."""
+    figure = Figure(figsize=(4 * len(counts_by_policy) + 1.2, 4.2), layout="constrained")
     panels = figure.subplots(1, len(counts_by_policy), squeeze=False)[0]
+    largest = max(float(np.max(counts)) for counts in counts_by_policy.values())
     for axes, (name, counts) in zip(panels, counts_by_policy.items()):
         grid = np.asarray(counts).reshape(N_BINS, N_BINS)  # row = iv_bin, column = vaso_bin
-        image = axes.imshow(grid, origin="lower", cmap="viridis")
-        figure.colorbar(image, ax=axes, fraction=0.046)
-        axes.set_xticks(range(N_BINS))
-        axes.set_yticks(range(N_BINS))
-        axes.set_xlabel("vasopressor bin")
-        axes.set_ylabel("IV fluid bin")
+        image = axes.imshow(grid, origin="lower", cmap="viridis", vmin=0, vmax=largest)
+        axes.set_xticks(range(N_BINS), vaso_ranges, rotation=45, ha="right")
+        axes.set_yticks(range(N_BINS), iv_ranges)
+        axes.set_xlabel(f"{VASOPRESSOR.name} ({VASOPRESSOR.unit})")
+        axes.set_ylabel(f"{IV_FLUID.name} ({IV_FLUID.unit})")
         axes.set_title(name)
+    figure.colorbar(image, ax=list(panels), fraction=0.046, label=counted)
+    figure.suptitle(title)
     return figure
 
 
-def mortality_curve_plot(curve: MortalityCurve, values_by_policy: dict[str, float]) -> Figure:
-    """Figure 6: real mortality per return bin, with each policy's estimated value marked (one axes)."""
-    figure = Figure(figsize=(6, 4), layout="constrained")
+def mortality_curve_plot(
+    curve: MortalityCurve,
+    mapping: str,
+    mortality_of: Callable[[float], float],
+    values_by_policy: dict[str, float],
+    impossible: Collection[str] = (),
+) -> Figure:
+    """Figure 6: real mortality per return bin (points), the map that reads a value as a mortality
+    (`mortality_of`, the `mapping` the report uses, drawn as a line) and each policy's value marked
+    with the mortality that map gives it; the `impossible` ones (values outside the returns the data
+    allows) say so (one axes)."""
+    figure = Figure(figsize=(6.5, 4.2), layout="constrained")
     axes = figure.add_subplot()
     filled = curve.patients > 0
     axes.plot(
-        curve.bin_centres[filled], curve.mortality[filled], marker="o", color="black", label="test stays"
+        curve.bin_centres[filled],
+        curve.mortality[filled],
+        marker="o",
+        linestyle="none",
+        color="black",
+        label="test stays (30 return bins)",
     )
+    low = min(curve.bin_edges[0], *values_by_policy.values())
+    high = max(curve.bin_edges[-1], *values_by_policy.values())
+    grid = np.linspace(low, high, 200)
+    axes.plot(grid, [mortality_of(value) for value in grid], color="grey", label=f"{mapping} map")
     for index, (name, value) in enumerate(values_by_policy.items()):
-        axes.axvline(value, linestyle="--", color=f"C{index}", label=f"{name}: {curve.estimate(value):.1%}")
-    axes.set_xlim(curve.bin_edges[0], curve.bin_edges[-1])
+        outside = " (impossible value)" if name in impossible else ""
+        label = f"{name}: {value:.2f} -> {mortality_of(value):.1%}{outside}"
+        axes.axvline(value, linestyle="--", color=f"C{index}", label=label)
+    axes.set_xlim(low, high)
     axes.set_ylim(-0.02, 1.02)
     axes.set_xlabel("discounted return")
     axes.set_ylabel("mortality")
-    axes.set_title("Return -> mortality (estimated values marked)")
+    axes.set_title(f"Return -> mortality ({mapping} map; estimated values marked)")
     axes.legend(fontsize="small")
     return figure
 

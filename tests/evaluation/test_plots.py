@@ -3,8 +3,9 @@
 import numpy as np
 
 from pipelines.run.artifacts import save_figure
+from sepsis_rl.actions import IV_FLUID, VASOPRESSOR
 from sepsis_rl.evaluation.behaviour import calibration
-from sepsis_rl.evaluation.mortality import fit_mortality_curve
+from sepsis_rl.evaluation.mortality import estimated_mortality, fit_mortality_curve
 from sepsis_rl.evaluation.plots import (
     action_bar_chart,
     action_counts,
@@ -39,25 +40,70 @@ def test_bar_chart_has_one_axes_with_a_bar_per_action_and_policy(tmp_path):
     assert_png(save_figure(tmp_path / "actions.png", figure))
 
 
-def test_heatmaps_have_a_panel_and_a_colour_bar_per_policy(tmp_path):
+IV_EDGES = np.array([50.0, 180.4, 530.0])
+VASO_EDGES = np.array([0.04, 0.125, 0.3])
+
+
+def test_heatmaps_share_one_labelled_colour_scale_and_show_doses(tmp_path):
     counts = counts_by_policy()
-    figure = action_heatmaps(counts)
-    assert len(figure.axes) == 2 * 3
-    panel = figure.axes[0]
-    image = panel.images[0].get_array()
+    counts["bc"] = counts["bc"] * 3  # one panel with far larger counts
+    figure = action_heatmaps(
+        counts,
+        IV_FLUID.bin_ranges(IV_EDGES),
+        VASOPRESSOR.bin_ranges(VASO_EDGES),
+        counted="test steps",
+        title="greedy actions",
+    )
+    *panels, colour_bar = figure.axes
+    assert len(panels) == 3 and colour_bar.get_ylabel() == "test steps"
+    image = panels[0].images[0].get_array()
     assert image.shape == (5, 5)
     # row = IV bin, column = vasopressor bin: action 5 * iv + vaso
     assert image[1, 3] == counts["physician"][5 * 1 + 3]
-    titles = {axes.get_title() for axes in figure.axes}
-    assert {"physician", "d3qn-ec-preference", "bc"} <= titles
+    largest = counts["bc"].max()
+    assert all(panel.images[0].get_clim() == (0, largest) for panel in panels)
+    assert [panel.get_title() for panel in panels] == ["physician", "d3qn-ec-preference", "bc"]
+    panel = panels[0]
+    assert [tick.get_text() for tick in panel.get_yticklabels()] == [
+        "none",
+        "≤50",
+        "50-180",
+        "180-530",
+        ">530",
+    ]
+    assert [tick.get_text() for tick in panel.get_xticklabels()] == [
+        "none",
+        "≤0.04",
+        "0.04-0.12",
+        "0.12-0.30",
+        ">0.30",
+    ]
+    assert panel.get_ylabel() == "IV fluid (mL per 4 h)" and panel.get_xlabel() == "vasopressor (mcg/kg/min)"
+    assert figure.get_suptitle() == "greedy actions"
     assert_png(save_figure(tmp_path / "heatmaps.png", figure))
 
 
-def test_mortality_curve_marks_each_policy(tmp_path):
-    curve = fit_mortality_curve(np.array([-14.0, -13.0, 13.0, 14.0]), np.array([1, 1, 0, 0]))
-    figure = mortality_curve_plot(curve, {"physician": 0.0, "policy": 10.0})
-    assert len(figure.axes) == 1
-    assert len(figure.axes[0].lines) == 1 + 2
+def test_mortality_plot_reads_values_off_the_map_it_is_given(tmp_path):
+    # terminal returns: a degenerate curve, whose interpolation is not the map in use
+    returns = np.array([-14.0, -13.0, 13.0, 14.0, 14.5, 12.5])
+    died = np.array([1, 1, 0, 0, 0, 0])
+    curve = fit_mortality_curve(returns, died)
+
+    def mortality_of(value):
+        return float(estimated_mortality("linear", returns, died, value)[0])
+
+    values = {"physician": float(returns.mean()), "policy": 10.0, "broken": -37.98}
+    figure = mortality_curve_plot(curve, "linear", mortality_of, values, impossible=["broken"])
+    axes = figure.axes[0]
+    legend = [text.get_text() for text in axes.get_legend().get_texts()]
+    assert legend[1] == "linear map"
+    assert legend[2:] == [
+        f"physician: {values['physician']:.2f} -> {mortality_of(values['physician']):.1%}",
+        f"policy: 10.00 -> {mortality_of(10.0):.1%}",
+        f"broken: -37.98 -> {mortality_of(-37.98):.1%} (impossible value)",
+    ]
+    assert f"{curve.estimate(10.0):.1%}" != f"{mortality_of(10.0):.1%}"  # the curve would say otherwise
+    assert axes.get_xlim()[0] <= -37.98  # the impossible value is drawn, not cut off
     assert_png(save_figure(tmp_path / "mortality.png", figure))
 
 

@@ -424,3 +424,65 @@ def test_fqe_fits_are_cached_and_refits_widen_the_model_based_intervals(run_fold
     run_evaluate(config, run_folder, quiet=True)
     assert fits == [0, 1, 2]
     assert len(list((run_folder.eval / ".cache").glob("fqe-*.npz"))) == 3
+
+
+def test_one_test_stay_gives_no_verdict(run_folder):
+    trajectory_table(1, seed=2).to_parquet(run_folder.split("test"))
+    config = EvaluateConfig(
+        policies=["other-hand-s3"], wdr=False, behaviour={"n_neighbors": 40}, bootstrap=20
+    )
+    run_evaluate(config, run_folder, quiet=True)
+    report = json.loads((run_folder.eval / "default" / "report.json").read_text())
+    policy = report["rows"][1]
+    assert policy["interval"][0] == policy["interval"][1]  # every resample is the one stay
+    assert policy["verdict"] == {
+        "comparison": "cannot tell",
+        "reason": "1 test stays; an interval needs at least 30",
+    }
+    assert report["headline"].startswith("Cannot tell") and "than the physicians" not in report["headline"]
+    assert any("The test split has 1 stays" in warning for warning in report["warnings"])
+
+
+def test_impossible_values_are_flagged_and_the_figure_reads_the_reports_map(run_folder, monkeypatch):
+    """Every estimate made impossible by a narrow feasible range; a stand-in ground truth; the
+    mortality figure's marks against the report's numbers."""
+    monkeypatch.setattr(evaluate_stage, "feasible_return_range", lambda rewards, layout, gamma: (-0.01, 0.01))
+    monkeypatch.setattr(evaluate_stage, "_simulator_transform", lambda run: None)
+
+    def ground_truth(rows, *arguments):
+        for row in rows:
+            row.truth = evaluate_stage.GroundTruth(0.175, [0.129, 0.234], 1.0)
+
+    monkeypatch.setattr(evaluate_stage, "_add_ground_truth", ground_truth)
+    plot, drawn = evaluate_stage.mortality_curve_plot, []
+
+    def kept_plot(*arguments):
+        drawn.append(plot(*arguments))
+        return drawn[-1]
+
+    monkeypatch.setattr(evaluate_stage, "mortality_curve_plot", kept_plot)
+    config = EvaluateConfig(
+        policies=["other-hand-s3"], wdr=False, ground_truth=True, behaviour={"n_neighbors": 40}, bootstrap=50
+    )
+    run_evaluate(config, run_folder, quiet=True)
+    out = run_folder.eval / "default"
+    report = json.loads((out / "report.json").read_text())
+    physician, policy = report["rows"]
+    assert report["feasible_return_range"] == [-0.01, 0.01]
+    assert policy["outside_feasible_range"] and policy["estimators"]["wis"]["outside_feasible_range"]
+    assert not physician["outside_feasible_range"]  # the observed value is never flagged
+    assert "outside the possible returns [-0.01, 0.01]" in policy["verdict"]["reason"]
+    assert report["headline"].startswith("Cannot tell")
+    mortality_warning = next(
+        warning for warning in report["warnings"] if warning.startswith("**other-hand**: wis")
+    )
+    assert "estimated mortality" in mortality_warning and "map read outside the data" in mortality_warning
+    markdown = (out / "report.md").read_text()
+    assert f"| other-hand | 1 | {policy['value']:.2f} (impossible) |" in markdown
+    assert "(read at an impossible value)" in markdown
+    assert "17.5% [12.9%, 23.4%]" in markdown  # the true mortality with its interval
+    legend = [text.get_text() for text in drawn[0].axes[0].get_legend().get_texts()]
+    assert legend[2:] == [
+        f"physician: {physician['value']:.2f} -> {physician['estimated_mortality']:.1%}",
+        f"other-hand: {policy['value']:.2f} -> {policy['estimated_mortality']:.1%} (impossible value)",
+    ]
