@@ -68,9 +68,6 @@ from sepsis_rl.evaluation.plots import (
     mortality_curve_plot,
     reliability_plot,
 )
-from sepsis_rl.features.transform import CohortTransform
-from sepsis_rl.policy.base import Policy
-from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.evaluation.verdict import (
     MIN_TEST_STAYS,
     Verdict,
@@ -79,6 +76,9 @@ from sepsis_rl.evaluation.verdict import (
     is_small_ess,
     verdict,
 )
+from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.policy.base import Policy
+from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")
@@ -95,10 +95,10 @@ class EstimateSummary:
     max_weight: float  # the largest normalised stay weight (mean over seeds)
     ess: float  # Kish's effective sample size (mean over seeds)
     per_seed: list[float] | None = None  # each seed's estimate (None for the physician)
+    outside_feasible_range: bool = False  # the value is a return no stay of the data can have
 
     def to_dict(self) -> dict[str, Any]:
         values = {"value": self.value, "value_sd": self.value_sd}
-    outside_feasible_range: bool = False  # the value is a return no stay of the data can have
         if self.per_seed is not None:
             values["per_seed"] = self.per_seed
         return {
@@ -107,10 +107,10 @@ class EstimateSummary:
             "lower_bound": self.lower_bound,
             "max_weight": self.max_weight,
             "ess": self.ess,
+            "outside_feasible_range": self.outside_feasible_range,
         }
 
 
-            "outside_feasible_range": self.outside_feasible_range,
 @dataclass(frozen=True)
 class GroundTruth:
     """A row's true outcome by closed-loop rollout (the mean over its seeds)."""
@@ -137,10 +137,10 @@ class ReportRow:
     )
     diagnostics: dict[str, float | None] | None = None  # policies: why it ranks where it does
     truth: GroundTruth | None = None  # with --ground-truth
+    verdict: Verdict | None = None  # policies: against the physicians
 
     @property
     def is_physician(self) -> bool:
-    verdict: Verdict | None = None  # policies: against the physicians
         return not self.folders
 
     @property
@@ -192,11 +192,11 @@ class ReportRow:
             )
         if self.diagnostics is not None:
             values["diagnostics"] = self.diagnostics
+        if self.verdict is not None:
+            values["verdict"] = self.verdict.to_dict()
         if self.truth is not None:
             values |= {
                 "true_mortality": self.truth.mortality,
-        if self.verdict is not None:
-            values["verdict"] = self.verdict.to_dict()
                 "true_mortality_ci": self.truth.mortality_ci,
                 "true_return": self.truth.mean_return,
                 "mortality_difference": self.estimated_mortality - self.truth.mortality,
@@ -234,11 +234,11 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     died = _stay_outcome(frames["test"], test.layout)
     stay_returns = discounted_returns(physician_terms.rewards, GAMMA)
     curve = fit_mortality_curve(stay_returns, died)
+    feasible = feasible_return_range(test.rewards, test.layout, GAMMA)
     fqe = RunFQE(
         run,
         train,
         test,
-    feasible = feasible_return_range(test.rewards, test.layout, GAMMA)
         reward,
         physician,
         config.fqe,
@@ -261,30 +261,26 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
 
     resamples = dict(n_patients=test.layout.shape[0], n_resamples=config.bootstrap, seed=config.seed)
     mortality_data = dict(mapping=config.mortality_map, returns=stay_returns, died=died)
-    rows = [_physician_row(physician_terms, config, mortality_data, resamples)]
-    rows += [
-        _group_row(
-            group,
 
     def mortality_of(value: float) -> float:
         """The report's map at one value (fitted to every test stay): what the tables' point
         estimates and figures/mortality.png both read."""
         return float(estimated_mortality(values=value, **mortality_data)[0])
 
+    rows = [_physician_row(physician_terms, config, mortality_data, resamples)]
+    rows += [
+        _group_row(
+            group,
             [evaluations[folder] for folder in members],
             members,
             config,
             mortality_data,
             resamples,
             [paper[folder] for folder in members if folder in paper],
+            feasible,
         )
         for group, members in group_by_seed(folders).items()
     ]
-    _add_diagnostics(rows, policies, run, test, pi_b_all)
-            feasible,
-    if config.ground_truth:
-        _add_ground_truth(rows, policies, config, transform, physician, quiet)
-
     for row in rows[1:]:
         row.verdict = verdict(
             row.value,
@@ -295,6 +291,10 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
             config.small_ess_fraction,
             feasible,
         )
+    _add_diagnostics(rows, policies, run, test, pi_b_all)
+    if config.ground_truth:
+        _add_ground_truth(rows, policies, config, transform, physician, quiet)
+
     figures = _write_figures(
         out,
         rows,
@@ -325,12 +325,12 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         "test_stays": int(test.layout.shape[0]),
         "test_steps": len(test.actions),
         "small_ess": config.small_ess_fraction * test.layout.shape[0],
+        "min_test_stays": MIN_TEST_STAYS,
+        "feasible_return_range": list(feasible),
         "behaviour": {**config.behaviour.model_dump(), **physician.selection.to_dict()},
         "bootstrap": config.bootstrap,
         "rows": [row.to_dict() for row in rows],
         "mortality_curve": curve.to_dict(),
-        "min_test_stays": MIN_TEST_STAYS,
-        "feasible_return_range": list(feasible),
         "figures": [str(path.relative_to(out)) for path in figures],
         "steps": str(steps_path.relative_to(out)),
         "warnings": _setting_warnings(config, train, test, curve)
@@ -360,10 +360,6 @@ def _setting_warnings(
 ) -> list[str]:
     """Settings and data under which an estimate is known to be off."""
     warnings = []
-    longest = train.layout.shape[1]
-    if config.wdr and config.q_model == "fqe" and config.fqe.n_iterations < longest:
-        warnings.append(
-            f"FQE ran {config.fqe.n_iterations} iterations but stays last up to {longest} steps: "
     n_test = test.layout.shape[0]
     if n_test < MIN_TEST_STAYS:
         warnings.append(
@@ -371,6 +367,10 @@ def _setting_warnings(
             "needs to mean anything: every policy is 'cannot tell' (preprocess more stays, or raise "
             "`test_fraction`)."
         )
+    longest = train.layout.shape[1]
+    if config.wdr and config.q_model == "fqe" and config.fqe.n_iterations < longest:
+        warnings.append(
+            f"FQE ran {config.fqe.n_iterations} iterations but stays last up to {longest} steps: "
             "Q-hat has not propagated the outcome back to the first steps (raise fqe.n_iterations)."
         )
     if curve.degenerate:
@@ -387,10 +387,6 @@ def _setting_warnings(
     return warnings
 
 
-def _selection_warnings(physician: RunPhysician) -> list[str]:
-    """A k chosen at the top of its grid may not be the best: the likelihood could still be rising."""
-    selection = physician.selection
-    if (
 def _impossible_value_warnings(
     rows: list[ReportRow], headline: str, feasible: tuple[float, float]
 ) -> list[str]:
@@ -415,6 +411,10 @@ def _impossible_value_warnings(
     return warnings
 
 
+def _selection_warnings(physician: RunPhysician) -> list[str]:
+    """A k chosen at the top of its grid may not be the best: the likelihood could still be rising."""
+    selection = physician.selection
+    if (
         selection.chosen_by == "fixed"
         or len(selection.log_likelihood) < 2
         or selection.n_neighbors != max(selection.log_likelihood)
@@ -459,11 +459,11 @@ def _group_row(
     mortality_data: dict[str, Any],
     resamples: dict[str, int],
     paper: list[float],
+    feasible: tuple[float, float],
 ) -> ReportRow:
     """One policy over its seeds, for every estimator: mean +- sd of the estimate, bootstrap interval
     and 5th percentile of the seed-mean (widened by the Q-model's error where FQE was refitted),
     the largest normalised weight and the ESS (mean over seeds)."""
-    feasible: tuple[float, float],
     clip = REWARD_BOUND if config.clip_stays else None
     terms = [evaluation.terms for evaluation in evaluations]
     # refit r of every seed's Q-model, side by side: the seed-mean under refit r
@@ -490,11 +490,11 @@ def _group_row(
             lower_bound=interval.lower_bound,
             max_weight=float(np.mean([w.max() for w in weights])),
             ess=float(np.mean([effective_sample_size(w) for w in weights])),
+            outside_feasible_range=is_outside(float(per_seed.mean()), feasible),
         )
     headline = config.headline_estimator
     mortality = with_refits(
         headline,
-            outside_feasible_range=is_outside(float(per_seed.mean()), feasible),
         bootstrap(
             lambda counts: estimated_mortality(
                 values=seed_mean(headline, counts), counts=counts, **mortality_data
@@ -793,10 +793,7 @@ def _add_ground_truth(
         for policy in members:
             distribution = (
                 None
-    mortality_of: Callable[[float], float],
                 if is_physician
-    run: RunFolder,
-    config: EvaluateConfig,
                 else form.action_distribution(policy, physician.policy.action_probabilities)
             )
             with progress_bar(
@@ -807,15 +804,6 @@ def _add_ground_truth(
                         policy,
                         config.ground_truth_patients,
                         config.seed,
-    heatmaps = action_heatmaps(
-        counts,
-        *_dose_ranges(run),
-        counted="test steps (a policy group: mean over its seeds)",
-        title="The physicians' logged actions and each policy's greedy action on the test steps "
-        f"(evaluated: the {config.form.describe()} form)",
-    )
-    impossible = [row.policy for row in rows if row.headline.outside_feasible_range]
-    mortality = mortality_curve_plot(curve, config.mortality_map, mortality_of, values, impossible)
                         transform,
                         GAMMA,
                         progress,
@@ -827,16 +815,6 @@ def _add_ground_truth(
             mortality_ci=[float(np.mean([result.mortality_ci[end] for result in results])) for end in (0, 1)],
             mean_return=float(np.mean([result.mean_return for result in results])),
         )
-def _dose_ranges(run: RunFolder) -> tuple[list[str], list[str]]:
-    """Each IV-fluid and vasopressor bin's dose range from the run's transform; the bin numbers for
-    a run whose tables were made by hand (no DIR/data/transform.json)."""
-    if not run.transform.is_file():
-        bins = [f"bin {index}" for index in range(N_BINS)]
-        return bins, bins
-    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
-    return IV_FLUID.bin_ranges(transform.iv_bin_edges), VASOPRESSOR.bin_ranges(transform.vaso_bin_edges)
-
-
 
 
 def _write_figures(
@@ -846,7 +824,10 @@ def _write_figures(
     evaluations: dict[Path, PolicyEvaluation],
     groups: dict[str, list[Path]],
     curve: MortalityCurve,
+    mortality_of: Callable[[float], float],
     physician: RunPhysician,
+    run: RunFolder,
+    config: EvaluateConfig,
 ) -> list[Path]:
     """Action bar chart and heatmaps (a group's counts are the mean over its seeds), the mortality
     curve with the report's own map, and the reliability of the KNN physician on val."""
@@ -857,6 +838,15 @@ def _write_figures(
         )
     values = {row.policy: row.value for row in rows}
     selection = physician.selection
+    heatmaps = action_heatmaps(
+        counts,
+        *_dose_ranges(run),
+        counted="test steps (a policy group: mean over its seeds)",
+        title="The physicians' logged actions and each policy's greedy action on the test steps "
+        f"(evaluated: the {config.form.describe()} form)",
+    )
+    impossible = [row.policy for row in rows if row.headline.outside_feasible_range]
+    mortality = mortality_curve_plot(curve, config.mortality_map, mortality_of, values, impossible)
     return [
         save_figure(out / "figures" / "actions.png", action_bar_chart(counts)),
         save_figure(out / "figures" / "action_heatmaps.png", heatmaps),
@@ -866,6 +856,16 @@ def _write_figures(
             reliability_plot(selection.calibration, f"KNN physician, k = {selection.n_neighbors} (val)"),
         ),
     ]
+
+
+def _dose_ranges(run: RunFolder) -> tuple[list[str], list[str]]:
+    """Each IV-fluid and vasopressor bin's dose range from the run's transform; the bin numbers for
+    a run whose tables were made by hand (no DIR/data/transform.json)."""
+    if not run.transform.is_file():
+        bins = [f"bin {index}" for index in range(N_BINS)]
+        return bins, bins
+    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    return IV_FLUID.bin_ranges(transform.iv_bin_edges), VASOPRESSOR.bin_ranges(transform.vaso_bin_edges)
 
 
 def _steps_table(
@@ -903,11 +903,6 @@ def _steps_table(
     ]
     return pd.concat(tables, ignore_index=True) if tables else pd.DataFrame(columns=columns)
 
-def _impossible(summary: EstimateSummary) -> str:
-    """The mark of a value outside the returns the data allows (the warnings say more)."""
-    return " (impossible)" if summary.outside_feasible_range else ""
-
-
 
 def finite_or_none(value: Any) -> Any:
     """JSON has no NaN: an undefined number (e.g. an ESS of no consistent trajectory) becomes null."""
@@ -937,6 +932,11 @@ def _interval(bounds: list[float | None], show=_number) -> str:
 def _spread(row: ReportRow) -> str:
     """` +- sd` over seeds where there are several."""
     return f" +- {_number(row.headline.value_sd)}" if row.seeds > 1 else ""
+
+
+def _impossible(summary: EstimateSummary) -> str:
+    """The mark of a value outside the returns the data allows (the warnings say more)."""
+    return " (impossible)" if summary.outside_feasible_range else ""
 
 
 def _summary_line(row: ReportRow, estimator: str) -> str:
