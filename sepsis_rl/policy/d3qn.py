@@ -14,7 +14,7 @@ G(a | s) is trained by cross-entropy beside the Q-network (BCQ's generative mode
 2019) and both the target's a* and the greedy policy keep to the actions with
 G(a | s) / max G(. | s) >= threshold. Without it, Raghu et al.'s d3qn (threshold 0) picks actions
 the physicians almost never take in that state, whose Q nothing in the data corrects
-(reports/policy_quality.md measures both). With it on by default, `bcq` and `d3qn` train alike.
+(reports/policy_quality.md measures both). `bcq` shares the filter and samples uniformly (bcq.py).
 
 Pessimism: with `cql_alpha` > 0 the conservative term of CQL (Kumar et al. 2020) pushes Q down on
 the actions the physicians did not take and up on those they took; `cql` is this learner with it
@@ -27,8 +27,8 @@ learner's bound, so a Q-value that has drifted out of the reward's range is not 
 Q(s, .) and the online Q(s', .) that picks a* come from one pass of the online network over the
 batch's s and s' rows together (the s' rows detached): one forward, one set of batch-norm
 statistics. The target network also runs on batch statistics, so only the online network's
-running statistics are ever used (for prediction). The variants override nothing else: bcq is
-this learner with its defaults, cql changes the default of `cql_alpha`, and d3qn-ec overrides
+running statistics are ever used (for prediction). The variants override nothing else: bcq
+changes the default of `priority_alpha`, cql that of `cql_alpha`, and d3qn-ec overrides
 `_start` (its memory, built once) and `_extra_loss` (the memory term).
 """
 
