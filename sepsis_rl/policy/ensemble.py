@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.storage import LearnedPolicy
 
 
-class SeedEnsemble(SavedPolicy):
+class SeedEnsemble(LearnedPolicy):
     """One policy from several seeds of one variant: Q is the seeds' mean; an action is allowed where
     a majority of the seeds allows it (where no action has a majority, where any seed allows it).
-    SavedPolicy gives the greedy action and softmax over the allowed actions."""
+    LearnedPolicy gives the greedy action and softmax over the allowed actions."""
 
     def __init__(self, policies: list) -> None:
         self.policies, self.n_actions = policies, policies[0].n_actions

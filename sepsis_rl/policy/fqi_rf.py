@@ -27,7 +27,7 @@ from sklearn.ensemble import RandomForestRegressor
 
 from sepsis_rl.config import Discount, StrictConfig
 from sepsis_rl.policy.replay import Transitions
-from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.storage import LearnedPolicy
 from sepsis_rl.policy.support import (
     action_counts,
     allowed_from_counts,
@@ -93,7 +93,7 @@ def predict_forest(arrays: dict[str, np.ndarray], inputs: np.ndarray) -> np.ndar
     return total / len(arrays["roots"])
 
 
-class FittedQIterationForest(SavedPolicy):
+class FittedQIterationForest(LearnedPolicy):
     algo = "fqi-rf"
     config_class = FQIForestConfig
 

@@ -14,12 +14,12 @@ import torch
 from torch import nn
 
 from sepsis_rl.config import StrictConfig
-from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.storage import LearnedPolicy
 
 PREDICT_CHUNK = 16_384
 
 
-class NetworkPolicy(SavedPolicy):
+class NetworkPolicy(LearnedPolicy):
     """S stacked seeds of the networks `_build` creates; `_policy_modules` are those a saved policy needs."""
 
     def __init__(

@@ -19,8 +19,10 @@ from sepsis_rl.files import atomic_path
 from sepsis_rl.policy.support import restrict
 
 
-class SavedPolicy:
-    """Mixin of every policy: save(folder), and the Q-based defaults of the Policy protocol."""
+class LearnedPolicy:
+    """Base of every learned policy: the Policy protocol's defaults from Q-values and the allowed
+    actions (greedy action, softmax), and save(folder) for the learners that name their `algo` and
+    `config_class` (the registry's; a SeedEnsemble of them only acts)."""
 
     algo: ClassVar[str]
     config_class: ClassVar[type[StrictConfig]]
@@ -41,7 +43,7 @@ class SavedPolicy:
         n_actions: int,
         weights: dict[str, torch.Tensor],
         device: str = "cpu",
-    ) -> "SavedPolicy":
+    ) -> "LearnedPolicy":
         raise NotImplementedError
 
     def q_values(self, states: np.ndarray) -> np.ndarray | None:

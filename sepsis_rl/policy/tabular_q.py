@@ -27,7 +27,7 @@ import torch
 
 from sepsis_rl.config import Discount, StrictConfig
 from sepsis_rl.policy.replay import Transitions
-from sepsis_rl.policy.storage import SavedPolicy
+from sepsis_rl.policy.storage import LearnedPolicy
 from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clusters, nearest_centre
 
 
@@ -80,7 +80,7 @@ def value_iteration(
     return np.where(seen, q, np.nan).reshape(n_clusters, n_actions), sweep
 
 
-class TabularQ(SavedPolicy):
+class TabularQ(LearnedPolicy):
     algo = "tabular-q"
     config_class = TabularQConfig
 
