@@ -20,7 +20,11 @@ DeviceOption = Annotated[
 ConfigOption = Annotated[
     Optional[Path], typer.Option("--config", help="TOML file of config values; flags override them.")
 ]
-QuietOption = Annotated[bool, typer.Option("--quiet", help="No progress bars, only the summary.")]
+# typer shows a flag's type as a metavar (`--quiet <bool>`), as if it took a value; an empty one hides it
+FLAG_METAVAR = ""
+QuietOption = Annotated[
+    bool, typer.Option("--quiet", help="No progress bars, only the summary.", metavar=FLAG_METAVAR)
+]
 
 
 def guarded(

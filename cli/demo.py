@@ -6,7 +6,16 @@ from typing import Annotated
 
 import typer
 
-from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
+from cli.common import (
+    FLAG_METAVAR,
+    ConfigOption,
+    DeviceOption,
+    QuietOption,
+    RunOption,
+    SeedOption,
+    echo_summary,
+    guarded,
+)
 from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
 from pipelines.studies.demo import DEMO_CONFIG, QUICK_CONFIG, DemoConfig, run_demo
 from sepsis_rl.config import build_config
@@ -15,7 +24,12 @@ from sepsis_rl.config import build_config
 @guarded
 def demo(
     quick: Annotated[
-        bool, typer.Option("--quick", help="A first look in under 3 minutes (small cohort, short training).")
+        bool,
+        typer.Option(
+            "--quick",
+            help="A first look in under 3 minutes (small cohort, short training).",
+            metavar=FLAG_METAVAR,
+        ),
     ] = False,
     run: RunOption = DEFAULT_RUN,
     seed: SeedOption = None,

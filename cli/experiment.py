@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 import typer
 from typer.core import TyperGroup
 
-from cli.common import QuietOption, echo_summary, guarded
+from cli.common import FLAG_METAVAR, QuietOption, echo_summary, guarded
 from cli.options import config_option
 from pipelines.run.artifacts import RunFolder
 from pipelines.studies.executors import ExecutionConfig, make_executor
@@ -54,7 +54,8 @@ def run(
         ),
     ] = None,
     dry_run: Annotated[
-        bool, typer.Option("--dry-run", help="List the cells and what is already done.")
+        bool,
+        typer.Option("--dry-run", help="List the cells and what is already done.", metavar=FLAG_METAVAR),
     ] = False,
     quiet: QuietOption = False,
 ) -> None:

@@ -21,7 +21,16 @@ import pydantic
 import typer
 from pydantic_core import PydanticUndefined
 
-from cli.common import ConfigOption, DeviceOption, QuietOption, RunOption, SeedOption, echo_summary, guarded
+from cli.common import (
+    FLAG_METAVAR,
+    ConfigOption,
+    DeviceOption,
+    QuietOption,
+    RunOption,
+    SeedOption,
+    echo_summary,
+    guarded,
+)
 from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
 from sepsis_rl.config import StrictConfig, build_config
 
@@ -140,6 +149,7 @@ def _parameter(spec: Flag, field: pydantic.fields.FieldInfo) -> inspect.Paramete
         *decls,
         help=help_text,
         show_default=_default_text(field),
+        metavar=FLAG_METAVAR if kind is bool else None,
     )
     return inspect.Parameter(
         spec.field.replace(".", "__"),

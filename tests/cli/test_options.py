@@ -54,6 +54,17 @@ def test_help_reads_the_fields_description_default_and_choices():
         assert text in result.output, text
 
 
+def test_flags_show_no_value_placeholder():
+    """`--verbose/--no-verbose` and `--quiet` take no value, so their help shows no `<bool>`; a flag
+    that takes one still shows its type."""
+    result = CliRunner().invoke(
+        _app(lambda config, run, quiet: {}), ["example", "--help"], env={"COLUMNS": "100"}
+    )
+    lines = {line.split()[1]: line for line in result.output.splitlines() if line.startswith("│ --")}
+    assert "<bool>" not in lines["--verbose"] and "<bool>" not in lines["--quiet"]
+    assert "<int>" in lines["--steps"]
+
+
 def test_flags_file_and_defaults_reach_the_config(tmp_path):
     seen = {}
 
