@@ -258,6 +258,24 @@ def _summary_cells(group: pd.DataFrame) -> list[str]:
 
 
 SUMMARY_HEADER = "| seeds | WDR (ours) | paper WDR | ESS | est. mortality | true mortality |"
+CANNOT_TELL = "**cannot tell**: the seeds' ranges overlap, or a side has one seed"
+
+
+def _seeds_apart(ours: pd.Series, theirs: pd.Series | float) -> int:
+    """+1 where every seed of `ours` is above every seed of `theirs` (or above the number), -1 where
+    every one is below; 0 where the ranges overlap or touch, or a side has fewer than 2 seeds: a gap
+    inside the seed-to-seed spread, or from one seed, carries no direction."""
+    ours = ours.dropna()
+    if isinstance(theirs, pd.Series):
+        theirs = theirs.dropna()
+        if len(theirs) < 2:
+            return 0
+        low, high = theirs.min(), theirs.max()
+    else:
+        low = high = theirs
+    if len(ours) < 2 or not np.isfinite([low, high]).all():
+        return 0
+    return 1 if ours.min() > high else -1 if ours.max() < low else 0
 
 
 def _figure3(ok: pd.DataFrame) -> str:
@@ -304,36 +322,46 @@ def _figure3_claims(rows: dict[tuple[str, str], pd.DataFrame], physician: pd.Ser
             a, b = ours[column].mean(), theirs[column].mean()
             if not (np.isfinite(a) and np.isfinite(b)):
                 continue
-            holds = a > b if better == "higher" else a < b
+            direction = _seeds_apart(ours[column], theirs[column]) * (1 if better == "higher" else -1)
             shown = (lambda v: f"{100 * v:.1f}%") if "mortality" in column else (lambda v: f"{v:.2f}")
             claims.append(
                 f"- Ours better than D3QN-EC on {label} ({shown(a)} vs {shown(b)}): "
-                + (
-                    "**agrees** with the paper."
-                    if holds
-                    else "**contradicts** the paper (its WDR: 13.15 vs 12.35)."
-                )
+                + {
+                    1: "**agrees** with the paper.",
+                    -1: "**contradicts** the paper (its WDR: 13.15 vs 12.35).",
+                    0: CANNOT_TELL + ".",
+                }[direction]
             )
     if OURS in rows:
         ours = rows[OURS]
         wdr, physician_wdr = ours["wdr"].mean(), physician["physician_wdr"]
         claims.append(
             f"- Ours above the physicians on WDR ({wdr:.2f} vs {physician_wdr:.2f}; the paper: 34.5% above): "
-            + ("**agrees**." if wdr > physician_wdr else "**contradicts** the paper.")
+            + {1: "**agrees**.", -1: "**contradicts** the paper.", 0: CANNOT_TELL + "."}[
+                _seeds_apart(ours["wdr"], physician_wdr)
+            ]
         )
         true, physician_true = ours["true_mortality"].mean(), physician["physician_true_mortality"]
         if np.isfinite(true) and np.isfinite(physician_true):
             claims.append(
                 f"- Ours lowers mortality below the physicians' in truth ({100 * true:.1f}% vs {100 * physician_true:.1f}%): "
-                + (
-                    "**agrees** with the paper's direction."
-                    if true < physician_true
-                    else "**contradicts** the paper."
-                )
+                + {
+                    -1: "**agrees** with the paper's direction.",
+                    1: "**contradicts** the paper.",
+                    0: CANNOT_TELL + ".",
+                }[_seeds_apart(ours["true_mortality"], physician_true)]
             )
         best = min(rows, key=lambda key: rows[key]["true_mortality"].mean())
+        level = [
+            key
+            for key in rows
+            if key != best and _seeds_apart(rows[key]["true_mortality"], rows[best]["true_mortality"]) != 1
+        ]
+        names = ", ".join(PAPER_METHODS.get(key, "/".join(key)) for key in [best, *level])
         claims.append(
-            f"- The lowest true mortality of the methods: {PAPER_METHODS.get(best, '/'.join(best))} "
+            f"- The lowest true mortality of the methods: {CANNOT_TELL} ({names} are not apart)."
+            if level
+            else f"- The lowest true mortality of the methods: {PAPER_METHODS.get(best, '/'.join(best))} "
             + ("(ours, as the paper claims)." if best == OURS else "(**not ours**: the paper claims ours).")
         )
         estimated = ours["estimated_mortality"].mean()
@@ -396,9 +424,10 @@ def _table6(ok: pd.DataFrame, n_samples: int) -> str:
         "| reward | R_ep | " + SUMMARY_HEADER.removeprefix("| ") + " paper (PointMaze) |",
         "| --- | --- |" + " ---: |" * 6 + " --- |",
     ]
-    means = {}
+    means, mortality = {}, {}
     for (reward, episodic), group in cells.groupby(["reward", "episodic"], sort=False):
         means[(reward, episodic)] = group["true_mortality"].mean()
+        mortality[(reward, episodic)] = group["true_mortality"]
         lines.append(
             f"| {reward} | {episodic} | "
             + " | ".join(_summary_cells(group))
@@ -423,11 +452,11 @@ def _table6(ok: pd.DataFrame, n_samples: int) -> str:
             lines.append(
                 f"\n{reward}: true mortality {100 * one:.1f}% on the one-step return, {100 * accumulated:.1f}% on the "
                 "accumulated one: "
-                + (
-                    "the accumulated return is better, **as in** the paper."
-                    if accumulated < one
-                    else "the accumulated return is **not** better (the paper: it is)."
-                )
+                + {
+                    1: "the accumulated return is better, **as in** the paper.",
+                    -1: "the accumulated return is **not** better (the paper: it is).",
+                    0: CANNOT_TELL + ".",
+                }[_seeds_apart(mortality[(reward, "terminal")], mortality[(reward, "hand-sum")])]
             )
     return "\n".join(lines) + "\n"
 
@@ -439,9 +468,10 @@ def _table7(ok: pd.DataFrame) -> str:
         "| (eta1, eta2) | " + SUMMARY_HEADER.removeprefix("| ") + " paper WDR |",
         "| --- |" + " ---: |" * 7,
     ]
-    means = {}
+    means, wdr = {}, {}
     for (eta1, eta2), group in cells.groupby(["eta1", "eta2"]):
         means[(eta1, eta2)] = group["wdr"].mean()
+        wdr[(eta1, eta2)] = group["wdr"]
         paper = PAPER_TABLE7.get((round(eta1, 2), round(eta2, 2)))
         lines.append(
             f"| ({eta1:g}, {eta2:g}) | "
@@ -457,8 +487,12 @@ def _table7(ok: pd.DataFrame) -> str:
         )
     elif len(means) > 1:
         best = max(means, key=means.get)
+        level = [key for key in means if key != best and _seeds_apart(wdr[best], wdr[key]) != 1]
+        shown = ", ".join(f"({eta1:g}, {eta2:g})" for eta1, eta2 in [best, *level])
         lines.append(
-            f"\nOur best WDR at ({best[0]:g}, {best[1]:g}): "
+            f"\nOur best WDR: {CANNOT_TELL} ({shown} are not apart)."
+            if level
+            else f"\nOur best WDR at ({best[0]:g}, {best[1]:g}): "
             + (
                 "**as in** the paper (0.3, 0.7)."
                 if best == (0.3, 0.7)
