@@ -53,11 +53,11 @@ docs: setup
 	$(BIN)/python -m cli.reference
 
 reports: setup
-	$(BIN)/python -m pipelines.studies.simulator_report --patients 17898 --rollout-patients 5000 --seed 0
+	$(BIN)/sepsis-rl study simulator --patients 17898 --rollout-patients 5000 --seed 0
 
 # reports/policy_quality.md: every learner x reward on the simulator, in truth (about an hour on 2 cores)
 policy-quality: setup
-	$(BIN)/python -m pipelines.studies.policy_quality --config pipelines/configs/policy_quality.toml --run runs/policy-quality --out reports
+	$(BIN)/sepsis-rl study policy-quality --config pipelines/configs/policy_quality.toml --run runs/policy-quality --out reports
 
 # the paper's grid in small (a few minutes on 2 cores), then its report in runs/paper_small/report/
 paper-small: setup

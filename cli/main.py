@@ -17,6 +17,7 @@ from cli import (
     relabel,
     simulate,
     status,
+    study,
     train_policy,
 )
 
@@ -40,6 +41,7 @@ app.command("cohort")(cohort.cohort)
 app.command("simulate")(simulate.simulate)
 app.command("recommend")(recommend.recommend)
 app.add_typer(experiment.app, name="experiment")
+app.add_typer(study.app, name="study")
 app.command("export")(export.export)
 app.command("status")(status.status)
 

@@ -9,7 +9,6 @@ resumed keeps its checkpoint through `checkpoint`.
 
 from __future__ import annotations
 
-import argparse
 import fcntl
 import hashlib
 import json
@@ -308,18 +307,3 @@ def _json_default(value: Any) -> Any:
     if isinstance(value, Path):
         return str(value)
     raise TypeError(f"not JSON serialisable: {type(value).__name__}")
-
-
-def report_arguments(doc: str, name: str, only_help: str) -> argparse.Namespace:
-    """The command line every report generator (`python -m pipelines.<name>`) shares."""
-    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
-    parser.add_argument("--config", type=Path, default=Path(f"pipelines/configs/{name}.toml"))
-    parser.add_argument("--run", type=Path, default=Path("runs/policy-quality"))
-    parser.add_argument("--out", type=Path, default=Path("reports"))
-    parser.add_argument(
-        "--only",
-        default=None,
-        help=f"{only_help} (no report): two processes with disjoint globs share the two cores",
-    )
-    parser.add_argument("--quiet", action="store_true")
-    return parser.parse_args()

@@ -1,9 +1,9 @@
 """Regenerate reports/ope.md and reports/figures/ope_*.png: which off-policy estimator and policy
 form track the true value across a zoo of policies on the simulator.
 
-    .venv/bin/python -m pipelines.studies.ope_study --run runs/policy-quality --out reports [--config FILE.toml] [--only GLOB]
+    sepsis-rl study ope [--config FILE.toml] [--run runs/policy-quality] [--out reports] [--only GLOB]
 
-The zoo is policy folders of a finished `pipelines.studies.policy_quality` run (globs under DIR/policies:
+The zoo is policy folders of a finished `sepsis-rl study policy-quality` run (globs under DIR/policies:
 seed 0 of every variant, training checkpoints) and reference policies (the run's KNN physician
 policy, `ObservationRule`). For every member and form (greedy, softmax(Q / T), or the mixture with
 the physicians) it computes, on the test split against the run's cached KNN pi_b: every estimator
@@ -42,7 +42,6 @@ import torch
 from pipelines.run.artifacts import (
     RunFolder,
     file_sha256,
-    report_arguments,
     save_figure,
     write_json,
     write_table,
@@ -55,7 +54,7 @@ from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, logged_steps, paper_protocol
 from pipelines.studies.resumable import settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import Z_95, rollout
-from sepsis_rl.config import StrictConfig, read_toml
+from sepsis_rl.config import StrictConfig
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
@@ -205,13 +204,6 @@ class StudyContext:
     def pi_b(self) -> np.ndarray:
         """pi_b of each logged test action, [rows]."""
         return self.behaviour_test[np.arange(len(self.test.actions)), self.test.actions]
-
-
-def main() -> None:
-    args = report_arguments(__doc__, "ope_study", "compute only the zoo members matching this glob")
-    config = OPEStudyConfig.model_validate(read_toml(args.config))
-    command = f".venv/bin/python -m pipelines.studies.ope_study --run {args.run} --out {args.out} --config {args.config}"
-    run_study(config, RunFolder(args.run), args.out, command, args.quiet, args.only)
 
 
 def run_study(
@@ -859,7 +851,3 @@ def scatter_figure(table: pd.DataFrame, metrics: pd.DataFrame, setting: FormSett
     )
     figure.tight_layout()
     return save_figure(path, figure)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,7 +1,7 @@
 """Regenerate reports/policy_quality.md and reports/figures/policy_quality_*.png: true mortality of
 every learner and reward on the simulator, with the diagnostics that explain the ranking.
 
-    .venv/bin/python -m pipelines.studies.policy_quality [--config FILE.toml] [--run DIR] [--out reports]
+    sepsis-rl study policy-quality [--config FILE.toml] [--run DIR] [--out reports] [--only GLOB]
 
 One simulated run (preprocess, the preference and RRD reward models, relabel) is made in `--run`
 when it is not there. Then every variant (the algo x reward grid with each algorithm's defaults,
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import fnmatch
 import json
-import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +29,6 @@ import pydantic
 
 from pipelines.run.artifacts import (
     RunFolder,
-    report_arguments,
     save_figure,
     write_json,
     write_table,
@@ -118,15 +116,6 @@ class PolicyQualityConfig(StrictConfig):
                     )
                 )
         return variants + list(self.ablations)
-
-
-def main() -> None:
-    args = report_arguments(
-        __doc__, "policy_quality", "train and roll out only the variants matching this glob"
-    )
-    config = PolicyQualityConfig.model_validate(tomllib.loads(args.config.read_text()))
-    command = f".venv/bin/python -m pipelines.studies.policy_quality --config {args.config} --run {args.run} --out {args.out}"
-    build_report(config, RunFolder(args.run), args.out, command, args.quiet, args.only)
 
 
 def build_report(
@@ -722,7 +711,3 @@ def _figures(
     axes[0].legend(fontsize=7)
     figure.tight_layout()
     save_figure(folder / "policy_quality_training.png", figure)
-
-
-if __name__ == "__main__":
-    main()

@@ -1,7 +1,6 @@
 """Regenerate reports/simulator.md and reports/figures/simulator_*.png: the simulator's calibration.
 
-    .venv/bin/python -m pipelines.studies.simulator_report [--patients 17898] [--rollout-patients 5000]
-                                                   [--seed 0] [--out reports]
+    sepsis-rl study simulator [--patients 17898] [--rollout-patients 5000] [--seed 0] [--out reports]
 
 Every number in the report comes from this run: the cohort's marginals against the paper's Table 3,
 missingness per feature, the physician's action mix (histogram and 5 x 5 heatmap, bins fitted on
@@ -11,13 +10,13 @@ the eq. 15 hand reward with the outcome, and how early hypotension surfaces in t
 
 from __future__ import annotations
 
-import argparse
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from pipelines.run.artifacts import save_figure, write_text
+from pipelines.studies.config import SimulatorReportConfig
 from sepsis_rl.actions import N_BINS
 from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
 from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
@@ -33,10 +32,16 @@ PAPER_TABLE_3 = {
 EARLY_HOURS = 12  # "early": the first 12 hours of the stay
 
 
-def build_report(patients: int, rollout_patients: int, seed: int, out: Path) -> str:
+def write_report(config: SimulatorReportConfig, out: Path) -> Path:
+    """out/simulator.md and its figures in out/figures/."""
+    return write_text(out / "simulator.md", build_report(config, out))
+
+
+def build_report(config: SimulatorReportConfig, out: Path) -> str:
     import matplotlib
 
     matplotlib.use("Agg")
+    patients, rollout_patients, seed = config.patients, config.rollout_patients, config.seed
     figures = out / "figures"
     hourly = generate_cohort(patients, seed)
     steps = aggregate_to_steps(hourly)
@@ -48,7 +53,7 @@ def build_report(patients: int, rollout_patients: int, seed: int, out: Path) -> 
 
     sections = [
         "# The synthetic cohort and its ground-truth simulator: calibration\n",
-        f"Regenerate: `.venv/bin/python -m pipelines.studies.simulator_report --patients {patients} "
+        f"Regenerate: `sepsis-rl study simulator --patients {patients} "
         f"--rollout-patients {rollout_patients} --seed {seed}`. Cohort: {patients:,} stays, seed {seed}, "
         "treated by the simulated physician (timings: benchmarks/simulator.py). "
         f"Policies: {rollout_patients:,} new patients, seed {seed + 1}, the same patients for "
@@ -330,21 +335,3 @@ def _missingness_section(hourly: pd.DataFrame) -> str:
         "ventilator, blood gases every 4-12 h, the other labs every 4-24 h.\n"
     )
     return "\n".join(lines)
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--patients", type=int, default=17898, help="cohort stays (the paper's 17,898)")
-    parser.add_argument(
-        "--rollout-patients", type=int, default=5000, help="new patients per reference policy"
-    )
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", type=Path, default=Path("reports"))
-    arguments = parser.parse_args()
-    report = build_report(arguments.patients, arguments.rollout_patients, arguments.seed, arguments.out)
-    write_text(arguments.out / "simulator.md", report)
-    print(f"wrote {arguments.out / 'simulator.md'}")
-
-
-if __name__ == "__main__":
-    main()

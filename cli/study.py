@@ -1,0 +1,119 @@
+"""`sepsis-rl study ...`: the studies behind reports/, one command each. Every report starts with
+the command that regenerates it.
+
+- `study simulator`: the synthetic cohort's calibration (reports/simulator.md),
+- `study policy-quality`: every learner and reward in truth, on the simulator (reports/policy_quality.md),
+- `study ope`: which off-policy estimator and form track the truth (reports/ope.md).
+
+A study's code is imported when it runs, so `sepsis-rl study --help` stays light.
+"""
+
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+
+from cli.common import QuietOption, echo_summary, guarded
+from cli.options import config_option
+from pipelines.run.artifacts import RunFolder
+from pipelines.studies.config import SimulatorReportConfig
+from sepsis_rl.config import build_config
+
+REPORTS = Path("reports")
+STUDY_RUN = Path("runs/policy-quality")  # the OPE study's zoo is the policy-quality run's policies
+CONFIGS = Path("pipelines/configs")
+
+OutOption = Annotated[
+    Path, typer.Option("--out", help="Folder of the report; its figures go to OUT/figures/.")
+]
+StudyConfigOption = Annotated[Path, typer.Option("--config", help="The study's TOML file.")]
+StudyRunOption = Annotated[
+    Path, typer.Option("--run", help="Run folder of the study: its data, policies and cached results.")
+]
+
+
+def _only_option(what: str) -> Any:
+    return Annotated[
+        Optional[str],
+        typer.Option(
+            "--only",
+            help=f"Only the {what} whose name matches this glob, and no report: processes with "
+            "disjoint globs share the work, then a run without --only writes the report.",
+        ),
+    ]
+
+
+app = typer.Typer(no_args_is_help=True, help="The studies that regenerate reports/: one command per report.")
+
+
+@app.command("simulator")
+@guarded
+def simulator(
+    patients: config_option(SimulatorReportConfig, "patients") = None,
+    rollout_patients: config_option(SimulatorReportConfig, "rollout_patients") = None,
+    seed: config_option(SimulatorReportConfig, "seed") = None,
+    out: OutOption = REPORTS,
+) -> None:
+    """The simulator's calibration: OUT/simulator.md.
+
+    The cohort against the paper's Table 3, the reference policies' true mortality, the physician's
+    action mix, the hand reward against the outcome and how early hypotension shows in later labs.
+    """
+    from pipelines.studies.simulator_report import write_report
+
+    config = build_config(
+        SimulatorReportConfig, patients=patients, rollout_patients=rollout_patients, seed=seed
+    )
+    echo_summary({"written": str(write_report(config, out))})
+
+
+@app.command("policy-quality")
+@guarded
+def policy_quality(
+    config: StudyConfigOption = CONFIGS / "policy_quality.toml",
+    run: StudyRunOption = STUDY_RUN,
+    out: OutOption = REPORTS,
+    only: _only_option("variants") = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Every learner and reward in truth, on the simulator: OUT/policy_quality.md.
+
+    Makes the simulated run in --run when it is missing, trains every variant of the config (the
+    algo x reward grid and its ablations) and rolls each seed out on the same new patients, with
+    the diagnostics that explain the ranking. Resumable: a variant whose settings are unchanged is
+    not trained again.
+    """
+    from pipelines.studies.policy_quality import PolicyQualityConfig, build_report
+
+    settings = build_config(PolicyQualityConfig, config)
+    command = f"sepsis-rl study policy-quality --config {config} --run {run} --out {out}"
+    written = build_report(settings, RunFolder(run), out, command, quiet, only)
+    echo_summary(
+        {"written": str(written)} if written is not None else {"computed": f"the variants matching {only}"}
+    )
+
+
+@app.command("ope")
+@guarded
+def ope(
+    config: StudyConfigOption = CONFIGS / "ope_study.toml",
+    run: StudyRunOption = STUDY_RUN,
+    out: OutOption = REPORTS,
+    only: _only_option("zoo members") = None,
+    quiet: QuietOption = False,
+) -> None:
+    """Which off-policy estimator and policy form track the truth: OUT/ope.md.
+
+    The zoo is the policies of a `study policy-quality` run; per estimator and form: Spearman's
+    rank correlation with the true value, the regret of deploying the top-estimated policy and the
+    intervals' coverage. Resumable like policy-quality. Before parallel runs with --only, run once
+    with `--only none`, so that one process searches and caches the KNN counts.
+    """
+    from pipelines.studies.ope_study import OPEStudyConfig, run_study
+
+    settings = build_config(OPEStudyConfig, config)
+    command = f"sepsis-rl study ope --config {config} --run {run} --out {out}"
+    written = run_study(settings, RunFolder(run), out, command, quiet, only)
+    echo_summary(
+        {"written": str(written)} if written is not None else {"computed": f"the members matching {only}"}
+    )
