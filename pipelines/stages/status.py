@@ -4,6 +4,8 @@ Each stage run (the latest of each stage and outputs) with the settings that tel
 seed and when it finished; whether it is stale: an input it read has changed or gone since (its
 hash in the manifest no longer matches), or it read the outputs of a stage that is stale; and the
 next command to run: the earliest stale stage again, else the first pipeline stage not yet run.
+The table fits 100 columns (long settings wrap in their column, why a stage is stale goes on its
+own lines) and shows the steps each training stage ran.
 Paths are those the stages recorded, so run `status` from the folder they ran in. It takes no
 lock: it can look at a run while a stage writes it, and names that stage.
 """
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import json
 import os
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -21,11 +24,19 @@ from pipelines.stages.config import StatusConfig
 from sepsis_rl.errors import UserInputError
 
 PIPELINE = ("preprocess", "fit-reward", "relabel", "train-policy", "evaluate")
+WIDTH = 100  # the stage table fits a terminal this wide
+COLUMN_GAP = "  "
 # the config fields that tell two runs of a stage apart, as the flags that set them
 IDENTITY = {
     "preprocess": {"input": "--input", "format": "--format", "columns": "--columns"},
-    "fit-reward": {"method": "--method"},
-    "train-policy": {"algo": "--algo", "reward": "--reward", "seeds": "--seeds", "name": "--name"},
+    "fit-reward": {"method": "--method", "steps": "--steps"},
+    "train-policy": {
+        "algo": "--algo",
+        "reward": "--reward",
+        "seeds": "--seeds",
+        "steps": "--steps",
+        "name": "--name",
+    },
     "evaluate": {"name": "--name", "policies": "--policy"},
     "maze": {"methods": "--method", "maze": "--maze"},
     "recommend": {"policy": "--policy", "input": "--input", "out": "--out"},
@@ -56,29 +67,46 @@ class StageRun:
 
 def run_status(config: StatusConfig, run: RunFolder, quiet: bool = False) -> str:
     runs = stage_runs(run)
-    lines = [f"run {run.root}: {len(runs)} stage run(s) in {run.manifest}"]
+    lines = [f"run {run.root}: {len(runs)} stage run(s) in its {run.manifest.name}"]
     holder = running_command(run)
     if holder is not None:
         lines.append(
             f"running now: `{holder['command']}` (pid {holder['pid']}, since {holder['started_at']})"
         )
     if runs:
-        rows = [
-            (
-                entry.stage,
-                " ".join(f"{key}={_shown(value)}" for key, value in entry.settings.items()) or "-",
-                "-" if entry.seed is None else str(entry.seed),
-                entry.finished_at,
-                "current" if entry.stale is None else f"stale: {entry.stale}",
-            )
-            for entry in runs
-        ]
-        header = ("stage", "settings", "seed", "finished (UTC)", "status")
-        widths = [max(len(row[i]) for row in [header, *rows]) for i in range(4)]
-        for row in [header, *rows]:
-            lines.append("  ".join(cell.ljust(width) for cell, width in zip(row, widths)) + "  " + row[4])
+        lines += _table(runs)
     lines.append(f"next: {next_command(run, runs)}")
     return "\n".join(lines)
+
+
+def _table(runs: list[StageRun]) -> list[str]:
+    """One row per stage run within `WIDTH` columns: the settings wrap inside their column, and why
+    a stage is stale goes on lines of its own below it."""
+    header = ("stage", "settings", "seed", "finished (UTC)", "status")
+    rows = [
+        (
+            entry.stage,
+            " ".join(f"{key}={_shown(value)}" for key, value in entry.settings.items()) or "-",
+            "-" if entry.seed is None else str(entry.seed),
+            entry.finished_at.replace("T", " ")[:16],  # to the minute: 2026-12-16 19:20
+            "current" if entry.stale is None else "stale (upstream)" if entry.upstream else "stale",
+        )
+        for entry in runs
+    ]
+    widths = [max(len(row[column]) for row in [header, *rows]) for column in range(len(header))]
+    others = sum(widths) - widths[1] + len(COLUMN_GAP) * (len(header) - 1)
+    widths[1] = max(min(widths[1], WIDTH - others), len(header[1]))
+    lines = []
+    for row, entry in zip([header, *rows], [None, *runs]):
+        settings = textwrap.wrap(row[1], widths[1], break_on_hyphens=False)
+        for index, part in enumerate(settings):
+            cells = (row[0], part, *row[2:]) if index == 0 else ("", part, "", "", "")
+            lines.append(COLUMN_GAP.join(cell.ljust(width) for cell, width in zip(cells, widths)).rstrip())
+        if entry is not None and entry.stale is not None:
+            lines += textwrap.wrap(
+                f"why: {entry.stale}", WIDTH, initial_indent="    ", subsequent_indent="      "
+            )
+    return lines
 
 
 def running_command(run: RunFolder) -> dict[str, Any] | None:
@@ -126,7 +154,7 @@ def stage_runs(run: RunFolder) -> list[StageRun]:
 def next_command(run: RunFolder, runs: list[StageRun]) -> str:
     stale = [entry for entry in runs if entry.stale and not entry.upstream]
     if stale:
-        return f"{stale[0].command(run.root)}  (rerun: {stale[0].stale})"
+        return f"{stale[0].command(run.root)}  (rerun: it is stale)"
     done = {entry.stage for entry in runs}
     missing = [stage for stage in PIPELINE if stage not in done]
     if missing:

@@ -95,7 +95,9 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
         _write_policy(policy, config, run, state_columns, data_path, selections.get(policy.seed))
         for policy in policies
     ]
-    record_stage(run, "train-policy", config, config.seeds[0], inputs=[data_path], outputs=outputs)
+    # the steps trained, also where --steps was left to the algorithm's default (status shows them)
+    recorded = config.model_copy(update={"steps": _length(algo_config)})
+    record_stage(run, "train-policy", recorded, config.seeds[0], inputs=[data_path], outputs=outputs)
     last = {policy.seed: policy.curve_[-1] for policy in policies}
     kept = {seed: _kept(scores) for seed, scores in selections.items()}
     return {
@@ -316,6 +318,11 @@ def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, 
     return policies
 
 
+def _length(algo_config: StrictConfig) -> int | None:
+    """The steps an algorithm's config trains for (fqi-rf: iterations); None where it has no length."""
+    return next((getattr(algo_config, key) for key in LENGTH_FIELDS if hasattr(algo_config, key)), None)
+
+
 def _checkpoint(
     algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: list[int], device
 ) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
@@ -324,7 +331,7 @@ def _checkpoint(
     path = run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
     resume_from, save_checkpoint = checkpoint(path, _resumable(algo_config), config.resume, device)
     if resume_from is not None:
-        asked = next((getattr(algo_config, key) for key in LENGTH_FIELDS if hasattr(algo_config, key)), None)
+        asked = _length(algo_config)
         if asked is not None and resume_from["step"] >= asked:  # what its last step learned is not in it
             raise UserInputError(
                 f"--resume: {path} is after step {resume_from['step']}; ask for more "

@@ -110,3 +110,20 @@ def test_the_command_holding_the_lock_is_shown_while_it_lives(chain):
     gone.wait()  # a process that has exited: its lock file is a leftover
     write(run.lock_file, json.dumps({**holder, "pid": gone.pid}))
     assert "running now" not in run_status(StatusConfig(), run)
+
+
+def test_the_table_fits_100_columns_and_shows_the_steps(chain):
+    """A long cohort path in the settings and a long stale reason wrap; nothing is cut."""
+    run, _, train = chain
+    cohort = write(run.root.parent / ("a-long-folder-name-" * 4) / "cohort.csv", "icustayid\n1\n")
+    record_stage(run, "preprocess", {"input": str(cohort), "format": "hourly"}, 0, [cohort], [train])
+    config = {"algo": "d3qn-ec", "reward": "preference", "seeds": [0, 1], "steps": 500, "name": None}
+    record_stage(run, "train-policy", config, 0, [train], [run.policies / "d3qn-ec-preference-s0"])
+    cohort.write_text("icustayid\n2\n")
+    text = run_status(StatusConfig(), run)
+    table = text.splitlines()[1:-1]  # between the run line and the command to copy
+    assert max(len(line) for line in table) <= 100
+    assert "steps=500" in text
+    why = next(index for index, line in enumerate(table) if line.startswith("    why: "))
+    reason = "".join(line.strip() for line in table[why : why + 2])  # wrapped, not cut
+    assert reason.replace(" ", "") == f"why: {cohort} changed since it ran".replace(" ", "")

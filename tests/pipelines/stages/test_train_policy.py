@@ -45,7 +45,8 @@ def fresh_run(preprocessed, tmp_path):
 def test_cli_trains_stacked_seeds_into_one_folder_each(preprocessed, tmp_path):
     run = fresh_run(preprocessed, tmp_path)
     config = tmp_path / "train.toml"
-    config.write_text("[train_policy.algo_config]\nlearning_rate = 1e-3\nlog_every = 10\n")
+    # the length from the algorithm's settings, no --steps: the manifest still records it
+    config.write_text("[train_policy.algo_config]\nlearning_rate = 1e-3\nlog_every = 10\nsteps = 30\n")
     result = CliRunner().invoke(
         app,
         [
@@ -56,8 +57,6 @@ def test_cli_trains_stacked_seeds_into_one_folder_each(preprocessed, tmp_path):
             "d3qn",
             "--reward",
             "terminal",
-            "--steps",
-            "30",
             "--seeds",
             "0,1",
             "--config",
@@ -83,6 +82,7 @@ def test_cli_trains_stacked_seeds_into_one_folder_each(preprocessed, tmp_path):
         assert policy.q_values(states).shape == (len(states), 25)
     manifest = json.loads(run.manifest.read_text())
     assert manifest["stages"][-1]["stage"] == "train-policy"
+    assert manifest["stages"][-1]["config"]["steps"] == 30
 
 
 def test_resume_after_an_interruption_ends_with_the_uninterrupted_weights(
