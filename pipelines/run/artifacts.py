@@ -18,6 +18,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import tempfile
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -102,7 +103,8 @@ class RunFolder:
 
         The lock is an flock on the file, which the kernel drops however its process ends, so a
         lock file left by a killed command (its pid dead) is simply taken over, and the temporary
-        files that command's interrupted atomic writes left are removed."""
+        files that command's interrupted atomic writes left are removed. The manifest is read
+        first: a corrupt one is an error before the command does any work it could not record."""
         command = command or shlex.join(["sepsis-rl", *sys.argv[1:]])
         created = not self.root.exists()
         handle = self._acquire_lock()
@@ -116,6 +118,7 @@ class RunFolder:
             holder = {"pid": os.getpid(), "command": command, "started_at": _now()}
             handle.write(json.dumps(holder) + "\n")
             handle.flush()
+            read_manifest(self)  # a bad manifest stops the command now, not after hours of work
             yield self
         finally:
             self.lock_file.unlink(missing_ok=True)
@@ -180,6 +183,30 @@ def write_table(path: Path | str, frame: pd.DataFrame) -> Path:
     raise UserInputError(f"--out {path}: unknown suffix {suffix!r} (use .csv or .parquet)")
 
 
+@contextmanager
+def staged_folders(finals: list[Path], carried: tuple[str, ...] = ()) -> Iterator[list[Path]]:
+    """One temporary folder beside each of `finals` to write it in full; when the block succeeds
+    each replaces its final folder, keeping the entries named in `carried` of the folder it
+    replaces. Record the folders in the manifest at the end of the block: a folder in place then
+    always has its entry. A failure leaves no folder; a kill leaves only the temporary ones, which
+    the run's next lock removes (`TEMPORARY_GLOB`)."""
+    staged = []
+    try:
+        for final in finals:
+            final.parent.mkdir(parents=True, exist_ok=True)
+            staged.append(Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)))
+        yield staged
+        for temporary, final in zip(staged, finals):
+            for name in carried:
+                if (final / name).exists():
+                    os.replace(final / name, temporary / name)
+            shutil.rmtree(final, ignore_errors=True)
+            os.replace(temporary, final)
+    finally:
+        for temporary in staged:
+            shutil.rmtree(temporary, ignore_errors=True)
+
+
 def save_figure(path: Path | str, figure: Any) -> Path:
     """Save a matplotlib figure as PNG atomically and close it."""
     import matplotlib.pyplot as plt
@@ -230,26 +257,62 @@ def record_stage(
     inputs: list[Path] | None = None,
     outputs: list[Path] | None = None,
 ) -> dict[str, Any]:
-    """Append this stage's entry to the run manifest (rewritten atomically) and return it."""
+    """Append this stage's entry to the run manifest (rewritten atomically) and return it. Paths
+    inside the run folder are stored relative to it (`manifest_path`), so the manifest holds
+    wherever the folder is copied or moved and whatever the working directory."""
     entry = {
         "stage": stage,
         "finished_at": _now(),
         "config": config.model_dump(mode="json") if hasattr(config, "model_dump") else config,
         "seed": seed,
-        "inputs": {str(path): file_sha256(path) for path in inputs or [] if Path(path).is_file()},
-        "outputs": [str(path) for path in outputs or []],
+        "inputs": {
+            manifest_path(run, path): file_sha256(path) for path in inputs or [] if Path(path).is_file()
+        },
+        "outputs": [manifest_path(run, path) for path in outputs or []],
         "versions": package_versions(),
         "git_commit": git_commit(),
     }
     run.root.mkdir(parents=True, exist_ok=True)
     with open(run.root / ".manifest.lock", "a") as guard:  # parallel workers of one run append in turn
         fcntl.flock(guard, fcntl.LOCK_EX)
-        manifest = {"stages": []}
-        if run.manifest.exists():
-            manifest = json.loads(run.manifest.read_text())
+        manifest = read_manifest(run)
         manifest["stages"].append(entry)
         write_json(run.manifest, manifest)
     return entry
+
+
+def read_manifest(run: RunFolder) -> dict[str, Any]:
+    """DIR/manifest.json (`{"stages": []}` before the first stage); one that is not JSON, or not
+    a list of stage entries, is a one-line error naming it."""
+    if not run.manifest.exists():
+        return {"stages": []}
+    try:
+        manifest = json.loads(run.manifest.read_text())
+        entries = manifest["stages"]
+        if not isinstance(entries, list) or not all(
+            isinstance(entry, dict)
+            and isinstance(entry.get("stage"), str)
+            and isinstance(entry.get("outputs"), list)
+            for entry in entries
+        ):
+            raise ValueError("stages: not a list of entries, each with its stage and outputs")
+    except (ValueError, UnicodeDecodeError, KeyError, TypeError) as error:  # JSONDecodeError too
+        raise UserInputError(
+            f"{run.manifest}: not a run manifest ({error}); move it aside to start the run's record afresh"
+        ) from None
+    return manifest
+
+
+def manifest_path(run: RunFolder, path: Path | str) -> str:
+    """`path` as the manifest stores it: relative to the run folder when inside it, else absolute."""
+    resolved = Path(path).resolve()
+    root = run.root.resolve()
+    return resolved.relative_to(root).as_posix() if resolved.is_relative_to(root) else str(resolved)
+
+
+def resolve_manifest_path(run: RunFolder, stored: str) -> Path:
+    """A path of the manifest, against the run folder (wherever it is now)."""
+    return run.root / stored
 
 
 def checkpoint(

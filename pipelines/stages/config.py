@@ -15,6 +15,7 @@ from pipelines.run.artifacts import SPLITS
 from sepsis_rl.cohort.presets import COLUMNS_DESCRIPTION
 from sepsis_rl.cohort.simulator import MAX_PATIENTS
 from sepsis_rl.config import Discount, Seeds, StrictConfig, comma_list
+from sepsis_rl.data.schema import REWARD_NAMES
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig, Selector
 from sepsis_rl.evaluation.estimators import ESTIMATORS, MODEL_ESTIMATORS
@@ -22,7 +23,6 @@ from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.features.rewards import HandRewardConfig
 from sepsis_rl.maze.config import METHODS, Method, OnlineConfig
 from sepsis_rl.policy import ALGORITHM_NAMES
-from sepsis_rl.policy.replay import REWARD_NAMES
 from sepsis_rl.reward.config import REWARD_METHODS, PreferenceConfig, RRDConfig
 
 
@@ -68,6 +68,11 @@ class PreprocessConfig(StrictConfig):
     )
     hand_reward: HandRewardConfig = pydantic.Field(
         HandRewardConfig(), description="Eq. 15 constants of reward_hand"
+    )
+    force: bool = pydantic.Field(
+        False,
+        description="Preprocess a run that holds reward models, policies or reports: its relabelled "
+        "tables are removed, the rest is refused as stale until trained again.",
     )
 
     @pydantic.model_validator(mode="after")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import glob
 import json
 import re
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,27 +40,29 @@ from pipelines.run.artifacts import (
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
+from pipelines.run.provenance import require_policy_of_run
 from pipelines.stages.config import EvaluateConfig
-from sepsis_rl.actions import IV_FLUID, N_ACTIONS, N_BINS, VASOPRESSOR
+from sepsis_rl.actions import IV_FLUID, N_BINS, VASOPRESSOR
 from sepsis_rl.cohort.simulator import rollout
+from sepsis_rl.data.schema import DIED_COLUMN
+from sepsis_rl.data.table import read_trajectories, require_state_columns
+from sepsis_rl.data.views import LoggedSteps, StepLayout, discounted_returns, logged_steps
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS
-from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
+from sepsis_rl.evaluation.diagnostics import diagnose
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
     GAMMA,
     MODEL_ESTIMATORS,
     REWARD_BOUND,
     OffPolicyTerms,
-    StepLayout,
-    discounted_returns,
     effective_sample_size,
     estimator_weights,
     observed_value,
 )
 from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
-from sepsis_rl.evaluation.off_policy import LoggedSteps, PolicyEvaluation, evaluate_policy
+from sepsis_rl.evaluation.off_policy import EvaluationInput, PolicyEvaluation, evaluate_policy
 from sepsis_rl.evaluation.paper_protocol import paper_behaviour, paper_wdr
 from sepsis_rl.evaluation.plots import (
     action_bar_chart,
@@ -211,20 +214,21 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     device = str(resolve_device(config.device))
     reward = f"reward_{config.eval_reward}"
     paths = {split: run.require(run.split(split), "preprocess") for split in ("train", "val", "test")}
-    frames = {split: pd.read_parquet(path) for split, path in paths.items()}
-    state_columns = [column for column in frames["train"].columns if column.startswith("s_")]
-    for split in ("val", "test"):
-        if [column for column in frames[split].columns if column.startswith("s_")] != state_columns:
-            raise UserInputError(f"{paths[split]}: state columns (s_*) differ from those of {paths['train']}")
-    train, val, test = (
-        logged_steps(frames[split], paths[split], state_columns, reward) for split in ("train", "val", "test")
-    )
+    tables = {split: read_trajectories(path, [reward, DIED_COLUMN]) for split, path in paths.items()}
+    state_columns = tables["train"].state_columns
+    require_state_columns([tables["val"], tables["test"]], state_columns, tables["train"].source)
+    train, val, test = (logged_steps(tables[split], reward) for split in ("train", "val", "test"))
+    frames = {split: table.frame for split, table in tables.items()}
     folders = resolve_policy_folders(config.policies, run)
     for folder in folders:
         _check_state_columns(folder, state_columns, paths["test"])
     policies = {folder: load_policy(folder, device=device) for folder in folders}
+    for folder in folders:
+        require_policy_of_run(folder, run)
     transform = _simulator_transform(run) if config.ground_truth else None
     out = run.eval / config.name
+    if (out / "report.json").is_file():
+        warnings.warn(f"evaluate: replaces the report in {out}", UserWarning, stacklevel=2)
     form = config.form
 
     physician = fit_run_physician(run, train, val, config.behaviour, device, quiet)
@@ -232,7 +236,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     pi_b = pi_b_all[np.arange(len(test.actions)), test.actions]  # the logged action's probability
     physician_terms = OffPolicyTerms.from_rows(test.layout, test.rewards, pi_b, pi_b)
     died = _stay_outcome(frames["test"], test.layout)
-    stay_returns = discounted_returns(physician_terms.rewards, GAMMA)
+    stay_returns = discounted_returns(physician_terms.rewards, GAMMA)[:, 0]
     curve = fit_mortality_curve(stay_returns, died)
     feasible = feasible_return_range(test.rewards, test.layout, GAMMA)
     fqe = RunFQE(
@@ -541,10 +545,13 @@ def paper_protocol(
             continue
         column = _trained_reward_column(folder)
         if column not in steps_by_column:
-            table = _reward_table(run, column, folder)
-            steps_by_column[column] = logged_steps(pd.read_parquet(table), table, state_columns, column)
+            table = read_trajectories(_reward_table(run, column, folder), [column])
+            require_state_columns([table], state_columns, "the test split")
+            steps_by_column[column] = logged_steps(table, column)
             if not np.array_equal(steps_by_column[column].actions, test.actions):
-                raise UserInputError(f"--protocol paper: {table} does not hold the rows of the test split")
+                raise UserInputError(
+                    f"--protocol paper: {table.source} does not hold the rows of the test split"
+                )
         values[folder] = paper_wdr(policy, train, steps_by_column[column], pi_b, device)
     return values
 
@@ -572,7 +579,7 @@ def _add_diagnostics(
                 None,
             )
             returns = (
-                returns_to_go(pd.read_parquet(path, columns=[column])[column].to_numpy(), test.layout)
+                test.layout.returns_to_go(pd.read_parquet(path, columns=[column])[column].to_numpy(), GAMMA)
                 if path is not None
                 else np.full(len(test.actions), np.nan)
             )
@@ -648,44 +655,6 @@ def _headline(rows: list[ReportRow], report: dict[str, Any]) -> str:
     return line
 
 
-def logged_steps(frame: pd.DataFrame, path: Path, state_columns: list[str], reward: str) -> LoggedSteps:
-    """The design's trajectory table -> arrays, checking what the estimators rely on."""
-    required = ["icustayid", "step", "action", "done", "died", reward]
-    missing = [column for column in required if column not in frame.columns]
-    if missing:
-        raise UserInputError(f"{path}: missing column(s) {', '.join(missing)}")
-    if not state_columns:
-        raise UserInputError(f"{path}: no state columns (s_*)")
-    if frame.empty:
-        raise UserInputError(f"{path}: no rows")
-    stays = frame["icustayid"].to_numpy()
-    steps = frame["step"].to_numpy()
-    same_stay = stays[1:] == stays[:-1]
-    unsorted = np.flatnonzero((stays[1:] < stays[:-1]) | (same_stay & (steps[1:] <= steps[:-1])))
-    if len(unsorted):
-        raise UserInputError(f"{path}: rows not sorted by (icustayid, step) at row {unsorted[0] + 1}")
-    done = frame["done"].to_numpy(dtype=bool)
-    last = np.r_[~same_stay, True]
-    wrong_done = np.flatnonzero(done != last)
-    if len(wrong_done):
-        raise UserInputError(
-            f"{path}: column done must be true exactly on each stay's last step (row {wrong_done[0]})"
-        )
-    actions = frame["action"].to_numpy()
-    bad_action = np.flatnonzero((actions < 0) | (actions >= N_ACTIONS))
-    if len(bad_action):
-        raise UserInputError(f"{path}: column action must be 0..{N_ACTIONS - 1} (row {bad_action[0]})")
-    rewards = frame[reward].to_numpy(dtype=np.float64)
-    if not np.isfinite(rewards).all():
-        first = np.flatnonzero(~np.isfinite(rewards))[0]
-        raise UserInputError(f"{path}: column {reward} has missing values (row {first})")
-    states = frame[state_columns].to_numpy(dtype=np.float32)
-    if not np.isfinite(states).all():
-        first = np.flatnonzero(~np.isfinite(states).all(axis=1))[0]
-        raise UserInputError(f"{path}: state columns have missing values (row {first})")
-    return LoggedSteps(states, actions.astype(np.int64), rewards, done, StepLayout.from_episode_ids(stays))
-
-
 def resolve_policy_folders(specs: list[str], run: RunFolder) -> list[Path]:
     """Each spec is a folder, a name under DIR/policies, or a glob of either; order kept, no repeats."""
     folders: list[Path] = []
@@ -743,15 +712,17 @@ def _evaluate_folder(
         else [None]
     )
     return evaluate_policy(
-        policy,
-        train,
-        test,
-        pi_b,
-        q_model=q_model,
-        form=config.form,
-        behaviour_test=behaviour_test,
-        model=fits[0],
-        refits=fits[1:],
+        EvaluationInput(
+            policy,
+            train,
+            test,
+            pi_b,
+            form=config.form,
+            q_model=q_model,
+            behaviour_test=behaviour_test,
+            model=fits[0],
+            refits=fits[1:],
+        )
     )
 
 

@@ -36,10 +36,12 @@ from pipelines.run.artifacts import (
     write_table,
 )
 from pipelines.run.progress import progress_bar
+from pipelines.run.provenance import data_record
 from pipelines.stages.config import FitRewardConfig
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.errors import UserInputError
-from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.data.schema import TERMINAL_REWARD
+from sepsis_rl.data.table import read_trajectories, require_state_columns
+from sepsis_rl.data.views import trajectory_batch
 from sepsis_rl.reward.config import SELECTION
 from sepsis_rl.reward.metrics import label_metrics
 from sepsis_rl.reward.noise import noisy_episodic_return
@@ -47,55 +49,18 @@ from sepsis_rl.reward.preference import PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDRewardModel
 from sepsis_rl.runtime import resolve_device, seed_everything
 
-RETURN_BOUND = 15.0  # the terminal reward is +-15; hand-sum returns are clipped to this
+RETURN_BOUND = TERMINAL_REWARD  # hand-sum returns are clipped to the terminal reward's range
 
 
-# ---- the trajectory table -> TrajectoryBatch and R_ep (shared with the relabel stage) ------------
-def read_trajectories(path: Path, episodic: str) -> pd.DataFrame:
-    """Read a trajectory table and check what the reward core needs, naming the first bad row."""
-    frame = pd.read_parquet(path)
-    needed = ["icustayid", "step", "action", "reward_hand" if episodic == "hand-sum" else "reward_terminal"]
-    missing = [column for column in needed if column not in frame.columns]
-    if missing:
-        raise UserInputError(f"{path}: missing column(s) {', '.join(missing)}")
-    if frame.empty:
-        raise UserInputError(f"{path}: no rows")
-    if not state_columns(frame):
-        raise UserInputError(f"{path}: no state columns (s_<feature>)")
-    expected_step = frame.groupby("icustayid", sort=False).cumcount().to_numpy()
-    stay_order_ok = np.r_[True, np.diff(frame["icustayid"].to_numpy()) >= 0]
-    bad = np.flatnonzero((frame["step"].to_numpy() != expected_step) | ~stay_order_ok)
-    if len(bad):
-        raise UserInputError(
-            f"{path}: row {bad[0]}: rows must be sorted by (icustayid, step) with steps 0, 1, ..."
-        )
-    for column in [*state_columns(frame), "action", needed[-1]]:
-        bad = np.flatnonzero(frame[column].isna().to_numpy())
-        if len(bad):
-            raise UserInputError(f"{path}: column {column}: missing value at row {bad[0]}")
-    bad = np.flatnonzero(~frame["action"].between(0, N_ACTIONS - 1).to_numpy())
-    if len(bad):
-        raise UserInputError(
-            f"{path}: column action: {frame['action'].iloc[bad[0]]} at row {bad[0]} "
-            f"is outside 0..{N_ACTIONS - 1}"
-        )
-    return frame
-
-
-def state_columns(frame: pd.DataFrame) -> list[str]:
-    return [column for column in frame.columns if column.startswith("s_")]
-
-
-def trajectory_batch(frame: pd.DataFrame, states: list[str]) -> TrajectoryBatch:
-    return TrajectoryBatch.from_flat(
-        frame["icustayid"].to_numpy(), frame[states].to_numpy(np.float32), frame["action"].to_numpy(np.int64)
-    )
+# ---- R_ep from the trajectory table (shared with the relabel stage) -----------------------------
+def episodic_column(episodic: str) -> str:
+    """The column R_ep is summed from."""
+    return "reward_hand" if episodic == "hand-sum" else "reward_terminal"
 
 
 def episodic_return(frame: pd.DataFrame, episodic: str) -> np.ndarray:
     """R_ep per stay, in the stays' order in the table."""
-    column = "reward_hand" if episodic == "hand-sum" else "reward_terminal"
-    per_stay = frame.groupby("icustayid", sort=False)[column].sum().to_numpy(np.float64)
+    per_stay = frame.groupby("icustayid", sort=False)[episodic_column(episodic)].sum().to_numpy(np.float64)
     return np.clip(per_stay, -RETURN_BOUND, RETURN_BOUND) if episodic == "hand-sum" else per_stay
 
 
@@ -134,15 +99,17 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
         )  # these models are small: more threads only contend (and far worse under load)
     train_path = run.require(run.split("train"), "preprocess")
     val_path = run.require(run.split("val"), "preprocess")
-    train_frame = read_trajectories(train_path, config.episodic)
-    val_frame = read_trajectories(val_path, config.episodic)
-    states = state_columns(train_frame)
-    if state_columns(val_frame) != states:
-        raise UserInputError(f"{val_path}: state columns differ from {train_path}")
-    train, val = trajectory_batch(train_frame, states), trajectory_batch(val_frame, states)
-    train_return = training_return(train_frame, config.episodic, config.noise, config.seed)
-    val_return = episodic_return(val_frame, config.episodic)
+    train_table, val_table = (
+        read_trajectories(path, [episodic_column(config.episodic)]) for path in (train_path, val_path)
+    )
+    require_state_columns([val_table], train_table.state_columns, train_table.source)
+    train, val = trajectory_batch(train_table), trajectory_batch(val_table)
+    train_return = training_return(train_table.frame, config.episodic, config.noise, config.seed)
+    val_return = episodic_return(val_table.frame, config.episodic)
 
+    folder = run.reward / config.method
+    if (folder / "model.pt").is_file():
+        warnings.warn(f"fit-reward: replaces the reward model in {folder}", UserWarning, stacklevel=2)
     model = build_model(config, device)
     # a checkpoint after each validation; one of other settings or other data is refused
     settings = {
@@ -162,7 +129,6 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
             resume_from=resume_from,
         )
 
-    folder = run.reward / config.method
     history = pd.DataFrame(model.history_)
     selected = SELECTION[config.selection_metric][0] if config.method == "preference" else "val_loss"
     summary: dict[str, Any] = {
@@ -186,7 +152,10 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
         torch.save(model.state_dict(), temporary)
     outputs = [
         weights_path,
-        write_json(folder / "config.json", config.model_dump(mode="json", exclude={"resume"})),
+        write_json(
+            folder / "config.json",
+            {**config.model_dump(mode="json", exclude={"resume"}), "trained_on": data_record(run)},
+        ),
         write_table(folder / "metrics.csv", history),
         write_json(folder / "metrics.json", summary),
         save_figure(folder / "training_curve.png", training_curve(history, config.method, model.best_step_)),

@@ -6,6 +6,8 @@ Without `--input` the synthetic cohort is generated and saved as DIR/data/cohort
 
 from __future__ import annotations
 
+import shutil
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -18,16 +20,13 @@ from pipelines.stages.config import PreprocessConfig
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.cohort.readers import read_cohort, require_outcome
 from sepsis_rl.cohort.schema import (
-    FEATURE_COLUMNS,
     HOURLY_COLUMNS,
     HOURLY_DOSE_COLUMNS,
-    MAX_STEPS,
     MIMICTABLE_COLUMNS,
     MIMICTABLE_DOSE_COLUMNS,
     MIMICTABLE_OPTIONAL_COLUMNS,
-    OUTCOME_COLUMNS,
-    STAY_COLUMN,
 )
+from sepsis_rl.data.schema import FEATURE_COLUMNS, MAX_STEPS, OUTCOME_COLUMNS, STAY_COLUMN
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps, bloc_index, blocs_to_steps, step_index
 from sepsis_rl.features.splits import SPLIT_NAMES, split_stays
@@ -36,6 +35,20 @@ from sepsis_rl.features.transform import CohortTransform, TransformConfig, out_o
 
 def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
     """Read (or generate), aggregate, drop with reasons, split, fit on train, transform, write."""
+    trained = _trained_on_current_data(run)
+    if trained and not config.force:
+        raise UserInputError(
+            f"--run {run.root}: holds {', '.join(map(str, trained))}, made from its current data; "
+            "preprocessing again replaces that data: pass --force (or use another --run)"
+        )
+    kept = [folder for folder in trained if folder != run.relabelled]  # the relabelled tables go
+    if kept:
+        warnings.warn(
+            f"preprocess --force: {', '.join(map(str, kept))} stay; where the data changes, "
+            "relabel, evaluate, recommend and simulate refuse their models until trained again",
+            UserWarning,
+            stacklevel=2,
+        )
     input_path = config.input if config.input is not None else _generate_cohort(config, run, quiet)
     cohort = read_cohort(input_path, config.format, config.columns)
     require_outcome(cohort, config.outcome, input_path)
@@ -61,6 +74,7 @@ def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False
         table = transform.transform(kept)
         progress(2, stage="transform")
         outputs = [run.transform, run.data / "report.json"]
+        shutil.rmtree(run.relabelled, ignore_errors=True)  # tables of the data replaced here
         write_json(run.transform, transform.to_dict())
         splits = {}
         for name in SPLIT_NAMES:
@@ -100,6 +114,15 @@ def run_preprocess(config: PreprocessConfig, run: RunFolder, quiet: bool = False
         },
         "written": str(run.data),
     }
+
+
+def _trained_on_current_data(run: RunFolder) -> list[Path]:
+    """The folders the later stages wrote from the run's data (hidden caches and checkpoints aside)."""
+    return [
+        folder
+        for folder in (run.relabelled, run.reward, run.policies, run.eval)
+        if folder.is_dir() and any(not entry.name.startswith(".") for entry in folder.iterdir())
+    ]
 
 
 def _rounded(value: float | None) -> str:

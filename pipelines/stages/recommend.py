@@ -9,7 +9,6 @@ data) and the physician's actual bins and doses.
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -17,6 +16,7 @@ import pandas as pd
 
 from pipelines.run.artifacts import RunFolder, record_stage, write_table
 from pipelines.run.progress import progress_bar
+from pipelines.run.provenance import require_policy_of_run
 from pipelines.stages.config import RecommendConfig
 from sepsis_rl.actions import bins_of
 from sepsis_rl.cohort.readers import read_cohort
@@ -34,7 +34,7 @@ def run_recommend(config: RecommendConfig, run: RunFolder, quiet: bool = False) 
         )
     policy = load_policy(config.policy, str(resolve_device(config.device)))
     transform = CohortTransform.from_dict(json.loads(run.require(run.transform, "preprocess").read_text()))
-    _check_state_columns(config.policy, transform.state_columns)
+    require_policy_of_run(config.policy, run)  # its actions index this run's dose bins
     with progress_bar("recommend", total=3, quiet=quiet) as progress:
         cohort = read_cohort(config.input, config.format, config.columns)
         steps = aggregate_to_steps(cohort) if config.format == "hourly" else blocs_to_steps(cohort)
@@ -76,16 +76,3 @@ def run_recommend(config: RecommendConfig, run: RunFolder, quiet: bool = False) 
         "same action as the physician": f"{agree:.1%}",
         "written": str(config.out),
     }
-
-
-def _check_state_columns(policy_folder: Path, state_columns: list[str]) -> None:
-    """The policy must have been trained on this transform's states, in this order."""
-    training = policy_folder / "training.json"
-    if not training.is_file():
-        return  # a policy saved outside train-policy: its state size is checked when it predicts
-    trained_on = json.loads(training.read_text())["state_columns"]
-    if trained_on != state_columns:
-        raise UserInputError(
-            f"--policy {policy_folder}: trained on {len(trained_on)} state columns that differ "
-            f"from the run's transform ({len(state_columns)}); use the policy's own --run"
-        )

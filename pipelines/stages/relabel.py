@@ -23,15 +23,11 @@ import torch
 
 from pipelines.run.artifacts import SPLITS, RunFolder, record_stage, write_parquet
 from pipelines.run.progress import progress_bar
+from pipelines.run.provenance import require_trained_on
 from pipelines.stages.config import FitRewardConfig, RelabelConfig
-from pipelines.stages.fit_reward import (
-    episodic_return,
-    load_model,
-    read_trajectories,
-    state_columns,
-    training_return,
-    trajectory_batch,
-)
+from pipelines.stages.fit_reward import episodic_column, episodic_return, load_model, training_return
+from sepsis_rl.data.table import read_trajectories, require_state_columns
+from sepsis_rl.data.views import trajectory_batch
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.config import REWARD_METHODS
 from sepsis_rl.reward.ircr import ircr_rewards, uniform_rewards
@@ -41,12 +37,20 @@ from sepsis_rl.runtime import resolve_device
 
 
 def fitted_configs(run: RunFolder) -> dict[str, FitRewardConfig]:
-    """The config of every fitted method; their R_ep settings (episodic, noise, seed) must agree."""
+    """The config of every fitted method; each must have learnt from the run's current data (a model
+    of other states would relabel with noise), and their R_ep settings (episodic, noise, seed) agree."""
     configs = {}
     for method in REWARD_METHODS:
         config_path = run.reward / method / "config.json"
         if (run.reward / method / "model.pt").is_file() and config_path.is_file():
-            configs[method] = FitRewardConfig(**json.loads(config_path.read_text()))
+            saved = json.loads(config_path.read_text())
+            require_trained_on(
+                f"{run.reward / method}",
+                saved.pop("trained_on", None),
+                run,
+                f"refit it with `sepsis-rl fit-reward --method {method} --run {run.root}`",
+            )
+            configs[method] = FitRewardConfig(**saved)
     if not configs:
         raise UserInputError(
             f"{run.reward}: no fitted reward model; run `sepsis-rl fit-reward --run {run.root}` first"
@@ -72,25 +76,27 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
     reference = configs.get("preference", next(iter(configs.values())))  # its eta1/eta2 give the labels
     models = {method: load_model(run.reward / method, device) for method in configs}
     paths = {name: run.require(run.split(name), "preprocess") for name in SPLITS}
-    frames = {name: read_trajectories(path, reference.episodic) for name, path in paths.items()}
-    states = state_columns(frames["train"])
-    for name, frame in frames.items():
-        if state_columns(frame) != states:
-            raise UserInputError(f"{paths[name]}: state columns differ from {paths['train']}")
+    tables = {
+        name: read_trajectories(path, [episodic_column(reference.episodic)]) for name, path in paths.items()
+    }
+    states = tables["train"].state_columns
+    require_state_columns([tables["val"], tables["test"]], states, tables["train"].source)
     for method, model in models.items():
         if model.state_dim_ != len(states):
             raise UserInputError(
                 f"{run.reward / method}: fitted on {model.state_dim_} state columns, "
                 f"{paths['train']} has {len(states)}; rerun `sepsis-rl fit-reward --method {method}`"
             )
-    returns = {name: episodic_return(frame, reference.episodic) for name, frame in frames.items()}
-    returns["train"] = training_return(frames["train"], reference.episodic, reference.noise, reference.seed)
+    returns = {name: episodic_return(table.frame, reference.episodic) for name, table in tables.items()}
+    returns["train"] = training_return(
+        tables["train"].frame, reference.episodic, reference.noise, reference.seed
+    )
     low, high = float(returns["train"].min()), float(returns["train"].max())  # train's trajectory space
 
     outputs, transitions, model_seconds, done = [], 0, 0.0, 0
     with progress_bar("relabel", total=len(SPLITS) * len(models), quiet=quiet) as progress:
-        for name, frame in frames.items():
-            batch = trajectory_batch(frame, states)
+        for name, table in tables.items():
+            frame, batch = table.frame, trajectory_batch(table)
             stay_return = returns[name]
             columns = {
                 "episodic_return": np.repeat(stay_return, batch.lengths),

@@ -37,11 +37,13 @@ def _resolve_policy(config: SimulateConfig, run: RunFolder):
             f"--policy {config.policy}: neither a reference policy ({', '.join(REFERENCE_POLICIES)}) "
             "nor a policy folder"
         )
+    from pipelines.run.provenance import require_policy_of_run
     from sepsis_rl.features.transform import CohortTransform
     from sepsis_rl.policy.registry import load_policy
     from sepsis_rl.runtime import resolve_device
 
     policy = load_policy(folder, device=str(resolve_device(config.device)))
+    require_policy_of_run(folder, run)  # it reads the simulator's states through this run's transform
     transform_path = run.require(run.transform, "preprocess")
     try:
         payload = json.loads(transform_path.read_text())

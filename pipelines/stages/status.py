@@ -6,7 +6,8 @@ hash in the manifest no longer matches), or it read the outputs of a stage that 
 next command to run: the earliest stale stage again, else the first pipeline stage not yet run.
 The table fits 100 columns (long settings wrap in their column, why a stage is stale goes on its
 own lines) and shows the steps each training stage ran.
-Paths are those the stages recorded, so run `status` from the folder they ran in. It takes no
+The manifest's paths are relative to the run folder (`record_stage`), so a copied or moved run
+reports its own files, from any working directory. It takes no
 lock: it can look at a run while a stage writes it, and names that stage.
 """
 
@@ -19,9 +20,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pipelines.run.artifacts import RunFolder, file_sha256
+from pipelines.run.artifacts import RunFolder, file_sha256, read_manifest, resolve_manifest_path
 from pipelines.stages.config import StatusConfig
-from sepsis_rl.errors import UserInputError
 
 PIPELINE = ("preprocess", "fit-reward", "relabel", "train-policy", "evaluate")
 WIDTH = 100  # the stage table fits a terminal this wide
@@ -121,16 +121,11 @@ def running_command(run: RunFolder) -> dict[str, Any] | None:
 
 def stage_runs(run: RunFolder) -> list[StageRun]:
     """The latest entry of each (stage, outputs) in manifest order, each with its staleness."""
-    if not run.manifest.is_file():
-        return []
-    try:
-        entries = json.loads(run.manifest.read_text())["stages"]
-        latest = {(entry["stage"], tuple(entry["outputs"])): entry for entry in entries}
-    except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as error:
-        raise UserInputError(f"{run.manifest}: not a run manifest ({error})") from None
+    entries = read_manifest(run)["stages"]
+    latest = {(entry["stage"], tuple(entry["outputs"])): entry for entry in entries}
     runs: list[StageRun] = []
     for entry in sorted(latest.values(), key=entries.index):
-        stale, upstream = _changed_input(entry), False
+        stale, upstream = _changed_input(run, entry), False
         if stale is None:
             source = next((earlier for earlier in runs if earlier.stale and _reads(entry, earlier)), None)
             if source is not None:
@@ -162,9 +157,10 @@ def next_command(run: RunFolder, runs: list[StageRun]) -> str:
     return f"nothing: every stage is current (reports under {run.eval})"
 
 
-def _changed_input(entry: dict[str, Any]) -> str | None:
-    for path, digest in entry.get("inputs", {}).items():
-        if not Path(path).is_file():
+def _changed_input(run: RunFolder, entry: dict[str, Any]) -> str | None:
+    for stored, digest in entry.get("inputs", {}).items():
+        path = resolve_manifest_path(run, stored)
+        if not path.is_file():
             return f"{path} is gone"
         if file_sha256(path) != digest:
             return f"{path} changed since it ran"

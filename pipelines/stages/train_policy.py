@@ -19,8 +19,8 @@ one run.
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
+import warnings
 from pathlib import Path
 from typing import Any, Callable
 
@@ -28,18 +28,28 @@ import pandas as pd
 import pydantic
 import torch
 
-from pipelines.run.artifacts import RunFolder, checkpoint, record_stage, save_figure, write_json, write_table
+from pipelines.run.artifacts import (
+    RunFolder,
+    checkpoint,
+    record_stage,
+    save_figure,
+    staged_folders,
+    write_json,
+    write_table,
+)
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
+from pipelines.run.provenance import data_record, run_of_table, same_data
 from pipelines.stages.config import TrainPolicyConfig
 from sepsis_rl.actions import N_ACTIONS
 from sepsis_rl.config import StrictConfig, format_validation_error
+from sepsis_rl.data.schema import REWARD_MODEL_OF, reward_column
+from sepsis_rl.data.table import read_trajectories, require_state_columns
+from sepsis_rl.data.views import logged_steps, transitions_from_table
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.config import KNNBehaviourConfig
 from sepsis_rl.evaluation.selection import CheckpointScore, ValidationScorer
-from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.registry import ALGORITHMS
-from sepsis_rl.policy.replay import REWARD_MODEL_OF, reward_column, transitions_from_table
 from sepsis_rl.policy.trainer import GradientLearner
 from sepsis_rl.runtime import resolve_device, seed_everything
 
@@ -56,24 +66,12 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     device = resolve_device(config.device)
     seed_everything(config.seeds[0])
     data_path = _training_table(config, run)
-    try:
-        frame = pd.read_parquet(data_path)
-    except (OSError, ValueError) as error:  # pyarrow's ArrowInvalid is a ValueError
-        raise UserInputError(
-            f"{data_path}: not a readable parquet file ({str(error).splitlines()[0]})"
-        ) from None
-    state_columns = (
-        CohortTransform.from_dict(json.loads(run.transform.read_text())).state_columns
-        if run.transform.is_file()
-        else [column for column in frame.columns if column.startswith("s_")]
-    )
-    if not state_columns:
-        raise UserInputError(
-            f"{data_path}: no state columns (s_*); is it a trajectory table from preprocess?"
-        )
-    transitions = transitions_from_table(
-        frame, state_columns, config.reward, N_ACTIONS, source=str(data_path)
-    )
+    table = read_trajectories(data_path, [reward_column(config.reward)])
+    state_columns = table.state_columns
+    source = run_of_table(data_path)  # this run, or the run of --data's table
+    trained_on = data_record(source) if source is not None else None
+    _warn_of_other_data(config, run, trained_on)
+    transitions = transitions_from_table(table, config.reward)
     cls = ALGORITHMS[config.algo]
     algo_config = _algo_config(cls, config)
     started = time.perf_counter()
@@ -81,7 +79,7 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
     selections: dict[int, list[CheckpointScore]] = {}
     if issubclass(cls, GradientLearner):
         policies, compiled, selections = _fit_stacked(
-            cls, algo_config, config, run, transitions, device, quiet, state_columns
+            cls, algo_config, config, run, transitions, device, quiet, state_columns, trained_on
         )
         step = ", compiled step" if compiled else ", eager step"
     else:
@@ -91,13 +89,18 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
             )
         policies = _fit_each_seed(cls, algo_config, config, run, transitions, quiet)
     seconds = time.perf_counter() - started
-    outputs = [
-        _write_policy(policy, config, run, state_columns, data_path, selections.get(policy.seed))
-        for policy in policies
-    ]
-    # the steps trained, also where --steps was left to the algorithm's default (status shows them)
-    recorded = config.model_copy(update={"steps": _length(algo_config)})
-    record_stage(run, "train-policy", recorded, config.seeds[0], inputs=[data_path], outputs=outputs)
+    outputs = [run.policies / policy_name(config.stem, policy.seed) for policy in policies]
+    _warn_of_replaced(outputs)
+    # every folder is written in full first, then recorded, then put in place: an interrupted run
+    # leaves no policy folder that the manifest does not list
+    with staged_folders(outputs, carried=("checkpoints",) if config.keep_checkpoints else ()) as staged:
+        for policy, folder in zip(policies, staged):
+            _write_policy(
+                policy, config, folder, state_columns, data_path, trained_on, selections.get(policy.seed)
+            )
+        # the steps trained, also where --steps was left to the algorithm's default (status shows them)
+        recorded = config.model_copy(update={"steps": _length(algo_config)})
+        record_stage(run, "train-policy", recorded, config.seeds[0], inputs=[data_path], outputs=outputs)
     last = {policy.seed: policy.curve_[-1] for policy in policies}
     kept = {seed: _kept(scores) for seed, scores in selections.items()}
     return {
@@ -119,6 +122,31 @@ def run_train_policy(config: TrainPolicyConfig, run: RunFolder, quiet: bool = Fa
         },
         "written": ", ".join(str(path) for path in outputs),
     }
+
+
+def _warn_of_other_data(config: TrainPolicyConfig, run: RunFolder, trained_on: dict[str, str] | None) -> None:
+    """--data from another run's table (or from none): its policies do not evaluate here."""
+    if config.data is None or same_data(trained_on, data_record(run)):
+        return
+    where = (
+        f"a table of run {trained_on['run']}, whose data the policies record: evaluate and recommend "
+        f"take them with --run {trained_on['run']} only"
+        if trained_on is not None
+        else "not a table of a run folder (DIR/data/): the policies record no data, and evaluate and "
+        "recommend refuse them in a preprocessed run"
+    )
+    warnings.warn(f"--data {config.data}: {where}", UserWarning, stacklevel=3)
+
+
+def _warn_of_replaced(folders: list[Path]) -> None:
+    """Training under a name that has policies replaces them: say so (once the fit succeeded)."""
+    existing = [folder.name for folder in folders if (folder / "weights.pt").is_file()]
+    if existing:
+        warnings.warn(
+            f"train-policy: replaces the existing policy folder(s) {', '.join(existing)} in {folders[0].parent}",
+            UserWarning,
+            stacklevel=3,
+        )
 
 
 def _algo_config(cls: type, config: TrainPolicyConfig) -> StrictConfig:
@@ -179,6 +207,7 @@ def _fit_stacked(
     device,
     quiet,
     state_columns: list[str],
+    trained_on: dict[str, str] | None,
 ):
     """Fit the stack; with --select / --keep-checkpoints, score and keep each checkpoint's policies.
     Returns the policies (each seed's selected step, else the last), whether compiled, the scores."""
@@ -194,14 +223,11 @@ def _fit_stacked(
                 _write_policy(
                     policy,
                     config,
-                    run,
+                    run.policies / policy_name(config.stem, policy.seed) / "checkpoints" / f"step-{step}",
                     state_columns,
                     None,
-                    None,
-                    folder=run.policies
-                    / policy_name(config.stem, policy.seed)
-                    / "checkpoints"
-                    / f"step-{step}",
+                    trained_on,
+                    checkpoint=True,
                 )
             if scorer is not None:
                 selection.add(policy, scorer.score(policy, step))
@@ -275,12 +301,11 @@ def _validation_scorer(
     config: TrainPolicyConfig, run: RunFolder, state_columns: list[str], device
 ) -> ValidationScorer:
     """pi_b and FQE read train and val only, each with the real outcome reward."""
-    from pipelines.stages.evaluate import logged_steps
-
     splits = {}
     for name in ("train", "val"):
-        path = run.require(run.split(name), "preprocess")
-        splits[name] = logged_steps(pd.read_parquet(path), path, state_columns, "reward_terminal")
+        table = read_trajectories(run.require(run.split(name), "preprocess"), ["reward_terminal"])
+        require_state_columns([table], state_columns, "the training table")
+        splits[name] = logged_steps(table, "reward_terminal")
     physician = fit_run_physician(
         run, splits["train"], splits["val"], KNNBehaviourConfig(), device=str(device)
     )
@@ -354,17 +379,16 @@ def _resumable(algo_config) -> dict[str, Any]:
 def _write_policy(
     policy,
     config: TrainPolicyConfig,
-    run: RunFolder,
+    folder: Path,
     state_columns: list[str],
     data_path: Path | None,
-    scores: list[CheckpointScore] | None,
-    folder: Path | None = None,
+    trained_on: dict[str, str] | None,
+    scores: list[CheckpointScore] | None = None,
+    checkpoint: bool = False,
 ) -> Path:
-    """The policy folder; a checkpoint's folder (given) gets the weights and training.json only."""
+    """The policy's folder; a checkpoint's gets the weights and training.json only."""
     name = policy_name(config.stem, policy.seed)
-    final = folder is None
-    folder = folder or run.policies / name
-    policy.save(folder)
+    policy.save(folder, trained_on=trained_on)
     description = {
         "algo": config.algo,
         "reward": config.reward,
@@ -377,7 +401,7 @@ def _write_policy(
         description["selected_by"] = config.select
         description["selected_step"] = next(score.step for score in scores if score.kept)
     write_json(folder / "training.json", description)
-    if final:
+    if not checkpoint:
         curve = pd.DataFrame(policy.curve_)
         write_table(folder / "curve.csv", curve)
         save_figure(folder / "curve.png", _curve_figure(curve, name))

@@ -14,6 +14,8 @@ Actions: 5 x 5 bins; bin 0 = no drug, bins 1-4 = quartiles of the train doses th
 
 from __future__ import annotations
 
+import hashlib
+import json
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -21,15 +23,16 @@ import numpy as np
 import pandas as pd
 
 from sepsis_rl.actions import N_BINS, action_of
-from sepsis_rl.cohort.schema import (
+from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.schema import (
     FEATURE_COLUMNS,
     IV_FLUID_COLUMN,
     STAY_COLUMN,
     STEP_COLUMN,
     URINE_COLUMN,
     VASO_DOSE_COLUMN,
+    state_column,
 )
-from sepsis_rl.config import StrictConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.rewards import HandRewardConfig, hand_reward, last_step_mask, terminal_reward
 from sepsis_rl.features.sofa import sofa_score
@@ -160,7 +163,15 @@ class CohortTransform:
 
     @property
     def state_columns(self) -> list[str]:
-        return [f"s_{feature}" for feature in self.features]
+        return [state_column(feature) for feature in self.features]
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of everything fitted (the normalisation, the action bins and their doses, the
+        features and so the state columns, the reward settings): two runs share it exactly when a
+        state and an action mean the same in both. A trained model records it to be refused on
+        other data."""
+        return hashlib.sha256(json.dumps(self.to_dict(), sort_keys=True).encode()).hexdigest()
 
     @classmethod
     def fit(cls, steps: pd.DataFrame, train_stay_ids: np.ndarray, config: TransformConfig) -> CohortTransform:

@@ -63,7 +63,9 @@ class LearnedPolicy:
             np.int64
         )
 
-    def save(self, folder: Path | str) -> Path:
+    def save(self, folder: Path | str, trained_on: dict[str, str] | None = None) -> Path:
+        """Write `folder`; `trained_on` is the record of the data the policy learnt from (the
+        pipelines' fingerprint of the run's data, read back by `read_trained_on`)."""
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         description = {
@@ -72,6 +74,7 @@ class LearnedPolicy:
             "state_dim": self.state_dim_,
             "n_actions": self.n_actions,
             "config": self.config.model_dump(mode="json"),
+            "trained_on": trained_on,
         }
         weights = {name: tensor.detach().cpu().contiguous() for name, tensor in self.weights().items()}
         with atomic_path(folder / "weights.pt") as temporary:
@@ -86,6 +89,13 @@ def read_policy_files(folder: Path | str) -> tuple[dict[str, Any], dict[str, tor
     description = json.loads((folder / "config.json").read_text())
     weights = torch.load(folder / "weights.pt", map_location="cpu", weights_only=True)
     return description, weights
+
+
+def read_trained_on(folder: Path | str) -> dict[str, str] | None:
+    """The record of the data the policy in `folder` learnt from; None for a policy saved without
+    one, or a folder without config.json (read it after `load_policy`, which refuses a bad one)."""
+    description = Path(folder) / "config.json"
+    return json.loads(description.read_text()).get("trained_on") if description.is_file() else None
 
 
 def softmax(values: np.ndarray, temperature: float = 1.0) -> np.ndarray:

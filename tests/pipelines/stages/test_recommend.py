@@ -91,33 +91,6 @@ def test_bad_inputs_are_one_line_and_exit_2(trained, tmp_path):
         assert message in result.output and "Traceback" not in result.output
 
 
-def test_a_policy_from_another_transform_is_refused(trained, tmp_path):
-    run, policy_folder, new_patients = trained
-    other = tmp_path / "other"
-    other.mkdir()
-    for path in policy_folder.iterdir():
-        (other / path.name).write_bytes(path.read_bytes())
-    training = json.loads((other / "training.json").read_text())
-    training["state_columns"] = training["state_columns"][::-1]
-    (other / "training.json").write_text(json.dumps(training))
-    result = CliRunner().invoke(
-        app,
-        [
-            "recommend",
-            "--run",
-            str(run.root),
-            "--policy",
-            str(other),
-            "--input",
-            str(new_patients),
-            "--out",
-            str(tmp_path / "r.csv"),
-            "--quiet",
-        ],
-    )
-    assert result.exit_code == 2 and "state columns" in result.output
-
-
 def test_mimictable_input(trained, tmp_path):
     run, policy_folder, _ = trained
     stays = []

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 
 import pytest
@@ -110,6 +111,51 @@ def test_the_command_holding_the_lock_is_shown_while_it_lives(chain):
     gone.wait()  # a process that has exited: its lock file is a leftover
     write(run.lock_file, json.dumps({**holder, "pid": gone.pid}))
     assert "running now" not in run_status(StatusConfig(), run)
+
+
+def test_paths_are_stored_relative_to_the_run_folder(chain):
+    run, cohort, _ = chain
+    entries = json.loads(run.manifest.read_text())["stages"]
+    assert entries[1]["inputs"].keys() == {"data/train.parquet"} and entries[1]["outputs"] == [
+        "reward/preference"
+    ]
+    assert list(entries[0]["inputs"]) == [str(cohort.resolve())]  # outside the run: absolute
+
+
+def test_a_copied_run_reports_its_own_state_from_any_directory(tmp_path, monkeypatch):
+    """Stages run with a relative --run; the copy, read from elsewhere, is current, and a change to
+    the copy's data makes the copy's readers stale, not the original's."""
+    from typer.testing import CliRunner
+
+    from cli.main import app
+    from tests.features.cohort_fixture import hourly_cohort
+
+    monkeypatch.chdir(tmp_path)
+    hourly_cohort(20, seed=0).to_csv("cohort.csv", index=False)
+    runner = CliRunner()
+    for command in (
+        ["preprocess", "--input", "cohort.csv", "--run", "runs/small", "--quiet"],
+        ["train-policy", "--run", "runs/small", "--algo", "d3qn", "--reward", "terminal"]
+        + ["--steps", "10", "--compile", "off", "--quiet"],
+    ):
+        result = runner.invoke(app, command)
+        assert result.exit_code == 0, result.output
+    copy = tmp_path / "elsewhere" / "two"
+    shutil.copytree(tmp_path / "runs" / "small", copy)
+    (tmp_path / "another").mkdir()
+    monkeypatch.chdir(tmp_path / "another")
+
+    def status(root):
+        runs = stage_runs(RunFolder(root))
+        assert [entry.stage for entry in runs] == ["preprocess", "train-policy"]
+        return {entry.stage: entry.stale for entry in runs}
+
+    assert status(copy) == {"preprocess": None, "train-policy": None}
+    (copy / "data" / "train.parquet").write_bytes(b"another cohort")
+    assert status(copy)["train-policy"] == f"{copy / 'data' / 'train.parquet'} changed since it ran"
+    assert status(tmp_path / "runs" / "small")["train-policy"] is None
+    result = runner.invoke(app, ["status", "--run", str(copy)], terminal_width=200)
+    assert result.exit_code == 0 and "next: sepsis-rl train-policy" in result.output, result.output
 
 
 def test_the_table_fits_100_columns_and_shows_the_steps(chain):

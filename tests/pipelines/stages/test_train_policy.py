@@ -454,3 +454,57 @@ def test_a_resumed_fit_says_the_step_of_its_checkpoint(preprocessed, tmp_path, m
     monkeypatch.setattr(stage, "progress_bar", recording_bar)
     run_train_policy(TrainPolicyConfig(**settings, steps=40, resume=True), run, quiet=True)
     assert titles == ["train d3qn-ec", "train d3qn-ec (resumed from the checkpoint at step 20)"]
+
+
+@pytest.mark.parametrize("manifest", ["{not json", '{"stages": {"a": 1}}', "[]"])
+def test_a_corrupt_manifest_is_refused_before_any_training(preprocessed, tmp_path, monkeypatch, manifest):
+    run = fresh_run(preprocessed, tmp_path)
+    run.manifest.write_text(manifest)
+    monkeypatch.setattr(
+        stage, "_fit_stacked", lambda *args: pytest.fail("trained before the manifest was read")
+    )
+    result = CliRunner().invoke(
+        app, ["train-policy", "--run", str(run.root), "--algo", "d3qn", "--reward", "terminal", "--quiet"]
+    )
+    assert result.exit_code == 2, result.output
+    assert result.output.startswith(f"error: {run.manifest}: not a run manifest")
+    assert len(result.output.strip().splitlines()) == 1 and not run.policies.exists()
+
+
+def test_an_interrupted_many_seed_run_leaves_no_policy_folder_unrecorded(preprocessed, tmp_path, monkeypatch):
+    run = fresh_run(preprocessed, tmp_path)
+    write_policy = stage._write_policy
+
+    def interrupted_at_seed_2(policy, *args, **kwargs):
+        if policy.seed == 2:
+            raise KeyboardInterrupt
+        return write_policy(policy, *args, **kwargs)
+
+    monkeypatch.setattr(stage, "_write_policy", interrupted_at_seed_2)
+    config = TrainPolicyConfig(algo="d3qn", reward="terminal", steps=10, seeds=[0, 1, 2, 3], algo_config=FAST)
+    with pytest.raises(KeyboardInterrupt):
+        run_train_policy(config, run, quiet=True)
+    assert [path.name for path in run.policies.iterdir() if not path.name.startswith(".")] == []
+    assert not run.manifest.exists()
+    monkeypatch.setattr(stage, "_write_policy", write_policy)
+    run_train_policy(config, run, quiet=True)
+    recorded = json.loads(run.manifest.read_text())["stages"][-1]["outputs"]
+    assert recorded == [f"policies/d3qn-terminal-s{seed}" for seed in range(4)]
+    # and no temporary folder is left beside them
+    assert sorted(path.name for path in run.policies.iterdir()) == [
+        f"d3qn-terminal-s{seed}" for seed in range(4)
+    ]
+
+
+def test_retraining_under_a_name_says_it_replaces_it(preprocessed, tmp_path):
+    run = fresh_run(preprocessed, tmp_path)
+    command = ["train-policy", "--run", str(run.root), "--algo", "d3qn", "--reward", "terminal"]
+    command += ["--steps", "10", "--name", "ec", "--seeds", "0,1", "--compile", "off", "--quiet"]
+    first = CliRunner().invoke(app, command)
+    assert first.exit_code == 0 and "replaces" not in first.output, first.output
+    second = CliRunner().invoke(app, command)
+    assert second.exit_code == 0, second.output
+    assert (
+        f"warning: train-policy: replaces the existing policy folder(s) ec-s0, ec-s1 in {run.policies}"
+        in (second.output)
+    )
