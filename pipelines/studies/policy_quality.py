@@ -142,8 +142,9 @@ def build_report(
         return None
     seeds = pd.DataFrame(rows)
     write_table(run.root / "quality" / "seeds.csv", seeds)
-    report = render(config, seeds, pd.DataFrame(curves), references, run, out, command)
-    return write_text(out / "policy_quality.md", report)
+    curves = pd.DataFrame(curves)
+    _figures(summarise(seeds), seeds, curves, references, out / "figures")
+    return write_text(out / "policy_quality.md", render(config, seeds, curves, references, run, command))
 
 
 def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> None:
@@ -372,13 +373,12 @@ def render(
     curves: pd.DataFrame,
     references: dict[str, dict],
     run: RunFolder,
-    out: Path,
     command: str,
 ) -> str:
+    """The report's markdown from the seeds' results table (its figures are drawn apart)."""
     summary = summarise(seeds)
     physician = references["physician"]["mortality"]
     grid = summary[summary["knob"] == "default"]
-    _figures(summary, seeds, curves, references, out / "figures")
     lines = [
         "# Policy quality on the simulator: true mortality and why\n",
         f"Regenerate: `{command}`\n",

@@ -1,0 +1,112 @@
+"""The policy-quality report's markdown (`render`) on a hand-made seeds table: its numbers are the
+table's means and ranges, and the goals' and findings' words follow them, ties included."""
+
+import pandas as pd
+
+from pipelines.run.artifacts import RunFolder
+from pipelines.studies.policy_quality import PolicyQualityConfig, Variant, render
+
+CONFIG = PolicyQualityConfig(
+    algos=["d3qn-ec", "cql"],
+    rewards=["preference", "hand"],
+    seeds=[0, 1],
+    ablations=[Variant(name="d3qn-ec-preference-mu0", algo="d3qn-ec", reward="preference", knob="mu = 0")],
+)
+REFERENCES = {
+    "physician": {"mortality": 0.15, "mortality_ci": [0.13, 0.17]},
+    "no-treatment": {"mortality": 0.4, "mortality_ci": [0.37, 0.43]},
+}
+
+
+# variant -> (algo, reward, knob)
+VARIANTS = {
+    "d3qn-ec-preference": ("d3qn-ec", "preference", "default"),
+    "d3qn-ec-hand": ("d3qn-ec", "hand", "default"),
+    "cql-preference": ("cql", "preference", "default"),
+    "cql-hand": ("cql", "hand", "default"),
+    "d3qn-ec-preference-mu0": ("d3qn-ec", "preference", "mu = 0"),
+}
+DIAGNOSTICS = {"unsupported_share": 0.1, "physician_probability": 0.5, "mean_greedy_q": 5.0}
+DIAGNOSTICS |= {
+    "mean_logged_q": 4.0,
+    "mean_return": 3.0,
+    "overestimation": 2.0,
+    "action_tv": 0.5,
+    "agreement": 0.5,
+}
+
+
+def seeds_table(mortality: dict[str, tuple[float, float]]) -> pd.DataFrame:
+    """Two seeds per variant with the given true mortality, the same diagnostics for all."""
+    return pd.DataFrame(
+        [
+            {"variant": name, "algo": algo, "reward": reward, "knob": knob, "seed": seed, "mortality": value}
+            | DIAGNOSTICS
+            for name, (algo, reward, knob) in VARIANTS.items()
+            for seed, value in enumerate(mortality[name])
+        ]
+    )
+
+
+def report(tmp_path, mortality):
+    return render(CONFIG, seeds_table(mortality), pd.DataFrame(), REFERENCES, RunFolder(tmp_path), "CMD")
+
+
+def line(text: str, start: str) -> str:
+    (found,) = [row for row in text.splitlines() if row.startswith(start)]
+    return found
+
+
+MORTALITY = {
+    "d3qn-ec-preference": (0.09, 0.11),  # 10%: 5 points below the physician
+    "d3qn-ec-hand": (0.09, 0.11),  # a tie with ours
+    "cql-preference": (0.15, 0.15),  # level with the physician: not below it
+    "cql-hand": (0.18, 0.22),
+    "d3qn-ec-preference-mu0": (0.12, 0.14),
+}
+
+
+def test_the_tables_show_the_seeds_means_and_ranges(tmp_path):
+    text = report(tmp_path, MORTALITY)
+    assert line(text, "| d3qn-ec |") == "| d3qn-ec | **10.0%** (9.0%-11.0%) | **10.0%** (9.0%-11.0%) |"
+    assert line(text, "| cql |") == "| cql | 15.0% (15.0%-15.0%) | 20.0% (18.0%-22.0%) |"
+    assert line(text, "| d3qn-ec-preference-mu0 |") == (
+        "| d3qn-ec-preference-mu0 | mu = 0 | 10.0% | 13.0% | +3.0 points | 12.0%-14.0% | 10.0% | 0.50 | 2.0 |"
+    )
+    assert (
+        "References on the same patients: physician 15.0% [13.0%, 17.0%], no-treatment 40.0% [37.0%, 43.0%]."
+        in text
+    )
+
+
+def test_the_goals_follow_the_numbers_with_a_tie_counted_as_no_worse(tmp_path):
+    text = report(tmp_path, MORTALITY)
+    assert line(text, "| d3qn-ec/preference at least 3 points below") == (
+        "| d3qn-ec/preference at least 3 points below the physician (15.0%) | 10.0% (-5.0 points) | yes |"
+    )
+    assert line(text, "| d3qn-ec/preference no worse than d3qn-ec/hand") == (
+        "| d3qn-ec/preference no worse than d3qn-ec/hand | 10.0% vs 10.0% | yes |"
+    )
+    assert line(text, "| every Q-learner") == (
+        "| every Q-learner at least level with the physician | 1 of 4 variants above 15.0% "
+        "(worst: cql-hand 20.0%) | no |"
+    )
+    near = report(tmp_path, MORTALITY | {"d3qn-ec-preference": (0.12, 0.14), "cql-hand": (0.15, 0.15)})
+    assert line(near, "| d3qn-ec/preference at least 3 points below").endswith("| 13.0% (-2.0 points) | no |")
+    assert line(near, "| d3qn-ec/preference no worse than d3qn-ec/hand").endswith("| 13.0% vs 10.0% | no |")
+    assert line(near, "| every Q-learner").endswith("| 0 of 4 variants above 15.0% | yes |")
+
+
+def test_the_findings_name_the_best_and_what_each_knob_did(tmp_path):
+    text = report(tmp_path, MORTALITY)
+    assert line(text, "- Best variants:") == (
+        "- Best variants: d3qn-ec-preference 10.0%, d3qn-ec-hand 10.0%, d3qn-ec-preference-mu0 13.0% "
+        "(physician 15.0%); 2 of 4 default variants are below the physician."
+    )
+    assert (
+        line(text, "- Reward `hand`:")
+        == "- Reward `hand`: mean over algorithms 15.0%, best d3qn-ec-hand 10.0%."
+    )
+    assert line(text, "- mu = 0") == (
+        "- mu = 0 (d3qn-ec-preference-mu0 against d3qn-ec-preference): +3.0 points, unsupported share 10.0% -> 10.0%."
+    )
