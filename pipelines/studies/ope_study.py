@@ -67,7 +67,7 @@ from sepsis_rl.evaluation.estimators import (
     estimator_weights,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, logged_terms
+from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy, logged_terms
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.base import Policy
@@ -343,14 +343,16 @@ def member_result(
         return stored["result"]
     policy, form = member_policy(member, context), setting.form
     evaluation = evaluate_policy(
-        policy,
-        context.train,
-        context.test,
-        context.pi_b,
-        q_model="fqe",
-        form=form,
-        behaviour_test=context.behaviour_test,
-        model=context.fqe.model_terms(member.name, member.fqe_identity(), policy, form, range(1))[0],
+        EvaluationInput(
+            policy,
+            context.train,
+            context.test,
+            context.pi_b,
+            form=form,
+            q_model="fqe",
+            behaviour_test=context.behaviour_test,
+            model=context.fqe.model_terms(member.name, member.fqe_identity(), policy, form, range(1))[0],
+        )
     )
     # the paper deploys the greedy policy and reports this number for it; policies without Q are left out
     paper = (

@@ -95,42 +95,52 @@ def fqe_model_terms(
     return ModelTerms.from_q(fqe.q_values(test.states), pi_e_test, test.actions)
 
 
-def evaluate_policy(
-    policy: Policy,
-    train: LoggedSteps,
-    test: LoggedSteps,
-    pi_b: np.ndarray,
-    temperature: float = 1.0,
-    q_model: QModel = "fqe",
-    fqe_config: FQEConfig | None = None,
-    seed: int = 0,
-    device: str = "cpu",
-    progress: Callable[..., None] | None = None,
-    form: PolicyForm | None = None,
-    behaviour_train: np.ndarray | None = None,
-    behaviour_test: np.ndarray | None = None,
-    model: ModelTerms | None = None,
-    refits: Sequence[ModelTerms] = (),
-) -> PolicyEvaluation:
-    """`pi_b` [test rows] is the behaviour probability of each logged test action.
+@dataclass(frozen=True)
+class EvaluationInput:
+    """What `evaluate_policy` reads: the policy and the form of it evaluated, the logged splits with
+    the physicians' probabilities, and where Q-hat comes from."""
 
-    `form` is the distribution evaluated (default: softmax at `temperature`); the mixture form
-    reads pi_b(. | s) of every test row (`behaviour_test`, [rows, 25]) and, for FQE, of every
-    training row (`behaviour_train`). With `q_model` fqe, `model` is FQE's terms when already
-    fitted (else FQE is fitted here), and `refits` those of its refits on resampled training stays."""
-    form = form or PolicyForm("softmax", temperature=temperature)
-    pi_e_all = form.probabilities(policy, test.states, behaviour_test)
-    if q_model == "none":
+    policy: Policy
+    train: LoggedSteps  # where FQE is fitted
+    test: LoggedSteps  # the split estimated on
+    pi_b: np.ndarray  # [test rows]: the behaviour probability of each logged test action
+    form: PolicyForm = PolicyForm("softmax")  # pi_e; softmax(Q / 1) is the paper's
+    q_model: QModel = "fqe"
+    # pi_b(. | s) of every test row [rows, 25], which the mixture form reads, and of every training
+    # row, which it reads for FQE
+    behaviour_test: np.ndarray | None = None
+    behaviour_train: np.ndarray | None = None
+    model: ModelTerms | None = None  # q_model fqe: FQE's terms when already fitted, else FQE is fitted here
+    refits: Sequence[ModelTerms] = ()  # the terms of FQE's refits on resampled training stays
+    fqe_config: FQEConfig | None = None  # the FQE fitted here, with `seed` on `device`
+    seed: int = 0
+    device: str = "cpu"
+
+
+def evaluate_policy(inputs: EvaluationInput, progress: Callable[..., None] | None = None) -> PolicyEvaluation:
+    """pi_e, the Q-model's terms and the WDR terms of `inputs.policy` on the test split; `progress`
+    follows an FQE fit."""
+    policy, test, form = inputs.policy, inputs.test, inputs.form
+    pi_e_all = form.probabilities(policy, test.states, inputs.behaviour_test)
+    model = inputs.model
+    if inputs.q_model == "none":
         model = ModelTerms.from_q(np.zeros_like(pi_e_all), pi_e_all, test.actions)
-    elif q_model == "own":
+    elif inputs.q_model == "own":
         q_all = policy.q_values(test.states)
         if q_all is None:
             raise ValueError("q_model 'own' needs a policy with a Q-function")
         model = ModelTerms.from_q(np.asarray(q_all, dtype=np.float64), pi_e_all, test.actions)
     elif model is None:
-        pi_e_train = form.probabilities(policy, train.states, behaviour_train)
+        pi_e_train = form.probabilities(policy, inputs.train.states, inputs.behaviour_train)
         model = fqe_model_terms(
-            train, test, pi_e_train, pi_e_all, fqe_config, seed, device, progress=progress
+            inputs.train,
+            test,
+            pi_e_train,
+            pi_e_all,
+            inputs.fqe_config,
+            inputs.seed,
+            inputs.device,
+            progress=progress,
         )
     pi_e = pi_e_all[np.arange(len(test.actions)), test.actions]
     return PolicyEvaluation(
@@ -138,8 +148,8 @@ def evaluate_policy(
         model.q_hat,
         model.v_hat,
         np.asarray(policy.greedy_action(test.states)),
-        logged_terms(test, pi_e, pi_b, model),
-        tuple(logged_terms(test, pi_e, pi_b, refit) for refit in refits),
+        logged_terms(test, pi_e, inputs.pi_b, model),
+        tuple(logged_terms(test, pi_e, inputs.pi_b, refit) for refit in inputs.refits),
     )
 
 

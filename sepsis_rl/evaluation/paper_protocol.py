@@ -15,7 +15,7 @@ import numpy as np
 from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS
 from sepsis_rl.evaluation.estimators import REWARD_BOUND, wdr
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
+from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy
 from sepsis_rl.policy.base import Policy
 
 PAPER_FORM = PolicyForm("softmax", temperature=1.0)  # the paper's pi_e: softmax(Q)
@@ -35,5 +35,7 @@ def paper_wdr(
     """The paper's number for a policy with a Q-function: WDR on `test` (whose rewards are those the
     policy was trained on) with its own Q and softmax(Q), against `pi_b` of `paper_behaviour`, each
     stay clipped to [-15, 15]."""
-    evaluation = evaluate_policy(policy, train, test, pi_b, q_model="own", form=PAPER_FORM, device=device)
+    evaluation = evaluate_policy(
+        EvaluationInput(policy, train, test, pi_b, form=PAPER_FORM, q_model="own", device=device)
+    )
     return float(wdr(evaluation.terms, clip=REWARD_BOUND)[0])

@@ -35,7 +35,7 @@ from sepsis_rl.evaluation.estimators import (
     wis,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
+from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy
 from sepsis_rl.policy.base import Policy
 
 GREEDY = PolicyForm("greedy")  # the deployed form: what the closed loop and `recommend` give
@@ -83,15 +83,17 @@ class ValidationScorer:
         fqe = None
         if self.selector in ("fqe", "wis-fqe"):
             evaluation = evaluate_policy(
-                policy,
-                self.train,
-                self.val,
-                self.pi_b_,
-                q_model="fqe",
-                form=GREEDY,
-                fqe_config=self.fqe_config,
-                seed=self.seed,
-                device=self.device,
+                EvaluationInput(
+                    policy,
+                    self.train,
+                    self.val,
+                    self.pi_b_,
+                    form=GREEDY,
+                    q_model="fqe",
+                    fqe_config=self.fqe_config,
+                    seed=self.seed,
+                    device=self.device,
+                )
             )
             fqe = float(direct_method(evaluation.terms)[0])
         weights = trajectory_weights(terms)

@@ -5,7 +5,7 @@ import pytest
 
 from sepsis_rl.evaluation.estimators import StepLayout
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy
+from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy
 
 
 class TwoStatePolicy:
@@ -79,15 +79,19 @@ def test_mixture_keeps_every_logged_ratio_at_least_eps():
     behaviour = np.full((8, 25), 1 / 25)
     pi_b = behaviour[np.arange(8), actions]
     mixture = evaluate_policy(
-        TwoStatePolicy(),
-        steps,
-        steps,
-        pi_b,
-        q_model="none",
-        form=PolicyForm("mixture", mixture_eps=0.1),
-        behaviour_test=behaviour,
+        EvaluationInput(
+            TwoStatePolicy(),
+            steps,
+            steps,
+            pi_b,
+            form=PolicyForm("mixture", mixture_eps=0.1),
+            q_model="none",
+            behaviour_test=behaviour,
+        )
     )
-    greedy = evaluate_policy(TwoStatePolicy(), steps, steps, pi_b, q_model="none", form=PolicyForm("greedy"))
+    greedy = evaluate_policy(
+        EvaluationInput(TwoStatePolicy(), steps, steps, pi_b, form=PolicyForm("greedy"), q_model="none")
+    )
     ratios = mixture.terms.ratios[layout.mask]
     assert ratios.min() == pytest.approx(0.1) and ratios.max() == pytest.approx(25 * 0.9 + 0.1)
     assert np.count_nonzero(greedy.terms.ratios[layout.mask] == 0) == 4  # greedy: 0 for every disagreement

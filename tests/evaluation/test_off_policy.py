@@ -17,7 +17,7 @@ from sepsis_rl.evaluation.estimators import (
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FittedQEvaluation
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, fqe_model_terms
+from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy, fqe_model_terms
 
 CLUSTER_ACTIONS = np.array([0, 6, 12, 24])  # the physician's action in each cluster
 
@@ -61,7 +61,7 @@ def test_physician_policy_recovers_the_observed_return():
     test = logged_stays(300, seed=1)
     physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=100)).fit(train.states, train.actions)
     pi_b = behaviour_probabilities(physician, test)
-    result = evaluate_policy(physician, train, test, pi_b, fqe_config=SMALL_FQE)
+    result = evaluate_policy(EvaluationInput(physician, train, test, pi_b, fqe_config=SMALL_FQE))
     terms = result.terms
     observed = observed_value(terms)[0]
     assert np.allclose(terms.ratios, 1.0)  # pi_e is pi_b: every importance ratio is 1
@@ -96,7 +96,7 @@ def test_policy_copying_the_physician_has_weights_near_one():
 
     physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=50)).fit(train.states, train.actions)
     pi_b = behaviour_probabilities(physician, test)
-    result = evaluate_policy(CopyPhysician(), train, test, pi_b, q_model="none")
+    result = evaluate_policy(EvaluationInput(CopyPhysician(), train, test, pi_b, q_model="none"))
     assert np.array_equal(result.greedy_action, test.actions)
     real = result.terms.ratios[result.terms.ratios != 1.0]
     assert real == pytest.approx(1.0, abs=0.03)  # pi_b = 1 / (1 + 24 * floor) on the logged action
@@ -110,7 +110,7 @@ def test_own_q_model_needs_a_q_function():
     train = logged_stays(50, seed=4)
     physician = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=10)).fit(train.states, train.actions)
     with pytest.raises(ValueError, match="Q-function"):
-        evaluate_policy(physician, train, train, np.ones(len(train.actions)), q_model="own")
+        evaluate_policy(EvaluationInput(physician, train, train, np.ones(len(train.actions)), q_model="own"))
 
 
 def test_fqe_refits_vary_the_model_and_given_terms_are_not_refitted(monkeypatch):
@@ -121,7 +121,7 @@ def test_fqe_refits_vary_the_model_and_given_terms_are_not_refitted(monkeypatch)
     pi_e_train, pi_e_test = (form.probabilities(physician, steps.states) for steps in (train, test))
     config = FQEConfig(n_iterations=9, steps_per_iteration=30, hidden=16, batch_size=128)
     fits = [fqe_model_terms(train, test, pi_e_train, pi_e_test, config, refit=refit) for refit in range(3)]
-    fitted_here = evaluate_policy(physician, train, test, pi_b, fqe_config=config, form=form)
+    fitted_here = evaluate_policy(EvaluationInput(physician, train, test, pi_b, form=form, fqe_config=config))
     assert np.array_equal(fitted_here.v_hat, fits[0].v_hat)  # fit 0 is the FQE evaluate_policy fits
     assert not np.allclose(fits[1].v_hat, fits[2].v_hat)  # other stays and seeds: another model
 
@@ -129,7 +129,9 @@ def test_fqe_refits_vary_the_model_and_given_terms_are_not_refitted(monkeypatch)
         raise AssertionError("FQE was fitted although its terms were given")
 
     monkeypatch.setattr(FittedQEvaluation, "fit", no_fit)
-    given = evaluate_policy(physician, train, test, pi_b, form=form, model=fits[0], refits=fits[1:])
+    given = evaluate_policy(
+        EvaluationInput(physician, train, test, pi_b, form=form, model=fits[0], refits=fits[1:])
+    )
     assert direct_method(given.terms)[0] == direct_method(fitted_here.terms)[0]
     assert len(given.refit_terms) == 2
     assert np.array_equal(given.refit_terms[1].v, test.layout.pad(fits[2].v_hat))
