@@ -1,12 +1,11 @@
 """`sepsis-rl cohort`."""
 
 from cli.options import stage_command
-from pipelines.stages.cohort import run_cohort
 from pipelines.stages.config import CohortConfig
 
 cohort = stage_command(
     CohortConfig,
-    run_cohort,
+    "pipelines.stages.cohort:run_cohort",
     section="cohort",
     flags=["patients", "out", "format"],
     doc="""Write a synthetic MIMIC-style cohort (hourly or MIMICtable) from the ground-truth simulator.

@@ -17,7 +17,6 @@ from cli.common import (
     guarded,
 )
 from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
-from pipelines.studies.demo import DEMO_CONFIG, QUICK_CONFIG, DemoConfig, run_demo
 from sepsis_rl.config import build_config
 
 
@@ -37,11 +36,14 @@ def demo(
     config: ConfigOption = None,
     quiet: QuietOption = False,
 ) -> None:
-    """The whole pipeline on the synthetic cohort, ending in a report: preprocess, fit-reward, relabel,
-    train-policy d3qn-ec (preference and hand rewards), evaluate with WDR and ground truth.
+    """The whole pipeline on the synthetic cohort, ending in a report.
+    preprocess, fit-reward, relabel, train-policy d3qn-ec (preference and hand rewards), evaluate
+    with WDR and ground truth.
 
     Stage settings come from pipelines/configs/demo.toml (demo_quick.toml with --quick), or --config.
     """
+    from pipelines.studies.demo import DEMO_CONFIG, QUICK_CONFIG, DemoConfig, run_demo
+
     config_file = config if config is not None else (QUICK_CONFIG if quick else DEMO_CONFIG)
     settings = build_config(DemoConfig, config_file, seed=seed, device=device)
     with RunFolder(run).lock() as folder:  # one writer per run folder

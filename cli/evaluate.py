@@ -2,7 +2,6 @@
 
 from cli.options import Flag, stage_command
 from pipelines.stages.config import EvaluateConfig
-from pipelines.stages.evaluate import run_evaluate
 from sepsis_rl.errors import UserInputError
 
 
@@ -14,7 +13,7 @@ def _n_neighbors(text: str) -> str | int:
 
 evaluate = stage_command(
     EvaluateConfig,
-    run_evaluate,
+    "pipelines.stages.evaluate:run_evaluate",
     section="evaluate",
     flags=[
         Flag("policies", name="--policy"),

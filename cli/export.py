@@ -2,14 +2,13 @@
 
 from cli.options import stage_command
 from pipelines.stages.config import ExportConfig
-from pipelines.stages.export import run_export
 
 export = stage_command(
     ExportConfig,
-    run_export,
+    "pipelines.stages.export:run_export",
     section="export",
     flags=["split", "reward", "format", "out"],
     shared=("run", "config", "quiet"),
-    doc="""Write one split's trajectory table as transitions (observations, actions, rewards,
-    terminals, timeouts) for d3rlpy (ReplayBuffer.load), numpy (.npz) or a spreadsheet (.csv).""",
+    doc="""Write one split's trajectory table as transitions for d3rlpy, numpy (.npz) or a spreadsheet (.csv).
+    Observations, actions, rewards, terminals and timeouts; d3rlpy reads the file with ReplayBuffer.load.""",
 )

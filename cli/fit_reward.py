@@ -2,11 +2,10 @@
 
 from cli.options import stage_command
 from pipelines.stages.config import FitRewardConfig
-from pipelines.stages.fit_reward import run_fit_reward
 
 fit_reward = stage_command(
     FitRewardConfig,
-    run_fit_reward,
+    "pipelines.stages.fit_reward:run_fit_reward",
     section="fit_reward",
     flags=[
         "method",
@@ -21,7 +20,7 @@ fit_reward = stage_command(
         "selection_metric",
         "resume",
     ],
-    doc="""Fit the reward model on DIR/data/train.parquet (early stopping on val): the preference
-    transformer (eqs. 6-10) or RRD. Writes DIR/reward/<method>/; warns when the preference model
-    does not beat the majority baseline on val log-loss or macro-F1.""",
+    doc="""Fit the reward model on DIR/data/train.parquet: the preference transformer (eqs. 6-10) or RRD.
+    Early stopping on val. Writes DIR/reward/<method>/; warns when the preference model does not
+    beat the majority baseline on val log-loss or macro-F1.""",
 )

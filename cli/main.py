@@ -1,49 +1,117 @@
-"""`sepsis-rl`: the command-line entry point. Each command lives in its own module of `cli/`."""
+"""`sepsis-rl`: the command-line entry point. Each command lives in its own module of `cli/`, which
+is imported only when that command is resolved (to run it or to show its help), so `sepsis-rl --help`
+imports no command and `sepsis-rl COMMAND --help` only that command's config model: no torch,
+scikit-learn or matplotlib, which the stages import when they run.
+"""
 
 from __future__ import annotations
 
-import typer
+import pkgutil
+from typing import Any
 
-from cli import (
-    cohort,
-    demo,
-    evaluate,
-    experiment,
-    export,
-    fit_reward,
-    maze,
-    preprocess,
-    recommend,
-    relabel,
-    simulate,
-    status,
-    study,
-    train_policy,
-)
+import click
+import typer
+from typer.core import TyperGroup
+
+# name -> (the command's object in cli/ as "module:attribute", the line the root listing shows). The
+# line is the first line of the command's own help (a test checks), written here so that listing
+# the commands imports none of them.
+COMMANDS = {
+    "preprocess": (
+        "cli.preprocess:preprocess",
+        "Turn a MIMIC-style cohort (hourly or MIMICtable) into 4-hour trajectories, rewards and splits.",
+    ),
+    "fit-reward": (
+        "cli.fit_reward:fit_reward",
+        "Fit the reward model on DIR/data/train.parquet: the preference transformer (eqs. 6-10) or RRD.",
+    ),
+    "relabel": (
+        "cli.relabel:relabel",
+        "Give every step of the run's splits the reward of each fitted model, IRCR and R_ep / T.",
+    ),
+    "train-policy": (
+        "cli.train_policy:train_policy",
+        "Learn a treatment policy offline (d3qn-ec, the paper's learner, and baselines).",
+    ),
+    "evaluate": (
+        "cli.evaluate:evaluate",
+        "Evaluate policies off-policy (WDR, DR, DM, WIS) against a KNN physician policy, with mortality "
+        "and action plots.",
+    ),
+    "maze": (
+        "cli.maze:maze",
+        "PointMaze with episodic reward: SAC online with the preference reward and the baselines.",
+    ),
+    "demo": ("cli.demo:demo", "The whole pipeline on the synthetic cohort, ending in a report."),
+    "cohort": (
+        "cli.cohort:cohort",
+        "Write a synthetic MIMIC-style cohort (hourly or MIMICtable) from the ground-truth simulator.",
+    ),
+    "simulate": (
+        "cli.simulate:simulate",
+        "Closed-loop ground truth: a policy's true mortality on the simulator, as a JSON line.",
+    ),
+    "recommend": (
+        "cli.recommend:recommend",
+        "Recommend doses for new patients with a trained policy and the run's fitted transform.",
+    ),
+    "export": (
+        "cli.export:export",
+        "Write one split's trajectory table as transitions for d3rlpy, numpy (.npz) or a spreadsheet (.csv).",
+    ),
+    "status": (
+        "cli.status:status",
+        "Show the stages a run folder holds, which are stale, and the next command to run.",
+    ),
+    "experiment": (
+        "cli.experiment:app",
+        "The paper's experiments as one resumable grid (local process pool or Ray), and their report.",
+    ),
+    "study": ("cli.study:app", "The studies that regenerate reports/: one command per report."),
+}
+
+
+def load_command(name: str) -> click.Command:
+    """The click command `name` of the root group, its module of `cli/` imported now."""
+    target = pkgutil.resolve_name(COMMANDS[name][0])
+    if isinstance(target, typer.Typer):  # a group: experiment, study
+        return typer.main.get_command(target)
+    single = typer.Typer(rich_markup_mode="rich", add_completion=False)  # of one command: that command
+    single.command(name)(target)
+    return typer.main.get_command(single)
+
+
+class LazyCommands(TyperGroup):
+    """The root group. Its `commands` are stand-ins, a name and the line of COMMANDS each, which are
+    all that listing the commands and suggesting one for a typo read; resolving a command (to run it
+    or to show its own help) loads the real one."""
+
+    def __init__(self, **attrs: Any) -> None:
+        super().__init__(**attrs)
+        self.commands = {name: click.Command(name, help=line) for name, (_, line) in COMMANDS.items()}
+
+    def resolve_command(
+        self, ctx: click.Context, args: list[str]
+    ) -> tuple[str | None, click.Command | None, list[str]]:
+        name, listed, rest = super().resolve_command(ctx, args)
+        return name, load_command(name) if listed is not None else None, rest
+
 
 app = typer.Typer(
     name="sepsis-rl",
-    help="Offline clinical RL with trajectory-preference credit assignment (sepsis, PointMaze).",
+    cls=LazyCommands,
     rich_markup_mode="rich",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
     add_completion=False,
 )
 
-app.command("preprocess")(preprocess.preprocess)
-app.command("fit-reward")(fit_reward.fit_reward)
-app.command("relabel")(relabel.relabel)
-app.command("train-policy")(train_policy.train_policy)
-app.command("evaluate")(evaluate.evaluate)
-app.command("maze")(maze.maze)
-app.command("demo")(demo.demo)
-app.command("cohort")(cohort.cohort)
-app.command("simulate")(simulate.simulate)
-app.command("recommend")(recommend.recommend)
-app.add_typer(experiment.app, name="experiment")
-app.add_typer(study.app, name="study")
-app.command("export")(export.export)
-app.command("status")(status.status)
+
+@app.callback()
+def main() -> None:
+    """Offline clinical RL with trajectory-preference credit assignment (sepsis, PointMaze)."""
+    # typer builds a group only for an app with a callback or registered commands; these are lazy
+
 
 if __name__ == "__main__":
     app()

@@ -5,7 +5,6 @@ from typing import Any
 
 from cli.options import Flag, stage_command
 from pipelines.stages.config import MazeConfig
-from pipelines.stages.maze import run_maze
 
 
 def _seed_is_seeds(values: dict[str, Any], config_file: Path | None) -> dict[str, Any]:
@@ -18,7 +17,7 @@ def _seed_is_seeds(values: dict[str, Any], config_file: Path | None) -> dict[str
 
 maze = stage_command(
     MazeConfig,
-    run_maze,
+    "pipelines.stages.maze:run_maze",
     section="maze",
     flags=[
         Flag("methods", name="--method", parse=str),

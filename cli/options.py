@@ -5,11 +5,15 @@ the field, and the value goes back into the same field through `build_config`.
 
 Every stage command also takes the shared `--run`, `--config` and `--quiet`, and `--seed` and
 `--device` where its config has those fields.
+
+The stage's function is named as `"module:function"` and imported when the command runs, so that a
+command's help needs only its config model (pipelines/stages/config.py), not torch or scikit-learn.
 """
 
 from __future__ import annotations
 
 import inspect
+import pkgutil
 import types
 import typing
 from collections.abc import Callable
@@ -57,7 +61,7 @@ class Flag:
 
 def stage_command(
     model: type[StrictConfig],
-    pipeline: Callable[[Any, RunFolder, bool], Any],
+    pipeline: str,
     *,
     section: str | None,
     flags: list[Flag | str],
@@ -66,7 +70,9 @@ def stage_command(
     shared: tuple[str, ...] | None = None,
     summary: Callable[[Any], None] = echo_summary,
 ) -> Callable[..., None]:
-    """The typer command `options in -> build_config(model) -> pipeline(config, run, quiet) -> summary`.
+    """The typer command `options in -> build_config(model) -> pipeline(config, run, quiet) -> summary`,
+    `pipeline` being `"module:function"` (e.g. `"pipelines.stages.evaluate:run_evaluate"`), imported
+    only when the command runs.
 
     `adjust(values, config_file)` may rewrite the collected field values before the config is built
     (e.g. `--seed N` as short for `--seeds N`). `shared` defaults to `--run`, `--config`, `--quiet`
@@ -109,8 +115,9 @@ def stage_command(
             overrides = adjust(overrides, config_file)
         others = SECTIONS - {section}
         settings = build_config(model, config_file, section=section, other_sections=others, **overrides)
+        run_stage = pkgutil.resolve_name(pipeline)
         with RunFolder(run_dir).lock() as run:  # one writer per run folder
-            summary(pipeline(settings, run, quiet=quiet))
+            summary(run_stage(settings, run, quiet=quiet))
 
     parameters = [_parameter(spec, fields[spec.field]) for spec in specs]
     parameters += [_shared_parameter(name) for name in shared]

@@ -2,11 +2,10 @@
 
 from cli.options import stage_command
 from pipelines.stages.config import RecommendConfig
-from pipelines.stages.recommend import run_recommend
 
 recommend = stage_command(
     RecommendConfig,
-    run_recommend,
+    "pipelines.stages.recommend:run_recommend",
     section="recommend",
     flags=["policy", "input", "format", "columns", "out"],
     doc="""Recommend doses for new patients with a trained policy and the run's fitted transform.

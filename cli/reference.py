@@ -11,10 +11,9 @@ import sys
 from pathlib import Path
 
 import pydantic
-import typer
 from pydantic_core import PydanticUndefined
 
-from cli.main import app
+from cli.main import COMMANDS, load_command
 from pipelines.stages.config import (
     EvaluateConfig,
     FitRewardConfig,
@@ -38,7 +37,6 @@ CONFIG_TABLES = {
 
 
 def render() -> str:
-    group = typer.main.get_command(app)
     lines = [
         "# Command and config reference",
         "",
@@ -47,7 +45,7 @@ def render() -> str:
         "file, with underscores: `--eval-every` is `eval_every`.",
         "",
     ]
-    for name, command in _commands(group, "sepsis-rl"):
+    for name, command in _commands({name: load_command(name) for name in COMMANDS}, "sepsis-rl"):
         lines += [f"## `{name}`", "", _first_paragraph(command.help or ""), ""]
         arguments = [parameter for parameter in command.params if parameter.param_type_name == "argument"]
         lines += [f"Argument `{argument.name.upper()}`: {argument.help}" for argument in arguments]
@@ -66,11 +64,11 @@ def render() -> str:
     return "\n".join(lines).rstrip() + "\n"
 
 
-def _commands(group, prefix: str):
+def _commands(commands, prefix: str):
     """(`sepsis-rl name [sub]`, command) of every command, a group's subcommands in its place."""
-    for name, command in group.commands.items():
+    for name, command in commands.items():
         if hasattr(command, "commands"):
-            yield from _commands(command, f"{prefix} {name}")
+            yield from _commands(command.commands, f"{prefix} {name}")
         else:
             yield f"{prefix} {name}", command
 

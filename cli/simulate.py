@@ -6,7 +6,6 @@ from typing import Any
 from cli.common import echo_summary
 from cli.options import stage_command
 from pipelines.stages.config import SimulateConfig
-from pipelines.stages.simulate import run_simulate
 
 
 def _json_line(summary: dict[str, Any]) -> None:
@@ -15,7 +14,7 @@ def _json_line(summary: dict[str, Any]) -> None:
 
 simulate = stage_command(
     SimulateConfig,
-    run_simulate,
+    "pipelines.stages.simulate:run_simulate",
     section="simulate",
     flags=["policy", "patients", "gamma"],
     summary=_json_line,

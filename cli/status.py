@@ -8,6 +8,7 @@ from pipelines.stages.status import run_status
 
 @guarded
 def status(run: RunOption = DEFAULT_RUN) -> None:
-    """Show the stages a run folder holds (settings, seed, when), which are stale (an input
-    changed after the stage read it) and the next command to run. Reads DIR/manifest.json only."""
+    """Show the stages a run folder holds, which are stale, and the next command to run.
+    Each stage with its settings, seed and time; stale: an input changed after the stage read it.
+    Reads DIR/manifest.json only."""
     echo_summary(run_status(StatusConfig(), RunFolder(run)))

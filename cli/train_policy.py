@@ -4,7 +4,6 @@ from typing import Any
 
 from cli.options import Flag, stage_command
 from pipelines.stages.config import TrainPolicyConfig
-from pipelines.stages.train_policy import run_train_policy
 from sepsis_rl.errors import ParameterError, UserInputError
 
 
@@ -22,7 +21,7 @@ def _one_seed_option(values: dict[str, Any], config_file: Any) -> dict[str, Any]
 
 train_policy = stage_command(
     TrainPolicyConfig,
-    run_train_policy,
+    "pipelines.stages.train_policy:run_train_policy",
     section="train_policy",
     flags=[
         "algo",

@@ -23,7 +23,6 @@ from sepsis_rl.cohort.schema import MAX_STEPS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
 
-PAPER_REPORTS = Path("reports/paper")
 PAPER_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
 PAPER_SCALE = {"stays": 17_898, "reward steps": 30_000, "policy steps": 70_000, "seeds": 10}
 OURS, D3QN_EC = ("d3qn-ec", "preference"), ("d3qn-ec", "hand")
@@ -61,7 +60,7 @@ PAPER_TABLE6 = {
 }
 
 
-def write_paper_report(run: RunFolder, out: Path = PAPER_REPORTS) -> dict[str, Any]:
+def write_paper_report(run: RunFolder, out: Path) -> dict[str, Any]:
     """Read DIR/experiment/{results,curves}.parquet and grid.json; write out/README.md and figures."""
     folder = run.root / "experiment"
     results_path = folder / "results.parquet"

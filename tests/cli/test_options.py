@@ -25,10 +25,24 @@ class Example(StrictConfig):
     seed: int = 0
 
 
+# What each example command runs, set by the test: stage_command takes the stage by name
+# ("module:function", imported when the command runs), so the names below call these.
+STAGES = {}
+
+
+def run_example(config, run, quiet):
+    return STAGES["example"](config, run, quiet)
+
+
+def run_other_stage(config, run, quiet):
+    return STAGES["other_stage"](config, run, quiet)
+
+
 def _app(pipeline):
+    STAGES["example"] = pipeline
     command = stage_command(
         Example,
-        pipeline,
+        f"{__name__}:run_example",
         section="example",
         flags=["algo", "steps", "gamma", "verbose", Flag("inner.k", name="--knn-k")],
         doc="An example stage.",
@@ -117,9 +131,10 @@ def test_a_choice_outside_the_literal_is_refused_by_name(tmp_path):
 def test_one_config_file_serves_several_commands(tmp_path):
     """A file with `[example]` and `[other_stage]` tables: each command reads its own."""
     seen = {}
+    STAGES["other_stage"] = lambda config, run, quiet: seen.update(k=config.k) or {}
     other = stage_command(
         Inner,
-        lambda config, run, quiet: seen.update(k=config.k) or {},
+        f"{__name__}:run_other_stage",
         section="other_stage",
         flags=[],
         doc="x",
