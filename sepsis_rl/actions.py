@@ -33,6 +33,7 @@ class Dose:
     name: str
     unit: str
     decimals: int
+    column: str  # the dose's name in a table, with its unit
 
     def rounded(self, doses: np.ndarray) -> np.ndarray:
         return np.round(np.asarray(doses, dtype=np.float64), self.decimals)
@@ -43,5 +44,5 @@ class Dose:
         return ["none", f"≤{q25}", f"{q25}-{q50}", f"{q50}-{q75}", f">{q75}"]
 
 
-IV_FLUID = Dose("IV fluid", "mL per 4 h", 0)  # whole millilitres
-VASOPRESSOR = Dose("vasopressor", "mcg/kg/min", 2)  # a syringe pump's step of 0.01 mcg/kg/min
+IV_FLUID = Dose("IV fluid", "mL per 4 h", 0, "iv_fluid_ml_per_4h")  # whole millilitres
+VASOPRESSOR = Dose("vasopressor", "mcg/kg/min", 2, "vasopressor_mcg_kg_min")  # a pump's step: 0.01

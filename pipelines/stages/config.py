@@ -297,6 +297,10 @@ class RecommendConfig(StrictConfig):
     columns: Path | None = pydantic.Field(None, description=COLUMNS_DESCRIPTION)
     out: Path = pydantic.Field(description="Recommendations file, .csv or .parquet.")
     device: str = pydantic.Field("cpu", description="Where the policy runs")
+    behaviour: KNNBehaviourConfig = pydantic.Field(
+        KNNBehaviourConfig(),
+        description="The run's KNN physician policy, which gives each recommendation's physician probability.",
+    )
 
 
 class MazeConfig(OnlineConfig):

@@ -60,6 +60,17 @@ def aggregate_to_steps(hourly: pd.DataFrame) -> pd.DataFrame:
     return complete_steps(aggregated.reset_index(), stay_outcomes)
 
 
+def step_start_times(cohort: pd.DataFrame, steps: pd.DataFrame, epoch_seconds: bool) -> pd.Series:
+    """When each step of `steps` (stay, step) begins: its stay's first charttime in `cohort` plus 4 h
+    per step, indexed like `steps`. `epoch_seconds`: the `mimictable` format's charttime (seconds
+    since 1970, read as UTC)."""
+    first = cohort.groupby(STAY_COLUMN)[TIME_COLUMN].min()
+    if epoch_seconds:
+        first = pd.to_datetime(first, unit="s", utc=True)
+    starts = first.reindex(steps[STAY_COLUMN].to_numpy()).set_axis(steps.index)
+    return starts + pd.to_timedelta(steps[STEP_COLUMN] * HOURS_PER_STEP, unit="h")
+
+
 def bloc_index(table: pd.DataFrame) -> np.ndarray:
     """The 4-hour step of each `mimictable` row: bloc - the stay's first bloc."""
     first = table.groupby(STAY_COLUMN, sort=False)[BLOC_COLUMN].transform("min")

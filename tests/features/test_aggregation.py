@@ -1,7 +1,7 @@
 import numpy as np
 import pandas as pd
 
-from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps
+from sepsis_rl.features.aggregation import aggregate_to_steps, blocs_to_steps, step_start_times
 from tests.features.cohort_fixture import hourly_stay
 
 
@@ -57,3 +57,22 @@ def test_mimictable_blocs_become_steps_from_the_first_bloc():
     assert steps["step"].tolist() == [0, 1, 2, 3]
     assert steps["HR"].tolist() == [70, 80, 80, 90]
     assert steps["iv_fluid"].tolist() == [100, 0, 0, 300]
+
+
+def test_a_step_starts_4_hours_per_step_after_the_stays_first_charttime():
+    cohort = pd.DataFrame(
+        {
+            "icustayid": [1, 1, 2],
+            "charttime": pd.to_datetime(["2150-01-01 08:30", "2150-01-01 09:30", "2150-02-01 00:00"]),
+        }
+    )
+    steps = pd.DataFrame({"icustayid": [1, 1, 2], "step": [0, 2, 1]}, index=[5, 6, 7])
+    starts = step_start_times(cohort, steps, epoch_seconds=False)
+    assert starts.index.tolist() == [5, 6, 7]
+    assert (
+        starts.tolist()
+        == pd.to_datetime(["2150-01-01 08:30", "2150-01-01 16:30", "2150-02-01 04:00"]).tolist()
+    )
+    epoch = pd.DataFrame({"icustayid": [1, 1], "charttime": [14_400, 28_800]})  # mimictable: seconds
+    starts = step_start_times(epoch, pd.DataFrame({"icustayid": [1], "step": [3]}), epoch_seconds=True)
+    assert starts.tolist() == [pd.Timestamp("1970-01-01 16:00", tz="UTC")]

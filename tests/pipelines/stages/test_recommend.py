@@ -3,6 +3,7 @@ import json
 import numpy as np
 import pandas as pd
 import pytest
+from sklearn.neighbors import NearestNeighbors
 from typer.testing import CliRunner
 
 from cli.main import app
@@ -38,6 +39,8 @@ def trained(tmp_path_factory):
 def test_recommendations_per_stay_and_step(trained, tmp_path, suffix):
     run, policy_folder, new_patients = trained
     out = tmp_path / f"recommendations{suffix}"
+    settings = tmp_path / "recommend.toml"
+    settings.write_text("[recommend.behaviour]\nn_neighbors = 5\n")
     result = CliRunner().invoke(
         app,
         [
@@ -50,11 +53,13 @@ def test_recommendations_per_stay_and_step(trained, tmp_path, suffix):
             str(new_patients),
             "--out",
             str(out),
+            "--config",
+            str(settings),
             "--quiet",
         ],
     )
     assert result.exit_code == 0, result.output
-    table = pd.read_csv(out) if suffix == ".csv" else pd.read_parquet(out)
+    table = pd.read_csv(out, parse_dates=["block_start"]) if suffix == ".csv" else pd.read_parquet(out)
     transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
     expected = transform.transform(aggregate_to_steps(read_hourly(new_patients)))
     assert table[["icustayid", "step"]].values.tolist() == expected[["icustayid", "step"]].values.tolist()
@@ -66,15 +71,44 @@ def test_recommendations_per_stay_and_step(trained, tmp_path, suffix):
     assert (
         table["recommended_action"] == 5 * table["recommended_iv_bin"] + table["recommended_vaso_bin"]
     ).all()
-    np.testing.assert_allclose(
-        table["recommended_iv_fluid"], transform.iv_bin_median[table["recommended_iv_bin"]]
+    # doses in their units, to whole mL and to 0.01 mcg/kg/min
+    np.testing.assert_array_equal(
+        table["recommended_iv_fluid_ml_per_4h"],
+        np.round(transform.iv_bin_median[table["recommended_iv_bin"]]),
     )
-    np.testing.assert_allclose(
-        table["recommended_vaso_dose"], transform.vaso_bin_median[table["recommended_vaso_bin"]]
+    np.testing.assert_array_equal(
+        table["recommended_vasopressor_mcg_kg_min"],
+        np.round(transform.vaso_bin_median[table["recommended_vaso_bin"]], 2),
     )
     assert table["physician_action"].tolist() == expected["action"].tolist()
-    np.testing.assert_allclose(table["physician_iv_fluid"], expected["iv_fluid"])
+    np.testing.assert_array_equal(table["physician_iv_fluid_ml_per_4h"], np.round(expected["iv_fluid"]))
+    np.testing.assert_array_equal(
+        table["physician_vasopressor_mcg_kg_min"], np.round(expected["vaso_dose"], 2)
+    )
+    # each block starts 4 h after the one before, from the stay's first charttime
+    hourly = read_hourly(new_patients)
+    first = hourly.groupby("icustayid")["charttime"].min()
+    starts = first[table["icustayid"]].to_numpy() + pd.to_timedelta(4 * table["step"], unit="h").to_numpy()
+    assert (pd.to_datetime(table["block_start"]).dt.tz_localize(None).to_numpy() == starts).all()
+    # the physicians' probability and the support flag, from the 5 nearest training states
+    train = pd.read_parquet(run.split("train"))
+    search = NearestNeighbors(n_neighbors=5).fit(train[transform.state_columns].to_numpy(np.float32))
+    neighbours = search.kneighbors(
+        expected[transform.state_columns].to_numpy(np.float32), return_distance=False
+    )
+    counts = np.stack([np.bincount(row, minlength=25) for row in train["action"].to_numpy()[neighbours]])
+    floored = np.maximum(counts / 5, 1e-3)
+    rows = np.arange(len(table)), table["recommended_action"].to_numpy()
+    np.testing.assert_allclose(
+        table["physician_probability"], np.round((floored / floored.sum(1, keepdims=True))[rows], 3)
+    )
+    within = (counts[rows] > 0) & (counts[rows] >= policy.config.support_threshold * counts.max(1))
+    assert policy.config.support_threshold == 0.3
+    assert table["support"].tolist() == [
+        "within what physicians did" if supported else "outside what physicians did" for supported in within
+    ]
     assert f"steps: {len(expected)}" in result.output
+    assert f"outside what physicians did: {np.mean(~within):.1%}" in result.output
 
 
 def test_bad_inputs_are_one_line_and_exit_2(trained, tmp_path):
@@ -129,4 +163,9 @@ def test_mimictable_input(trained, tmp_path):
     transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
     expected = transform.transform(blocs_to_steps(read_mimictable(path)))
     assert table["physician_action"].tolist() == expected["action"].tolist()
-    np.testing.assert_allclose(table["physician_iv_fluid"], [0, 250, 500, 100, 0])
+    np.testing.assert_allclose(table["physician_iv_fluid_ml_per_4h"], [0, 250, 500, 100, 0])
+    # charttime in epoch seconds: each stay's first bloc, then 4 h a step
+    seconds = [7_014_400 + 14_400 * step for step in range(3)] + [
+        7_057_600 + 14_400 * step for step in range(2)
+    ]
+    assert table["block_start"].tolist() == pd.to_datetime(seconds, unit="s", utc=True).tolist()
