@@ -7,14 +7,15 @@ WDR, one FQE fit, the whole first `run_evaluate` of one saved D3QN policy (k cho
 val, test and train, FQE and its refits, bootstrap, figures, report), a second `run_evaluate` of
 another policy on the same run (pi_b from the run's cache; its FQE fits are new), the same without
 refits (a third policy), and a re-evaluation of the second policy under another report name (every
-FQE fit from the cache). Prints a table and writes reports/benchmarks/evaluate.md.
+FQE fit from the cache). Prints a table and writes reports/benchmarks/evaluate.md (or --out).
 
-    .venv/bin/python benchmarks/evaluate.py
+    .venv/bin/python benchmarks/evaluate.py [--train 200000] [--val 25000] [--test 50000]
+        [--fqe-iterations 24] [--fqe-steps 300]
 """
 
 from __future__ import annotations
 
-import os
+import argparse
 import platform
 import sys
 import tempfile
@@ -24,17 +25,19 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
+from machine import load_note
 
 from pipelines.run.artifacts import RunFolder, write_text
 from pipelines.stages.config import EvaluateConfig
-from pipelines.stages.evaluate import logged_steps, run_evaluate
+from pipelines.stages.evaluate import run_evaluate
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import StepLayout, logged_steps, transitions_from_table
 from sepsis_rl.evaluation.behaviour import KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
-from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout, wdr
+from sepsis_rl.evaluation.estimators import OffPolicyTerms, wdr
 from sepsis_rl.evaluation.off_policy import fqe_model_terms
 from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
-from sepsis_rl.policy.replay import transitions_from_table
 
 N_STATES = 45
 # seconds, issues 6 and 12; the second evaluate's goal is also the yardstick of the rows that show
@@ -76,12 +79,26 @@ def timed(work):
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--train", type=int, default=200_000, help="train transitions")
+    parser.add_argument("--val", type=int, default=25_000, help="val transitions")
+    parser.add_argument("--test", type=int, default=50_000, help="test transitions")
+    parser.add_argument("--fqe-iterations", type=int, default=FQEConfig().n_iterations)
+    parser.add_argument(
+        "--fqe-steps", type=int, default=FQEConfig().steps_per_iteration, help="per iteration"
+    )
+    parser.add_argument("--out", type=Path, default=Path("reports/benchmarks/evaluate.md"))
+    args = parser.parse_args()
+    fqe = FQEConfig(n_iterations=args.fqe_iterations, steps_per_iteration=args.fqe_steps)
     torch.set_num_threads(1)
-    train = trajectory_table(200_000, seed=0, first_stay=0)
-    val = trajectory_table(25_000, seed=3, first_stay=2 * 10**6)
-    test = trajectory_table(50_000, seed=1, first_stay=10**6)
-    state_columns = [column for column in train.columns if column.startswith("s_")]
-    train_states, test_states = train[state_columns].to_numpy(), test[state_columns].to_numpy()
+    train = trajectory_table(args.train, seed=0, first_stay=0)
+    val = trajectory_table(args.val, seed=3, first_stay=2 * 10**6)
+    test = trajectory_table(args.test, seed=1, first_stay=10**6)
+    train_table, test_table = (
+        validate_trajectories(frame, name, ["reward_terminal"])
+        for frame, name in ((train, "train"), (test, "test"))
+    )
+    train_states, test_states = train_table.states(), test_table.states()
     rows = np.arange(len(test))
 
     paper_knn = KNNBehaviourPolicy(KNNBehaviourConfig(n_neighbors=300))
@@ -100,12 +117,9 @@ def main() -> None:
         rng.normal(size=len(test)),
     )
     bootstrap_seconds, _ = timed(lambda: bootstrap(lambda counts: wdr(terms, counts), layout.shape[0], 1000))
-    train_steps, test_steps = (
-        logged_steps(frame, Path(name), state_columns, "reward_terminal")
-        for frame, name in ((train, "train"), (test, "test"))
-    )
+    train_steps, test_steps = (logged_steps(table, "reward_terminal") for table in (train_table, test_table))
     uniform = (np.full((len(frame), 25), 1 / 25) for frame in (train, test))
-    fqe_seconds, _ = timed(lambda: fqe_model_terms(train_steps, test_steps, *uniform, FQEConfig()))
+    fqe_seconds, _ = timed(lambda: fqe_model_terms(train_steps, test_steps, *uniform, fqe))
 
     with tempfile.TemporaryDirectory() as root:
         run = RunFolder(Path(root))
@@ -114,10 +128,10 @@ def main() -> None:
         val.to_parquet(run.split("val"))
         test.to_parquet(run.split("test"))
         learner = D3QN(D3QNConfig(steps=200, checkpoint_every=0), seeds=(0, 1, 2))
-        learner.fit(transitions_from_table(train, state_columns, "terminal"))
+        learner.fit(transitions_from_table(train_table, "terminal"))
         for policy in learner.split():
             policy.save(run.policies / f"d3qn-terminal-s{policy.seed}")
-        first = EvaluateConfig(policies=["d3qn-terminal-s0"], device="cpu", name="first")
+        first = EvaluateConfig(policies=["d3qn-terminal-s0"], device="cpu", name="first", fqe=fqe)
         evaluate_seconds, _ = timed(lambda: run_evaluate(first, run, quiet=True))
         second = first.model_copy(update={"policies": ["d3qn-terminal-s1"], "name": "second"})
         second_seconds, _ = timed(lambda: run_evaluate(second, run, quiet=True))
@@ -142,7 +156,7 @@ def main() -> None:
     labels = {
         "knn": "KNN physician policy (k = 300): fit on train, pi_b of every test state",
         "bootstrap": f"patient bootstrap of WDR, 1,000 resamples of {layout.shape[0]} test stays",
-        "fqe": "one FQE fit on train (24 iterations x 300 steps), read on test",
+        "fqe": f"one FQE fit on train ({fqe.n_iterations} iterations x {fqe.steps_per_iteration} steps), read on test",
         "evaluate": f"first run_evaluate, one D3QN policy (k on val, KNN of val, test and train, 1 + {refits} FQE fits, "
         "bootstrap, report)",
         "second": f"second run_evaluate, another D3QN policy on the same run (pi_b cached, 1 + {refits} new FQE fits)",
@@ -162,21 +176,21 @@ def main() -> None:
         [
             "# Benchmark: evaluate",
             "",
-            "Regenerate: `.venv/bin/python benchmarks/evaluate.py`",
+            f"Regenerate: `.venv/bin/python benchmarks/evaluate.py --train {args.train} --val {args.val} "
+            f"--test {args.test} --fqe-iterations {fqe.n_iterations} --fqe-steps {fqe.steps_per_iteration}`",
             "",
             f"Synthetic trajectory tables: {len(train)} train / {len(test)} test transitions "
             f"({train['icustayid'].nunique()} / {layout.shape[0]} stays), {N_STATES} state columns.",
             f"Machine: {platform.processor() or platform.machine()}, torch threads 1, Python {sys.version.split()[0]}.",
-            f"1-minute load average {os.getloadavg()[0]:.1f} at the end (above the core count, other jobs shared",
-            "the machine and the wall times are pessimistic); CPU s counts this process's threads. The KNN query",
-            "is a brute-force search (about 50k x 200k x 45 multiply-adds) on every core.",
+            f"{load_note('at the end')}; CPU s counts this process's threads. The KNN query is a brute-force",
+            f"search (about {len(test) // 1000}k x {len(train) // 1000}k x {N_STATES} multiply-adds) on every core.",
             "",
             *table,
             "",
         ]
     )
     print(text)
-    write_text(Path("reports/benchmarks/evaluate.md"), text)
+    write_text(args.out, text)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@ double-DQN loop and, where installed in a separate virtualenv, d3rlpy's DoubleDQ
 250,000 transitions (48 features, 25 actions), network width (128) and batch (32); and 10
 vectorised seeds against one.
 
-    .venv/bin/python benchmarks/policy.py [--steps 3000] [--d3rlpy-python /tmp/d3rlpy-venv/bin/python]
+    .venv/bin/python benchmarks/policy.py [--steps 3000] [--transitions 250000] [--d3rlpy-python PYTHON]
                                           [--full-run]   # also times the full 70,000 steps of d3qn-ec
 
 Prints a table and writes it to reports/benchmarks/policy.md. One torch thread throughout. Rates are
@@ -27,10 +27,9 @@ import torch
 from synthetic_data import synthetic_transitions
 from torch import nn
 
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.d3qn import D3QN
-from sepsis_rl.policy.d3qn_ec import D3QNEC
-from sepsis_rl.policy.d3qn_ec import episodic_memory_values
-from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.policy.d3qn_ec import D3QNEC, episodic_memory_values
 
 N_TRANSITIONS, STATE_DIM, N_ACTIONS, HIDDEN, BATCH, STAY_LENGTH = 250_000, 48, 25, 128, 32, 18
 REPORT = Path("reports/benchmarks/policy.md")
@@ -136,6 +135,10 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3000, help="gradient steps per measurement")
     parser.add_argument("--repeats", type=int, default=3, help="measurements per method (median reported)")
     parser.add_argument(
+        "--transitions", type=int, default=N_TRANSITIONS, help="synthetic transitions to train on"
+    )
+    parser.add_argument("--out", type=Path, default=REPORT, help="the report to write")
+    parser.add_argument(
         "--d3rlpy-python", default=None, help="python of a venv with d3rlpy 2.8.1 + torch 2.13"
     )
     parser.add_argument(
@@ -147,10 +150,10 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(1)
     if args.compile_seconds:
-        print(compile_seconds(synthetic_transitions(N_TRANSITIONS, STATE_DIM, STAY_LENGTH)))
+        print(compile_seconds(synthetic_transitions(args.transitions, STATE_DIM, STAY_LENGTH)))
         return
     load_at_start = os.getloadavg()
-    transitions = synthetic_transitions(N_TRANSITIONS, STATE_DIM, STAY_LENGTH)
+    transitions = synthetic_transitions(args.transitions, STATE_DIM, STAY_LENGTH)
     methods = {
         "plain PyTorch double DQN": None,
         "d3qn, eager": (D3QN, "off"),
@@ -208,7 +211,7 @@ def main() -> None:
         "# Policy learning benchmark",
         "",
         f"`.venv/bin/python benchmarks/policy.py {' '.join(sys.argv[1:])}` on {platform.machine()}, "
-        f"torch {torch.__version__}, one torch thread, {N_TRANSITIONS:,} transitions x {STATE_DIM} features, "
+        f"torch {torch.__version__}, one torch thread, {args.transitions:,} transitions x {STATE_DIM} features, "
         f"{N_ACTIONS} actions, hidden {HIDDEN}, batch {BATCH}; median of {args.repeats} interleaved runs of "
         f"{args.steps:,} steps.",
         "Measured on the 2 shared cores while other jobs were running: absolute",
@@ -255,8 +258,8 @@ def main() -> None:
         f"{seed_rates['off', 1] / seed_rates['on', 10]:.2f}x |",
     ]
     text = "\n".join(lines) + "\n"
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(text)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
     print(text)
 
 

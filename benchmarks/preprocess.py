@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sepsis_rl.cohort.schema import FEATURE_COLUMNS
+from sepsis_rl.data.schema import FEATURE_COLUMNS
 from sepsis_rl.features.transform import CLIP_BOUNDS
 
 REPORT = Path("reports/benchmarks/preprocess.md")
@@ -69,7 +69,9 @@ def make_hourly_cohort(n_stays: int, seed: int = 0) -> pd.DataFrame:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stays", type=int, default=17898)
-    stays = parser.parse_args().stays
+    parser.add_argument("--out", type=Path, default=REPORT, help="the report to write")
+    arguments = parser.parse_args()
+    stays = arguments.stays
     with tempfile.TemporaryDirectory() as folder:
         cohort_path = Path(folder) / "cohort.parquet"
         cohort = make_hourly_cohort(stays)
@@ -113,8 +115,8 @@ def main() -> None:
         ]
     )
     print(text)
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(text)
+    arguments.out.parent.mkdir(parents=True, exist_ok=True)
+    arguments.out.write_text(text)
 
 
 if __name__ == "__main__":

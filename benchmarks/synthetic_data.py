@@ -4,7 +4,7 @@ length, a terminal +-15 (imported by the benchmark scripts beside it)."""
 import numpy as np
 
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.data.views import Transitions
 
 
 def synthetic_transitions(n_transitions: int, state_dim: int, stay_length: int, seed: int = 0) -> Transitions:

@@ -35,7 +35,7 @@ import torch
 from synthetic_data import synthetic_transitions
 
 import sepsis_rl.policy.registry
-from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.trainer import Trainer
 
 BASELINE = "6dd1ad5"  # the last commit before the trainer was split into policy, trainer and compiled step
@@ -143,6 +143,7 @@ def main() -> None:
     parser.add_argument("--blocks", type=int, default=30, help="alternating blocks of the step alone")
     parser.add_argument("--seeds", type=int, default=3, help="stacked seeds (train-policy --seeds 0,1,2)")
     parser.add_argument("--baseline", default=BASELINE, help="the commit whose trainer is the old one")
+    parser.add_argument("--out", type=Path, default=REPORT, help="the report to write")
     args = parser.parse_args()
     torch.set_num_threads(1)
     transitions, seeds = synthetic_transitions(N_TRANSITIONS, STATE_DIM, STAY_LENGTH), list(range(args.seeds))
@@ -234,8 +235,8 @@ def main() -> None:
         ],
         "",
     ]
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text("\n".join(lines))
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text("\n".join(lines))
     print("\n".join(lines))
 
 

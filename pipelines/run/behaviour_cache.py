@@ -17,6 +17,7 @@ import numpy as np
 from pipelines.run.artifacts import RunFolder
 from pipelines.run.progress import progress_bar
 from pipelines.run.run_cache import cache_key, cached_arrays
+from sepsis_rl.data.views import LoggedSteps
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.behaviour import (
     KNNBehaviourPolicy,
@@ -25,7 +26,6 @@ from sepsis_rl.evaluation.behaviour import (
     select_n_neighbors,
 )
 from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS, KNNBehaviourConfig
-from sepsis_rl.evaluation.off_policy import LoggedSteps
 
 CACHE_FORMAT = 1  # bump when what the cache holds changes meaning
 

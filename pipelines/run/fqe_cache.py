@@ -27,10 +27,11 @@ from pipelines.run.artifacts import RunFolder, file_sha256
 from pipelines.run.behaviour_cache import RunPhysician
 from pipelines.run.progress import progress_bar
 from pipelines.run.run_cache import cache_key, cached_arrays
+from sepsis_rl.data.views import LoggedSteps
 from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.estimators import GAMMA
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import LoggedSteps, ModelTerms, fqe_model_terms
+from sepsis_rl.evaluation.off_policy import ModelTerms, fqe_model_terms
 from sepsis_rl.policy.base import Policy
 
 CACHE_FORMAT = 1  # bump when what the cache holds changes meaning

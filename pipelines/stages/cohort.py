@@ -14,7 +14,8 @@ import pandas as pd
 from pipelines.run.artifacts import RunFolder, record_stage, write_table
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import CohortConfig
-from sepsis_rl.cohort.schema import (
+from sepsis_rl.cohort.simulator import generate_cohort
+from sepsis_rl.data.schema import (
     BLOC_COLUMN,
     FEATURE_COLUMNS,
     HOURS_PER_STEP,
@@ -26,7 +27,6 @@ from sepsis_rl.cohort.schema import (
     URINE_COLUMN,
     VASO_DOSE_COLUMN,
 )
-from sepsis_rl.cohort.simulator import generate_cohort
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps
 

@@ -18,7 +18,6 @@ Every stay ends with its outcome (the +-15 of the terminal reward), so `terminal
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -27,11 +26,11 @@ import pandas as pd
 
 from pipelines.run.artifacts import RunFolder, record_stage, write_table
 from pipelines.stages.config import ExportConfig
-from sepsis_rl.actions import N_ACTIONS
+from sepsis_rl.data.schema import reward_column
+from sepsis_rl.data.table import read_trajectories
+from sepsis_rl.data.views import Transitions, transitions_from_table
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.files import atomic_path
-from sepsis_rl.policy.replay import Transitions, reward_column, transitions_from_table
 
 D3RLPY_DATASET_VERSION = "2.1"  # d3rlpy.dataset.io.DATASET_VERSION of d3rlpy 2.x
 
@@ -40,12 +39,11 @@ def run_export(config: ExportConfig, run: RunFolder, quiet: bool = False) -> dic
     """Read the split's table, build its transitions, write them in the chosen format."""
     export_format = config.resolved_format
     path = trajectory_table(run, config.split, config.reward)
-    frame = pd.read_parquet(path)
-    transform = CohortTransform.from_dict(json.loads(run.require(run.transform, "preprocess").read_text()))
-    transitions = transitions_from_table(frame, transform.state_columns, config.reward, N_ACTIONS, str(path))
+    table = read_trajectories(path, [reward_column(config.reward)])
+    transitions = transitions_from_table(table, config.reward)
     writer = {"d3rlpy": write_d3rlpy, "npz": write_npz, "csv": write_csv}[export_format]
-    writer(config.out, transitions, transform.state_columns, frame["step"].to_numpy())
-    record_stage(run, "export", config, None, inputs=[path, run.transform], outputs=[config.out])
+    writer(config.out, transitions, table.state_columns, table.frame["step"].to_numpy())
+    record_stage(run, "export", config, None, inputs=[path], outputs=[config.out])
     return {
         "transitions": len(transitions),
         "stays": int(transitions.dones.sum()),

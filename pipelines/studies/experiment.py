@@ -52,7 +52,7 @@ from pipelines.stages.config import (
     RewardName,
     TrainPolicyConfig,
 )
-from pipelines.stages.evaluate import logged_steps, paper_protocol, run_evaluate
+from pipelines.stages.evaluate import paper_protocol, run_evaluate
 from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.relabel import run_relabel
@@ -61,6 +61,8 @@ from pipelines.studies.executors import LocalExecutor, RayExecutor
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.table import read_trajectories
+from sepsis_rl.data.views import logged_steps
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_counts
 from sepsis_rl.features.transform import CohortTransform
@@ -314,13 +316,11 @@ def _training_curve(job: CellJob, run: RunFolder, folder: Path) -> list[dict[str
     """Figure 7: each checkpoint's WDR as the paper computed it (its own Q, the learned reward) and
     its true mortality (greedy, on `curve_patients` new patients)."""
     transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
-    state_columns = transform.state_columns
-    steps = {
-        split: logged_steps(
-            pd.read_parquet(run.split(split)), run.split(split), state_columns, "reward_terminal"
-        )
-        for split in ("train", "val", "test")
+    tables = {
+        split: read_trajectories(run.split(split), ["reward_terminal"]) for split in ("train", "val", "test")
     }
+    state_columns = tables["train"].state_columns
+    steps = {split: logged_steps(table, "reward_terminal") for split, table in tables.items()}
     physician = fit_run_physician(run, steps["train"], steps["val"], job.evaluate.behaviour)
     checkpoints = sorted((folder / "checkpoints").glob("step-*"), key=lambda path: int(path.name[5:]))
     policies = {checkpoint: load_policy(checkpoint) for checkpoint in checkpoints}
@@ -508,14 +508,9 @@ def _store_failure(job: CellJob, error: str) -> None:
 def _cache_physician(evaluate: EvaluateConfig, run: RunFolder, quiet: bool) -> None:
     """The KNN physician's neighbour counts of every split a cell's evaluate reads, searched once
     here rather than by the first cells at the same time."""
-    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
+    reward = f"reward_{evaluate.eval_reward}"
     steps = {
-        split: logged_steps(
-            pd.read_parquet(run.split(split)),
-            run.split(split),
-            transform.state_columns,
-            f"reward_{evaluate.eval_reward}",
-        )
+        split: logged_steps(read_trajectories(run.split(split), [reward]), reward)
         for split in ("train", "val", "test")
     }
     physician = fit_run_physician(run, steps["train"], steps["val"], evaluate.behaviour, quiet=quiet)

@@ -51,10 +51,12 @@ from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
-from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, logged_steps, paper_protocol
+from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
 from pipelines.studies.resumable import settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.table import read_trajectories, require_state_columns
+from sepsis_rl.data.views import LoggedSteps, logged_steps
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
@@ -67,7 +69,7 @@ from sepsis_rl.evaluation.estimators import (
     estimator_weights,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy, logged_terms
+from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy, logged_terms
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.base import Policy
@@ -250,9 +252,10 @@ def load_context(config: OPEStudyConfig, run: RunFolder, quiet: bool) -> StudyCo
     """The splits on the outcome reward, the KNN physician (searched once per run and split, cached)."""
     device = str(resolve_device(config.device))
     paths = {split: run.require(run.split(split), "preprocess") for split in ("train", "val", "test")}
-    frames = {split: pd.read_parquet(path) for split, path in paths.items()}
-    state_columns = [column for column in frames["train"].columns if column.startswith("s_")]
-    steps = {split: logged_steps(frames[split], paths[split], state_columns, EVAL_REWARD) for split in paths}
+    tables = {split: read_trajectories(path, [EVAL_REWARD]) for split, path in paths.items()}
+    state_columns = tables["train"].state_columns
+    require_state_columns([tables["val"], tables["test"]], state_columns, tables["train"].source)
+    steps = {split: logged_steps(table, EVAL_REWARD) for split, table in tables.items()}
     physician = fit_run_physician(run, steps["train"], steps["val"], config.behaviour, device, quiet)
     mixture = any(setting.form.needs_behaviour for setting in config.forms)
     fqe = RunFQE(
@@ -635,16 +638,9 @@ def _truth_check(table: pd.DataFrame, run: RunFolder, config: OPEStudyConfig) ->
     )
 
 
-def render(
-    config: OPEStudyConfig,
-    context: StudyContext,
-    members: list[Member],
-    table: pd.DataFrame,
-    metrics: pd.DataFrame,
-    figures: list[Path],
-    out: Path,
-    command: str,
-) -> str:
+def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
+    """The report's verdict from the metric table alone: the recommended estimator and form, the goals
+    it meets and misses, what each other estimator reaches, and `evaluate`'s defaults against it."""
     best = recommendation(metrics)
     defaults = EvaluateConfig()
     default_estimator = defaults.headline_estimator + (
@@ -653,17 +649,7 @@ def render(
     default_row = metrics[
         (metrics["form"] == defaults.form.describe()) & (metrics["estimator"] == default_estimator)
     ]
-    kinds = pd.Series([member.kind for member in members]).value_counts()
-    selection = context.physician.selection
-    truth_se = table["true_return_se"].median()
-    mortality_se = 100 * np.sqrt(
-        table["true_mortality"].median() * (1 - table["true_mortality"].median()) / config.rollout_patients
-    )
     lines = [
-        "# Off-policy evaluation against the truth: which estimator and form to trust",
-        "",
-        f"Regenerate: `{command}`",
-        "",
         f"Recommended: {LABELS[best['estimator']]}, {best['form']}: {_reaches(best)}",
         "",
         _goal_verdicts(best),
@@ -692,6 +678,32 @@ def render(
                 else f"the study recommends {LABELS[best['estimator']]}, {best['form']} instead."
             ),
         ]
+    return lines
+
+
+def render(
+    config: OPEStudyConfig,
+    context: StudyContext,
+    members: list[Member],
+    table: pd.DataFrame,
+    metrics: pd.DataFrame,
+    figures: list[Path],
+    out: Path,
+    command: str,
+) -> str:
+    kinds = pd.Series([member.kind for member in members]).value_counts()
+    selection = context.physician.selection
+    truth_se = table["true_return_se"].median()
+    mortality_se = 100 * np.sqrt(
+        table["true_mortality"].median() * (1 - table["true_mortality"].median()) / config.rollout_patients
+    )
+    lines = [
+        "# Off-policy evaluation against the truth: which estimator and form to trust",
+        "",
+        f"Regenerate: `{command}`",
+        "",
+        *recommendation_markdown(metrics),
+    ]
     lines += [
         "",
         "## Setup",

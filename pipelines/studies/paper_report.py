@@ -19,7 +19,7 @@ import pandas as pd
 
 from pipelines.run.artifacts import RunFolder, save_figure, write_text
 from pipelines.studies.experiment import ExperimentConfig, GridPlan, grid_cells
-from sepsis_rl.cohort.schema import MAX_STEPS
+from sepsis_rl.data.schema import MAX_STEPS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
 

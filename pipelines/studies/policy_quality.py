@@ -37,7 +37,6 @@ from pipelines.run.artifacts import (
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import FitRewardConfig, PreprocessConfig, RelabelConfig, TrainPolicyConfig
-from pipelines.stages.evaluate import logged_steps
 from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.relabel import run_relabel
@@ -45,13 +44,16 @@ from pipelines.stages.train_policy import policy_name, run_train_policy
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.schema import reward_column
+from sepsis_rl.data.table import read_trajectories
+from sepsis_rl.data.views import logged_steps
 from sepsis_rl.evaluation.config import KNNBehaviourConfig, Selector
-from sepsis_rl.evaluation.diagnostics import diagnose, returns_to_go
+from sepsis_rl.evaluation.diagnostics import diagnose
+from sepsis_rl.evaluation.estimators import GAMMA
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.ensemble import SeedEnsemble
 from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.policy.registry import ALGORITHMS, load_policy
-from sepsis_rl.policy.replay import reward_column
 from sepsis_rl.policy.trainer import GradientLearner
 
 REFERENCES = ("physician", "observation rule", "no-treatment", "oracle")
@@ -189,16 +191,12 @@ class _DiagnosticContext:
     """The test split and the KNN pi_b of its states (fitted on train, k by val), computed once."""
 
     def __init__(self, run: RunFolder, transform: CohortTransform) -> None:
-        self.frame = pd.read_parquet(run.split("test", relabelled=True))
-        steps = {
-            name: logged_steps(
-                pd.read_parquet(run.split(name, relabelled=True)),
-                run.split(name),
-                transform.state_columns,
-                "reward_terminal",
-            )
+        tables = {
+            name: read_trajectories(run.split(name, relabelled=True), ["reward_terminal"])
             for name in ("train", "val", "test")
         }
+        self.frame = tables["test"].frame
+        steps = {name: logged_steps(table, "reward_terminal") for name, table in tables.items()}
         physician = fit_run_physician(run, steps["train"], steps["val"], KNNBehaviourConfig())
         self.states, self.actions = steps["test"].states, steps["test"].actions
         self.pi_b = physician.probabilities("test", steps["test"])
@@ -206,7 +204,7 @@ class _DiagnosticContext:
 
     def diagnose(self, policy, reward: str) -> dict[str, Any]:
         """On the test split, with the logged stays' returns on the policy's own reward."""
-        returns = returns_to_go(self.frame[reward_column(reward)].to_numpy(np.float64), self.layout)
+        returns = self.layout.returns_to_go(self.frame[reward_column(reward)].to_numpy(np.float64), GAMMA)
         return diagnose(policy, self.states, self.actions, returns, self.pi_b).to_dict()
 
 

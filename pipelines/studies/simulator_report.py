@@ -18,8 +18,8 @@ import pandas as pd
 from pipelines.run.artifacts import save_figure, write_text
 from pipelines.studies.config import SimulatorReportConfig
 from sepsis_rl.actions import N_BINS
-from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
 from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, rollout
+from sepsis_rl.data.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import LOG_OFFSET, CohortTransform, TransformConfig
 from sepsis_rl.policy.reference import ObservationRule

@@ -36,8 +36,8 @@ from gymnasium.vector.utils import batch_space
 
 from sepsis_rl.actions import N_ACTIONS, bins_of
 from sepsis_rl.cohort import physiology
-from sepsis_rl.cohort.schema import STAY_COLUMN
 from sepsis_rl.cohort.simulator import ClosedLoop, generate_cohort, latest_steps
+from sepsis_rl.data.schema import STAY_COLUMN
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.rewards import HandRewardConfig, hand_shaping, terminal_reward

@@ -14,19 +14,15 @@ import pandas as pd
 
 from sepsis_rl.cohort.presets import column_preset
 from sepsis_rl.cohort.schema import (
-    BLOC_COLUMN,
     DOSE_BOUNDS,
-    FEATURE_COLUMNS,
     HOURLY_COLUMNS,
     HOURLY_DOSE_COLUMNS,
     MIMICTABLE_COLUMNS,
     MIMICTABLE_DOSE_COLUMNS,
     MIMICTABLE_OPTIONAL_COLUMNS,
-    OUTCOME_COLUMNS,
-    STAY_COLUMN,
-    TIME_COLUMN,
 )
 from sepsis_rl.config import read_toml
+from sepsis_rl.data.schema import BLOC_COLUMN, FEATURE_COLUMNS, OUTCOME_COLUMNS, STAY_COLUMN, TIME_COLUMN
 from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.features.transform import CLIP_BOUNDS
 

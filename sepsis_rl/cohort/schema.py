@@ -1,4 +1,5 @@
-"""The MIMIC-style input schema: column names of the AI Clinician table (see ../shared/design.md).
+"""The MIMIC-style input formats, built on the column names of the AI Clinician table that
+`sepsis_rl.data.schema` holds (features and cohort both read them).
 
 Two input formats share the feature columns: `hourly` (one row per stay and chart hour, doses of
 the hour) and `mimictable` (the AI Clinician table, already in 4-hour blocs).
@@ -6,59 +7,7 @@ the hour) and `mimictable` (the AI Clinician table, already in 4-hour blocs).
 
 from __future__ import annotations
 
-STAY_COLUMN = "icustayid"
-TIME_COLUMN = "charttime"
-BLOC_COLUMN = "bloc"
-
-# Every state feature, in the order of the state vector (`s_<feature>` columns).
-FEATURE_COLUMNS = (
-    "gender",
-    "age",
-    "elixhauser",
-    "re_admission",
-    "Weight_kg",
-    "GCS",
-    "HR",
-    "SysBP",
-    "MeanBP",
-    "DiaBP",
-    "RR",
-    "SpO2",
-    "Temp_C",
-    "FiO2_1",
-    "Potassium",
-    "Sodium",
-    "Chloride",
-    "Glucose",
-    "BUN",
-    "Creatinine",
-    "Magnesium",
-    "Calcium",
-    "Ionised_Ca",
-    "CO2_mEqL",
-    "SGOT",
-    "SGPT",
-    "Total_bili",
-    "Albumin",
-    "Hb",
-    "WBC_count",
-    "Platelets_count",
-    "PTT",
-    "PT",
-    "INR",
-    "Arterial_pH",
-    "paO2",
-    "paCO2",
-    "Arterial_BE",
-    "HCO3",
-    "Arterial_lactate",
-    "mechvent",
-    "Shock_Index",
-    "PaO2_FiO2",
-    "output_total",
-    "cumulated_balance",
-)
-OUTCOME_COLUMNS = ("died_in_hosp", "mortality_90d")
+from sepsis_rl.data.schema import BLOC_COLUMN, FEATURE_COLUMNS, STAY_COLUMN, TIME_COLUMN
 
 # hourly: IV fluid given in the hour (mL), the hour's maximum vasopressor dose (mcg/kg/min
 # norepinephrine-equivalent), urine output of the hour (mL).
@@ -81,13 +30,3 @@ DOSE_BOUNDS: dict[str, tuple[float, str]] = {
     "output_4hourly": (4 * ML_PER_HOUR_MAX, "mL in the 4-hour bloc"),
     "max_dose_vaso": (100, "mcg/kg/min norepinephrine-equivalent"),
 }
-
-# Columns of the raw 4-hour steps that `aggregate_to_steps` returns besides the features.
-STEP_COLUMN = "step"
-IV_FLUID_COLUMN = "iv_fluid"  # mL of IV fluid in the 4-hour step (sum)
-VASO_DOSE_COLUMN = "vaso_dose"  # maximum vasopressor dose in the step, mcg/kg/min
-URINE_COLUMN = "urine_output"  # mL of urine in the step (sum); NaN when none was charted
-
-HOURS_PER_STEP = 4
-MAX_HOURS = 72
-MAX_STEPS = MAX_HOURS // HOURS_PER_STEP

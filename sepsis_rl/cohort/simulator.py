@@ -49,18 +49,19 @@ from sepsis_rl.cohort.physician import (
     WindowView,
 )
 from sepsis_rl.cohort.physiology import HourNoise
-from sepsis_rl.cohort.schema import (
+from sepsis_rl.cohort.schema import HOURLY_COLUMNS, HOURLY_DOSE_COLUMNS
+from sepsis_rl.config import check_discount
+from sepsis_rl.data.schema import (
     FEATURE_COLUMNS,
-    HOURLY_COLUMNS,
-    HOURLY_DOSE_COLUMNS,
     HOURS_PER_STEP,
     MAX_HOURS,
     MAX_STEPS,
     STAY_COLUMN,
+    TERMINAL_REWARD,
     TIME_COLUMN,
 )
-from sepsis_rl.config import check_discount
 from sepsis_rl.errors import ParameterError, UserInputError
+from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.policy.base import Policy
 
 REFERENCE_POLICIES = ("physician", "no-treatment", "random", "oracle")
@@ -186,7 +187,7 @@ def rollout(
     name = policy if isinstance(policy, str) else type(policy).__name__
     outcome = _simulate(n_patients, seed, policy, transform, progress, action_distribution)
     died = outcome.died_in_hosp.astype(np.float64)
-    returns = gamma ** (outcome.n_steps - 1) * 15.0 * (1.0 - 2.0 * died)
+    returns = gamma ** (outcome.n_steps - 1) * TERMINAL_REWARD * (1.0 - 2.0 * died)
     half_width = Z_95 * returns.std(ddof=1) / np.sqrt(n_patients) if n_patients > 1 else np.inf
     return RolloutResult(
         policy=name,
@@ -220,9 +221,6 @@ def latest_steps(history: pd.DataFrame, transform) -> pd.DataFrame:
     """Each stay's latest 4-hour step as a trajectory-table row (normalised state, raw features,
     SOFA), built from its hourly chart so far with `aggregate_to_steps` + `transform.transform`:
     what a learned policy reads. One row per stay, in stay order."""
-    # features sits above cohort (it reads cohort.schema): imported only when a learned policy runs
-    from sepsis_rl.features.aggregation import aggregate_to_steps
-
     return transform.transform(aggregate_to_steps(history)).groupby(STAY_COLUMN, sort=True).tail(1)
 
 

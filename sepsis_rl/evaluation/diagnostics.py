@@ -25,7 +25,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from sepsis_rl.evaluation.estimators import GAMMA, StepLayout
 from sepsis_rl.policy.base import Policy
 
 UNSUPPORTED_PROBABILITY = 0.01
@@ -44,17 +43,6 @@ class PolicyDiagnostics:
 
     def to_dict(self) -> dict[str, float | None]:
         return asdict(self)
-
-
-def returns_to_go(rewards: np.ndarray, layout: StepLayout, gamma: float = GAMMA) -> np.ndarray:
-    """G_t = sum_k gamma^k r_{t+k} to the end of each stay, per flat row (rows sorted by stay, step)."""
-    padded = layout.pad(np.asarray(rewards, dtype=np.float64))
-    returns = np.zeros_like(padded)
-    running = np.zeros(len(padded))
-    for step in range(padded.shape[1] - 1, -1, -1):
-        running = padded[:, step] + gamma * running
-        returns[:, step] = running
-    return layout.flatten(returns)
 
 
 def action_histogram(actions: np.ndarray, n_actions: int) -> np.ndarray:

@@ -22,50 +22,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sepsis_rl.data.schema import TERMINAL_REWARD
+from sepsis_rl.data.views import StepLayout, discounted_returns
+
 GAMMA = 0.99  # the discount of every reported value (paper, appendix D.3)
-REWARD_BOUND = 15.0  # |terminal reward|; the paper clips each stay's estimate to [-15, 15]
-
-
-@dataclass(frozen=True)
-class StepLayout:
-    """Where each flat row (sorted by episode, then step) sits in the padded [N, T] layout."""
-
-    episode_ids: np.ndarray  # [N] the distinct episodes in row order
-    lengths: np.ndarray  # [N] steps per episode
-    row_episode: np.ndarray  # [rows] padded row index of each flat row
-    row_step: np.ndarray  # [rows] step position of each flat row
-
-    @classmethod
-    def from_episode_ids(cls, row_episode_ids: np.ndarray) -> StepLayout:
-        """Rows must be grouped by episode (contiguous) and in step order within an episode."""
-        row_episode_ids = np.asarray(row_episode_ids)
-        starts = np.flatnonzero(np.r_[True, row_episode_ids[1:] != row_episode_ids[:-1]])
-        episode_ids = row_episode_ids[starts]
-        if len(np.unique(episode_ids)) != len(episode_ids):
-            raise ValueError("rows of one episode are not contiguous; sort by episode, then step")
-        lengths = np.diff(np.r_[starts, len(row_episode_ids)])
-        row_episode = np.repeat(np.arange(len(starts)), lengths)
-        row_step = np.arange(len(row_episode_ids)) - np.repeat(starts, lengths)
-        return cls(episode_ids, lengths, row_episode, row_step)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return len(self.lengths), int(self.lengths.max(initial=0))
-
-    @property
-    def mask(self) -> np.ndarray:
-        """[N, T] true on real steps."""
-        return np.arange(self.shape[1])[None, :] < self.lengths[:, None]
-
-    def pad(self, values: np.ndarray, fill: float = 0.0) -> np.ndarray:
-        """Flat per-row values [rows] -> [N, T] float64, `fill` past each episode's end."""
-        padded = np.full(self.shape, fill, dtype=np.float64)
-        padded[self.row_episode, self.row_step] = values
-        return padded
-
-    def flatten(self, padded: np.ndarray) -> np.ndarray:
-        """[N, T] -> flat per-row values [rows], the inverse of `pad`."""
-        return padded[self.row_episode, self.row_step]
+REWARD_BOUND = TERMINAL_REWARD  # the paper clips each stay's estimate to [-15, 15]
 
 
 @dataclass(frozen=True)
@@ -101,11 +62,6 @@ class OffPolicyTerms:
     @property
     def n_patients(self) -> int:
         return len(self.lengths)
-
-
-def discounted_returns(rewards: np.ndarray, gamma: float = GAMMA) -> np.ndarray:
-    """[N, T] rewards (0-padded) -> [N] sum_t gamma^t r_t."""
-    return rewards @ gamma ** np.arange(rewards.shape[1])
 
 
 def _ones(terms: OffPolicyTerms) -> np.ndarray:
@@ -156,7 +112,7 @@ def observed_value(
 ) -> np.ndarray:
     """The physician's (behaviour) value: the mean observed discounted return, [B]."""
     counts = _ones(terms) if counts is None else counts
-    return _stay_mean(counts, discounted_returns(terms.rewards, gamma), clip)
+    return _stay_mean(counts, discounted_returns(terms.rewards, gamma)[:, 0], clip)
 
 
 def wis(
@@ -168,9 +124,9 @@ def wis(
     counts = _ones(terms) if counts is None else counts
     rho = _scaled_cumulative_weights(terms.ratios)[:, -1]  # the last column: whole-stay weights
     with np.errstate(divide="ignore", invalid="ignore"):
-        stay_values = (rho * discounted_returns(terms.rewards, gamma))[None, :] / _mean_weight(counts, rho)[
-            :, None
-        ]
+        stay_values = (rho * discounted_returns(terms.rewards, gamma)[:, 0])[None, :] / _mean_weight(
+            counts, rho
+        )[:, None]
     return _stay_mean(counts, stay_values, clip)
 
 
@@ -202,7 +158,7 @@ def per_horizon_wis(
     group_mean = _safe_ratio(counts @ (membership * rho[:, None]), counts @ membership)
     with np.errstate(divide="ignore"):
         inverse = np.where(group_mean > 0, 1.0 / group_mean, np.nan)[:, group]  # [B, N]
-    return _stay_mean(counts, (rho * discounted_returns(terms.rewards, gamma))[None, :] * inverse, clip)
+    return _stay_mean(counts, (rho * discounted_returns(terms.rewards, gamma)[:, 0])[None, :] * inverse, clip)
 
 
 def wdr(

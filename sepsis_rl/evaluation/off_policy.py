@@ -17,24 +17,14 @@ from typing import Callable, Literal, Sequence
 
 import numpy as np
 
+from sepsis_rl.data.views import LoggedSteps
 from sepsis_rl.evaluation.config import FQEConfig
-from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout
+from sepsis_rl.evaluation.estimators import OffPolicyTerms
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FittedQEvaluation, resampled_rows
 from sepsis_rl.policy.base import Policy
 
 QModel = Literal["fqe", "own", "none"]
-
-
-@dataclass(frozen=True)
-class LoggedSteps:
-    """The arrays of one split that evaluation reads; rows sorted by stay, then step."""
-
-    states: np.ndarray  # [rows, D] float32, normalised
-    actions: np.ndarray  # [rows] int64, the logged action 0..24
-    rewards: np.ndarray  # [rows] float64, the real outcome reward
-    done: np.ndarray  # [rows] bool, last step of the stay
-    layout: StepLayout
 
 
 @dataclass(frozen=True)

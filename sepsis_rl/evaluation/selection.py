@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sepsis_rl.data.views import LoggedSteps
 from sepsis_rl.evaluation.config import FQEConfig, Selector
 from sepsis_rl.evaluation.estimators import (
     OffPolicyTerms,
@@ -35,7 +36,7 @@ from sepsis_rl.evaluation.estimators import (
     wis,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy
+from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy
 from sepsis_rl.policy.base import Policy
 
 GREEDY = PolicyForm("greedy")  # the deployed form: what the closed loop and `recommend` give

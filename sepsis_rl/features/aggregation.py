@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from sepsis_rl.cohort.schema import (
+from sepsis_rl.data.schema import (
     BLOC_COLUMN,
     FEATURE_COLUMNS,
     HOURS_PER_STEP,

@@ -15,11 +15,12 @@ import numpy as np
 import pydantic
 
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.schema import TERMINAL_REWARD
 
 
 class HandRewardConfig(StrictConfig):
     terminal: float = pydantic.Field(
-        15.0, gt=0, description="+terminal at the last step of a survivor, -terminal of a death"
+        TERMINAL_REWARD, gt=0, description="+terminal at the last step of a survivor, -terminal of a death"
     )
     c0: float = pydantic.Field(-0.025, description="eq. 15 C0: per step whose SOFA stays the same and > 0")
     c1: float = pydantic.Field(
@@ -38,7 +39,7 @@ def last_step_mask(stay_ids: np.ndarray) -> np.ndarray:
     return done
 
 
-def terminal_reward(done: np.ndarray, died: np.ndarray, terminal: float = 15.0) -> np.ndarray:
+def terminal_reward(done: np.ndarray, died: np.ndarray, terminal: float = TERMINAL_REWARD) -> np.ndarray:
     """+terminal at the last step of a survivor, -terminal of a death, 0 before (NaN if unknown)."""
     died = np.asarray(died, dtype=np.float64)
     return np.where(done, terminal * (1 - 2 * died), 0.0)

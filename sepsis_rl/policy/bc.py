@@ -8,8 +8,8 @@ import torch
 from torch import nn
 from torch.nn import functional
 
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.networks import StackedMLP, seed_generators
-from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.storage import softmax
 from sepsis_rl.policy.trainer import GradientConfig, GradientLearner, StepOutput, Tensors
 

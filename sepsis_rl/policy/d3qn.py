@@ -44,8 +44,9 @@ from torch import nn
 from torch.nn import functional
 
 from sepsis_rl.config import Discount
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.networks import DuelingQNetwork, StackedMLP, seed_generators
-from sepsis_rl.policy.replay import PrioritisedReplay, Transitions
+from sepsis_rl.policy.replay import PrioritisedReplay
 from sepsis_rl.policy.support import allowed_from_logits
 from sepsis_rl.policy.trainer import GradientConfig, GradientLearner, StepOutput, Tensors
 

@@ -39,8 +39,8 @@ import pydantic
 import torch
 from sklearn.neighbors import NearestNeighbors
 
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
-from sepsis_rl.policy.replay import Transitions
 from sepsis_rl.policy.support import fit_clusters
 
 

@@ -1,6 +1,6 @@
-"""Transitions from the trajectory table, and the one prioritised replay buffer.
+"""The one prioritised replay buffer over the transitions of `sepsis_rl.data.views`.
 
-The replay buffer is a sum-tree (Schaul et al. 2016) held in numpy and vectorised over stacked
+It is a sum-tree (Schaul et al. 2016) held in numpy and vectorised over stacked
 seeds and over the batch: sampling descends the tree one level at a time for all S x B draws at
 once, so a batch costs ~log2(N) numpy calls, not B Python calls. Table 5 fixes alpha 0.6,
 beta 0.9 (not annealed) and eps 0.01.
@@ -8,123 +8,7 @@ beta 0.9 (not annealed) and eps 0.01.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
-import pandas as pd
-
-from sepsis_rl.errors import ParameterError, UserInputError
-
-REWARD_NAMES = (
-    "terminal",
-    "hand",
-    "preference",
-    "preference-norm",
-    "ircr",
-    "rrd-biased",
-    "rrd-unbiased",
-    "uniform",
-)
-
-# The fit-reward model each learned reward is relabelled from (the others come from R_ep alone).
-REWARD_MODEL_OF = {
-    "preference": "preference",
-    "preference-norm": "preference",
-    "rrd-biased": "rrd-biased",
-    "rrd-unbiased": "rrd-unbiased",
-}
-
-
-def reward_column(reward: str) -> str:
-    """`--reward rrd-biased` -> the trajectory table's column `reward_rrd_biased`."""
-    if reward not in REWARD_NAMES:
-        raise ParameterError("reward", f"unknown reward {reward!r} (use {', '.join(REWARD_NAMES)})")
-    return "reward_" + reward.replace("-", "_")
-
-
-@dataclass(frozen=True)
-class Transitions:
-    """(s, a, r, s', done) rows in trajectory order; `episode_start[i]` is the row where i's stay begins."""
-
-    states: np.ndarray  # float32 [N, D], normalised
-    actions: np.ndarray  # int64 [N], 0 .. n_actions-1
-    rewards: np.ndarray  # float32 [N]
-    next_states: np.ndarray  # float32 [N, D]; a copy of `states` on terminal rows (masked by done)
-    dones: np.ndarray  # float32 [N], 1 on the last step of a stay
-    episode_ids: np.ndarray  # int64 [N]
-
-    def __len__(self) -> int:
-        return len(self.actions)
-
-    @property
-    def state_dim(self) -> int:
-        return self.states.shape[1]
-
-    def discounted_returns(self, gamma: float) -> np.ndarray:
-        """G_t = sum_k gamma^k r_{t+k} to the end of each stay (a backward pass, float64)."""
-        returns = np.zeros(len(self), dtype=np.float64)
-        running = 0.0
-        for row in range(len(self) - 1, -1, -1):
-            running = self.rewards[row] + (0.0 if self.dones[row] else gamma * running)
-            returns[row] = running
-        return returns
-
-
-def transitions_from_table(
-    frame: pd.DataFrame,
-    state_columns: list[str],
-    reward: str,
-    n_actions: int = 25,
-    source: str = "trajectories",
-) -> Transitions:
-    """Build transitions from the design's trajectory table; every defect is a UserInputError."""
-    column = reward_column(reward)
-    required = ["icustayid", "step", "action", "done", column, *state_columns]
-    missing = [name for name in required if name not in frame.columns]
-    if missing:
-        raise UserInputError(f"{source}: missing column(s) {', '.join(missing)}")
-    if len(frame) == 0:
-        raise UserInputError(f"{source}: no rows")
-    _first_bad(source, "icustayid, step", _unsorted_rows(frame), "rows not sorted by (icustayid, step)")
-    for name in [column, *state_columns]:
-        _first_bad(source, name, ~np.isfinite(frame[name].to_numpy(dtype=np.float64)), "not a finite number")
-    actions = frame["action"].to_numpy()
-    _first_bad(
-        source,
-        "action",
-        (actions < 0) | (actions >= n_actions) | (actions != np.round(actions)),
-        f"not an integer in 0..{n_actions - 1}",
-    )
-    episode_ids = frame["icustayid"].to_numpy(dtype=np.int64)
-    dones = frame["done"].to_numpy().astype(bool)
-    last_of_stay = np.append(episode_ids[1:] != episode_ids[:-1], True)
-    _first_bad(source, "done", dones != last_of_stay, "must be true exactly on the last step of each stay")
-    states = frame[state_columns].to_numpy(dtype=np.float32)
-    next_states = states.copy()
-    next_states[:-1][~dones[:-1]] = states[1:][~dones[:-1]]
-    return Transitions(
-        states=states,
-        actions=actions.astype(np.int64),
-        rewards=frame[column].to_numpy(dtype=np.float32),
-        next_states=next_states,
-        dones=dones.astype(np.float32),
-        episode_ids=episode_ids,
-    )
-
-
-def _unsorted_rows(frame: pd.DataFrame) -> np.ndarray:
-    stays, steps = frame["icustayid"].to_numpy(), frame["step"].to_numpy()
-    same_stay = stays[1:] == stays[:-1]
-    bad = (stays[1:] < stays[:-1]) | (same_stay & (steps[1:] != steps[:-1] + 1))
-    return np.append(False, bad)
-
-
-def _first_bad(source: str, column: str, bad: np.ndarray, problem: str) -> None:
-    if bad.any():
-        row = int(np.flatnonzero(bad)[0])
-        raise UserInputError(
-            f"{source}: column {column}: {problem} (first bad row {row}, {int(bad.sum())} in all)"
-        )
 
 
 class PrioritisedReplay:

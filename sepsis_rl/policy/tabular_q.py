@@ -26,7 +26,7 @@ import pydantic
 import torch
 
 from sepsis_rl.config import Discount, StrictConfig
-from sepsis_rl.policy.replay import Transitions
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.storage import LearnedPolicy
 from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clusters, nearest_centre
 

@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.compiled_step import (
     COMPILE_FROM_STEPS,
     Gradients,
@@ -39,7 +40,6 @@ from sepsis_rl.policy.compiled_step import (
     eager_gradients,
 )
 from sepsis_rl.policy.network_policy import NetworkPolicy
-from sepsis_rl.policy.replay import Transitions
 
 
 class GradientConfig(StrictConfig):

@@ -7,7 +7,8 @@ import pandas as pd
 from typer.testing import CliRunner
 
 from cli.main import app
-from sepsis_rl.cohort.schema import HOURLY_COLUMNS, MIMICTABLE_COLUMNS, OUTCOME_COLUMNS
+from sepsis_rl.cohort.schema import HOURLY_COLUMNS, MIMICTABLE_COLUMNS
+from sepsis_rl.data.schema import OUTCOME_COLUMNS
 
 runner = CliRunner()
 

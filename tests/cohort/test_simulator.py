@@ -8,8 +8,9 @@ import pytest
 
 from pipelines.studies.simulator_report import stay_summary
 from sepsis_rl.cohort import simulator
-from sepsis_rl.cohort.schema import FEATURE_COLUMNS, HOURLY_COLUMNS, OUTCOME_COLUMNS
+from sepsis_rl.cohort.schema import HOURLY_COLUMNS
 from sepsis_rl.cohort.simulator import LAB_PANELS, generate_cohort, rollout
+from sepsis_rl.data.schema import FEATURE_COLUMNS, OUTCOME_COLUMNS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import CohortTransform, TransformConfig

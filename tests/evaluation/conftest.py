@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.estimators import OffPolicyTerms, StepLayout
+from sepsis_rl.data.views import StepLayout
+from sepsis_rl.evaluation.estimators import OffPolicyTerms
 
 
 @pytest.fixture

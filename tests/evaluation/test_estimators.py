@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
+from sepsis_rl.data.views import StepLayout
 from sepsis_rl.evaluation.estimators import (
     REWARD_BOUND,
     OffPolicyTerms,
-    StepLayout,
     direct_method,
     dr,
     effective_sample_size,

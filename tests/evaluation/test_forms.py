@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.estimators import StepLayout
+from sepsis_rl.data.views import LoggedSteps, StepLayout
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy
+from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy
 
 
 class TwoStatePolicy:

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
+from sepsis_rl.data.views import LoggedSteps, StepLayout
 from sepsis_rl.evaluation.behaviour import KNNBehaviourPolicy
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
-    StepLayout,
     direct_method,
     effective_sample_size,
     observed_value,
@@ -17,7 +17,7 @@ from sepsis_rl.evaluation.estimators import (
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FittedQEvaluation
-from sepsis_rl.evaluation.off_policy import EvaluationInput, LoggedSteps, evaluate_policy, fqe_model_terms
+from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy, fqe_model_terms
 
 CLUSTER_ACTIONS = np.array([0, 6, 12, 24])  # the physician's action in each cluster
 

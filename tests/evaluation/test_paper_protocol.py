@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.estimators import StepLayout
-from sepsis_rl.evaluation.off_policy import LoggedSteps
+from sepsis_rl.data.views import LoggedSteps, StepLayout
 from sepsis_rl.evaluation.paper_protocol import paper_behaviour, paper_wdr
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from sepsis_rl.cohort.schema import FEATURE_COLUMNS
+from sepsis_rl.data.schema import FEATURE_COLUMNS
 
 TYPICAL = {
     "gender": 1,

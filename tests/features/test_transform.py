@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from sepsis_rl.cohort.schema import FEATURE_COLUMNS
+from sepsis_rl.data.schema import FEATURE_COLUMNS
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import CohortTransform, TransformConfig, dose_bin_edges, dose_bins

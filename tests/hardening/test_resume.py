@@ -7,7 +7,9 @@ import pytest
 import torch
 
 from pipelines.stages.config import FitRewardConfig
-from pipelines.stages.fit_reward import episodic_return, run_fit_reward, trajectory_batch
+from pipelines.stages.fit_reward import episodic_return, run_fit_reward
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import trajectory_batch
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.config import PreferenceConfig, RRDConfig
 from sepsis_rl.reward.preference import PreferenceRewardModel
@@ -25,8 +27,10 @@ MODELS = {
 
 def data():
     train, val = trajectory_table(40, seed=0), trajectory_table(20, seed=1, first_id=1000)
-    states = ["s_HR", "s_MeanBP", "s_lactate"]
-    return [(trajectory_batch(f, states), episodic_return(f, "terminal")) for f in (train, val)]
+    return [
+        (trajectory_batch(validate_trajectories(f, "table")), episodic_return(f, "terminal"))
+        for f in (train, val)
+    ]
 
 
 def through_file(state):

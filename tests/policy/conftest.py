@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 import torch
 
-from sepsis_rl.policy.replay import transitions_from_table
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import transitions_from_table
 
 GOOD_ACTION = 2  # the chain MDP: only this first action leads to the +15 state
 
@@ -69,7 +70,9 @@ def cohort_table(n_stays: int = 400, seed: int = 0, n_features: int = 4, length:
 
 @pytest.fixture
 def chain_transitions():
-    return transitions_from_table(chain_table(), ["s_x", "s_y"], "terminal", n_actions=4)
+    return transitions_from_table(
+        validate_trajectories(chain_table(), "table", ["reward_terminal"]), "terminal"
+    )
 
 
 @pytest.fixture
@@ -79,7 +82,7 @@ def cohort():
 
 @pytest.fixture
 def cohort_transitions(cohort):
-    return transitions_from_table(cohort, [f"s_{k}" for k in range(4)], "terminal")
+    return transitions_from_table(validate_trajectories(cohort, "table", ["reward_terminal"]), "terminal")
 
 
 def through_a_file(state: dict) -> dict:

@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import transitions_from_table
 from sepsis_rl.policy.base import Policy
 from sepsis_rl.policy.registry import ALGORITHMS
-from sepsis_rl.policy.replay import transitions_from_table
 
 from .conftest import cohort_table
 
@@ -24,11 +25,15 @@ SETTINGS = {
 @pytest.mark.parametrize("algo", sorted(ALGORITHMS))
 def test_greedy_policy_finds_the_right_action_far_more_often_than_random(algo, tmp_path):
     table = cohort_table()
-    states = [f"s_{k}" for k in range(4)]
-    transitions = transitions_from_table(table, states, "terminal")
+    transitions = transitions_from_table(
+        validate_trajectories(table, "table", ["reward_terminal"]), "terminal"
+    )
     cls = ALGORITHMS[algo]
     policy = cls(cls.config_class(**SETTINGS[algo]), seeds=[0]).fit(transitions, n_actions=25)
     assert isinstance(policy, Policy)
     probe = cohort_table(n_stays=100, seed=1)
-    right = policy.greedy_action(probe[states].to_numpy(np.float32)) == probe["best_action"].to_numpy()
+    right = (
+        policy.greedy_action(probe[[f"s_{k}" for k in range(4)]].to_numpy(np.float32))
+        == probe["best_action"].to_numpy()
+    )
     assert right.mean() > 0.5, right.mean()  # random: 1/25

@@ -1,9 +1,8 @@
 import numpy as np
 
-from sepsis_rl.policy.bc import BehaviourCloning
+from sepsis_rl.data.views import Transitions
+from sepsis_rl.policy.bc import BCConfig, BehaviourCloning
 from sepsis_rl.policy.registry import load_policy
-from sepsis_rl.policy.bc import BCConfig
-from sepsis_rl.policy.replay import Transitions
 
 
 def test_behaviour_cloning_recovers_the_physicians_probabilities(tmp_path):

@@ -1,9 +1,9 @@
 import numpy as np
 import torch
 
-from sepsis_rl.policy.bcq import BCQ
-from sepsis_rl.policy.bcq import BCQConfig
-from sepsis_rl.policy.replay import transitions_from_table
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import transitions_from_table
+from sepsis_rl.policy.bcq import BCQ, BCQConfig
 from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
 from sepsis_rl.policy.support import allowed_from_logits
 
@@ -20,8 +20,9 @@ def test_greedy_actions_stay_among_the_physicians_plausible_ones():
     """Physicians here only ever give actions 6 and 18: BCQ never recommends anything else."""
     table = cohort_table(n_stays=150)
     table["action"] = np.where(table["s_0"] > 0, 6, 18)
-    states = [f"s_{k}" for k in range(4)]
-    transitions = transitions_from_table(table, states, "terminal")
+    transitions = transitions_from_table(
+        validate_trajectories(table, "table", ["reward_terminal"]), "terminal"
+    )
     policy = BCQ(BCQConfig(steps=300, learning_rate=1e-3, log_every=100), seeds=[0]).fit(transitions)
     probe = np.random.default_rng(1).normal(size=(200, 4)).astype(np.float32)
     assert set(policy.greedy_action(probe).tolist()) <= {6, 18}

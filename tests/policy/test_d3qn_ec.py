@@ -2,11 +2,10 @@ import numpy as np
 import pandas as pd
 import torch
 
-from sepsis_rl.policy.d3qn import D3QN
-from sepsis_rl.policy.d3qn_ec import D3QNEC
-from sepsis_rl.policy.d3qn import D3QNConfig
-from sepsis_rl.policy.d3qn_ec import D3QNECConfig, episodic_memory_values
-from sepsis_rl.policy.replay import transitions_from_table
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import transitions_from_table
+from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
+from sepsis_rl.policy.d3qn_ec import D3QNEC, D3QNECConfig, episodic_memory_values
 
 FAST = dict(steps=80, learning_rate=1e-3, tau=0.01, log_every=20)
 
@@ -26,7 +25,9 @@ def memory_table():
 
 
 def test_memory_is_the_best_return_among_the_k_nearest_keys_of_the_same_action():
-    transitions = transitions_from_table(memory_table(), ["s_a"], "terminal", n_actions=2)
+    transitions = transitions_from_table(
+        validate_trajectories(memory_table(), "table", ["reward_terminal"]), "terminal"
+    )
     nearest_two = episodic_memory_values(
         transitions, 0.99, key_dim=4, n_neighbors=2, projection_seed=0, n_actions=2
     )

@@ -1,58 +1,6 @@
 import numpy as np
-import pandas as pd
-import pytest
 
-from sepsis_rl.errors import UserInputError
-from sepsis_rl.policy.replay import PrioritisedReplay, reward_column, transitions_from_table
-
-
-def small_table():
-    return pd.DataFrame(
-        {
-            "icustayid": [7, 7, 7, 9, 9],
-            "step": [0, 1, 2, 0, 1],
-            "s_a": [1.0, 2.0, 3.0, 4.0, 5.0],
-            "action": [0, 24, 3, 1, 2],
-            "done": [False, False, True, False, True],
-            "reward_rrd_biased": [0.5, 0.0, -1.0, 0.0, 2.0],
-        }
-    )
-
-
-def test_transitions_shift_next_states_within_stays_only():
-    transitions = transitions_from_table(small_table(), ["s_a"], "rrd-biased")
-    assert transitions.next_states[:, 0].tolist() == [2.0, 3.0, 3.0, 5.0, 5.0]
-    assert transitions.dones.tolist() == [0, 0, 1, 0, 1]
-    assert transitions.rewards.tolist() == [0.5, 0.0, -1.0, 0.0, 2.0]
-
-
-def test_discounted_returns_by_hand():
-    returns = transitions_from_table(small_table(), ["s_a"], "rrd-biased").discounted_returns(0.5)
-    np.testing.assert_allclose(returns, [0.5 + 0.5 * 0.0 + 0.25 * -1.0, -0.5, -1.0, 1.0, 2.0])
-
-
-def test_reward_names_map_to_columns():
-    assert reward_column("rrd-unbiased") == "reward_rrd_unbiased"
-    with pytest.raises(UserInputError, match="^reward: "):
-        reward_column("sparse")
-
-
-@pytest.mark.parametrize(
-    "edit, message",
-    [
-        (lambda f: f.drop(columns="s_a"), "missing column"),
-        (
-            lambda f: f.assign(reward_rrd_biased=[0.5, np.nan, 0, 0, 0]),
-            r"reward_rrd_biased: not a finite number \(first bad row 1",
-        ),
-        (lambda f: f.assign(action=[0, 25, 0, 0, 0]), r"action: not an integer in 0..24 \(first bad row 1"),
-        (lambda f: f.assign(done=[False, True, True, False, True]), r"done: .*first bad row 1"),
-        (lambda f: f.iloc[[0, 2, 1, 3, 4]], r"not sorted .*first bad row 1"),
-    ],
-)
-def test_bad_tables_name_the_column_and_first_row(edit, message):
-    with pytest.raises(UserInputError, match=message):
-        transitions_from_table(edit(small_table()), ["s_a"], "rrd-biased", source="train.parquet")
+from sepsis_rl.policy.replay import PrioritisedReplay
 
 
 def replay_with_priorities(td_errors, seeds=(0,)):

@@ -5,18 +5,14 @@ import pandas as pd
 import pytest
 import torch
 
-from sepsis_rl.policy.cql import CQL
-from sepsis_rl.policy.d3qn import D3QN
-from sepsis_rl.policy.d3qn_ec import D3QNEC
-from sepsis_rl.policy.fqi_rf import FittedQIterationForest
-from sepsis_rl.policy.tabular_q import TabularQ
-from sepsis_rl.policy.cql import CQLConfig
-from sepsis_rl.policy.d3qn import D3QNConfig, double_dqn_target
-from sepsis_rl.policy.d3qn_ec import D3QNECConfig, cluster_memory_values, n_step_returns
-from sepsis_rl.policy.fqi_rf import FQIForestConfig
-from sepsis_rl.policy.replay import transitions_from_table
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import transitions_from_table
+from sepsis_rl.policy.cql import CQL, CQLConfig
+from sepsis_rl.policy.d3qn import D3QN, D3QNConfig, double_dqn_target
+from sepsis_rl.policy.d3qn_ec import D3QNEC, D3QNECConfig, cluster_memory_values, n_step_returns
+from sepsis_rl.policy.fqi_rf import FittedQIterationForest, FQIForestConfig
 from sepsis_rl.policy.support import allowed_from_counts, restrict
-from sepsis_rl.policy.tabular_q import TabularQConfig
+from sepsis_rl.policy.tabular_q import TabularQ, TabularQConfig
 
 from .conftest import cohort_table
 
@@ -57,7 +53,9 @@ def two_action_table():
     ],
 )
 def test_a_support_constrained_policy_never_picks_an_unsupported_action(cls, config):
-    transitions = transitions_from_table(two_action_table(), [f"s_{k}" for k in range(4)], "terminal")
+    transitions = transitions_from_table(
+        validate_trajectories(two_action_table(), "table", ["reward_terminal"]), "terminal"
+    )
     policy = cls(config, seeds=[0]).fit(transitions)
     probe = np.random.default_rng(1).normal(size=(300, 4)).astype(np.float32)
     assert set(policy.greedy_action(probe).tolist()) <= PHYSICIAN_ACTIONS
@@ -68,7 +66,9 @@ def test_a_support_constrained_policy_never_picks_an_unsupported_action(cls, con
 
 def test_support_off_lets_the_greedy_action_leave_the_data():
     """The same data without the constraint: the network's max lands on actions nobody took."""
-    transitions = transitions_from_table(two_action_table(), [f"s_{k}" for k in range(4)], "terminal")
+    transitions = transitions_from_table(
+        validate_trajectories(two_action_table(), "table", ["reward_terminal"]), "terminal"
+    )
     policy = D3QN(
         D3QNConfig(steps=200, learning_rate=1e-3, log_every=100, support_threshold=0.0), seeds=[0]
     ).fit(transitions)
@@ -108,13 +108,17 @@ def memory_table():
 
 
 def test_n_step_returns_are_cut_at_the_end_of_the_stay():
-    transitions = transitions_from_table(memory_table(), ["s_a"], "terminal", n_actions=4)
+    transitions = transitions_from_table(
+        validate_trajectories(memory_table(), "table", ["reward_terminal"]), "terminal"
+    )
     two_step = n_step_returns(transitions, 0.5, 2)
     assert two_step.tolist() == [1.0 + 0.5 * 2.0, 2.0 + 0.5 * 4.0, 4.0, -15.0, 15.0]
 
 
 def test_cluster_memory_is_the_mean_n_step_return_of_the_same_cluster_and_action():
-    transitions = transitions_from_table(memory_table(), ["s_a"], "terminal", n_actions=4)
+    transitions = transitions_from_table(
+        validate_trajectories(memory_table(), "table", ["reward_terminal"]), "terminal"
+    )
     memory = cluster_memory_values(transitions, 0.5, n_clusters=2, n_steps=2, seed=0, n_actions=4)
     stay_zero = np.mean([2.0, 4.0, 4.0])  # one cluster, one action: the mean of its three 2-step returns
     # the lucky and the unlucky stay share (cluster, action): the mean 0, not the best (+15)
@@ -122,7 +126,9 @@ def test_cluster_memory_is_the_mean_n_step_return_of_the_same_cluster_and_action
 
 
 def test_knn_max_memory_is_still_available():
-    transitions = transitions_from_table(memory_table(), ["s_a"], "terminal", n_actions=4)
+    transitions = transitions_from_table(
+        validate_trajectories(memory_table(), "table", ["reward_terminal"]), "terminal"
+    )
     policy = D3QNEC(D3QNECConfig(steps=5, log_every=5, memory="knn-max", n_neighbors=2), seeds=[0])
     policy.fit(transitions, 4)
     assert policy.memory_.tolist()[3:] == [15.0, 15.0]  # the best return of the two neighbours

@@ -1,10 +1,9 @@
 import numpy as np
 
+from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy import tabular_q
 from sepsis_rl.policy.registry import load_policy
-from sepsis_rl.policy.tabular_q import TabularQ
-from sepsis_rl.policy.replay import Transitions
-from sepsis_rl.policy.tabular_q import TabularQConfig, value_iteration
+from sepsis_rl.policy.tabular_q import TabularQ, TabularQConfig, value_iteration
 
 from .conftest import GOOD_ACTION, through_a_file
 

@@ -2,6 +2,7 @@
 the pi_b cache, the forms, the paper's protocol and the CLI."""
 
 import json
+import warnings
 
 import numpy as np
 import pandas as pd
@@ -15,8 +16,9 @@ from cli.main import app
 from pipelines.run.artifacts import RunFolder, write_json
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import group_by_seed, run_evaluate
+from sepsis_rl.data.views import StepLayout
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.estimators import ESTIMATORS, OffPolicyTerms, StepLayout, wdr
+from sepsis_rl.evaluation.estimators import ESTIMATORS, OffPolicyTerms, wdr
 from sepsis_rl.evaluation.fqe import FittedQEvaluation
 
 SMALL = dict(
@@ -149,6 +151,16 @@ def test_hand_reward_and_wis_only(run_folder):
     assert report["rows"][1]["value"] == pytest.approx(report["rows"][1]["wis"])
 
 
+def test_evaluating_again_under_a_name_says_it_replaces_the_report(run_folder):
+    config = EvaluateConfig(policies=["other-hand-s3"], name="again", wdr=False, **SMALL)
+    with warnings.catch_warnings(record=True) as first:
+        warnings.simplefilter("always")
+        run_evaluate(config, run_folder, quiet=True)
+    assert not [warning for warning in first if "replaces" in str(warning.message)]
+    with pytest.warns(UserWarning, match=f"evaluate: replaces the report in {run_folder.eval / 'again'}"):
+        run_evaluate(config, run_folder, quiet=True)
+
+
 def test_group_by_seed(tmp_path):
     folders = [
         tmp_path / name for name in ("d3qn-ec-preference-s0", "d3qn-ec-preference-s12", "bc-hand", "x-s1")
@@ -165,8 +177,8 @@ def test_group_by_seed(tmp_path):
     [
         (lambda frame: frame.drop(columns="done"), "missing column(s) done"),
         (lambda frame: frame.iloc[::-1], "not sorted by (icustayid, step)"),
-        (lambda frame: frame.assign(action=frame["action"] + 30), "column action must be 0..24"),
-        (lambda frame: frame.assign(reward_terminal=np.nan), "reward_terminal has missing values (row 0)"),
+        (lambda frame: frame.assign(action=frame["action"] + 30), "not an integer in 0..24"),
+        (lambda frame: frame.assign(reward_terminal=np.nan), "column reward_terminal, stay"),
     ],
 )
 def test_bad_test_split_is_one_line_naming_file_and_column(run_folder, change, message):

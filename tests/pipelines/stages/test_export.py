@@ -9,6 +9,7 @@ from pipelines.stages.config import ExportConfig, PreprocessConfig
 from pipelines.stages.export import run_export
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.status import stage_runs
+from sepsis_rl.data.schema import state_columns
 from sepsis_rl.errors import UserInputError
 from tests.features.cohort_fixture import hourly_cohort
 
@@ -34,7 +35,7 @@ def export(run, tmp_path, name, **settings):
 def test_npz_holds_the_tables_transitions(run, tmp_path):
     out, summary = export(run, tmp_path, "train.npz", reward="hand")
     table = pd.read_parquet(run.split("train"))
-    states = table[[c for c in table.columns if c.startswith("s_")]].to_numpy(np.float32)
+    states = table[state_columns(table.columns)].to_numpy(np.float32)
     data = np.load(out)
     np.testing.assert_array_equal(data["observations"], states)
     np.testing.assert_array_equal(data["actions"], table["action"])
@@ -43,7 +44,7 @@ def test_npz_holds_the_tables_transitions(run, tmp_path):
     assert not data["timeouts"].any() and data["terminals"].sum() == table["icustayid"].nunique()
     inside = ~table["done"].to_numpy()
     np.testing.assert_array_equal(data["next_observations"][inside], states[1:][inside[:-1]])
-    assert list(data["state_columns"]) == [c for c in table.columns if c.startswith("s_")]
+    assert list(data["state_columns"]) == state_columns(table.columns)
     assert summary["transitions"] == len(table)
     recorded = stage_runs(run)[-1]
     assert (recorded.stage, recorded.outputs, recorded.stale) == ("export", [str(out)], None)

@@ -8,10 +8,8 @@ import torch
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipelines.run.artifacts import write_parquet
 from pipelines.stages.config import FitRewardConfig
-from pipelines.stages.fit_reward import episodic_return, read_trajectories, run_fit_reward, training_return
-from sepsis_rl.errors import UserInputError
+from pipelines.stages.fit_reward import episodic_return, run_fit_reward, training_return
 from tests.reward.trajectory_fixture import trajectory_table, write_trajectory_run
 
 SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2, eval_every=100, learning_rate=3e-3, device="cpu")
@@ -82,23 +80,6 @@ def test_episodic_returns_terminal_hand_sum_and_noise():
     assert np.all(np.sign(noised) == np.sign(terminal))  # noise 3 cannot flip a +-15 return
 
 
-@pytest.mark.parametrize(
-    "breakage, message",
-    [
-        (lambda f: f.drop(columns="reward_terminal"), "missing column.*reward_terminal"),
-        (lambda f: f.iloc[[1, 0, *range(2, len(f))]], "row 0: rows must be sorted"),
-        (lambda f: f.assign(s_HR=f["s_HR"].where(f.index != 4)), "column s_HR: missing value at row 4"),
-        (lambda f: f.assign(action=f["action"].where(f.index != 2, 25)), "column action: 25 at row 2"),
-    ],
-)
-def test_bad_trajectory_tables_are_one_line_user_errors(tmp_path, breakage, message):
-    path = write_parquet(
-        tmp_path / "train.parquet", breakage(trajectory_table(5, seed=0)).reset_index(drop=True)
-    )
-    with pytest.raises(UserInputError, match=message):
-        read_trajectories(path, "terminal")
-
-
 def test_cli_without_data_exits_2_with_one_line(tmp_path):
     result = CliRunner().invoke(app, ["fit-reward", "--run", str(tmp_path), "--quiet"])
     assert result.exit_code == 2 and "sepsis-rl preprocess" in result.output
@@ -166,3 +147,16 @@ def test_cli_prints_the_warning_as_one_line_and_takes_the_new_options(tmp_path):
     assert (
         result.exit_code == 2 and "--selection-metric" in result.output and "Traceback" not in result.output
     )
+
+
+def test_refitting_a_method_says_it_replaces_the_model(tmp_path):
+    run = write_trajectory_run(tmp_path, n_train=20, n_val=10, n_test=5)
+    config = FitRewardConfig(method="rrd-biased", steps=5, **SMALL)
+    with warnings.catch_warnings(record=True) as first:
+        warnings.simplefilter("always")
+        run_fit_reward(config, run, quiet=True)
+    assert not [warning for warning in first if "replaces" in str(warning.message)]
+    with pytest.warns(
+        UserWarning, match=f"fit-reward: replaces the reward model in {run.reward / 'rrd-biased'}"
+    ):
+        run_fit_reward(config, run, quiet=True)

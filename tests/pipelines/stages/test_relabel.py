@@ -8,8 +8,10 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipelines.stages.config import FitRewardConfig, RelabelConfig
-from pipelines.stages.fit_reward import load_model, run_fit_reward, state_columns, trajectory_batch
+from pipelines.stages.fit_reward import load_model, run_fit_reward
 from pipelines.stages.relabel import run_relabel
+from sepsis_rl.data.table import validate_trajectories
+from sepsis_rl.data.views import trajectory_batch
 from sepsis_rl.errors import UserInputError
 from tests.reward.trajectory_fixture import write_trajectory_run
 
@@ -62,7 +64,7 @@ def test_a_stays_length_normalised_preference_reward_sums_to_r_ep_times_its_traj
     run_relabel(RelabelConfig(device="cpu"), run, quiet=True)
     test = pd.read_parquet(run.split("test", relabelled=True))
     model = load_model(run.reward / "preference", torch.device("cpu"))
-    probabilities = model.predict_trajectory_proba(trajectory_batch(test, state_columns(test)))
+    probabilities = model.predict_trajectory_proba(trajectory_batch(validate_trajectories(test, "test")))
     per_stay = test.groupby("icustayid", sort=False).agg(
         summed=("reward_preference_norm", "sum"),
         summed_eq_11=("reward_preference", "sum"),
@@ -133,3 +135,32 @@ def test_cli_fit_reward_then_relabel_with_a_config_file(tmp_path):
     assert relabelled.exit_code == 0, relabelled.output
     assert "methods: preference" in relabelled.output
     assert "reward_preference" in pd.read_parquet(tmp_path / "data" / "relabelled" / "val.parquet").columns
+
+
+def test_a_reward_model_of_data_preprocessed_again_is_refused(tmp_path):
+    """fit-reward records the run's data; after preprocess --force on another cohort, relabel
+    refuses the old model (one line naming the refit), and relabels again once it is refit."""
+    from pipelines.run.artifacts import RunFolder
+    from pipelines.stages.config import PreprocessConfig
+    from pipelines.stages.preprocess import run_preprocess
+    from tests.features.cohort_fixture import hourly_cohort
+
+    run = RunFolder(tmp_path / "run")
+    for name, seed in (("a", 0), ("b", 1)):
+        hourly_cohort(30, seed=seed).to_csv(tmp_path / f"{name}.csv", index=False)
+    run_preprocess(PreprocessConfig(input=tmp_path / "a.csv"), run, quiet=True)
+    rrd = FitRewardConfig(method="rrd-biased", **SMALL)
+    run_fit_reward(rrd, run, quiet=True)
+    with pytest.warns(UserWarning, match="preprocess --force: .*reward stay"):
+        run_preprocess(PreprocessConfig(input=tmp_path / "b.csv", force=True), run, quiet=True)
+    result = CliRunner().invoke(app, ["relabel", "--run", str(run.root), "--device", "cpu", "--quiet"])
+    assert result.exit_code == 2 and len(result.output.strip().splitlines()) == 1, result.output
+    assert (
+        f"{run.reward / 'rrd-biased'}: learnt from the data of run {run.root} before it was preprocessed again"
+        in (result.output)
+    )
+    assert f"sepsis-rl fit-reward --method rrd-biased --run {run.root}" in result.output
+    assert not run.relabelled.exists()
+    with pytest.warns(UserWarning, match="fit-reward: replaces the reward model"):
+        run_fit_reward(rrd, run, quiet=True)
+    assert run_relabel(RelabelConfig(device="cpu"), run, quiet=True)["methods"] == "rrd-biased"
