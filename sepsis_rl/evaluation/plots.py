@@ -90,6 +90,7 @@ def mortality_curve_plot(
     )
     low = min(curve.bin_edges[0], *values_by_policy.values())
     high = max(curve.bin_edges[-1], *values_by_policy.values())
+    low, high = low - 0.02 * (high - low), high + 0.02 * (high - low)  # a mark at an end stays visible
     grid = np.linspace(low, high, 200)
     axes.plot(grid, [mortality_of(value) for value in grid], color="grey", label=f"{mapping} map")
     for index, (name, value) in enumerate(values_by_policy.items()):
