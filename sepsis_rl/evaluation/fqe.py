@@ -15,6 +15,7 @@ the spread of Q-hat over draws of the data and of the fit, the model's error tha
 
 from __future__ import annotations
 
+import math
 from typing import Callable
 
 import numpy as np
@@ -53,16 +54,18 @@ class FittedQEvaluation:
         """
         config = self.config
         device = resolve_device(self.device)
+        # two streams of one seed, torch's global generator left alone: the initial weights and the
+        # minibatch draws
+        weights = torch.Generator().manual_seed(self.seed)
         generator = torch.Generator().manual_seed(self.seed)
-        torch.manual_seed(self.seed)
         n_rows, n_states = states.shape
         n_actions = policy_probabilities.shape[1]
         self.network_ = nn.Sequential(
-            nn.Linear(n_states, config.hidden),
+            seeded_linear(n_states, config.hidden, weights),
             nn.ReLU(),
-            nn.Linear(config.hidden, config.hidden),
+            seeded_linear(config.hidden, config.hidden, weights),
             nn.ReLU(),
-            nn.Linear(config.hidden, n_actions),
+            seeded_linear(config.hidden, n_actions, weights),
         ).to(device)
         optimiser = torch.optim.Adam(self.network_.parameters(), lr=config.learning_rate)
 
@@ -101,6 +104,17 @@ class FittedQEvaluation:
         with torch.no_grad():
             q = self.network_(torch.tensor(states, dtype=torch.float32, device=device))
         return q.cpu().numpy().astype(np.float64) * self.reward_scale_
+
+
+def seeded_linear(inputs: int, outputs: int, generator: torch.Generator) -> nn.Linear:
+    """nn.Linear with torch's default initialisation (kaiming-uniform weight, uniform bias in
+    +-1/sqrt(inputs)) drawn from `generator`: the numbers torch's global generator seeded alike gives."""
+    layer = torch.nn.utils.skip_init(nn.Linear, inputs, outputs)  # no draw from the global generator
+    with torch.no_grad():
+        nn.init.kaiming_uniform_(layer.weight, a=math.sqrt(5), generator=generator)
+        bound = 1 / math.sqrt(inputs)
+        nn.init.uniform_(layer.bias, -bound, bound, generator=generator)
+    return layer
 
 
 def resampled_rows(lengths: np.ndarray, rng: np.random.Generator) -> np.ndarray:

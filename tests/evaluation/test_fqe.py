@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+import torch
 
 from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.fqe import FittedQEvaluation, resampled_rows
@@ -39,6 +40,18 @@ def test_fqe_is_reproducible():
     config = FQEConfig(n_iterations=2, steps_per_iteration=10, hidden=16, batch_size=128)
     first = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
     again = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
+    assert np.array_equal(first, again)
+
+
+def test_fqe_seeds_its_own_generators_and_leaves_torchs_global_one_alone():
+    states, actions, rewards, done, pi_e = two_step_stays(300)
+    config = FQEConfig(n_iterations=2, steps_per_iteration=10, hidden=16, batch_size=128)
+    torch.manual_seed(1)
+    before = torch.get_rng_state()
+    first = FittedQEvaluation(config, seed=3).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
+    assert torch.equal(torch.get_rng_state(), before)  # the caller's random stream goes on undisturbed
+    torch.manual_seed(2)  # another global state: the same fit, as it reads only its own seed
+    again = FittedQEvaluation(config, seed=3).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
     assert np.array_equal(first, again)
 
 
