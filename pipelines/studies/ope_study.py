@@ -51,10 +51,12 @@ from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
-from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, logged_steps, paper_protocol
+from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
 from pipelines.studies.resumable import settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.table import read_trajectories, require_state_columns
+from sepsis_rl.data.views import LoggedSteps, logged_steps
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
@@ -67,7 +69,7 @@ from sepsis_rl.evaluation.estimators import (
     estimator_weights,
 )
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import LoggedSteps, evaluate_policy, logged_terms
+from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy, logged_terms
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.base import Policy
@@ -250,9 +252,10 @@ def load_context(config: OPEStudyConfig, run: RunFolder, quiet: bool) -> StudyCo
     """The splits on the outcome reward, the KNN physician (searched once per run and split, cached)."""
     device = str(resolve_device(config.device))
     paths = {split: run.require(run.split(split), "preprocess") for split in ("train", "val", "test")}
-    frames = {split: pd.read_parquet(path) for split, path in paths.items()}
-    state_columns = [column for column in frames["train"].columns if column.startswith("s_")]
-    steps = {split: logged_steps(frames[split], paths[split], state_columns, EVAL_REWARD) for split in paths}
+    tables = {split: read_trajectories(path, [EVAL_REWARD]) for split, path in paths.items()}
+    state_columns = tables["train"].state_columns
+    require_state_columns([tables["val"], tables["test"]], state_columns, tables["train"].source)
+    steps = {split: logged_steps(table, EVAL_REWARD) for split, table in tables.items()}
     physician = fit_run_physician(run, steps["train"], steps["val"], config.behaviour, device, quiet)
     mixture = any(setting.form.needs_behaviour for setting in config.forms)
     fqe = RunFQE(
@@ -343,14 +346,16 @@ def member_result(
         return stored["result"]
     policy, form = member_policy(member, context), setting.form
     evaluation = evaluate_policy(
-        policy,
-        context.train,
-        context.test,
-        context.pi_b,
-        q_model="fqe",
-        form=form,
-        behaviour_test=context.behaviour_test,
-        model=context.fqe.model_terms(member.name, member.fqe_identity(), policy, form, range(1))[0],
+        EvaluationInput(
+            policy,
+            context.train,
+            context.test,
+            context.pi_b,
+            form=form,
+            q_model="fqe",
+            behaviour_test=context.behaviour_test,
+            model=context.fqe.model_terms(member.name, member.fqe_identity(), policy, form, range(1))[0],
+        )
     )
     # the paper deploys the greedy policy and reports this number for it; policies without Q are left out
     paper = (
@@ -673,6 +678,15 @@ def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
                 else f"the study recommends {LABELS[best['estimator']]}, {best['form']} instead."
             ),
         ]
+    return lines
+
+
+def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
+    """The report's verdict from the metric table alone: the recommended estimator and form, the goals
+    it meets and misses, what each other estimator reaches, and `evaluate`'s defaults against it."""
+    lines = [
+        *recommendation_markdown(metrics),
+    ]
     return lines
 
 
