@@ -681,15 +681,6 @@ def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
     return lines
 
 
-def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
-    """The report's verdict from the metric table alone: the recommended estimator and form, the goals
-    it meets and misses, what each other estimator reaches, and `evaluate`'s defaults against it."""
-    lines = [
-        *recommendation_markdown(metrics),
-    ]
-    return lines
-
-
 def render(
     config: OPEStudyConfig,
     context: StudyContext,
