@@ -1,5 +1,5 @@
 """Quality of the fitted preference model, old fit-reward defaults against new, on the synthetic
-cohort and on the same cohort resampled to more deaths (issue 11 item 4): val macro-F1, log-loss,
+cohort and on the same cohort resampled to more deaths: val macro-F1, log-loss,
 ROC AUC of P(good) and Brier score beside the majority baseline's, per seed.
 
     .venv/bin/python benchmarks/reward_quality.py        # about 5 CPU minutes (18 fits)

@@ -68,7 +68,7 @@ class PreferenceConfig(RewardTrainingConfig):
     # The class-weighted val loss shares training's tilt to the minority, so it can keep a step
     # that predicts the minority label for every stay. The unweighted log-loss (each stay once)
     # and macro-F1 of the trajectory label cannot be won by a constant prediction: the majority
-    # baseline is their best constant. `weighted-loss` is the selection before issue 11.
+    # baseline is their best constant. `weighted-loss` is the earlier default selection.
     selection_metric: Literal["log-loss", "macro-f1", "weighted-loss"] = pydantic.Field(
         "log-loss",
         description="the val metric whose best step's weights are kept: the unweighted log-loss "
