@@ -215,7 +215,7 @@ class CohortTransform:
         )
 
     def transform(self, steps: pd.DataFrame) -> pd.DataFrame:
-        """The trajectory table of ../shared/design.md, sorted by (stay, step). Without the outcome
+        """The trajectory table (docs/architecture.md), sorted by (stay, step). Without the outcome
         column (the simulator's closed loop), `died` and the reward columns are absent."""
         _require_step_columns(steps)
         if not _is_sorted(steps):
