@@ -11,19 +11,25 @@ from typing import Any, Literal
 
 import pydantic
 
-from pipelines.run.artifacts import SPLITS
 from sepsis_rl.cohort.presets import COLUMNS_DESCRIPTION
-from sepsis_rl.cohort.simulator import MAX_PATIENTS
 from sepsis_rl.config import Discount, Seeds, StrictConfig, comma_list
 from sepsis_rl.data.schema import REWARD_NAMES
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig, Selector
-from sepsis_rl.evaluation.estimators import ESTIMATORS, MODEL_ESTIMATORS
+from sepsis_rl.evaluation.config import (
+    ESTIMATOR_NAMES,
+    MODEL_ESTIMATORS,
+    FQEConfig,
+    KNNBehaviourConfig,
+    Selector,
+)
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.features.rewards import HandRewardConfig
+from sepsis_rl.features.splits import SPLIT_NAMES
 from sepsis_rl.maze.config import METHODS, Method, OnlineConfig
 from sepsis_rl.policy import ALGORITHM_NAMES
 from sepsis_rl.reward.config import REWARD_METHODS, PreferenceConfig, RRDConfig
+
+MAX_PATIENTS = 1_000_000  # the most stays of one cohort or rollout: about 60 GB of hourly rows
 
 
 class CohortConfig(StrictConfig):
@@ -72,7 +78,7 @@ class PreprocessConfig(StrictConfig):
     force: bool = pydantic.Field(
         False,
         description="Preprocess a run that holds reward models, policies or reports: its relabelled "
-        "tables are removed, the rest is refused as stale until trained again.",
+        "tables are removed, and where the data changes its models are refused until trained again.",
     )
 
     @pydantic.model_validator(mode="after")
@@ -228,7 +234,7 @@ class EvaluateConfig(StrictConfig):
         description="FQE refits on bootstrap resamples of the training stays, whose spread widens the "
         "intervals of WDR, DR and DM by the Q-model's error (0: the test-stay bootstrap only; else at least 2).",
     )
-    headline: Literal[tuple(ESTIMATORS)] = pydantic.Field(
+    headline: Literal[ESTIMATOR_NAMES] = pydantic.Field(
         "wdr", description="The estimator of the headline and the main table (WIS without a Q-model)."
     )
     seed: int = pydantic.Field(
@@ -250,7 +256,7 @@ class EvaluateConfig(StrictConfig):
     @property
     def estimators(self) -> list[str]:
         """Those reported: the model-based ones only with a Q-model."""
-        return [name for name in ESTIMATORS if self.wdr or name not in MODEL_ESTIMATORS]
+        return [name for name in ESTIMATOR_NAMES if self.wdr or name not in MODEL_ESTIMATORS]
 
     @property
     def headline_estimator(self) -> str:
@@ -266,7 +272,7 @@ FORMAT_SUFFIXES = {"d3rlpy": ".h5", "npz": ".npz", "csv": ".csv"}
 
 
 class ExportConfig(StrictConfig):
-    split: Literal[SPLITS] = pydantic.Field("train", description="The split to export.")
+    split: Literal[SPLIT_NAMES] = pydantic.Field("train", description="The split to export.")
     reward: Literal[REWARD_NAMES] = pydantic.Field(
         "terminal", description="The reward column reward_<name> the transitions carry."
     )

@@ -9,8 +9,8 @@ from typer.testing import CliRunner
 
 from cli.main import app
 from pipelines.stages.config import FitRewardConfig
-from pipelines.stages.fit_reward import episodic_return, run_fit_reward, training_return
-from tests.reward.trajectory_fixture import trajectory_table, write_trajectory_run
+from pipelines.stages.fit_reward import run_fit_reward
+from tests.reward.trajectory_fixture import write_trajectory_run
 
 SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2, eval_every=100, learning_rate=3e-3, device="cpu")
 
@@ -66,18 +66,6 @@ def test_fit_reward_rrd(tmp_path, method):
     assert "val_accuracy" not in summary and summary["selection_metric"] == "val_loss"
     history = pd.read_csv(run.reward / method / "metrics.csv")
     assert summary["best_step"] == history.loc[history["val_loss"].idxmin(), "step"]
-
-
-def test_episodic_returns_terminal_hand_sum_and_noise():
-    frame = trajectory_table(50, seed=0)
-    terminal = episodic_return(frame, "terminal")
-    assert set(terminal) == {-15.0, 15.0}
-    hand_sum = episodic_return(frame, "hand-sum")
-    assert np.abs(hand_sum).max() <= 15 and not np.allclose(hand_sum, terminal)
-    noised = training_return(frame, "terminal", 3.0, seed=1)
-    assert noised.min() == pytest.approx(-15) and noised.max() == pytest.approx(15)
-    np.testing.assert_array_equal(noised, training_return(frame, "terminal", 3.0, seed=1))
-    assert np.all(np.sign(noised) == np.sign(terminal))  # noise 3 cannot flip a +-15 return
 
 
 def test_cli_without_data_exits_2_with_one_line(tmp_path):

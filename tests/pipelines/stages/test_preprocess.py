@@ -307,3 +307,23 @@ def test_mimictable_without_input_and_unknown_outcome_are_user_errors(tmp_path):
         run_preprocess(PreprocessConfig(format="mimictable"), RunFolder(tmp_path), quiet=True)
     result = CliRunner().invoke(app, ["preprocess", "--outcome", "died_at_home", "--run", str(tmp_path)])
     assert result.exit_code == 2 and "outcome" in result.output and "Traceback" not in result.output
+
+
+def test_a_run_with_trained_artifacts_is_preprocessed_again_only_with_force(tmp_path):
+    hourly_cohort(20, seed=0).to_csv(tmp_path / "cohort.csv", index=False)
+    run = RunFolder(tmp_path / "run")
+    command = ["preprocess", "--input", str(tmp_path / "cohort.csv"), "--run", str(run.root), "--quiet"]
+    assert CliRunner().invoke(app, command).exit_code == 0
+    assert CliRunner().invoke(app, command).exit_code == 0  # data alone: nothing trained to lose
+    (run.policies / "d3qn-s0").mkdir(parents=True)
+    run.relabelled.mkdir()
+    (run.split("train", relabelled=True)).write_bytes(b"relabelled")
+    transform = run.transform.read_bytes()
+    refused = CliRunner().invoke(app, command)
+    assert refused.exit_code == 2 and len(refused.output.strip().splitlines()) == 1
+    assert "--force" in refused.output and str(run.policies) in refused.output
+    assert run.transform.read_bytes() == transform and run.relabelled.is_dir()
+    forced = CliRunner().invoke(app, [*command, "--force"])
+    assert forced.exit_code == 0, forced.output
+    assert f"warning: preprocess --force: {run.policies} stay" in forced.output
+    assert not run.relabelled.exists() and (run.policies / "d3qn-s0").is_dir()

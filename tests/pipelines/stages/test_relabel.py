@@ -7,8 +7,9 @@ import torch
 from typer.testing import CliRunner
 
 from cli.main import app
+from pipelines.run.reward_models import load_reward_model
 from pipelines.stages.config import FitRewardConfig, RelabelConfig
-from pipelines.stages.fit_reward import load_model, run_fit_reward
+from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.relabel import run_relabel
 from sepsis_rl.data.table import validate_trajectories
 from sepsis_rl.data.views import trajectory_batch
@@ -63,7 +64,7 @@ def test_a_stays_length_normalised_preference_reward_sums_to_r_ep_times_its_traj
     run_fit_reward(FitRewardConfig(**SMALL), run, quiet=True)
     run_relabel(RelabelConfig(device="cpu"), run, quiet=True)
     test = pd.read_parquet(run.split("test", relabelled=True))
-    model = load_model(run.reward / "preference", torch.device("cpu"))
+    model = load_reward_model(run.reward / "preference", torch.device("cpu"))
     probabilities = model.predict_trajectory_proba(trajectory_batch(validate_trajectories(test, "test")))
     per_stay = test.groupby("icustayid", sort=False).agg(
         summed=("reward_preference_norm", "sum"),
