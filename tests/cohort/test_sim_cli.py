@@ -107,7 +107,8 @@ def test_simulate_a_policy_folder_needs_the_runs_transform(tmp_path, monkeypatch
 
 def test_simulate_a_policy_folder_with_the_runs_transform(tmp_path, monkeypatch):
     import sepsis_rl.policy.registry
-    from pipelines.run.artifacts import write_json
+    from pipelines.run.artifacts import RunFolder, write_json
+    from pipelines.run.provenance import data_record
     from sepsis_rl.cohort.simulator import generate_cohort
     from sepsis_rl.features.aggregation import aggregate_to_steps
     from sepsis_rl.features.transform import CohortTransform, TransformConfig
@@ -116,7 +117,8 @@ def test_simulate_a_policy_folder_with_the_runs_transform(tmp_path, monkeypatch)
     transform = CohortTransform.fit(steps, steps["icustayid"].unique(), TransformConfig())
     write_json(tmp_path / "data" / "transform.json", transform.to_dict())
     folder = tmp_path / "policies" / "stand-in"
-    folder.mkdir(parents=True)
+    # the record of the run's data that train-policy writes: simulate refuses a policy without it
+    write_json(folder / "config.json", {"trained_on": data_record(RunFolder(tmp_path))})
 
     class FluidsForEveryone:
         n_actions = 25
