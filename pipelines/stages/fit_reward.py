@@ -6,7 +6,8 @@ an uninterrupted run.
 The episodic return R_ep of a stay is its terminal reward (`terminal`) or the sum of its
 hand-designed rewards clipped to [-15, 15] (`hand-sum`). With `noise` n > 0 the training returns
 get xi ~ Uniform(-n, n) each and are rescaled to [-15, 15] (Table 1); val and test stay clean. The
-relabel stage recomputes the same returns from the saved config.
+relabel stage recomputes the same returns from the saved config (both in sepsis_rl/data/episodic.py)
+and reads the model back with pipelines/run/reward_models.py.
 
 The weights kept are those of the best validation step: for the preference model on
 `selection_metric` (unweighted log-loss or macro-F1 of the trajectory label on whole val stays,
@@ -18,10 +19,8 @@ beat them on log-loss or macro-F1 the stage warns: its eq. 11 reward is then mos
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 import torch
 
@@ -39,35 +38,14 @@ from pipelines.run.progress import progress_bar
 from pipelines.run.provenance import data_record
 from pipelines.stages.config import FitRewardConfig
 from sepsis_rl.actions import N_ACTIONS
-from sepsis_rl.data.schema import TERMINAL_REWARD
+from sepsis_rl.data.episodic import episodic_column, episodic_return, training_return
 from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import trajectory_batch
 from sepsis_rl.reward.config import SELECTION
 from sepsis_rl.reward.metrics import label_metrics
-from sepsis_rl.reward.noise import noisy_episodic_return
 from sepsis_rl.reward.preference import PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDRewardModel
 from sepsis_rl.runtime import resolve_device, seed_everything
-
-RETURN_BOUND = TERMINAL_REWARD  # hand-sum returns are clipped to the terminal reward's range
-
-
-# ---- R_ep from the trajectory table (shared with the relabel stage) -----------------------------
-def episodic_column(episodic: str) -> str:
-    """The column R_ep is summed from."""
-    return "reward_hand" if episodic == "hand-sum" else "reward_terminal"
-
-
-def episodic_return(frame: pd.DataFrame, episodic: str) -> np.ndarray:
-    """R_ep per stay, in the stays' order in the table."""
-    per_stay = frame.groupby("icustayid", sort=False)[episodic_column(episodic)].sum().to_numpy(np.float64)
-    return np.clip(per_stay, -RETURN_BOUND, RETURN_BOUND) if episodic == "hand-sum" else per_stay
-
-
-def training_return(frame: pd.DataFrame, episodic: str, noise: float, seed: int) -> np.ndarray:
-    """R_ep of the training stays with the seeded noise: what every reward method is fit on."""
-    rng = np.random.default_rng(seed)
-    return noisy_episodic_return(episodic_return(frame, episodic), noise, rng, -RETURN_BOUND, RETURN_BOUND)
 
 
 def build_model(config: FitRewardConfig, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
@@ -80,12 +58,6 @@ def build_model(config: FitRewardConfig, device: torch.device) -> PreferenceRewa
         unbiased=config.method == "rrd-unbiased",
         device=device,
     )
-
-
-def load_model(folder: Path, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
-    state = torch.load(folder / "model.pt", map_location=device, weights_only=True)
-    model_class = PreferenceRewardModel if folder.name == "preference" else RRDRewardModel
-    return model_class.from_state_dict(state, device=device)
 
 
 # ---- the stage -----------------------------------------------------------------------------------

@@ -24,8 +24,9 @@ import torch
 from pipelines.run.artifacts import SPLITS, RunFolder, record_stage, write_parquet
 from pipelines.run.progress import progress_bar
 from pipelines.run.provenance import require_trained_on
+from pipelines.run.reward_models import load_reward_model
 from pipelines.stages.config import FitRewardConfig, RelabelConfig
-from pipelines.stages.fit_reward import episodic_column, episodic_return, load_model, training_return
+from sepsis_rl.data.episodic import episodic_column, episodic_return, training_return
 from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import trajectory_batch
 from sepsis_rl.errors import UserInputError
@@ -74,7 +75,7 @@ def run_relabel(config: RelabelConfig, run: RunFolder, quiet: bool = False) -> d
         )  # these models are small: more threads only contend (and far worse under load)
     configs = fitted_configs(run)
     reference = configs.get("preference", next(iter(configs.values())))  # its eta1/eta2 give the labels
-    models = {method: load_model(run.reward / method, device) for method in configs}
+    models = {method: load_reward_model(run.reward / method, device) for method in configs}
     paths = {name: run.require(run.split(name), "preprocess") for name in SPLITS}
     tables = {
         name: read_trajectories(path, [episodic_column(reference.episodic)]) for name, path in paths.items()

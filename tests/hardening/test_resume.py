@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from pipelines.stages.config import FitRewardConfig
-from pipelines.stages.fit_reward import episodic_return, run_fit_reward
+from pipelines.stages.fit_reward import run_fit_reward
+from sepsis_rl.data.episodic import episodic_return
 from sepsis_rl.data.table import validate_trajectories
 from sepsis_rl.data.views import trajectory_batch
 from sepsis_rl.errors import UserInputError
