@@ -12,6 +12,7 @@ import typer
 
 from sepsis_rl.errors import ParameterError, UserInputError
 
+DEFAULT_RUN = Path("runs/default")  # --run of every command that has one
 RunOption = Annotated[Path, typer.Option("--run", help="Run folder that this command reads and writes.")]
 SeedOption = Annotated[Optional[int], typer.Option("--seed", help="Random seed (same seed, same numbers).")]
 DeviceOption = Annotated[

@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from cli.common import (
+    DEFAULT_RUN,
     FLAG_METAVAR,
     ConfigOption,
     DeviceOption,
@@ -16,7 +17,6 @@ from cli.common import (
     echo_summary,
     guarded,
 )
-from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
 from sepsis_rl.config import build_config
 
 
@@ -42,6 +42,7 @@ def demo(
 
     Stage settings come from pipelines/configs/demo.toml (demo_quick.toml with --quick), or --config.
     """
+    from pipelines.run.artifacts import RunFolder
     from pipelines.studies.demo import DEMO_CONFIG, QUICK_CONFIG, DemoConfig, run_demo
 
     config_file = config if config is not None else (QUICK_CONFIG if quick else DEMO_CONFIG)

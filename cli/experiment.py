@@ -11,7 +11,6 @@ from typer.core import TyperGroup
 
 from cli.common import FLAG_METAVAR, QuietOption, echo_summary, guarded
 from cli.options import config_option
-from pipelines.run.artifacts import RunFolder
 from pipelines.studies.executors import ExecutionConfig, make_executor
 from sepsis_rl.config import build_config
 
@@ -61,6 +60,7 @@ def run(
 ) -> None:
     """Run every cell of the grid not finished yet (train-policy + evaluate per seed, after the shared
     preprocess and one reward fit per setting), then write DIR/experiment/results.parquet."""
+    from pipelines.run.artifacts import RunFolder
     from pipelines.studies.experiment import ExperimentConfig, run_experiment
 
     config = build_config(ExperimentConfig, grid)
@@ -85,6 +85,7 @@ def report(
     out: Annotated[Path, typer.Option("--out", help="Folder of the report and its figures.")] = PAPER_REPORTS,
 ) -> None:
     """Write the paper's Figure 3, Tables 1, 6, 7, Figure 4 and Figure 7 from a grid's results, beside the paper's numbers."""
+    from pipelines.run.artifacts import RunFolder
     from pipelines.studies.paper_report import write_paper_report
 
     echo_summary(write_paper_report(RunFolder(run_dir), out))

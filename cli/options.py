@@ -26,6 +26,7 @@ import typer
 from pydantic_core import PydanticUndefined
 
 from cli.common import (
+    DEFAULT_RUN,
     FLAG_METAVAR,
     ConfigOption,
     DeviceOption,
@@ -35,7 +36,6 @@ from cli.common import (
     echo_summary,
     guarded,
 )
-from pipelines.run.artifacts import DEFAULT_RUN, RunFolder
 from sepsis_rl.config import StrictConfig, build_config
 
 # Every stage command's `--config` table: one TOML file may hold several, each command reads its own.
@@ -115,6 +115,8 @@ def stage_command(
             overrides = adjust(overrides, config_file)
         others = SECTIONS - {section}
         settings = build_config(model, config_file, section=section, other_sections=others, **overrides)
+        from pipelines.run.artifacts import RunFolder  # with the stage: neither is needed for --help
+
         run_stage = pkgutil.resolve_name(pipeline)
         with RunFolder(run_dir).lock() as run:  # one writer per run folder
             summary(run_stage(settings, run, quiet=quiet))

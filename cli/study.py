@@ -15,7 +15,6 @@ import typer
 
 from cli.common import QuietOption, echo_summary, guarded
 from cli.options import config_option
-from pipelines.run.artifacts import RunFolder
 from pipelines.studies.config import SimulatorReportConfig
 from sepsis_rl.config import build_config
 
@@ -83,6 +82,7 @@ def policy_quality(
     the diagnostics that explain the ranking. Resumable: a variant whose settings are unchanged is
     not trained again.
     """
+    from pipelines.run.artifacts import RunFolder
     from pipelines.studies.policy_quality import PolicyQualityConfig, build_report
 
     settings = build_config(PolicyQualityConfig, config)
@@ -109,6 +109,7 @@ def ope(
     intervals' coverage. Resumable like policy-quality. Before parallel runs with --only, run once
     with `--only none`, so that one process searches and caches the KNN counts.
     """
+    from pipelines.run.artifacts import RunFolder
     from pipelines.studies.ope_study import OPEStudyConfig, run_study
 
     settings = build_config(OPEStudyConfig, config)

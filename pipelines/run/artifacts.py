@@ -33,7 +33,6 @@ import pyarrow.parquet
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.files import TEMPORARY_GLOB, atomic_path
 
-DEFAULT_RUN = Path("runs/default")
 SPLITS = ("train", "val", "test")
 
 

@@ -49,12 +49,11 @@ from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import LoggedSteps, StepLayout, discounted_returns, logged_steps
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
-from sepsis_rl.evaluation.config import PAPER_N_NEIGHBORS
+from sepsis_rl.evaluation.config import MODEL_ESTIMATORS, PAPER_N_NEIGHBORS
 from sepsis_rl.evaluation.diagnostics import diagnose
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
     GAMMA,
-    MODEL_ESTIMATORS,
     REWARD_BOUND,
     OffPolicyTerms,
     effective_sample_size,

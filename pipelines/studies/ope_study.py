@@ -58,11 +58,10 @@ from sepsis_rl.config import StrictConfig
 from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import LoggedSteps, logged_steps
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
-from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
+from sepsis_rl.evaluation.config import MODEL_ESTIMATORS, FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
     ESTIMATORS,
     GAMMA,
-    MODEL_ESTIMATORS,
     REWARD_BOUND,
     OffPolicyTerms,
     effective_sample_size,

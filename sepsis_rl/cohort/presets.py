@@ -16,11 +16,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import pandas as pd
+from typing import TYPE_CHECKING
 
 from sepsis_rl.cohort.schema import MIMICTABLE_COLUMNS
 from sepsis_rl.errors import UserInputError
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 DAYS_PER_YEAR = 365.25
 
@@ -58,6 +60,8 @@ class ColumnPreset:
 
     def convert_units(self, frame: pd.DataFrame, path: Path) -> pd.DataFrame:
         """The converted columns; a value that is not a number stays as it is, for the reader to name."""
+        import pandas as pd  # here, not above: COLUMNS_DESCRIPTION is read by --help, which needs no pandas
+
         for column, conversion in self.conversions.items():
             if column not in frame.columns:
                 continue  # the reader names the missing column

@@ -65,7 +65,6 @@ from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.policy.base import Policy
 
 REFERENCE_POLICIES = ("physician", "no-treatment", "random", "oracle")
-MAX_PATIENTS = 1_000_000  # the most stays of one cohort or rollout: about 60 GB of hourly rows
 
 
 class Stream(IntEnum):

@@ -59,3 +59,9 @@ class FQEConfig(StrictConfig):
 
 
 Selector = Literal["none", "wis", "fqe", "wis-fqe"]
+
+
+# The estimators by name, importable without the trajectory table and estimator code so that
+# evaluate's config lists them; estimators.ESTIMATORS maps each to its function.
+ESTIMATOR_NAMES = ("wis", "per_horizon_wis", "wdr", "dr", "dm")
+MODEL_ESTIMATORS = ("wdr", "dr", "dm")  # those that read Q-hat / V-hat

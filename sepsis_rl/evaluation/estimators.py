@@ -212,7 +212,6 @@ def direct_method(
 
 
 ESTIMATORS = {"wis": wis, "per_horizon_wis": per_horizon_wis, "wdr": wdr, "dr": dr, "dm": direct_method}
-MODEL_ESTIMATORS = ("wdr", "dr", "dm")  # those that read Q-hat / V-hat
 
 
 def trajectory_weights(terms: OffPolicyTerms) -> np.ndarray:
