@@ -29,6 +29,7 @@ from pipelines.run.artifacts import SPLITS, RunFolder, write_parquet, write_text
 from pipelines.stages.config import FitRewardConfig, PreprocessConfig
 from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
+from sepsis_rl.data.table import read_trajectories
 
 REPORT = Path("reports/reward_quality.md")
 VARIANTS = {
@@ -75,11 +76,7 @@ def fit(run: RunFolder, seed: int, steps: int, settings: dict) -> dict:
 def cohort_line(run: RunFolder) -> str:
     parts = []
     for name in ("train", "val"):
-        died = (
-            pd.read_parquet(run.split(name), columns=["icustayid", "died"])
-            .groupby("icustayid")["died"]
-            .first()
-        )
+        died = read_trajectories(run.split(name), ["died"]).frame.groupby("icustayid")["died"].first()
         parts.append(f"{name} {len(died)} stays, {died.mean():.1%} deaths")
     return "; ".join(parts)
 
@@ -116,6 +113,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500)
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--death-rate", type=float, default=0.25)
+    parser.add_argument("--out", type=Path, default=REPORT, help="the report to write")
     arguments = parser.parse_args()
     seeds = [int(seed) for seed in arguments.seeds.split(",")]
     command = (
@@ -129,7 +127,9 @@ def main() -> None:
         for index, name in enumerate(SPLITS):
             write_parquet(
                 resampled.split(name),
-                oversample_deaths(pd.read_parquet(synthetic.split(name)), arguments.death_rate, seed=index),
+                oversample_deaths(
+                    read_trajectories(synthetic.split(name)).frame, arguments.death_rate, seed=index
+                ),
             )
         cohorts = {
             f"Synthetic cohort ({arguments.patients} patients, seed 0)": synthetic,
@@ -167,8 +167,8 @@ def main() -> None:
         f"Wall time {minutes:.1f} min, CPU time {time.process_time() / 60:.1f} min, on {os.cpu_count()} "
         f"cores shared with other jobs (load average {os.getloadavg()[0]:.1f} at the end).",
     ]
-    write_text(REPORT, "\n".join(lines) + "\n")
-    print(f"wrote {REPORT} in {minutes:.1f} min")
+    write_text(arguments.out, "\n".join(lines) + "\n")
+    print(f"wrote {arguments.out} in {minutes:.1f} min")
 
 
 if __name__ == "__main__":

@@ -27,7 +27,6 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 
 from pipelines.run.artifacts import (
     RunFolder,
@@ -44,7 +43,7 @@ from pipelines.run.provenance import require_policy_of_run
 from pipelines.stages.config import EvaluateConfig
 from sepsis_rl.actions import IV_FLUID, N_BINS, VASOPRESSOR
 from sepsis_rl.cohort.simulator import rollout
-from sepsis_rl.data.schema import DIED_COLUMN
+from sepsis_rl.data.schema import DIED_COLUMN, reward_column
 from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import LoggedSteps, StepLayout, discounted_returns, logged_steps
 from sepsis_rl.errors import UserInputError
@@ -211,7 +210,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     """Fit pi_b, evaluate every policy folder, write the report, steps table and figures."""
     seed_everything(config.seed)
     device = str(resolve_device(config.device))
-    reward = f"reward_{config.eval_reward}"
+    reward = reward_column(config.eval_reward)
     paths = {split: run.require(run.split(split), "preprocess") for split in ("train", "val", "test")}
     tables = {split: read_trajectories(path, [reward, DIED_COLUMN]) for split, path in paths.items()}
     state_columns = tables["train"].state_columns
@@ -569,16 +568,9 @@ def _add_diagnostics(
         for folder in map(Path, row.folders):
             training = folder / "training.json"
             column = json.loads(training.read_text()).get("reward_column") if training.is_file() else None
-            path = next(
-                (
-                    path
-                    for path in (run.split("test", relabelled=True), run.split("test"))
-                    if column and path.is_file() and column in pq.read_schema(path).names
-                ),
-                None,
-            )
+            path = run.table_with_column("test", column) if column else None
             returns = (
-                test.layout.returns_to_go(pd.read_parquet(path, columns=[column])[column].to_numpy(), GAMMA)
+                test.layout.returns_to_go(read_trajectories(path, [column]).values(column), GAMMA)
                 if path is not None
                 else np.full(len(test.actions), np.nan)
             )

@@ -61,6 +61,7 @@ from pipelines.studies.executors import LocalExecutor, RayExecutor
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import rollout
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.data.schema import reward_column
 from sepsis_rl.data.table import read_trajectories
 from sepsis_rl.data.views import logged_steps
 from sepsis_rl.errors import UserInputError
@@ -508,7 +509,7 @@ def _store_failure(job: CellJob, error: str) -> None:
 def _cache_physician(evaluate: EvaluateConfig, run: RunFolder, quiet: bool) -> None:
     """The KNN physician's neighbour counts of every split a cell's evaluate reads, searched once
     here rather than by the first cells at the same time."""
-    reward = f"reward_{evaluate.eval_reward}"
+    reward = reward_column(evaluate.eval_reward)
     steps = {
         split: logged_steps(read_trajectories(run.split(split), [reward]), reward)
         for split in ("train", "val", "test")

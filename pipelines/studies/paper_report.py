@@ -20,6 +20,7 @@ import pandas as pd
 from pipelines.run.artifacts import RunFolder, save_figure, write_text
 from pipelines.studies.experiment import ExperimentConfig, GridPlan, grid_cells
 from sepsis_rl.data.schema import MAX_STEPS
+from sepsis_rl.data.table import read_trajectories
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
 
@@ -503,8 +504,8 @@ def _table7(ok: pd.DataFrame) -> str:
 
 def _figure4(ok: pd.DataFrame, run: RunFolder, figures: Path) -> str:
     """The greedy actions of ours and D3QN-EC on the test split beside the physicians' (mean counts over seeds)."""
-    test = pd.read_parquet(run.split("test"), columns=["action"])
-    counts = {"physician": np.bincount(test["action"].to_numpy(), minlength=25).astype(float)}
+    test = read_trajectories(run.split("test"))
+    counts = {"physician": np.bincount(test.actions(), minlength=25).astype(float)}
     cells = _default_setting(ok)
     for (algo, reward), name in ((D3QN_EC, "D3QN-EC"), (OURS, "ours")):
         group = cells[(cells["algo"] == algo) & (cells["reward"] == reward)]
