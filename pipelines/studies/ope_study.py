@@ -11,7 +11,7 @@ of `sepsis_rl.evaluation.estimators` with Q-hat by FQE of that form, a 95% patie
 interval and the 5th-percentile lower bound; for the forms given `fqe_refits`, the model-based
 estimators' intervals with the model's error too (`bootstrap.with_model_error`, from FQE refitted on
 resamples of the training stays); for the greedy form also the paper's protocol
-(`pipelines.stages.evaluate`'s: own Q, softmax(Q), the learned reward, each stay clipped); and the truth,
+(`sepsis_rl.evaluation.paper_protocol`: own Q, softmax(Q), the learned reward, each stay clipped); and the truth,
 a closed-loop rollout of the same form on new simulated patients. DIR/quality/*.json holds no
 rollout return (its `mean_return` is the logged return of the diagnostics), so the greedy truth
 is rolled out again, and its mortality is checked against that file's. Then, per estimator and
