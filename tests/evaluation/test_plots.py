@@ -34,9 +34,17 @@ def test_action_counts():
 
 
 def test_bar_chart_has_one_axes_with_a_bar_per_action_and_policy(tmp_path):
-    figure = action_bar_chart(counts_by_policy())
+    counts = counts_by_policy()
+    figure = action_bar_chart(counts)
     assert len(figure.axes) == 1
-    assert len(figure.axes[0].patches) == 25 * 3
+    bars = figure.axes[0].patches
+    assert len(bars) == 25 * 3
+    # policy by policy, action by action: each bar's height is the count, beside its action's tick
+    for index, name in enumerate(counts):
+        group = bars[25 * index : 25 * (index + 1)]
+        assert [bar.get_height() for bar in group] == counts[name].tolist()
+        centres = np.array([bar.get_x() + bar.get_width() / 2 for bar in group])
+        np.testing.assert_allclose(centres - np.arange(25), (index - 1) * 0.8 / 3)
     assert_png(save_figure(tmp_path / "actions.png", figure))
 
 
@@ -103,6 +111,12 @@ def test_mortality_plot_reads_values_off_the_map_it_is_given(tmp_path):
         f"broken: -37.98 -> {mortality_of(-37.98):.1%} (impossible value)",
     ]
     assert f"{curve.estimate(10.0):.1%}" != f"{mortality_of(10.0):.1%}"  # the curve would say otherwise
+    points, mapping, *marks = axes.lines
+    filled = curve.patients > 0
+    np.testing.assert_allclose(points.get_xdata(), curve.bin_centres[filled])
+    np.testing.assert_allclose(points.get_ydata(), curve.mortality[filled])
+    np.testing.assert_allclose(mapping.get_ydata(), [mortality_of(x) for x in mapping.get_xdata()])
+    assert [mark.get_xdata()[0] for mark in marks] == list(values.values())  # one vertical line per policy
     assert axes.get_xlim()[0] <= -37.98  # the impossible value is drawn, not cut off
     assert_png(save_figure(tmp_path / "mortality.png", figure))
 
@@ -110,7 +124,14 @@ def test_mortality_plot_reads_values_off_the_map_it_is_given(tmp_path):
 def test_reliability_plot_has_the_curve_and_the_counts(tmp_path):
     rng = np.random.default_rng(1)
     probabilities = rng.dirichlet(np.ones(25), size=300)
-    figure = reliability_plot(calibration(probabilities, rng.integers(0, 25, size=300)), "KNN, k = 50")
+    result = calibration(probabilities, rng.integers(0, 25, size=300))
+    figure = reliability_plot(result, "KNN, k = 50")
     assert len(figure.axes) == 2
     assert len(figure.axes[0].lines) == 2 and figure.axes[0].get_title() == "KNN, k = 50"
+    diagonal, curve = figure.axes[0].lines
+    assert list(diagonal.get_xdata()) == [0, 1] and list(diagonal.get_ydata()) == [0, 1]
+    filled = result.pairs > 0
+    np.testing.assert_allclose(curve.get_xdata(), result.predicted[filled])
+    np.testing.assert_allclose(curve.get_ydata(), result.observed[filled])
+    assert [bar.get_height() for bar in figure.axes[1].patches] == result.pairs.tolist()
     assert_png(save_figure(tmp_path / "reliability.png", figure))
