@@ -1,5 +1,6 @@
 import numpy as np
 import pandas as pd
+import pytest
 
 from sepsis_rl.data.table import validate_trajectories
 from sepsis_rl.data.views import (
@@ -83,8 +84,12 @@ def test_trajectory_batch_pads_each_stay():
     assert batch.actions.tolist() == [[0, 24, 3], [1, 2, 0]]
 
 
-def test_step_layout_pads_and_flattens_back():
-    layout = StepLayout.from_episode_ids(np.array([7, 7, 9]))
-    padded = layout.pad(np.array([1.0, 2.0, 3.0]), fill=-1.0)
-    assert padded.tolist() == [[1.0, 2.0], [3.0, -1.0]]
-    assert layout.flatten(padded).tolist() == [1.0, 2.0, 3.0]
+def test_layout_pads_and_flattens_back():
+    layout = StepLayout.from_episode_ids(np.array([7, 7, 9, 4, 4, 4]))
+    assert layout.lengths.tolist() == [2, 1, 3]
+    values = np.arange(6.0)
+    padded = layout.pad(values, fill=-1.0)
+    assert padded.tolist() == [[0, 1, -1], [2, -1, -1], [3, 4, 5]]
+    assert np.array_equal(layout.flatten(padded), values)
+    with pytest.raises(ValueError, match="contiguous"):
+        StepLayout.from_episode_ids(np.array([1, 2, 1]))

@@ -21,17 +21,6 @@ from sepsis_rl.evaluation.estimators import (
 GAMMA = 0.5  # a round discount keeps the hand computation short (see conftest.two_trajectories)
 
 
-def test_layout_pads_and_flattens_back():
-    layout = StepLayout.from_episode_ids(np.array([7, 7, 9, 4, 4, 4]))
-    assert layout.lengths.tolist() == [2, 1, 3]
-    values = np.arange(6.0)
-    padded = layout.pad(values, fill=-1.0)
-    assert padded.tolist() == [[0, 1, -1], [2, -1, -1], [3, 4, 5]]
-    assert np.array_equal(layout.flatten(padded), values)
-    with pytest.raises(ValueError, match="contiguous"):
-        StepLayout.from_episode_ids(np.array([1, 2, 1]))
-
-
 def test_finished_trajectory_keeps_its_last_ratio(two_trajectories):
     terms = two_trajectories
     assert terms.ratios.tolist() == [[2.0, 1.0], [0.5, 1.0]]  # B's padded step has ratio 1
