@@ -61,7 +61,7 @@ def test_the_toml_studies_get_their_config_run_and_regenerate_command(tmp_path, 
     assert f"written: {tmp_path / 'ope.md'}" in result.output
 
 
-def test_the_defaults_are_the_committed_reports_settings():
+def test_policy_quality_help_shows_its_default_config_run_and_out():
     result = CliRunner().invoke(app, ["policy-quality", "--help"])
     assert result.exit_code == 0
     for default in (
