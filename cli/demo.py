@@ -26,7 +26,7 @@ def demo(
         bool,
         typer.Option(
             "--quick",
-            help="A first look in under 3 minutes (small cohort, short training).",
+            help="A first look: a small cohort and short training, so noisy numbers (pipelines/configs/demo_quick.toml).",
             metavar=FLAG_METAVAR,
         ),
     ] = False,

@@ -126,6 +126,11 @@ def stage_command(
     command.__signature__ = inspect.Signature(parameters)  # type: ignore[attr-defined]
     command.__annotations__ = {parameter.name: parameter.annotation for parameter in parameters}
     command.__doc__ = inspect.cleandoc(doc)
+    # where its flags go in a --config file, for docs/cli.md (cli/reference.py): each flag's key
+    command.config_model, command.config_section = model, section
+    command.config_keys = {spec.field.replace(".", "__"): spec.field for spec in specs} | {
+        name: name for name in shared if name in model.model_fields
+    }
     return guarded(command, flag_of=flag_of)
 
 

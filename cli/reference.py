@@ -41,8 +41,10 @@ def render() -> str:
         "# Command and config reference",
         "",
         "Written by `python -m cli.reference` from the commands and their config models (do not edit by hand;",
-        "a test fails when it is stale). Every flag is also a key of the command's table in a `--config` TOML",
-        "file, with underscores: `--eval-every` is `eval_every`.",
+        "a test fails when it is stale). A flag's `config key` is its key in the command's table of a `--config`",
+        "TOML file (`[evaluate]` for `sepsis-rl evaluate`); a dotted key is a nested table's: `behaviour.n_neighbors`",
+        "is `n_neighbors` under `[evaluate.behaviour]`. A flag without a key (`--run`, `--config`, `--quiet`) is",
+        "only a flag.",
         "",
     ]
     for name, command in _commands({name: load_command(name) for name in COMMANDS}, "sepsis-rl"):
@@ -50,10 +52,10 @@ def render() -> str:
         arguments = [parameter for parameter in command.params if parameter.param_type_name == "argument"]
         lines += [f"Argument `{argument.name.upper()}`: {argument.help}" for argument in arguments]
         lines += [""] if arguments else []
-        lines += ["| flag | default | meaning |", "| --- | --- | --- |"]
+        lines += ["| flag | config key | default | meaning |", "| --- | --- | --- | --- |"]
         for parameter in command.params:
             if parameter.param_type_name == "option" and parameter.name != "help":
-                lines.append(_option_row(parameter))
+                lines.append(_option_row(parameter, config_key(command, parameter)))
         lines.append("")
     lines += ["## Algorithm settings (`[train_policy.algo_config]`)", ""]
     for algo, cls in ALGORITHMS.items():
@@ -77,12 +79,19 @@ def _first_paragraph(text: str) -> str:
     return " ".join(text.split("\n\n")[0].split())
 
 
-def _option_row(option) -> str:
+def config_key(command, option) -> str | None:
+    """The option's key in the command's `--config` table (`table.field` for a nested config's
+    field); None for an option that is no config field or a command without a config model."""
+    return getattr(command.callback, "config_keys", {}).get(option.name)
+
+
+def _option_row(option, key: str | None) -> str:
     flags = " / ".join(f"`{flag}`" for flag in [*option.opts, *option.secondary_opts])
     default = option.show_default if isinstance(option.show_default, str) else ""
     if not default and option.default not in (None, False, ()) and option.show_default:
         default = str(option.default)
-    return f"| {flags} | {_cell(default)} | {_cell(option.help or '')} |"
+    shown_key = f"`{key}`" if key else ""
+    return f"| {flags} | {shown_key} | {_cell(default)} | {_cell(option.help or '')} |"
 
 
 def _table_sections(table: str, model: type[pydantic.BaseModel], heading: str | None = None) -> list[str]:
