@@ -2,6 +2,8 @@
 job, and the paper-scale pipeline of one cell, extrapolated to the paper's 10 seeds.
 
     .venv/bin/python benchmarks/experiment.py [--workers 2] [--paper-reward-steps 1000] [--paper-policy-steps 5000]
+        [--grid-config pipelines/configs/paper_small.toml] [--paper-config pipelines/configs/paper.toml]
+        [--jobs 400] [--compile on]
 
 1. The same grid (paper_small.toml's Figure 3 learners on the hand reward, 2 seeds: 10 cells) with
    the local pool and with Ray, side by side: the shared stages (preprocess, the KNN physician) are
@@ -52,14 +54,22 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--paper-reward-steps", type=int, default=1000)
     parser.add_argument("--paper-policy-steps", type=int, default=5000)
+    parser.add_argument(
+        "--grid-config", type=Path, default=CONFIGS / "paper_small.toml", help="part 1's grid"
+    )
+    parser.add_argument("--paper-config", type=Path, default=CONFIGS / "paper.toml", help="part 3's settings")
+    parser.add_argument("--jobs", type=int, default=400, help="no-op jobs per executor (part 2)")
+    parser.add_argument("--compile", choices=["on", "off"], default="on", help="part 3's d3qn-ec")
     parser.add_argument("--out", type=Path, default=Path("reports/benchmarks/experiment.md"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     load_start = os.getloadavg()
     with tempfile.TemporaryDirectory() as scratch:
-        grid = executor_rows(Path(scratch), args.workers)
-        overhead = overhead_rows(args.workers)
-        paper = paper_scale_rows(Path(scratch), args.paper_reward_steps, args.paper_policy_steps)
+        grid = executor_rows(Path(scratch), args.grid_config, args.workers)
+        overhead = overhead_rows(args.workers, args.jobs)
+        paper = paper_scale_rows(
+            Path(scratch), args.paper_config, args.paper_reward_steps, args.paper_policy_steps, args.compile
+        )
     command = (
         f"`.venv/bin/python benchmarks/experiment.py --workers {args.workers} --paper-reward-steps "
         f"{args.paper_reward_steps} --paper-policy-steps {args.paper_policy_steps}`"
@@ -68,9 +78,9 @@ def main() -> None:
     print(args.out.read_text())
 
 
-def executor_rows(scratch: Path, workers: int) -> list[tuple[str, int, float]]:
+def executor_rows(scratch: Path, grid_config: Path, workers: int) -> list[tuple[str, int, float]]:
     """(executor, cells, seconds) of the same cells on copies of one prepared run folder."""
-    config = build_config(ExperimentConfig, CONFIGS / "paper_small.toml")
+    config = build_config(ExperimentConfig, grid_config)
     prepared = RunFolder(scratch / "prepared")
     run_experiment(config, prepared, LocalExecutor(workers), only=PREPARE_CELL, quiet=True)
     rows = []
@@ -87,7 +97,7 @@ def executor_rows(scratch: Path, workers: int) -> list[tuple[str, int, float]]:
     return rows
 
 
-def overhead_rows(workers: int, jobs: int = 400) -> list[tuple[str, float, float]]:
+def overhead_rows(workers: int, jobs: int) -> list[tuple[str, float, float]]:
     """(executor, seconds to start it, seconds per no-op job on it once started). The pool starts
     anew for every map: its start is one job's time; Ray's is `ray.init`, timed on its own, and its
     jobs then run on the instance already up."""
@@ -118,9 +128,11 @@ def _timed(function, *args) -> float:
     return time.perf_counter() - started
 
 
-def paper_scale_rows(scratch: Path, reward_steps: int, policy_steps: int) -> dict[str, float]:
+def paper_scale_rows(
+    scratch: Path, paper_config: Path, reward_steps: int, policy_steps: int, compile: str
+) -> dict[str, float]:
     """Seconds of each stage of one cell at the paper's scale, with paper.toml's settings."""
-    config = build_config(ExperimentConfig, CONFIGS / "paper.toml")
+    config = build_config(ExperimentConfig, paper_config)
     run = RunFolder(scratch / "paper")
     seconds = {"preprocess": _timed(run_preprocess, config.preprocess, run, True)}
     for steps in (reward_steps // 2, reward_steps):
@@ -136,7 +148,7 @@ def paper_scale_rows(scratch: Path, reward_steps: int, policy_steps: int) -> dic
             seeds=[0],
             steps=steps,
             device="cpu",
-            compile="on",  # as the paper's 70,000 steps run (compile auto: on from 10,000)
+            compile=compile,  # on: as the paper's 70,000 steps run (compile auto: on from 10,000)
             name=f"d3qn-ec-preference-{steps}" if timed else "d3qn-ec-preference-warmup",
         )
         elapsed = _timed(run_train_policy, train, run, True)

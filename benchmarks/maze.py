@@ -15,13 +15,13 @@ Writes reports/benchmarks/maze.md. Numbers taken on a shared machine are pessimi
 from __future__ import annotations
 
 import argparse
-import os
 import platform
 import time
 from pathlib import Path
 
 import pandas as pd
 import torch
+from machine import load_note
 
 from sepsis_rl.maze.config import METHODS, OnlineConfig
 from sepsis_rl.maze.online import run_online
@@ -108,9 +108,8 @@ def markdown(
         f"--eval-every {args.eval_every} --eval-episodes {args.eval_episodes}`",
         "",
         f"Machine: {platform.processor() or platform.machine()}, torch {torch.__version__}, "
-        f"{torch.get_num_threads()} torch thread, CPU; {seconds / 60:.1f} min in all; 1-minute load average "
-        f"{os.getloadavg()[0]:.1f} at the end (above the core count, other jobs shared the machine and absolute "
-        "speeds are pessimistic); the ratios were measured in one process, one after the other.",
+        f"{torch.get_num_threads()} torch thread, CPU; {seconds / 60:.1f} min in all; {load_note('at the end')}; "
+        "the ratios were measured in one process, one after the other.",
         "",
         f"## Speed: env steps/s with one SAC update per step ({args.speed_steps} steps after a "
         f"{args.warmup}-step warm-up, {args.maze})",
@@ -150,6 +149,7 @@ def main() -> None:
     parser.add_argument("--seeds", default="0,1,2,3,4")
     parser.add_argument("--eval-every", type=int, default=2000)
     parser.add_argument("--eval-episodes", type=int, default=20)
+    parser.add_argument("--out", type=Path, default=REPORT, help="the report to write")
     args = parser.parse_args()
     torch.set_num_threads(1)
     started = time.perf_counter()
@@ -162,9 +162,9 @@ def main() -> None:
             args.maze, args.success_steps, args.warmup, seeds, args.eval_every, args.eval_episodes
         )
         print(success.to_string(index=False))
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(markdown(speed, success, args, time.perf_counter() - started))
-    print(f"written {REPORT}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(markdown(speed, success, args, time.perf_counter() - started))
+    print(f"written {args.out}")
 
 
 if __name__ == "__main__":

@@ -71,6 +71,7 @@ def main() -> None:
     parser.add_argument("--train-steps", type=int, default=300, help="training steps timed per model")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=REPORT, help="the report to write")
     arguments = parser.parse_args()
     torch.set_num_threads(1)
     rng = np.random.default_rng(arguments.seed)
@@ -136,10 +137,10 @@ These numbers are pessimistic: they were measured on 2 CPU cores shared with oth
 and benchmarks running at the same time (the load average above). The 30,000-step time is extrapolated from the timed
 steps (`--train-steps 30000` times it in full).
 """
-    REPORT.parent.mkdir(parents=True, exist_ok=True)
-    REPORT.write_text(report)
+    arguments.out.parent.mkdir(parents=True, exist_ok=True)
+    arguments.out.write_text(report)
     print(table)
-    print(f"written: {REPORT}")
+    print(f"written: {arguments.out}")
 
 
 if __name__ == "__main__":

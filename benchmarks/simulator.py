@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from machine import load_note
 
 from pipelines.run.artifacts import write_text
 from sepsis_rl.cohort.simulator import generate_cohort, rollout
@@ -86,9 +87,8 @@ def main() -> None:
             "# Simulator benchmark\n",
             "Regenerate: `.venv/bin/python benchmarks/simulator.py "
             f"--patients {arguments.patients} --rollout-patients {arguments.rollout_patients}`.\n",
-            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, 1-minute load average "
-            f"{os.getloadavg()[0]:.1f} when it finished (above the core count, other jobs shared the machine and "
-            "the times are pessimistic); the ratio within the run is the robust number.\n",
+            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+            f"{load_note('when it finished')}; the ratio within the run is the robust number.\n",
             table,
             "",
             f"Hourly rows generated: {rows[0][3]:,}. Closed loop under a learned policy / physician rollout "
