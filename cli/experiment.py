@@ -29,6 +29,7 @@ class _RunByDefault(TyperGroup):
 app = typer.Typer(
     cls=_RunByDefault,
     no_args_is_help=True,
+    add_completion=False,  # the root command has none either
     help="The paper's experiments as one resumable grid (local process pool or Ray), and their report.",
 )
 

@@ -42,7 +42,11 @@ def _only_option(what: str) -> Any:
     ]
 
 
-app = typer.Typer(no_args_is_help=True, help="The studies that regenerate reports/: one command per report.")
+app = typer.Typer(
+    no_args_is_help=True,
+    add_completion=False,  # the root command has none either
+    help="The studies that regenerate reports/: one command per report.",
+)
 
 
 @app.command("simulator")

@@ -5,6 +5,7 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
+from cli.main import app as main_app
 from cli.study import app
 from pipelines.studies import ope_study, policy_quality
 
@@ -64,6 +65,7 @@ def test_the_toml_studies_get_their_config_run_and_regenerate_command(tmp_path, 
 def test_policy_quality_help_shows_its_default_config_run_and_out():
     result = CliRunner().invoke(app, ["policy-quality", "--help"])
     assert result.exit_code == 0
+    assert "--install-completion" not in CliRunner().invoke(main_app, ["study", "--help"]).output
     for default in (
         Path("pipelines/configs/policy_quality.toml"),
         Path("runs/policy-quality"),
