@@ -7,8 +7,8 @@ step is mostly the fixed cost of ~150 separate kernels (reports/benchmarks/train
 that follows is torch's fused kernel either way (trainer.py), so the two paths differ only in the
 gradient's float rounding, not bit for bit; each is deterministic.
 
-The compile takes ~20 s on a fresh machine (~1 s once inductor has cached the kernels on disk), so
-`compile="auto"` compiles from COMPILE_FROM_STEPS steps on.
+The compile is a fixed cost (smaller once inductor has cached the kernels on disk) that a short run
+does not earn back, so `compile="auto"` compiles from COMPILE_FROM_STEPS steps on.
 """
 
 from __future__ import annotations

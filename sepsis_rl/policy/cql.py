@@ -4,10 +4,8 @@
 
 which pushes down Q on actions the physicians did not take and up on those they took, so the
 greedy policy does not chase over-estimated, unseen actions. The mechanism is d3qn's `cql_alpha`
-(d3qn.py); cql is d3qn with it on by default, at Table 5's alpha = 0.003. That is tiny next to TD
-errors on rewards of +-15, but with the support constraint on (every Q-learner's default) larger
-alphas did not do better on the simulator: 1.0 was level with 0.003 and 3.0 worse
-(reports/policy_quality.md, the alpha rows), so the paper's value stays.
+(d3qn.py); cql is d3qn with it on by default, at Table 5's alpha = 0.003, tiny next to TD errors on
+rewards of +-15. reports/policy_quality.md (the alpha rows) measures larger alphas beside it.
 """
 
 from __future__ import annotations

@@ -8,9 +8,8 @@ term is not importance-weighted (a regression to a fixed target, not a TD error)
 change the priorities. With mu = 0 the update is exactly d3qn's.
 
 mu: H is the physicians' partial return, not Q; as a regulariser it should not outweigh the TD
-loss it regularises (whose importance weights are at most 1). With Table 5's 0.3 the greedy policy
-of the simulator's run was clearly worse than with 0.1 or 0, on every reward tried
-(reports/policy_quality.md, the mu rows), so the default is 0.1.
+loss it regularises (whose importance weights are at most 1), so the default is 0.1, below Table 5's
+0.3; reports/policy_quality.md (the mu rows) measures both and 0.
 
 Two memories (`memory`):
 
@@ -21,8 +20,8 @@ Two memories (`memory`):
   in one place: H is the *mean* n-step return over every training row with the same (cluster,
   action), an estimate of E[G^(4) | c, a] instead of one arbitrary row, and a sum that meets the
   end of the stay stops there (the code gives such rows 0). `memory_steps = 0` uses the whole
-  return instead (a Monte-Carlo estimate of the physicians' Q^{pi_b}(c, a)); on the simulator it
-  did worse than 4 steps (reports/policy_quality.md).
+  return instead (a Monte-Carlo estimate of the physicians' Q^{pi_b}(c, a)); reports/policy_quality.md
+  measures it against 4 steps.
 - `knn-max`: after model-free episodic control (Blundell et al. 2016), H(s, a) = the best full
   discounted return G_t among the k nearest keys (a Gaussian random projection of the state to
   `key_dim` dimensions, Johnson-Lindenstrauss) of the transitions that took a. The best return

@@ -80,7 +80,7 @@ class StackedMLP(nn.Module):
         self.head = StackedLinear(generators, hidden, out_features)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
-        # .forward, not __call__: the hook machinery costs more than these small layers (~40% of a pass)
+        # .forward, not __call__: the hook machinery costs more than these small layers
         hidden = states
         for linear, norm in zip(self.linears, self.norms):
             hidden = functional.leaky_relu(norm.forward(linear.forward(hidden)))

@@ -21,7 +21,7 @@ class PrioritisedReplay:
     The S seeds' sum-trees are the subtrees of one binary tree in one flat array (node i the sum of
     nodes 2i and 2i + 1): seed s's root is node `first_root + s` and its leaves (priorities) are
     nodes `(first_root + s) * n_leaves` on, so all S x B draws descend together with plain node
-    arithmetic (a few numpy calls per level; a fan-out of 64 or 8 measured slower here).
+    arithmetic (a few numpy calls per level).
     """
 
     def __init__(

@@ -12,8 +12,8 @@ over the actions allowed in the cluster, count(c, a) / max_a' count(c, a') >= `s
 (0: every action seen there at least once). A pair seen once or twice has a Q estimated from one
 or two stays; the threshold keeps the policy to pairs whose Q rests on more than luck.
 
-Resume: k-means is the slow part (90,000 transitions, 750 clusters: k-means 20 s, value iteration
-0.6 s), so the one checkpoint is taken after it: the centres and every transition's cluster. A
+Resume: k-means is the slow part (it runs over every transition, value iteration only over the
+clusters), so the one checkpoint is taken after it: the centres and every transition's cluster. A
 resumed fit skips k-means and solves the same MDP again.
 """
 
