@@ -31,8 +31,6 @@ from sepsis_rl.reward.config import REWARD_METHODS, PreferenceConfig, RRDConfig
 
 MAX_PATIENTS = 1_000_000  # the most stays of one cohort or rollout: about 60 GB of hourly rows
 
-MAX_PATIENTS = 1_000_000  # the most stays of one cohort or rollout: about 60 GB of hourly rows
-
 
 class CohortConfig(StrictConfig):
     patients: int = pydantic.Field(5000, gt=0, le=MAX_PATIENTS, description="Stays to generate")
