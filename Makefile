@@ -55,11 +55,11 @@ docs: setup
 reports: setup
 	$(BIN)/sepsis-rl study simulator --patients 17898 --rollout-patients 5000 --seed 0
 
-# reports/policy_quality.md: every learner x reward on the simulator, in truth (about an hour on 2 cores)
+# reports/policy_quality.md: every learner x reward on the simulator, in truth (the longest report)
 policy-quality: setup
 	$(BIN)/sepsis-rl study policy-quality --config pipelines/configs/policy_quality.toml --run runs/policy-quality --out reports
 
-# the paper's grid in small (a few minutes on 2 cores), then its report in runs/paper_small/report/
+# the paper's grid in small (minutes), then its report in runs/paper_small/report/
 paper-small: setup
 	$(BIN)/sepsis-rl experiment pipelines/configs/paper_small.toml --run runs/paper_small --workers 2
 	$(BIN)/sepsis-rl experiment report runs/paper_small --out runs/paper_small/report
