@@ -51,7 +51,7 @@ def test_the_training_frequencies_for_every_stay_are_the_majority_baseline_and_d
 
 
 def test_predicting_the_minority_for_every_stay_loses_to_the_majority_on_both():
-    # what the doubly class-weighted model did on a cohort with 22% deaths
+    # the constant that the class-weighted val loss can select, as its tilt is the training's
     minority = np.tile([0.3, 0.0, 0.7], (4, 1))
     metrics = label_metrics(np.array([GOOD, GOOD, GOOD, BAD]), minority, TRAIN_LABELS)
     # all bad: F1 of bad 1 / (1 + 0.5 * 3) = 0.4, of good 0; all good: F1 of good 3 / (3 + 0.5 * 1) = 6/7
