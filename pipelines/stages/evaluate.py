@@ -23,7 +23,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import numpy as np
 import pandas as pd
@@ -71,6 +71,7 @@ from sepsis_rl.evaluation.plots import (
 )
 from sepsis_rl.evaluation.verdict import (
     MIN_TEST_STAYS,
+    Rule,
     Verdict,
     feasible_return_range,
     is_outside,
@@ -83,6 +84,15 @@ from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")
+# the headline's advice for each rule of the verdict that a policy fails
+WHAT_WOULD_HELP = {
+    "test stays": f"more test stays (at least {MIN_TEST_STAYS}: more patients, or a larger `test_fraction`)",
+    "ess": "a softer form (`--policy-form mixture` with a larger `--mixture-eps`, or `softmax` with a higher "
+    "`--temperature`) raises the ESS",
+    "feasible range": "an estimate outside the possible returns is the estimator's error: read the other "
+    "estimators beside it",
+    "overlap": "more test stays narrow the intervals",
+}
 
 
 @dataclass
@@ -638,11 +648,9 @@ def _headline(rows: list[ReportRow], report: dict[str, Any]) -> str:
     )
     if not decided:
         line = "Cannot tell: " + line
-    if undecided:
-        line += (
-            " What would help: a softer form (`--policy-form mixture` with a larger `--mixture-eps`, or "
-            "`softmax` with a higher `--temperature`) raises the ESS; more test stays narrow the intervals."
-        )
+    failed = [rule for rule in get_args(Rule) if any(row.verdict.rule == rule for row in policies)]
+    if failed:
+        line += " What would help: " + "; ".join(WHAT_WOULD_HELP[rule] for rule in failed) + "."
     return line
 
 

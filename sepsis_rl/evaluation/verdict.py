@@ -22,6 +22,7 @@ from sepsis_rl.data.views import StepLayout
 # stay in ten, such as a death, is often missing from the sample altogether); with 1 stay every
 # resample is that stay and the interval has zero width.
 MIN_TEST_STAYS = 30
+Rule = Literal["test stays", "ess", "feasible range", "overlap"]  # in the order they are checked
 
 
 def is_small_ess(ess: float, n_stays: int, small_ess_fraction: float) -> bool:
@@ -31,9 +32,10 @@ def is_small_ess(ess: float, n_stays: int, small_ess_fraction: float) -> bool:
 
 def feasible_return_range(rewards: np.ndarray, layout: StepLayout, gamma: float) -> tuple[float, float]:
     """The lowest and highest discounted return a stay of this data can have: every step but the
-    last with a reward anywhere in the range the column takes on such steps, the last step in the
-    range it takes on last steps, over the stay lengths seen. For the terminal reward (0, then
-    +-15) that is +-15 gamma^(T - 1) at the shortest stay's T."""
+    last with a reward anywhere in the range the column takes on such steps, the last step anywhere
+    within +- its largest magnitude there (a stay can end either way, even where the data holds no
+    death), over the stay lengths seen. For the terminal reward (0, then +-15) that is
+    +-15 gamma^(T - 1) at the shortest stay's T."""
     rewards = np.asarray(rewards, dtype=np.float64)
     last = np.zeros(len(rewards), dtype=bool)
     last[np.cumsum(layout.lengths) - 1] = True
@@ -43,8 +45,9 @@ def feasible_return_range(rewards: np.ndarray, layout: StepLayout, gamma: float)
     discount_last = gamma ** (lengths - 1)
     lowest = before_last.min() if before_last.size else 0.0
     highest = before_last.max() if before_last.size else 0.0
-    low = discount_before_last * lowest + discount_last * rewards[last].min()
-    high = discount_before_last * highest + discount_last * rewards[last].max()
+    outcome = np.abs(rewards[last]).max()
+    low = discount_before_last * lowest - discount_last * outcome
+    high = discount_before_last * highest + discount_last * outcome
     return float(low.min()), float(high.max())
 
 
@@ -58,10 +61,11 @@ class Verdict:
     """A policy against the physicians: "better", "worse" or "cannot tell" (and why not)."""
 
     comparison: Literal["better", "worse", "cannot tell"]
-    reason: str | None = None  # why it cannot tell
+    rule: Rule | None = None  # the rule it fails, where it cannot tell
+    reason: str | None = None  # that rule, with this policy's numbers
 
     def to_dict(self) -> dict[str, str | None]:
-        return {"comparison": self.comparison, "reason": self.reason}
+        return {"comparison": self.comparison, "rule": self.rule, "reason": self.reason}
 
 
 def verdict(
@@ -76,15 +80,18 @@ def verdict(
     """The policy's estimate `value` with its 95% `interval` and `ess` on `n_stays` test stays,
     against the physicians' interval: better or worse only where every rule of the module holds."""
     if n_stays < MIN_TEST_STAYS:
-        return Verdict("cannot tell", f"{n_stays} test stays; an interval needs at least {MIN_TEST_STAYS}")
+        return Verdict(
+            "cannot tell", "test stays", f"{n_stays} test stays; an interval needs at least {MIN_TEST_STAYS}"
+        )
     if is_small_ess(ess, n_stays, small_ess_fraction):
-        return Verdict("cannot tell", f"ESS {ess:.1f} < {small_ess_fraction * n_stays:.0f}")
+        return Verdict("cannot tell", "ess", f"ESS {ess:.1f} < {small_ess_fraction * n_stays:.0f}")
     if is_outside(value, feasible):
         return Verdict(
             "cannot tell",
+            "feasible range",
             f"its estimate {value:.2f} lies outside the possible returns [{feasible[0]:.2f}, {feasible[1]:.2f}]",
         )
     low, high = physician_interval
     if not np.all(np.isfinite([*interval, low, high])) or (interval[0] <= high and low <= interval[1]):
-        return Verdict("cannot tell", "its interval overlaps the physician's")
+        return Verdict("cannot tell", "overlap", "its interval overlaps the physician's")
     return Verdict("better" if interval[0] > high else "worse")

@@ -32,13 +32,14 @@ def test_disjoint_intervals_are_better_or_worse():
 )
 def test_touching_or_overlapping_intervals_cannot_tell(interval):
     result = judged(6.0, interval)
-    assert result.comparison == "cannot tell" and result.reason == "its interval overlaps the physician's"
+    assert (result.comparison, result.rule) == ("cannot tell", "overlap")
+    assert result.reason == "its interval overlaps the physician's"
 
 
 def test_too_few_stays_cannot_tell_however_clear_the_interval():
     # one test stay: every resample is that stay, so the interval has zero width
     result = judged(-37.98, [-37.98, -37.98], ess=1.0, n_stays=1)
-    assert result.comparison == "cannot tell"
+    assert (result.comparison, result.rule) == ("cannot tell", "test stays")
     assert result.reason == f"1 test stays; an interval needs at least {MIN_TEST_STAYS}"
     assert judged(9.0, [8.0, 10.0], ess=29.0, n_stays=MIN_TEST_STAYS - 1).comparison == "cannot tell"
     assert judged(9.0, [8.0, 10.0], ess=30.0, n_stays=MIN_TEST_STAYS).comparison == "better"
@@ -48,12 +49,12 @@ def test_small_or_undefined_ess_cannot_tell():
     assert is_small_ess(4.9, 100, 0.05) and not is_small_ess(5.0, 100, 0.05)
     assert is_small_ess(float("nan"), 100, 0.05)
     result = judged(9.0, [8.0, 10.0], ess=4.9)
-    assert result.comparison == "cannot tell" and result.reason == "ESS 4.9 < 5"
+    assert (result.comparison, result.rule, result.reason) == ("cannot tell", "ess", "ESS 4.9 < 5")
 
 
 def test_an_estimate_outside_the_possible_returns_cannot_tell():
     result = judged(-20.0, [-25.0, -16.0])
-    assert result.comparison == "cannot tell"
+    assert (result.comparison, result.rule) == ("cannot tell", "feasible range")
     assert result.reason == "its estimate -20.00 lies outside the possible returns [-15.00, 15.00]"
     assert judged(15.0, [14.0, 15.0]).comparison == "better"  # the edge is possible
 
@@ -75,3 +76,9 @@ def test_shaped_reward_range_adds_the_steps_before_the_last():
     # last steps in [-1, 1]: the 3-step stay decides both ends
     rewards = np.array([1.0, -1.0, 2.0, -1.0])
     assert feasible_return_range(rewards, layout, gamma) == pytest.approx((-1 - 0.5 - 0.25, 2 + 1 + 0.25))
+
+
+def test_a_stay_can_end_either_way_where_the_data_holds_no_death():
+    layout = StepLayout.from_episode_ids(np.array([1, 1, 1]))
+    rewards = np.array([0.0, 0.0, 15.0])  # one survivor, 3 steps
+    assert feasible_return_range(rewards, layout, 0.99) == pytest.approx((-15 * 0.99**2, 15 * 0.99**2))

@@ -453,9 +453,13 @@ def test_one_test_stay_gives_no_verdict(run_folder):
     assert policy["interval"][0] == policy["interval"][1]  # every resample is the one stay
     assert policy["verdict"] == {
         "comparison": "cannot tell",
+        "rule": "test stays",
         "reason": "1 test stays; an interval needs at least 30",
     }
     assert report["headline"].startswith("Cannot tell") and "than the physicians" not in report["headline"]
+    assert report["headline"].endswith(
+        "What would help: more test stays (at least 30: more patients, or a larger `test_fraction`)."
+    )
     assert any("The test split has 1 stays" in warning for warning in report["warnings"])
 
 
