@@ -417,8 +417,8 @@ def _impossible_value_warnings(
             )
             warnings.append(
                 f"**{row.policy}**: {name} {_number(summary.value)} lies outside the returns possible on "
-                f"this data {span} (each step's reward within its column's range, over the stay lengths "
-                f"seen), so the estimator is off{mortality}."
+                f"this data {span} (each step's reward within its column's range, a stay ending either way, "
+                f"over the stay lengths seen), so the estimator is off{mortality}."
             )
     return warnings
 
