@@ -89,7 +89,7 @@ def test_no_stage_imports_another_stage():
 
 
 def test_no_module_imports_another_modules_private_names():
-    modules = _modules(*(ROOT / package for package in PACKAGES))
+    modules = _modules(*(ROOT / folder for folder in (*PACKAGES, "benchmarks")))
     assert [line for path in modules for line in private_imports(path)] == []
 
 
