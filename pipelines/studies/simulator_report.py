@@ -32,6 +32,105 @@ PAPER_TABLE_3 = {
 EARLY_HOURS = 12  # "early": the first 12 hours of the stay
 
 
+def interval_comparison(interval: tuple[float, float], other: tuple[float, float]) -> str:
+    """`below` or `above` where one 95% interval lies wholly on that side of the other, else
+    `inconclusive`: overlapping intervals do not say which value is the larger."""
+    if interval[1] < other[0]:
+        return "below"
+    if interval[0] > other[1]:
+        return "above"
+    return "inconclusive"
+
+
+def policy_findings(results: dict, observed: float) -> str:
+    """What the reference policies' mortality intervals say: the cohort against the physician's
+    closed loop, the observation rule against the physician, the oracle against the observation rule
+    (each where both are in `results`)."""
+    physician = results["physician"].mortality_ci
+    inside = physician[0] <= observed <= physician[1]
+    sentences = [
+        "The cohort's observed mortality is "
+        + (
+            "inside the physician's 95% interval: the cohort is that same loop, so the gap is sampling."
+            if inside
+            else "outside the physician's 95% interval: more than the sampling of new patients."
+        )
+    ]
+    rule, oracle = results.get("observation rule"), results.get("oracle")
+    if rule is not None:
+        sentences.append(
+            {
+                "below": "The observation rule's mortality is below the physician's (95% intervals apart): "
+                "the physician is beatable from what is observed.",
+                "above": "The observation rule's mortality is above the physician's (95% intervals apart).",
+                "inconclusive": "The observation rule against the physician is inconclusive (their 95% "
+                "intervals overlap).",
+            }[interval_comparison(rule.mortality_ci, physician)]
+        )
+    if rule is not None and oracle is not None:
+        sentences.append(
+            {
+                "below": "The oracle's is below the observation rule's: what the hidden state is worth beyond "
+                "the observed one.",
+                "above": "The oracle's is above the observation rule's: the hidden state did not help it.",
+                "inconclusive": "The oracle against the observation rule is inconclusive (their 95% intervals "
+                "overlap).",
+            }[interval_comparison(oracle.mortality_ci, rule.mortality_ci)]
+        )
+    return " ".join(sentences)
+
+
+def correlation_findings(shaping: float, final_sofa: float) -> str:
+    """What the two correlations with survival say: the shaping's sign, and which is the closer."""
+    sign = "rises" if shaping > 0 else "falls" if shaping < 0 else "does not move"
+    closer = "less" if abs(shaping) < abs(final_sofa) else "more" if abs(shaping) > abs(final_sofa) else "as"
+    return (
+        f"The summed shaping {sign} with survival, {closer} closely than the final SOFA alone"
+        + (" does" if closer == "as" else "")
+        + "; the outcome also depends on hidden damage, frailty and chance that neither observes."
+    )
+
+
+def delayed_credit_findings(shock: dict[str, float], rest: dict[str, float]) -> str:
+    """What the early-shock group's hourly means (`map_0`, `map_20`, `creatinine_0`, `creatinine_20`,
+    `creatinine_44`, `mortality`) say against the rest's: whether its pressure gap narrows by hour 20,
+    whether its creatinine keeps rising to hour 44, whether it dies more often."""
+    gap_0, gap_20 = rest["map_0"] - shock["map_0"], rest["map_20"] - shock["map_20"]
+    pressure = (
+        f"The early-shock group's MAP gap to the rest narrows from {gap_0:.1f} to {gap_20:.1f} mmHg by hour 20"
+        if abs(gap_20) < abs(gap_0)
+        else f"The early-shock group's MAP gap to the rest does not narrow by hour 20 ({gap_0:.1f}, then {gap_20:.1f} mmHg)"
+    )
+    rising = shock["creatinine_0"] < shock["creatinine_20"] < shock["creatinine_44"]
+    creatinine = (
+        "its creatinine keeps rising to hours 44-47"
+        if rising
+        else "its creatinine does not keep rising to hours 44-47"
+    )
+    deaths = "more" if shock["mortality"] > rest["mortality"] else "no more"
+    return f"{pressure}; {creatinine}; and it dies {deaths} often than the rest."
+
+
+def withheld_start_findings(
+    map_gap: tuple[float, float], withheld: tuple[float, float], treated: tuple[float, float]
+) -> str:
+    """What withholding said: the MAP gap (treated - withheld) at hours 8 and 24, and the two
+    mortality intervals."""
+    pressure = (
+        f"The MAP gap narrows from {map_gap[0]:.1f} mmHg at hour 8 to {map_gap[1]:.1f} at hour 24"
+        if abs(map_gap[1]) < abs(map_gap[0])
+        else f"The MAP gap does not narrow from hour 8 ({map_gap[0]:.1f} mmHg) to hour 24 ({map_gap[1]:.1f})"
+    )
+    outcome = {
+        "above": "mortality withheld is above mortality treated (95% intervals apart): the damage of those 8 "
+        "hours stays in the outcome, and credit for it belongs to the first two steps",
+        "below": "mortality withheld is below mortality treated (95% intervals apart)",
+        "inconclusive": "whether withholding changed mortality is inconclusive here (the 95% intervals "
+        "overlap; the patients are the same, so a paired comparison would say more)",
+    }[interval_comparison(withheld, treated)]
+    return f"{pressure}; {outcome}."
+
+
 def write_report(config: SimulatorReportConfig, out: Path) -> Path:
     """out/simulator.md and its figures in out/figures/."""
     return write_text(out / "simulator.md", build_report(config, out))
@@ -158,14 +257,12 @@ def _policy_section(results: dict, stays: pd.DataFrame, figures: Path) -> str:
     lines += [
         "",
         f"Observed mortality of the cohort: {100 * observed:.2f}%; the physician in closed loop on new "
-        f"patients: {100 * physician:.2f}% ({100 * (physician - observed):+.2f} points; the cohort is that "
-        "same loop, so the gap is sampling). Random and oracle give the bins' median doses "
+        f"patients: {100 * physician:.2f}% ({100 * (physician - observed):+.2f} points). {policy_findings(results, observed)} "
+        "Random and oracle give the bins' median doses "
         "(DEFAULT_IV_BIN_MEDIAN / DEFAULT_VASO_BIN_MEDIAN in `sepsis_rl/cohort/physician.py`). "
         "The observation rule (`ObservationRule` in `sepsis_rl/policy/reference.py`) is a three-line Policy on the "
         "normalised observed state, run through the same closed loop as a trained policy "
-        "(aggregate_to_steps + the cohort's fitted transform, bins at the transform's medians): "
-        "the physician is beatable from what is observed, and the oracle shows how much more the "
-        "hidden state is worth.\n",
+        "(aggregate_to_steps + the cohort's fitted transform, bins at the transform's medians).\n",
         "![mortality](figures/simulator_policies.png)\n",
     ]
     figure, axis = plt.subplots(figsize=(6, 3.2))
@@ -237,8 +334,8 @@ def _hand_reward_section(table: pd.DataFrame) -> str:
             "SOFA and lactate as preprocess computes them (`sepsis_rl/features/sofa.py`, `rewards.py`, "
             "C0 = -0.025, C1 = -0.125, C2 = -2).",
             f"Pearson correlation between a stay's summed eq. 15 shaping and survival: **{correlation:.3f}** "
-            f"(final-step SOFA against survival: {sofa_correlation:.3f}). It correlates, but far from perfectly: the "
-            "outcome depends on hidden damage, frailty and chance that the observed SOFA/lactate changes miss.\n",
+            f"(final-step SOFA against survival: {sofa_correlation:.3f}). "
+            f"{correlation_findings(correlation, sofa_correlation)}\n",
         ]
     )
 
@@ -256,12 +353,12 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
     lines = [
         "## Delayed credit: early shock surfaces hours later\n",
         f"Stays with at least {EARLY_HOURS // 2} hypotensive hours (MAP < 65) in their first {EARLY_HOURS} h "
-        "against the rest. The pressure recovers within hours under treatment; creatinine (renal damage, "
-        "P13) keeps rising for a day after, and death comes later still.\n",
+        "against the rest: mean MAP and creatinine (renal damage, P13) by hour of stay.\n",
         "| group | stays | mortality | MAP h0-3 | MAP h20-23 | creatinine h0-3 | creatinine h20-23 "
         "| creatinine h44-47 |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    means = {}
     for name in ("early shock", "no early shock"):
         rows = hourly[hourly_group == name]
         row_hour = hour[hourly_group == name]
@@ -269,6 +366,12 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
         by_hour_bp = rows["MeanBP"].groupby(row_hour).mean()
         window = lambda series, start: series.loc[start : start + 3].mean()
         mortality = 100 * stays.loc[groups == name, "died"].mean()
+        means[name] = {
+            "map_0": window(by_hour_bp, 0),
+            "map_20": window(by_hour_bp, 20),
+            **{f"creatinine_{start}": window(by_hour_creatinine, start) for start in (0, 20, 44)},
+            "mortality": mortality,
+        }
         lines.append(
             f"| {name} | {int((groups == name).sum()):,} | {mortality:.1f}% | "
             f"{window(by_hour_bp, 0):.1f} | {window(by_hour_bp, 20):.1f} | "
@@ -283,7 +386,8 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
     bp.set_ylabel("MAP (mmHg), 3 h mean")
     bp.legend()
     save_figure(figures / "simulator_delayed_credit.png", figure)
-    lines += ["", "![delayed credit](figures/simulator_delayed_credit.png)\n"]
+    lines += ["", delayed_credit_findings(means["early shock"], means["no early shock"]) + "\n"]
+    lines += ["![delayed credit](figures/simulator_delayed_credit.png)\n"]
     return "\n".join(lines)
 
 
@@ -312,8 +416,12 @@ def _withheld_start_section(transform: CohortTransform, rollout_patients: int, s
         "",
         f"Mortality: {100 * results[treated].mortality:.2f}% treated from the start, "
         f"{100 * results[withheld].mortality:.2f}% withheld ({100 * difference:+.2f} points). "
-        "The pressure gap closes within hours of starting treatment, while the damage done in "
-        "those 8 hours stays in the outcome: credit for it belongs to the first two steps.\n",
+        + withheld_start_findings(
+            tuple(treated.seen[window]["MeanBP"] - withheld.seen[window]["MeanBP"] for window in (2, 6)),
+            results[withheld].mortality_ci,
+            results[treated].mortality_ci,
+        )
+        + "\n",
     ]
     return "\n".join(lines)
 
