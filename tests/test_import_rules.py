@@ -24,37 +24,36 @@ def _module_name(path: Path) -> str:
 def _imported_modules(tree: ast.AST, module: str) -> list[tuple[int, str]]:
     """(line, dotted name) of every module an import statement may load, at any depth of the file;
     `from a import b` gives both a and a.b (b may be a module)."""
-    package = module.rsplit(".", 1)[0]
+    package = module.split(".")[:-1]
     found = []
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             found += [(node.lineno, alias.name) for alias in node.names]
         elif isinstance(node, ast.ImportFrom):
             base = node.module or ""
-            if node.level:
-                base = ".".join(
-                    [*package.split(".")[: len(package.split(".")) - node.level + 1], *filter(None, [base])]
-                )
+            if node.level:  # `from . import x` in a.b.c is from a.b; `from .. import x` from a
+                base = ".".join([*package[: len(package) - node.level + 1], *([base] if base else [])])
             found += [(node.lineno, base)] + [(node.lineno, f"{base}.{alias.name}") for alias in node.names]
     return found
 
 
-def stage_imports(path: Path) -> list[str]:
-    """The other stages that the stage at `path` imports."""
+def stage_imports(path: Path, source: str) -> list[str]:
+    """The other stages that the stage at `path`, of text `source`, imports."""
     module = _module_name(path)
     stages = {
         f"pipelines.stages.{stage.stem}" for stage in STAGES.glob("*.py") if stage.stem not in NOT_STAGES
     }
     return [
         f"{path.relative_to(ROOT)}:{line}: imports {name}"
-        for line, name in _imported_modules(ast.parse(path.read_text()), module)
+        for line, name in _imported_modules(ast.parse(source), module)
         if name in stages and name != module
     ]
 
 
-def private_imports(path: Path) -> list[str]:
-    """`from M import _name`, and `alias._name` on a name bound by an import from this project."""
-    tree = ast.parse(path.read_text())
+def private_imports(path: Path, source: str) -> list[str]:
+    """In the module at `path`, of text `source`: `from M import _name`, and `alias._name` on a name
+    bound by an import from this project."""
+    tree = ast.parse(source)
     found, project_names = [], set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] in PACKAGES):
@@ -85,12 +84,12 @@ def private_imports(path: Path) -> list[str]:
 def test_no_stage_imports_another_stage():
     stages = [path for path in STAGES.glob("*.py") if path.stem not in NOT_STAGES]
     assert len(stages) >= 8  # the rule holds over the stages, not over an empty folder
-    assert [line for path in stages for line in stage_imports(path)] == []
+    assert [line for path in stages for line in stage_imports(path, path.read_text())] == []
 
 
 def test_no_module_imports_another_modules_private_names():
     modules = _modules(*(ROOT / folder for folder in (*PACKAGES, "benchmarks")))
-    assert [line for path in modules for line in private_imports(path)] == []
+    assert [line for path in modules for line in private_imports(path, path.read_text())] == []
 
 
 @pytest.mark.parametrize(
@@ -100,6 +99,7 @@ def test_no_module_imports_another_modules_private_names():
         ("def f():\n    from pipelines.stages.evaluate import logged_steps\n", 1),
         ("from pipelines.stages import evaluate\n", 1),
         ("from . import evaluate\n", 1),
+        ("from ..stages.evaluate import logged_steps\n", 1),
         ("import pipelines.stages.evaluate as other\n", 1),
         (
             "from pipelines.stages.config import FitRewardConfig\nfrom pipelines.run.artifacts import RunFolder\n",
@@ -107,10 +107,8 @@ def test_no_module_imports_another_modules_private_names():
         ),
     ],
 )
-def test_the_stage_rule_sees_every_form_of_import(tmp_path, monkeypatch, source, found):
-    stage = STAGES / "relabel.py"
-    monkeypatch.setattr(Path, "read_text", lambda self, *args, **kwargs: source)
-    assert len(stage_imports(stage)) == found
+def test_the_stage_rule_sees_every_form_of_import(source, found):
+    assert len(stage_imports(STAGES / "relabel.py", source)) == found
 
 
 @pytest.mark.parametrize(
@@ -124,6 +122,5 @@ def test_the_stage_rule_sees_every_form_of_import(tmp_path, monkeypatch, source,
         ("from __future__ import annotations\nclass A:\n    def f(self):\n        return self._x\n", 0),
     ],
 )
-def test_the_private_rule_sees_imports_and_attribute_access(monkeypatch, source, found):
-    monkeypatch.setattr(Path, "read_text", lambda self, *args, **kwargs: source)
-    assert len(private_imports(STAGES / "relabel.py")) == found
+def test_the_private_rule_sees_imports_and_attribute_access(source, found):
+    assert len(private_imports(STAGES / "relabel.py", source)) == found
