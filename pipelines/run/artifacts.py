@@ -303,10 +303,11 @@ def read_manifest(run: RunFolder) -> dict[str, Any]:
 
 
 def manifest_path(run: RunFolder, path: Path | str) -> str:
-    """`path` as the manifest stores it: relative to the run folder when inside it, else absolute."""
-    resolved = Path(path).resolve()
-    root = run.root.resolve()
-    return resolved.relative_to(root).as_posix() if resolved.is_relative_to(root) else str(resolved)
+    """`path` as the manifest stores it: relative to the run folder when inside it, else absolute.
+    Links are not followed: a run's linked tables (a grid setting's) stay its own."""
+    absolute = Path(os.path.abspath(path))
+    root = Path(os.path.abspath(run.root))
+    return absolute.relative_to(root).as_posix() if absolute.is_relative_to(root) else str(absolute)
 
 
 def resolve_manifest_path(run: RunFolder, stored: str) -> Path:

@@ -12,6 +12,7 @@ again, or one trained with `--data` from another run's table.
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from pipelines.run.artifacts import RunFolder
@@ -33,14 +34,14 @@ def data_record(run: RunFolder) -> dict[str, str] | None:
         raise UserInputError(f"{run.transform}: not valid JSON ({error})") from None
     return {
         "data_fingerprint": CohortTransform.from_dict(payload).fingerprint,
-        "run": str(run.root.resolve()),
+        "run": os.path.abspath(run.root),
     }
 
 
 def run_of_table(table: Path) -> RunFolder | None:
     """The run whose preprocess made `table` (DIR/data/<split>.parquet, or its relabelled copy);
     None for a table outside a run folder."""
-    folder = table.resolve().parent
+    folder = Path(os.path.abspath(table)).parent
     for root in (folder.parent, folder.parent.parent):
         run = RunFolder(root)
         if folder in (run.data, run.relabelled) and run.transform.is_file():

@@ -70,7 +70,7 @@ def test_a_policy_of_another_run_is_refused_naming_both(runs, tmp_path):
         invoke("simulate", "--run", b.root, "--policy", policy, "--patients", "2", "--quiet"),
     ]
     for result in refusals:
-        assert_refused(result, a.root.resolve(), b.root, "--run")
+        assert_refused(result, a.root, b.root, "--run")
     assert not (tmp_path / "r.csv").exists()
     assert recommend(a, policy, patients, tmp_path / "r.csv").exit_code == 0
 
@@ -99,9 +99,9 @@ def test_training_on_another_runs_table_records_that_run(runs, tmp_path):
     shutil.copytree(a.root, run.root)
     result = invoke("train-policy", "--run", run.root, "--data", b.split("train"), "--name", "from-b", *TRAIN)
     assert result.exit_code == 0, result.output
-    assert f"warning: --data {b.split('train')}: a table of run {b.root.resolve()}" in result.output
+    assert f"warning: --data {b.split('train')}: a table of run {b.root}" in result.output
     policy = run.policies / "from-b-s0"
-    assert_refused(recommend(run, policy, patients, tmp_path / "r.csv"), b.root.resolve(), run.root)
+    assert_refused(recommend(run, policy, patients, tmp_path / "r.csv"), b.root, run.root)
     assert recommend(b, policy, patients, tmp_path / "r.csv").exit_code == 0
 
 

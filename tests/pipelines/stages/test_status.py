@@ -119,7 +119,7 @@ def test_paths_are_stored_relative_to_the_run_folder(chain):
     assert entries[1]["inputs"].keys() == {"data/train.parquet"} and entries[1]["outputs"] == [
         "reward/preference"
     ]
-    assert list(entries[0]["inputs"]) == [str(cohort.resolve())]  # outside the run: absolute
+    assert list(entries[0]["inputs"]) == [str(cohort)]  # outside the run: absolute
 
 
 def test_a_copied_run_reports_its_own_state_from_any_directory(tmp_path, monkeypatch):
