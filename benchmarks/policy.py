@@ -115,11 +115,11 @@ def compile_seconds(transitions: Transitions) -> float:
     return seconds["on"] - seconds["off"]
 
 
-def cold_compile_seconds() -> float:
+def cold_compile_seconds(n_transitions: int) -> float:
     """The compile on a fresh machine: in a new process whose inductor kernel cache is empty."""
     with tempfile.TemporaryDirectory() as cache:
         output = subprocess.run(
-            [sys.executable, __file__, "--compile-seconds"],
+            [sys.executable, __file__, "--compile-seconds", "--transitions", str(n_transitions)],
             capture_output=True,
             text=True,
             check=True,
@@ -182,7 +182,7 @@ def main() -> None:
     if d3rlpy_rates:
         rates["d3rlpy 2.8.1 DoubleDQN"] = d3rlpy_rates
     medians = {name: statistics.median(values) for name, values in rates.items()}
-    cold_compile, warm_compile = cold_compile_seconds(), compile_seconds(transitions)
+    cold_compile, warm_compile = cold_compile_seconds(args.transitions), compile_seconds(transitions)
 
     start = time.process_time()
     config = D3QNEC.config_class()
