@@ -559,9 +559,24 @@ def ranked(metrics: pd.DataFrame) -> pd.DataFrame:
 
 def recommendation(metrics: pd.DataFrame) -> pd.Series:
     """The first by `ranked` of the estimators and forms that score every member with a two-sided interval."""
-    return ranked(metrics[metrics["estimator"].isin(RECOMMENDABLE) & (metrics["n"] == metrics["zoo"])]).iloc[
-        0
-    ]
+    return _candidates(metrics).iloc[0]
+
+
+def tied_with_recommendation(metrics: pd.DataFrame) -> pd.DataFrame:
+    """The other candidates that the report cannot tell from the recommendation: as many goals, and
+    the same Spearman and regret at the precision the report shows them (2 and 1 decimals)."""
+    candidates = _candidates(metrics)
+
+    def shown(row: pd.Series) -> tuple:
+        return row["goals_met"], f"{row['spearman']:.2f}", f"{row['regret']:.1f}"
+
+    best = shown(candidates.iloc[0])
+    return candidates.iloc[1:][[shown(row) == best for _, row in candidates.iloc[1:].iterrows()]]
+
+
+def _candidates(metrics: pd.DataFrame) -> pd.DataFrame:
+    """The estimators and forms that score every member with a two-sided interval, `ranked`."""
+    return ranked(metrics[metrics["estimator"].isin(RECOMMENDABLE) & (metrics["n"] == metrics["zoo"])])
 
 
 # the report -------------------------------------------------------------------------------------------------
@@ -637,6 +652,21 @@ def _truth_check(table: pd.DataFrame, run: RunFolder, config: OPEStudyConfig) ->
     )
 
 
+def _tie_lines(metrics: pd.DataFrame) -> list[str]:
+    """A tie at the precision shown, said as one: the pick then rests on digits the report hides."""
+    tied = tied_with_recommendation(metrics)
+    if tied.empty:
+        return []
+    others = "; ".join(
+        f"{LABELS[row['estimator']]}, {row['form']} ({_reaches(row)})" for _, row in tied.iterrows()
+    )
+    return [
+        f"A tie at the precision shown, with {others}: as many goals, the same Spearman and regret. "
+        "The order picks the first by digits the report does not show: on these numbers it is a tie.",
+        "",
+    ]
+
+
 def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
     """The report's verdict from the metric table alone: the recommended estimator and form, the goals
     it meets and misses, what each other estimator reaches, and `evaluate`'s defaults against it."""
@@ -651,6 +681,7 @@ def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
     lines = [
         f"Recommended: {LABELS[best['estimator']]}, {best['form']}: {_reaches(best)}",
         "",
+        *_tie_lines(metrics),
         _goal_verdicts(best),
         "",
         "What each other estimator reaches (in its best form by the same order):",

@@ -96,3 +96,21 @@ def test_a_full_tie_goes_to_the_first_row_and_a_partial_estimator_says_so():
         "- WIS, greedy: Spearman n/a, regret 0.0 points, coverage 100.0%, 2 of 3 goals; scores only 2 of 4 policies"
         in text
     )
+
+
+def test_a_tie_at_the_precision_shown_is_said_to_be_one():
+    tied = verdict(
+        rows("greedy", "dm", [1.5, 2.5, 3.5, 4.5], half_width=0.1),
+        rows("greedy", "dr", [1.5, 2.5, 3.5, 4.5], half_width=0.1),  # the same numbers as dm
+        rows("greedy", "wdr", [2.5, 1.5, 3.5, 4.5], half_width=0.1),  # Spearman 0.8: not tied
+    )
+    assert tied.splitlines()[2] == (
+        "A tie at the precision shown, with DR, greedy (Spearman 1.00, regret 0.0 points, coverage 0.0%): "
+        "as many goals, the same Spearman and regret. The order picks the first by digits the report does "
+        "not show: on these numbers it is a tie."
+    )
+    apart = verdict(
+        rows("greedy", "dm", [1.5, 2.5, 3.5, 4.5], half_width=0.1),
+        rows("greedy", "wdr", [2.5, 1.5, 3.5, 4.5], half_width=0.1),
+    )
+    assert "tie" not in apart
