@@ -13,6 +13,8 @@ import click
 import typer
 from typer.core import TyperGroup
 
+from cli.common import FLAG_METAVAR
+
 # name -> (the command's object in cli/ as "module:attribute", the line the root listing shows). The
 # line is the first line of the command's own help (a test checks), written here so that listing
 # the commands imports none of them.
@@ -75,10 +77,19 @@ def load_command(name: str) -> click.Command:
     """The click command `name` of the root group, its module of `cli/` imported now."""
     target = pkgutil.resolve_name(COMMANDS[name][0])
     if isinstance(target, typer.Typer):  # a group: experiment, study
-        return typer.main.get_command(target)
+        return _help_without_metavar(typer.main.get_command(target))
     single = typer.Typer(rich_markup_mode="rich", add_completion=False)  # of one command: that command
     single.command(name)(target)
-    return typer.main.get_command(single)
+    return _help_without_metavar(typer.main.get_command(single))
+
+
+def _help_without_metavar(command: click.Command) -> click.Command:
+    """typer shows its own help flag as `--help <bool>`: the help option of `command` and of its
+    subcommands gets the empty metavar of the other flags (the option is made once and kept)."""
+    command.get_help_option(click.Context(command)).metavar = FLAG_METAVAR
+    for subcommand in getattr(command, "commands", {}).values():
+        _help_without_metavar(subcommand)
+    return command
 
 
 class LazyCommands(TyperGroup):
@@ -95,6 +106,12 @@ class LazyCommands(TyperGroup):
     ) -> tuple[str | None, click.Command | None, list[str]]:
         name, listed, rest = super().resolve_command(ctx, args)
         return name, load_command(name) if listed is not None else None, rest
+
+    def get_help_option(self, ctx: click.Context) -> click.Option | None:
+        option = super().get_help_option(ctx)
+        if option is not None:
+            option.metavar = FLAG_METAVAR
+        return option
 
 
 app = typer.Typer(
