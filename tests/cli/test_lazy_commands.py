@@ -26,7 +26,8 @@ def ask(args):
     result = runner.invoke(app, args)
     assert result.exit_code == 0, (args, result.output)
     heavy = sorted(name for name in HEAVY if name in sys.modules)
-    commands = sorted(name for name in sys.modules if name.startswith("cli.") and name != "cli.main")
+    # cli.common (the shared options, no command) gives the root's --help its metavar
+    commands = sorted(name for name in sys.modules if name.startswith("cli.") and name not in ("cli.main", "cli.common"))
     seen.append({"args": args, "heavy": heavy, "cli_modules": commands})
 
 
