@@ -68,21 +68,18 @@ def require_trained_on(what: str, trained_on: dict[str, str] | None, run: RunFol
             f"{what}: records no fingerprint of the data it learnt from (saved before models "
             f"recorded it), so it may not match the data of run {run.root}; {retrain}"
         )
-    theirs = trained_on["data_fingerprint"][:SHOWN_DIGITS]
-    if here is None:
-        raise UserInputError(
-            f"{what}: learnt from the data of run {trained_on['run']} (data {theirs}), but run "
-            f"{run.root} has no {run.transform.name} to compare; use --run {trained_on['run']}"
-        )
-    ours = here["data_fingerprint"][:SHOWN_DIGITS]
-    if trained_on["run"] == here["run"]:
+    theirs = f"data {trained_on['data_fingerprint'][:SHOWN_DIGITS]}"
+    ours = f"data {here['data_fingerprint'][:SHOWN_DIGITS]}" if here else f"no {run.transform.name}"
+    if here is not None and trained_on["run"] == here["run"]:
         raise UserInputError(
             f"{what}: learnt from the data of run {run.root} before it was preprocessed again "
-            f"(data {theirs}, now {ours}); {retrain}"
+            f"({theirs} then, {ours} now); {retrain}"
         )
+    origin = RunFolder(Path(trained_on["run"]))
+    holds_it = origin.transform.is_file() and same_data(data_record(origin), trained_on)
     raise UserInputError(
-        f"{what}: learnt from the data of run {trained_on['run']} (data {theirs}), not from that "
-        f"of run {run.root} (data {ours}); use --run {trained_on['run']}, or {retrain}"
+        f"{what}: learnt from the data of run {origin.root} ({theirs}), not from that of run "
+        f"{run.root} ({ours}); {f'use --run {origin.root}, or ' if holds_it else ''}{retrain}"
     )
 
 

@@ -70,7 +70,9 @@ def test_a_policy_of_another_run_is_refused_naming_both(runs, tmp_path):
         invoke("simulate", "--run", b.root, "--policy", policy, "--patients", "2", "--quiet"),
     ]
     for result in refusals:
-        assert_refused(result, a.root, b.root, "--run")
+        assert_refused(
+            result, f"data of run {a.root} (data ", f"that of run {b.root} (data ", f"use --run {a.root}"
+        )
     assert not (tmp_path / "r.csv").exists()
     assert recommend(a, policy, patients, tmp_path / "r.csv").exit_code == 0
 
@@ -113,3 +115,18 @@ def test_a_policy_without_a_record_is_refused(runs, tmp_path):
     del description["trained_on"]  # as written before policies recorded their data
     (policy / "config.json").write_text(json.dumps(description))
     assert_refused(recommend(a, policy, patients, tmp_path / "r.csv"), "records no fingerprint", "retrain")
+
+
+def test_the_run_a_policy_came_from_is_suggested_only_while_it_holds_that_data(runs, tmp_path):
+    folder, a, b, patients = runs
+    origin = RunFolder(tmp_path / "origin")
+    shutil.copytree(a.root, origin.root)
+    assert invoke("train-policy", "--run", origin.root, "--name", "here", *TRAIN).exit_code == 0
+    preprocess(origin, folder / "b.csv", "--force")
+    result = recommend(b, origin.policies / "here-s0", patients, tmp_path / "r.csv")
+    assert_refused(
+        result,
+        f"data of run {origin.root} (data ",
+        f"retrain it with `sepsis-rl train-policy --run {b.root}`",
+    )
+    assert "use --run" not in result.output
