@@ -366,8 +366,14 @@ def _checkpoint(
 
 
 def _resumed_from(resume_from: dict[str, Any] | None) -> str:
-    """What a progress title adds for a resumed fit: the checkpoint's step."""
-    return "" if resume_from is None else f" (resumed from the checkpoint at step {resume_from['step']})"
+    """What a progress title adds for a resumed fit: the checkpoint's step (tabular-q's, taken after
+    its k-means, has none)."""
+    if resume_from is None:
+        return ""
+    step = resume_from.get("step")
+    return (
+        " (resumed from its checkpoint)" if step is None else f" (resumed from the checkpoint at step {step})"
+    )
 
 
 def _resumable(algo_config) -> dict[str, Any]:
