@@ -79,6 +79,7 @@ from sepsis_rl.evaluation.verdict import (
     verdict,
 )
 from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.markdown import markdown_table, number, percent
 from sepsis_rl.policy.base import Policy
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
@@ -411,12 +412,12 @@ def _impossible_value_warnings(
             if not summary.outside_feasible_range:
                 continue
             mortality = (
-                f"; its estimated mortality {_percent(row.estimated_mortality)} is the map read outside the data"
+                f"; its estimated mortality {percent(row.estimated_mortality)} is the map read outside the data"
                 if name == headline
                 else ""
             )
             warnings.append(
-                f"**{row.policy}**: {name} {_number(summary.value)} lies outside the returns possible on "
+                f"**{row.policy}**: {name} {number(summary.value)} lies outside the returns possible on "
                 f"this data {span} (each step's reward within its column's range, a stay ending either way, "
                 f"over the stay lengths seen), so the estimator is off{mortality}."
             )
@@ -887,21 +888,13 @@ def finite_or_none(value: Any) -> Any:
     return value
 
 
-def _percent(value: float | None) -> str:
-    return "n/a" if value is None or not np.isfinite(value) else f"{100 * value:.1f}%"
-
-
-def _number(value: float | None, digits: int = 2) -> str:
-    return "n/a" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
-
-
-def _interval(bounds: list[float | None], show=_number) -> str:
+def _interval(bounds: list[float | None], show=number) -> str:
     return f"[{show(bounds[0])}, {show(bounds[1])}]"
 
 
 def _spread(row: ReportRow) -> str:
     """` +- sd` over seeds where there are several."""
-    return f" +- {_number(row.headline.value_sd)}" if row.seeds > 1 else ""
+    return f" +- {number(row.headline.value_sd)}" if row.seeds > 1 else ""
 
 
 def _impossible(summary: EstimateSummary) -> str:
@@ -912,11 +905,11 @@ def _impossible(summary: EstimateSummary) -> str:
 def _summary_line(row: ReportRow, estimator: str) -> str:
     label = "observed" if row.is_physician else estimator
     text = (
-        f"{label} {_number(row.value)}{_spread(row)}{_impossible(row.headline)} {_interval(row.interval)}, "
-        f"est. mortality {_percent(row.estimated_mortality)}"
+        f"{label} {number(row.value)}{_spread(row)}{_impossible(row.headline)} {_interval(row.interval)}, "
+        f"est. mortality {percent(row.estimated_mortality)}"
     )
     if row.truth is not None:
-        text += f", true {_percent(row.truth.mortality)}"
+        text += f", true {percent(row.truth.mortality)}"
     return text + (", ESS small" if row.small_ess else "")
 
 
@@ -953,38 +946,36 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         f"{_interval(report['feasible_return_range'])} (marked 'impossible'), or where the 95% interval "
         "touches or overlaps the physician's.",
         "",
-        "| " + " | ".join(header) + " |",
-        "|" + " --- |" * len(header),
     ]
     warnings = [f"- {warning}" for warning in report["warnings"]]
+    table = []
     for row in rows:
         cells = [
             row.policy,
             str(row.seeds or "-"),
-            f"{_number(row.value)}{_spread(row)}{_impossible(row.headline)}",
+            f"{number(row.value)}{_spread(row)}{_impossible(row.headline)}",
             _interval(row.interval),
-            _number(row.headline.lower_bound),
-            _number(row.ess, 1),
-            _number(row.headline.max_weight, 3),
-            f"{_percent(row.estimated_mortality)} {_interval(row.estimated_mortality_interval, _percent)}"
+            number(row.headline.lower_bound),
+            number(row.ess, 1),
+            number(row.headline.max_weight, 3),
+            f"{percent(row.estimated_mortality)} {_interval(row.estimated_mortality_interval, percent)}"
             + (" (read at an impossible value)" if row.headline.outside_feasible_range else ""),
         ]
         if paper:
-            cells.append("-" if row.is_physician else _number(row.paper_value))
+            cells.append("-" if row.is_physician else number(row.paper_value))
         if truth:
             true = row.truth.mortality if row.truth is not None else None
-            shown = (
-                "n/a" if true is None else f"{_percent(true)} {_interval(row.truth.mortality_ci, _percent)}"
-            )
-            cells += [shown, _percent(None if true is None else row.estimated_mortality - true)]
-        lines.append("| " + " | ".join(cells) + " |")
+            shown = "n/a" if true is None else f"{percent(true)} {_interval(row.truth.mortality_ci, percent)}"
+            cells += [shown, percent(None if true is None else row.estimated_mortality - true)]
+        table.append(cells)
         if row.small_ess:
             warnings.append(
-                f"- **{row.policy}**: effective sample size {_number(row.ess, 1)} of "
+                f"- **{row.policy}**: effective sample size {number(row.ess, 1)} of "
                 f"{report['test_stays']} stays; the estimate rests on few trajectories."
             )
+    lines.append(markdown_table(header, table))
     if rows[0].observed_mortality is not None:
-        lines += ["", f"Observed test mortality: {_percent(rows[0].observed_mortality)}."]
+        lines += ["", f"Observed test mortality: {percent(rows[0].observed_mortality)}."]
     if paper:
         lines += [
             "",
@@ -997,17 +988,29 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         "",
         "## Every estimator",
         "",
-        "| policy | estimator | value | 95% interval | lower bound (5th pct) | ESS | largest weight |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        markdown_table(
+            [
+                "policy",
+                "estimator",
+                "value",
+                "95% interval",
+                "lower bound (5th pct)",
+                "ESS",
+                "largest weight",
+            ],
+            (
+                [
+                    row.policy,
+                    name,
+                    f"{number(summary.value)}{_impossible(summary)}",
+                    _interval(summary.interval),
+                ]
+                + [number(summary.lower_bound), number(summary.ess, 1), number(summary.max_weight, 3)]
+                for row in rows
+                for name, summary in row.estimators.items()
+            ),
+        ),
     ]
-    for row in rows:
-        for name, summary in row.estimators.items():
-            lines.append(
-                f"| {row.policy} | {name} | {_number(summary.value)}{_impossible(summary)} | "
-                f"{_interval(summary.interval)} | "
-                f"{_number(summary.lower_bound)} | {_number(summary.ess, 1)} | "
-                f"{_number(summary.max_weight, 3)} |"
-            )
     lines += [
         "",
         "## Why: support, optimism, distance to the physicians",
@@ -1019,17 +1022,21 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         "between its greedy actions and the logged ones; `agree` = share of states where they are equal. "
         "A high unsupported share with max-Q far above G is the signature of extrapolation.",
         "",
-        "| policy | unsupported | pi_b(greedy) | max-Q | logged Q | G | TV | agree |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        markdown_table(
+            ["policy", "unsupported", "pi_b(greedy)", "max-Q", "logged Q", "G", "TV", "agree"],
+            (
+                [row.policy, percent(row.diagnostics["unsupported_share"])]
+                + [number(row.diagnostics["physician_probability"])]
+                + [
+                    number(row.diagnostics[key], 1)
+                    for key in ("mean_greedy_q", "mean_logged_q", "mean_return")
+                ]
+                + [number(row.diagnostics["action_tv"]), number(row.diagnostics["agreement"])]
+                for row in rows[1:]
+            ),
+            align="l" + "r" * 7,
+        ),
     ]
-    for row in rows[1:]:
-        values = row.diagnostics
-        lines.append(
-            f"| {row.policy} | {_percent(values['unsupported_share'])} | "
-            f"{_number(values['physician_probability'])} | {_number(values['mean_greedy_q'], 1)} | "
-            f"{_number(values['mean_logged_q'], 1)} | {_number(values['mean_return'], 1)} | "
-            f"{_number(values['action_tv'])} | {_number(values['agreement'])} |"
-        )
     likelihood = behaviour["val_log_likelihood"]
     lines += [
         "",
@@ -1038,12 +1045,12 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         f"k = {behaviour['n_neighbors']} ({behaviour['chosen_by']}); mean log-likelihood of the logged "
         "validation actions per k:",
         "",
-        "| k | " + " | ".join(likelihood) + " |",
-        "|" + " --- |" * (len(likelihood) + 1),
-        "| val log-likelihood | " + " | ".join(_number(value, 3) for value in likelihood.values()) + " |",
+        markdown_table(
+            ["k", *likelihood], [["val log-likelihood", *(number(value, 3) for value in likelihood.values())]]
+        ),
         "",
         "Calibration on val (every state and action; predicted pi_b against how often it was the logged "
-        f"action): expected calibration error {_number(behaviour['calibration']['expected_calibration_error'], 4)}"
+        f"action): expected calibration error {number(behaviour['calibration']['expected_calibration_error'], 4)}"
         ", figure `figures/behaviour_reliability.png`.",
     ]
     if warnings:

@@ -23,6 +23,7 @@ from sepsis_rl.data.schema import MAX_STEPS
 from sepsis_rl.data.table import read_trajectories
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
+from sepsis_rl.markdown import markdown_table, percent
 
 PAPER_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "paper.toml"
 PAPER_SCALE = {"stays": 17_898, "reward steps": 30_000, "policy steps": 70_000, "seeds": 10}
@@ -106,9 +107,11 @@ def _scale(config: ExperimentConfig, results: pd.DataFrame, stages: Path) -> str
     }
     lines = [
         "## What was run, and what was cut\n",
-        "| | paper (Table 5) | this run |",
-        "| --- | ---: | ---: |",
-        *(f"| {name} | {PAPER_SCALE[name]:,} | {ours[name]:,} |" for name in PAPER_SCALE),
+        markdown_table(
+            ["", "paper (Table 5)", "this run"],
+            ([name, f"{PAPER_SCALE[name]:,}", f"{ours[name]:,}"] for name in PAPER_SCALE),
+            align="lrr",
+        ),
     ]
     evaluate = config.evaluate
     lines += [
@@ -229,11 +232,6 @@ def _mean_sd(values: pd.Series, digits: int = 2) -> str:
     return f"{values.mean():.{digits}f}{sd}"
 
 
-def _percent(values: pd.Series) -> str:
-    values = values.dropna()
-    return "n/a" if values.empty else f"{100 * values.mean():.1f}%"
-
-
 def _default_setting(frame: pd.DataFrame) -> pd.DataFrame:
     """The logged-reward cells and the learned-reward ones at n = 0, (0.3, 0.7), terminal R_ep."""
     logged = frame["setting"] == "logged"
@@ -252,12 +250,12 @@ def _summary_cells(group: pd.DataFrame) -> list[str]:
         _mean_sd(group["wdr"]),
         _mean_sd(group["paper_wdr"]),
         f"{group['ess'].mean():.0f}",
-        _percent(group["estimated_mortality"]),
-        _percent(group["true_mortality"]),
+        percent(group["estimated_mortality"].mean()),
+        percent(group["true_mortality"].mean()),
     ]
 
 
-SUMMARY_HEADER = "| seeds | WDR (ours) | paper WDR | ESS | est. mortality | true mortality |"
+SUMMARY_COLUMNS = ["seeds", "WDR (ours)", "paper WDR", "ESS", "est. mortality", "true mortality"]
 CANNOT_TELL = "**cannot tell**: the seeds' ranges overlap, or a side has one seed"
 
 
@@ -284,27 +282,26 @@ def _figure3(ok: pd.DataFrame) -> str:
     lines = [
         "## Figure 3: every method\n",
         "WDR mean +- sd over seeds. The paper gives its numbers in a bar chart; those written in its text are in the last column.\n",
-        "| method | algo / reward " + SUMMARY_HEADER + " paper |",
-        "| --- | --- |" + " ---: |" * 6 + " --- |",
-        f"| physician | logged actions | - | {physician['physician_wdr']:.2f} (observed) | - | - | "
-        f"{100 * physician['physician_estimated_mortality']:.1f}% | "
-        + (
-            f"{100 * physician['physician_true_mortality']:.1f}%"
-            if np.isfinite(physician["physician_true_mortality"])
-            else "n/a"
-        )
-        + f" | WDR {PAPER_PHYSICIAN_WDR:.2f} (13.15 / 1.345) |",
+    ]
+    table = [
+        ["physician", "logged actions", "-", f"{physician['physician_wdr']:.2f} (observed)", "-", "-"]
+        + [
+            percent(physician["physician_estimated_mortality"]),
+            percent(physician["physician_true_mortality"]),
+        ]
+        + [f"WDR {PAPER_PHYSICIAN_WDR:.2f} (13.15 / 1.345)"]
     ]
     rows = {}
     for (algo, reward), group in cells.groupby(["algo", "reward"], sort=False):
         rows[(algo, reward)] = group
         label = PAPER_METHODS.get((algo, reward), f"{algo} / {reward}")
-        lines.append(
-            f"| {label} | {algo} / {reward} | "
-            + " | ".join(_summary_cells(group))
-            + f" | {PAPER_FIGURE3.get((algo, reward), '')} |"
+        table.append(
+            [label, f"{algo} / {reward}", *_summary_cells(group), PAPER_FIGURE3.get((algo, reward), "")]
         )
-    lines.append("")
+    lines += [
+        markdown_table(["method", "algo / reward", *SUMMARY_COLUMNS, "paper"], table, align="ll" + "r" * 6),
+        "",
+    ]
     lines += _figure3_claims(rows, physician)
     return "\n".join(lines) + "\n"
 
@@ -378,18 +375,18 @@ def _table1(ok: pd.DataFrame, run: RunFolder) -> str:
         "## Table 1: noise n on the training stays' episodic return (d3qn-ec, preference reward)\n",
         "The reward model's quality beside each row: its log-loss of the val stays' labels (from their"
         " clean return; the majority label's in brackets), so the policy's change can be read against it.\n",
-        "| n | reward val log-loss | " + SUMMARY_HEADER.removeprefix("| ") + " paper WDR |",
-        "| ---: | ---: |" + " ---: |" * 7,
     ]
-    means = {}
+    means, table = {}, []
     for noise, group in cells.groupby("noise"):
         means[noise] = group["wdr"].mean()
         paper = PAPER_TABLE1.get(int(noise) if float(noise).is_integer() else noise)
-        lines.append(
-            f"| {noise:g} | {_reward_log_loss(run, group['setting'].iloc[0])} | "
-            + " | ".join(_summary_cells(group))
-            + f" | {f'{paper[0]:.2f} +- {paper[1]:.2f}' if paper else ''} |"
+        table.append(
+            [f"{noise:g}", _reward_log_loss(run, group["setting"].iloc[0]), *_summary_cells(group)]
+            + [f"{paper[0]:.2f} +- {paper[1]:.2f}" if paper else ""]
         )
+    lines.append(
+        markdown_table(["n", "reward val log-loss", *SUMMARY_COLUMNS, "paper WDR"], table, align="r" * 9)
+    )
     if len(means) > 2:
         correlation = pd.Series(list(means.values()), index=list(means)).corr(
             pd.Series(list(means), index=list(means)), method="spearman"
@@ -421,18 +418,15 @@ def _table6(ok: pd.DataFrame, n_samples: int) -> str:
         "## Table 6: RRD on the one-step and the accumulated episodic return (d3qn-ec)\n",
         "The paper's Table 6 is PointMaze's (reward per episode); here the sepsis analogue: R_ep is the "
         "terminal +-15 (one-step) or the clipped sum of eq. 15's rewards (accumulated). Only the direction compares.\n",
-        "| reward | R_ep | " + SUMMARY_HEADER.removeprefix("| ") + " paper (PointMaze) |",
-        "| --- | --- |" + " ---: |" * 6 + " --- |",
     ]
-    means, mortality = {}, {}
+    means, mortality, table = {}, {}, []
     for (reward, episodic), group in cells.groupby(["reward", "episodic"], sort=False):
         means[(reward, episodic)] = group["true_mortality"].mean()
         mortality[(reward, episodic)] = group["true_mortality"]
-        lines.append(
-            f"| {reward} | {episodic} | "
-            + " | ".join(_summary_cells(group))
-            + f" | {PAPER_TABLE6.get((reward, episodic), '')} |"
-        )
+        table.append([reward, episodic, *_summary_cells(group), PAPER_TABLE6.get((reward, episodic), "")])
+    lines.append(
+        markdown_table(["reward", "R_ep", *SUMMARY_COLUMNS, "paper (PointMaze)"], table, align="ll" + "r" * 6)
+    )
     same = [
         episodic
         for episodic in ("terminal", "hand-sum")
@@ -465,19 +459,20 @@ def _table7(ok: pd.DataFrame) -> str:
     cells = ok[ok["blocks"].str.contains("table7") & (ok["noise"] == 0) & (ok["episodic"] == "terminal")]
     lines = [
         "## Table 7: the label thresholds (eta1, eta2) (d3qn-ec, preference reward)\n",
-        "| (eta1, eta2) | " + SUMMARY_HEADER.removeprefix("| ") + " paper WDR |",
-        "| --- |" + " ---: |" * 7,
     ]
-    means, wdr = {}, {}
+    means, wdr, table = {}, {}, []
     for (eta1, eta2), group in cells.groupby(["eta1", "eta2"]):
         means[(eta1, eta2)] = group["wdr"].mean()
         wdr[(eta1, eta2)] = group["wdr"]
         paper = PAPER_TABLE7.get((round(eta1, 2), round(eta2, 2)))
-        lines.append(
-            f"| ({eta1:g}, {eta2:g}) | "
-            + " | ".join(_summary_cells(group))
-            + f" | {f'{paper[0]:.2f} +- {paper[1]:.2f}' if paper else ''} |"
+        table.append(
+            [
+                f"({eta1:g}, {eta2:g})",
+                *_summary_cells(group),
+                f"{paper[0]:.2f} +- {paper[1]:.2f}" if paper else "",
+            ]
         )
+    lines.append(markdown_table(["(eta1, eta2)", *SUMMARY_COLUMNS, "paper WDR"], table, align="l" + "r" * 7))
     if len(means) > 1 and len(set(means.values())) == 1:
         lines.append(
             "\nEvery (eta1, eta2) gives the same policy: on the terminal +-15 alone R_ep takes two values, which "
@@ -517,19 +512,19 @@ def _figure4(ok: pd.DataFrame, run: RunFolder, figures: Path) -> str:
         "## Figure 4: actions on the test split\n",
         "![actions](figures/figure4_actions.png)\n",
         "![heatmaps](figures/figure4_heatmaps.png)\n",
-        "| policy | no treatment (action 0) | any vasopressor | high vasopressor (bins 3-4) | TV to the physicians |",
-        "| --- | ---: | ---: | ---: | ---: |",
     ]
-    shares = {}
+    shares, table = {}, []
     physician = counts["physician"] / counts["physician"].sum()
     for name, values in counts.items():
         share = values / values.sum()
         grid = share.reshape(5, 5)  # row = IV bin, column = vasopressor bin
         shares[name] = {"none": share[0], "vaso": grid[:, 1:].sum(), "high": grid[:, 3:].sum()}
-        lines.append(
-            f"| {name} | {100 * share[0]:.1f}% | {100 * shares[name]['vaso']:.1f}% | {100 * shares[name]['high']:.1f}% | "
-            f"{0.5 * np.abs(share - physician).sum():.2f} |"
+        table.append(
+            [name, *(percent(shares[name][key]) for key in ("none", "vaso", "high"))]
+            + [f"{0.5 * np.abs(share - physician).sum():.2f}"]
         )
+    header = ["policy", "no treatment (action 0)", "any vasopressor", "high vasopressor (bins 3-4)"]
+    lines.append(markdown_table([*header, "TV to the physicians"], table, align="lrrrr"))
     if {"ours", "D3QN-EC"} <= set(shares):
         ours, theirs = shares["ours"], shares["D3QN-EC"]
         distance = {
@@ -583,14 +578,20 @@ def _figure7(curves: pd.DataFrame, figures: Path) -> str:
         "Each checkpoint: the paper's WDR (its own Q and softmax(Q), on the reward it learned from, the "
         "number the paper plots) and the greedy policy's true mortality on new patients; mean over seeds.\n",
         "![along training](figures/figure7_training.png)\n",
-        "| method | step | paper WDR | true mortality |",
-        "| --- | ---: | ---: | ---: |",
+        markdown_table(
+            ["method", "step", "paper WDR", "true mortality"],
+            (
+                [
+                    PAPER_METHODS.get((row[0], row[1]), f"{row[0]}/{row[1]}"),
+                    f"{int(row[2]):,}",
+                    f"{row[3]:.2f}",
+                ]
+                + [percent(row[5])]
+                for row in table.itertuples(index=False)  # algo, reward, step, then (mean, sd) of each
+            ),
+            align="lrrr",
+        ),
     ]
-    for row in table.itertuples(index=False):
-        algo, reward, step = row[0], row[1], row[2]
-        lines.append(
-            f"| {PAPER_METHODS.get((algo, reward), f'{algo}/{reward}')} | {int(step):,} | {row[3]:.2f} | {100 * row[5]:.1f}% |"
-        )
     last = curves[curves["step"] == curves["step"].max()].groupby(["algo", "reward"])["paper_wdr"].mean()
     if OURS in last.index and D3QN_EC in last.index:
         lines.append(

@@ -22,6 +22,7 @@ from sepsis_rl.cohort.simulator import REFERENCE_POLICIES, generate_cohort, roll
 from sepsis_rl.data.schema import FEATURE_COLUMNS, HOURS_PER_STEP, STAY_COLUMN
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import LOG_OFFSET, CohortTransform, TransformConfig
+from sepsis_rl.markdown import markdown_table, percent
 from sepsis_rl.policy.reference import ObservationRule
 
 # The paper's Table 3 (appendix D.1): survivors / non-survivors of the 17,898 MIMIC-III stays.
@@ -210,20 +211,27 @@ def stay_summary(hourly: pd.DataFrame) -> pd.DataFrame:
 def _table_3_section(stays: pd.DataFrame) -> str:
     lines = [
         "## Patients against the paper's Table 3\n",
-        "| group | source | % female | mean age | hours in ICU | population |",
-        "| --- | --- | --- | --- | --- | --- |",
     ]
+    rows = []
     for group, died in (("survivors", 0), ("non-survivors", 1)):
         paper = PAPER_TABLE_3[group]
         ours = stays[stays["died"] == died]
-        lines.append(
-            f"| {group} | paper | {paper['% female']} | {paper['mean age']} | {paper['hours in ICU']} | "
-            f"{paper['population']:,} |"
+        rows.append(
+            [
+                group,
+                "paper",
+                paper["% female"],
+                paper["mean age"],
+                paper["hours in ICU"],
+                f"{paper['population']:,}",
+            ]
         )
-        lines.append(
-            f"| {group} | simulated | {100 * ours['female'].mean():.1f} | {ours['age'].mean():.1f} | "
-            f"{ours['hours'].mean():.1f} | {len(ours):,} |"
+        rows.append(
+            [group, "simulated", f"{100 * ours['female'].mean():.1f}", f"{ours['age'].mean():.1f}"]
+            + [f"{ours['hours'].mean():.1f}", f"{len(ours):,}"]
         )
+    header = ["group", "source", "% female", "mean age", "hours in ICU", "population"]
+    lines.append(markdown_table(header, rows))
     paper_mortality = 100 * 2315 / (2315 + 15583)
     steps = (stays["hours"] + HOURS_PER_STEP - 1) // HOURS_PER_STEP
     lines += [
@@ -243,17 +251,18 @@ def _policy_section(results: dict, stays: pd.DataFrame, figures: Path) -> str:
     observed = stays["died"].mean()
     lines = [
         "## True mortality of the reference policies\n",
-        "| policy | mortality | 95% interval | 90-day | mean return (gamma 0.99) | difference to physician |",
-        "| --- | --- | --- | --- | --- | --- |",
     ]
     physician = results["physician"].mortality
+    rows = []
     for name, result in results.items():
         low, high = result.mortality_ci
-        lines.append(
-            f"| {name} | {100 * result.mortality:.2f}% | {100 * low:.2f}-{100 * high:.2f}% | "
-            f"{100 * result.mortality_90d:.2f}% | {result.mean_return:.2f} | "
-            f"{100 * (result.mortality - physician):+.2f} points |"
+        rows.append(
+            [name, f"{100 * result.mortality:.2f}%", f"{100 * low:.2f}-{100 * high:.2f}%"]
+            + [f"{100 * result.mortality_90d:.2f}%", f"{result.mean_return:.2f}"]
+            + [f"{100 * (result.mortality - physician):+.2f} points"]
         )
+    header = ["policy", "mortality", "95% interval", "90-day", "mean return (gamma 0.99)"]
+    lines.append(markdown_table([*header, "difference to physician"], rows))
     lines += [
         "",
         f"Observed mortality of the cohort: {100 * observed:.2f}%; the physician in closed loop on new "
@@ -354,10 +363,8 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
         "## Delayed credit: early shock surfaces hours later\n",
         f"Stays with at least {EARLY_HOURS // 2} hypotensive hours (MAP < 65) in their first {EARLY_HOURS} h "
         "against the rest: mean MAP and creatinine (renal damage, P13) by hour of stay.\n",
-        "| group | stays | mortality | MAP h0-3 | MAP h20-23 | creatinine h0-3 | creatinine h20-23 "
-        "| creatinine h44-47 |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    table = []
     means = {}
     for name in ("early shock", "no early shock"):
         rows = hourly[hourly_group == name]
@@ -372,11 +379,10 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
             **{f"creatinine_{start}": window(by_hour_creatinine, start) for start in (0, 20, 44)},
             "mortality": mortality,
         }
-        lines.append(
-            f"| {name} | {int((groups == name).sum()):,} | {mortality:.1f}% | "
-            f"{window(by_hour_bp, 0):.1f} | {window(by_hour_bp, 20):.1f} | "
-            f"{window(by_hour_creatinine, 0):.2f} | {window(by_hour_creatinine, 20):.2f} | "
-            f"{window(by_hour_creatinine, 44):.2f} |"
+        table.append(
+            [name, f"{int((groups == name).sum()):,}", f"{mortality:.1f}%"]
+            + [f"{window(by_hour_bp, start):.1f}" for start in (0, 20)]
+            + [f"{window(by_hour_creatinine, start):.2f}" for start in (0, 20, 44)]
         )
         creatinine.plot(by_hour_creatinine.rolling(6, min_periods=1).mean(), label=name)
         bp.plot(by_hour_bp.rolling(3, min_periods=1).mean(), label=name)
@@ -386,6 +392,8 @@ def _delayed_credit_section(hourly: pd.DataFrame, stays: pd.DataFrame, figures: 
     bp.set_ylabel("MAP (mmHg), 3 h mean")
     bp.legend()
     save_figure(figures / "simulator_delayed_credit.png", figure)
+    header = ["group", "stays", "mortality", "MAP h0-3", "MAP h20-23", "creatinine h0-3", "creatinine h20-23"]
+    lines += [markdown_table([*header, "creatinine h44-47"], table)]
     lines += ["", delayed_credit_findings(means["early shock"], means["no early shock"]) + "\n"]
     lines += ["![delayed credit](figures/simulator_delayed_credit.png)\n"]
     return "\n".join(lines)
@@ -401,16 +409,20 @@ def _withheld_start_section(transform: CohortTransform, rollout_patients: int, s
         f"{rollout_patients:,} patients (one seed). Means of what the policy is shown at each decision "
         "(the state of the "
         "last completed window, raw units):\n",
-        "| decision at hour | MAP, treated from h0 | MAP, withheld 8 h | creatinine, treated "
-        "| creatinine, withheld |",
-        "| --- | --- | --- | --- | --- |",
+        markdown_table(
+            ["decision at hour", "MAP, treated from h0", "MAP, withheld 8 h", "creatinine, treated"]
+            + ["creatinine, withheld"],
+            (
+                [
+                    4 * window,
+                    f"{treated.seen[window]['MeanBP']:.1f}",
+                    f"{withheld.seen[window]['MeanBP']:.1f}",
+                ]
+                + [f"{treated.seen[window]['Creatinine']:.2f}", f"{withheld.seen[window]['Creatinine']:.2f}"]
+                for window in (2, 3, 6, 12, 17)
+            ),
+        ),
     ]
-    for window in (2, 3, 6, 12, 17):
-        a, b = treated.seen[window], withheld.seen[window]
-        lines.append(
-            f"| {4 * window} | {a['MeanBP']:.1f} | {b['MeanBP']:.1f} | "
-            f"{a['Creatinine']:.2f} | {b['Creatinine']:.2f} |"
-        )
     difference = results[withheld].mortality - results[treated].mortality
     lines += [
         "",
@@ -430,14 +442,14 @@ def _missingness_section(hourly: pd.DataFrame) -> str:
     missing = hourly[list(FEATURE_COLUMNS)].isna().mean()
     lines = [
         "## Missingness per feature (share of hourly rows without a value)\n",
-        "| feature | missing | feature | missing | feature | missing |",
-        "| --- | --- | --- | --- | --- | --- |",
     ]
-    cells = [f"{feature} | {100 * share:.1f}%" for feature, share in missing.items()]
-    for start in range(0, len(cells), 3):
-        lines.append(
-            "| " + " | ".join(cells[start : start + 3] + [" | "] * (3 - len(cells[start : start + 3]))) + " |"
+    cells = [value for feature, share in missing.items() for value in (feature, percent(share))]
+    cells += [""] * (-len(cells) % 6)  # three (feature, missing) pairs a row, the last filled with blanks
+    lines.append(
+        markdown_table(
+            ["feature", "missing"] * 3, [cells[start : start + 6] for start in range(0, len(cells), 6)]
         )
+    )
     lines.append(
         "\nVitals are charted hourly (3% gaps), temperature and GCS every 2-6 h, FiO2 hourly on the "
         "ventilator, blood gases every 4-12 h, the other labs every 4-24 h.\n"
