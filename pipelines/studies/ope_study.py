@@ -22,7 +22,7 @@ Resumable: each (member, form) result goes to DIR/ope_study/<member>--<form>.jso
 it was made with (its refits' estimates to <member>--<form>--refits.json), and a rerun skips every
 result whose settings are unchanged; the FQE fits themselves are cached in the run folder
 (pipelines/run/fqe_cache.py), shared with an `evaluate` that runs with the same torch thread count. `--only GLOB`
-computes just the members whose name matches (no report), so two processes share the two cores;
+computes just the members whose name matches (no report), so several processes share the members;
 run once with `--only none` first, so that the KNN counts are searched and cached by one process.
 """
 
@@ -71,13 +71,18 @@ from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy, logged_terms
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
 from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.markdown import markdown_table, number, percent
 from sepsis_rl.policy.base import Policy
 from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 EVAL_REWARD = "reward_terminal"  # the real outcome reward; the rollout's mean_return is its value
-SPEARMAN_GOAL, REGRET_GOAL, COVERAGE_GOAL = 0.8, 1.0, 0.9  # issue 12's goals (regret in points)
+MIN_SPEARMAN, MAX_REGRET, MIN_COVERAGE = (
+    0.8,
+    1.0,
+    0.9,
+)  # the recommendation's three criteria (regret in points)
 # every row of the metric table: the estimators, WDR with each stay clipped to [-15, 15], WDR's
 # bootstrap lower bound, and the paper's protocol
 LABELS = {
@@ -523,7 +528,7 @@ _BOOTSTRAP_FIELDS = ("estimate", "low", "high", "sd", "n_resamples", "lower_boun
 
 
 def metric_table(table: pd.DataFrame) -> pd.DataFrame:
-    """Per form and estimator: n scored, Spearman, regret (points), MAE, coverage, median ESS, goals met."""
+    """Per form and estimator: n scored, Spearman, regret (points), MAE, coverage, median ESS, criteria met."""
     rows = []
     for (form, estimator), group in table.groupby(["form", "estimator"], sort=False):
         estimates, truths = group["estimate"].to_numpy(), group["true_return"].to_numpy()
@@ -540,21 +545,21 @@ def metric_table(table: pd.DataFrame) -> pd.DataFrame:
             "intervals": int((group["low"].notna() & group["high"].notna()).sum()),
             "median_ess": float(group["ess"].median()),
         }
-        row["goals_met"] = (
-            int(row["spearman"] >= SPEARMAN_GOAL)
-            + int(row["regret"] <= REGRET_GOAL)
-            + int(row["coverage"] >= COVERAGE_GOAL)
+        row["criteria_met"] = (
+            int(row["spearman"] >= MIN_SPEARMAN)
+            + int(row["regret"] <= MAX_REGRET)
+            + int(row["coverage"] >= MIN_COVERAGE)
         )
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def ranked(metrics: pd.DataFrame) -> pd.DataFrame:
-    """Rows by the most goals met, then the highest Spearman (undefined last), then the lowest regret."""
+    """Rows by the most criteria met, then the highest Spearman (undefined last), then the lowest regret."""
     order = metrics.assign(spearman_order=-metrics["spearman"].fillna(-np.inf))
-    return order.sort_values(["goals_met", "spearman_order", "regret"], ascending=[False, True, True]).drop(
-        columns="spearman_order"
-    )
+    return order.sort_values(
+        ["criteria_met", "spearman_order", "regret"], ascending=[False, True, True]
+    ).drop(columns="spearman_order")
 
 
 def recommendation(metrics: pd.DataFrame) -> pd.Series:
@@ -563,12 +568,12 @@ def recommendation(metrics: pd.DataFrame) -> pd.Series:
 
 
 def tied_with_recommendation(metrics: pd.DataFrame) -> pd.DataFrame:
-    """The other candidates that the report cannot tell from the recommendation: as many goals, and
+    """The other candidates that the report cannot tell from the recommendation: as many criteria, and
     the same Spearman and regret at the precision the report shows them (2 and 1 decimals)."""
     candidates = _candidates(metrics)
 
     def shown(row: pd.Series) -> tuple:
-        return row["goals_met"], f"{row['spearman']:.2f}", f"{row['regret']:.1f}"
+        return row["criteria_met"], f"{row['spearman']:.2f}", f"{row['regret']:.1f}"
 
     best = shown(candidates.iloc[0])
     return candidates.iloc[1:][[shown(row) == best for _, row in candidates.iloc[1:].iterrows()]]
@@ -582,43 +587,31 @@ def _candidates(metrics: pd.DataFrame) -> pd.DataFrame:
 # the report -------------------------------------------------------------------------------------------------
 
 
-def _number(value: float, digits: int = 2) -> str:
-    return "n/a" if value is None or not np.isfinite(value) else f"{value:.{digits}f}"
-
-
-def _percent(value: float) -> str:
-    return "n/a" if value is None or not np.isfinite(value) else f"{100 * value:.1f}%"
-
-
-def _points(value: float) -> str:
-    return "n/a" if not np.isfinite(value) else f"{value:.1f}"
-
-
 def _coverage(row: pd.Series) -> str:
     """The coverage, and over how many policies where only some have an interval."""
-    return _percent(row["coverage"]) + (
-        f" (of {row['intervals']})" if 0 < row["intervals"] < row["n"] else ""
-    )
+    return percent(row["coverage"]) + (f" (of {row['intervals']})" if 0 < row["intervals"] < row["n"] else "")
 
 
 def _reaches(row: pd.Series) -> str:
     return (
-        f"Spearman {_number(row['spearman'])}, regret {_points(row['regret'])} points, "
+        f"Spearman {number(row['spearman'])}, regret {number(row['regret'], 1)} points, "
         f"coverage {_coverage(row)}"
     )
 
 
-def _goal_verdicts(row: pd.Series) -> str:
+def _criteria_verdicts(row: pd.Series) -> str:
     checks = [
-        ("Spearman >= 0.8", row["spearman"] >= SPEARMAN_GOAL, _number(row["spearman"], 3)),
-        ("regret <= 1 point", row["regret"] <= REGRET_GOAL, f"{_points(row['regret'])} points"),
-        ("coverage >= 90%", row["coverage"] >= COVERAGE_GOAL, _percent(row["coverage"])),
+        ("Spearman >= 0.8", row["spearman"] >= MIN_SPEARMAN, number(row["spearman"], 3)),
+        ("regret <= 1 point", row["regret"] <= MAX_REGRET, f"{number(row['regret'], 1)} points"),
+        ("coverage >= 90%", row["coverage"] >= MIN_COVERAGE, percent(row["coverage"])),
     ]
     met = [name for name, ok, _ in checks if ok]
     missed = [f"{name} ({value})" for name, ok, value in checks if not ok]
     if not missed:
-        return "All three goals are met (Spearman >= 0.8, regret <= 1 point, coverage >= 90%)."
-    return f"Goals not all met: missed {', '.join(missed)}" + (f"; met {', '.join(met)}" if met else "") + "."
+        return "All three criteria are met (Spearman >= 0.8, regret <= 1 point, coverage >= 90%)."
+    return (
+        f"Criteria not all met: missed {', '.join(missed)}" + (f"; met {', '.join(met)}" if met else "") + "."
+    )
 
 
 def _truth_check(table: pd.DataFrame, run: RunFolder, config: OPEStudyConfig) -> str:
@@ -661,14 +654,14 @@ def _tie_lines(metrics: pd.DataFrame) -> list[str]:
         f"{LABELS[row['estimator']]}, {row['form']} ({_reaches(row)})" for _, row in tied.iterrows()
     )
     return [
-        f"A tie at the precision shown, with {others}: as many goals, the same Spearman and regret. "
+        f"A tie at the precision shown, with {others}: as many criteria, the same Spearman and regret. "
         "The order picks the first by digits the report does not show: on these numbers it is a tie.",
         "",
     ]
 
 
 def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
-    """The report's verdict from the metric table alone: the recommended estimator and form, the goals
+    """The report's verdict from the metric table alone: the recommended estimator and form, the criteria
     it meets and misses, what each other estimator reaches, and `evaluate`'s defaults against it."""
     best = recommendation(metrics)
     defaults = EvaluateConfig()
@@ -682,7 +675,7 @@ def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
         f"Recommended: {LABELS[best['estimator']]}, {best['form']}: {_reaches(best)}",
         "",
         *_tie_lines(metrics),
-        _goal_verdicts(best),
+        _criteria_verdicts(best),
         "",
         "What each other estimator reaches (in its best form by the same order):",
         "",
@@ -693,7 +686,7 @@ def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
         top = ranked(group).iloc[0]
         scored = "" if top["n"] == top["zoo"] else f"; scores only {top['n']} of {top['zoo']} policies"
         lines.append(
-            f"- {LABELS[estimator]}, {top['form']}: {_reaches(top)}, {top['goals_met']} of 3 goals{scored}"
+            f"- {LABELS[estimator]}, {top['form']}: {_reaches(top)}, {top['criteria_met']} of 3 criteria{scored}"
         )
     if not default_row.empty:
         row = default_row.iloc[0]
@@ -771,11 +764,11 @@ def render(
         "lower bound: whose true value is at least the bound, a one-sided 95% claim). MAE: mean |estimate - true "
         "value| on the return scale. ESS: Kish's, of each estimator's normalised stay weights (DM: every stay). n: "
         "policies with a finite estimate (greedy WIS has none where no test stay follows the policy throughout).",
-        f"- The truth is itself an estimate: its return has a standard error of about {_number(truth_se)} "
-        f"(median over the zoo) and its mortality about {_points(mortality_se)} points, so a regret within about "
+        f"- The truth is itself an estimate: its return has a standard error of about {number(truth_se)} "
+        f"(median over the zoo) and its mortality about {number(mortality_se, 1)} points, so a regret within about "
         "twice that is within noise of 0, and coverage is judged against a slightly noisy target.",
         "- Recommended: of the estimators with a two-sided interval that score every policy (not the lower "
-        "bound, not the paper protocol), the one meeting the most goals, then the highest Spearman, then the "
+        "bound, not the paper protocol), the one meeting the most criteria, then the highest Spearman, then the "
         "lowest regret.",
         "- WDR clipped: each stay's WDR term clipped to [-15, 15] (the paper's code). Paper protocol (greedy rows): "
         "`evaluate --protocol paper`, the policy's own Q and softmax(Q), on the learned reward it was trained on, "
@@ -783,21 +776,30 @@ def render(
         "",
         "## Every estimator and form",
         "",
-        "| form | estimator | n | Spearman | regret (points) | MAE | 95% coverage | median ESS | goals met |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
-    ]
-    for _, row in metrics.iterrows():
-        lines.append(
-            f"| {row['form']} | {LABELS[row['estimator']]} | {row['n']}/{row['zoo']} | "
-            f"{_number(row['spearman'])} | {_points(row['regret'])} | {_number(row['mae'])} | "
-            f"{_coverage(row)} | {_number(row['median_ess'], 1)} | {row['goals_met']} |"
-        )
-    lines += [
+        markdown_table(
+            ["form", "estimator", "n", "Spearman", "regret (points)", "MAE", "95% coverage", "median ESS"]
+            + ["criteria met"],
+            (
+                [
+                    row["form"],
+                    LABELS[row["estimator"]],
+                    f"{row['n']}/{row['zoo']}",
+                    number(row["spearman"]),
+                    number(row["regret"], 1),
+                    number(row["mae"]),
+                    _coverage(row),
+                    number(row["median_ess"], 1),
+                    row["criteria_met"],
+                ]
+                for _, row in metrics.iterrows()
+            ),
+            align="llrrrrrrr",
+        ),
         "",
         "The physicians' KNN policy and `ObservationRule` are zoo members like the others; the "
         "best true mortality per form: "
         + ", ".join(
-            f"{form} {_percent(group['true_mortality'].min())} ({group.loc[group['true_mortality'].idxmin(), 'member']})"
+            f"{form} {percent(group['true_mortality'].min())} ({group.loc[group['true_mortality'].idxmin(), 'member']})"
             for form, group in table[table["estimator"] == "wdr"].groupby("form", sort=False)
         )
         + ".",
@@ -824,20 +826,20 @@ def _zoo_table(table: pd.DataFrame, config: OPEStudyConfig) -> str:
     ]
     wdr = table[table["estimator"] == "wdr"].set_index(["member", "form"])
     dm = table[table["estimator"] == "dm"].set_index(["member", "form"])["estimate"]
-    lines = ["| " + " | ".join(header) + " |", "| --- | --- |" + " ---: |" * (len(header) - 2)]
+    rows = []
     for member, kind in dict.fromkeys(zip(table["member"], table["kind"])):
         cells = [member, kind]
         for form in forms:
             row = wdr.loc[(member, form)]
             cells += [
-                _percent(row["true_mortality"]),
-                _number(row["true_return"]),
-                f"{_number(row['estimate'])} [{_number(row['low'])}, {_number(row['high'])}]",
-                _number(dm.loc[(member, form)]),
-                _number(row["ess"], 1),
+                percent(row["true_mortality"]),
+                number(row["true_return"]),
+                f"{number(row['estimate'])} [{number(row['low'])}, {number(row['high'])}]",
+                number(dm.loc[(member, form)]),
+                number(row["ess"], 1),
             ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+        rows.append(cells)
+    return markdown_table(header, rows, align="ll" + "r" * (len(header) - 2))
 
 
 def scatter_figure(table: pd.DataFrame, metrics: pd.DataFrame, setting: FormSetting, path: Path) -> Path:
@@ -883,7 +885,7 @@ def scatter_figure(table: pd.DataFrame, metrics: pd.DataFrame, setting: FormSett
         axis.set_xlim(table["true_return"].min() - 0.5, table["true_return"].max() + 0.5)
         axis.set_ylim(low_edge, high_edge)
         row = by_estimator.loc[estimator]
-        axis.set_title(f"{LABELS[estimator]}: Spearman {_number(row['spearman'])}, n {row['n']}", fontsize=9)
+        axis.set_title(f"{LABELS[estimator]}: Spearman {number(row['spearman'])}, n {row['n']}", fontsize=9)
         axis.set_xlabel("true value (rollout mean return)")
         axis.set_ylabel("estimate")
         axis.grid(alpha=0.3)

@@ -51,6 +51,7 @@ from sepsis_rl.evaluation.config import KNNBehaviourConfig, Selector
 from sepsis_rl.evaluation.diagnostics import diagnose
 from sepsis_rl.evaluation.estimators import GAMMA
 from sepsis_rl.features.transform import CohortTransform
+from sepsis_rl.markdown import markdown_table, number, percent
 from sepsis_rl.policy.ensemble import SeedEnsemble
 from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.policy.registry import ALGORITHMS, load_policy
@@ -313,18 +314,6 @@ def variant_results(
 # the report ------------------------------------------------------------------------------------------------
 
 
-def _percent(value: float) -> str:
-    return f"{100 * value:.1f}%"
-
-
-def _number(value: Any, digits: int = 2) -> str:
-    return (
-        ""
-        if value is None or (isinstance(value, float) and not np.isfinite(value))
-        else f"{value:.{digits}f}"
-    )
-
-
 def summarise(seeds: pd.DataFrame) -> pd.DataFrame:
     """One row per variant: mean over seeds, the seeds' range and the pooled 95% Wilson interval."""
     rows = []
@@ -359,8 +348,8 @@ def summarise(seeds: pd.DataFrame) -> pd.DataFrame:
 
 def _reference_line(references: dict[str, dict]) -> str:
     return ", ".join(
-        f"{name} {_percent(result['mortality'])} "
-        f"[{_percent(result['mortality_ci'][0])}, {_percent(result['mortality_ci'][1])}]"
+        f"{name} {percent(result['mortality'])} "
+        f"[{percent(result['mortality_ci'][0])}, {percent(result['mortality_ci'][1])}]"
         for name, result in references.items()
     )
 
@@ -393,7 +382,6 @@ def render(
         "`max-Q` / `logged Q` / `G` = mean Q of the greedy action, of the logged action, and the realised "
         "discounted return of the logged stays (all on the policy's own reward); `TV` = total variation between "
         "the greedy and the logged action histograms; `agree` = share of states where greedy = logged.\n",
-        _goal_section(grid, references, run),
         _findings(summary, physician, config.baselines()),
         "## Every algorithm x reward, defaults\n",
         "![true mortality](figures/policy_quality_mortality.png)\n",
@@ -415,53 +403,6 @@ def render(
     return "\n".join(lines) + "\n"
 
 
-def _goal_section(grid: pd.DataFrame, references: dict[str, dict], run: RunFolder) -> str:
-    physician = references["physician"]["mortality"]
-    by_name = grid.set_index("variant")["mortality"]
-    lines = ["## The goals\n", "| goal | measured | met |", "| --- | --- | --- |"]
-    if "d3qn-ec-preference" in by_name:
-        ours = by_name["d3qn-ec-preference"]
-        lines.append(
-            f"| d3qn-ec/preference at least 3 points below the physician ({_percent(physician)}) | "
-            f"{_percent(ours)} ({100 * (ours - physician):+.1f} points) | "
-            f"{'yes' if ours <= physician - 0.03 else 'no'} |"
-        )
-        for other in ("hand", "terminal"):
-            if f"d3qn-ec-{other}" in by_name:
-                theirs = by_name[f"d3qn-ec-{other}"]
-                lines.append(
-                    f"| d3qn-ec/preference no worse than d3qn-ec/{other} | {_percent(ours)} vs "
-                    f"{_percent(theirs)} | {'yes' if ours <= theirs else 'no'} |"
-                )
-    q_learners = grid[grid["algo"] != "bc"]
-    worse = q_learners[q_learners["mortality"] > physician]
-    lines.append(
-        f"| every Q-learner at least level with the physician | {len(worse)} of {len(q_learners)} "
-        f"variants above {_percent(physician)}"
-        + (
-            f" (worst: {worse.sort_values('mortality').iloc[-1]['variant']} "
-            f"{_percent(worse['mortality'].max())})"
-            if len(worse)
-            else ""
-        )
-        + f" | {'yes' if worse.empty else 'no'} |"
-    )
-    metrics_path = run.reward / "preference" / "metrics.json"
-    if metrics_path.is_file():
-        metrics = json.loads(metrics_path.read_text())
-        pairs = [("val_macro_f1", "majority_macro_f1", True), ("val_log_loss", "majority_log_loss", False)]
-        for model_key, majority_key, higher_better in pairs:
-            if model_key in metrics and majority_key in metrics:
-                model, majority = metrics[model_key], metrics[majority_key]
-                beats = model > majority if higher_better else model < majority
-                lines.append(
-                    f"| reward model above the majority label on {model_key} (this cohort) | "
-                    f"{model:.3f} vs {majority:.3f} | {'yes' if beats else 'no'} |"
-                )
-    lines.append("| reward model on a cohort with 20-30% deaths | see reports/reward_quality.md | |")
-    return "\n".join(lines) + "\n"
-
-
 def _findings(summary: pd.DataFrame, physician: float, baselines: dict[str, str]) -> str:
     """What the numbers below say, computed from them: the best variants, and what each knob did."""
     grid = summary[summary["knob"] == "default"]
@@ -469,14 +410,14 @@ def _findings(summary: pd.DataFrame, physician: float, baselines: dict[str, str]
     lines = [
         "## What the numbers say\n",
         "- Best variants: "
-        + ", ".join(f"{row['variant']} {_percent(row['mortality'])}" for _, row in best.iterrows())
-        + f" (physician {_percent(physician)}); {int((grid['mortality'] < physician).sum())} of {len(grid)} "
+        + ", ".join(f"{row['variant']} {percent(row['mortality'])}" for _, row in best.iterrows())
+        + f" (physician {percent(physician)}); {int((grid['mortality'] < physician).sum())} of {len(grid)} "
         "default variants are below the physician.",
     ]
     for reward, group in grid.groupby("reward", sort=False):
         lines.append(
-            f"- Reward `{reward}`: mean over algorithms {_percent(group['mortality'].mean())}, best "
-            f"{group.sort_values('mortality').iloc[0]['variant']} {_percent(group['mortality'].min())}."
+            f"- Reward `{reward}`: mean over algorithms {percent(group['mortality'].mean())}, best "
+            f"{group.sort_values('mortality').iloc[0]['variant']} {percent(group['mortality'].min())}."
         )
     if len(grid) > 2:
         for column, label in (
@@ -495,14 +436,14 @@ def _findings(summary: pd.DataFrame, physician: float, baselines: dict[str, str]
             change = 100 * (row["mortality"] - by_name.loc[baseline, "mortality"])
             lines.append(
                 f"- {row['knob']} ({name} against {baseline}): {change:+.1f} points, unsupported share "
-                f"{_percent(by_name.loc[baseline, 'unsupported_share'])} -> {_percent(row['unsupported_share'])}."
+                f"{percent(by_name.loc[baseline, 'unsupported_share'])} -> {percent(row['unsupported_share'])}."
             )
     return "\n".join(lines) + "\n"
 
 
 def _pivot(grid: pd.DataFrame, physician: float) -> str:
     rewards = list(dict.fromkeys(grid["reward"]))
-    lines = ["| algo | " + " | ".join(rewards) + " |", "| --- |" + " --- |" * len(rewards)]
+    rows = []
     for algo, group in grid.groupby("algo", sort=False):
         cells = []
         for reward in rewards:
@@ -513,13 +454,13 @@ def _pivot(grid: pd.DataFrame, physician: float) -> str:
             row = match.iloc[0]
             mark = "**" if row["mortality"] < physician else ""
             cells.append(
-                f"{mark}{_percent(row['mortality'])}{mark} ({_percent(row['seed_min'])}-"
-                f"{_percent(row['seed_max'])})"
+                f"{mark}{percent(row['mortality'])}{mark} ({percent(row['seed_min'])}-"
+                f"{percent(row['seed_max'])})"
             )
-        lines.append(f"| {algo} | " + " | ".join(cells) + " |")
+        rows.append([algo, *cells])
     return (
-        "\n".join(lines)
-        + f"\n\nBold: below the physician's {_percent(physician)}. In brackets: the seeds' range.\n"
+        markdown_table(["algo", *rewards], rows)
+        + f"\n\nBold: below the physician's {percent(physician)}. In brackets: the seeds' range.\n"
     )
 
 
@@ -545,47 +486,44 @@ DIAGNOSTIC_HEADERS = (
 )
 
 
-def _diagnostic_row(row: pd.Series, label: str) -> str:
-    values = [
-        _percent(row["mortality"]),
-        _percent(row["unsupported_share"]),
-        _number(row["physician_probability"]),
-        _number(row["mean_greedy_q"], 1),
-        _number(row["mean_logged_q"], 1),
-        _number(row["mean_return"], 1),
-        _number(row["action_tv"]),
-        _number(row["agreement"]),
+def _diagnostic_cells(row: pd.Series) -> list[str]:
+    return [
+        percent(row["mortality"]),
+        percent(row["unsupported_share"]),
+        number(row["physician_probability"], missing=""),
+        number(row["mean_greedy_q"], 1, missing=""),
+        number(row["mean_logged_q"], 1, missing=""),
+        number(row["mean_return"], 1, missing=""),
+        number(row["action_tv"], missing=""),
+        number(row["agreement"], missing=""),
     ]
-    return f"| {label} | " + " | ".join(values) + " |"
 
 
 def _diagnostic_table(summary: pd.DataFrame) -> str:
-    lines = [
-        "| variant | " + " | ".join(DIAGNOSTIC_HEADERS) + " |",
-        "| --- |" + " ---: |" * len(DIAGNOSTIC_HEADERS),
-    ]
-    lines += [_diagnostic_row(row, row["variant"]) for _, row in summary.sort_values("mortality").iterrows()]
-    return "\n".join(lines) + "\n"
+    rows = (
+        [row["variant"], *_diagnostic_cells(row)] for _, row in summary.sort_values("mortality").iterrows()
+    )
+    return (
+        markdown_table(["variant", *DIAGNOSTIC_HEADERS], rows, align="l" + "r" * len(DIAGNOSTIC_HEADERS))
+        + "\n"
+    )
 
 
 def _ablation_table(summary: pd.DataFrame, baselines: dict[str, str]) -> str:
     """Each ablation beside the variant it is one knob away from (by default the grid's cell)."""
     by_name = summary.set_index("variant")
-    lines = [
-        "| variant | knob | default's mortality | mortality | change | seeds | unsupported | TV | max-Q - G |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
-    ]
+    rows = []
     for name, row in by_name[by_name["knob"] != "default"].iterrows():
         baseline = baselines[name]
         default = by_name.loc[baseline, "mortality"] if baseline in by_name.index else np.nan
         change = f"{100 * (row['mortality'] - default):+.1f} points" if np.isfinite(default) else ""
-        lines.append(
-            f"| {name} | {row['knob']} | {_percent(default) if np.isfinite(default) else ''} | "
-            f"{_percent(row['mortality'])} | {change} | {_percent(row['seed_min'])}-{_percent(row['seed_max'])} | "
-            f"{_percent(row['unsupported_share'])} | {_number(row['action_tv'])} | "
-            f"{_number(row['overestimation'], 1)} |"
+        rows.append(
+            [name, row["knob"], percent(default, missing=""), percent(row["mortality"]), change]
+            + [f"{percent(row['seed_min'])}-{percent(row['seed_max'])}", percent(row["unsupported_share"])]
+            + [number(row["action_tv"], missing=""), number(row["overestimation"], 1, missing="")]
         )
-    return "\n".join(lines) + "\n"
+    header = ["variant", "knob", "default's mortality", "mortality", "change", "seeds", "unsupported", "TV"]
+    return markdown_table([*header, "max-Q - G"], rows, align="ll" + "r" * 7) + "\n"
 
 
 def _curve_table(curves: pd.DataFrame) -> str:
@@ -596,17 +534,18 @@ def _curve_table(curves: pd.DataFrame) -> str:
         .mean()
         .reset_index()
     )
-    lines = [
-        "| variant | step | true mortality | unsupported | max-Q - G | TV |",
-        "| --- | ---: | ---: | ---: | ---: | ---: |",
-    ]
-    for _, row in table.iterrows():
-        lines.append(
-            f"| {row['variant']} | {int(row['step']):,} | {_percent(row['mortality'])} | "
-            f"{_percent(row['unsupported_share'])} | {_number(row['overestimation'], 1)} | "
-            f"{_number(row['action_tv'])} |"
-        )
-    return "\n".join(lines) + "\n"
+    rows = (
+        [
+            row["variant"],
+            f"{int(row['step']):,}",
+            percent(row["mortality"]),
+            percent(row["unsupported_share"]),
+        ]
+        + [number(row["overestimation"], 1, missing=""), number(row["action_tv"], missing="")]
+        for _, row in table.iterrows()
+    )
+    header = ["variant", "step", "true mortality", "unsupported", "max-Q - G", "TV"]
+    return markdown_table(header, rows, align="lrrrrr") + "\n"
 
 
 def _figures(
@@ -647,7 +586,7 @@ def _figures(
             color="black",
             linestyle=style,
             linewidth=1,
-            label=f"{name} {_percent(references[name]['mortality'])}",
+            label=f"{name} {percent(references[name]['mortality'])}",
         )
     axis.set_yticks(range(len(algos)), algos)
     axis.invert_yaxis()

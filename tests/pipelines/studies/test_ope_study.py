@@ -48,17 +48,17 @@ def test_metric_table_and_recommendation_on_a_hand_made_zoo():
     )
     metrics = metric_table(table).set_index("estimator")
     assert metrics.loc[
-        "wdr", ["spearman", "regret", "mae", "coverage", "goals_met"]
+        "wdr", ["spearman", "regret", "mae", "coverage", "criteria_met"]
     ].tolist() == pytest.approx([1.0, 0.0, 0.2, 1.0, 3])
-    assert metrics.loc["wis", ["spearman", "regret", "coverage", "goals_met"]].tolist() == pytest.approx(
+    assert metrics.loc["wis", ["spearman", "regret", "coverage", "criteria_met"]].tolist() == pytest.approx(
         [-1.0, 8.0, 0.0, 0]
     )
-    assert metrics.loc["dm", "n"] == 3 and metrics.loc["dm", "goals_met"] == 3
+    assert metrics.loc["dm", "n"] == 3 and metrics.loc["dm", "criteria_met"] == 3
     best = recommendation(metric_table(table))
     assert (best["estimator"], best["form"]) == (
         "wdr",
         "greedy",
-    )  # dm meets the goals too but misses a policy
+    )  # dm meets the criteria too but misses a policy
 
 
 @pytest.mark.slow

@@ -1,6 +1,6 @@
 """The OPE study's verdict on a hand-made long table: the metric table's numbers (Spearman, regret,
-coverage, MAE, ESS, goals) are the table's, and the recommendation's words follow the ranking
-(most goals, then Spearman, then regret; a full tie goes to the first row)."""
+coverage, MAE, ESS, criteria) are the table's, and the recommendation's words follow the ranking
+(most criteria, then Spearman, then regret; a full tie goes to the first row)."""
 
 import numpy as np
 import pandas as pd
@@ -43,7 +43,7 @@ def test_metric_table_numbers_are_the_table_s():
         ignore_index=True,
     )
     metrics = metric_table(table).set_index("estimator")
-    assert metrics.loc["wdr", ["n", "zoo", "intervals", "goals_met"]].tolist() == [4, 4, 4, 3]
+    assert metrics.loc["wdr", ["n", "zoo", "intervals", "criteria_met"]].tolist() == [4, 4, 4, 3]
     assert metrics.loc["wdr", "spearman"] == pytest.approx(1.0) and metrics.loc[
         "wdr", "regret"
     ] == pytest.approx(0)
@@ -51,37 +51,41 @@ def test_metric_table_numbers_are_the_table_s():
     assert metrics.loc["wdr", "median_ess"] == 25.0
     assert metrics.loc["dm", "spearman"] == pytest.approx(-1.0)
     assert metrics.loc["dm", "regret"] == pytest.approx(30.0)  # 40% deployed against the best 10%
-    assert metrics.loc["dm", "coverage"] == 0.0 and metrics.loc["dm", "goals_met"] == 0
+    assert metrics.loc["dm", "coverage"] == 0.0 and metrics.loc["dm", "criteria_met"] == 0
     assert (
         metrics.loc["wis", ["n", "intervals"]].tolist() == [2, 2] and metrics.loc["wis", "median_ess"] == 2.5
     )
     assert np.isnan(metrics.loc["wis", "spearman"])  # two finite estimates rank nothing
 
 
-def test_the_most_goals_win_and_the_words_say_which_were_met():
+def test_the_most_criteria_win_and_the_words_say_which_were_met():
     text = verdict(
-        rows("greedy", "dm", [1.5, 2.5, 3.5, 4.5], half_width=0.1),  # ranks right, covers nothing: 2 goals
-        rows("greedy", "wdr", [1.0, 2.0, 3.0, 4.5], half_width=0.6),  # ranks right and covers: 3 goals
+        rows("greedy", "dm", [1.5, 2.5, 3.5, 4.5], half_width=0.1),  # ranks right, covers nothing: 2 criteria
+        rows("greedy", "wdr", [1.0, 2.0, 3.0, 4.5], half_width=0.6),  # ranks right and covers: 3 criteria
         rows("greedy", "wdr_lower_bound", [1.0, 2.0, 3.0, 4.0], half_width=0.0),  # not recommendable
     )
     assert text.startswith(
         "Recommended: WDR, greedy: Spearman 1.00, regret 0.0 points, coverage 100.0%\n\n"
-        "All three goals are met (Spearman >= 0.8, regret <= 1 point, coverage >= 90%)."
+        "All three criteria are met (Spearman >= 0.8, regret <= 1 point, coverage >= 90%)."
     )
-    assert "- DM, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%, 2 of 3 goals" in text
+    assert "- DM, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%, 2 of 3 criteria" in text
 
 
-def test_equal_goals_go_to_the_higher_spearman_before_the_lower_regret():
+def test_equal_criteria_go_to_the_higher_spearman_before_the_lower_regret():
     text = verdict(
-        rows("greedy", "dm", [2.5, 3.5, 1.5, 4.5, 5.5], half_width=0.1),  # Spearman 0.7, regret 0: 1 goal
-        rows("greedy", "dr", [1.5, 2.5, 3.5, 5.5, 4.5], half_width=0.1),  # Spearman 0.9, regret 10: 1 goal
+        rows(
+            "greedy", "dm", [2.5, 3.5, 1.5, 4.5, 5.5], half_width=0.1
+        ),  # Spearman 0.7, regret 0: 1 criterion
+        rows(
+            "greedy", "dr", [1.5, 2.5, 3.5, 5.5, 4.5], half_width=0.1
+        ),  # Spearman 0.9, regret 10: 1 criterion
     )
     assert text.startswith("Recommended: DR, greedy: Spearman 0.90, regret 10.0 points, coverage 0.0%")
     assert (
-        "Goals not all met: missed regret <= 1 point (10.0 points), coverage >= 90% (0.0%); met Spearman >= 0.8."
+        "Criteria not all met: missed regret <= 1 point (10.0 points), coverage >= 90% (0.0%); met Spearman >= 0.8."
         in text
     )
-    assert "- DM, greedy: Spearman 0.70, regret 0.0 points, coverage 0.0%, 1 of 3 goals" in text
+    assert "- DM, greedy: Spearman 0.70, regret 0.0 points, coverage 0.0%, 1 of 3 criteria" in text
 
 
 def test_a_full_tie_goes_to_the_first_row_and_a_partial_estimator_says_so():
@@ -91,9 +95,9 @@ def test_a_full_tie_goes_to_the_first_row_and_a_partial_estimator_says_so():
         rows("greedy", "wis", [np.nan, np.nan, 1.0, 4.0], half_width=2.0),
     )
     assert text.startswith("Recommended: DR, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%")
-    assert "- DM, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%, 2 of 3 goals" in text
+    assert "- DM, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%, 2 of 3 criteria" in text
     assert (
-        "- WIS, greedy: Spearman n/a, regret 0.0 points, coverage 100.0%, 2 of 3 goals; scores only 2 of 4 policies"
+        "- WIS, greedy: Spearman n/a, regret 0.0 points, coverage 100.0%, 2 of 3 criteria; scores only 2 of 4 policies"
         in text
     )
 
@@ -106,7 +110,7 @@ def test_a_tie_at_the_precision_shown_is_said_to_be_one():
     )
     assert tied.splitlines()[2] == (
         "A tie at the precision shown, with DR, greedy (Spearman 1.00, regret 0.0 points, coverage 0.0%): "
-        "as many goals, the same Spearman and regret. The order picks the first by digits the report does "
+        "as many criteria, the same Spearman and regret. The order picks the first by digits the report does "
         "not show: on these numbers it is a tie."
     )
     apart = verdict(

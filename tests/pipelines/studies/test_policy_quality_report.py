@@ -1,5 +1,5 @@
 """The policy-quality report's markdown (`render`) on a hand-made seeds table: its numbers are the
-table's means and ranges, and the goals' and findings' words follow them, ties included."""
+table's means and ranges, and the findings' words follow them, ties included."""
 
 import pandas as pd
 
@@ -77,24 +77,6 @@ def test_the_tables_show_the_seeds_means_and_ranges(tmp_path):
         "References on the same patients: physician 15.0% [13.0%, 17.0%], no-treatment 40.0% [37.0%, 43.0%]."
         in text
     )
-
-
-def test_the_goals_follow_the_numbers_with_a_tie_counted_as_no_worse(tmp_path):
-    text = report(tmp_path, MORTALITY)
-    assert line(text, "| d3qn-ec/preference at least 3 points below") == (
-        "| d3qn-ec/preference at least 3 points below the physician (15.0%) | 10.0% (-5.0 points) | yes |"
-    )
-    assert line(text, "| d3qn-ec/preference no worse than d3qn-ec/hand") == (
-        "| d3qn-ec/preference no worse than d3qn-ec/hand | 10.0% vs 10.0% | yes |"
-    )
-    assert line(text, "| every Q-learner") == (
-        "| every Q-learner at least level with the physician | 1 of 4 variants above 15.0% "
-        "(worst: cql-hand 20.0%) | no |"
-    )
-    near = report(tmp_path, MORTALITY | {"d3qn-ec-preference": (0.12, 0.14), "cql-hand": (0.15, 0.15)})
-    assert line(near, "| d3qn-ec/preference at least 3 points below").endswith("| 13.0% (-2.0 points) | no |")
-    assert line(near, "| d3qn-ec/preference no worse than d3qn-ec/hand").endswith("| 13.0% vs 10.0% | no |")
-    assert line(near, "| every Q-learner").endswith("| 0 of 4 variants above 15.0% | yes |")
 
 
 def test_the_findings_name_the_best_and_what_each_knob_did(tmp_path):
