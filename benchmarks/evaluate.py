@@ -37,13 +37,10 @@ from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.config import FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import OffPolicyTerms, wdr
 from sepsis_rl.evaluation.off_policy import fqe_model_terms
+from sepsis_rl.markdown import markdown_table
 from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
 
 N_STATES = 45
-# seconds, issues 6 and 12; the second evaluate's goal is also the yardstick of the rows that show
-# where its time goes (one FQE fit, no refits, everything cached)
-TARGETS = {"knn": 30.0, "bootstrap": 10.0, "evaluate": 120.0, "second": 15.0}
-TARGETS |= {"fqe": TARGETS["second"], "no_refits": TARGETS["second"], "again": TARGETS["second"]}
 
 
 def trajectory_table(n_transitions: int, seed: int, first_stay: int) -> pd.DataFrame:
@@ -164,14 +161,10 @@ def main() -> None:
         "again": "the second policy again, another report name (pi_b and every FQE fit from the cache)",
     }
 
-    table = [
-        "| what | wall s | CPU s | target (wall, 2 cores) | wall / target |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    table += [
-        f"| {labels[key]} | {wall:.1f} | {cpu:.1f} | < {TARGETS[key]:.0f} | {wall / TARGETS[key]:.2f} |"
-        for key, (wall, cpu) in measured.items()
-    ]
+    table = markdown_table(
+        ["what", "wall s", "CPU s"],
+        ([labels[key], f"{wall:.1f}", f"{cpu:.1f}"] for key, (wall, cpu) in measured.items()),
+    )
     text = "\n".join(
         [
             "# Benchmark: evaluate",
@@ -185,7 +178,7 @@ def main() -> None:
             f"{load_note('at the end')}; CPU s counts this process's threads. The KNN query is a brute-force",
             f"search (about {len(test) // 1000}k x {len(train) // 1000}k x {N_STATES} multiply-adds) on every core.",
             "",
-            *table,
+            table,
             "",
         ]
     )

@@ -13,8 +13,8 @@ job, and the paper-scale pipeline of one cell, extrapolated to the paper's 10 se
 3. Paper scale (17,898 stays, paper.toml's settings), each stage timed: fit-reward at two lengths
    and d3qn-ec (compiled) at two lengths give a rate and a fixed cost, which extrapolate to Table
    5's 30,000 and 70,000 steps; the first cell's evaluate (the KNN physician searched) and a second
-   one (cached) give the per-cell cost. The total of the paper's 10 seeds is set against the goal
-   of 15 minutes on 2 cores.
+   one (cached) give the per-cell cost, extrapolated to the paper's 10 seeds on one and on two
+   workers.
 
 Writes reports/benchmarks/experiment.md.
 """
@@ -42,11 +42,11 @@ from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import LocalExecutor, RayExecutor
 from pipelines.studies.experiment import ExperimentConfig, run_experiment
 from sepsis_rl.config import build_config
+from sepsis_rl.markdown import markdown_table
 
 CONFIGS = Path(__file__).resolve().parent.parent / "pipelines" / "configs"
 GRID_CELLS = "*-hand-s*"  # Figure 3's five learners on the hand reward, 2 seeds: no reward model needed
 PREPARE_CELL = "d3qn-hand-s0"  # the prepared run's one cell (preprocess and the KNN physician come with it)
-GOAL_MINUTES = 15.0
 
 
 def main() -> None:
@@ -188,20 +188,27 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
         "## Cells per hour: the same grid with each executor\n",
         f"paper_small.toml's cells `{GRID_CELLS}` (Figure 3's learners on the hand reward, 2 seeds), the shared "
         "stages made once before; each cell trains one seed and evaluates it with ground truth.\n",
-        "| executor | cells | wall s | cells per hour | time / local's |",
-        "| --- | ---: | ---: | ---: | ---: |",
-    ]
-    local_seconds = grid[0][2]
-    for name, cells, seconds in grid:
-        lines.append(
-            f"| {name} | {cells} | {seconds:.1f} | {3600 * cells / seconds:.0f} | {seconds / local_seconds:.2f} |"
-        )
-    lines += [
+        markdown_table(
+            ["executor", "cells", "wall s", "cells per hour", "time / local's"],
+            (
+                [
+                    name,
+                    cells,
+                    f"{seconds:.1f}",
+                    f"{3600 * cells / seconds:.0f}",
+                    f"{seconds / grid[0][2]:.2f}",
+                ]
+                for name, cells, seconds in grid
+            ),
+            align="lrrrr",
+        ),
         "",
         "## The executor's own cost\n",
-        "| executor | start (pool: with one no-op job), s | each further no-op job, ms |",
-        "| --- | ---: | ---: |",
-        *(f"| {name} | {start:.2f} | {1000 * per_job:.1f} |" for name, start, per_job in overhead),
+        markdown_table(
+            ["executor", "start (pool: with one no-op job), s", "each further no-op job, ms"],
+            ([name, f"{start:.2f}", f"{1000 * per_job:.1f}"] for name, start, per_job in overhead),
+            align="lrr",
+        ),
         "",
         "Against cells of tens of seconds to minutes, either executor's cost per cell is small; the start "
         "(spawning workers that import torch, or a Ray instance) is paid once per grid phase.\n",
@@ -222,29 +229,49 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
         "## Paper scale: 17,898 stays, one cell timed, 10 seeds extrapolated\n",
         "paper.toml's settings (Table 5; evaluate with ground truth on 2,000 patients and the paper's protocol). "
         "Each length-dependent stage is timed at two lengths: the difference gives its rate, the rest its fixed cost.\n",
-        "| stage | measured | s | extrapolated to the paper | s |",
-        "| --- | --- | ---: | --- | ---: |",
-        f"| preprocess (generate and aggregate 17,898 stays) | all | {paper['preprocess']:.1f} | the same | {paper['preprocess']:.1f} |",
-        f"| fit-reward (preference) | {reward_steps // 2:,} and {reward_steps:,} steps | {paper[f'fit-reward {reward_steps // 2}']:.1f}, "
-        f"{paper[f'fit-reward {reward_steps}']:.1f} | 30,000 steps ({fit_how}) | {fit_full:.1f} |",
-        f"| relabel | all splits | {paper['relabel']:.1f} | the same | {paper['relabel']:.1f} |",
-        f"| train-policy d3qn-ec, compiled | {policy_steps // 2:,} and {policy_steps:,} steps | {paper[f'train {policy_steps // 2}']:.1f}, "
-        f"{paper[f'train {policy_steps}']:.1f} | 70,000 steps ({train_how}; compile cache warm) | {train_full:.1f} |",
-        f"| train-policy, the first run (compile cache cold) | {policy_steps // 2:,} steps | {paper['train cold compile']:.1f} "
-        f"| once per machine: its extra over the warm run | {cold_compile:.1f} |",
-        f"| evaluate, first cell (KNN physician searched) | one policy | {first:.1f} | once per grid: the search | {physician_search:.1f} |",
-        f"| evaluate, a later cell (physician cached) | one policy | {second:.1f} | per seed | {second:.1f} |",
-        f"| **the paper's 10 seeds, one worker** | | | preprocess + fit + relabel + search + cold compile + 10 x (train + evaluate) | **{total:.0f}** |",
-        "",
-        f"10 seeds end to end: {total / 60:.1f} minutes on one worker; with both cores working (2 cells at a time, "
-        f"the shared stages still one after another) about "
-        f"{(shared + 5 * (train_full + second)) / 60:.1f} minutes, "
-        f"against the goal of {GOAL_MINUTES:.0f} minutes: "
-        + (
-            "**met**."
-            if 0 < (shared + 5 * (train_full + second)) / 60 < GOAL_MINUTES
-            else "**not met** on these shared cores."
+        markdown_table(
+            ["stage", "measured", "s", "extrapolated to the paper", "s"],
+            [
+                [
+                    "preprocess (generate and aggregate 17,898 stays)",
+                    "all",
+                    f"{paper['preprocess']:.1f}",
+                    "the same",
+                ]
+                + [f"{paper['preprocess']:.1f}"],
+                ["fit-reward (preference)", f"{reward_steps // 2:,} and {reward_steps:,} steps"]
+                + [
+                    f"{paper[f'fit-reward {reward_steps // 2}']:.1f}, {paper[f'fit-reward {reward_steps}']:.1f}"
+                ]
+                + [f"30,000 steps ({fit_how})", f"{fit_full:.1f}"],
+                ["relabel", "all splits", f"{paper['relabel']:.1f}", "the same", f"{paper['relabel']:.1f}"],
+                ["train-policy d3qn-ec, compiled", f"{policy_steps // 2:,} and {policy_steps:,} steps"]
+                + [f"{paper[f'train {policy_steps // 2}']:.1f}, {paper[f'train {policy_steps}']:.1f}"]
+                + [f"70,000 steps ({train_how}; compile cache warm)", f"{train_full:.1f}"],
+                ["train-policy, the first run (compile cache cold)", f"{policy_steps // 2:,} steps"]
+                + [f"{paper['train cold compile']:.1f}", "once per machine: its extra over the warm run"]
+                + [f"{cold_compile:.1f}"],
+                ["evaluate, first cell (KNN physician searched)", "one policy", f"{first:.1f}"]
+                + ["once per grid: the search", f"{physician_search:.1f}"],
+                [
+                    "evaluate, a later cell (physician cached)",
+                    "one policy",
+                    f"{second:.1f}",
+                    "per seed",
+                    f"{second:.1f}",
+                ],
+                ["**the paper's 10 seeds, one worker**", "", ""]
+                + [
+                    "preprocess + fit + relabel + search + cold compile + 10 x (train + evaluate)",
+                    f"**{total:.0f}**",
+                ],
+            ],
+            align="llrlr",
         ),
+        "",
+        f"10 seeds end to end: {total / 60:.1f} minutes on one worker; with two workers (2 cells at a time, "
+        f"the shared stages still one after another) about "
+        f"{(shared + 5 * (train_full + second)) / 60:.1f} minutes.",
         "",
     ]
     return "\n".join(lines)

@@ -23,6 +23,7 @@ import pandas as pd
 import torch
 from machine import load_note
 
+from sepsis_rl.markdown import markdown_table
 from sepsis_rl.maze.config import METHODS, OnlineConfig
 from sepsis_rl.maze.online import run_online
 
@@ -114,29 +115,38 @@ def markdown(
         f"## Speed: env steps/s with one SAC update per step ({args.speed_steps} steps after a "
         f"{args.warmup}-step warm-up, {args.maze})",
         "",
-        "| method | steps/s | ratio to sac | share of time in reward model |",
-        "|---|---|---|---|",
+        markdown_table(
+            ["method", "steps/s", "ratio to sac", "share of time in reward model"],
+            (
+                [
+                    row.method,
+                    f"{row.steps_per_second:.0f}",
+                    f"{row.ratio_to_sac:.2f}",
+                    f"{row.reward_model_share:.0%}",
+                ]
+                for row in speed.itertuples()
+            ),
+        ),
     ]
-    for row in speed.itertuples():
-        lines.append(
-            f"| {row.method} | {row.steps_per_second:.0f} | {row.ratio_to_sac:.2f} | "
-            f"{row.reward_model_share:.0%} |"
-        )
     if success is not None:
         lines += [
             "",
             f"## Success at equal steps ({args.success_steps} steps, warm-up {args.warmup}, {args.maze}, "
             f"seeds {args.seeds}; {args.eval_episodes} evaluation episodes every {args.eval_every} steps)",
             "",
-            "| method | final success (mean ± sd) | final episodic reward (mean ± sd) | success over evaluations |",
-            "|---|---|---|---|",
+            markdown_table(
+                ["method", "final success (mean ± sd)", "final episodic reward (mean ± sd)"]
+                + ["success over evaluations"],
+                (
+                    [row.method, f"{row.final_success_mean:.2f} ± {row.final_success_sd:.2f}"]
+                    + [
+                        f"{row.final_reward_mean:.2f} ± {row.final_reward_sd:.2f}",
+                        f"{row.success_over_evaluations:.2f}",
+                    ]
+                    for row in success.itertuples()
+                ),
+            ),
         ]
-        for row in success.itertuples():
-            lines.append(
-                f"| {row.method} | {row.final_success_mean:.2f} ± {row.final_success_sd:.2f} | "
-                f"{row.final_reward_mean:.2f} ± {row.final_reward_sd:.2f} | "
-                f"{row.success_over_evaluations:.2f} |"
-            )
     return "\n".join(lines) + "\n"
 
 

@@ -7,7 +7,7 @@ vectorised seeds against one.
                                           [--full-run]   # also times the full 70,000 steps of d3qn-ec
 
 Prints a table and writes it to reports/benchmarks/policy.md. One torch thread throughout. Rates are
-per second of the process's CPU time, since other jobs share these 2 cores.
+per second of the process's CPU time, so that other jobs on the machine do not count.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from synthetic_data import synthetic_transitions
 from torch import nn
 
 from sepsis_rl.data.views import Transitions
+from sepsis_rl.markdown import markdown_table
 from sepsis_rl.policy.d3qn import D3QN
 from sepsis_rl.policy.d3qn_ec import D3QNEC, episodic_memory_values
 
@@ -214,7 +215,7 @@ def main() -> None:
         f"torch {torch.__version__}, one torch thread, {args.transitions:,} transitions x {STATE_DIM} features, "
         f"{N_ACTIONS} actions, hidden {HIDDEN}, batch {BATCH}; median of {args.repeats} interleaved runs of "
         f"{args.steps:,} steps.",
-        "Measured on the 2 shared cores while other jobs were running: absolute",
+        f"Measured on {os.cpu_count()} cores; where other jobs share them (the load average below), absolute",
         "numbers are pessimistic and noisy; the ratios, measured side by side in one run, are what to read.",
         "Rates are gradient steps per second of CPU time of the process (time.process_time), so that the",
         "other users' load on the cores is not counted; the end-to-end 70,000-step run is wall clock.",
@@ -223,39 +224,57 @@ def main() -> None:
         f"Load average of the machine (1, 5, 15 min): {', '.join(f'{v:.2f}' for v in load_at_start)} at the start, "
         f"{', '.join(f'{v:.2f}' for v in os.getloadavg())} at the end.",
         "",
-        f"| method | gradient steps per CPU second | ratio to {reference_name} |",
-        "| --- | ---: | ---: |",
-        *[f"| {name} | {rate:,.0f} | {rate / reference:.2f} |" for name, rate in medians.items()],
-        "",
-        "| measurement | value |",
-        "| --- | ---: |",
-        f"| d3qn-ec episodic memory build (k-NN, once per fit), CPU time | {memory_seconds:.1f} s |",
-        f"| torch.compile of the d3qn-ec step, once per fit, in a new process with an empty kernel cache | "
-        f"{cold_compile:.1f} s |",
-        f"| the same with the kernels cached on disk by earlier fits | {warm_compile:.1f} s |",
-        f"| 70,000 steps of d3qn-ec compiled, at the median rate, CPU time (extrapolated) | "
-        f"{70_000 / medians['d3qn-ec, compiled'] / 60:.2f} min |",
-        *(
-            [
-                f"| 70,000 steps of d3qn-ec (defaults: compiled), wall clock end to end, set-up included | "
-                f"{full_run / 60:.2f} min |"
-            ]
-            if full_run
-            else []
+        markdown_table(
+            ["method", "gradient steps per CPU second", f"ratio to {reference_name}"],
+            ([name, f"{rate:,.0f}", f"{rate / reference:.2f}"] for name, rate in medians.items()),
+            align="lrr",
         ),
-        *[
-            f"| d3qn-ec {label}, {n_seeds} seed{'s' * (n_seeds > 1)} ({seed_steps:,} steps) | "
-            f"{seed_rates[mode, n_seeds]:,.0f} steps per CPU s |"
-            for mode, label in (("on", "compiled"), ("off", "eager"))
-            for n_seeds in (1, 10)
-        ],
-        *[
-            f"| time of 10 vectorised seeds / time of 1 seed, {label} | "
-            f"{seed_rates[mode, 1] / seed_rates[mode, 10]:.2f}x |"
-            for mode, label in (("on", "compiled"), ("off", "eager"))
-        ],
-        f"| time of 10 vectorised compiled seeds / time of 1 eager seed | "
-        f"{seed_rates['off', 1] / seed_rates['on', 10]:.2f}x |",
+        "",
+        markdown_table(
+            ["measurement", "value"],
+            [
+                ["d3qn-ec episodic memory build (k-NN, once per fit), CPU time", f"{memory_seconds:.1f} s"],
+                [
+                    "torch.compile of the d3qn-ec step, once per fit, in a new process with an empty kernel cache",
+                    f"{cold_compile:.1f} s",
+                ],
+                ["the same with the kernels cached on disk by earlier fits", f"{warm_compile:.1f} s"],
+                [
+                    "70,000 steps of d3qn-ec compiled, at the median rate, CPU time (extrapolated)",
+                    f"{70_000 / medians['d3qn-ec, compiled'] / 60:.2f} min",
+                ],
+                *(
+                    [
+                        [
+                            "70,000 steps of d3qn-ec (defaults: compiled), wall clock end to end, set-up included",
+                            f"{full_run / 60:.2f} min",
+                        ]
+                    ]
+                    if full_run
+                    else []
+                ),
+                *(
+                    [
+                        f"d3qn-ec {label}, {n_seeds} seed{'s' * (n_seeds > 1)} ({seed_steps:,} steps)",
+                        f"{seed_rates[mode, n_seeds]:,.0f} steps per CPU s",
+                    ]
+                    for mode, label in (("on", "compiled"), ("off", "eager"))
+                    for n_seeds in (1, 10)
+                ),
+                *(
+                    [
+                        f"time of 10 vectorised seeds / time of 1 seed, {label}",
+                        f"{seed_rates[mode, 1] / seed_rates[mode, 10]:.2f}x",
+                    ]
+                    for mode, label in (("on", "compiled"), ("off", "eager"))
+                ),
+                [
+                    "time of 10 vectorised compiled seeds / time of 1 eager seed",
+                    f"{seed_rates['off', 1] / seed_rates['on', 10]:.2f}x",
+                ],
+            ],
+            align="lr",
+        ),
     ]
     text = "\n".join(lines) + "\n"
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ memory of the preprocess process. Writes reports/benchmarks/preprocess.md.
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import tempfile
@@ -16,9 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from machine import load_note
 
 from sepsis_rl.data.schema import FEATURE_COLUMNS
 from sepsis_rl.features.transform import CLIP_BOUNDS
+from sepsis_rl.markdown import markdown_table
 
 REPORT = Path("reports/benchmarks/preprocess.md")
 # the laboratory values: the schema's block from Potassium to Arterial_lactate, and the derived P/F ratio
@@ -95,8 +98,6 @@ def main() -> None:
         ("process wall time incl. imports (s)", f"{process_seconds:.1f}"),
         ("hourly rows / s", f"{rows / preprocess_seconds:,.0f}"),
         ("peak memory, max RSS (GB)", f"{peak_kib / 2**20:.2f}"),
-        ("wall time / 60 s target", f"{preprocess_seconds / 60:.2f}"),
-        ("peak memory / 3 GB target", f"{peak_kib / 2**20 / 3:.2f}"),
     ]
     text = "\n".join(
         [
@@ -105,12 +106,10 @@ def main() -> None:
             "Command: `.venv/bin/python benchmarks/preprocess.py`"
             + (f" --stays {stays}" if stays != 17898 else ""),
             "",
-            "| measure | value |",
-            "| --- | --- |",
-            *[f"| {name} | {value} |" for name, value in table],
+            markdown_table(["measure", "value"], table),
             "",
-            "Measured on a shared 2-core machine while other jobs were running, so",
-            "the times are pessimistic. Input: a random hourly parquet (48-72 rows per stay, labs 80% missing).",
+            f"Measured on {os.cpu_count()} cores, {load_note('at the end')}.",
+            "Input: a random hourly parquet (48-72 rows per stay, labs 80% missing).",
             "",
         ]
     )

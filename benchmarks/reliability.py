@@ -28,6 +28,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 
 from pipelines.run.artifacts import RunFolder, write_text  # noqa: E402
 from sepsis_rl.errors import UserInputError  # noqa: E402
+from sepsis_rl.markdown import markdown_table  # noqa: E402
 from tests.hardening import test_kill, test_lock  # noqa: E402
 from tests.hardening.corruptions import corrupted_file, outcome  # noqa: E402
 from tests.hardening.harness import dead_pid, hold_lock  # noqa: E402
@@ -133,16 +134,24 @@ def report(corruptions: dict[str, dict[str, Counter]], kills: list[dict], races:
         "Each example applies 1 to 3 corruptions to a valid 6-stay file, then reads and preprocesses it. "
         "A row counts once under each corruption it applied.",
         "",
-        "| format | corruption | examples | one-line error | run, every stay accounted for | failure |",
-        "| --- | --- | ---: | ---: | ---: | ---: |",
     ]
+    table = []
     for input_format, counts in corruptions.items():
         for name, outcome_counts in sorted(counts.items()):
             failures = sum(n for result, n in outcome_counts.items() if result.startswith("failure"))
-            lines.append(
-                f"| {input_format} | {name} | {sum(outcome_counts.values())} | {outcome_counts['error']} "
-                f"| {outcome_counts['run']} | {failures} |"
+            table.append(
+                [input_format, name, sum(outcome_counts.values()), outcome_counts["error"]]
+                + [outcome_counts["run"], failures]
             )
+    header = [
+        "format",
+        "corruption",
+        "examples",
+        "one-line error",
+        "run, every stay accounted for",
+        "failure",
+    ]
+    lines.append(markdown_table(header, table, align="llrrrr"))
     lines += [
         "",
         "## Killed stages",

@@ -3,7 +3,7 @@ features, 25 actions): training steps per second of the preference transformer a
 relabelling throughput (eq. 11, one causal pass per trajectory) against a naive recomputation of
 every prefix tau_1:t with the same model, as a ratio measured in this one run.
 
-    .venv/bin/python benchmarks/reward.py                 # a few minutes on 2 busy cores
+    .venv/bin/python benchmarks/reward.py                 # a few minutes
     .venv/bin/python benchmarks/reward.py --train-steps 30000   # time the full default training
 
 Writes reports/benchmarks/reward.md. Speed does not depend on what the data mean, so the stays are
@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from sepsis_rl.markdown import markdown_table
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.config import PreferenceConfig, RRDConfig
 from sepsis_rl.reward.preference import INFERENCE_CHUNK, PreferenceRewardModel
@@ -29,7 +30,6 @@ from sepsis_rl.reward.training import in_chunks
 
 REPORT = Path("reports/benchmarks/reward.md")
 N_ACTIONS, STATE_DIM, MAX_LENGTH = 25, 47, 18
-TARGET_TRAIN_SECONDS, TARGET_TRANSITIONS_PER_SECOND = 300.0, 200_000
 
 
 def paper_scale_batch(n_stays: int, rng: np.random.Generator) -> tuple[TrajectoryBatch, np.ndarray]:
@@ -108,20 +108,15 @@ def main() -> None:
     preference_rate, rrd_rate = steps / preference_seconds, steps / rrd_seconds
     rows = [
         ("preference transformer: training steps / s (batch 32 stays)", f"{preference_rate:.1f}"),
-        ("  -> 30,000 steps (Table 5), minutes", f"{30_000 / preference_rate / 60:.1f} (target < 5)"),
+        ("  -> 30,000 steps (Table 5), minutes", f"{30_000 / preference_rate / 60:.1f}"),
         ("RRD-unbiased: training steps / s (batch 32 stays, K = min(64, T))", f"{rrd_rate:.1f}"),
-        (
-            "relabel, one causal pass: transitions / s",
-            f"{transitions / relabel_seconds:,.0f} (target > 200,000)",
-        ),
+        ("relabel, one causal pass: transitions / s", f"{transitions / relabel_seconds:,.0f}"),
         ("relabel, naive per-prefix recomputation: transitions / s", f"{transitions / naive_seconds:,.0f}"),
         ("speed-up of one pass over per-prefix recomputation", f"{naive_seconds / relabel_seconds:.1f}x"),
         ("largest absolute difference, one pass vs per-prefix rewards", f"{largest_difference:.1e}"),
         ("RRD predict: transitions / s", f"{transitions / rrd_predict_seconds:,.0f}"),
     ]
-    table = "\n".join(
-        ["| measure | value |", "| --- | --- |", *[f"| {name} | {value} |" for name, value in rows]]
-    )
+    table = markdown_table(["measure", "value"], rows)
     report = f"""# Reward core benchmark
 
 Command: `.venv/bin/python benchmarks/reward.py --stays {arguments.stays} --train-steps {steps} --device {arguments.device}`
@@ -133,8 +128,8 @@ features, {N_ACTIONS} actions; each model timed for {steps} training steps witho
 
 {table}
 
-These numbers are pessimistic: they were measured on 2 CPU cores shared with other jobs' tests
-and benchmarks running at the same time (the load average above). The 30,000-step time is extrapolated from the timed
+Where the load average above exceeds the core count, other jobs shared the machine and the numbers
+are pessimistic. The 30,000-step time is extrapolated from the timed
 steps (`--train-steps 30000` times it in full).
 """
     arguments.out.parent.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,6 @@ reports/reward_quality.md, whose first line is the command that made it.
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import shlex
 import tempfile
@@ -30,6 +29,7 @@ from pipelines.stages.config import FitRewardConfig, PreprocessConfig
 from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from sepsis_rl.data.table import read_trajectories
+from sepsis_rl.markdown import markdown_table, number
 
 REPORT = Path("reports/reward_quality.md")
 VARIANTS = {
@@ -81,30 +81,22 @@ def cohort_line(run: RunFolder) -> str:
     return "; ".join(parts)
 
 
-def number(value: float | None) -> str:
-    return "n/a" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.3f}"
-
-
-def cohort_table(results: dict[str, list[dict]]) -> list[str]:
-    header = "| defaults | " + " | ".join(name for _, name, _ in COLUMNS) + " | best step | warned |"
-    lines = [header, "|" + " --- |" * (len(COLUMNS) + 3)]
+def cohort_table(results: dict[str, list[dict]]) -> str:
+    rows = []
     for label, runs in results.items():
         cells = []
         for key, _, _ in COLUMNS:
             values = [run[key] for run in runs]
             known = [value for value in values if value is not None]
-            mean = number(float(np.mean(known))) if known else "n/a"
-            cells.append(f"{mean} ({' / '.join(number(value) for value in values)})")
+            mean = number(float(np.mean(known)), 3) if known else "n/a"
+            cells.append(f"{mean} ({' / '.join(number(value, 3) for value in values)})")
         steps = " / ".join(str(run["best_step"]) for run in runs)
         warned = sum(run["warned"] for run in runs)
-        lines.append(f"| {label} | " + " | ".join(cells) + f" | {steps} | {warned} of {len(runs)} |")
+        rows.append([label, *cells, steps, f"{warned} of {len(runs)}"])
     first = next(iter(results.values()))[0]  # the baseline depends on the data only
-    lines.append(
-        "| majority baseline | "
-        + " | ".join(number(first[baseline]) if baseline else "0.5 (constant)" for _, _, baseline in COLUMNS)
-        + " | | |"
-    )
-    return lines
+    baselines = [number(first[baseline], 3) if baseline else "0.5 (constant)" for _, _, baseline in COLUMNS]
+    rows.append(["majority baseline", *baselines, "", ""])
+    return markdown_table(["defaults", *(name for _, name, _ in COLUMNS), "best step", "warned"], rows)
 
 
 def main() -> None:
@@ -141,7 +133,7 @@ def main() -> None:
                 label: [fit(run, seed, arguments.steps, settings) for seed in seeds]
                 for label, settings in VARIANTS.items()
             }
-            sections += [f"## {title}", "", cohort_line(run), "", *cohort_table(results), ""]
+            sections += [f"## {title}", "", cohort_line(run), "", cohort_table(results), ""]
     minutes = (time.perf_counter() - started) / 60
     lines = [
         f"`{command}`",

@@ -23,8 +23,7 @@ from pipelines.run.artifacts import write_text
 from sepsis_rl.cohort.simulator import generate_cohort, rollout
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import CohortTransform, TransformConfig
-
-TARGET_SECONDS = 60.0
+from sepsis_rl.markdown import markdown_table
 
 
 class LinearQPolicy:
@@ -75,12 +74,13 @@ def main() -> None:
         ("rollout learned policy (closed loop via transform)", arguments.rollout_patients, seconds, None)
     )
 
-    header = "| what | patients | seconds | patients / s | target |\n| --- | --- | --- | --- | --- |"
-    lines = []
-    for what, patients, seconds, _ in rows:
-        target = f"< {TARGET_SECONDS:.0f} s" if what.startswith(("generate", "rollout learned")) else ""
-        lines.append(f"| {what} | {patients:,} | {seconds:.1f} | {patients / seconds:,.0f} | {target} |")
-    table = "\n".join([header, *lines])
+    table = markdown_table(
+        ["what", "patients", "seconds", "patients / s"],
+        (
+            [what, f"{patients:,}", f"{seconds:.1f}", f"{patients / seconds:,.0f}"]
+            for what, patients, seconds, _ in rows
+        ),
+    )
     ratio = rows[-1][2] / rows[1][2]
     text = "\n".join(
         [

@@ -36,6 +36,7 @@ from synthetic_data import synthetic_transitions
 
 import sepsis_rl.policy.registry
 from sepsis_rl.data.views import Transitions
+from sepsis_rl.markdown import markdown_table
 from sepsis_rl.policy.trainer import Trainer
 
 BASELINE = "6dd1ad5"  # the last commit before the trainer was split into policy, trainer and compiled step
@@ -189,50 +190,61 @@ def main() -> None:
         "Rates are gradient steps per second of the process's CPU time (the machine is shared); the ratio",
         "new / old is taken within each repeat: median [smallest, largest].",
         "",
-        "| algorithm | step | old steps/s | new steps/s | new / old |",
-        "| --- | --- | ---: | ---: | ---: |",
     ]
+    table = []
     for algo, compile in rows:
         old, new = rates["old", algo, compile], rates["new", algo, compile]
         ratios = [n / o for n, o in zip(new, old)]
-        lines.append(
-            f"| {algo} | {'compiled' if compile == 'on' else 'eager'} | {statistics.median(old):,.0f} | "
-            f"{statistics.median(new):,.0f} | {statistics.median(ratios):.3f} "
-            f"[{min(ratios):.3f}, {max(ratios):.3f}] |"
+        table.append(
+            [algo, "compiled" if compile == "on" else "eager", f"{statistics.median(old):,.0f}"]
+            + [f"{statistics.median(new):,.0f}"]
+            + [f"{statistics.median(ratios):.3f} [{min(ratios):.3f}, {max(ratios):.3f}]"]
         )
+    lines.append(
+        markdown_table(["algorithm", "step", "old steps/s", "new steps/s", "new / old"], table, align="llrrr")
+    )
     lines += [
         "",
         f"The step alone: {args.blocks} blocks of {BLOCK_STEPS} steps each, old and new alternating in one "
         "process; milliseconds of CPU time per step (median) and the speed ratio new / old per pair of",
         "blocks: median [lower quartile, upper quartile].",
         "",
-        "| algorithm | step | old ms/step | new ms/step | new / old |",
-        "| --- | --- | ---: | ---: | ---: |",
     ]
+    table = []
     for algo, compile in rows:
         times = step_times[algo, compile]
         ratios = [old / new for old, new in zip(times["old"], times["new"])]
         lower, median, upper = statistics.quantiles(ratios, n=4)
-        lines.append(
-            f"| {algo} | {'compiled' if compile == 'on' else 'eager'} | "
-            f"{1000 * statistics.median(times['old']) / BLOCK_STEPS:.2f} | "
-            f"{1000 * statistics.median(times['new']) / BLOCK_STEPS:.2f} | "
-            f"{median:.3f} [{lower:.3f}, {upper:.3f}] |"
+        table.append(
+            [algo, "compiled" if compile == "on" else "eager"]
+            + [f"{1000 * statistics.median(times[which]) / BLOCK_STEPS:.2f}" for which in ("old", "new")]
+            + [f"{median:.3f} [{lower:.3f}, {upper:.3f}]"]
         )
+    lines.append(
+        markdown_table(["algorithm", "step", "old ms/step", "new ms/step", "new / old"], table, align="llrrr")
+    )
     lines += [
         "",
         f"Agreement: the largest |weight difference| after {AGREEMENT_STEPS} steps from the same seeds "
         "(0: bit for bit). The last column is the scale of float rounding here: the old trainer's two",
         "paths (the same maths) against each other.",
         "",
-        "| algorithm | new eager - old eager | new compiled - old compiled | old compiled - old eager |",
-        "| --- | ---: | ---: | ---: |",
-        *[
-            f"| {algo} | {largest_difference(weights['new', algo, 'off'], weights['old', algo, 'off']):.3g} | "
-            f"{largest_difference(weights['new', algo, 'on'], weights['old', algo, 'on']):.3g} | "
-            f"{largest_difference(weights['old', algo, 'on'], weights['old', algo, 'off']):.3g} |"
-            for algo in ALGORITHMS
-        ],
+        markdown_table(
+            ["algorithm", "new eager - old eager", "new compiled - old compiled", "old compiled - old eager"],
+            (
+                [algo]
+                + [
+                    f"{largest_difference(weights[first, algo, one], weights[second, algo, other]):.3g}"
+                    for (first, one), (second, other) in (
+                        (("new", "off"), ("old", "off")),
+                        (("new", "on"), ("old", "on")),
+                        (("old", "on"), ("old", "off")),
+                    )
+                ]
+                for algo in ALGORITHMS
+            ),
+            align="lrrr",
+        ),
         "",
     ]
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -22,6 +22,7 @@ from pipelines.stages.config import (
     TrainPolicyConfig,
 )
 from sepsis_rl.files import atomic_path
+from sepsis_rl.markdown import markdown_table
 from sepsis_rl.policy.registry import ALGORITHMS
 
 REFERENCE = Path(__file__).resolve().parent.parent / "docs" / "cli.md"
@@ -52,11 +53,11 @@ def render() -> str:
         arguments = [parameter for parameter in command.params if parameter.param_type_name == "argument"]
         lines += [f"Argument `{argument.name.upper()}`: {argument.help}" for argument in arguments]
         lines += [""] if arguments else []
-        lines += ["| flag | config key | default | meaning |", "| --- | --- | --- | --- |"]
-        for parameter in command.params:
-            if parameter.param_type_name == "option" and parameter.name != "help":
-                lines.append(_option_row(parameter, config_key(command, parameter)))
-        lines.append("")
+        options = [parameter for parameter in command.params if parameter.param_type_name == "option"]
+        rows = [
+            _option_cells(option, config_key(command, option)) for option in options if option.name != "help"
+        ]
+        lines += [markdown_table(["flag", "config key", "default", "meaning"], rows), ""]
     lines += ["## Algorithm settings (`[train_policy.algo_config]`)", ""]
     for algo, cls in ALGORITHMS.items():
         lines += _table_sections("train_policy.algo_config", cls.config_class, heading=f"### `{algo}`")
@@ -85,18 +86,18 @@ def config_key(command, option) -> str | None:
     return getattr(command.callback, "config_keys", {}).get(option.name)
 
 
-def _option_row(option, key: str | None) -> str:
+def _option_cells(option, key: str | None) -> list[str]:
     flags = " / ".join(f"`{flag}`" for flag in [*option.opts, *option.secondary_opts])
     default = option.show_default if isinstance(option.show_default, str) else ""
     if not default and option.default not in (None, False, ()) and option.show_default:
         default = str(option.default)
     shown_key = f"`{key}`" if key else ""
-    return f"| {flags} | {shown_key} | {_cell(default)} | {_cell(option.help or '')} |"
+    return [flags, shown_key, _cell(default), _cell(option.help or "")]
 
 
 def _table_sections(table: str, model: type[pydantic.BaseModel], heading: str | None = None) -> list[str]:
     """`[table]`'s keys, then each nested config field as its own `[table.field]`."""
-    rows, nested = ["| key | default | meaning |", "| --- | --- | --- |"], []
+    rows, nested = [], []
     for name, field in model.model_fields.items():
         if isinstance(field.annotation, type) and issubclass(field.annotation, pydantic.BaseModel):
             nested += _table_sections(f"{table}.{name}", field.annotation)
@@ -109,8 +110,14 @@ def _table_sections(table: str, model: type[pydantic.BaseModel], heading: str | 
             if isinstance(default, str)
             else default
         )
-        rows.append(f"| `{name}` | {_cell(str(shown))} | {_cell(field.description or '')} |")
-    return [heading or f"### `[{table}]`", "", *rows, "", *nested]
+        rows.append([f"`{name}`", _cell(str(shown)), _cell(field.description or "")])
+    return [
+        heading or f"### `[{table}]`",
+        "",
+        markdown_table(["key", "default", "meaning"], rows),
+        "",
+        *nested,
+    ]
 
 
 def _cell(text: str) -> str:
