@@ -56,7 +56,9 @@ def run_demo(config: DemoConfig, run: RunFolder, quiet: bool = False) -> dict[st
     """Run every stage into `run`; return the evaluation's summary (with the report path last)."""
     given = {"device": config.device} if config.device is not None else {}
     seeded = {**given, **({"seed": config.seed} if config.seed is not None else {})}
-    run_preprocess(config.preprocess.model_copy(update={"input": None, **_only(seeded, "seed")}), run, quiet)
+    # force: the demo makes every later stage again, so a demo run is replaced whole
+    preprocess = config.preprocess.model_copy(update={"input": None, "force": True, **_only(seeded, "seed")})
+    run_preprocess(preprocess, run, quiet)
     run_fit_reward(config.fit_reward.model_copy(update=seeded), run, quiet)
     run_relabel(config.relabel.model_copy(update=given), run, quiet)
     seeds = (
