@@ -37,6 +37,7 @@ from cli.common import (
     guarded,
 )
 from sepsis_rl.config import StrictConfig, build_config
+from sepsis_rl.errors import ParameterError, UserInputError
 
 # Every stage command's `--config` table: one TOML file may hold several, each command reads its own.
 SECTIONS: set[str] = set()
@@ -132,6 +133,19 @@ def stage_command(
         name: name for name in shared if name in model.model_fields
     }
     return guarded(command, flag_of=flag_of)
+
+
+def seed_as_seeds(values: dict[str, Any], config_file: Path | None) -> dict[str, Any]:
+    """An `adjust` for a config of many seeds: `--seed N` is short for `--seeds N`, and a bad N is
+    said under --seed (as one of the seeds it would be blamed on --seeds)."""
+    seed = values.pop("seed", None)
+    if seed is None:
+        return values
+    if values.get("seeds") is not None:
+        raise UserInputError("--seed and --seeds: give one of them")
+    if seed < 0:
+        raise ParameterError("seed", f"{seed}: a seed is a whole number >= 0")
+    return values | {"seeds": [seed]}
 
 
 def config_option(model: type[StrictConfig], field: str, name: str | None = None) -> Any:

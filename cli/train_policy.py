@@ -1,23 +1,7 @@
 """`sepsis-rl train-policy`."""
 
-from typing import Any
-
-from cli.options import Flag, stage_command
+from cli.options import Flag, seed_as_seeds, stage_command
 from pipelines.stages.config import TrainPolicyConfig
-from sepsis_rl.errors import ParameterError, UserInputError
-
-
-def _one_seed_option(values: dict[str, Any], config_file: Any) -> dict[str, Any]:
-    """`--seed N` is short for `--seeds N`."""
-    seed = values.pop("seed", None)
-    if seed is not None and values.get("seeds") is not None:
-        raise UserInputError("--seed and --seeds: give one of them")
-    if seed is not None and seed < 0:  # checked here: as one of --seeds it would be blamed on --seeds
-        raise ParameterError("seed", f"{seed}: a seed is a whole number >= 0")
-    if seed is not None:
-        values["seeds"] = [seed]
-    return values
-
 
 train_policy = stage_command(
     TrainPolicyConfig,
@@ -36,7 +20,7 @@ train_policy = stage_command(
         "name",
     ],
     shared=("run", "seed", "device", "config", "quiet"),
-    adjust=_one_seed_option,
+    adjust=seed_as_seeds,
     doc="""Learn a treatment policy offline (d3qn-ec, the paper's learner, and baselines).
 
     Writes DIR/policies/<algo>-<reward>-s<seed>/ (weights.pt, config.json, training.json, curve.csv, curve.png).

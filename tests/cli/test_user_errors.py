@@ -98,8 +98,10 @@ def test_seed_options_say_their_syntax_and_name_the_flag_given(tmp_path):
     one_line_error(
         ["train-policy", "--seeds", "0-1000", "--run", tmp_path], "--seeds: '0-1000' is not a seed", "0,1,2"
     )
-    line = one_line_error(["train-policy", "--seed", "-1", "--run", tmp_path], "--seed: -1")
-    assert "--seeds" not in line
+    for command in ("train-policy", "maze"):
+        line = one_line_error([command, "--seed", "-1", "--run", tmp_path], "--seed: -1")
+        assert "--seeds" not in line
+        one_line_error([command, "--seed", "1", "--seeds", "0,1", "--run", tmp_path], "give one of them")
 
 
 def test_train_policy_names_the_first_stage_missing(tmp_path):
