@@ -29,6 +29,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from pipelines.run.artifacts import RunFolder, write_text  # noqa: E402
 from sepsis_rl.errors import UserInputError  # noqa: E402
 from sepsis_rl.markdown import markdown_table  # noqa: E402
+from sepsis_rl.markdown import markdown_table  # noqa: E402
 from tests.hardening import test_kill, test_lock  # noqa: E402
 from tests.hardening.corruptions import corrupted_file, outcome  # noqa: E402
 from tests.hardening.harness import dead_pid, hold_lock  # noqa: E402

@@ -23,12 +23,14 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+from machine import load_note
 
 from pipelines.run.artifacts import SPLITS, RunFolder, write_parquet, write_text
 from pipelines.stages.config import FitRewardConfig, PreprocessConfig
 from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from sepsis_rl.data.table import read_trajectories
+from sepsis_rl.markdown import markdown_table, number
 from sepsis_rl.markdown import markdown_table, number
 
 REPORT = Path("reports/reward_quality.md")
@@ -157,7 +159,7 @@ def main() -> None:
         "",
         *sections,
         f"Wall time {minutes:.1f} min, CPU time {time.process_time() / 60:.1f} min, on {os.cpu_count()} "
-        f"cores shared with other jobs (load average {os.getloadavg()[0]:.1f} at the end).",
+        f"cores; {load_note('at the end')}.",
     ]
     write_text(arguments.out, "\n".join(lines) + "\n")
     print(f"wrote {arguments.out} in {minutes:.1f} min")
