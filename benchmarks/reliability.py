@@ -10,7 +10,7 @@
 3. Races: `--races` rounds of four processes taking one run's lock at once, a second writer
    against a running one, and stale locks of dead processes.
 
-Writes reports/reliability.md. Several minutes on two cores.
+Writes reports/reliability.md. Several minutes.
 """
 
 from __future__ import annotations
@@ -28,7 +28,6 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 
 from pipelines.run.artifacts import RunFolder, write_text  # noqa: E402
 from sepsis_rl.errors import UserInputError  # noqa: E402
-from sepsis_rl.markdown import markdown_table  # noqa: E402
 from sepsis_rl.markdown import markdown_table  # noqa: E402
 from tests.hardening import test_kill, test_lock  # noqa: E402
 from tests.hardening.corruptions import corrupted_file, outcome  # noqa: E402

@@ -31,7 +31,6 @@ from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from sepsis_rl.data.table import read_trajectories
 from sepsis_rl.markdown import markdown_table, number
-from sepsis_rl.markdown import markdown_table, number
 
 REPORT = Path("reports/reward_quality.md")
 VARIANTS = {
