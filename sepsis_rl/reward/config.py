@@ -55,8 +55,8 @@ class PreferenceConfig(RewardTrainingConfig):
     # (eq. 10) are, but every term of a batch weighs 1, so the gradient is less noisy when w is
     # unequal (resampling beats reweighting under SGD: An, Ying and Zhu, ICLR 2021). The paper does
     # both, Algorithm 1's draws and eq. 10's weights: label k's share of the expected loss becomes
-    # proportional to 1 / count_k, the class prior inverted (reports/reward_quality.md: worse than
-    # favouring it once on both its cohorts); `loss_weights = "class"` keeps that.
+    # proportional to 1 / count_k, the class prior inverted (reports/reward_quality.md measures the
+    # two); `loss_weights = "class"` keeps that.
     sampling: Literal["weighted", "uniform"] = pydantic.Field(
         "weighted", description="training trajectories drawn with probability w(y) (Algorithm 1) or uniformly"
     )
