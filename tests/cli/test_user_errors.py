@@ -55,6 +55,17 @@ def test_time_zones_across_a_daylight_saving_change_read_as_utc(tmp_path):
     ]
 
 
+def test_preprocess_reads_a_cohort_whose_utc_offset_changes(tmp_path):
+    path = cohort_csv(tmp_path)
+    frame = pd.read_csv(path)
+    offset = (frame["icustayid"] > 4).map({False: "-04:00", True: "-05:00"})  # before and after the change
+    frame["charttime"] = frame["charttime"] + offset
+    frame.to_csv(path, index=False)
+    result = CliRunner().invoke(app, ["preprocess", "--input", str(path), "--run", str(tmp_path / "run")])
+    assert result.exit_code == 0, result.output
+    assert "stays kept: 8" in result.stdout
+
+
 def test_epoch_seconds_read_and_other_time_formats_name_the_expected_one(tmp_path):
     frame = hourly_stay(1, 3)
     epoch_seconds = (frame["charttime"] - pd.Timestamp("1970-01-01")) // pd.Timedelta("1s")
