@@ -44,7 +44,7 @@ def _app(pipeline):
         Example,
         f"{__name__}:run_example",
         section="example",
-        flags=["algo", "steps", "gamma", "verbose", Flag("inner.k", name="--knn-k")],
+        flags=["algo", "steps", "gamma", "verbose", Flag("inner.k", name="--inner-k")],
         doc="An example stage.",
     )
     app = Typer()
@@ -61,7 +61,7 @@ def test_help_reads_the_fields_description_default_and_choices():
         "(a, b)",
         "Gradient steps.",
         "Neighbours.",
-        "--knn-k",
+        "--inner-k",
         "--no-verbose",
         "--seed",
     ):
@@ -94,7 +94,7 @@ def test_flags_file_and_defaults_reach_the_config(tmp_path):
             "example",
             "--steps",
             "7",
-            "--knn-k",
+            "--inner-k",
             "5",
             "--verbose",
             "--config",
@@ -111,15 +111,15 @@ def test_flags_file_and_defaults_reach_the_config(tmp_path):
 
 def test_a_bad_value_and_a_core_parameter_error_name_the_flag(tmp_path):
     app = _app(lambda config, run, quiet: {})
-    bad = CliRunner().invoke(app, ["example", "--knn-k", "0", "--run", str(tmp_path)])
-    assert bad.exit_code == 2 and "--knn-k: Input should be greater than 0" in bad.output
+    bad = CliRunner().invoke(app, ["example", "--inner-k", "0", "--run", str(tmp_path)])
+    assert bad.exit_code == 2 and "--inner-k: Input should be greater than 0" in bad.output
 
     def pipeline(config, run, quiet):
-        raise ParameterError("gamma", "must be in (0, 1]", ("inner.k", "too many"))
+        raise ParameterError("gamma", "must be in (0, 1)", ("inner.k", "too many"))
 
     failed = CliRunner().invoke(_app(pipeline), ["example", "--run", str(tmp_path)])
     assert failed.exit_code == 2
-    assert "error: --gamma: must be in (0, 1]; --knn-k: too many" in failed.output
+    assert "error: --gamma: must be in (0, 1); --inner-k: too many" in failed.output
     assert "Traceback" not in failed.output
 
 
