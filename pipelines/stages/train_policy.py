@@ -169,7 +169,8 @@ def _training_table(config: TrainPolicyConfig, run: RunFolder) -> Path:
     data/train. A missing table names the first stage still to run."""
     if config.data is not None:
         if not config.data.is_file():
-            raise UserInputError(f"--data {config.data}: not found")
+            problem = "is a directory, not a table" if config.data.is_dir() else "not found"
+            raise UserInputError(f"--data {config.data}: {problem}")
         if config.data.suffix.lower() != ".parquet":
             raise UserInputError(
                 f"--data {config.data}: not a .parquet file; give a trajectory table of preprocess "

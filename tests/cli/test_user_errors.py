@@ -103,6 +103,9 @@ def test_a_directory_as_config_or_input_is_said_to_be_one(tmp_path):
     one_line_error(
         ["preprocess", "--input", folder, "--run", tmp_path / "run"], "--input", f"{folder}: is a directory"
     )
+    one_line_error(
+        ["train-policy", "--data", folder, "--run", tmp_path / "run"], f"--data {folder}: is a directory"
+    )
 
 
 def test_seed_options_say_their_syntax_and_name_the_flag_given(tmp_path):
