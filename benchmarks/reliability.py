@@ -5,18 +5,18 @@
 1. Corruptions: `--examples` random corruptions per input format (tests/hardening/corruptions.py),
    each read and preprocessed: a one-line error naming the file, or a run whose report accounts
    for every stay. A traceback, or a ragged file read without a word, is counted as a failure.
-2. Kills: `--kills` SIGKILLs at random moments of each long stage (tests/hardening/test_kill.py),
-   each followed by a rerun (`--resume` for fit-reward and train-policy).
+2. Kills: `--kills` SIGKILLs of each long stage when a file shows it under way with work still
+   ahead (a checkpoint, a first output: tests/hardening/test_kill.py), each followed by a rerun
+   (`--resume` for fit-reward and train-policy).
 3. Races: `--races` rounds of four processes taking one run's lock at once, a second writer
    against a running one, and stale locks of dead processes.
 
-Writes reports/reliability.md. Several minutes.
+Writes reports/reliability.md (or --out). Several minutes.
 """
 
 from __future__ import annotations
 
 import argparse
-import random
 import sys
 import tempfile
 from collections import Counter, defaultdict
@@ -32,8 +32,6 @@ from sepsis_rl.markdown import markdown_table  # noqa: E402
 from tests.hardening import test_kill, test_lock  # noqa: E402
 from tests.hardening.corruptions import corrupted_file, outcome  # noqa: E402
 from tests.hardening.harness import dead_pid, hold_lock  # noqa: E402
-
-REPORT = Path("reports/reliability.md")
 
 
 def corruption_counts(input_format: str, examples: int) -> dict[str, Counter]:
@@ -55,13 +53,14 @@ def corruption_counts(input_format: str, examples: int) -> dict[str, Counter]:
     return counts
 
 
-def kill_outcomes(kills: int, seed: int) -> list[dict]:
-    rng = random.Random(seed)
+def kill_outcomes(kills: int) -> list[dict]:
+    if kills == 0:  # --kills 0: no stage to prepare
+        return []
     with tempfile.TemporaryDirectory() as folder:
         prepared = test_kill.prepared.__wrapped__(_Factory(Path(folder)))
         configs, bases = prepared
         return [
-            test_kill.kill_and_rerun(stage, bases[stage], configs, rng)
+            test_kill.kill_and_rerun(stage, bases[stage], configs)
             for stage in test_kill.STAGES
             for _ in range(kills)
         ]
@@ -156,21 +155,29 @@ def report(corruptions: dict[str, dict[str, Counter]], kills: list[dict], races:
         "",
         "## Killed stages",
         "",
-        "SIGKILL at a uniformly random moment between 30% and 100% of the stage's uninterrupted time "
-        "(tiny settings), then the rerun (`--resume` for fit-reward and train-policy).",
+        "SIGKILL when the file below appears (the stage under way, with work still ahead; tiny settings), "
+        "then the rerun (`--resume` for fit-reward and train-policy).",
         "",
-        "| stage | kills | killed before the end | partial artifacts seen | manifest valid JSON | rerun = uninterrupted, byte for byte | temporary files left |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
+    table = []
     for stage in dict.fromkeys(row["stage"] for row in kills):
         rows = [row for row in kills if row["stage"] == stage]
-        lines.append(
-            f"| {stage} | {len(rows)} | {sum(row['killed'] for row in rows)} "
-            f"| {sum(len(row['partial']) for row in rows)} | {sum(row['manifest_ok'] for row in rows)} "
-            f"| {sum(row['same'] for row in rows)} | {sum(len(row['leftovers']) for row in rows)} |"
+        table.append(
+            [stage, f"`{test_kill.STAGES[stage][2]}`", len(rows), sum(row["killed"] for row in rows)]
+            + [sum(len(row["partial"]) for row in rows), sum(row["manifest_ok"] for row in rows)]
+            + [sum(row["same"] for row in rows), sum(len(row["leftovers"]) for row in rows)]
         )
-    lines += ["", "## Races on one run folder", "", "| race | tries | as expected |", "| --- | ---: | ---: |"]
-    lines += [f"| {name} | {tries} | {good} |" for name, (tries, good) in races.items()]
+    header = ["stage", "killed when this appears", "kills", "killed before the end", "partial artifacts seen"]
+    header += ["manifest valid JSON", "rerun = uninterrupted, byte for byte", "temporary files left"]
+    lines.append(markdown_table(header, table, align="ll" + "r" * 6))
+    lines += ["", "## Races on one run folder", ""]
+    lines.append(
+        markdown_table(
+            ["race", "tries", "as expected"],
+            ([name, tries, good] for name, (tries, good) in races.items()),
+            "lrr",
+        )
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -179,17 +186,19 @@ def main() -> None:
     parser.add_argument("--examples", type=int, default=200)
     parser.add_argument("--kills", type=int, default=2)
     parser.add_argument("--races", type=int, default=5)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--out", type=Path, default=Path("reports/reliability.md"), help="the report to write"
+    )
     args = parser.parse_args()
     command = (
         f".venv/bin/python benchmarks/reliability.py --examples {args.examples} "
-        f"--kills {args.kills} --races {args.races} --seed {args.seed}"
+        f"--kills {args.kills} --races {args.races}"
     )
     corruptions = {name: corruption_counts(name, args.examples) for name in ("hourly", "mimictable")}
     races = race_outcomes(args.races)
-    kills = kill_outcomes(args.kills, args.seed)
-    write_text(REPORT, report(corruptions, kills, races, command))
-    print(REPORT.read_text())
+    kills = kill_outcomes(args.kills)
+    write_text(args.out, report(corruptions, kills, races, command))
+    print(args.out.read_text())
 
 
 if __name__ == "__main__":

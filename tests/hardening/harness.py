@@ -1,5 +1,5 @@
 """What the hardening tests and `benchmarks/reliability.py` share: real `sepsis-rl` subprocesses,
-a process that holds a run's lock, SIGKILL at a random moment, and snapshots of a run folder."""
+a process that holds a run's lock, SIGKILL when a stage's progress shows, and snapshots of a run folder."""
 
 from __future__ import annotations
 
@@ -60,15 +60,18 @@ def dead_pid() -> int:
     return process.pid
 
 
-def kill_after(process: subprocess.Popen, seconds: float) -> bool:
-    """SIGKILL `process` after `seconds` unless it ended first; whether it was killed."""
-    try:
-        process.wait(timeout=seconds)
-        return False
-    except subprocess.TimeoutExpired:
-        process.send_signal(signal.SIGKILL)
-        process.wait()
-        return True
+def kill_when(process: subprocess.Popen, run: Path, pattern: str, timeout: float = 600) -> bool:
+    """SIGKILL `process` as soon as a path matching the glob `pattern` appears under `run` (a sign of
+    the stage's progress: a checkpoint, a first output); whether it was killed rather than ended."""
+    deadline = time.monotonic() + timeout
+    while process.poll() is None:
+        if next(run.glob(pattern), None) is not None:
+            process.send_signal(signal.SIGKILL)
+            process.wait()
+            return process.returncode == -signal.SIGKILL
+        assert time.monotonic() < deadline, f"{pattern} did not appear under {run}"
+        time.sleep(0.002)
+    return False
 
 
 TIMING_COLUMNS = ("wall_seconds", "steps_per_second")  # how fast, not what: they differ run to run

@@ -1,11 +1,12 @@
-"""Kill tests: SIGKILL each long stage (a real `sepsis-rl` process) at a random moment. No partial
-artifact is ever visible, the manifest stays valid JSON, and the rerun (`--resume` where the stage
-has it) ends with the same files, byte for byte, as an uninterrupted run."""
+"""Kill tests: SIGKILL each long stage (a real `sepsis-rl` process) mid-way, when a file shows its
+progress (a checkpoint, a first output) with work still ahead. The stage is killed, not finished (it
+is not in the manifest), no partial artifact is ever visible, the manifest stays valid JSON, and the
+rerun (`--resume` where the stage has it) ends with the same files, byte for byte, as an
+uninterrupted run."""
 
 from __future__ import annotations
 
 import json
-import random
 import shutil
 import time
 from pathlib import Path
@@ -13,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from tests.hardening.harness import (
-    kill_after,
+    kill_when,
     leftover_temporaries,
     run_files,
     sepsis_rl,
@@ -28,21 +29,38 @@ TINY_CONFIG = {
     "evaluate": "[evaluate]\nbootstrap = 50\nfqe_refits = 0\nground_truth_patients = 100\n"
     "[evaluate.fqe]\nn_iterations = 6\nsteps_per_iteration = 20\nbatch_size = 128\n",
 }
-STAGES = {  # stage -> (its arguments, the rerun's extra arguments, the stages it needs first)
-    "preprocess": (["--patients", "60"], [], []),
-    "fit-reward": ([], ["--resume"], ["preprocess"]),
-    "relabel": ([], [], ["preprocess", "fit-reward"]),
+# stage -> (its arguments, the rerun's extra arguments, the file whose appearance shows it under way
+# with work still ahead: where it is killed)
+STAGES = {
+    "preprocess": (["--patients", "60"], [], "data/cohort_hourly.parquet"),  # then the transform, splits
+    "fit-reward": ([], ["--resume"], "reward/.checkpoints/preference.pt"),  # step 50 of 300
+    "relabel": ([], [], "data/relabelled/train.parquet"),  # then val and test
     "train-policy": (
         ["--algo", "d3qn", "--reward", "preference", "--steps", "400", "--seeds", "0,1"],
         ["--resume"],
-        ["preprocess", "fit-reward", "relabel"],
+        "policies/.checkpoints/*",  # step 100 of 400
     ),
-    "evaluate": (
+    "evaluate": (  # the first policy's FQE fit, then the second's
         ["--policy", "d3qn-preference-*", "--name", "tiny", "--ground-truth"],
         [],
-        ["preprocess", "fit-reward", "relabel", "train-policy"],
+        "eval/.cache/fqe-*.npz",
     ),
-    "maze": (["--method", "preference", "--maze", "umaze", "--steps", "1500", "--eval-every", "500"], [], []),
+    "maze": (  # seed 0's actor, then seed 1
+        [
+            "--method",
+            "preference",
+            "--maze",
+            "umaze",
+            "--steps",
+            "1000",
+            "--eval-every",
+            "500",
+            "--seeds",
+            "0,1",
+        ],
+        [],
+        "maze/preference/actor-s0.pt",
+    ),
 }
 
 
@@ -59,31 +77,39 @@ def run_stage(stage: str, run: Path, config: Path, extra: list[str] = ()) -> flo
     return time.monotonic() - started
 
 
-def kill_and_rerun(stage: str, base: Path, config: Path, rng: random.Random) -> dict:
-    """The stage uninterrupted in one copy of `base`, killed at a random moment and rerun in
-    another; what a kill left and whether the rerun's files equal the uninterrupted run's."""
+def recorded_stages(run: Path) -> list[str]:
+    manifest = run / "manifest.json"
+    return (
+        [entry["stage"] for entry in json.loads(manifest.read_text())["stages"]] if manifest.exists() else []
+    )
+
+
+def kill_and_rerun(stage: str, base: Path, config: Path) -> dict:
+    """The stage uninterrupted in one copy of `base`, killed when its progress file appears and
+    rerun in another; whether it was killed before it finished, what the kill left, and whether the
+    rerun's files equal the uninterrupted run's."""
     whole, killed = base.parent / f"{stage}-whole", base.parent / f"{stage}-killed"
     for copy in (whole, killed):
         shutil.rmtree(copy, ignore_errors=True)
         if base.exists():
             shutil.copytree(base, copy)
-    seconds = run_stage(stage, whole, config)
-    delay = rng.uniform(0.3, 1.0) * seconds
-    was_killed = kill_after(start_sepsis_rl(*stage_command(stage, killed, config)), delay)
+    run_stage(stage, whole, config)
+    started = time.monotonic()
+    was_killed = kill_when(start_sepsis_rl(*stage_command(stage, killed, config)), killed, STAGES[stage][2])
+    after = time.monotonic() - started
     partial = unreadable_artifacts(killed) if killed.exists() else []
-    manifest_ok = not (killed / "manifest.json").exists() or bool(
-        json.loads((killed / "manifest.json").read_text())["stages"]
-    )
+    manifest_ok = not (killed / "manifest.json").exists() or bool(recorded_stages(killed))
+    finished = stage in recorded_stages(killed)
     run_stage(stage, killed, config, STAGES[stage][1])
     return {
         "stage": stage,
-        "killed": was_killed,
-        "after_s": round(delay, 1),
+        "killed": was_killed and not finished,
+        "after_s": round(after, 1),
         "partial": partial,
         "manifest_ok": manifest_ok,
         "same": run_files(whole) == run_files(killed),
         "leftovers": leftover_temporaries(killed),
-        "last_stage": json.loads((killed / "manifest.json").read_text())["stages"][-1]["stage"],
+        "last_stage": recorded_stages(killed)[-1],
     }
 
 
@@ -109,7 +135,8 @@ def prepared(tmp_path_factory):
 @pytest.mark.parametrize("stage", list(STAGES))
 def test_a_killed_stage_leaves_no_partial_artifact_and_reruns_to_the_same_files(stage, prepared):
     config, bases = prepared
-    outcome = kill_and_rerun(stage, bases[stage], config, random.Random(stage))
+    outcome = kill_and_rerun(stage, bases[stage], config)
+    assert outcome["killed"], outcome
     assert outcome["partial"] == [] and outcome["manifest_ok"], outcome
     assert outcome["same"] and outcome["leftovers"] == [], outcome
     assert outcome["last_stage"] == stage
