@@ -1,14 +1,16 @@
-"""Seeding and device selection shared by every torch-using module."""
+"""Seeding, device selection and saving tensors, shared by every torch-using module."""
 
 from __future__ import annotations
 
 import os
 import random
+from pathlib import Path
 
 import numpy as np
 import torch
 
 from sepsis_rl.errors import ParameterError
+from sepsis_rl.files import atomic_path
 
 
 def seed_everything(seed: int) -> np.random.Generator:
@@ -40,3 +42,11 @@ def resolve_device(name: str = "auto") -> torch.device:
     if device.type not in {"cpu", "cuda"}:
         raise ParameterError("device", f"unsupported device {name!r} (use auto, cpu or cuda)")
     return device
+
+
+def save_tensors(tensors: dict, path: Path | str) -> None:
+    """torch.save of a dict of tensors to `path`, atomically. torch.save is given a file this function
+    opened, not the path: given a path, torch reports a full disk as a RuntimeError without an error
+    number, given a file it raises the OSError that `atomic_path` turns into one line naming the file."""
+    with atomic_path(path) as temporary, open(temporary, "wb") as file:
+        torch.save(tensors, file)

@@ -32,6 +32,7 @@ import pyarrow.parquet
 
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.files import TEMPORARY_GLOB, atomic_path
+from sepsis_rl.runtime import save_tensors
 
 SPLITS = ("train", "val", "test")
 
@@ -338,8 +339,7 @@ def checkpoint(
             )
 
     def save_checkpoint(state: dict[str, Any]) -> None:
-        with atomic_path(path) as temporary:
-            torch.save({**state, "config": settings}, temporary)
+        save_tensors({**state, "config": settings}, path)
 
     return resume_from, save_checkpoint
 

@@ -26,7 +26,6 @@ import torch
 
 from pipelines.run.artifacts import (
     RunFolder,
-    atomic_path,
     checkpoint,
     file_sha256,
     record_stage,
@@ -45,7 +44,7 @@ from sepsis_rl.reward.config import SELECTION
 from sepsis_rl.reward.metrics import label_metrics
 from sepsis_rl.reward.preference import PreferenceRewardModel
 from sepsis_rl.reward.rrd import RRDRewardModel
-from sepsis_rl.runtime import resolve_device, seed_everything
+from sepsis_rl.runtime import resolve_device, save_tensors, seed_everything
 
 
 def build_model(config: FitRewardConfig, device: torch.device) -> PreferenceRewardModel | RRDRewardModel:
@@ -120,8 +119,7 @@ def run_fit_reward(config: FitRewardConfig, run: RunFolder, quiet: bool = False)
     else:
         summary["best_val_loss"] = float(history.loc[history["step"] == model.best_step_, "val_loss"].iloc[0])
     weights_path = folder / "model.pt"
-    with atomic_path(weights_path) as temporary:
-        torch.save(model.state_dict(), temporary)
+    save_tensors(model.state_dict(), weights_path)
     outputs = [
         weights_path,
         write_json(

@@ -23,7 +23,6 @@ import torch
 
 from pipelines.run.artifacts import (
     RunFolder,
-    atomic_path,
     record_stage,
     save_figure,
     write_json,
@@ -34,6 +33,7 @@ from pipelines.run.progress import progress_bar
 from pipelines.stages.config import MazeConfig
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.maze.online import run_online
+from sepsis_rl.runtime import save_tensors
 
 
 def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
@@ -63,8 +63,7 @@ def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[st
                 }
             )
             actor_path = folder / f"actor-s{seed}.pt"
-            with atomic_path(actor_path) as temporary:
-                torch.save(result.agent.actor.state_dict(), temporary)
+            save_tensors(result.agent.actor.state_dict(), actor_path)
             outputs.append(actor_path)
         columns = [
             "method",

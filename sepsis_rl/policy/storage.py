@@ -17,6 +17,7 @@ import torch
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.files import atomic_path
 from sepsis_rl.policy.support import restrict
+from sepsis_rl.runtime import save_tensors
 
 
 class LearnedPolicy:
@@ -77,8 +78,7 @@ class LearnedPolicy:
             "trained_on": trained_on,
         }
         weights = {name: tensor.detach().cpu().contiguous() for name, tensor in self.weights().items()}
-        with atomic_path(folder / "weights.pt") as temporary:
-            torch.save(weights, temporary)
+        save_tensors(weights, folder / "weights.pt")
         with atomic_path(folder / "config.json") as temporary:
             temporary.write_text(json.dumps(description, indent=2))
         return folder
