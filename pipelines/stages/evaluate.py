@@ -942,7 +942,7 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         f"({behaviour['chosen_by']}, floor {behaviour['probability_floor']}); {report['bootstrap']} "
         "patient-level bootstrap resamples; the physician's value is the observed mean discounted return. "
         f"'Cannot tell' with fewer than {report['min_test_stays']} test stays, below an ESS of "
-        f"{report['small_ess']:.0f} stays, for an estimate outside the returns possible on this data "
+        f"{report['small_ess']:g} stays, for an estimate outside the returns possible on this data "
         f"{_interval(report['feasible_return_range'])} (marked 'impossible'), or where the 95% interval "
         "touches or overlaps the physician's.",
         "",
