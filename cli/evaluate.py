@@ -33,6 +33,7 @@ evaluate = stage_command(
         "fqe_refits",
         "ground_truth",
         "bootstrap",
+        "pool_seeds",
     ],
     doc="""Evaluate policies off-policy (WDR, DR, DM, WIS) against a KNN physician policy, with mortality and action plots.
 

@@ -221,6 +221,11 @@ class EvaluateConfig(StrictConfig):
     bootstrap: int = pydantic.Field(
         1000, ge=10, description="Patient-level bootstrap resamples per interval."
     )
+    pool_seeds: bool = pydantic.Field(
+        True,
+        description="Folders that differ only by their -s<seed> suffix form one row (mean +- sd over seeds); "
+        "off: one row per folder.",
+    )
     small_ess_fraction: float = pydantic.Field(
         0.05, gt=0, le=1, description="'Cannot tell' (and a warning) below this ESS share of the test stays."
     )

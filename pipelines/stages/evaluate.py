@@ -6,7 +6,8 @@ real outcome reward (`reward_terminal`, or `reward_hand`) with gamma 0.99, never
 reward. What is evaluated is one form of each policy (greedy, softmax, or the mixture with the
 physicians), and the ground-truth rollout treats with that same form. Policy folders that differ
 only by their `-s<seed>` suffix form one row: the mean +- sd over seeds, and a bootstrap interval
-of that seed-mean (the same patient resamples for every seed and estimator). The headline says
+of that seed-mean (the same patient resamples for every seed and estimator); `pool_seeds` off
+gives each folder its own row, the numbers it has when evaluated alone. The headline says
 "cannot tell" where the effective sample size is small or the interval overlaps the physician's.
 `protocol = "paper"` adds the paper's own number beside ours: WDR with the policy's own Q and
 softmax(Q), on the learned reward it was trained on, each stay clipped to [-15, 15].
@@ -280,6 +281,8 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         estimates and figures/mortality.png both read."""
         return float(estimated_mortality(values=value, **mortality_data)[0])
 
+    # a row per seed group (mean over its seeds), or per folder
+    groups = group_by_seed(folders) if config.pool_seeds else {folder.name: [folder] for folder in folders}
     rows = [_physician_row(physician_terms, config, mortality_data, resamples)]
     rows += [
         _group_row(
@@ -292,7 +295,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
             [paper[folder] for folder in members if folder in paper],
             feasible,
         )
-        for group, members in group_by_seed(folders).items()
+        for group, members in groups.items()
     ]
     for row in rows[1:]:
         row.verdict = verdict(
@@ -313,7 +316,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         rows,
         test,
         evaluations,
-        group_by_seed(folders),
+        groups,
         curve,
         mortality_of,
         physician,
