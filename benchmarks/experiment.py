@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 
 import torch
+from machine import shared_note
 
 from pipelines.run.artifacts import RunFolder, write_text
 from pipelines.stages.config import RelabelConfig, TrainPolicyConfig
@@ -180,11 +181,11 @@ def render(command, grid, overhead, paper, load_start, load_end) -> str:
     lines = [
         "# Benchmark: the experiment grid\n",
         f"Regenerate: {command}\n",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores shared with the other engineers' jobs, torch "
-        f"{torch.__version__}, one torch thread per worker. Load average (1, 5, 15 min) "
-        f"{', '.join(f'{value:.1f}' for value in load_start)} at the start, "
-        f"{', '.join(f'{value:.1f}' for value in load_end)} at the end: with the cores shared, absolute times "
-        "are pessimistic; the ratios, measured side by side in this run, are what to read.\n",
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, torch {torch.__version__}, one torch thread per "
+        f"worker. Load average (1, 5, 15 min) {', '.join(f'{value:.1f}' for value in load_start)} at the start, "
+        f"{', '.join(f'{value:.1f}' for value in load_end)} at the end"
+        + shared_note(max(load_start[0], load_end[0]))
+        + "; the ratios, measured side by side in this run, are what to read.\n",
         "## Cells per hour: the same grid with each executor\n",
         f"paper_small.toml's cells `{GRID_CELLS}` (Figure 3's learners on the hand reward, 2 seeds), the shared "
         "stages made once before; each cell trains one seed and evaluates it with ground truth.\n",
