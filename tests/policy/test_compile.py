@@ -10,15 +10,15 @@ import torch
 from sepsis_rl.policy import trainer
 from sepsis_rl.policy.bc import BehaviourCloning
 from sepsis_rl.policy.bcq import BCQ
-from sepsis_rl.policy.cql import CQL
-from sepsis_rl.policy.d3qn import D3QN
-from sepsis_rl.policy.d3qn_ec import D3QNEC
 from sepsis_rl.policy.compiled_step import (
     COMPILE_FROM_STEPS,
     compiled_gradients,
     compiles,
     functional_gradients,
 )
+from sepsis_rl.policy.cql import CQL
+from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn_ec import D3QNEC
 from sepsis_rl.policy.trainer import Trainer
 
 

@@ -3,9 +3,8 @@ import pytest
 import torch
 
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.policy.d3qn import D3QN
+from sepsis_rl.policy.d3qn import D3QN, D3QNConfig, double_dqn_target, q_bound_penalty
 from sepsis_rl.policy.registry import load_policy
-from sepsis_rl.policy.d3qn import D3QNConfig, double_dqn_target, q_bound_penalty
 
 from .conftest import GOOD_ACTION
 

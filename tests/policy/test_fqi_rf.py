@@ -2,9 +2,8 @@ import numpy as np
 import torch
 from sklearn.ensemble import RandomForestRegressor
 
-from sepsis_rl.policy.fqi_rf import FittedQIterationForest
+from sepsis_rl.policy.fqi_rf import FittedQIterationForest, FQIForestConfig, forest_arrays, predict_forest
 from sepsis_rl.policy.registry import load_policy
-from sepsis_rl.policy.fqi_rf import FQIForestConfig, forest_arrays, predict_forest
 
 from .conftest import GOOD_ACTION, through_a_file
 

@@ -2,8 +2,7 @@ import os
 import stat
 
 from pipelines.run.artifacts import write_text
-from sepsis_rl.policy.d3qn import D3QN
-from sepsis_rl.policy.d3qn import D3QNConfig
+from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
 
 
 def test_saved_weights_get_the_same_file_mode_as_every_other_artifact(tmp_path, chain_transitions):
