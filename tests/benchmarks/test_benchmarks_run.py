@@ -70,10 +70,9 @@ TINY = {
         ["--workers", "1", "--grid-config", "GRID", "--paper-config", "GRID", "--jobs", "4"]
         + ["--paper-reward-steps", "10", "--paper-policy-steps", "20", "--compile", "off"],
     ),
-    "maze.py": (
+    "maze.py": (  # speed only, as the committed report (its success part: --success-steps N)
         "reports/benchmarks/maze.md",
-        ["--warmup", "50", "--speed-steps", "50", "--success-steps", "100", "--seeds", "0"]
-        + ["--eval-every", "100", "--eval-episodes", "1"],
+        ["--warmup", "50", "--speed-steps", "50", "--success-steps", "0"],
     ),
     "policy.py": (
         "reports/benchmarks/policy.md",
