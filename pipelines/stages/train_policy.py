@@ -19,6 +19,7 @@ one run.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import time
 import warnings
 from pathlib import Path
@@ -38,6 +39,7 @@ from pipelines.run.artifacts import (
     write_table,
 )
 from pipelines.run.behaviour_cache import fit_run_physician
+from pipelines.run.cluster_cache import cached_clustering
 from pipelines.run.progress import progress_bar
 from pipelines.run.provenance import data_record, run_of_table, same_data
 from pipelines.stages.config import TrainPolicyConfig
@@ -214,7 +216,7 @@ def _fit_stacked(
     Returns the policies (each seed's selected step, else the last), whether compiled, the scores."""
     resume_from, save_checkpoint = _checkpoint(algo_config, config, run, config.seeds, device)
     scorer = _validation_scorer(config, run, state_columns, device) if config.select != "none" else None
-    learner = cls(algo_config, seeds=config.seeds, device=device)
+    learner = _learner(cls, algo_config, config.seeds, device, run)
     selection = _SelectionState(config.seeds, resume_from)
 
     def visit(step: int) -> None:
@@ -333,7 +335,7 @@ def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, 
         title = f"{config.algo} seed {seed}" + _resumed_from(resume_from)
         with progress_bar(title, total=1, quiet=quiet) as progress:  # fit sets the total
             policies.append(
-                cls(algo_config, seeds=[seed]).fit(
+                _learner(cls, algo_config, [seed], "cpu", run).fit(
                     transitions,
                     N_ACTIONS,
                     progress=progress,
@@ -342,6 +344,14 @@ def _fit_each_seed(cls, algo_config, config: TrainPolicyConfig, run: RunFolder, 
                 )
             )
     return policies
+
+
+def _learner(cls, algo_config, seeds: list[int], device, run: RunFolder):
+    """The learner of these seeds; one that clusters the states gets the run's cached k-means, so
+    that a later train-policy on the same states (another reward, algorithm or sitting) reuses it."""
+    takes_clustering = "clustering" in inspect.signature(cls).parameters
+    options = {"clustering": cached_clustering(run)} if takes_clustering else {}
+    return cls(algo_config, seeds=seeds, device=device, **options)
 
 
 def _length(algo_config: StrictConfig) -> int | None:

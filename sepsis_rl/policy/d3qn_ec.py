@@ -40,7 +40,7 @@ from sklearn.neighbors import NearestNeighbors
 
 from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
-from sepsis_rl.policy.support import fit_clusters
+from sepsis_rl.policy.support import Clustering, fit_clusters
 
 
 class D3QNECConfig(D3QNConfig):
@@ -82,10 +82,16 @@ def n_step_returns(transitions: Transitions, gamma: float, n_steps: int) -> np.n
 
 
 def cluster_memory_values(
-    transitions: Transitions, gamma: float, n_clusters: int, n_steps: int, seed: int, n_actions: int
+    transitions: Transitions,
+    gamma: float,
+    n_clusters: int,
+    n_steps: int,
+    seed: int,
+    n_actions: int,
+    clustering: Clustering = fit_clusters,
 ) -> np.ndarray:
     """H(s_i, a_i): the mean n-step return of the training rows with i's k-means cluster and action."""
-    _, clusters = fit_clusters(transitions.states, n_clusters, seed)
+    _, clusters = clustering(transitions.states, n_clusters, seed)
     pair = clusters * n_actions + transitions.actions
     returns = n_step_returns(transitions, gamma, n_steps)
     counts = np.bincount(pair)
@@ -124,6 +130,17 @@ class D3QNEC(D3QN):
     algo = "d3qn-ec"
     config_class = D3QNECConfig
 
+    def __init__(
+        self,
+        config: D3QNECConfig | None = None,
+        seeds: list[int] | tuple[int, ...] = (0,),
+        device: str | torch.device = "cpu",
+        clustering: Clustering = fit_clusters,
+    ):
+        """`clustering`: the k-means of the cluster memory (support.py's Clustering)."""
+        super().__init__(config, seeds, device)
+        self.clustering = clustering
+
     def _start(self, transitions: Transitions) -> None:
         super()._start(transitions)
         config = self.config
@@ -135,6 +152,7 @@ class D3QNEC(D3QN):
                 config.memory_steps,
                 config.memory_seed,
                 self.n_actions,
+                self.clustering,
             )
         else:
             memory = episodic_memory_values(

@@ -29,6 +29,7 @@ from sepsis_rl.config import Discount, StrictConfig
 from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.storage import LearnedPolicy
 from sepsis_rl.policy.support import (
+    Clustering,
     action_counts,
     allowed_from_counts,
     fit_clusters,
@@ -102,11 +103,14 @@ class FittedQIterationForest(LearnedPolicy):
         config: FQIForestConfig | None = None,
         seeds: list[int] | tuple[int, ...] = (0,),
         device: str = "cpu",
+        clustering: Clustering = fit_clusters,
     ):
+        """`clustering`: the k-means of the support counts (support.py's Clustering)."""
         if len(seeds) != 1:
             raise ValueError("fqi-rf fits one seed at a time")
         self.config = config if config is not None else FQIForestConfig()
         self.seed = seeds[0]
+        self.clustering = clustering
         self.curve_: list[dict[str, float]] = []
 
     def _inputs(self, states: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -133,7 +137,7 @@ class FittedQIterationForest(LearnedPolicy):
         inputs = self._inputs(transitions.states, transitions.actions)
         self.support_ = {}
         if config.support_threshold > 0:
-            centres, clusters = fit_clusters(transitions.states, config.n_clusters, self.seed)
+            centres, clusters = self.clustering(transitions.states, config.n_clusters, self.seed)
             self.support_ = {
                 "centres": centres,
                 "counts": action_counts(clusters, transitions.actions, len(centres), n_actions),

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Callable
 
 import numpy as np
 import torch
@@ -46,15 +47,25 @@ def restrict(values: np.ndarray, allowed: np.ndarray | None) -> np.ndarray:
     return values if allowed is None else np.where(allowed, values, -np.inf)
 
 
+KMEANS_ITERATIONS = 100  # most Lloyd iterations of a k-means unless a learner's config says otherwise
+
+
 def fit_clusters(
-    states: np.ndarray, n_clusters: int, seed: int, max_iter: int = 100
+    states: np.ndarray, n_clusters: int, seed: int, max_iter: int = KMEANS_ITERATIONS
 ) -> tuple[np.ndarray, np.ndarray]:
-    """k-means of the states (one init, seeded): the centres [K, D] float64 and each row's cluster [N]."""
+    """k-means of the states (one init, seeded): the centres [K, D] float64 and each row's cluster [N].
+    The learners that cluster (d3qn-ec's memory, tabular-q, fqi-rf's support) take a `Clustering`
+    of this signature, this function by default, so that a pipeline can serve the same k-means
+    from a cache instead of fitting it again."""
     kmeans = KMeans(n_clusters=min(n_clusters, len(states)), n_init=1, max_iter=max_iter, random_state=seed)
     with warnings.catch_warnings():  # fewer distinct states than clusters leaves some empty: harmless here
         warnings.simplefilter("ignore", ConvergenceWarning)
         clusters = kmeans.fit_predict(np.asarray(states, dtype=np.float64))
     return kmeans.cluster_centers_, clusters
+
+
+# fit_clusters' signature: (states, n_clusters, seed, max_iter=KMEANS_ITERATIONS) -> (centres [K, D], clusters [N])
+Clustering = Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
 def nearest_centre(states: np.ndarray, centres: np.ndarray) -> np.ndarray:

@@ -28,7 +28,13 @@ import torch
 from sepsis_rl.config import Discount, StrictConfig
 from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.storage import LearnedPolicy
-from sepsis_rl.policy.support import action_counts, allowed_from_counts, fit_clusters, nearest_centre
+from sepsis_rl.policy.support import (
+    Clustering,
+    action_counts,
+    allowed_from_counts,
+    fit_clusters,
+    nearest_centre,
+)
 
 
 class TabularQConfig(StrictConfig):
@@ -89,11 +95,14 @@ class TabularQ(LearnedPolicy):
         config: TabularQConfig | None = None,
         seeds: list[int] | tuple[int, ...] = (0,),
         device: str = "cpu",
+        clustering: Clustering = fit_clusters,
     ):
+        """`clustering`: the k-means of the states (support.py's Clustering)."""
         if len(seeds) != 1:
             raise ValueError("tabular-q fits one seed at a time")
         self.config = config if config is not None else TabularQConfig()
         self.seed = seeds[0]
+        self.clustering = clustering
         self.curve_: list[dict[str, float]] = []
 
     def fit(
@@ -108,7 +117,7 @@ class TabularQ(LearnedPolicy):
         config = self.config
         self.state_dim_, self.n_actions = transitions.state_dim, n_actions
         if resume_from is None:
-            centres, clusters = fit_clusters(
+            centres, clusters = self.clustering(
                 transitions.states, config.n_clusters, self.seed, config.kmeans_iterations
             )
             if on_checkpoint is not None:

@@ -1,7 +1,6 @@
 import numpy as np
 
 from sepsis_rl.data.views import Transitions
-from sepsis_rl.policy import tabular_q
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.policy.tabular_q import TabularQ, TabularQConfig, value_iteration
 
@@ -45,7 +44,7 @@ def test_unseen_actions_rank_last():
     assert q[0].tolist() == [-5.0, -3.0, -6.0]  # action 2 never taken: lowest Q - 1
 
 
-def test_resume_skips_k_means_and_ends_with_the_uninterrupted_table(cohort_transitions, monkeypatch):
+def test_resume_skips_k_means_and_ends_with_the_uninterrupted_table(cohort_transitions):
     config = TabularQConfig(n_clusters=20)
     checkpoints = []
     uninterrupted = TabularQ(config, seeds=[1]).fit(cohort_transitions, on_checkpoint=checkpoints.append)
@@ -54,8 +53,9 @@ def test_resume_skips_k_means_and_ends_with_the_uninterrupted_table(cohort_trans
     def k_means_again(*args, **kwargs):
         raise AssertionError("a resumed fit ran k-means again")
 
-    monkeypatch.setattr(tabular_q, "fit_clusters", k_means_again)
-    resumed = TabularQ(config, seeds=[1]).fit(cohort_transitions, resume_from=through_a_file(checkpoints[0]))
+    resumed = TabularQ(config, seeds=[1], clustering=k_means_again).fit(
+        cohort_transitions, resume_from=through_a_file(checkpoints[0])
+    )
     assert np.array_equal(resumed.centres_, uninterrupted.centres_)
     assert np.array_equal(resumed.q_table_, uninterrupted.q_table_)
     assert resumed.curve_ == uninterrupted.curve_

@@ -1,4 +1,5 @@
 import json
+import shutil
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -10,14 +11,16 @@ from sklearn.ensemble import RandomForestRegressor
 from typer.testing import CliRunner
 
 from cli.main import app
+from pipelines.run import cluster_cache
 from pipelines.run.artifacts import RunFolder
 from pipelines.stages import train_policy as stage
 from pipelines.stages.config import PreprocessConfig, TrainPolicyConfig
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.train_policy import run_train_policy
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.policy import fqi_rf, tabular_q
+from sepsis_rl.policy import fqi_rf
 from sepsis_rl.policy.registry import ALGORITHMS, load_policy
+from sepsis_rl.policy.support import fit_clusters
 from tests.features.cohort_fixture import hourly_cohort
 
 FAST = {"learning_rate": 1e-3, "log_every": 10, "checkpoint_every": 20}
@@ -272,9 +275,35 @@ def test_tabular_q_resumes_without_k_means(preprocessed, tmp_path, monkeypatch):
     def k_means_again(*args, **kwargs):
         raise AssertionError("a resumed fit ran k-means again")
 
-    monkeypatch.setattr(tabular_q, "fit_clusters", k_means_again)
+    monkeypatch.setattr(cluster_cache, "fit_clusters", k_means_again)
     run_train_policy(TrainPolicyConfig(**settings, resume=True), interrupted, quiet=True)
     assert_same_policies(straight, interrupted, ["tabular-q-hand-s0", "tabular-q-hand-s1"])
+
+
+def test_a_second_train_policy_reads_the_k_means_cached_in_the_run(preprocessed, tmp_path, monkeypatch):
+    fits = []
+
+    def counted_fit(*args):
+        fits.append(args[1:3])  # k, seed
+        return fit_clusters(*args)
+
+    monkeypatch.setattr(cluster_cache, "fit_clusters", counted_fit)
+    d3qn_ec = dict(algo="d3qn-ec", steps=20, algo_config={**FAST, "n_clusters": 5})
+    fitted = fresh_run(preprocessed, tmp_path / "fitted")
+    run_train_policy(TrainPolicyConfig(reward="hand", **d3qn_ec), fitted, quiet=True)
+    assert fits == [(5, 0)]
+    # the same states: another reward, and tabular-q's k-means of seed 0, read from the cache
+    run_train_policy(TrainPolicyConfig(reward="terminal", **d3qn_ec), fitted, quiet=True)
+    tabular = dict(algo="tabular-q", reward="hand", algo_config={"n_clusters": 5})
+    run_train_policy(TrainPolicyConfig(**tabular), fitted, quiet=True)
+    assert fits == [(5, 0)]
+
+    cached = fresh_run(preprocessed, tmp_path / "cached")
+    shutil.copytree(fitted.eval / ".cache", cached.eval / ".cache")
+    run_train_policy(TrainPolicyConfig(reward="hand", **d3qn_ec), cached, quiet=True)
+    run_train_policy(TrainPolicyConfig(**tabular), cached, quiet=True)
+    assert fits == [(5, 0)]
+    assert_same_policies(fitted, cached, ["d3qn-ec-hand-s0", "tabular-q-hand-s0"])
 
 
 @pytest.mark.parametrize(
