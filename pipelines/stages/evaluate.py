@@ -814,7 +814,7 @@ def _write_figures(
     selection = physician.selection
     heatmaps = action_heatmaps(
         counts,
-        *_dose_ranges(run),
+        *dose_ranges(run),
         counted="test steps (a policy group: mean over its seeds)",
         title="The physicians' logged actions and each policy's greedy action on the test steps "
         f"(evaluated: the {config.form.describe()} form)",
@@ -832,7 +832,7 @@ def _write_figures(
     ]
 
 
-def _dose_ranges(run: RunFolder) -> tuple[list[str], list[str]]:
+def dose_ranges(run: RunFolder) -> tuple[list[str], list[str]]:
     """Each IV-fluid and vasopressor bin's dose range from the run's transform; the bin numbers for
     a run whose tables were made by hand (no DIR/data/transform.json)."""
     if not run.transform.is_file():

@@ -18,6 +18,7 @@ import numpy as np
 import pandas as pd
 
 from pipelines.run.artifacts import RunFolder, save_figure, write_text
+from pipelines.stages.evaluate import dose_ranges
 from pipelines.studies.experiment import ExperimentConfig, GridPlan, grid_cells
 from sepsis_rl.data.schema import MAX_STEPS
 from sepsis_rl.data.table import read_trajectories
@@ -507,7 +508,13 @@ def _figure4(ok: pd.DataFrame, run: RunFolder, figures: Path) -> str:
         if len(group):
             counts[name] = np.mean(np.stack(group["greedy_action_counts"].to_list()), axis=0)
     save_figure(figures / "figure4_actions.png", action_bar_chart(counts))
-    save_figure(figures / "figure4_heatmaps.png", action_heatmaps(counts))
+    heatmaps = action_heatmaps(
+        counts,
+        *dose_ranges(run),
+        counted="test steps (a learner: mean over its seeds)",
+        title="The physicians' logged actions and the learners' greedy actions on the test steps",
+    )
+    save_figure(figures / "figure4_heatmaps.png", heatmaps)
     lines = [
         "## Figure 4: actions on the test split\n",
         "![actions](figures/figure4_actions.png)\n",
