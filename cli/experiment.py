@@ -55,12 +55,16 @@ def run(
     ] = None,
     dry_run: Annotated[
         bool,
-        typer.Option("--dry-run", help="List the cells and what is already done.", metavar=FLAG_METAVAR),
+        typer.Option(
+            "--dry-run",
+            help="List the groups of seeds and which seeds are already done.",
+            metavar=FLAG_METAVAR,
+        ),
     ] = False,
     quiet: QuietOption = False,
 ) -> None:
-    """Run every cell of the grid not finished yet (train-policy + evaluate per seed, after the shared
-    preprocess and one reward fit per setting), then write DIR/experiment/results.parquet."""
+    """Run every cell of the grid not finished yet (train-policy + evaluate per group of seeds, after
+    the shared preprocess and one reward fit per setting), then write DIR/experiment/results.parquet."""
     from pipelines.run.artifacts import RunFolder
     from pipelines.studies.experiment import ExperimentConfig, run_experiment
 

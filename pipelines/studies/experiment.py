@@ -3,9 +3,12 @@
 A TOML file (pipelines/configs/paper.toml, paper_small.toml) names the stages' settings and a list
 of blocks, one per table or figure of the paper; each block is a small product of algorithms,
 rewards, noise levels n, (eta1, eta2) pairs and episodic-return definitions. A **cell** is one
-(reward setting, algorithm, reward, seed): `train-policy` for that seed, then `evaluate` of that
-policy with WDR and the simulator's ground truth, with the stages' own functions. Cells that
-several blocks share (Figure 3's d3qn-ec/preference is Table 1's n = 0) run once.
+(reward setting, algorithm, reward, seed) and one row of the results; a **group** is the cells of
+one (reward setting, algorithm, reward): `train-policy` of all its seeds at once (one stacked model
+for a gradient learner), then one `evaluate` of all its policies with WDR and the simulator's
+ground truth, a report row per seed, with the stages' own functions. The other learners (fqi-rf,
+tabular-q) have no stacked model: each of their seeds is a group of its own, so the pool runs them
+side by side. Cells that several blocks share (Figure 3's d3qn-ec/preference is Table 1's n = 0) run once.
 
 The run folder (`--run DIR`):
 
@@ -18,12 +21,13 @@ The run folder (`--run DIR`):
     DIR/experiment/grid.json            the grid's config
     DIR/experiment/stages/*.json        each shared stage's key: done when it matches
     DIR/experiment/cells/<cell id>.json each cell's result (or error) with its key
+    .../eval/<algo>-<reward>-s<seeds>/ a group's report, in its run folder (seeds joined: s0-1-2)
     DIR/experiment/results.parquet      one row per cell; curves.parquet: checkpoints along training
 
 A cell id is `<setting>/<algo>-<reward>-s<seed>` (`<algo>-<reward>-s<seed>` on a logged reward).
 A cell whose stored key matches (a hash of every setting it depends on, upstream stages included)
-is skipped, so an interrupted grid resumes; a failed cell is stored with its error and run again
-next time; the others go on.
+is skipped, so an interrupted grid resumes and a group trains and evaluates only its seeds still
+missing; a failed cell is stored with its error and run again next time; the others go on.
 """
 
 from __future__ import annotations
@@ -133,12 +137,12 @@ class ExperimentConfig(StrictConfig):
     seeds: list[pydantic.NonNegativeInt] = pydantic.Field([0], min_length=1, description="one cell per seed")
     evaluate: EvaluateConfig = pydantic.Field(
         EvaluateConfig(ground_truth=True),
-        description="each cell's evaluation (policies and name are the cell's)",
+        description="each group's evaluation (policies, name and pool_seeds are the group's)",
     )
     curve_patients: int = pydantic.Field(500, gt=0, description="new patients per checkpoint (Figure 7)")
     device: str = pydantic.Field("cpu", description="every stage's device: auto, cpu, cuda or cuda:N")
-    cpus_per_cell: float = pydantic.Field(1.0, gt=0, description="CPUs a Ray task asks for")
-    gpus_per_cell: float = pydantic.Field(0.0, ge=0, description="GPUs a Ray task asks for")
+    cpus_per_cell: float = pydantic.Field(1.0, gt=0, description="CPUs a Ray task (one group) asks for")
+    gpus_per_cell: float = pydantic.Field(0.0, ge=0, description="GPUs a Ray task (one group) asks for")
     blocks: list[Block] = pydantic.Field(min_length=1, description="the tables and figures")
 
     @pydantic.field_validator("algo_configs")
@@ -179,6 +183,11 @@ class Cell(StrictConfig):
     @property
     def id(self) -> str:
         return self.name if self.setting is None else f"{self.setting.id}/{self.name}"
+
+    @property
+    def group_id(self) -> str:
+        """The id of its (reward setting, algorithm, reward): the cell's id less its seed."""
+        return self.stem if self.setting is None else f"{self.setting.id}/{self.stem}"
 
 
 def grid_cells(config: ExperimentConfig) -> list[Cell]:
@@ -223,14 +232,25 @@ class SettingJob(StrictConfig):
     key: str
 
 
-class CellJob(StrictConfig):
+class GroupJob(StrictConfig):
+    """The cells of one group still to run: trained in one `train-policy` (its seeds are
+    `train.seeds`) and evaluated in one report."""
+
     root: Path  # the grid's run folder
-    cell: Cell
+    cells: list[Cell]
+    keys: list[str]  # each cell's
     train: TrainPolicyConfig
     evaluate: EvaluateConfig
     curve_patients: int
     threads: int
-    key: str
+
+    @property
+    def setting(self) -> RewardSetting | None:
+        return self.cells[0].setting
+
+    @property
+    def report_name(self) -> str:
+        return f"{self.cells[0].stem}-s" + "-".join(str(cell.seed) for cell in self.cells)
 
 
 def setting_folder(root: Path, setting: RewardSetting | None) -> RunFolder:
@@ -277,26 +297,47 @@ def _link_shared_data(root: RunFolder, run: RunFolder) -> None:
     write_json(run.manifest, {"stages": [entry for entry in stages if entry["stage"] == "preprocess"][-1:]})
 
 
-def run_cell(job: CellJob) -> dict[str, Any]:
-    """Train one seed, evaluate it (WDR, ESS, estimated and true mortality), store the result."""
+def run_group(job: GroupJob) -> dict[str, Any]:
+    """Train the group's seeds (one stacked model for a gradient learner), evaluate all their
+    policies in one report with a row per seed, and store each seed's result."""
     torch.set_num_threads(job.threads)
     started = time.perf_counter()
-    cell, run = job.cell, setting_folder(job.root, job.cell.setting)
+    run = setting_folder(job.root, job.setting)
     run_train_policy(job.train, run, quiet=True)
-    folder = run.policies / cell.name
-    evaluate = job.evaluate.model_copy(update={"policies": [str(folder)], "name": cell.name})
+    folders = {cell.name: run.policies / cell.name for cell in job.cells}
+    evaluate = job.evaluate.model_copy(
+        update={"policies": [str(folder) for folder in folders.values()], "name": job.report_name}
+    )
     run_evaluate(evaluate, run, quiet=True)
-    report = json.loads((run.eval / cell.name / "report.json").read_text())
-    physician, row = report["rows"]
+    out = run.eval / job.report_name
+    report = json.loads((out / "report.json").read_text())
+    physician, *rows = report["rows"]
+    row_of = {Path(row["folders"][0]).name: row for row in rows}
+    steps = pd.read_parquet(out / "steps.parquet", columns=["policy", "greedy_action"])
+    share = (time.perf_counter() - started) / len(job.cells)  # each seed's part of the group's time
+    for cell, key in zip(job.cells, job.keys):
+        curve_started = time.perf_counter()
+        greedy = steps.loc[steps["policy"] == cell.name, "greedy_action"].to_numpy()
+        result = {
+            **_seed_result(report["estimator"], physician, row_of[cell.name]),
+            "greedy_action_counts": action_counts(greedy).tolist(),
+            "curve": _training_curve(job, run, folders[cell.name]) if cell.curve else [],
+        }
+        result["wall_seconds"] = share + time.perf_counter() - curve_started
+        write_json(_cell_path(job.root, cell), {"key": key, "status": "ok", "result": result})
+    return {"group": job.cells[0].group_id, "seeds": job.train.seeds}
+
+
+def _seed_result(estimator: str, physician: dict[str, Any], row: dict[str, Any]) -> dict[str, Any]:
+    """One seed's numbers from its row of the group's report (and the physician's row)."""
     wdr = row["estimators"]["wdr"]  # whichever estimator the report leads with
     truth = row.get("true_mortality_ci", [None, None])
-    steps = pd.read_parquet(run.eval / cell.name / "steps.parquet", columns=["greedy_action"])
-    result = {
+    return {
         "wdr": wdr["value"],
         "wdr_low": wdr["interval"][0],
         "wdr_high": wdr["interval"][1],
         "ess": wdr["ess"],
-        "estimator": report["estimator"],
+        "estimator": estimator,
         "estimated_mortality": row["estimated_mortality"],
         "true_mortality": row.get("true_mortality"),
         "true_mortality_low": truth[0],
@@ -305,15 +346,10 @@ def run_cell(job: CellJob) -> dict[str, Any]:
         "physician_wdr": physician["value"],
         "physician_estimated_mortality": physician["estimated_mortality"],
         "physician_true_mortality": physician.get("true_mortality"),
-        "greedy_action_counts": action_counts(steps["greedy_action"].to_numpy()).tolist(),
-        "curve": _training_curve(job, run, folder) if cell.curve else [],
     }
-    result["wall_seconds"] = time.perf_counter() - started
-    write_json(_cell_path(job.root, cell), {"key": job.key, "status": "ok", "result": result})
-    return result
 
 
-def _training_curve(job: CellJob, run: RunFolder, folder: Path) -> list[dict[str, Any]]:
+def _training_curve(job: GroupJob, run: RunFolder, folder: Path) -> list[dict[str, Any]]:
     """Figure 7: each checkpoint's WDR as the paper computed it (its own Q, the learned reward) and
     its true mortality (greedy, on `curve_patients` new patients)."""
     transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
@@ -381,39 +417,60 @@ class GridPlan:
             key=key,
         )
 
-    def cell_job(self, cell: Cell) -> CellJob:
-        config = self.config
+    @property
+    def evaluate(self) -> EvaluateConfig:
+        """Every group's evaluation: one report row per seed."""
+        return self.config.evaluate.model_copy(update={"device": self.config.device, "pool_seeds": False})
+
+    def train_config(self, cells: list[Cell]) -> TrainPolicyConfig:
+        """`train-policy` of these cells of one group, their seeds together."""
+        config, cell = self.config, cells[0]
         gradient = issubclass(ALGORITHMS[cell.algo], GradientLearner)
-        algo_config = config.algo_configs.get(cell.algo, {})
-        train = TrainPolicyConfig(
+        return TrainPolicyConfig(
             algo=cell.algo,
             reward=cell.reward,
-            seeds=[cell.seed],
+            seeds=[cell.seed for cell in cells],
             steps=config.steps if gradient else None,
             device=config.device,
-            algo_config=algo_config,
+            algo_config=config.algo_configs.get(cell.algo, {}),
             keep_checkpoints=gradient and cell.curve,
         )
-        evaluate = config.evaluate.model_copy(update={"device": config.device})
+
+    def cell_key(self, cell: Cell) -> str:
+        """The hash of what the cell's result depends on. Not the seeds trained beside it: each seed of
+        a stack is a network of its own, the same as trained alone up to float rounding."""
+        config = self.config
         upstream = self.settings[cell.setting.id].key if cell.setting else self.preprocess_key
-        key = settings_key(
+        return settings_key(
             {
                 "upstream": upstream,
-                "train": train.model_dump(mode="json"),
-                "algo_settings": resolved_algo_settings(cell.algo, algo_config),
-                "evaluate": evaluate.model_dump(mode="json", exclude={"policies", "name"}),
+                "train": self.train_config([cell]).model_dump(mode="json"),
+                "algo_settings": resolved_algo_settings(cell.algo, config.algo_configs.get(cell.algo, {})),
+                # nor how the report groups its rows: a seed's row has the numbers it has alone
+                "evaluate": self.evaluate.model_dump(mode="json", exclude={"policies", "name", "pool_seeds"}),
                 "curve_patients": config.curve_patients if cell.curve else None,
             }
         )
-        return CellJob(
-            root=self.root,
-            cell=cell,
-            train=train,
-            evaluate=evaluate,
-            curve_patients=config.curve_patients,
-            threads=self.threads,
-            key=key,
-        )
+
+    def group_jobs(self, cells: list[Cell]) -> list[GroupJob]:
+        """The cells by group, in the order first met: one job per group of a gradient learner (its
+        seeds in one stacked model), one per seed of the others (the pool runs them side by side)."""
+        groups: dict[str, list[Cell]] = {}
+        for cell in cells:
+            stacked = issubclass(ALGORITHMS[cell.algo], GradientLearner)
+            groups.setdefault(cell.group_id if stacked else cell.id, []).append(cell)
+        return [
+            GroupJob(
+                root=self.root,
+                cells=members,
+                keys=[self.cell_key(cell) for cell in members],
+                train=self.train_config(members),
+                evaluate=self.evaluate,
+                curve_patients=self.config.curve_patients,
+                threads=self.threads,
+            )
+            for members in groups.values()
+        ]
 
 
 def run_experiment(
@@ -424,19 +481,19 @@ def run_experiment(
     dry_run: bool = False,
     quiet: bool = False,
 ) -> dict[str, Any]:
-    """Run every cell of the grid (those matching `only`, comma-separated globs) not done yet, seed by
-    seed, after the shared stages they need; write the results table. With `dry_run`, only say what is done and what would run."""
+    """Run every cell of the grid (those matching `only`, comma-separated globs) not done yet, a group
+    of seeds at a time, after the shared stages they need; write the results table. With `dry_run`,
+    only say what is done and what would run, group by group."""
     threads = int(executor.cpus) if isinstance(executor, RayExecutor) else 1
     plan = GridPlan(config, run.root, max(1, threads))
     globs = only.split(",") if only is not None else ["*"]
     cells = [cell for cell in plan.cells if any(fnmatch.fnmatch(cell.id, glob) for glob in globs)]
     if not cells:
         raise UserInputError(f"--only {only}: matches none of the grid's {len(plan.cells)} cells")
-    jobs = {cell.id: plan.cell_job(cell) for cell in cells}
-    done = {cell_id for cell_id, job in jobs.items() if _finished(job)}
-    # seed by seed: an interrupted grid has every table at the same number of seeds
-    todo = sorted((jobs[cell.id] for cell in cells if cell.id not in done), key=lambda job: job.cell.seed)
-    settings = {job.cell.setting.id: plan.settings[job.cell.setting.id] for job in todo if job.cell.setting}
+    done = {cell.id for cell in cells if _finished(run.root, cell, plan.cell_key(cell))}
+    jobs = plan.group_jobs([cell for cell in cells if cell.id not in done])
+    todo = sum(len(job.cells) for job in jobs)
+    settings = {job.setting.id: plan.settings[job.setting.id] for job in jobs if job.setting}
     stale_settings = [
         job
         for job in settings.values()
@@ -444,20 +501,23 @@ def run_experiment(
     ]
     preprocess_done = stored_if_current(_stage_path(run.root, "preprocess"), plan.preprocess_key) is not None
     if dry_run:
+        groups: dict[str, list[Cell]] = {}
+        for cell in cells:
+            groups.setdefault(cell.group_id, []).append(cell)
         return {
             "preprocess": "done" if preprocess_done else "to run",
             **{
                 f"reward setting {job.setting.id}": "to run (" + ", ".join(job.methods) + ")"
                 for job in stale_settings
             },
-            **{cell_id: "done" if cell_id in done else "to run" for cell_id in jobs},
-            "cells": f"{len(jobs)} ({len(done)} done, {len(todo)} to run)",
+            **{group_id: _group_state(members, done) for group_id, members in groups.items()},
+            "cells": f"{len(cells)} ({len(done)} done, {todo} to run)",
         }
     write_json(run.root / "experiment" / "grid.json", config.model_dump(mode="json"))
-    if todo and not preprocess_done:
+    if jobs and not preprocess_done:
         run_preprocess(plan.preprocess, run, quiet)
         write_json(_stage_path(run.root, "preprocess"), {"key": plan.preprocess_key})
-    if todo and stored_if_current(_stage_path(run.root, "physician"), plan.physician_key) is None:
+    if jobs and stored_if_current(_stage_path(run.root, "physician"), plan.physician_key) is None:
         _cache_physician(config.evaluate, run, quiet)
         write_json(_stage_path(run.root, "physician"), {"key": plan.physician_key})
     failed: dict[str, str] = {}
@@ -467,26 +527,38 @@ def run_experiment(
                 if outcome.error is not None:
                     failed[job.setting.id] = outcome.error
                 progress(index + 1, failed=len(failed))
-    blocked = [job for job in todo if job.cell.setting is not None and job.cell.setting.id in failed]
+    blocked = [job for job in jobs if job.setting is not None and job.setting.id in failed]
     for job in blocked:
-        _store_failure(job, f"reward setting {job.cell.setting.id} failed: {failed[job.cell.setting.id]}")
-    runnable = [job for job in todo if job not in blocked]
-    cell_failures = 0
-    with progress_bar("experiment cells", total=len(runnable), quiet=quiet) as progress:
-        for index, (job, outcome) in enumerate(executor.map(run_cell, runnable)):
+        _store_failure(job, f"reward setting {job.setting.id} failed: {failed[job.setting.id]}")
+    runnable = [job for job in jobs if job not in blocked]
+    group_failures = 0
+    with progress_bar("experiment groups", total=len(runnable), quiet=quiet) as progress:
+        for index, (job, outcome) in enumerate(executor.map(run_group, runnable)):
             if outcome.error is not None:
                 _store_failure(job, outcome.error)
-                cell_failures += 1
-            _write_tables(plan, run.root)  # after every cell: an interrupted grid has its table too
-            progress(index + 1, failed=cell_failures)
+                group_failures += 1
+            _write_tables(plan, run.root)  # after every group: an interrupted grid has its table too
+            progress(index + 1, failed=group_failures)
     results = _write_tables(plan, run.root)
     errors = results[results["status"] == "failed"] if len(results) else results
     return {
-        "cells": f"{len(jobs)} ({len(done)} already finished and skipped, {len(todo)} run)",
+        "cells": f"{len(cells)} ({len(done)} already finished and skipped, {todo} run)",
+        "groups": f"{len(jobs)} run",
         "failed": len(errors),
         **{f"failed {row.cell}": row.error for row in errors.itertuples()},
         "results": str(run.root / "experiment" / "results.parquet"),
     }
+
+
+def _group_state(cells: list[Cell], done: set[str]) -> str:
+    """What `--dry-run` says of a group: which of its seeds are done and which are to run."""
+    finished = ", ".join(str(cell.seed) for cell in cells if cell.id in done)
+    missing = ", ".join(str(cell.seed) for cell in cells if cell.id not in done)
+    if not missing:
+        return f"done (seeds {finished})"
+    if not finished:
+        return f"to run (seeds {missing})"
+    return f"seeds {finished} done, {missing} to run"
 
 
 def _write_tables(plan: GridPlan, root: Path) -> pd.DataFrame:
@@ -497,13 +569,17 @@ def _write_tables(plan: GridPlan, root: Path) -> pd.DataFrame:
     return results
 
 
-def _finished(job: CellJob) -> bool:
-    stored = stored_if_current(_cell_path(job.root, job.cell), job.key)
+def _finished(root: Path, cell: Cell, key: str) -> bool:
+    stored = stored_if_current(_cell_path(root, cell), key)
     return stored is not None and stored["status"] == "ok"
 
 
-def _store_failure(job: CellJob, error: str) -> None:
-    write_json(_cell_path(job.root, job.cell), {"key": job.key, "status": "failed", "error": error})
+def _store_failure(job: GroupJob, error: str) -> None:
+    """Each of the group's cells that has no result yet is stored failed with the group's error (a
+    seed whose result was stored before the group failed keeps it)."""
+    for cell, key in zip(job.cells, job.keys):
+        if not _finished(job.root, cell, key):
+            write_json(_cell_path(job.root, cell), {"key": key, "status": "failed", "error": error})
 
 
 def _cache_physician(evaluate: EvaluateConfig, run: RunFolder, quiet: bool) -> None:
@@ -541,8 +617,7 @@ def results_table(plan: GridPlan, root: Path) -> tuple[pd.DataFrame, pd.DataFram
     """One row per cell of the grid with a stored result of its current key; the curves' rows."""
     rows, curves = [], []
     for cell in plan.cells:
-        job = plan.cell_job(cell)
-        stored = stored_if_current(_cell_path(root, cell), job.key)
+        stored = stored_if_current(_cell_path(root, cell), plan.cell_key(cell))
         if stored is None:
             continue
         setting = cell.setting or RewardSetting()
@@ -557,8 +632,8 @@ def results_table(plan: GridPlan, root: Path) -> tuple[pd.DataFrame, pd.DataFram
             "algo": cell.algo,
             "reward": cell.reward,
             "seed": cell.seed,
-            "steps": job.train.steps,
-            "policy_form": job.evaluate.policy_form,
+            "steps": plan.train_config([cell]).steps,
+            "policy_form": plan.evaluate.policy_form,
         }
         result = stored.get("result", {})
         rows.append(

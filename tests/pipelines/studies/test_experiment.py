@@ -4,18 +4,24 @@ one-line errors, and (slow) a tiny grid end to end that resumes and reports, loc
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
+import torch
 from typer.testing import CliRunner
 
 from cli.main import app
 from pipelines.run.artifacts import RunFolder
+from pipelines.stages.config import EvaluateConfig, TrainPolicyConfig
+from pipelines.stages.evaluate import run_evaluate
+from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import ExecutionConfig, LocalExecutor, make_executor
 from pipelines.studies.experiment import Block, ExperimentConfig, GridPlan, grid_cells, run_experiment
 from pipelines.studies.paper_report import write_paper_report
@@ -67,7 +73,7 @@ def test_each_setting_fits_only_the_reward_models_its_cells_need(tmp_path):
 def test_a_key_changes_with_what_the_cell_depends_on_and_only_that(tmp_path):
     def keys(config):
         plan = GridPlan(config, tmp_path, 1)
-        return {cell.id: plan.cell_job(cell).key for cell in plan.cells}
+        return {cell.id: plan.cell_key(cell) for cell in plan.cells}
 
     base = keys(_config())
     longer = keys(_config(steps=1000))
@@ -92,7 +98,8 @@ def test_dry_run_lists_every_cell_and_writes_nothing(tmp_path):
     run = RunFolder(tmp_path / "run")
     summary = run_experiment(_config(), run, LocalExecutor(), dry_run=True)
     assert summary["preprocess"] == "to run"
-    assert summary["d3qn-ec-hand-s0"] == "to run"
+    assert summary["d3qn-ec-hand"] == "to run (seeds 0, 1)"
+    assert summary["terminal-n3-eta0.3-0.7/d3qn-ec-preference"] == "to run (seeds 0, 1)"
     assert summary["cells"] == "6 (0 done, 6 to run)"
     assert "reward setting terminal-n3-eta0.3-0.7" in summary
     assert not run.root.exists()
@@ -100,6 +107,37 @@ def test_dry_run_lists_every_cell_and_writes_nothing(tmp_path):
     assert only["cells"] == "1 (0 done, 1 to run)"
     with pytest.raises(UserInputError, match="--only"):
         run_experiment(_config(), run, LocalExecutor(), only="*-s7", dry_run=True)
+
+
+def test_a_group_is_one_job_of_its_seeds_for_a_gradient_learner_and_one_per_seed_otherwise(tmp_path):
+    config = _config(
+        seeds=[0, 1, 2], blocks=[Block(name="figure3", algos=["d3qn-ec", "tabular-q"], rewards=["hand"])]
+    )
+    plan = GridPlan(config, tmp_path, 1)
+    jobs = plan.group_jobs(plan.cells)
+    assert [(job.train.algo, job.train.seeds) for job in jobs] == [
+        ("d3qn-ec", [0, 1, 2]),
+        ("tabular-q", [0]),
+        ("tabular-q", [1]),
+        ("tabular-q", [2]),
+    ]
+    assert [cell.id for cell in jobs[0].cells] == ["d3qn-ec-hand-s0", "d3qn-ec-hand-s1", "d3qn-ec-hand-s2"]
+    assert jobs[0].keys == [plan.cell_key(cell) for cell in jobs[0].cells]
+    assert jobs[0].report_name == "d3qn-ec-hand-s0-1-2"
+    assert not jobs[0].evaluate.pool_seeds  # a report row per seed
+
+
+def test_a_group_with_finished_seeds_runs_only_its_missing_ones(tmp_path):
+    config = _config(seeds=[0, 1, 2], blocks=[Block(name="figure3", algos=["d3qn-ec"], rewards=["hand"])])
+    run = RunFolder(tmp_path / "run")
+    plan = GridPlan(config, run.root, 1)
+    for cell in plan.cells[:2]:  # seeds 0 and 1 stored, as a group killed before seed 2's result
+        path = run.root / "experiment" / "cells" / f"{cell.id}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps({"key": plan.cell_key(cell), "status": "ok", "result": {}}))
+    summary = run_experiment(config, run, LocalExecutor(), dry_run=True)
+    assert summary["d3qn-ec-hand"] == "seeds 0, 1 done, 2 to run"
+    assert summary["cells"] == "3 (2 done, 1 to run)"
 
 
 def test_without_ray_the_ray_executor_says_how_to_install_it(monkeypatch, tmp_path):
@@ -125,8 +163,7 @@ def test_experiment_file_is_short_for_experiment_run_file(tmp_path):
         assert result.exit_code == 0, result.output
         assert result.output.splitlines() == [
             "preprocess: to run",
-            "bc-hand-s0: to run",
-            "bc-hand-s1: to run",
+            "bc-hand: to run (seeds 0, 1)",
             "cells: 2 (0 done, 2 to run)",
         ]
 
@@ -209,15 +246,108 @@ def test_a_tiny_grid_runs_resumes_after_a_lost_cell_and_reports(tmp_path):
     }
 
 
+GROUP = {
+    **TINY,
+    "seeds": [0, 1, 2],
+    "evaluate": {**TINY["evaluate"], "fqe_refits": 2},  # the refits' fits too
+    "blocks": [Block(name="figure3", algos=["d3qn-ec"], rewards=["hand"])],
+}
+# a seed's numbers in its group's report against its report alone: FQE may fit the group's
+# policies in one stacked network, whose float32 sums differ from a fit alone in the last digits
+ALONE_RTOL, ALONE_ATOL = 1e-4, 1e-5
+
+
+@pytest.fixture(scope="module")
+def group_run(tmp_path_factory) -> RunFolder:
+    """A grid of one group: d3qn-ec on the hand reward, seeds 0, 1, 2."""
+    run = RunFolder(tmp_path_factory.mktemp("group") / "run")
+    summary = run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), quiet=True)
+    assert summary["failed"] == 0, summary
+    assert summary["groups"] == "1 run"
+    return run
+
+
+@pytest.mark.slow
+def test_a_group_trains_as_train_policy_of_its_seeds_and_evaluates_each_seed_as_alone(group_run, tmp_path):
+    # a copy without the run's caches: FQE and the physician are fitted again for each seed alone
+    run = RunFolder(tmp_path / "alone")
+    shutil.copytree(group_run.root, run.root, symlinks=True, ignore=shutil.ignore_patterns(".cache"))
+    torch.set_num_threads(1)  # as in the pool's workers
+    run_train_policy(
+        TrainPolicyConfig(
+            algo="d3qn-ec",
+            reward="hand",
+            seeds=[0, 1, 2],
+            steps=GROUP["steps"],
+            device="cpu",
+            algo_config=GROUP["algo_configs"]["d3qn-ec"],
+            name="reference",
+        ),
+        run,
+        quiet=True,
+    )
+    results = pd.read_parquet(group_run.root / "experiment" / "results.parquet").set_index("seed")
+    assert sorted(results.index) == [0, 1, 2] and (results["status"] == "ok").all()
+    for seed in (0, 1, 2):
+        grouped = torch.load(run.policies / f"d3qn-ec-hand-s{seed}" / "weights.pt", weights_only=True)
+        reference = torch.load(run.policies / f"reference-s{seed}" / "weights.pt", weights_only=True)
+        assert grouped.keys() == reference.keys()
+        assert all(torch.equal(grouped[name], reference[name]) for name in grouped), seed
+
+        evaluate = EvaluateConfig(
+            **GROUP["evaluate"], device="cpu", policies=[f"d3qn-ec-hand-s{seed}"], name=f"alone-s{seed}"
+        )
+        run_evaluate(evaluate, run, quiet=True)
+        physician, alone = json.loads((run.eval / f"alone-s{seed}" / "report.json").read_text())["rows"]
+        wdr = alone["estimators"]["wdr"]
+        expected = {
+            "wdr": wdr["value"],
+            "wdr_low": wdr["interval"][0],
+            "wdr_high": wdr["interval"][1],
+            "ess": wdr["ess"],
+            "estimated_mortality": alone["estimated_mortality"],
+            "paper_wdr": alone["paper_wdr"],
+            "physician_wdr": physician["value"],
+        }
+        found = results.loc[seed, list(expected)].to_numpy(dtype=float)
+        np.testing.assert_allclose(found, list(expected.values()), rtol=ALONE_RTOL, atol=ALONE_ATOL)
+        # the closed loop: the same patients and draws, so the same deaths
+        assert results.loc[seed, "true_mortality"] == alone["true_mortality"]
+        steps = pd.read_parquet(run.eval / f"alone-s{seed}" / "steps.parquet")
+        assert results.loc[seed, "greedy_action_counts"].tolist() == (
+            np.bincount(steps["greedy_action"], minlength=25).tolist()
+        )
+
+
+@pytest.mark.slow
+def test_a_killed_group_trains_and_evaluates_only_its_missing_seed(group_run, tmp_path):
+    run = RunFolder(tmp_path / "run")
+    shutil.copytree(group_run.root, run.root, symlinks=True)
+    cells = run.root / "experiment" / "cells"
+    # as if the group's worker had been killed after storing seeds 0 and 2
+    (cells / "d3qn-ec-hand-s1.json").unlink()
+    weights = {seed: run.policies / f"d3qn-ec-hand-s{seed}" / "weights.pt" for seed in (0, 1, 2)}
+    before = {seed: path.stat().st_mtime_ns for seed, path in weights.items()}
+    summary = run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), quiet=True)
+    assert summary["cells"] == "3 (2 already finished and skipped, 1 run)"
+    assert summary["groups"] == "1 run" and summary["failed"] == 0
+    after = {seed: path.stat().st_mtime_ns for seed, path in weights.items()}
+    assert (after[0], after[2]) == (before[0], before[2]) and after[1] != before[1]
+    evaluated = json.loads((run.eval / "d3qn-ec-hand-s1" / "report.json").read_text())["rows"]
+    assert [row["folders"] for row in evaluated[1:]] == [[str(run.policies / "d3qn-ec-hand-s1")]]
+    results = pd.read_parquet(run.root / "experiment" / "results.parquet")
+    assert sorted(results["seed"]) == [0, 1, 2] and (results["status"] == "ok").all()
+
+
 def _kill_first_cell(killed: list[int], stop: threading.Event) -> None:
-    """SIGKILL the first Ray worker seen running a cell (its process title is `ray::run_cell`)."""
+    """SIGKILL the first Ray worker seen running a group (its process title is `ray::run_group`)."""
     while not stop.is_set() and not killed:
         for pid in filter(str.isdigit, os.listdir("/proc")):
             try:
                 title = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]
             except OSError:
                 continue
-            if title.startswith(b"ray::run_cell"):
+            if title.startswith(b"ray::run_group"):
                 os.kill(int(pid), signal.SIGKILL)
                 killed.append(int(pid))
                 return
