@@ -4,6 +4,8 @@ Q-hat of a (policy, form) is a property of the policy, the form and the data, no
 each fit's terms on the test split (Q-hat of the logged action and V-hat, per row) are kept in
 `DIR/eval/.cache/fqe-<slot>-<key>.npz` (pipelines/run/run_cache.py), fit 0 on the whole training split
 and fits 1..R on resamples of its stays (`sepsis_rl.evaluation.off_policy.fqe_model_terms`). The
+fits one call asks for that the cache lacks, of every policy asked, are fitted together as the
+members of one stacked network; a cached fit is read, never refitted. The
 key hashes the policy's files (or a reference policy's name), the form, the train and test tables,
 the transform, the reward column, the physician model where the form reads it (the mixture), the
 FQE settings, the seed, the device kind and torch's thread count (a fit's sums depend on both);
@@ -15,10 +17,10 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -26,21 +28,33 @@ import torch
 from pipelines.run.artifacts import RunFolder, file_sha256
 from pipelines.run.behaviour_cache import RunPhysician
 from pipelines.run.progress import progress_bar
-from pipelines.run.run_cache import cache_key, cached_arrays
+from pipelines.run.run_cache import cache_key, read_cached, write_cached
 from sepsis_rl.data.views import LoggedSteps
 from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.estimators import GAMMA
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.off_policy import ModelTerms, fqe_model_terms
+from sepsis_rl.evaluation.off_policy import FQEFit, ModelTerms, fqe_model_terms
 from sepsis_rl.policy.base import Policy
 
-CACHE_FORMAT = 1  # bump when what the cache holds changes meaning
+CACHE_FORMAT = 2  # bump when what the cache holds changes meaning (2: the stacked network's initialisation)
 
 
 def folder_identity(folder: Path) -> dict[str, str]:
     """What a saved policy's fits depend on: the hashes of its files (not where the folder lies)."""
     paths = [folder / name for name in ("config.json", "weights.pt")]
     return {path.name: file_sha256(path) if path.is_file() else "absent" for path in paths}
+
+
+@dataclass(frozen=True)
+class FQERequest:
+    """The fits asked of one policy in one form: `fits` 0 (all training stays) and r >= 1 (refit r);
+    `label` names the policy in the cache's file names, `identity` is what its fits depend on."""
+
+    label: str
+    identity: dict[str, str]
+    policy: Policy
+    form: PolicyForm
+    fits: range
 
 
 @dataclass
@@ -56,53 +70,62 @@ class RunFQE:
     seed: int
     device: str
     quiet: bool = True
-    planned_fits: int | None = None  # the fits asked of this object in all: progress says "FQE fit k of N"
-    fits_asked: int = field(default=0, init=False)
 
-    def model_terms(
-        self, label: str, identity: dict[str, str], policy: Policy, form: PolicyForm, fits: range
-    ) -> list[ModelTerms]:
-        """The terms of each fit in `fits` (0: all training stays; r >= 1: refit r) of `policy` in
-        `form`; `label` names the policy in the cache's file names and the progress bar."""
-        probabilities: dict[str, np.ndarray] = {}  # pi_e of each split, computed once and only on a miss
-
-        def pi_e(split: str, steps: LoggedSteps) -> np.ndarray:
-            if split not in probabilities:
-                behaviour = self.physician.probabilities(split, steps) if form.needs_behaviour else None
-                probabilities[split] = form.probabilities(policy, steps.states, behaviour)
-            return probabilities[split]
-
-        settings = self._settings(identity, form)
-        found = []
-        for fit in fits:
-            self.fits_asked += 1  # a cached fit counts too: k says how far through the N the work is
-            counted = f"FQE fit {self.fits_asked} of {self.planned_fits}:" if self.planned_fits else "FQE"
-
-            def compute(fit: int = fit, counted: str = counted) -> dict[str, np.ndarray]:
-                title = f"{counted} {label} ({form.describe()}, " + (
-                    "all train)" if fit == 0 else f"refit {fit})"
+    def model_terms(self, requests: Sequence[FQERequest]) -> list[list[ModelTerms]]:
+        """The terms of every fit of every request, in the requests' order: read from the cache, and
+        those it lacks fitted in one stacked network (one progress bar, its title saying how many
+        members are fitted and how many came from the cache)."""
+        found: list[list[ModelTerms | None]] = [[None] * len(request.fits) for request in requests]
+        missing: list[tuple[int, int, str, str]] = []  # (request, position in its fits, slot, key)
+        for index, request in enumerate(requests):
+            settings = self._settings(request.identity, request.form)
+            for position, fit in enumerate(request.fits):
+                slot = "fqe-" + _digest(
+                    {"policy": request.label, "form": request.form.describe(), "fit": fit}
                 )
-                with progress_bar(title, total=self.config.n_iterations, quiet=self.quiet) as progress:
-                    terms = fqe_model_terms(
-                        self.train,
-                        self.test,
-                        pi_e("train", self.train),
-                        pi_e("test", self.test),
-                        self.config,
-                        self.seed,
-                        self.device,
-                        fit,
-                        progress,
-                    )
-                return {"q_hat": terms.q_hat, "v_hat": terms.v_hat}
-
-            slot = "fqe-" + _digest({"policy": label, "form": form.describe(), "fit": fit})
-            key = cache_key(
-                [f"format {CACHE_FORMAT}", json.dumps({**settings, "fit": fit}, sort_keys=True)], []
-            )
-            arrays = cached_arrays(self.run, slot, key, compute)
-            found.append(ModelTerms(arrays["q_hat"], arrays["v_hat"]))
+                key = cache_key(
+                    [f"format {CACHE_FORMAT}", json.dumps({**settings, "fit": fit}, sort_keys=True)], []
+                )
+                arrays = read_cached(self.run, slot, key)
+                if arrays is None:
+                    missing.append((index, position, slot, key))
+                else:
+                    found[index][position] = ModelTerms(arrays["q_hat"], arrays["v_hat"])
+        if missing:
+            stacked = sorted({index for index, *_ in missing})  # the requests with a fit to make
+            fits = [
+                FQEFit(stacked.index(index), requests[index].fits[position])
+                for index, position, *_ in missing
+            ]
+            fitted = self._fit([requests[index] for index in stacked], fits, sum(map(len, found)))
+            for (index, position, slot, key), terms in zip(missing, fitted):
+                write_cached(self.run, slot, key, {"q_hat": terms.q_hat, "v_hat": terms.v_hat})
+                found[index][position] = terms
         return found
+
+    def _fit(self, policies: list[FQERequest], fits: list[FQEFit], total: int) -> list[ModelTerms]:
+        """`fits` (of `policies`, by index) as the members of one stacked network, out of `total`
+        fits asked."""
+        pi_e: dict[str, list[np.ndarray]] = {"train": [], "test": []}
+        for request in policies:
+            for split, steps in (("train", self.train), ("test", self.test)):
+                behaviour = (
+                    self.physician.probabilities(split, steps) if request.form.needs_behaviour else None
+                )
+                pi_e[split].append(request.form.probabilities(request.policy, steps.states, behaviour))
+        title = f"FQE: {len(fits)} of {total} fits in one stacked network ({total - len(fits)} cached)"
+        with progress_bar(title, total=self.config.n_iterations, quiet=self.quiet) as progress:
+            return fqe_model_terms(
+                self.train,
+                self.test,
+                pi_e["train"],
+                pi_e["test"],
+                fits,
+                self.config,
+                self.seed,
+                self.device,
+                progress,
+            )
 
     def _settings(self, identity: dict[str, str], form: PolicyForm) -> dict[str, Any]:
         """What every fit of `identity` in `form` depends on, besides the fit's index."""

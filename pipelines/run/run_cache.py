@@ -30,13 +30,30 @@ def cached_arrays(
     run: RunFolder, slot: str, key: str, compute: Callable[[], dict[str, np.ndarray]]
 ) -> dict[str, np.ndarray]:
     """The arrays of `slot` under `key`: read from the cache, or computed, written and returned."""
-    path = run.eval / ".cache" / f"{slot}-{key}.npz"
-    if path.is_file():
-        with np.load(path) as stored:
-            return {name: stored[name] for name in stored.files}
-    arrays = compute()
+    arrays = read_cached(run, slot, key)
+    if arrays is None:
+        arrays = compute()
+        write_cached(run, slot, key, arrays)
+    return arrays
+
+
+def read_cached(run: RunFolder, slot: str, key: str) -> dict[str, np.ndarray] | None:
+    """The arrays of `slot` under `key`, or None where they are not cached."""
+    path = _cached_path(run, slot, key)
+    if not path.is_file():
+        return None
+    with np.load(path) as stored:
+        return {name: stored[name] for name in stored.files}
+
+
+def write_cached(run: RunFolder, slot: str, key: str, arrays: dict[str, np.ndarray]) -> None:
+    """Keep `arrays` as `slot` under `key`, removing the slot's files under older keys."""
+    path = _cached_path(run, slot, key)
     for stale in path.parent.glob(f"{slot}-*.npz"):
         stale.unlink()
     with atomic_path(path) as temporary, open(temporary, "wb") as handle:
         np.savez_compressed(handle, **arrays)
-    return arrays
+
+
+def _cached_path(run: RunFolder, slot: str, key: str) -> Path:
+    return run.eval / ".cache" / f"{slot}-{key}.npz"

@@ -38,7 +38,7 @@ from pipelines.run.artifacts import (
     write_text,
 )
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
-from pipelines.run.fqe_cache import RunFQE, folder_identity
+from pipelines.run.fqe_cache import FQERequest, RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
 from pipelines.run.provenance import require_policy_of_run
 from pipelines.stages.config import EvaluateConfig
@@ -61,7 +61,7 @@ from sepsis_rl.evaluation.estimators import (
     observed_value,
 )
 from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
-from sepsis_rl.evaluation.off_policy import EvaluationInput, PolicyEvaluation, evaluate_policy
+from sepsis_rl.evaluation.off_policy import EvaluationInput, ModelTerms, PolicyEvaluation, evaluate_policy
 from sepsis_rl.evaluation.paper_protocol import paper_behaviour, paper_wdr
 from sepsis_rl.evaluation.plots import (
     action_bar_chart,
@@ -259,13 +259,23 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         config.seed,
         device,
         quiet,
-        planned_fits=len(folders) * (1 + config.refits) if config.wdr and config.q_model == "fqe" else 0,
+    )
+    # every policy's fit and refits from the cache, those missing fitted as one stacked network
+    fits = (
+        fqe.model_terms(
+            [
+                FQERequest(folder.name, folder_identity(folder), policy, form, range(1 + config.refits))
+                for folder, policy in policies.items()
+            ]
+        )
+        if config.wdr and config.q_model == "fqe"
+        else [[None]] * len(policies)
     )
     evaluations = {
         folder: _evaluate_folder(
-            folder, policy, config, train, test, pi_b, fqe, pi_b_all if form.needs_behaviour else None
+            folder, policy, config, train, test, pi_b, policy_fits, pi_b_all if form.needs_behaviour else None
         )
-        for folder, policy in policies.items()
+        for (folder, policy), policy_fits in zip(policies.items(), fits)
     }
     paper = (
         paper_protocol(run, policies, physician, train, test, state_columns, device)
@@ -702,18 +712,14 @@ def _evaluate_folder(
     train: LoggedSteps,
     test: LoggedSteps,
     pi_b: np.ndarray,
-    fqe: RunFQE,
+    fits: list[ModelTerms | None],
     behaviour_test: np.ndarray | None,
 ) -> PolicyEvaluation:
-    """One policy folder in the configured form; FQE's fits (and refits) from the run's cache."""
+    """One policy folder in the configured form; `fits`: FQE's terms of its fit and refits ([None]
+    unless the Q-model is FQE)."""
     if config.wdr and config.q_model == "own" and policy.q_values(test.states[:1]) is None:
         raise UserInputError(f"--q-model own: {folder} has no Q-function; use --q-model fqe")
     q_model = config.q_model if config.wdr else "none"
-    fits = (
-        fqe.model_terms(folder.name, folder_identity(folder), policy, config.form, range(1 + config.refits))
-        if q_model == "fqe"
-        else [None]
-    )
     return evaluate_policy(
         EvaluationInput(
             policy,

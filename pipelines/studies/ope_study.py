@@ -48,7 +48,7 @@ from pipelines.run.artifacts import (
     write_text,
 )
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
-from pipelines.run.fqe_cache import RunFQE, folder_identity
+from pipelines.run.fqe_cache import FQERequest, RunFQE, folder_identity
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
@@ -358,7 +358,9 @@ def member_result(
             form=form,
             q_model="fqe",
             behaviour_test=context.behaviour_test,
-            model=context.fqe.model_terms(member.name, member.fqe_identity(), policy, form, range(1))[0],
+            model=context.fqe.model_terms(
+                [FQERequest(member.name, member.fqe_identity(), policy, form, range(1))]
+            )[0][0],
         )
     )
     # the paper deploys the greedy policy and reports this number for it; policies without Q are left out
@@ -414,9 +416,8 @@ def refit_result(
     policy, form = member_policy(member, context), setting.form
     pi_e = form.probabilities(policy, context.test.states, context.behaviour_test)
     pi_e = pi_e[np.arange(len(context.test.actions)), context.test.actions]
-    fits = context.fqe.model_terms(
-        member.name, member.fqe_identity(), policy, form, range(1, setting.fqe_refits + 1)
-    )
+    request = FQERequest(member.name, member.fqe_identity(), policy, form, range(1, setting.fqe_refits + 1))
+    fits = context.fqe.model_terms([request])[0]
     terms = [logged_terms(context.test, pi_e, context.pi_b, fit) for fit in fits]
     result = {label: [float(ESTIMATORS[name](term)[0]) for term in terms] for label, name in REFITTED.items()}
     write_json(path, finite_or_none({"key": key, "settings": settings, "result": result}))

@@ -21,7 +21,7 @@ from sepsis_rl.data.views import LoggedSteps
 from sepsis_rl.evaluation.config import FQEConfig
 from sepsis_rl.evaluation.estimators import OffPolicyTerms
 from sepsis_rl.evaluation.forms import PolicyForm
-from sepsis_rl.evaluation.fqe import FittedQEvaluation, resampled_rows
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEMember, resampled_rows
 from sepsis_rl.policy.base import Policy
 
 QModel = Literal["fqe", "own", "none"]
@@ -54,35 +54,46 @@ class PolicyEvaluation:
     refit_terms: tuple[OffPolicyTerms, ...] = ()
 
 
+@dataclass(frozen=True)
+class FQEFit:
+    """One FQE fit asked of `fqe_model_terms`: of policy `policy` (an index into its pi_e lists),
+    fit 0 on the whole training split or refit r >= 1 on bootstrap resample r of its stays."""
+
+    policy: int
+    refit: int = 0
+
+
 def fqe_model_terms(
     train: LoggedSteps,
     test: LoggedSteps,
-    pi_e_train: np.ndarray,
-    pi_e_test: np.ndarray,
+    pi_e_train: Sequence[np.ndarray],
+    pi_e_test: Sequence[np.ndarray],
+    fits: Sequence[FQEFit],
     config: FQEConfig | None = None,
     seed: int = 0,
     device: str = "cpu",
-    refit: int = 0,
     progress: Callable[..., None] | None = None,
-) -> ModelTerms:
-    """FQE of pi_e (`pi_e_train`, `pi_e_test`: [rows, n_actions] of each split) read on the test rows.
-    Fit 0 is on the whole training split with `seed`; refit r >= 1 on bootstrap resample r of its
-    stays, initialised with seed + r, so the refits vary both the data and the fit."""
-    rows = (
-        np.arange(len(train.actions))
-        if refit == 0
-        else resampled_rows(train.layout.lengths, np.random.default_rng([seed, refit]))
+) -> list[ModelTerms]:
+    """FQE of each policy's pi_e (`pi_e_train[p]`, `pi_e_test[p]`: [rows, n_actions] of each split)
+    read on the test rows, every fit in `fits` a member of one stacked network. Fit 0 is on the
+    whole training split with `seed`; refit r >= 1 on bootstrap resample r of its stays, initialised
+    with seed + r, so the refits vary both the data and the fit, and a fit's numbers do not depend
+    on which other fits share the stack."""
+    members = [
+        FQEMember(
+            fit.policy,
+            np.arange(len(train.actions))
+            if fit.refit == 0
+            else resampled_rows(train.layout.lengths, np.random.default_rng([seed, fit.refit])),
+            seed + fit.refit,
+        )
+        for fit in fits
+    ]
+    fqe = FittedQEvaluation(config, device=device).fit(
+        train.states, train.actions, train.rewards, train.done, pi_e_train, members, progress
     )
-    fqe = FittedQEvaluation(config, seed=seed + refit, device=device)
-    fqe.fit(
-        train.states[rows],
-        train.actions[rows],
-        train.rewards[rows],
-        train.done[rows],
-        pi_e_train[rows],
-        progress,
-    )
-    return ModelTerms.from_q(fqe.q_values(test.states), pi_e_test, test.actions)
+    q_all = fqe.q_values(test.states)
+    return [ModelTerms.from_q(q, pi_e_test[fit.policy], test.actions) for q, fit in zip(q_all, fits)]
 
 
 @dataclass(frozen=True)
@@ -125,13 +136,14 @@ def evaluate_policy(inputs: EvaluationInput, progress: Callable[..., None] | Non
         model = fqe_model_terms(
             inputs.train,
             test,
-            pi_e_train,
-            pi_e_all,
+            [pi_e_train],
+            [pi_e_all],
+            [FQEFit(0)],
             inputs.fqe_config,
             inputs.seed,
             inputs.device,
-            progress=progress,
-        )
+            progress,
+        )[0]
     pi_e = pi_e_all[np.arange(len(test.actions)), test.actions]
     return PolicyEvaluation(
         pi_e,

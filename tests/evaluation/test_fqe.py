@@ -1,11 +1,11 @@
-"""Fitted Q evaluation recovers a Q-function known by hand."""
+"""Fitted Q evaluation recovers a Q-function known by hand; a fit stacked with others is the fit alone."""
 
 import numpy as np
 import pytest
 import torch
 
 from sepsis_rl.evaluation.config import FQEConfig
-from sepsis_rl.evaluation.fqe import FittedQEvaluation, resampled_rows
+from sepsis_rl.evaluation.fqe import FittedQEvaluation, FQEMember, resampled_rows
 
 
 def two_step_stays(n_stays, seed=0):
@@ -23,13 +23,18 @@ def two_step_stays(n_stays, seed=0):
     return states, actions, rewards, done, always_zero
 
 
+def alone(rows, seed=0):
+    """The members of one fit on `rows` training rows of policy 0."""
+    return [FQEMember(0, np.arange(rows), seed)]
+
+
 def test_fqe_recovers_the_hand_computed_q():
     states, actions, rewards, done, pi_e = two_step_stays(2000)
     config = FQEConfig(n_iterations=4, steps_per_iteration=150, hidden=32, batch_size=256)
-    fqe = FittedQEvaluation(config, gamma=0.9).fit(states, actions, rewards, done, pi_e)
+    fqe = FittedQEvaluation(config, gamma=0.9).fit(states, actions, rewards, done, [pi_e], alone(len(states)))
     probe = np.array([[0.0, 0.0], [0.0, 1.0]], dtype=np.float32)
-    q = fqe.q_values(probe)
-    assert q.shape == (2, 25)
+    q = fqe.q_values(probe)[0]
+    assert fqe.q_values(probe).shape == (1, 2, 25)
     assert q[0].mean() == pytest.approx(0.9, abs=0.1)  # gamma * V(s_1), whatever a_0 was
     assert q[1, 0] == pytest.approx(1.0, abs=0.1)
     assert np.abs(q[1, 1:]).mean() < 0.1
@@ -38,8 +43,12 @@ def test_fqe_recovers_the_hand_computed_q():
 def test_fqe_is_reproducible():
     states, actions, rewards, done, pi_e = two_step_stays(300)
     config = FQEConfig(n_iterations=2, steps_per_iteration=10, hidden=16, batch_size=128)
-    first = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
-    again = FittedQEvaluation(config).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
+    first = (
+        FittedQEvaluation(config).fit(states, actions, rewards, done, [pi_e], alone(600)).q_values(states[:5])
+    )
+    again = (
+        FittedQEvaluation(config).fit(states, actions, rewards, done, [pi_e], alone(600)).q_values(states[:5])
+    )
     assert np.array_equal(first, again)
 
 
@@ -48,10 +57,18 @@ def test_fqe_seeds_its_own_generators_and_leaves_torchs_global_one_alone():
     config = FQEConfig(n_iterations=2, steps_per_iteration=10, hidden=16, batch_size=128)
     torch.manual_seed(1)
     before = torch.get_rng_state()
-    first = FittedQEvaluation(config, seed=3).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
+    first = (
+        FittedQEvaluation(config)
+        .fit(states, actions, rewards, done, [pi_e], alone(600, seed=3))
+        .q_values(states[:5])
+    )
     assert torch.equal(torch.get_rng_state(), before)  # the caller's random stream goes on undisturbed
     torch.manual_seed(2)  # another global state: the same fit, as it reads only its own seed
-    again = FittedQEvaluation(config, seed=3).fit(states, actions, rewards, done, pi_e).q_values(states[:5])
+    again = (
+        FittedQEvaluation(config)
+        .fit(states, actions, rewards, done, [pi_e], alone(600, seed=3))
+        .q_values(states[:5])
+    )
     assert np.array_equal(first, again)
 
 
@@ -71,3 +88,37 @@ def test_resampled_rows_keep_whole_stays_in_step_order():
     drawn = [stay_of_row[resampled_rows(lengths, np.random.default_rng(seed))] for seed in range(2000)]
     rows_per_stay = np.bincount(np.concatenate(drawn), minlength=4) / 2000
     assert rows_per_stay == pytest.approx(lengths, rel=0.1)
+
+
+@pytest.fixture
+def torch_threads():
+    """Sets torch's thread count for one test and restores it after."""
+    before = torch.get_num_threads()
+    yield torch.set_num_threads
+    torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_fit_stacked_with_others_is_the_fit_alone(threads, torch_threads):
+    """Members of other policies, rows and seeds share the network and change no member's fit, to the
+    bit, with one torch thread or two."""
+    torch_threads(threads)
+    states, actions, rewards, done, always_zero = two_step_stays(400)
+    uniform = np.full_like(always_zero, 1 / 25)
+    lengths = np.full(400, 2)
+    members = [
+        FQEMember(0, np.arange(len(states)), 0),
+        FQEMember(1, np.arange(len(states)), 0),  # another policy, the same seed and rows
+        FQEMember(1, resampled_rows(lengths, np.random.default_rng(1)), 1),
+        FQEMember(0, resampled_rows(lengths, np.random.default_rng(2)), 2),
+    ]
+    config = FQEConfig(n_iterations=3, steps_per_iteration=40, hidden=16, batch_size=128)
+    data = (states, actions, rewards, done, [always_zero, uniform])
+    stacked = FittedQEvaluation(config).fit(*data, members).q_values(states)
+    for index, member in enumerate(members):
+        assert np.array_equal(
+            stacked[index], FittedQEvaluation(config).fit(*data, [member]).q_values(states)[0]
+        )
+    # and the members differ from each other: the test would see one member's fit given to another
+    for first, second in ((0, 1), (1, 2), (0, 3)):
+        assert np.abs(stacked[first] - stacked[second]).max() > 1e-3

@@ -17,7 +17,7 @@ from sepsis_rl.evaluation.estimators import (
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.fqe import FittedQEvaluation
-from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy, fqe_model_terms
+from sepsis_rl.evaluation.off_policy import EvaluationInput, FQEFit, evaluate_policy, fqe_model_terms
 
 CLUSTER_ACTIONS = np.array([0, 6, 12, 24])  # the physician's action in each cluster
 
@@ -120,9 +120,13 @@ def test_fqe_refits_vary_the_model_and_given_terms_are_not_refitted(monkeypatch)
     form = PolicyForm("softmax")
     pi_e_train, pi_e_test = (form.probabilities(physician, steps.states) for steps in (train, test))
     config = FQEConfig(n_iterations=9, steps_per_iteration=30, hidden=16, batch_size=128)
-    fits = [fqe_model_terms(train, test, pi_e_train, pi_e_test, config, refit=refit) for refit in range(3)]
+    fits = fqe_model_terms(
+        train, test, [pi_e_train], [pi_e_test], [FQEFit(0, refit) for refit in range(3)], config
+    )
     fitted_here = evaluate_policy(EvaluationInput(physician, train, test, pi_b, form=form, fqe_config=config))
-    assert np.array_equal(fitted_here.v_hat, fits[0].v_hat)  # fit 0 is the FQE evaluate_policy fits
+    assert np.array_equal(
+        fitted_here.v_hat, fits[0].v_hat
+    )  # fit 0 (stacked) is the FQE evaluate_policy fits alone
     assert not np.allclose(fits[1].v_hat, fits[2].v_hat)  # other stays and seeds: another model
 
     def no_fit(*args, **kwargs):

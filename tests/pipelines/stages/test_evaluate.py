@@ -405,9 +405,9 @@ def test_fqe_fits_are_cached_and_refits_widen_the_model_based_intervals(run_fold
     fits = []
     original = FittedQEvaluation.fit
 
-    def counting_fit(self, *args, **kwargs):
-        fits.append(self.seed)
-        return original(self, *args, **kwargs)
+    def counting_fit(self, states, actions, rewards, done, policy_probabilities, members, progress=None):
+        fits.extend(member.seed for member in members)
+        return original(self, states, actions, rewards, done, policy_probabilities, members, progress)
 
     monkeypatch.setattr(FittedQEvaluation, "fit", counting_fit)
     quick = {
@@ -440,6 +440,43 @@ def test_fqe_fits_are_cached_and_refits_widen_the_model_based_intervals(run_fold
     run_evaluate(config, run_folder, quiet=True)
     assert fits == [0, 1, 2]
     assert len(list((run_folder.eval / ".cache").glob("fqe-*.npz"))) == 3
+
+
+@pytest.mark.slow  # four evaluates
+def test_policies_evaluated_together_give_the_numbers_each_gets_alone(run_folder, monkeypatch):
+    stacks = []
+    original = FittedQEvaluation.fit
+
+    def counting_fit(self, states, actions, rewards, done, policy_probabilities, members, progress=None):
+        stacks.append(len(members))
+        return original(self, states, actions, rewards, done, policy_probabilities, members, progress)
+
+    monkeypatch.setattr(FittedQEvaluation, "fit", counting_fit)
+    names = ["linear-terminal-s0", "linear-terminal-s1", "other-hand-s3"]
+
+    def evaluated(policies, name):
+        for cached in (run_folder.eval / ".cache").glob("fqe-*.npz"):
+            cached.unlink()  # every fit made here, none read from the other evaluations
+        run_evaluate(EvaluateConfig(policies=policies, name=name, **SMALL), run_folder, quiet=True)
+        report = json.loads((run_folder.eval / name / "report.json").read_text())
+        steps = pd.read_parquet(run_folder.eval / name / "steps.parquet")
+        return report["rows"][1:], steps
+
+    alone = {name: evaluated([name], name) for name in names}
+    assert stacks == [3, 3, 3]  # each policy alone: its fit and two refits stacked
+    rows, steps = evaluated(names, "together")
+    assert stacks[3:] == [9]  # three policies x (1 + 2 refits) in one stack
+    for name in names:
+        alone_rows, alone_steps = alone[name]
+        columns = ["pi_e", "q_hat", "v_hat", "greedy_action"]
+        together = steps[steps["policy"] == name][columns].reset_index(drop=True)
+        pd.testing.assert_frame_equal(together, alone_steps[columns], check_exact=True)
+        row = next(row for row in rows if any(folder.endswith(name) for folder in row["folders"]))
+        seed = [folder.endswith(name) for folder in row["folders"]].index(True)
+        for estimator, summary in alone_rows[0]["estimators"].items():
+            assert row["estimators"][estimator]["per_seed"][seed] == summary["per_seed"][0]
+    # a row of one folder is the whole row it has alone: intervals on the same resamples, the verdict
+    assert rows[-1] == alone["other-hand-s3"][0][0]
 
 
 def test_one_test_stay_gives_no_verdict(run_folder):
