@@ -9,6 +9,13 @@
              + CE(G(s_i), a_i) + 0.01 mean(logits^2)                    the behaviour model, if constrained
     theta'  <- (1 - tau) theta' + tau theta                              soft target, every step
 
+The parts of Raghu et al.'s recipe that plain double DQN lacks are switches, so that double DQN as
+d3rlpy and CleanRL have it is a few config lines (benchmarks/policy.py trains it beside d3rlpy's):
+`dueling` off (one linear head of Q-values), `batch_norm` off and `activation` relu (the body),
+`replay` uniform (w_i = 1), `target_update_every` N (a hard copy theta' <- theta every N steps in
+place of the soft update), `td_loss` huber, and `reg_lambda`, `clip_target`, `support_threshold` at
+0 / False.
+
 Support (support.py): with `support_threshold` > 0 (default 0.3, BCQ's) an imitation network
 G(a | s) is trained by cross-entropy beside the Q-network (BCQ's generative model, Fujimoto et al.
 2019) and both the target's a* and the greedy policy keep to the actions with
@@ -35,7 +42,7 @@ changes the default of `priority_alpha`, cql that of `cql_alpha`, and d3qn-ec ov
 from __future__ import annotations
 
 import copy
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pydantic
@@ -46,14 +53,16 @@ from torch.nn import functional
 from sepsis_rl.config import Discount
 from sepsis_rl.data.views import Transitions
 from sepsis_rl.policy.networks import DuelingQNetwork, StackedMLP, seed_generators
-from sepsis_rl.policy.replay import PrioritisedReplay
+from sepsis_rl.policy.replay import PrioritisedReplay, UniformReplay
 from sepsis_rl.policy.support import allowed_from_logits
 from sepsis_rl.policy.trainer import GradientConfig, GradientLearner, StepOutput, Tensors
 
 
 class D3QNConfig(GradientConfig):
     gamma: Discount = pydantic.Field(0.99, description="discount factor")
-    tau: float = pydantic.Field(0.001, gt=0, le=1, description="soft target update rate, every step")
+    tau: float = pydantic.Field(
+        0.001, gt=0, le=1, description="soft target update rate, every step (unless target_update_every)"
+    )
     priority_alpha: float = pydantic.Field(0.6, ge=0, description="prioritisation exponent alpha")
     priority_beta: float = pydantic.Field(0.9, ge=0, le=1, description="importance-weight exponent beta")
     priority_eps: float = pydantic.Field(0.01, gt=0, description="added to |TD| so no priority is 0")
@@ -71,6 +80,25 @@ class D3QNConfig(GradientConfig):
         description="keep target and greedy actions to G(a|s) / max G(.|s) >= this (BCQ: 0.3); 0: off",
     )
     cql_alpha: float = pydantic.Field(0.0, ge=0, description="weight of CQL's conservative term; 0: off")
+    dueling: bool = pydantic.Field(
+        True, description="dueling head Q = V + A - mean A (Wang et al. 2016); False: one linear head of Q"
+    )
+    batch_norm: bool = pydantic.Field(True, description="batch norm after each hidden linear layer")
+    activation: Literal["leaky_relu", "relu"] = pydantic.Field(
+        "leaky_relu", description="activation of the hidden layers"
+    )
+    replay: Literal["prioritised", "uniform"] = pydantic.Field(
+        "prioritised",
+        description="prioritised replay (priority_*), or uniform draws with replacement and no weights",
+    )
+    target_update_every: int = pydantic.Field(
+        0,
+        ge=0,
+        description="0: soft target update by tau every step; N: copy the online network every N steps",
+    )
+    td_loss: Literal["squared", "huber"] = pydantic.Field(
+        "squared", description="squared TD error, or Huber's (delta 1: d3rlpy's DQN)"
+    )
 
 
 # Table 5's bound is 20 for rewards of +-15: 4/3 of the largest return. Relabelled rewards (eq. 11 gives
@@ -121,17 +149,24 @@ class D3QN(GradientLearner):
 
     def _build(self, state_dim: int, n_actions: int) -> None:
         config = self.config
-        self.online = DuelingQNetwork(
-            seed_generators(self.seeds), state_dim, n_actions, config.hidden, config.n_hidden
+        body = dict(
+            hidden=config.hidden,
+            n_hidden=config.n_hidden,
+            batch_norm=config.batch_norm,
+            activation=config.activation,
+        )
+        generators = seed_generators(self.seeds)
+        self.online = (
+            DuelingQNetwork(generators, state_dim, n_actions, **body)
+            if config.dueling
+            else StackedMLP(generators, state_dim, out_features=n_actions, **body)
         ).to(self.device)
         self.target = copy.deepcopy(self.online)
         self.imitation = None
         if config.support_threshold > 0:
             # a generator per seed offset from the Q-network's, so the two networks start differently
             generators = seed_generators([seed + 1_000_003 for seed in self.seeds])
-            self.imitation = StackedMLP(generators, state_dim, config.hidden, config.n_hidden, n_actions).to(
-                self.device
-            )
+            self.imitation = StackedMLP(generators, state_dim, out_features=n_actions, **body).to(self.device)
 
     def _policy_modules(self) -> dict[str, nn.Module]:
         return (
@@ -153,8 +188,12 @@ class D3QN(GradientLearner):
             setattr(self, name, getattr(self, name).to(self.device))
         largest_return = float(np.abs(transitions.discounted_returns(config.gamma)).max())
         self.q_bound_ = config.q_max if config.q_max is not None else Q_BOUND_PER_RETURN * largest_return
-        self.replay_ = PrioritisedReplay(
-            len(transitions), self.rngs_, config.priority_alpha, config.priority_beta, config.priority_eps
+        self.replay_ = (
+            PrioritisedReplay(
+                len(transitions), self.rngs_, config.priority_alpha, config.priority_beta, config.priority_eps
+            )
+            if config.replay == "prioritised"
+            else UniformReplay(len(transitions), self.rngs_)
         )
         self.online_parameters_ = list(self.online.parameters())
         self.target_parameters_ = list(self.target.parameters())
@@ -162,13 +201,23 @@ class D3QN(GradientLearner):
             module.train()
 
     def _sampler_state(self) -> dict[str, Any]:
+        if self.config.replay == "uniform":  # its draws are the seeds' RNGs alone
+            return super()._sampler_state()
         state = self.replay_.state_dict()
         return {"priorities": torch.from_numpy(state["priorities"]), "rngs": state["rngs"]}
 
     def _load_sampler_state(self, state: dict[str, Any]) -> None:
-        self.replay_.load_state_dict({"priorities": state["priorities"].cpu().numpy(), "rngs": state["rngs"]})
+        if self.config.replay == "uniform":
+            super()._load_sampler_state(state)
+        else:
+            self.replay_.load_state_dict(
+                {"priorities": state["priorities"].cpu().numpy(), "rngs": state["rngs"]}
+            )
 
     def _sample(self) -> tuple[Tensors, np.ndarray]:
+        if self.config.replay == "uniform":
+            indices = self.replay_.sample(self.config.batch_size)
+            return {"index": torch.from_numpy(indices).to(self.device)}, indices
         indices, weights = self.replay_.sample(self.config.batch_size)
         return {
             "index": torch.from_numpy(indices).to(self.device),
@@ -177,7 +226,7 @@ class D3QN(GradientLearner):
 
     def _loss(self, batch: Tensors) -> StepOutput:
         config = self.config
-        index, weights = batch["index"], batch["weights"]
+        index = batch["index"]
         n_seeds, size = index.shape
         rows = index.view(-1)
         pairs = self.state_pairs_.index_select(0, rows).view(
@@ -209,9 +258,16 @@ class D3QN(GradientLearner):
             )
         q_taken = q.gather(-1, actions[..., None]).squeeze(-1)
         td_error = y - q_taken
-        loss = (weights * td_error.pow(2)).mean(dim=1) + config.reg_lambda * q_bound_penalty(
-            q_taken, self.q_bound_
+        td_loss = (
+            td_error.pow(2)
+            if config.td_loss == "squared"
+            else functional.huber_loss(q_taken, y, reduction="none", delta=1.0)
         )
+        if "weights" in batch:
+            td_loss = batch["weights"] * td_loss
+        loss = td_loss.mean(dim=1)
+        if config.reg_lambda > 0:
+            loss = loss + config.reg_lambda * q_bound_penalty(q_taken, self.q_bound_)
         if self.imitation is not None:
             loss = loss + imitation_loss(behaviour_logits, actions)
         if config.cql_alpha > 0:
@@ -219,14 +275,21 @@ class D3QN(GradientLearner):
         extra = self._extra_loss(q, q_taken, states, actions, index)
         if extra is not None:
             loss = loss + extra
-        return loss, {"mean_q": q_taken.detach().mean(dim=1)}, {"td_error": td_error.detach()}
+        feedback = {"td_error": td_error.detach()} if config.replay == "prioritised" else {}
+        return loss, {"mean_q": q_taken.detach().mean(dim=1)}, feedback
 
-    def _after_descent(self) -> None:
-        for target, online in zip(self.target_parameters_, self.online_parameters_):
-            target.lerp_(online, self.config.tau)
+    def _after_descent(self, steps_done: int) -> None:
+        every = self.config.target_update_every
+        if every == 0:
+            for target, online in zip(self.target_parameters_, self.online_parameters_):
+                target.lerp_(online, self.config.tau)
+        elif steps_done % every == 0:
+            for target, online in zip(self.target_parameters_, self.online_parameters_):
+                target.copy_(online)
 
     def _after_step(self, indices: np.ndarray, feedback: Tensors) -> None:
-        self.replay_.update(indices, feedback["td_error"].cpu().numpy())
+        if self.config.replay == "prioritised":
+            self.replay_.update(indices, feedback["td_error"].cpu().numpy())
 
     def _extra_loss(
         self,

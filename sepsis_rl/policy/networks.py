@@ -60,8 +60,12 @@ class StackedBatchNorm(nn.Module):
         return normalised.view(batch, n_stacks, features).transpose(0, 1)
 
 
+ACTIVATIONS = {"leaky_relu": functional.leaky_relu, "relu": functional.relu}
+
+
 class StackedMLP(nn.Module):
-    """Hidden layers of Linear -> BatchNorm -> LeakyReLU, then a linear head of `out_features`."""
+    """Hidden layers of Linear -> BatchNorm (unless `batch_norm` is False) -> activation, then a
+    linear head of `out_features`."""
 
     def __init__(
         self,
@@ -70,25 +74,33 @@ class StackedMLP(nn.Module):
         hidden: int,
         n_hidden: int,
         out_features: int,
+        batch_norm: bool = True,
+        activation: str = "leaky_relu",
     ):
         super().__init__()
         self.linears = nn.ModuleList(
             StackedLinear(generators, in_features if index == 0 else hidden, hidden)
             for index in range(n_hidden)
         )
-        self.norms = nn.ModuleList(StackedBatchNorm(len(generators), hidden) for _ in range(n_hidden))
+        self.norms = nn.ModuleList(
+            StackedBatchNorm(len(generators), hidden) for _ in range(n_hidden if batch_norm else 0)
+        )
+        self.activation = ACTIVATIONS[activation]
         self.head = StackedLinear(generators, hidden, out_features)
 
     def forward(self, states: torch.Tensor) -> torch.Tensor:
         # .forward, not __call__: the hook machinery costs more than these small layers
         hidden = states
-        for linear, norm in zip(self.linears, self.norms):
-            hidden = functional.leaky_relu(norm.forward(linear.forward(hidden)))
+        for index, linear in enumerate(self.linears):
+            hidden = linear.forward(hidden)
+            if self.norms:
+                hidden = self.norms[index].forward(hidden)
+            hidden = self.activation(hidden)
         return self.head.forward(hidden)
 
 
 class DuelingQNetwork(nn.Module):
-    """Q(s, a) = V(s) + A(s, a) - mean_a' A(s, a') (Wang et al. 2016) on a shared batch-norm body.
+    """Q(s, a) = V(s) + A(s, a) - mean_a' A(s, a') (Wang et al. 2016) on a shared body (StackedMLP).
 
     The aggregation is linear in the streams [V, A], so it is applied as one fixed matrix
     (`dueling_q` of the identity): the same function and gradient, one op instead of five.
@@ -101,9 +113,13 @@ class DuelingQNetwork(nn.Module):
         n_actions: int,
         hidden: int = 128,
         n_hidden: int = 2,
+        batch_norm: bool = True,
+        activation: str = "leaky_relu",
     ):
         super().__init__()
-        self.streams = StackedMLP(generators, state_dim, hidden, n_hidden, 1 + n_actions)
+        self.streams = StackedMLP(
+            generators, state_dim, hidden, n_hidden, 1 + n_actions, batch_norm, activation
+        )
         basis = torch.eye(1 + n_actions)
         self.register_buffer("aggregation", dueling_q(basis[:, :1], basis[:, 1:]), persistent=False)
 

@@ -1,6 +1,6 @@
-"""The one prioritised replay buffer over the transitions of `sepsis_rl.data.views`.
+"""The replay buffers over the transitions of `sepsis_rl.data.views`: prioritised, and uniform.
 
-It is a sum-tree (Schaul et al. 2016) held in numpy and vectorised over stacked
+The prioritised one is a sum-tree (Schaul et al. 2016) held in numpy and vectorised over stacked
 seeds and over the batch: sampling descends the tree one level at a time for all S x B draws at
 once, so a batch costs ~log2(N) numpy calls, not B Python calls. Table 5 fixes alpha 0.6,
 beta 0.9 (not annealed) and eps 0.01.
@@ -105,3 +105,15 @@ class PrioritisedReplay:
         self._build(np.array(state["priorities"], dtype=np.float64))
         for rng, rng_state in zip(self.rngs, state["rngs"]):
             rng.bit_generator.state = rng_state
+
+
+class UniformReplay:
+    """Uniform draws with replacement from a fixed offline data set, B per stacked seed (DQN's,
+    d3rlpy's): no priorities to keep and no importance weights."""
+
+    def __init__(self, size: int, rngs: list[np.random.Generator]):
+        self.size, self.rngs = size, rngs
+
+    def sample(self, batch_size: int) -> np.ndarray:
+        """Indices [S, B]."""
+        return np.stack([rng.integers(0, self.size, batch_size) for rng in self.rngs])

@@ -3,7 +3,7 @@
 A `GradientLearner` is a `NetworkPolicy` (network_policy.py: the trained networks, prediction,
 weights) that knows its loss. It supplies `_build` (networks), `_start` (data and sampler on the
 device), `_sample` (a batch), `_loss` (loss and metrics per seed, pure torch), and optionally
-`_after_descent` (torch updates after each Adam step, e.g. the soft target update) and
+`_after_descent` (torch updates after each Adam step, e.g. the target network's update) and
 `_after_step` (host-side updates, e.g. new replay priorities). `fit` hands it to a `Trainer`,
 which owns what is the same for all of them: the optimiser, the step counter, the training curve,
 checkpoints and resuming, and the choice of the compiled or the eager gradient (compiled_step.py).
@@ -88,8 +88,9 @@ class GradientLearner(NetworkPolicy):
         Pure torch on the modules, no host reads: it runs inside the compiled graph."""
         raise NotImplementedError
 
-    def _after_descent(self) -> None:
-        """Torch updates after each Adam step, without gradients (d3qn: the soft target update)."""
+    def _after_descent(self, steps_done: int) -> None:
+        """Torch updates after each Adam step, without gradients (d3qn: the target network's update);
+        `steps_done` counts the Adam steps of the fit, this one included, across a resume."""
 
     def _after_step(self, draw: Any, feedback: Tensors) -> None:
         """Host-side updates after each step (d3qn: the replay priorities from the TD errors)."""
@@ -122,6 +123,7 @@ class Trainer:
         learner.curve_, self.window = [], {}
         self.gradients: Gradients | None = None  # chosen by the first step
         self.compiled = False
+        self.steps_done = 0
 
     def step(self, batch: Tensors) -> StepOutput:
         """One gradient step: the gradient of the summed loss, one Adam step, `_after_descent`."""
@@ -129,8 +131,9 @@ class Trainer:
         for parameter, gradient in zip(self.parameters, gradients):
             parameter.grad = gradient
         self.optimiser.step()
+        self.steps_done += 1
         with torch.no_grad():
-            self.learner._after_descent()
+            self.learner._after_descent(self.steps_done)
         return outputs
 
     def _gradients(self, batch: Tensors) -> tuple[list[torch.Tensor], StepOutput]:
@@ -232,4 +235,5 @@ class Trainer:
         learner._load_sampler_state(state["sampler"])
         learner.curve_ = list(state["curve"])
         self.window = {name: value.to(learner.device) for name, value in state["window"].items()}
-        return int(state["step"])
+        self.steps_done = int(state["step"])
+        return self.steps_done

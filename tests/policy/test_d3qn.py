@@ -45,6 +45,32 @@ def test_resume_ends_with_the_weights_of_an_uninterrupted_run(chain_transitions)
     assert uninterrupted.curve_ == resumed.curve_
 
 
+def test_resume_with_uniform_replay_and_hard_target_copies_matches_an_uninterrupted_run(chain_transitions):
+    """The copy every 30 steps counts the steps before the checkpoint too (at 60 and 90 here)."""
+    config = D3QNConfig(steps=100, checkpoint_every=40, replay="uniform", target_update_every=30, **FAST)
+    checkpoints = []
+    uninterrupted = D3QN(config, seeds=[0]).fit(chain_transitions, 4, on_checkpoint=checkpoints.append)
+    resumed = D3QN(config, seeds=[0]).fit(chain_transitions, 4, resume_from=checkpoints[0])
+    for name, tensor in uninterrupted.weights().items():
+        assert torch.equal(tensor, resumed.weights()[name]), name
+    target, online = uninterrupted.target.state_dict(), uninterrupted.online.state_dict()
+    assert not any(torch.equal(target[name], online[name]) for name in target)  # 10 steps since the copy
+    for name, tensor in uninterrupted.target.state_dict().items():
+        assert torch.equal(tensor, resumed.target.state_dict()[name]), name
+
+
+def test_huber_td_loss_grows_linearly_with_large_td_errors(chain_transitions):
+    """d3rlpy's DQN loss, |d| - 0.5 beyond |d| = 1: the first step's TD errors are ~0 or ~15, where the
+    squared loss is ~15 times Huber's."""
+    losses = {
+        td_loss: D3QN(D3QNConfig(steps=1, log_every=1, td_loss=td_loss, reg_lambda=0.0), seeds=[0])
+        .fit(chain_transitions, 4)
+        .curve_[0]["loss"]
+        for td_loss in ("squared", "huber")
+    }
+    assert 2 < losses["squared"] / losses["huber"] < 30
+
+
 def test_stacked_seeds_split_into_policies_that_save_and_load(chain_transitions, tmp_path):
     stack = D3QN(D3QNConfig(steps=60, **FAST), seeds=[4, 5]).fit(chain_transitions, 4)
     first, second = stack.split()
