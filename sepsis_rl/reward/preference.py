@@ -25,30 +25,11 @@ from sepsis_rl.reward.training import fit_with_early_stopping, in_chunks
 INFERENCE_CHUNK = 128  # trajectories per forward pass when predicting (small chunks stay in cache)
 
 
-def dropout(values: torch.Tensor, p: float) -> torch.Tensor:
-    """Inverted dropout (each value zeroed with probability p, the others divided by 1 - p) whose
-    keep mask compares uniform draws with p: the distribution of nn.functional.dropout, whose
-    Bernoulli draws cost more on the CPU (reports/benchmarks/reward.md times the two)."""
-    return values * torch.where(torch.rand_like(values) >= p, 1.0 / (1.0 - p), 0.0)
-
-
-class UniformDropout(nn.Module):
-    """nn.Dropout with `dropout`'s draws: active in training, the identity in eval."""
-
-    def __init__(self, p: float):
-        super().__init__()
-        self.p = p
-
-    def forward(self, values: torch.Tensor) -> torch.Tensor:
-        return dropout(values, self.p) if self.training and self.p > 0 else values
-
-
 class CausalSelfAttention(nn.Module):
     """Multi-head self-attention where token i attends to tokens <= i only, with dropout on the
     attention weights while training. Parameters named and initialised as nn.MultiheadAttention's
-    (same weights for the same seed, older state dicts still load). Without dropout (eval) one
-    scaled_dot_product_attention call; with it, the same softmax written out, so that the weights'
-    dropout takes `dropout`'s draws (the fused call's own dropout is the slower Bernoulli)."""
+    (same weights for the same seed, older state dicts still load), but one
+    scaled_dot_product_attention call, without nn.MultiheadAttention's mask handling around it."""
 
     def __init__(self, width: int, n_heads: int, dropout: float):
         super().__init__()
@@ -59,7 +40,7 @@ class CausalSelfAttention(nn.Module):
         nn.init.zeros_(self.out_proj.bias)
 
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
-        """mask [N,1,2T,2T] (0: may attend, -inf: may not) for packed rows; None: plain causal."""
+        """mask [N,1,2T,2T] (true: may attend) for packed rows; None: plain causal."""
         n_trajectories, length, width = tokens.shape
         queries, keys, values = (
             part.view(n_trajectories, length, self.n_heads, -1).transpose(
@@ -69,21 +50,15 @@ class CausalSelfAttention(nn.Module):
                 width, dim=-1
             )
         )
-        if self.training and self.dropout > 0:
-            if mask is None:
-                mask = causal_mask(length, tokens.device)
-            scores = queries @ keys.transpose(-1, -2) * queries.shape[-1] ** -0.5 + mask
-            attended = dropout(torch.softmax(scores, dim=-1), self.dropout) @ values
-        else:
-            attended = nn.functional.scaled_dot_product_attention(
-                queries, keys, values, attn_mask=mask, is_causal=mask is None
-            )
+        attended = nn.functional.scaled_dot_product_attention(
+            queries,
+            keys,
+            values,
+            attn_mask=mask,
+            dropout_p=self.dropout if self.training else 0.0,
+            is_causal=mask is None,
+        )
         return self.out_proj(attended.transpose(1, 2).reshape(n_trajectories, length, width))
-
-
-def causal_mask(length: int, device: torch.device) -> torch.Tensor:
-    """[length, length] additive mask: 0 where token i may attend to token j (j <= i), -inf elsewhere."""
-    return torch.full((length, length), -torch.inf, device=device).triu(1)
 
 
 class CausalBlock(nn.Module):
@@ -98,7 +73,7 @@ class CausalBlock(nn.Module):
         self.feedforward = nn.Sequential(
             nn.Linear(width, feedforward_dim), nn.ReLU(inplace=True), nn.Linear(feedforward_dim, width)
         )
-        self.residual_dropout = UniformDropout(dropout)
+        self.residual_dropout = nn.Dropout(dropout)
 
     def forward(self, tokens: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
         tokens = tokens + self.residual_dropout(self.attention(self.attention_norm(tokens), mask))
@@ -119,7 +94,7 @@ class CausalPreferenceTransformer(nn.Module):
         self.position_embedding = nn.Embedding(
             config.max_length, width
         )  # one per step, shared by s_t and a_t
-        self.embedding_dropout = UniformDropout(config.dropout)
+        self.embedding_dropout = nn.Dropout(config.dropout)
         self.blocks = nn.ModuleList(
             CausalBlock(width, config.n_heads, config.feedforward_dim, config.dropout)
             for _ in range(config.n_layers)
@@ -152,8 +127,8 @@ class CausalPreferenceTransformer(nn.Module):
         mask = None
         if segments is not None:
             token_segments = segments.repeat_interleave(2, dim=1)  # s_t and a_t of a step
-            other_segment = token_segments[:, :, None] != token_segments[:, None, :]
-            mask = causal_mask(2 * length, states.device).masked_fill(other_segment, -torch.inf).unsqueeze(1)
+            causal = torch.ones(2 * length, 2 * length, dtype=torch.bool, device=states.device).tril()
+            mask = ((token_segments[:, :, None] == token_segments[:, None, :]) & causal).unsqueeze(1)
         for block in self.blocks:
             tokens = block(tokens, mask)
         return self.head(tokens[:, 1::2])  # the a_t tokens

@@ -63,8 +63,7 @@ TINY = {
     "cli_help.py": ("reports/benchmarks/cli_help.md", ["--runs", "1"]),
     "evaluate.py": (
         "reports/benchmarks/evaluate.md",
-        ["--train", "3000", "--val", "600", "--test", "900", "--fqe-iterations", "2", "--fqe-steps", "5"]
-        + ["--stays", "300", "--large-stays", "400", "--policies", "2"],
+        ["--train", "3000", "--val", "600", "--test", "900", "--fqe-iterations", "2", "--fqe-steps", "5"],
     ),
     "experiment.py": (
         "reports/benchmarks/experiment.md",
@@ -77,14 +76,11 @@ TINY = {
     ),
     "policy.py": (
         "reports/benchmarks/policy.md",
-        ["--rounds", "2", "--block-steps", "10", "--transitions", "3000"],
+        ["--steps", "150", "--repeats", "1", "--transitions", "3000"],
     ),
     "preprocess.py": ("reports/benchmarks/preprocess.md", ["--stays", "60"]),
     "reliability.py": ("reports/reliability.md", ["--examples", "2", "--kills", "0", "--races", "1"]),
-    "reward.py": (
-        "reports/benchmarks/reward.md",
-        ["--stays", "100", "--train-steps", "5", "--fit-steps", "20"],
-    ),
+    "reward.py": ("reports/benchmarks/reward.md", ["--stays", "100", "--train-steps", "5"]),
     "reward_quality.py": (
         "reports/reward_quality.md",
         ["--patients", "120", "--steps", "10", "--seeds", "0"],

@@ -6,7 +6,6 @@ import torch
 
 from sepsis_rl.config import build_config
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.reward import preference
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.config import PreferenceConfig
 from sepsis_rl.reward.labels import BAD, GOOD, class_weights
@@ -250,29 +249,3 @@ def test_packed_training_loss_equals_each_prefix_alone():
         prefix = TrajectoryBatch(batch.states[i : i + 1, :n], batch.actions[i : i + 1, :n], np.array([n]))
         alone.append(-weights[labels[i]] * np.log(model.predict_trajectory_proba(prefix)[0, labels[i]]))
     np.testing.assert_allclose(packed, np.mean(alone), rtol=1e-5)
-
-
-def test_training_attention_without_its_draws_equals_the_fused_eval_attention(monkeypatch):
-    rng = np.random.default_rng(6)
-    batch = random_batch(rng, 12, 9)
-    model = untrained_model(batch)
-    data = model._training_data(batch, model.labels(np.linspace(-15, 15, 12)))
-    prefix_lengths = 1 + (rng.random(12) * batch.lengths).astype(np.int64)
-    model.network_.eval()  # scaled_dot_product_attention
-    fused = model._loss(data, np.arange(12), prefix_lengths).item()
-    monkeypatch.setattr(preference, "dropout", lambda values, p: values)
-    model.network_.train()  # the softmax written out, every dropout keeping every value
-    written_out = model._loss(data, np.arange(12), prefix_lengths).item()
-    np.testing.assert_allclose(written_out, fused, rtol=1e-5)
-
-
-def test_dropout_zeroes_a_share_p_and_scales_the_rest_the_same_for_the_same_seed():
-    values = torch.ones(200_000)
-    torch.manual_seed(0)
-    dropped = preference.dropout(values, 0.1)
-    assert abs(float((dropped == 0).float().mean()) - 0.1) < 0.003
-    assert torch.unique(dropped).tolist() == [0.0, pytest.approx(1 / 0.9)]
-    torch.manual_seed(0)
-    assert torch.equal(preference.dropout(values, 0.1), dropped)
-    layer = preference.UniformDropout(0.1).eval()
-    assert layer(values) is values
