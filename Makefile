@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 INTEROP := .venv-interop
 
-.PHONY: setup lint format test test-interop test-fast demo bench docs reports policy-quality paper-small clean
+.PHONY: setup lint format test interop-env test-interop test-fast demo bench docs reports policy-quality paper-small clean
 
 setup: $(STAMP)
 
@@ -28,7 +28,10 @@ format: setup
 test: lint test-interop
 	$(BIN)/python -m pytest -q
 
-# d3rlpy pins an older gymnasium than the maze extra: its tests (marked interop) run in a venv of their own
+# d3rlpy pins an older gymnasium than the maze extra: its tests (marked interop) and the policy
+# benchmark's d3rlpy worker run in a venv of their own
+interop-env: $(INTEROP)/.installed
+
 $(INTEROP)/.installed: pyproject.toml
 	test -x $(INTEROP)/bin/python || $(PY) -m venv $(INTEROP)
 	$(INTEROP)/bin/pip install -q --upgrade pip
@@ -37,7 +40,7 @@ $(INTEROP)/.installed: pyproject.toml
 	touch $@
 
 test-interop: $(INTEROP)/.installed
-	$(INTEROP)/bin/python -m pytest -q -m interop tests/pipelines/stages/test_export.py
+	$(INTEROP)/bin/python -m pytest -q -m interop tests/pipelines/stages/test_export.py tests/benchmarks/test_policy_benchmark.py
 
 test-fast: setup
 	$(BIN)/python -m pytest -q -m "not slow"
@@ -45,7 +48,7 @@ test-fast: setup
 demo: setup
 	$(BIN)/sepsis-rl demo
 
-bench: setup
+bench: setup $(INTEROP)/.installed
 	for b in benchmarks/*.py; do $(BIN)/python $$b || exit 1; done
 
 # docs/cli.md from the commands and config models (a test fails when it is stale)

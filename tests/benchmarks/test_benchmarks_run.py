@@ -76,7 +76,7 @@ TINY = {
     ),
     "policy.py": (
         "reports/benchmarks/policy.md",
-        ["--steps", "150", "--repeats", "1", "--transitions", "3000"],
+        ["--rounds", "2", "--block-steps", "10", "--transitions", "3000"],
     ),
     "preprocess.py": ("reports/benchmarks/preprocess.md", ["--stays", "60"]),
     "reliability.py": ("reports/reliability.md", ["--examples", "2", "--kills", "0", "--races", "1"]),
