@@ -280,7 +280,7 @@ def test_physician_counts_are_cached_and_invalidated(run_folder, monkeypatch):
     # the stand-in policies record no data: only the cache reads this (not a real) transform, not the
     # policy check or the heatmaps' dose ranges
     monkeypatch.setattr(evaluate_stage, "require_policy_of_run", lambda folder, run: None)
-    monkeypatch.setattr(evaluate_stage, "_dose_ranges", lambda run: ([str(b) for b in range(5)],) * 2)
+    monkeypatch.setattr(evaluate_stage, "dose_ranges", lambda run: ([str(b) for b in range(5)],) * 2)
     before = cache_files(run_folder)
     write_json(run_folder.transform, {"changed": True})
     searched = []
