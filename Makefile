@@ -25,8 +25,12 @@ format: setup
 	$(BIN)/ruff check --fix .
 	$(BIN)/ruff format .
 
-test: lint test-interop
-	$(BIN)/python -m pytest -q
+test: lint
+	$(BIN)/python -m pytest -q -m "not benchmark"
+
+# every benchmarks/ script at a tiny size, into a temporary folder (CI runs it after `make test`)
+bench-smoke: setup
+	$(BIN)/python -m pytest -q -m benchmark
 
 # d3rlpy pins an older gymnasium than the maze extra: its tests (marked interop) and the policy
 # benchmark's d3rlpy worker run in a venv of their own

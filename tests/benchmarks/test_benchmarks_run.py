@@ -106,6 +106,7 @@ def test_every_script_has_a_tiny_size():
 
 
 @pytest.mark.slow
+@pytest.mark.benchmark
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_the_script_runs_at_a_tiny_size_and_writes_the_sections_of_its_report(script, tmp_path):
     committed, arguments = TINY[script]
