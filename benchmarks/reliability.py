@@ -37,7 +37,14 @@ from tests.hardening.harness import dead_pid, hold_lock  # noqa: E402
 def corruption_counts(input_format: str, examples: int) -> dict[str, Counter]:
     counts: dict[str, Counter] = defaultdict(Counter)
 
-    @settings(max_examples=examples, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+    # derandomize: the same examples every run, so the report follows from its command
+    @settings(
+        max_examples=examples,
+        deadline=None,
+        database=None,
+        derandomize=True,
+        suppress_health_check=list(HealthCheck),
+    )
     @given(corrupted_file(input_format))
     def record(corruption):
         names, data = corruption
