@@ -132,7 +132,9 @@ def must_fail(data: bytes) -> str | None:
         text = data.decode("utf-8-sig")
     except UnicodeDecodeError:
         return None  # undecodable: an error too, or a run if a reader decoded it otherwise
-    rows = [row for row in csv.reader(io.StringIO(text)) if row]
+    rows = [
+        row for row in csv.reader(io.StringIO(text, newline="")) if row
+    ]  # a lone \r ends a line, as for pandas
     if not rows:
         return None
     if len(set(rows[0])) < len(rows[0]):
