@@ -68,12 +68,17 @@ def _pool_worker_start() -> None:
 
 
 class LocalExecutor:
-    """A pool of `workers` processes (spawned, each with one torch thread) on this machine."""
+    """A pool of `workers` processes (spawned) on this machine; a job may use `threads_per_job`
+    torch threads, the cores shared among the workers (fewer workers than cores: several each)."""
 
     name = "local"
 
     def __init__(self, workers: int = 1, retries: int = 2) -> None:
         self.workers, self.retries = workers, retries
+
+    @property
+    def threads_per_job(self) -> int:
+        return max(1, (os.cpu_count() or 1) // self.workers)
 
     def map(self, function: Callable[[Job], Any], jobs: Iterable[Job]) -> Iterator[tuple[Job, Outcome]]:
         pending, tries = list(jobs), 0
@@ -158,7 +163,7 @@ class ExecutionConfig(StrictConfig):
     workers: int = pydantic.Field(
         1,
         ge=1,
-        description="local: worker processes (one torch thread each); ray without --address: CPUs of the Ray instance started",
+        description="local: worker processes (the cores shared among them as torch threads); ray without --address: CPUs of the Ray instance started",
     )
     address: str | None = pydantic.Field(
         None, description="ray: the running cluster to join (auto, or HOST:PORT of `ray start --head`)"

@@ -328,11 +328,21 @@ def run_group(job: GroupJob) -> dict[str, Any]:
     started = time.perf_counter()
     run = setting_folder(job.root, job.setting)
     run_train_policy(job.train, run, quiet=True)
+    torch.set_num_threads(job.threads)  # train-policy keeps one thread (train_policy.py)
+    trained = time.perf_counter()
     folders = {cell.name: run.policies / cell.name for cell in job.cells}
     evaluate = job.evaluate.model_copy(
         update={"policies": [str(folder) for folder in folders.values()], "name": job.report_name}
     )
     run_evaluate(evaluate, run, quiet=True)
+    evaluated = time.perf_counter()
+    # the group's stages, each seed's cell stores them (benchmarks/experiment.py reads them)
+    timing = {
+        "group_seeds": len(job.cells),
+        "threads": job.threads,
+        "train_seconds": trained - started,
+        "evaluate_seconds": evaluated - trained,
+    }
     out = run.eval / job.report_name
     report = json.loads((out / "report.json").read_text())
     physician, *rows = report["rows"]
@@ -348,7 +358,10 @@ def run_group(job: GroupJob) -> dict[str, Any]:
             "curve": _training_curve(job, run, folders[cell.name]) if cell.curve else [],
         }
         result["wall_seconds"] = share + time.perf_counter() - curve_started
-        write_json(_cell_path(job.root, cell), {"key": key, "status": "ok", "result": result})
+        timing["curve_seconds"] = time.perf_counter() - curve_started
+        write_json(
+            _cell_path(job.root, cell), {"key": key, "status": "ok", "result": result, "timing": timing}
+        )
     return {"group": job.cells[0].group_id, "seeds": job.train.seeds}
 
 
@@ -525,7 +538,9 @@ def run_experiment(
     """Run every cell of the grid (those matching `only`, comma-separated globs) not done yet, a group
     of seeds at a time, after the shared stages they need; write the results table. With `dry_run`,
     only say what is done and what would run, group by group."""
-    threads = int(executor.cpus) if isinstance(executor, RayExecutor) else 1
+    # a group's torch threads: its Ray task's CPUs, or the pool's share of the cores (its FQE fits
+    # and rollouts use them; training keeps one, train_policy.py)
+    threads = int(executor.cpus) if isinstance(executor, RayExecutor) else executor.threads_per_job
     plan = GridPlan(config, run.root, max(1, threads))
     globs = only.split(",") if only is not None else ["*"]
     cells = [cell for cell in plan.cells if any(fnmatch.fnmatch(cell.id, glob) for glob in globs)]
@@ -556,11 +571,15 @@ def run_experiment(
         }
     write_json(run.root / "experiment" / "grid.json", config.model_dump(mode="json"))
     if jobs and not preprocess_done:
+        started = time.perf_counter()
         run_preprocess(plan.preprocess, run, quiet)
-        write_json(_stage_path(run.root, "preprocess"), {"key": plan.preprocess_key})
+        seconds = time.perf_counter() - started
+        write_json(_stage_path(run.root, "preprocess"), {"key": plan.preprocess_key, "wall_seconds": seconds})
     if jobs and stored_if_current(_stage_path(run.root, "physician"), plan.physician_key) is None:
+        started = time.perf_counter()
         _cache_physician(config.evaluate, run, quiet)
-        write_json(_stage_path(run.root, "physician"), {"key": plan.physician_key})
+        seconds = time.perf_counter() - started
+        write_json(_stage_path(run.root, "physician"), {"key": plan.physician_key, "wall_seconds": seconds})
     failed: dict[str, str] = {}
     if stale_settings:
         with progress_bar("reward settings", total=len(stale_settings), quiet=quiet) as progress:
@@ -770,3 +789,59 @@ def results_table(plan: GridPlan, root: Path) -> tuple[pd.DataFrame, pd.DataFram
     return results, pd.DataFrame(
         curves, columns=["cell", "algo", "reward", "seed", "step", "paper_wdr", "true_mortality"]
     )
+
+
+def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
+    """Where a grid's time went, from what its stages and cells stored: one row per shared stage
+    (preprocess, the KNN physician search, each reward setting's fits and relabel) and per group of
+    seeds run together (its train-policy, its evaluate, its cells' training curves), with the
+    blocks its cells feed. Rows of stages or groups not run (or stale) have `done` false and no
+    seconds; a group run before its timings were stored has none either."""
+    plan = GridPlan(config, root, 1)
+    rows: list[dict[str, Any]] = []
+    for name, key in (("preprocess", plan.preprocess_key), ("physician", plan.physician_key)):
+        stored = stored_if_current(_stage_path(root, name), key)
+        rows.append(
+            {
+                "kind": "stage",
+                "name": name,
+                "done": stored is not None,
+                "wall_seconds": (stored or {}).get("wall_seconds"),
+            }
+        )
+    for setting_id, job in plan.settings.items():
+        stored = stored_if_current(_stage_path(root, setting_id), job.key)
+        rows.append(
+            {
+                "kind": "setting",
+                "name": setting_id,
+                "done": stored is not None,
+                "wall_seconds": (stored or {}).get("wall_seconds"),
+            }
+        )
+    for job in plan.group_jobs(plan.cells):
+        stored = [stored_if_current(_cell_path(root, cell), key) for cell, key in zip(job.cells, job.keys)]
+        finished = [payload for payload in stored if payload is not None and payload["status"] == "ok"]
+        timings = [payload["timing"] for payload in finished if "timing" in payload]
+        # a group resumed after an interruption ran in several sittings: each sitting's stages once
+        sittings = {(timing["train_seconds"], timing["evaluate_seconds"]) for timing in timings}
+        train = sum(seconds for seconds, _ in sittings) if timings else None
+        evaluate = sum(seconds for _, seconds in sittings) if timings else None
+        curves = sum(timing.get("curve_seconds", 0.0) for timing in timings) if timings else None
+        rows.append(
+            {
+                "kind": "group",
+                "name": job.cells[0].group_id if len(job.cells) > 1 else job.cells[0].id,
+                "algo": job.cells[0].algo,
+                "reward": job.cells[0].reward,
+                "blocks": ",".join(sorted({block for cell in job.cells for block in cell.blocks})),
+                "seeds": len(job.cells),
+                "done": len(finished) == len(job.cells),
+                "threads": timings[0]["threads"] if timings else None,
+                "train_seconds": train,
+                "evaluate_seconds": evaluate,
+                "curve_seconds": curves,
+                "wall_seconds": train + evaluate + curves if timings else None,
+            }
+        )
+    return pd.DataFrame(rows)

@@ -23,7 +23,14 @@ from pipelines.stages.config import EvaluateConfig, TrainPolicyConfig
 from pipelines.stages.evaluate import run_evaluate
 from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import ExecutionConfig, LocalExecutor, make_executor
-from pipelines.studies.experiment import Block, ExperimentConfig, GridPlan, grid_cells, run_experiment
+from pipelines.studies.experiment import (
+    Block,
+    ExperimentConfig,
+    GridPlan,
+    grid_cells,
+    grid_timing,
+    run_experiment,
+)
 from pipelines.studies.paper_report import write_paper_report
 from sepsis_rl.errors import UserInputError
 
@@ -345,6 +352,17 @@ def test_a_killed_group_trains_and_evaluates_only_its_missing_seed(group_run, tm
     assert [row["folders"] for row in evaluated[1:]] == [[str(run.policies / "d3qn-ec-hand-s1")]]
     results = pd.read_parquet(run.root / "experiment" / "results.parquet")
     assert sorted(results["seed"]) == [0, 1, 2] and (results["status"] == "ok").all()
+    # the group's time: each sitting's train-policy and evaluate once, whatever its seeds
+    sittings = [json.loads((cells / f"d3qn-ec-hand-s{seed}.json").read_text())["timing"] for seed in (0, 1)]
+    assert [sitting["group_seeds"] for sitting in sittings] == [3, 1]
+    timing = grid_timing(_config(**GROUP), run.root).set_index("name")
+    group = timing.loc["d3qn-ec-hand"]
+    assert group["done"] and group["seeds"] == 3 and group["threads"] == LocalExecutor(1).threads_per_job
+    assert group["train_seconds"] == pytest.approx(sum(sitting["train_seconds"] for sitting in sittings))
+    assert group["evaluate_seconds"] == pytest.approx(
+        sum(sitting["evaluate_seconds"] for sitting in sittings)
+    )
+    assert (timing.loc[["preprocess", "physician"], "wall_seconds"] > 0).all()
 
 
 def _kill_first_cell(killed: list[int], stop: threading.Event) -> None:
