@@ -26,6 +26,18 @@ def bins_of(action: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return action // N_BINS, action % N_BINS
 
 
+def sample_actions(probabilities: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+    """One action per row of `probabilities` [N, n_actions] (>= 0, not all 0; rescaled to sum to 1)
+    by inverse CDF from `uniforms` [N] in [0, 1): the first action whose cumulative probability
+    reaches its uniform."""
+    cumulative = np.cumsum(np.asarray(probabilities, dtype=np.float64), axis=1)
+    cumulative /= cumulative[:, -1:]
+    n_actions = cumulative.shape[1]
+    return np.minimum((cumulative < np.asarray(uniforms)[:, None]).sum(axis=1), n_actions - 1).astype(
+        np.int64
+    )
+
+
 @dataclass(frozen=True)
 class Dose:
     """How one drug's dose is shown to a clinician: its unit and the precision it is charted at."""

@@ -37,7 +37,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from sepsis_rl.actions import N_ACTIONS, bins_of
+from sepsis_rl.actions import N_ACTIONS, bins_of, sample_actions
 from sepsis_rl.cohort import physiology
 from sepsis_rl.cohort.physician import (
     DEFAULT_IV_BIN_MEDIAN,
@@ -179,9 +179,10 @@ def rollout(
 
     A learned policy treats with its greedy action, or, given `action_distribution` (the policy's
     inputs, normalised states [N, D] or their history (`sepsis_rl.policy.base`) -> probabilities
-    [N, 25], e.g. `PolicyForm.action_distribution`), with an action
-    sampled from it: seeded by `seed`, one uniform draw per patient and window, so two forms rolled
-    out with one seed share the draws as they share the patients."""
+    [N, 25]), with an action sampled from it: seeded by `seed`, one uniform draw per patient and
+    window, so two forms rolled out with one seed share the draws as they share the patients. A
+    distribution with a `sample(inputs, uniforms) -> actions` method draws its actions itself from
+    those uniforms (`PolicyForm.action_distribution`'s: the mixture by composition)."""
     check_discount(gamma)
     if action_distribution is not None and isinstance(policy, str):
         raise ParameterError("policy", f"{policy}: an action distribution applies to a learned policy only")
@@ -274,7 +275,15 @@ class _LearnedPolicy:
         return self.transform.iv_bin_median[iv_bin], self.transform.vaso_bin_median[vaso_bin]
 
     def _sampled_action(self, states: np.ndarray, view: WindowView) -> np.ndarray:
-        """Inverse-CDF sampling; the uniforms are drawn for every patient of the cohort (common random numbers)."""
+        """One uniform per patient and window, drawn for every patient of the cohort (common random
+        numbers): the distribution's own `sample(states, uniforms)` where it has one, else inverse-CDF
+        sampling of its probabilities."""
+        uniforms = random_stream(self.seed, Stream.ACTION_DRAWS, view.step).random(self.n_patients)[
+            view.stay_index
+        ]
+        sample = getattr(self.action_distribution, "sample", None)
+        if sample is not None:
+            return np.asarray(sample(states, uniforms), dtype=np.int64)
         probabilities = np.asarray(self.action_distribution(states), dtype=np.float64)
         if (
             probabilities.shape != (len(states), N_ACTIONS)
@@ -286,12 +295,7 @@ class _LearnedPolicy:
                 f"policy {type(self.policy).__name__}: the action distribution must give "
                 f"{N_ACTIONS} probabilities >= 0, not all 0, per state"
             )
-        uniforms = random_stream(self.seed, Stream.ACTION_DRAWS, view.step).random(self.n_patients)[
-            view.stay_index
-        ]
-        cumulative = np.cumsum(probabilities, axis=1)
-        cumulative /= cumulative[:, -1:]
-        return np.minimum((cumulative < uniforms[:, None]).sum(axis=1), N_ACTIONS - 1).astype(np.int64)
+        return sample_actions(probabilities, uniforms)
 
 
 def _treating_policy(

@@ -18,6 +18,7 @@ from typing import Callable, Literal
 
 import numpy as np
 
+from sepsis_rl.actions import sample_actions
 from sepsis_rl.policy.base import Policy, input_states
 
 FormName = Literal["greedy", "softmax", "mixture"]
@@ -73,14 +74,42 @@ class PolicyForm:
 
     def action_distribution(
         self, policy: Policy, behaviour: Callable[[np.ndarray], np.ndarray] | None = None
-    ) -> Callable[[np.ndarray], np.ndarray] | None:
-        """policy inputs -> this form's distribution, for the simulator to sample from; None for
+    ) -> FormDistribution | None:
+        """This form of `policy` for the simulator to sample from (`FormDistribution`); None for
         greedy (the closed loop then treats with `greedy_action`). `behaviour` maps states to pi_b
         (given s_t of a policy's history input)."""
         if not self.stochastic:
             return None
         if self.needs_behaviour and behaviour is None:
             raise ValueError("behaviour: the mixture form needs a behaviour model of the simulator's states")
-        return lambda inputs: self.probabilities(
-            policy, inputs, behaviour(input_states(policy, inputs)) if self.needs_behaviour else None
-        )
+        return FormDistribution(self, policy, behaviour)
+
+
+@dataclass(frozen=True)
+class FormDistribution:
+    """A stochastic form of one policy in the closed loop: called on policy inputs, its action
+    probabilities [N, n_actions]; `sample(inputs, uniforms)`, one action per row from one uniform
+    each. The mixture samples by composition: a uniform below eps picks the physicians' component
+    and, rescaled to [0, 1), draws from pi_b; any other treats with the greedy action. That is an
+    exact draw of (1 - eps) greedy + eps pi_b, and pi_b (a neighbour search per state for the KNN
+    physician) is read only for the eps share of rows that take it. The softmax draws by inverse
+    CDF of its probabilities."""
+
+    form: PolicyForm
+    policy: Policy
+    behaviour: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def __call__(self, inputs: np.ndarray) -> np.ndarray:
+        pi_b = self.behaviour(input_states(self.policy, inputs)) if self.form.needs_behaviour else None
+        return self.form.probabilities(self.policy, inputs, pi_b)
+
+    def sample(self, inputs: np.ndarray, uniforms: np.ndarray) -> np.ndarray:
+        if self.form.name != "mixture":
+            return sample_actions(self(inputs), uniforms)
+        eps = self.form.mixture_eps
+        actions = np.asarray(self.policy.greedy_action(inputs), dtype=np.int64).copy()
+        physicians = np.flatnonzero(np.asarray(uniforms) < eps)
+        if physicians.size:
+            pi_b = self.behaviour(input_states(self.policy, inputs[physicians]))
+            actions[physicians] = sample_actions(pi_b, np.asarray(uniforms)[physicians] / eps)
+        return actions

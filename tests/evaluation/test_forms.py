@@ -68,6 +68,52 @@ def test_action_distribution_for_the_simulator():
         PolicyForm("mixture").action_distribution(policy)
 
 
+class CountingBehaviour:
+    """pi_b: half on action 0, a quarter on 3 and on 24; keeps the states it was asked about."""
+
+    def __init__(self):
+        self.asked = []
+
+    def __call__(self, states):
+        self.asked.append(len(states))
+        probabilities = np.zeros((len(states), 25))
+        probabilities[:, [0, 3, 24]] = [0.5, 0.25, 0.25]
+        return probabilities
+
+
+def test_the_mixture_samples_by_composition_and_reads_pi_b_only_where_the_physicians_act():
+    policy, behaviour = TwoStatePolicy(), CountingBehaviour()
+    distribution = PolicyForm("mixture", mixture_eps=0.1).action_distribution(policy, behaviour)
+    # by hand: 0.05 < eps takes pi_b at 0.05 / 0.1 = 0.5, the first action reaching it (0); 0.5 the greedy 7
+    assert distribution.sample(STATES, np.array([0.05, 0.5])).tolist() == [0, 7]
+    assert behaviour.asked == [1]  # one state, the one whose draw took the physicians' component
+    # in law: the draws' frequencies are the mixture's probabilities (eps 0.2 at the state whose greedy is 3)
+    mixture = PolicyForm("mixture", mixture_eps=0.2)
+    states = np.repeat(STATES[:1], 40_000, axis=0)
+    uniforms = np.random.default_rng(0).random(len(states))
+    drawn = mixture.action_distribution(policy, behaviour).sample(states, uniforms)
+    expected = mixture.probabilities(policy, states[:1], behaviour(states[:1]))[0]
+    assert expected[[0, 3, 24]] == pytest.approx([0.1, 0.85, 0.05])
+    frequencies = np.bincount(drawn, minlength=25) / len(drawn)
+    assert np.abs(frequencies - expected).max() < 4 * np.sqrt(0.25 / len(drawn))
+    assert behaviour.asked[1] == int((uniforms < 0.2).sum())  # pi_b of the eps share only
+    # eps 0: the greedy policy, pi_b never read
+    never = CountingBehaviour()
+    greedy = (
+        PolicyForm("mixture", mixture_eps=0.0).action_distribution(policy, never).sample(STATES, uniforms[:2])
+    )
+    assert greedy.tolist() == [3, 7] and never.asked == []
+
+
+def test_the_softmax_samples_its_probabilities_by_inverse_cdf():
+    policy, uniforms = TwoStatePolicy(), np.array([0.3, 0.99])
+    distribution = PolicyForm("softmax", temperature=2.0).action_distribution(policy)
+    cumulative = np.cumsum(policy.action_probabilities(STATES, 2.0), axis=1)
+    assert distribution.sample(STATES, uniforms).tolist() == [
+        int((cumulative[row] < uniforms[row]).sum()) for row in range(2)
+    ]
+
+
 def test_mixture_keeps_every_logged_ratio_at_least_eps():
     # 4 stays of 2 steps; the logged actions disagree with the greedy one half the time
     layout = StepLayout.from_episode_ids(np.repeat(np.arange(4), 2))
