@@ -1,4 +1,4 @@
-"""Benchmark of `sepsis-rl evaluate`, in three parts, each a section of reports/benchmarks/evaluate.md.
+"""Benchmark of `sepsis-rl evaluate`, in four parts, each a section of reports/benchmarks/evaluate.md.
 
 Synthetic arrays shaped like the design's trajectory table (45 state columns, stays of 1..18
 four-hour steps, 25 actions that depend on the state), policies D3QN trained briefly.
@@ -20,9 +20,13 @@ bootstrap of WDR, one FQE fit, the whole first `run_evaluate` of one saved D3QN 
 the same without refits (a third policy), and a re-evaluation of the second policy under another
 report name (every FQE fit from the cache).
 
-`--part all` (the default) runs all three; one part rewrites its own section of `--out` and keeps the others.
+`--part pace`: issue 20's goals for a user, measured with every default (FQE's 24 x 300 steps
+unless --fqe-iterations / --fqe-steps shorten it: then no verdict) and the CLI's torch threads: `--policies` policies x `--stays` stays,
+and one policy x `--large-stays` stays, each the first evaluate of its run.
 
-    .venv/bin/python benchmarks/evaluate.py [--part all|policies|large|paper-scale] [--stays 4000]
+`--part all` (the default) runs all four; one part rewrites its own section of `--out` and keeps the others.
+
+    .venv/bin/python benchmarks/evaluate.py [--part all|policies|large|pace|paper-scale] [--stays 4000]
         [--policies 5] [--large-stays 17898] [--train 200000] [--val 25000] [--test 50000]
         [--fqe-iterations 24] [--fqe-steps 300]
 """
@@ -118,8 +122,11 @@ class FQEPath:
         return found
 
 
-def machine_line() -> str:
-    return f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch threads 1, Python {sys.version.split()[0]}."
+def machine_line(threads: int = 1) -> str:
+    return (
+        f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, torch threads "
+        f"{threads}, Python {sys.version.split()[0]}."
+    )
 
 
 def run_with_policies(tables: dict[str, pd.DataFrame], n_policies: int, root: Path) -> RunFolder:
@@ -254,6 +261,61 @@ def large_part(args: argparse.Namespace, fqe: FQEConfig) -> str:
     return "\n".join(lines)
 
 
+def pace_part(args: argparse.Namespace, fqe: FQEConfig) -> str:
+    """Issue 20's goals for a user: `run_evaluate` with every default (FQE's too unless
+    --fqe-iterations / --fqe-steps say otherwise) and the CLI's torch threads, on `--policies`
+    policies x `--stays` stays and on one policy x `--large-stays` stays; each the first evaluate
+    of its run (KNN searched)."""
+    torch.set_num_threads(os.cpu_count() or 1)  # as `sepsis-rl evaluate` runs (torch's default)
+    defaults = fqe == FQEConfig()
+    fits = 1 + EvaluateConfig().fqe_refits
+    with TimedEvaluates(fqe) as evaluate:
+        for stays, policies, seed in ((args.stays, args.policies, 0), (args.large_stays, 1, 1)):
+            with tempfile.TemporaryDirectory() as root:
+                run = run_with_policies(cohort(stays, seed), policies, Path(root))
+                names = [f"d3qn-terminal-s{index}" for index in range(policies)]
+                label = (
+                    f"{policies} policies x {stays:,} stays: KNN searched, {policies * fits} FQE fits stacked"
+                )
+                evaluate(f"{stays}", label, run, names, True)
+    torch.set_num_threads(1)
+    (_, (small, _), _), (_, (large, _), _) = evaluate.measured
+    rows = [
+        [label, f"{wall:.1f}", f"{cpu:.1f}", f"{fqe_seconds:.1f}"]
+        for label, (wall, cpu), fqe_seconds in evaluate.measured
+    ]
+
+    def verdict(seconds: float, goal: float) -> str:
+        if not defaults:
+            return "no verdict (FQE shortened)"
+        return "met" if seconds <= goal else f"missed by {seconds - goal:.0f} s"
+
+    return "\n".join(
+        [
+            "## At a user's pace: evaluate with every default",
+            "",
+            f"Regenerate: `.venv/bin/python benchmarks/evaluate.py --part pace --stays {args.stays} --policies "
+            f"{args.policies} --large-stays {args.large_stays} --fqe-iterations {fqe.n_iterations} --fqe-steps "
+            f"{fqe.steps_per_iteration}`",
+            "",
+            f"`run_evaluate` as `sepsis-rl evaluate` runs it: every default (mixture form, KNN physician with k "
+            f"chosen on val, FQE {fqe.n_iterations} x {fqe.steps_per_iteration} steps with "
+            f"{EvaluateConfig().fqe_refits} refits per policy, all fits stacked, 1,000 bootstrap resamples, "
+            f"report and figures), {os.cpu_count()} torch threads (torch's default, as the CLI), each the first "
+            "evaluate of its run.",
+            machine_line(threads=os.cpu_count() or 1),
+            f"{load_note('at the end')}; CPU s counts this process's threads.",
+            "",
+            markdown_table(["run_evaluate", "wall s", "CPU s", "of which FQE, wall s"], rows),
+            "",
+            f"Against issue 20's goals on 2 cores: {args.policies} policies x {args.stays:,} stays in under 3 "
+            f"minutes: {small:.0f} s, {verdict(small, 180)}; one policy x {args.large_stays:,} stays in under "
+            f"2 minutes: {large:.0f} s, {verdict(large, 120)}.",
+            "",
+        ]
+    )
+
+
 def paper_scale_part(args: argparse.Namespace, fqe: FQEConfig) -> str:
     """The KNN, the bootstrap, one FQE fit and four run_evaluate calls at the paper's scale."""
     train = trajectory_table(args.train, seed=0, first_stay=0)
@@ -347,7 +409,7 @@ def paper_scale_part(args: argparse.Namespace, fqe: FQEConfig) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--part", choices=["all", "policies", "large", "paper-scale"], default="all")
+    parser.add_argument("--part", choices=["all", "policies", "large", "pace", "paper-scale"], default="all")
     parser.add_argument("--stays", type=int, default=4_000, help="policies: the cohort's stays")
     parser.add_argument(
         "--large-stays", type=int, default=17_898, help="policies: one policy's cohort, 0: none"
@@ -365,10 +427,20 @@ def main() -> None:
     fqe = FQEConfig(n_iterations=args.fqe_iterations, steps_per_iteration=args.fqe_steps)
     torch.set_num_threads(1)
     # each part is the section under its heading; a part not run keeps its section of the report
-    parts = {"policies": policies_part, "large": large_part, "paper-scale": paper_scale_part}
+    parts = {
+        "policies": policies_part,
+        "large": large_part,
+        "pace": pace_part,
+        "paper-scale": paper_scale_part,
+    }
     previous = args.out.read_text().split("\n## ")[1:] if args.out.is_file() else []
     sections = {}
-    headings = {"policies": "Several policies", "large": "One policy", "paper-scale": "At the paper's scale"}
+    headings = {
+        "policies": "Several policies",
+        "large": "One policy",
+        "pace": "At a user's pace",
+        "paper-scale": "At the paper's scale",
+    }
     for name, heading in headings.items():
         if args.part in ("all", name):
             sections[name] = parts[name](args, fqe)
