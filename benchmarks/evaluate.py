@@ -44,10 +44,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import torch
-from machine import load_note
+from machine import load_note, write_sections
 
 from pipelines.run import fqe_cache
-from pipelines.run.artifacts import RunFolder, write_text
+from pipelines.run.artifacts import RunFolder
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import run_evaluate
 from sepsis_rl.data.table import validate_trajectories
@@ -433,32 +433,20 @@ def main() -> None:
         "pace": pace_part,
         "paper-scale": paper_scale_part,
     }
-    previous = args.out.read_text().split("\n## ")[1:] if args.out.is_file() else []
-    sections = {}
     headings = {
         "policies": "Several policies",
         "large": "One policy",
         "pace": "At a user's pace",
         "paper-scale": "At the paper's scale",
     }
-    for name, heading in headings.items():
-        if args.part in ("all", name):
-            sections[name] = parts[name](args, fqe)
-        else:
-            kept = [section for section in previous if section.startswith(heading)]
-            sections[name] = "## " + kept[0].rstrip("\n") + "\n" if kept else ""
-    text = "\n".join(
-        [
-            "# Benchmark: evaluate",
-            "",
-            "Regenerate: `.venv/bin/python benchmarks/evaluate.py` (every part; each section gives the "
-            "command that reruns it alone, keeping the others)",
-            "",
-            *(section for section in sections.values() if section),
-        ]
+    write_sections(
+        args.out,
+        "Benchmark: evaluate",
+        "evaluate.py",
+        headings,
+        lambda name: parts[name](args, fqe),
+        args.part,
     )
-    print(text)
-    write_text(args.out, text)
 
 
 if __name__ == "__main__":

@@ -35,6 +35,7 @@ seed = 0
 
 [algo_configs]
 d3qn = { compile = "off" }
+d3qn-ec = { n_clusters = 5 }
 tabular-q = { n_clusters = 5 }
 
 [evaluate]
@@ -58,17 +59,20 @@ name = "figure3"
 algos = ["d3qn", "tabular-q"]
 rewards = ["hand"]
 """
-# script -> (its committed report, the arguments of a tiny run; GRID: the tiny grid's file)
+# script -> (its committed report, the arguments of a tiny run; GRID: the tiny grid's file, SCRATCH:
+# a run folder in the test's temporary folder)
 TINY = {
     "cli_help.py": ("reports/benchmarks/cli_help.md", ["--runs", "1"]),
     "evaluate.py": (
         "reports/benchmarks/evaluate.md",
-        ["--train", "3000", "--val", "600", "--test", "900", "--fqe-iterations", "2", "--fqe-steps", "5"],
+        ["--train", "3000", "--val", "600", "--test", "900", "--fqe-iterations", "2", "--fqe-steps", "5"]
+        + ["--stays", "300", "--policies", "2", "--large-stays", "400"],
     ),
     "experiment.py": (
         "reports/benchmarks/experiment.md",
         ["--workers", "1", "--grid-config", "GRID", "--paper-config", "GRID", "--jobs", "4"]
-        + ["--paper-reward-steps", "10", "--paper-policy-steps", "20", "--compile", "off"],
+        + ["--paper-run", "SCRATCH", "--scaling-seeds", "1,2", "--scaling-steps", "10"]
+        + ["--scaling-evaluate-seeds", "2", "--compile", "off"],
     ),
     "maze.py": (  # speed only, as the committed report (its success part: --success-steps N)
         "reports/benchmarks/maze.md",
@@ -121,7 +125,7 @@ def test_the_script_runs_at_a_tiny_size_and_writes_the_sections_of_its_report(sc
     command = [
         sys.executable,
         str(BENCHMARKS / script),
-        *(str(grid) if a == "GRID" else a for a in arguments),
+        *({"GRID": str(grid), "SCRATCH": str(tmp_path / "run")}.get(a, a) for a in arguments),
     ]
     process = subprocess.Popen(
         [*command, "--out", str(out)], stderr=subprocess.PIPE, text=True, cwd=ROOT, start_new_session=True

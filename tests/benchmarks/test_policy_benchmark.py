@@ -4,10 +4,6 @@ installed) d3rlpy's DoubleDQN it is timed against has the same network and setti
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import pytest
 import torch
 from torch import nn
@@ -16,17 +12,10 @@ from sepsis_rl.policy.d3qn import D3QN, D3QNConfig
 from sepsis_rl.policy.networks import DuelingQNetwork, StackedBatchNorm, StackedLinear, StackedMLP
 from sepsis_rl.policy.replay import UniformReplay
 from sepsis_rl.policy.trainer import Trainer
+from tests.benchmarks.benchmark_scripts import load_script
 
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
-# by its path under its own name: `policy` may already name tests/policy in this session
-sys.path.insert(0, str(BENCHMARKS))  # for the script's own imports
-try:
-    spec = importlib.util.spec_from_file_location("policy_benchmark", BENCHMARKS / "policy.py")
-    benchmark = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(benchmark)
-    from synthetic_data import synthetic_transitions
-finally:
-    sys.path.remove(str(BENCHMARKS))
+benchmark = load_script("policy.py", "policy_benchmark")
+synthetic_transitions = load_script("synthetic_data.py", "synthetic_data").synthetic_transitions
 
 TRANSITIONS = synthetic_transitions(500, benchmark.STATE_DIM, benchmark.STAY_LENGTH)
 
