@@ -799,22 +799,14 @@ def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
     seconds; a group run before its timings were stored has none either."""
     plan = GridPlan(config, root, 1)
     rows: list[dict[str, Any]] = []
-    for name, key in (("preprocess", plan.preprocess_key), ("physician", plan.physician_key)):
+    shared = [("stage", "preprocess", plan.preprocess_key), ("stage", "physician", plan.physician_key)]
+    shared += [("setting", setting_id, job.key) for setting_id, job in plan.settings.items()]
+    for kind, name, key in shared:
         stored = stored_if_current(_stage_path(root, name), key)
         rows.append(
             {
-                "kind": "stage",
+                "kind": kind,
                 "name": name,
-                "done": stored is not None,
-                "wall_seconds": (stored or {}).get("wall_seconds"),
-            }
-        )
-    for setting_id, job in plan.settings.items():
-        stored = stored_if_current(_stage_path(root, setting_id), job.key)
-        rows.append(
-            {
-                "kind": "setting",
-                "name": setting_id,
                 "done": stored is not None,
                 "wall_seconds": (stored or {}).get("wall_seconds"),
             }
