@@ -18,7 +18,9 @@ it, which is what the estimates estimate. The physician row's truth is the simul
 the KNN physician model (the pi_b of every ratio and of the mixture) is rolled out too, sampling its
 own action shares, in a row of its own (`physician_model`). On a run logged on ICU-Sepsis
 (`preprocess --source icu-sepsis`) the same truths are exact, by dynamic programming on its MDP
-(`IcuSepsisTruth`), with the physicians', random and optimal policies as references.
+(`IcuSepsisTruth`), with the physicians', random and optimal policies as references; a policy
+with history (d3qn-h, tql-history) has no per-state distribution, and its truth is sampled on
+`ground_truth_patients` stays of the MDP (`sampled_outcome`).
 """
 
 from __future__ import annotations
@@ -54,6 +56,7 @@ from sepsis_rl.cohort.icu_sepsis import (
     IcuSepsisMDP,
     load_icu_sepsis,
     reference_policies,
+    sampled_outcome,
     state_policy,
     true_outcome,
 )
@@ -97,7 +100,7 @@ from sepsis_rl.evaluation.verdict import (
 from sepsis_rl.features.rewards import HandRewardConfig
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.markdown import markdown_table, number, percent
-from sepsis_rl.policy.base import Policy, history_steps, logged_inputs
+from sepsis_rl.policy.base import Policy, history_steps, input_states, logged_inputs
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
@@ -858,7 +861,8 @@ class IcuSepsisTruth:
     """The exact truth of a run logged on ICU-Sepsis: each policy's survival and discounted return
     on the MDP by dynamic programming, a policy acting on observations first made a per-state
     action distribution (averaged over noisy observations of each state where preprocess added
-    noise). No sampling, so every interval is the point itself."""
+    noise). No sampling, so every interval is the point itself; except for a policy with history,
+    whose outcome is sampled on the MDP (`sampled_outcome`, a Wilson interval)."""
 
     mdp: IcuSepsisMDP
     observation_noise: float
@@ -899,11 +903,27 @@ class IcuSepsisTruth:
             )
 
         def form_truth(policy: Policy, form: PolicyForm) -> GroundTruth:
-            return acting_on_observations(
-                lambda states: form.probabilities(
-                    policy, states, knn.action_probabilities(states) if form.needs_behaviour else None
+            def probabilities(inputs: np.ndarray) -> np.ndarray:
+                behaviour = (
+                    knn.action_probabilities(input_states(policy, inputs)) if form.needs_behaviour else None
                 )
+                return form.probabilities(policy, inputs, behaviour)
+
+            if not history_steps(policy):
+                return acting_on_observations(probabilities)
+            # its action depends on the stay's earlier steps: no distribution per MDP state for DP,
+            # so its outcome is sampled on the MDP's stays
+            outcome = sampled_outcome(
+                mdp,
+                probabilities,
+                history_steps(policy),
+                config.ground_truth_patients,
+                config.seed,
+                self.observation_noise,
+                rewards,
+                GAMMA,
             )
+            return GroundTruth(outcome.mortality, list(outcome.mortality_ci), outcome.mean_return)
 
         references = reference_policies(mdp, rewards, GAMMA)
         for row in rows:
@@ -911,14 +931,6 @@ class IcuSepsisTruth:
                 row.truth = row.greedy_truth = truth(references["physician"])
                 continue
             members = [policies[Path(folder)] for folder in row.folders]
-            if any(history_steps(policy) for policy in members):
-                # its action depends on the stay's earlier steps: no distribution per MDP state for DP
-                warnings.warn(
-                    f"--ground-truth: {row.policy} reads its last steps' history; the exact truth on "
-                    "ICU-Sepsis's MDP is defined for policies of the current state only, so it has none",
-                    stacklevel=2,
-                )
-                continue
             row.greedy_truth = _seed_mean([form_truth(policy, PolicyForm("greedy")) for policy in members])
             row.truth = (
                 _seed_mean([form_truth(policy, config.form) for policy in members])
@@ -1167,7 +1179,8 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
             "True mortality and return exact, on ICU-Sepsis's MDP by dynamic programming (no sampling, "
             "so each interval is the point): a policy acting on observations is first made a per-state "
             "action distribution, averaged over noisy observations of each state where preprocess added "
-            f"noise. `physician` is the MDP's physicians' policy; `{model['policy']}` the KNN model of "
+            "noise; a policy with history (no per-state distribution) is instead run on "
+            "ground-truth-patients stays sampled from the MDP (a 95% Wilson interval). `physician` is the MDP's physicians' policy; `{model['policy']}` the KNN model of "
             f"them that every ratio divides by. References, true mortality: {shown} (optimal: policy "
             "iteration on the evaluation reward, told the true states).",
         ]

@@ -26,11 +26,13 @@ import io
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
+from types import ModuleType
 
 import numpy as np
 import pandas as pd
 
-from sepsis_rl.actions import N_ACTIONS, bins_of
+from sepsis_rl.actions import N_ACTIONS, N_BINS, bins_of
+from sepsis_rl.cohort.simulator import wilson_interval
 from sepsis_rl.data.schema import (
     ACTION_COLUMN,
     DIED_COLUMN,
@@ -111,18 +113,24 @@ class IcuSepsisMDP:
         return self.transitions[:, :, SURVIVAL]
 
 
-def load_icu_sepsis() -> IcuSepsisMDP:
-    """The package's MDP; a one-line error naming the extra when the package is not installed."""
+def import_icu_sepsis() -> ModuleType:
+    """The `icu_sepsis` package (imported, it registers its gymnasium environments); a one-line
+    error naming the extra when it is not installed."""
     try:
         # the package imports the old `gym` too, which prints an unmaintained-notice on import
         with contextlib.redirect_stderr(io.StringIO()), warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            from icu_sepsis import ICUSepsisEnv
+            import icu_sepsis
     except ImportError:
         raise UserInputError(
             "--source icu-sepsis needs the icu-sepsis package: pip install 'sepsis-rl[icu-sepsis]'"
         ) from None
-    env = ICUSepsisEnv()
+    return icu_sepsis
+
+
+def load_icu_sepsis() -> IcuSepsisMDP:
+    """The package's MDP; a one-line error naming the extra when the package is not installed."""
+    env = import_icu_sepsis().ICUSepsisEnv()
     dynamics = env.dynamics
     physician = np.array(env.expert_policy, dtype=np.float64)
     physician[N_LIVING:] = 1.0 / N_ACTIONS  # never used: no action is taken there
@@ -236,6 +244,14 @@ class TrueOutcome:
         return 1.0 - self.survival
 
 
+@dataclass(frozen=True)
+class SampledOutcome(TrueOutcome):
+    """`sampled_outcome`'s estimate of a policy's outcome, on `n_patients` sampled stays."""
+
+    n_patients: int
+    mortality_ci: tuple[float, float]  # 95% Wilson interval
+
+
 def true_outcome(
     mdp: IcuSepsisMDP, policy: np.ndarray, transition_rewards: np.ndarray, gamma: float
 ) -> TrueOutcome:
@@ -259,3 +275,48 @@ def reference_policies(
         "random": np.full((mdp.n_states, N_ACTIONS), 1.0 / N_ACTIONS),
         "optimal": np.eye(N_ACTIONS)[best],
     }
+
+
+def sampled_outcome(
+    mdp: IcuSepsisMDP,
+    probabilities: Callable[[np.ndarray], np.ndarray],
+    history_steps: int,
+    n_patients: int,
+    seed: int,
+    noise: float,
+    transition_rewards: np.ndarray,
+    gamma: float,
+) -> SampledOutcome:
+    """The outcome of a policy whose action depends on the stay's earlier steps (`history_steps`
+    k > 0, so it has no distribution per MDP state for `true_outcome`), sampled: `n_patients` stays
+    from d_0, each step's state observed as in `state_policy` (its centre plus noise), the policy's
+    input the history input of `sepsis_rl.data.views.history_states` (the k observations before
+    with the action given at each, zeros before admission), its action drawn from
+    `probabilities` (inputs -> [N, A]), until death or survival."""
+    if n_patients < 1:
+        raise ParameterError("n_patients", f"must be >= 1, got {n_patients}")
+    rng = np.random.default_rng(seed)
+    state = _draw(np.broadcast_to(mdp.initial, (n_patients, mdp.n_states)), rng)
+    alive = np.arange(n_patients)
+    past = np.zeros((n_patients, history_steps, mdp.centres.shape[1] + 2), dtype=np.float32)
+    returns, discount = np.zeros(n_patients), np.ones(n_patients)
+    survived = np.zeros(n_patients, dtype=bool)
+    while len(alive):
+        observed = mdp.observe(state, noise, rng)
+        inputs = np.concatenate([past[alive].reshape(len(alive), -1), observed], axis=1)
+        action = _draw(np.asarray(probabilities(inputs), dtype=np.float64), rng)
+        next_state = _draw(mdp.transitions[state, action], rng)
+        returns[alive] += discount[alive] * transition_rewards[state, next_state]
+        discount[alive] *= gamma
+        doses = np.stack(bins_of(action), axis=1) / (N_BINS - 1)
+        past[alive] = np.concatenate([past[alive][:, 1:], np.concatenate([observed, doses], 1)[:, None]], 1)
+        survived[alive] = next_state == SURVIVAL
+        living = next_state < N_LIVING
+        alive, state = alive[living], next_state[living]
+    deaths = int(n_patients - survived.sum())
+    return SampledOutcome(
+        survival=float(survived.mean()),
+        mean_return=float(returns.mean()),
+        n_patients=n_patients,
+        mortality_ci=wilson_interval(deaths, n_patients),
+    )

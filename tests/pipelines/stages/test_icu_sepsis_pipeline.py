@@ -86,7 +86,7 @@ def test_icu_sepsis_takes_no_input_file(tmp_path):
 
 
 @pytest.mark.slow
-def test_a_policy_with_history_has_no_exact_truth_and_evaluate_says_why(tmp_path):
+def test_a_policy_with_history_gets_its_truth_sampled_on_the_mdp(tmp_path):
     run = RunFolder(tmp_path / "run")
     run_preprocess(PreprocessConfig(source="icu-sepsis", patients=150), run, quiet=True)
     run_train_policy(
@@ -94,8 +94,14 @@ def test_a_policy_with_history_has_no_exact_truth_and_evaluate_says_why(tmp_path
         run,
         quiet=True,
     )
-    config = EvaluateConfig(policies=["d3qn-h-*"], ground_truth=True, wdr=False, bootstrap=10)
-    with pytest.warns(UserWarning, match="d3qn-h-terminal reads its last steps' history"):
-        run_evaluate(config, run, quiet=True)
+    config = EvaluateConfig(
+        policies=["d3qn-h-*"], ground_truth=True, ground_truth_patients=500, wdr=False, bootstrap=10
+    )
+    run_evaluate(config, run, quiet=True)
     physician, policy = json.loads((run.eval / "default" / "report.json").read_text())["rows"]
-    assert physician["true_mortality"] is not None and policy.get("true_mortality") is None
+    assert physician["true_mortality_ci"] == [physician["true_mortality"]] * 2  # exact
+    low, high = policy["greedy_true_mortality_ci"]
+    assert low < policy["greedy_true_mortality"] < high and high - low < 0.1  # sampled on 500 stays
+    # the mixture form's truth reads the KNN physician on s_t of the history input
+    assert policy["true_mortality"] != policy["greedy_true_mortality"]
+    assert "a policy with history" in (run.eval / "default" / "report.md").read_text()
