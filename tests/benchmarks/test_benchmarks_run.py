@@ -74,6 +74,7 @@ TINY = {
         + ["--paper-run", "SCRATCH", "--scaling-seeds", "1,2", "--scaling-steps", "10"]
         + ["--scaling-evaluate-seeds", "2", "--compile", "off"],
     ),
+    "learners.py": ("reports/benchmarks/learners.md", ["--algos", "d3qn-h", "--steps", "20"]),
     "maze.py": (  # speed only, as the committed report (its success part: --success-steps N)
         "reports/benchmarks/maze.md",
         ["--warmup", "50", "--speed-steps", "50", "--success-steps", "0"],
