@@ -80,11 +80,12 @@ def policy_quality(
     only: _only_option("variants") = None,
     quiet: QuietOption = False,
 ) -> None:
-    """Every learner and reward in truth, on the simulator: OUT/policy_quality.md.
+    """Every learner and reward in truth, on the simulator (or ICU-Sepsis): OUT/policy_quality.md.
 
-    Makes the simulated run in --run when it is missing, trains every variant of the config (the
-    algo x reward grid and its ablations) and rolls each seed out on the same new patients, with
-    the diagnostics that explain the ranking. Resumable: a variant whose settings are unchanged is
+    Makes the run in --run when it is missing (simulated, or logged on ICU-Sepsis's MDP where the
+    config's source says), trains every variant of the config (the algo x reward grid and its
+    ablations) and scores each seed's greedy policy in truth (rolled out on the same new patients;
+    on ICU-Sepsis exact, by dynamic programming), with the diagnostics that explain the ranking. Resumable: a variant whose settings are unchanged is
     not trained again.
     """
     from pipelines.run.artifacts import RunFolder

@@ -1,14 +1,16 @@
 """Regenerate reports/policy_quality.md and reports/figures/policy_quality_*.png: true mortality of
-every learner and reward on the simulator, with the diagnostics that explain the ranking.
+every learner and reward on the simulator, with the diagnostics that explain the ranking (and,
+with `source = "icu-sepsis"`, the same on ICU-Sepsis's MDP: reports/icu_sepsis/).
 
     sepsis-rl study policy-quality [--config FILE.toml] [--run DIR] [--out reports] [--only GLOB]
 
-One simulated run (preprocess, the preference and RRD reward models, relabel) is made in `--run`
-when it is not there. Then every variant (the algo x reward grid with each algorithm's defaults,
+One run (preprocess, the reward models its rewards need, relabel) is made in `--run` when it is
+not there: simulated, or logged on ICU-Sepsis's MDP (`source`). Then every variant (the algo x reward grid with each algorithm's defaults,
 and the ablation rows, each one knob away from a default) is trained with `train-policy` on the
-run's train split, 3 seeds, and each seed's greedy policy is rolled out in the simulator on the
-same new patients (common random numbers), beside the physician, `ObservationRule`, no treatment
-and the oracle. On the test split: the diagnostics of `sepsis_rl.evaluation.diagnostics` against
+run's train split, 3 seeds, and each seed's greedy policy gets its truth from the run's world
+(`pipelines.studies.worlds`): rolled out in the simulator on the same new patients (common random
+numbers), beside the physician, `ObservationRule`, no treatment and the oracle; or exact on
+ICU-Sepsis's MDP (sampled for a policy with history), beside its physicians, random and optimal. On the test split: the diagnostics of `sepsis_rl.evaluation.diagnostics` against
 the KNN physician policy (k by validation log-likelihood), and each greedy policy's WDR on the true
 outcome reward (Q-hat by FQE on train, the seeds' fits stacked) with its patients' 95% bootstrap
 interval. Along training: each checkpoint's
@@ -23,7 +25,7 @@ from __future__ import annotations
 import fnmatch
 import json
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
@@ -44,7 +46,7 @@ from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.relabel import run_relabel
 from pipelines.stages.train_policy import policy_name, run_train_policy
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
-from sepsis_rl.cohort.simulator import rollout
+from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld, world_of
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.data.schema import reward_column
 from sepsis_rl.data.table import read_trajectories
@@ -56,15 +58,11 @@ from sepsis_rl.evaluation.estimators import GAMMA, OffPolicyTerms, observed_valu
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.off_policy import FQEFit, fqe_model_terms, logged_terms
 from sepsis_rl.evaluation.verdict import PairedDifference, paired_difference
-from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.markdown import markdown_table, number, percent
 from sepsis_rl.policy.base import Policy, logged_inputs
 from sepsis_rl.policy.ensemble import SeedEnsemble
-from sepsis_rl.policy.reference import ObservationRule
 from sepsis_rl.policy.registry import ALGORITHMS, load_policy
 from sepsis_rl.policy.trainer import GradientLearner
-
-REFERENCES = ("physician", "observation rule", "no-treatment", "oracle")
 
 
 class Variant(StrictConfig):
@@ -80,7 +78,14 @@ class Variant(StrictConfig):
 
 
 class PolicyQualityConfig(StrictConfig):
-    patients: int = pydantic.Field(5000, gt=0, description="simulated stays of the run")
+    source: Literal["synthetic", "icu-sepsis"] = pydantic.Field(
+        "synthetic",
+        description="the run's stays: simulated, or logged on ICU-Sepsis's MDP (preprocess --source)",
+    )
+    observation_noise: float = pydantic.Field(
+        0.0, ge=0, description="icu-sepsis: SD of the noise on each observed state (preprocess's flag)"
+    )
+    patients: int = pydantic.Field(5000, gt=0, description="stays of the run")
     seed: int = pydantic.Field(0, ge=0, description="cohort and split seed")
     reward_steps: int = pydantic.Field(
         5000, gt=0, description="fit-reward steps (preference and rrd-unbiased)"
@@ -91,11 +96,15 @@ class PolicyQualityConfig(StrictConfig):
     steps: int = pydantic.Field(20_000, gt=0, description="gradient steps of every gradient learner")
     algo_configs: dict[str, dict[str, Any]] = {}  # per algo, e.g. fewer trees for fqi-rf
     algo_seeds: dict[str, list[int]] = {}  # per algo, where `seeds` would take too long (fqi-rf)
+    # per algo, where `steps` means another length (mb-ppo's PPO updates: its default 1,000)
+    algo_steps: dict[str, int] = {}
     ablations: list[Variant] = []
     curves: list[str] = []  # variant names whose checkpoints are rolled out along training
     ensembles: list[str] = []  # grid variants whose seed ensemble is rolled out too
     rollout_patients: int = pydantic.Field(
-        4000, gt=0, description="new patients per policy (common random numbers)"
+        4000,
+        gt=0,
+        description="new patients per policy (common random numbers; icu-sepsis: for a policy with history)",
     )
     rollout_seed: int = pydantic.Field(1, ge=0, description="which new patients")
     curve_patients: int = pydantic.Field(1000, gt=0, description="new patients per checkpoint")
@@ -138,14 +147,14 @@ def build_report(
 ) -> Path | None:
     """Run every variant not done yet and write the report; with `only`, just those variants (no report)."""
     prepare_run(config, run, quiet)
-    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
-    references = reference_results(config, run, transform)
-    context = _DiagnosticContext(run, transform)
+    world = world_of(run, config.rollout_patients, config.rollout_seed)
+    references = reference_results(config, run, world)
+    context = _DiagnosticContext(run)
     rows, curves = [], []
     for variant in config.grid():
         if only is not None and not fnmatch.fnmatch(variant.name, only):
             continue
-        result = variant_results(config, variant, run, transform, context, quiet)
+        result = variant_results(config, variant, run, world, context, quiet)
         rows += result["seeds"]
         curves += result["curve"]
     if only is not None:
@@ -154,15 +163,23 @@ def build_report(
     write_table(run.root / "quality" / "seeds.csv", seeds)
     curves = pd.DataFrame(curves)
     _figures(summarise(seeds), seeds, curves, references, out / "figures")
-    report = render(config, seeds, curves, references, context.physician_value, run, command)
+    report = render(config, seeds, curves, references, context.physician_value, run, command, world)
     return write_text(out / "policy_quality.md", report)
 
 
 def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> None:
-    """preprocess, fit-reward (preference, rrd-unbiased) and relabel, where not done yet."""
+    """preprocess, fit-reward (preference, rrd-unbiased: those the variants learn from) and relabel,
+    where not done yet."""
     if not run.split("train").is_file():
-        run_preprocess(PreprocessConfig(patients=config.patients, seed=config.seed), run, quiet)
-    for method in ("preference", "rrd-unbiased"):
+        preprocess = PreprocessConfig(
+            patients=config.patients,
+            seed=config.seed,
+            source=config.source,
+            observation_noise=config.observation_noise,
+        )
+        run_preprocess(preprocess, run, quiet)
+    learnt = {variant.reward for variant in config.grid()}
+    for method in [method for method in ("preference", "rrd-unbiased") if method in learnt]:
         if not (run.reward / method / "model.pt").is_file():
             run_fit_reward(
                 FitRewardConfig(
@@ -171,27 +188,20 @@ def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> Non
                 run,
                 quiet,
             )
-    if not run.split("test", relabelled=True).is_file():
+    fitted = any((run.reward / method / "model.pt").is_file() for method in ("preference", "rrd-unbiased"))
+    if fitted and not run.split("test", relabelled=True).is_file():  # (nothing to relabel with: none)
         run_relabel(RelabelConfig(device=config.device), run, quiet)
 
 
 def reference_results(
-    config: PolicyQualityConfig, run: RunFolder, transform: CohortTransform
+    config: PolicyQualityConfig, run: RunFolder, world: SimulatorWorld | IcuSepsisWorld
 ) -> dict[str, dict]:
+    """The world's reference policies' truths (DIR/quality/references.json, kept while unchanged)."""
     path = run.root / "quality" / "references.json"
     settings = {"patients": config.rollout_patients, "seed": config.rollout_seed}
     if path.is_file() and json.loads(path.read_text())["settings"] == settings:
         return json.loads(path.read_text())["results"]
-    policies = {
-        "physician": "physician",
-        "observation rule": ObservationRule(transform),
-        "no-treatment": "no-treatment",
-        "oracle": "oracle",
-    }
-    results = {
-        name: rollout(policy, config.rollout_patients, config.rollout_seed, transform).to_dict()
-        for name, policy in policies.items()
-    }
+    results = world.reference_truths()
     write_json(path, {"settings": settings, "results": results})
     return results
 
@@ -199,9 +209,11 @@ def reference_results(
 class _DiagnosticContext:
     """The test split and the KNN pi_b of its states (fitted on train, k by val), computed once."""
 
-    def __init__(self, run: RunFolder, transform: CohortTransform) -> None:
+    def __init__(self, run: RunFolder) -> None:
         tables = {
-            name: read_trajectories(run.split(name, relabelled=True), ["reward_terminal"])
+            name: read_trajectories(
+                run.split(name, relabelled=run.split(name, relabelled=True).is_file()), ["reward_terminal"]
+            )
             for name in ("train", "val", "test")
         }
         self.frame = tables["test"].frame
@@ -245,15 +257,15 @@ def variant_results(
     config: PolicyQualityConfig,
     variant: Variant,
     run: RunFolder,
-    transform: CohortTransform,
+    world: SimulatorWorld | IcuSepsisWorld,
     context: _DiagnosticContext,
     quiet: bool,
 ) -> dict[str, list[dict]]:
-    """Train (3 seeds), roll out and diagnose one variant, or read its results when unchanged."""
+    """Train (3 seeds), score in the world and diagnose one variant, or read its results when unchanged."""
     path = run.root / "quality" / f"{variant.name}.json"
     gradient = issubclass(ALGORITHMS[variant.algo], GradientLearner)
     seeds = config.algo_seeds.get(variant.algo, config.seeds)
-    steps = (variant.steps or config.steps) if gradient else None
+    steps = (variant.steps or config.algo_steps.get(variant.algo, config.steps)) if gradient else None
     # the algorithm's settings with its defaults filled in: a changed default makes the results stale
     resolved = resolved_algo_settings(variant.algo, variant.algo_config)
     settings = {
@@ -296,7 +308,7 @@ def variant_results(
     with progress_bar(f"roll out {variant.name}", total=len(seeds), quiet=quiet) as progress:
         for index, (seed, policy, estimate) in enumerate(zip(seeds, policies, estimates)):
             folder = run.policies / policy_name(variant.name, seed)
-            truth = rollout(policy, config.rollout_patients, config.rollout_seed, transform).to_dict()
+            truth = world.truth(policy)
             training = json.loads((folder / "training.json").read_text())
             results["seeds"].append(
                 {
@@ -305,6 +317,7 @@ def variant_results(
                     "mortality": truth["mortality"],
                     "mortality_low": truth["mortality_ci"][0],
                     "mortality_high": truth["mortality_ci"][1],
+                    "truth_patients": truth["patients"],
                     "selected_step": training.get("selected_step"),
                     **estimate,
                     **context.diagnose(policy, variant.reward),
@@ -312,7 +325,7 @@ def variant_results(
             )
             for checkpoint in sorted((folder / "checkpoints").glob("step-*"), key=lambda p: int(p.name[5:])):
                 policy = load_policy(checkpoint)
-                truth = rollout(policy, config.curve_patients, config.rollout_seed, transform).to_dict()
+                truth = world.truth(policy, config.curve_patients)
                 results["curve"].append(
                     {
                         **described,
@@ -325,7 +338,7 @@ def variant_results(
             progress(index + 1, len(seeds))
     if variant.ensemble:
         ensemble = SeedEnsemble(policies)
-        truth = rollout(ensemble, config.rollout_patients, config.rollout_seed, transform).to_dict()
+        truth = world.truth(ensemble)
         results["seeds"].append(
             {
                 **described,
@@ -335,6 +348,7 @@ def variant_results(
                 "mortality": truth["mortality"],
                 "mortality_low": truth["mortality_ci"][0],
                 "mortality_high": truth["mortality_ci"][1],
+                "truth_patients": truth["patients"],
                 "selected_step": None,
                 **context.diagnose(ensemble, variant.reward),
             }
@@ -384,11 +398,15 @@ def summarise(seeds: pd.DataFrame) -> pd.DataFrame:
 
 
 def _reference_line(references: dict[str, dict]) -> str:
-    return ", ".join(
-        f"{name} {percent(result['mortality'])} "
-        f"[{percent(result['mortality_ci'][0])}, {percent(result['mortality_ci'][1])}]"
-        for name, result in references.items()
-    )
+    """Each reference's mortality, with its interval where it was sampled (else its survival)."""
+    shown = []
+    for name, result in references.items():
+        low, high = result["mortality_ci"]
+        if low == high:
+            shown.append(f"{name} {percent(result['mortality'])} (survival {1 - result['mortality']:.3f})")
+        else:
+            shown.append(f"{name} {percent(result['mortality'])} [{percent(low)}, {percent(high)}]")
+    return ", ".join(shown)
 
 
 def render(
@@ -399,23 +417,26 @@ def render(
     physician_value: float,
     run: RunFolder,
     command: str,
+    world: SimulatorWorld | IcuSepsisWorld,
 ) -> str:
     """The report's markdown from the seeds' results table (its figures are drawn apart);
     `physician_value`: the logged test stays' mean discounted outcome return, beside WDR."""
     summary = summarise(seeds)
     physician = references["physician"]["mortality"]
     grid = summary[summary["knob"] == "default"]
+    exact = isinstance(world, IcuSepsisWorld)
+    logged = "logged on ICU-Sepsis's MDP by its physicians' policy" if exact else "simulated"
     lines = [
-        "# Policy quality on the simulator: true mortality and why\n",
+        f"# Policy quality on {world.title}: true mortality and why\n",
         f"Regenerate: `{command}`\n",
-        f"One simulated run of {config.patients:,} stays (seed {config.seed}); every policy trained on its train "
+        f"One run of {config.patients:,} stays {logged} (seed {config.seed}); every policy trained on its train "
         f"split ({config.steps:,} gradient steps for the gradient learners; seeds {config.seeds}"
         + "".join(f", {algo}: seeds {seeds}" for algo, seeds in config.algo_seeds.items())
         + "".join(f"; {algo} with {settings}" for algo, settings in config.algo_configs.items())
-        + ") and rolled out "
-        f"greedily on the same {config.rollout_patients:,} new patients (seed {config.rollout_seed}). Mortality is "
-        "the mean over seeds; `seeds` is their range; each seed's 95% Wilson interval is in "
-        f"`{run.root}/quality/seeds.csv`. References on the same patients: {_reference_line(references)}.\n",
+        + f") and {world.describe()}. Mortality is the mean over seeds; `seeds` is their range; each seed's "
+        f"95% {'interval (the point, where exact)' if exact else 'Wilson interval'} is in "
+        f"`{run.root}/quality/seeds.csv`. References{'' if exact else ' on the same patients'}: "
+        f"{_reference_line(references)}.\n",
         "Diagnostics on the test split against the KNN physician policy: `unsupported` = share of test states "
         "whose greedy action has pi_b < 0.01; `pi_b(greedy)` = mean physician probability of the greedy action; "
         "`max-Q` / `logged Q` / `G` = mean Q of the greedy action, of the logged action, and the realised "
@@ -425,7 +446,7 @@ def render(
         "by WDR on the test split, Q-hat by FQE on train (mean over seeds, in brackets their range; each seed's "
         f"95% patient bootstrap interval in `seeds.csv`), against the physicians' realised "
         f"{number(physician_value, 1)} there.\n",
-        _findings(summary, seeds, physician, config),
+        _findings(summary, seeds, physician, config, references if exact else None),
         "## Every algorithm x reward, defaults\n",
         "![true mortality](figures/policy_quality_mortality.png)\n",
         _pivot(grid, seeds, physician, config.rollout_patients),
@@ -451,14 +472,26 @@ def _seed_mortality(seeds: pd.DataFrame, variant: str) -> pd.Series:
     return seeds[seeds["variant"] == variant].set_index("seed")["mortality"]
 
 
+def truth_patients(seeds: pd.DataFrame, variants: list[str], default: int) -> int | None:
+    """The patients the variants' truths were sampled on (the binomial part of a verdict's
+    interval): the most among their rows; None where every one is exact; `default` for a table
+    stored before the rows said (every truth then a rollout on `default` patients)."""
+    if "truth_patients" not in seeds:
+        return default
+    sampled = seeds.loc[seeds["variant"].isin(variants), "truth_patients"].dropna()
+    return int(sampled.max()) if len(sampled) else None
+
+
 def versus_physician(seeds: pd.DataFrame, variant: str, physician: float, patients: int) -> PairedDifference:
     """The variant's true mortality minus the physicians' on the same patients: its 95% interval is
-    over the seeds plus both sides' binomial variance (`paired_difference`)."""
-    return paired_difference(_seed_mortality(seeds, variant).to_numpy(), physician, patients)
+    over the seeds plus both sides' binomial variance where the truth was sampled (`paired_difference`)."""
+    sampled_on = truth_patients(seeds, [variant], patients)
+    return paired_difference(_seed_mortality(seeds, variant).to_numpy(), physician, sampled_on)
 
 
 def versus_variant(seeds: pd.DataFrame, variant: str, baseline: str, patients: int) -> PairedDifference:
     """variant - baseline in true mortality on the seeds both ran (same seeds, data and patients)."""
+    patients = truth_patients(seeds, [variant, baseline], patients)
     mine, theirs = _seed_mortality(seeds, variant), _seed_mortality(seeds, baseline)
     shared = mine.index.intersection(theirs.index)
     if shared.empty:  # a seed ensemble (one policy of all seeds) against each of its seeds
@@ -475,10 +508,15 @@ def _points(difference: PairedDifference) -> str:
 
 
 def _findings(
-    summary: pd.DataFrame, seeds: pd.DataFrame, physician: float, config: PolicyQualityConfig
+    summary: pd.DataFrame,
+    seeds: pd.DataFrame,
+    physician: float,
+    config: PolicyQualityConfig,
+    icu_references: dict[str, dict] | None = None,
 ) -> str:
     """What the numbers below say, computed from them: which variants the intervals put below or above
-    the physicians, and what each knob did; a difference whose interval holds zero is inconclusive."""
+    the physicians, and what each knob did; a difference whose interval holds zero is inconclusive.
+    On ICU-Sepsis (`icu_references`), also issue 24's goal for d3qn-ec on the preference reward."""
     patients = config.rollout_patients
     grid = summary[summary["knob"] == "default"]
     lowest = summary.sort_values("mortality").head(3)
@@ -488,7 +526,8 @@ def _findings(
     lines = [
         "## What the numbers say\n",
         "Against the physicians (the variant's seeds minus the physicians' mortality on the same patients, 95% "
-        "interval over the seeds plus both sides' binomial variance; one seed gives no interval):\n",
+        "interval over the seeds plus both sides' binomial variance where a truth was sampled; one seed gives "
+        "no interval):\n",
         f"- Below the physicians' {percent(physician)}: {len(below)} of {len(grid)} default variants"
         + (f" ({', '.join(below)})" if below else "")
         + f"; above: {len(above)}"
@@ -513,6 +552,8 @@ def _findings(
                 f"- Across the {len(grid)} default variants, the Spearman correlation of {label} with true "
                 f"mortality is {correlation:+.2f}."
             )
+    if icu_references is not None:
+        lines += _icu_goal_lines(summary, seeds, icu_references, patients)
     by_name, baselines = summary.set_index("variant"), config.baselines()
     for name, row in by_name[by_name["knob"] != "default"].iterrows():
         baseline = baselines[name]
@@ -524,6 +565,39 @@ def _findings(
                 f"share {percent(by_name.loc[baseline, 'unsupported_share'])} -> {percent(row['unsupported_share'])}."
             )
     return "\n".join(lines) + "\n"
+
+
+GOAL_SURVIVAL = 0.82  # issue 24: what value iteration reaches on ICU-Sepsis when told the true states
+
+
+def _icu_goal_lines(
+    summary: pd.DataFrame, seeds: pd.DataFrame, references: dict[str, dict], patients: int
+) -> list[str]:
+    """Issue 24's goal on ICU-Sepsis: d3qn-ec on the preference reward survives GOAL_SURVIVAL or more
+    (the mean over seeds; every seed's survival said), and no worse than on the hand reward."""
+    survival = {name: 1 - result["mortality"] for name, result in references.items()}
+    lines = [
+        "- Survival (1 - mortality) of the references: "
+        + ", ".join(f"{name} {value:.3f}" for name, value in survival.items())
+        + "."
+    ]
+    by_name = summary.set_index("variant")
+    if "d3qn-ec-preference" not in by_name.index:
+        return lines
+    ours = 1 - _seed_mortality(seeds, "d3qn-ec-preference")
+    met = "met" if ours.mean() >= GOAL_SURVIVAL else "**missed**"
+    lines.append(
+        f"- Goal: d3qn-ec on the preference reward survives {GOAL_SURVIVAL} or more: {ours.mean():.3f} "
+        f"(seeds {', '.join(f'{value:.3f}' for value in ours)}), {met}."
+    )
+    if "d3qn-ec-hand" in by_name.index:
+        difference = versus_variant(seeds, "d3qn-ec-preference", "d3qn-ec-hand", patients)
+        verdict = {-1: "better (lower mortality)", 0: "inconclusive", 1: "**worse**"}[difference.sign()]
+        lines.append(
+            f"- Goal: no worse than on the hand reward: d3qn-ec-preference minus d3qn-ec-hand in mortality "
+            f"{_points(difference)}, {verdict}."
+        )
+    return lines
 
 
 def _pivot(grid: pd.DataFrame, seeds: pd.DataFrame, physician: float, patients: int) -> str:
@@ -683,7 +757,7 @@ def _figures(
                 s=14,
                 label=reward if row_index == 0 or algo == "bc" else None,
             )
-    for name, style in zip(REFERENCES, ("-", "--", ":", "-.")):
+    for name, style in zip(references, ("-", "--", ":", "-.")):
         axis.axvline(
             100 * references[name]["mortality"],
             color="black",

@@ -35,7 +35,9 @@ def test_each_learner_is_judged_against_five_minutes_of_wall_time():
     assert rows["tql-history"][0] == "none (solved)"
     assert rows["d3qn-h"][-1] == "no verdict (not its default steps)"
     # the shortened run is left out of the count
-    assert "2 of 3 learners trained at their default steps within the goal of 5 minutes; slowest moe." in report
+    assert (
+        "2 of 3 learners trained at their default steps within the goal of 5 minutes; slowest moe." in report
+    )
     assert "Regenerate: `CMD`" in report
 
 

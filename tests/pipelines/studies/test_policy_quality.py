@@ -71,3 +71,36 @@ def test_report_has_every_variant_reference_and_checkpoint_and_resumes(tmp_path,
 
     monkeypatch.setattr(policy_quality, "run_train_policy", no_training)
     assert build_report(config, run, out, "the command", quiet=True).read_text() == report
+
+
+@pytest.mark.long
+def test_on_icu_sepsis_truths_are_exact_or_sampled_for_a_history_policy(tmp_path):
+    pytest.importorskip("icu_sepsis")
+    from sepsis_rl.cohort.icu_sepsis import load_icu_sepsis, reference_policies, true_outcome
+
+    config = PolicyQualityConfig(
+        source="icu-sepsis",
+        patients=200,
+        algos=["tabular-q", "tql-history"],
+        rewards=["hand"],
+        seeds=[0, 1],
+        rollout_patients=300,
+        algo_configs={"tabular-q": {"n_clusters": 10}, "tql-history": {"n_clusters": 10}},
+    )
+    run, out = RunFolder(tmp_path / "run"), tmp_path / "reports"
+    report = build_report(config, run, out, "the command", quiet=True).read_text()
+    assert not (run.reward / "preference").exists()  # no variant learns from it
+    assert report.startswith("# Policy quality on ICU-Sepsis")
+    mdp = load_icu_sepsis()
+    rewards = mdp.outcome_rewards(15.0)
+    optimal = true_outcome(mdp, reference_policies(mdp, rewards, 0.99)["optimal"], rewards, 0.99)
+    assert f"optimal {100 * optimal.mortality:.1f}% (survival {optimal.survival:.3f})" in report
+    seeds = pd.read_csv(run.root / "quality" / "seeds.csv").set_index("variant")
+    exact, sampled = seeds.loc["tabular-q-hand"], seeds.loc["tql-history-hand"]
+    assert exact["truth_patients"].isna().all() and (exact["mortality_low"] == exact["mortality_high"]).all()
+    assert (sampled["truth_patients"] == 300).all() and (
+        sampled["mortality_low"] < sampled["mortality_high"]
+    ).all()
+    assert (
+        seeds["mortality"] >= optimal.mortality - 0.05
+    ).all()  # none far below the optimum (sampled: noise)

@@ -5,6 +5,7 @@ import pandas as pd
 
 from pipelines.run.artifacts import RunFolder
 from pipelines.studies.policy_quality import PolicyQualityConfig, Variant, render
+from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld
 
 CONFIG = PolicyQualityConfig(
     algos=["d3qn-ec", "cql"],
@@ -12,6 +13,7 @@ CONFIG = PolicyQualityConfig(
     seeds=[0, 1, 2],
     ablations=[Variant(name="d3qn-ec-preference-mu0", algo="d3qn-ec", reward="preference", knob="mu = 0")],
 )
+SIMULATOR = SimulatorWorld(None, CONFIG.rollout_patients, CONFIG.rollout_seed)  # no rollout in a report
 REFERENCES = {
     "physician": {"mortality": 0.15, "mortality_ci": [0.13, 0.17]},
     "no-treatment": {"mortality": 0.4, "mortality_ci": [0.37, 0.43]},
@@ -51,7 +53,9 @@ def seeds_table(mortality: dict[str, tuple[float, float]]) -> pd.DataFrame:
 
 
 def report(tmp_path, mortality):
-    return render(CONFIG, seeds_table(mortality), pd.DataFrame(), REFERENCES, 3.5, RunFolder(tmp_path), "CMD")
+    return render(
+        CONFIG, seeds_table(mortality), pd.DataFrame(), REFERENCES, 3.5, RunFolder(tmp_path), "CMD", SIMULATOR
+    )
 
 
 def line(text: str, start: str) -> str:
@@ -95,6 +99,7 @@ def test_results_stored_without_wdr_leave_its_cells_empty(tmp_path):
         3.5,
         RunFolder(tmp_path),
         "CMD",
+        SIMULATOR,
     )
     assert line(text, "| cql-hand |").endswith("| 0.50 |  |")
 
@@ -124,8 +129,45 @@ def test_the_findings_say_below_or_above_only_where_the_interval_is_apart(tmp_pa
 def test_one_seed_gives_a_difference_without_an_interval_and_no_verdict(tmp_path):
     seeds = seeds_table(MORTALITY)
     seeds = seeds[(seeds["variant"] != "d3qn-ec-preference-mu0") | (seeds["seed"] == 0)]
-    text = render(CONFIG, seeds, pd.DataFrame(), REFERENCES, 3.5, RunFolder(tmp_path), "CMD")
+    text = render(CONFIG, seeds, pd.DataFrame(), REFERENCES, 3.5, RunFolder(tmp_path), "CMD", SIMULATOR)
     assert line(text, "- mu = 0").startswith(
         "- mu = 0 (d3qn-ec-preference-mu0 against d3qn-ec-preference): +3.0 points (1 seed: no interval), "
         "inconclusive;"
+    )
+
+
+ICU_REFERENCES = {  # exact: each interval is the point
+    "physician": {"mortality": 0.219, "mortality_ci": [0.219, 0.219]},
+    "random": {"mortality": 0.22, "mortality_ci": [0.22, 0.22]},
+    "optimal": {"mortality": 0.12, "mortality_ci": [0.12, 0.12]},
+}
+
+
+def test_on_icu_sepsis_exact_truths_add_no_binomial_part_and_the_goal_is_judged(tmp_path):
+    mortality = MORTALITY | {
+        "d3qn-ec-preference": (0.16, 0.17, 0.18),  # survival 0.83 on average: the 0.82 goal met
+        "d3qn-ec-hand": (0.20, 0.21, 0.22),  # 4 points above ours on every seed
+        "cql-hand": (0.20, 0.20, 0.20),  # no spread over seeds: only its patients' noise can hide 21.9%
+    }
+    seeds = seeds_table(mortality).assign(truth_patients=None)
+    sampled = seeds["variant"] == "cql-hand"  # a policy with history: its truth sampled on 4,000 stays
+    seeds.loc[sampled, "truth_patients"] = 4000
+    world = IcuSepsisWorld(0.0, 15.0, 4000, 1)  # the package's MDP is not loaded for a report
+    text = render(CONFIG, seeds, pd.DataFrame(), ICU_REFERENCES, 3.5, RunFolder(tmp_path), "CMD", world)
+    assert text.startswith("# Policy quality on ICU-Sepsis: true mortality and why")
+    assert "References: physician 21.9% (survival 0.781), random 22.0% (survival 0.780)" in text
+    assert line(text, "- Goal: d3qn-ec on the preference reward") == (
+        "- Goal: d3qn-ec on the preference reward survives 0.82 or more: 0.830 (seeds 0.840, 0.830, 0.820), met."
+    )
+    # -4 points on every seed, both exact: no spread and no binomial part, so the interval is the point
+    assert line(text, "- Goal: no worse than on the hand reward") == (
+        "- Goal: no worse than on the hand reward: d3qn-ec-preference minus d3qn-ec-hand in mortality "
+        "-4.0 points [-4.0, -4.0], better (lower mortality)."
+    )
+    # against the physicians' exact 21.9%: cql-preference's 15% on every seed is -6.9 +- 0 points;
+    # d3qn-ec-hand's 21% +- t(2) 4.303 * 0.01 / sqrt(3) = 2.5 points holds it, and so does cql-hand's
+    # sampled 20% +- t(2) 4.303 * sqrt((0.2 * 0.8 + 0.219 * 0.781) / 4000) = 3.9 points (exact, it would not)
+    assert line(text, "- Below the physicians'") == (
+        "- Below the physicians' 21.9%: 2 of 4 default variants (d3qn-ec-preference, cql-preference); above: 0; "
+        "inconclusive: 2."
     )
