@@ -52,12 +52,11 @@ from pipelines.run.provenance import require_policy_of_run
 from pipelines.stages.config import EvaluateConfig
 from sepsis_rl.actions import IV_FLUID, N_BINS, VASOPRESSOR
 from sepsis_rl.cohort.icu_sepsis import (
-    OBSERVATION_DRAWS,
     IcuSepsisMDP,
+    TrueOutcome,
     load_icu_sepsis,
+    policy_outcome,
     reference_policies,
-    sampled_outcome,
-    state_policy,
     true_outcome,
 )
 from sepsis_rl.cohort.simulator import rollout
@@ -77,7 +76,7 @@ from sepsis_rl.evaluation.estimators import (
     estimator_weights,
     observed_value,
 )
-from sepsis_rl.evaluation.forms import PolicyForm
+from sepsis_rl.evaluation.forms import FormDistribution, PolicyForm
 from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
 from sepsis_rl.evaluation.off_policy import EvaluationInput, ModelTerms, PolicyEvaluation, evaluate_policy
 from sepsis_rl.evaluation.paper_protocol import paper_behaviour, paper_wdr
@@ -100,7 +99,7 @@ from sepsis_rl.evaluation.verdict import (
 from sepsis_rl.features.rewards import HandRewardConfig
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.markdown import markdown_table, number, percent
-from sepsis_rl.policy.base import Policy, history_steps, input_states, logged_inputs
+from sepsis_rl.policy.base import Policy, history_steps, logged_inputs
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
@@ -894,36 +893,26 @@ class IcuSepsisTruth:
         knn = physician.policy
 
         def truth(per_state: np.ndarray) -> GroundTruth:
-            outcome = true_outcome(mdp, per_state, rewards, GAMMA)
-            return GroundTruth(outcome.mortality, [outcome.mortality] * 2, outcome.mean_return)
+            return ground_truth(true_outcome(mdp, per_state, rewards, GAMMA))
 
-        def acting_on_observations(probabilities: Callable[[np.ndarray], np.ndarray]) -> GroundTruth:
-            return truth(
-                state_policy(mdp, probabilities, self.observation_noise, OBSERVATION_DRAWS, config.seed)
-            )
+        def ground_truth(outcome: TrueOutcome) -> GroundTruth:
+            return GroundTruth(outcome.mortality, list(outcome.mortality_ci), outcome.mean_return)
 
-        def form_truth(policy: Policy, form: PolicyForm) -> GroundTruth:
-            def probabilities(inputs: np.ndarray) -> np.ndarray:
-                behaviour = (
-                    knn.action_probabilities(input_states(policy, inputs)) if form.needs_behaviour else None
-                )
-                return form.probabilities(policy, inputs, behaviour)
-
-            if not history_steps(policy):
-                return acting_on_observations(probabilities)
-            # its action depends on the stay's earlier steps: no distribution per MDP state for DP,
-            # so its outcome is sampled on the MDP's stays
-            outcome = sampled_outcome(
+        def acting(probabilities: Callable[[np.ndarray], np.ndarray], steps: int = 0) -> GroundTruth:
+            outcome = policy_outcome(
                 mdp,
                 probabilities,
-                history_steps(policy),
+                steps,
+                self.observation_noise,
                 config.ground_truth_patients,
                 config.seed,
-                self.observation_noise,
                 rewards,
                 GAMMA,
             )
-            return GroundTruth(outcome.mortality, list(outcome.mortality_ci), outcome.mean_return)
+            return ground_truth(outcome)
+
+        def form_truth(policy: Policy, form: PolicyForm) -> GroundTruth:
+            return acting(FormDistribution(form, policy, knn.action_probabilities), history_steps(policy))
 
         references = reference_policies(mdp, rewards, GAMMA)
         for row in rows:
@@ -937,7 +926,7 @@ class IcuSepsisTruth:
                 if config.form.stochastic
                 else row.greedy_truth
             )
-        model = acting_on_observations(knn.action_probabilities)
+        model = acting(knn.action_probabilities)
         return {
             "policy": PHYSICIAN_MODEL,
             "n_neighbors": physician.n_neighbors,

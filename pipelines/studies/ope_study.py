@@ -1,5 +1,6 @@
 """Regenerate reports/ope.md and reports/figures/ope_*.png: which off-policy estimator and policy
-form track the true value across a zoo of policies on the simulator.
+form track the true value across a zoo of policies on the simulator (and, on a policy-quality run
+of ICU-Sepsis, the same on its MDP: reports/icu_sepsis/).
 
     sepsis-rl study ope [--config FILE.toml] [--run runs/policy-quality] [--out reports] [--only GLOB]
 
@@ -11,8 +12,11 @@ of `sepsis_rl.evaluation.estimators` with Q-hat by FQE of that form, a 95% patie
 interval and the 5th-percentile lower bound; for the forms given `fqe_refits`, the model-based
 estimators' intervals with the model's error too (`bootstrap.with_model_error`, from FQE refitted on
 resamples of the training stays); for the greedy form also the paper's protocol
-(`sepsis_rl.evaluation.paper_protocol`: own Q, softmax(Q), the learned reward, each stay clipped); and the truth,
-a closed-loop rollout of the same form on new simulated patients. DIR/quality/*.json holds no
+(`sepsis_rl.evaluation.paper_protocol`: own Q, softmax(Q), the learned reward, each stay clipped); and the truth
+of the same form in the run's world (`pipelines.studies.worlds`): a closed-loop rollout on new
+simulated patients, or exact on ICU-Sepsis's MDP (sampled for a policy with history; there the
+zoo's references are the KNN physician alone: `ObservationRule` reads the simulator's raw
+vitals). DIR/quality/*.json holds no
 rollout return (its `mean_return` is the logged return of the diagnostics), so the greedy truth
 is rolled out again, and its mortality is checked against that file's. Then, per estimator and
 form: Spearman's rank correlation with the true value, the regret of deploying the top-estimated
@@ -53,10 +57,12 @@ from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
 from pipelines.studies.resumable import settings_key, stored_if_current
-from sepsis_rl.cohort.simulator import Z_95, rollout
+from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld, world_of
+from sepsis_rl.cohort.simulator import Z_95
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import LoggedSteps, logged_steps
+from sepsis_rl.errors import ParameterError
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.config import MODEL_ESTIMATORS, FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
@@ -70,7 +76,6 @@ from sepsis_rl.evaluation.estimators import (
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy, logged_terms
 from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
-from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.markdown import markdown_table, number, percent
 from sepsis_rl.policy.base import Policy, logged_inputs
 from sepsis_rl.policy.reference import ObservationRule
@@ -201,7 +206,7 @@ class StudyContext:
     physician: RunPhysician
     behaviour_test: np.ndarray  # pi_b(. | s) of every test row, [rows, 25]
     behaviour_train: np.ndarray | None  # of every train row, for the mixture's FQE (None: no mixture form)
-    transform: CohortTransform
+    world: SimulatorWorld | IcuSepsisWorld  # where the truth comes from
     data: dict[str, str]  # hashes of the tables and transform every result depends on
     device: str
     fqe: RunFQE  # the run's cached FQE fits
@@ -256,6 +261,13 @@ def load_context(config: OPEStudyConfig, run: RunFolder, quiet: bool) -> StudyCo
     """The splits on the outcome reward, the KNN physician (searched once per run and split, cached)."""
     device = str(resolve_device(config.device))
     paths = {split: run.require(run.split(split), "preprocess") for split in ("train", "val", "test")}
+    world = world_of(run, config.rollout_patients, config.rollout_seed)
+    if isinstance(world, IcuSepsisWorld) and "observation-rule" in config.references:
+        raise ParameterError(
+            "references",
+            f"observation-rule reads the simulator's raw vitals; {run.root} was logged on ICU-Sepsis: "
+            'use references = ["physician"]',
+        )
     tables = {split: read_trajectories(path, [EVAL_REWARD]) for split, path in paths.items()}
     state_columns = tables["train"].state_columns
     require_state_columns([tables["val"], tables["test"]], state_columns, tables["train"].source)
@@ -278,7 +290,7 @@ def load_context(config: OPEStudyConfig, run: RunFolder, quiet: bool) -> StudyCo
         physician=physician,
         behaviour_test=physician.probabilities("test", steps["test"]),
         behaviour_train=physician.probabilities("train", steps["train"]) if mixture else None,
-        transform=CohortTransform.from_dict(json.loads(run.require(run.transform, "preprocess").read_text())),
+        world=world,
         data={
             str(path.relative_to(run.root)): file_sha256(path) if path.is_file() else "absent"
             for path in hashed
@@ -317,7 +329,7 @@ def member_policy(member: Member, context: StudyContext) -> Policy:
         return load_policy(member.folder, device=context.device)
     if member.name == REFERENCE_NAMES["physician"]:
         return context.physician.policy
-    return ObservationRule(context.transform)
+    return ObservationRule(context.world.transform)
 
 
 def _member_settings(
@@ -377,19 +389,12 @@ def member_result(
         if setting.name == "greedy" and member.folder is not None
         else None
     )
-    truth = rollout(
-        policy,
-        config.rollout_patients,
-        config.rollout_seed,
-        context.transform,
-        GAMMA,
-        action_distribution=form.action_distribution(policy, context.physician.policy.action_probabilities),
-    )
+    truth = context.world.form_truth(policy, form, context.physician.policy.action_probabilities)
     result = {
         "member": member.name,
         "kind": member.kind,
         "form": form.describe(),
-        "truth": truth.to_dict(),
+        "truth": truth,
         "estimates": bootstrapped_estimates(evaluation.terms, config),
         "paper": paper,
     }
@@ -721,8 +726,31 @@ def render(
     mortality_se = 100 * np.sqrt(
         table["true_mortality"].median() * (1 - table["true_mortality"].median()) / config.rollout_patients
     )
+    exact = isinstance(context.world, IcuSepsisWorld)
+    if exact:
+        truth_line = (
+            "- Truth: the form's exact discounted return (and mortality) on ICU-Sepsis's MDP, by dynamic "
+            "programming of its per-state action distribution; a policy with history has none and is run on "
+            f"{config.rollout_patients:,} stays sampled from the MDP (seed {config.rollout_seed}). "
+        )
+        noise_line = (
+            "- The truth is exact but for the policies with history, whose return has a standard error of "
+            f"about {number(table.loc[table['true_return_se'] > 0, 'true_return_se'].median())} (median)."
+        )
+    else:
+        truth_line = (
+            f"- Truth: the mean discounted return (and mortality) of a closed-loop rollout of the form on "
+            f"{config.rollout_patients:,} new simulated patients (seed {config.rollout_seed}, the same for every "
+            "policy). "
+        )
+        noise_line = (
+            f"- The truth is itself an estimate: its return has a standard error of about {number(truth_se)} "
+            f"(median over the zoo) and its mortality about {number(mortality_se, 1)} points, so a regret within "
+            "about twice that is within noise of 0, and coverage is judged against a slightly noisy target."
+        )
+    references = ", ".join(REFERENCE_NAMES[name] for name in config.references)
     lines = [
-        "# Off-policy evaluation against the truth: which estimator and form to trust",
+        f"# Off-policy evaluation against the truth on {context.world.title}: which estimator and form to trust",
         "",
         f"Regenerate: `{command}`",
         "",
@@ -737,9 +765,9 @@ def render(
         f"- Zoo: {len(members)} policies ({', '.join(f'{count} {kind}' for kind, count in kinds.items())}): "
         f"folders `{'`, `'.join(config.policies)}` under DIR/policies"
         + (f" (less `{'`, `'.join(config.exclude)}`)" if config.exclude else "")
-        + " and the references "
-        f"{', '.join(REFERENCE_NAMES[name] for name in config.references)} (the run's KNN physician as a policy, "
-        "`ObservationRule`).",
+        + f" and the references {references} (the run's KNN physician as a policy"
+        + (", `ObservationRule`" if "observation-rule" in config.references else "")
+        + ").",
         f"- Forms: {', '.join(setting.form.describe() for setting in config.forms)}; estimate and truth score the "
         "same form.",
         f"- pi_b: the run's KNN physician, k = {selection.n_neighbors} ({selection.chosen_by}), cached per split. "
@@ -755,19 +783,13 @@ def render(
             if setting.fqe_refits
         )
         + f", for the members matching `{'`, `'.join(config.refit_members)}`.",
-        (
-            f"- Truth: the mean discounted return (and mortality) of a closed-loop rollout of the form on "
-            f"{config.rollout_patients:,} new simulated patients (seed {config.rollout_seed}, the same for every "
-            "policy). " + _truth_check(table, context.run, config)
-        ).rstrip(),
+        (truth_line + _truth_check(table, context.run, config)).rstrip(),
         "- Regret: the true mortality of the policy with the highest estimate minus the lowest true mortality in the "
         "zoo (same form), in points. Coverage: share of policies whose 95% interval holds the true value (the "
         "lower bound: whose true value is at least the bound, a one-sided 95% claim). MAE: mean |estimate - true "
         "value| on the return scale. ESS: Kish's, of each estimator's normalised stay weights (DM: every stay). n: "
         "policies with a finite estimate (greedy WIS has none where no test stay follows the policy throughout).",
-        f"- The truth is itself an estimate: its return has a standard error of about {number(truth_se)} "
-        f"(median over the zoo) and its mortality about {number(mortality_se, 1)} points, so a regret within about "
-        "twice that is within noise of 0, and coverage is judged against a slightly noisy target.",
+        noise_line,
         "- Recommended: of the estimators with a two-sided interval that score every policy (not the lower "
         "bound, not the paper protocol), the one meeting the most criteria, then the highest Spearman, then the "
         "lowest regret.",
@@ -797,8 +819,7 @@ def render(
             align="llrrrrrrr",
         ),
         "",
-        "The physicians' KNN policy and `ObservationRule` are zoo members like the others; the "
-        "best true mortality per form: "
+        f"The references ({references}) are zoo members like the others; the best true mortality per form: "
         + ", ".join(
             f"{form} {percent(group['true_mortality'].min())} ({group.loc[group['true_mortality'].idxmin(), 'member']})"
             for form, group in table[table["estimator"] == "wdr"].groupby("form", sort=False)

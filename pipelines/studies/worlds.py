@@ -10,7 +10,7 @@
   (`sampled_outcome`, a Wilson interval). References: the MDP's physicians, uniformly random, and
   the optimal policy (told the true states).
 
-Both give, per policy, {"mortality", "mortality_ci", "mean_return", "patients"}: `patients` is how
+Both give, per policy, {"mortality", "mortality_ci", "mean_return", "return_ci", "patients"}: `patients` is how
 many patients the truth was sampled on (the binomial part of a verdict's interval), None where it
 is exact.
 """
@@ -19,22 +19,22 @@ from __future__ import annotations
 
 import functools
 import json
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from pipelines.run.artifacts import RunFolder
 from sepsis_rl.cohort.icu_sepsis import (
-    OBSERVATION_DRAWS,
+    TrueOutcome,
     load_icu_sepsis,
+    policy_outcome,
     reference_policies,
-    sampled_outcome,
-    state_policy,
     true_outcome,
 )
-from sepsis_rl.cohort.simulator import rollout
+from sepsis_rl.cohort.simulator import Z_95, rollout
 from sepsis_rl.evaluation.estimators import GAMMA
-from sepsis_rl.evaluation.forms import PolicyForm
+from sepsis_rl.evaluation.forms import FormDistribution, PolicyForm
 from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.policy.base import Policy, history_steps
 from sepsis_rl.policy.reference import ObservationRule
@@ -50,9 +50,18 @@ class SimulatorWorld:
         self.transform, self.patients, self.seed = transform, patients, seed
 
     def truth(self, policy: Policy | str, patients: int | None = None) -> dict[str, Any]:
-        n = patients or self.patients
-        result = rollout(policy, n, self.seed, self.transform).to_dict()
-        return {key: result[key] for key in ("mortality", "mortality_ci", "mean_return")} | {"patients": n}
+        """The greedy policy's (or a named reference's) truth."""
+        return self._rollout(policy, patients or self.patients)
+
+    def form_truth(
+        self, policy: Policy, form: PolicyForm, behaviour: Callable[[np.ndarray], np.ndarray]
+    ) -> dict[str, Any]:
+        """`form` of the policy (the mixture's pi_b `behaviour`, states -> [N, A])."""
+        return self._rollout(policy, self.patients, form.action_distribution(policy, behaviour))
+
+    def _rollout(self, policy, patients: int, distribution=None) -> dict[str, Any]:
+        result = rollout(policy, patients, self.seed, self.transform, GAMMA, action_distribution=distribution)
+        return result.to_dict() | {"patients": patients}
 
     def reference_truths(self) -> dict[str, dict[str, Any]]:
         policies = {
@@ -90,35 +99,29 @@ class IcuSepsisWorld:
     def rewards(self) -> np.ndarray:
         return self.mdp.outcome_rewards(self.terminal_reward)
 
-    def _exact(self, per_state: np.ndarray) -> dict[str, Any]:
-        outcome = true_outcome(self.mdp, per_state, self.rewards, GAMMA)
-        return {
-            "mortality": outcome.mortality,
-            "mortality_ci": [outcome.mortality] * 2,
-            "mean_return": outcome.mean_return,
-            "patients": None,
-        }
-
     def truth(self, policy: Policy, patients: int | None = None) -> dict[str, Any]:
-        def greedy(inputs: np.ndarray) -> np.ndarray:
-            return PolicyForm("greedy").probabilities(policy, inputs)
+        """The greedy policy's truth (`patients`: where it is sampled; default the world's)."""
+        return self._outcome(FormDistribution(PolicyForm("greedy"), policy), history_steps(policy), patients)
 
-        if not history_steps(policy):
-            return self._exact(state_policy(self.mdp, greedy, self.noise, OBSERVATION_DRAWS, self.seed))
+    def form_truth(
+        self, policy: Policy, form: PolicyForm, behaviour: Callable[[np.ndarray], np.ndarray]
+    ) -> dict[str, Any]:
+        """`form` of the policy (the mixture's pi_b `behaviour`, states -> [N, A])."""
+        return self._outcome(FormDistribution(form, policy, behaviour), history_steps(policy))
+
+    def _outcome(self, probabilities, steps: int, patients: int | None = None) -> dict[str, Any]:
         n = patients or self.patients
-        outcome = sampled_outcome(
-            self.mdp, greedy, history_steps(policy), n, self.seed, self.noise, self.rewards, GAMMA
+        outcome = policy_outcome(
+            self.mdp, probabilities, steps, self.noise, n, self.seed, self.rewards, GAMMA
         )
-        return {
-            "mortality": outcome.mortality,
-            "mortality_ci": list(outcome.mortality_ci),
-            "mean_return": outcome.mean_return,
-            "patients": n,
-        }
+        return _described(outcome)
 
     def reference_truths(self) -> dict[str, dict[str, Any]]:
         policies = reference_policies(self.mdp, self.rewards, GAMMA)
-        return {name: self._exact(policies[name]) for name in self.references}
+        return {
+            name: _described(true_outcome(self.mdp, policies[name], self.rewards, GAMMA))
+            for name in self.references
+        }
 
     def describe(self) -> str:
         return (
@@ -131,6 +134,18 @@ class IcuSepsisWorld:
         if not self.noise:
             return ", each state observed as its cluster centre"
         return f", averaged over noisy observations of each state (SD {self.noise})"
+
+
+def _described(outcome: TrueOutcome) -> dict[str, Any]:
+    """An outcome as the studies store a truth (the keys of a rollout's `to_dict`)."""
+    half = Z_95 * outcome.return_se
+    return {
+        "mortality": outcome.mortality,
+        "mortality_ci": list(outcome.mortality_ci),
+        "mean_return": outcome.mean_return,
+        "return_ci": [outcome.mean_return - half, outcome.mean_return + half],
+        "patients": outcome.n_patients,
+    }
 
 
 def world_of(run: RunFolder, patients: int, seed: int) -> SimulatorWorld | IcuSepsisWorld:

@@ -234,22 +234,23 @@ def state_policy(
 
 @dataclass(frozen=True)
 class TrueOutcome:
-    """A per-state policy's exact outcome on the MDP from d_0."""
+    """A policy's outcome on the MDP from d_0: exact (`true_outcome`), or sampled on `n_patients`
+    stays (`sampled_outcome`, with its 95% Wilson interval)."""
 
     survival: float  # probability of reaching survival
     mean_return: float  # expected discounted return of the evaluation reward
+    n_patients: int | None = None  # None: exact
+    sampled_ci: tuple[float, float] | None = None  # of the mortality, where sampled
+    return_se: float = 0.0  # standard error of mean_return (0 where exact)
 
     @property
     def mortality(self) -> float:
         return 1.0 - self.survival
 
-
-@dataclass(frozen=True)
-class SampledOutcome(TrueOutcome):
-    """`sampled_outcome`'s estimate of a policy's outcome, on `n_patients` sampled stays."""
-
-    n_patients: int
-    mortality_ci: tuple[float, float]  # 95% Wilson interval
+    @property
+    def mortality_ci(self) -> tuple[float, float]:
+        """The 95% interval of the mortality: the point itself where exact."""
+        return self.sampled_ci if self.sampled_ci is not None else (self.mortality, self.mortality)
 
 
 def true_outcome(
@@ -286,7 +287,7 @@ def sampled_outcome(
     noise: float,
     transition_rewards: np.ndarray,
     gamma: float,
-) -> SampledOutcome:
+) -> TrueOutcome:
     """The outcome of a policy whose action depends on the stay's earlier steps (`history_steps`
     k > 0, so it has no distribution per MDP state for `true_outcome`), sampled: `n_patients` stays
     from d_0, each step's state observed as in `state_policy` (its centre plus noise), the policy's
@@ -314,9 +315,32 @@ def sampled_outcome(
         living = next_state < N_LIVING
         alive, state = alive[living], next_state[living]
     deaths = int(n_patients - survived.sum())
-    return SampledOutcome(
+    return TrueOutcome(
         survival=float(survived.mean()),
         mean_return=float(returns.mean()),
         n_patients=n_patients,
-        mortality_ci=wilson_interval(deaths, n_patients),
+        sampled_ci=wilson_interval(deaths, n_patients),
+        return_se=float(returns.std(ddof=1) / np.sqrt(n_patients)) if n_patients > 1 else float("inf"),
+    )
+
+
+def policy_outcome(
+    mdp: IcuSepsisMDP,
+    probabilities: Callable[[np.ndarray], np.ndarray],
+    history_steps: int,
+    noise: float,
+    patients: int,
+    seed: int,
+    transition_rewards: np.ndarray,
+    gamma: float,
+) -> TrueOutcome:
+    """The outcome of a policy acting on observations (`probabilities`: its inputs -> [N, A]): exact,
+    by `true_outcome` of its per-state distribution (`state_policy`, OBSERVATION_DRAWS noisy
+    observations of each state); or, for a policy with history (no per-state distribution),
+    `sampled_outcome` on `patients` stays."""
+    if not history_steps:
+        per_state = state_policy(mdp, probabilities, noise, OBSERVATION_DRAWS, seed)
+        return true_outcome(mdp, per_state, transition_rewards, gamma)
+    return sampled_outcome(
+        mdp, probabilities, history_steps, patients, seed, noise, transition_rewards, gamma
     )

@@ -10,7 +10,7 @@ from pipelines.run.artifacts import RunFolder
 from pipelines.stages.config import PreprocessConfig, TrainPolicyConfig
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.train_policy import run_train_policy
-from pipelines.studies import ope_study
+from pipelines.studies import ope_study, worlds
 from pipelines.studies.ope_study import (
     FormSetting,
     OPEStudyConfig,
@@ -18,6 +18,7 @@ from pipelines.studies.ope_study import (
     recommendation,
     run_study,
 )
+from sepsis_rl.errors import ParameterError
 from sepsis_rl.evaluation.config import FQEConfig
 
 
@@ -117,6 +118,41 @@ def test_study_end_to_end_on_a_tiny_run_and_resumes(tmp_path, monkeypatch):
         raise AssertionError("an unchanged (policy, form) was computed again")
 
     monkeypatch.setattr(ope_study, "evaluate_policy", recomputed)
-    monkeypatch.setattr(ope_study, "rollout", recomputed)
+    monkeypatch.setattr(worlds, "rollout", recomputed)
     monkeypatch.setattr(ope_study.RunFQE, "model_terms", recomputed)
     assert run_study(config, run, out, "the command", quiet=True).read_text() == report
+
+
+@pytest.mark.long
+def test_on_icu_sepsis_the_truth_is_the_mdp_s_and_the_simulator_s_reference_is_refused(tmp_path):
+    pytest.importorskip("icu_sepsis")
+    from sepsis_rl.cohort.icu_sepsis import load_icu_sepsis, state_policy, true_outcome
+    from sepsis_rl.evaluation.forms import PolicyForm
+    from sepsis_rl.policy.registry import load_policy
+
+    run, out = RunFolder(tmp_path / "run"), tmp_path / "reports"
+    run_preprocess(PreprocessConfig(source="icu-sepsis", patients=200), run, quiet=True)
+    for algo in ("tabular-q", "tql-history"):
+        run_train_policy(
+            TrainPolicyConfig(algo=algo, reward="terminal", algo_config={"n_clusters": 10}), run, quiet=True
+        )
+    config = OPEStudyConfig(
+        references=["physician"],
+        forms=[FormSetting(), FormSetting(name="mixture")],
+        rollout_patients=300,
+        bootstrap=20,
+        fqe=FQEConfig(n_iterations=4, steps_per_iteration=5),
+    )
+    with pytest.raises(ParameterError, match="references"):
+        run_study(config.model_copy(update={"references": ["physician", "observation-rule"]}), run, out, "c")
+    report = run_study(config, run, out, "the command", quiet=True).read_text()
+    assert report.startswith("# Off-policy evaluation against the truth on ICU-Sepsis")
+    table = pd.read_csv(run.root / "ope_study" / "estimates.csv")
+    greedy = table[(table["form"] == "greedy") & (table["estimator"] == "wdr")].set_index("member")
+    mdp = load_icu_sepsis()
+    policy = load_policy(run.policies / "tabular-q-terminal-s0")
+    per_state = state_policy(mdp, lambda s: PolicyForm("greedy").probabilities(policy, s), 0.0, 1, 0)
+    exact = true_outcome(mdp, per_state, mdp.outcome_rewards(15.0), 0.99)
+    assert greedy.loc["tabular-q-terminal-s0", "true_return"] == pytest.approx(exact.mean_return)
+    assert greedy.loc["tabular-q-terminal-s0", "true_return_se"] == 0  # exact
+    assert greedy.loc["tql-history-terminal-s0", "true_return_se"] > 0  # history: sampled on 300 stays
