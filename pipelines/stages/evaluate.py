@@ -47,6 +47,7 @@ from pipelines.run.artifacts import (
 )
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import FQERequest, RunFQE, folder_identity
+from pipelines.run.ope_accuracy import measured, trust_line
 from pipelines.run.progress import progress_bar
 from pipelines.run.provenance import require_policy_of_run
 from pipelines.stages.config import EvaluateConfig
@@ -394,6 +395,7 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         + _impossible_value_warnings(rows, config.headline_estimator, feasible),
     }
     report["headline"] = _headline(rows, report)
+    report["trust"] = _trust(config, form)
     json_path = write_json(out / "report.json", finite_or_none(report))
     markdown_path = write_text(out / "report.md", _markdown(finite_or_none(report), rows))
     inputs = [*paths.values()] + [
@@ -664,6 +666,15 @@ def _reward_table(run: RunFolder, column: str, folder: Path) -> Path:
         f"--protocol paper: no test table has column {column} (the reward {folder.name} was "
         f"trained on); run `sepsis-rl relabel --run {run.root}` first"
     )
+
+
+def _trust(config: EvaluateConfig, form: PolicyForm) -> dict[str, Any]:
+    """The headline estimator's measured accuracy on the worlds with a known truth (ope_accuracy.py)."""
+    headline = config.headline_estimator
+    refitted = config.refits >= 2 and headline in MODEL_ESTIMATORS
+    label = headline.upper() + (" + FQE refits" if refitted else "")
+    accuracy = measured(f"{headline}_refit" if refitted else headline, form.describe())
+    return {"estimator": label, "worlds": accuracy, "line": trust_line(label, form.describe(), accuracy)}
 
 
 def _headline(rows: list[ReportRow], report: dict[str, Any]) -> str:
@@ -1109,6 +1120,8 @@ def _markdown(report: dict[str, Any], rows: list[ReportRow]) -> str:
         f"# Evaluation: {Path(report['run']).name} / {report['eval_reward']}",
         "",
         f"**Headline.** {report['headline']}",
+        "",
+        f"**How far to trust it.** {report['trust']['line']}",
         "",
         f"{estimator} of the **{report['form']}** form of each policy on the test split ({report['test_stays']} "
         f"stays, {report['test_steps']} steps), reward `{report['eval_reward']}`, gamma {report['gamma']}, "

@@ -53,6 +53,7 @@ from pipelines.run.artifacts import (
 )
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import FQERequest, RunFQE, folder_identity
+from pipelines.run.ope_accuracy import write_metrics
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
@@ -245,6 +246,7 @@ def run_study(
     )
     write_table(run.root / "ope_study" / "estimates.csv", table)
     metrics = metric_table(table)
+    write_metrics(out, context.world.title, metrics)  # what evaluate's report reads (ope_accuracy.py)
     figures = [
         scatter_figure(
             table[table["form"] == setting.form.describe()],

@@ -73,7 +73,14 @@ def test_preprocess_train_and_evaluate_with_the_exact_truth(tmp_path):
     assert (
         np.isfinite(policy["true_mortality"]) and policy["true_mortality"] != policy["greedy_true_mortality"]
     )
-    assert "dynamic programming" in (run.eval / "default" / "report.md").read_text()
+    markdown = (run.eval / "default" / "report.md").read_text()
+    assert "dynamic programming" in markdown
+    # how far to trust the headline: its accuracy where the truth was known (ope_accuracy.py's tables)
+    assert report["trust"]["estimator"] == "WIS" and set(report["trust"]["worlds"]) == {
+        "the simulator",
+        "ICU-Sepsis",
+    }
+    assert "**How far to trust it.** WIS of the softmax (T = 1) form against a known truth" in markdown
 
 
 def test_icu_sepsis_takes_no_input_file(tmp_path):
