@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 INTEROP := .venv-interop
 
-.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu paper paper-small clean
+.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu ope-icu paper paper-small clean
 
 setup: $(STAMP)
 
@@ -74,6 +74,10 @@ policy-quality: setup
 # reports/icu_sepsis/policy_quality.md: every learner on ICU-Sepsis's MDP in exact truth (the icu-sepsis extra)
 policy-quality-icu: setup
 	$(BIN)/sepsis-rl study policy-quality --config pipelines/configs/policy_quality_icu_sepsis.toml --run runs/icu-quality --out reports/icu_sepsis
+
+# reports/icu_sepsis/ope.md: the OPE study on ICU-Sepsis, its zoo the policy-quality-icu run's policies
+ope-icu: policy-quality-icu
+	$(BIN)/sepsis-rl study ope --config pipelines/configs/ope_study_icu_sepsis.toml --run runs/icu-quality --out reports/icu_sepsis
 
 # reports/paper/: the paper's grid under our defaults and under the paper preset (each resuming
 # where it stopped), then their report side by side, its results copied to reports/paper/data/;
