@@ -48,7 +48,7 @@ from pipelines.stages.train_policy import policy_name, run_train_policy
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld, world_of
 from sepsis_rl.config import StrictConfig
-from sepsis_rl.data.schema import reward_column
+from sepsis_rl.data.schema import REWARD_MODEL_OF, reward_column
 from sepsis_rl.data.table import read_trajectories
 from sepsis_rl.data.views import logged_steps
 from sepsis_rl.evaluation.bootstrap import bootstrap
@@ -168,7 +168,7 @@ def build_report(
 
 
 def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> None:
-    """preprocess, fit-reward (preference, rrd-unbiased: those the variants learn from) and relabel,
+    """preprocess, fit-reward (the models of the rewards the variants learn from) and relabel,
     where not done yet."""
     if not run.split("train").is_file():
         preprocess = PreprocessConfig(
@@ -178,8 +178,10 @@ def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> Non
             observation_noise=config.observation_noise,
         )
         run_preprocess(preprocess, run, quiet)
-    learnt = {variant.reward for variant in config.grid()}
-    for method in [method for method in ("preference", "rrd-unbiased") if method in learnt]:
+    models = sorted(
+        {REWARD_MODEL_OF[variant.reward] for variant in config.grid() if variant.reward in REWARD_MODEL_OF}
+    )
+    for method in models:
         if not (run.reward / method / "model.pt").is_file():
             run_fit_reward(
                 FitRewardConfig(
@@ -188,7 +190,7 @@ def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> Non
                 run,
                 quiet,
             )
-    fitted = any((run.reward / method / "model.pt").is_file() for method in ("preference", "rrd-unbiased"))
+    fitted = any((run.reward / method / "model.pt").is_file() for method in models)
     if fitted and not run.split("test", relabelled=True).is_file():  # (nothing to relabel with: none)
         run_relabel(RelabelConfig(device=config.device), run, quiet)
 
