@@ -64,6 +64,10 @@ from sepsis_rl.policy.ensemble import SeedEnsemble
 from sepsis_rl.policy.registry import ALGORITHMS, load_policy
 from sepsis_rl.policy.trainer import GradientLearner
 
+# learners that read no reward column: bc clones the logged actions, mb-ppo learns from its model's
+# own reward (its death head's, or SOFA's), so each runs once, on the grid's first reward
+IGNORE_THE_REWARD = ("bc", "mb-ppo")
+
 
 class Variant(StrictConfig):
     name: str  # policy folder stem
@@ -120,10 +124,10 @@ class PolicyQualityConfig(StrictConfig):
         return baselines
 
     def grid(self) -> list[Variant]:
-        """Every algo x reward with the algorithm's defaults; bc ignores the reward, so it runs once."""
+        """Every algo x reward with the algorithm's defaults; one reward for those that ignore it."""
         variants = []
         for algo in self.algos:
-            for reward in self.rewards[:1] if algo == "bc" else self.rewards:
+            for reward in self.rewards[:1] if algo in IGNORE_THE_REWARD else self.rewards:
                 name = f"{algo}-{reward}"
                 variants.append(
                     Variant(
@@ -610,7 +614,7 @@ def _pivot(grid: pd.DataFrame, seeds: pd.DataFrame, physician: float, patients: 
         for reward in rewards:
             match = group[group["reward"] == reward]
             if match.empty:
-                cells.append("(bc ignores the reward)" if algo == "bc" else "")
+                cells.append(f"({algo} ignores the reward)" if algo in IGNORE_THE_REWARD else "")
                 continue
             row = match.iloc[0]
             below = versus_physician(seeds, row["variant"], physician, patients).sign() < 0
@@ -757,7 +761,7 @@ def _figures(
                 [y] * len(points),
                 color=colours[reward],
                 s=14,
-                label=reward if row_index == 0 or algo == "bc" else None,
+                label=reward if row_index == 0 or algo in IGNORE_THE_REWARD else None,
             )
     for name, style in zip(references, ("-", "--", ":", "-.")):
         axis.axvline(
