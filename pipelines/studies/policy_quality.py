@@ -452,7 +452,8 @@ def render(
         "by WDR on the test split, Q-hat by FQE on train (mean over seeds, in brackets their range; each seed's "
         f"95% patient bootstrap interval in `seeds.csv`), against the physicians' realised "
         f"{number(physician_value, 1)} there.\n",
-        _findings(summary, seeds, physician, config, references if exact else None),
+        _findings(summary, seeds, physician, config, references if exact else None)
+        + _reward_model_lines(run, {variant.reward for variant in config.grid()}),
         "## Every algorithm x reward, defaults\n",
         "![true mortality](figures/policy_quality_mortality.png)\n",
         _pivot(grid, seeds, physician, config.rollout_patients),
@@ -571,6 +572,32 @@ def _findings(
                 f"share {percent(by_name.loc[baseline, 'unsupported_share'])} -> {percent(row['unsupported_share'])}."
             )
     return "\n".join(lines) + "\n"
+
+
+def _reward_model_lines(run: RunFolder, rewards: set[str]) -> str:
+    """How well each reward model the variants learn from predicts on val (fit-reward's metrics.json),
+    against the majority label: a model no better than it gives its reward little to go on."""
+    lines = []
+    for method in sorted({REWARD_MODEL_OF[reward] for reward in rewards if reward in REWARD_MODEL_OF}):
+        path = run.reward / method / "metrics.json"
+        if not path.is_file():
+            continue
+        metrics = json.loads(path.read_text())
+        if "val_log_loss" not in metrics or "majority_log_loss" not in metrics:
+            continue
+        beats = metrics["val_log_loss"] < metrics["majority_log_loss"]
+        lines.append(
+            f"- Reward model `{method}` on val: log-loss {metrics['val_log_loss']:.3f} against the majority "
+            f"label's {metrics['majority_log_loss']:.3f}"
+            + (f", AUC {metrics['val_auc']:.2f}" if metrics.get("val_auc") is not None else "")
+            + (
+                ": it beats the majority baseline."
+                if beats
+                else ": it does **not** beat the majority baseline, so the reward relabelled from it rests on "
+                "little more than R_ep."
+            )
+        )
+    return "\n".join(lines) + "\n" if lines else ""
 
 
 GOAL_SURVIVAL = 0.82  # issue 24: what value iteration reaches on ICU-Sepsis when told the true states

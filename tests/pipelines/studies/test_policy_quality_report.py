@@ -1,6 +1,8 @@
 """The policy-quality report's markdown (`render`) on a hand-made seeds table: its numbers are the
 table's means and ranges, and the findings' words follow them, ties included."""
 
+import json
+
 import pandas as pd
 
 from pipelines.run.artifacts import RunFolder
@@ -171,3 +173,16 @@ def test_on_icu_sepsis_exact_truths_add_no_binomial_part_and_the_goal_is_judged(
         "- Below the physicians' 21.9%: 2 of 4 default variants (d3qn-ec-preference, cql-preference); above: 0; "
         "inconclusive: 2."
     )
+
+
+def test_a_reward_model_no_better_than_the_majority_label_is_said_so(tmp_path):
+    run = RunFolder(tmp_path)
+    (run.reward / "preference").mkdir(parents=True)
+    metrics = {"val_log_loss": 0.629, "majority_log_loss": 0.523, "val_auc": 0.63}
+    (run.reward / "preference" / "metrics.json").write_text(json.dumps(metrics))
+    text = render(CONFIG, seeds_table(MORTALITY), pd.DataFrame(), REFERENCES, 3.5, run, "CMD", SIMULATOR)
+    assert line(text, "- Reward model `preference`") == (
+        "- Reward model `preference` on val: log-loss 0.629 against the majority label's 0.523, AUC 0.63: it does "
+        "**not** beat the majority baseline, so the reward relabelled from it rests on little more than R_ep."
+    )
+    assert "Reward model" not in report(tmp_path / "none", MORTALITY)  # no model fitted: no line
