@@ -16,6 +16,7 @@ ROOT = Path(__file__).resolve().parents[2]
 TABLE = Path("data") / "ope_metrics.csv"
 # each world's OPE report folder in this repository (`sepsis-rl study ope --out`)
 MEASURED = {"the simulator": ROOT / "reports", "ICU-Sepsis": ROOT / "reports" / "icu_sepsis"}
+MIN_SPEARMAN, MAX_REGRET, MIN_COVERAGE = 0.8, 1.0, 0.9  # the OPE study's criteria (regret in points)
 GOALS = "goals: Spearman >= 0.8, regret <= 1 point, 95% coverage >= 90%"
 
 
@@ -48,9 +49,19 @@ def trust_line(label: str, form: str, accuracy: dict[str, dict | None]) -> str:
             if pd.notna(row.get("coverage"))
             else "n/a"
         )
+        missed = [
+            goal
+            for goal, met in (
+                ("Spearman", row["spearman"] >= MIN_SPEARMAN),
+                ("regret", row["regret"] <= MAX_REGRET),
+                ("coverage", pd.notna(row.get("coverage")) and row["coverage"] >= MIN_COVERAGE),
+            )
+            if not met
+        ]
         parts.append(
             f"on {world} Spearman {row['spearman']:.2f}, regret {row['regret']:.1f} points, coverage {coverage} "
-            f"over {int(row['zoo'])} policies, {int(row['criteria_met'])} of 3 goals met"
+            f"over {int(row['zoo'])} policies: "
+            + (f"missed {', '.join(missed)}" if missed else "every goal met")
         )
     return (
         f"{label} of the {form} form against a known truth (`sepsis-rl study ope`; {GOALS}): "

@@ -53,7 +53,7 @@ from pipelines.run.artifacts import (
 )
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import FQERequest, RunFQE, folder_identity
-from pipelines.run.ope_accuracy import write_metrics
+from pipelines.run.ope_accuracy import MAX_REGRET, MIN_COVERAGE, MIN_SPEARMAN, write_metrics
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
@@ -84,11 +84,6 @@ from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
 EVAL_REWARD = "reward_terminal"  # the real outcome reward; the rollout's mean_return is its value
-MIN_SPEARMAN, MAX_REGRET, MIN_COVERAGE = (
-    0.8,
-    1.0,
-    0.9,
-)  # the recommendation's three criteria (regret in points)
 # every row of the metric table: the estimators, WDR with each stay clipped to [-15, 15], WDR's
 # bootstrap lower bound, and the paper's protocol
 LABELS = {

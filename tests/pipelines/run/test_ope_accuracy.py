@@ -27,6 +27,12 @@ def test_the_matching_row_of_each_world_or_not_measured(tmp_path):
     line = trust_line("WDR + FQE refits", "mixture (eps = 0.5)", accuracy)
     assert line.startswith("WDR + FQE refits of the mixture (eps = 0.5) form against a known truth")
     assert (
-        "on the simulator Spearman 0.40, regret 1.6 points, coverage 100% (of 10) over 49 policies, 1 of 3 goals "
-        "met; on ICU-Sepsis not measured." in line
+        "on the simulator Spearman 0.40, regret 1.6 points, coverage 100% (of 10) over 49 policies: missed Spearman, "
+        "regret; on ICU-Sepsis not measured." in line
     )
+
+
+def test_every_goal_met_is_said_so(tmp_path):
+    write_metrics(tmp_path, "the simulator", METRICS)
+    accuracy = measured("wdr_refit", "greedy", {"the simulator": tmp_path})
+    assert "over 49 policies: every goal met." in trust_line("WDR + FQE refits", "greedy", accuracy)
