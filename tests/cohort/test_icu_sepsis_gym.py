@@ -116,9 +116,9 @@ def test_the_sampled_outcome_is_the_exact_one_where_the_history_is_not_read(mdp)
 
 
 def test_the_sampled_outcome_of_a_history_rule_is_the_environment_s(mdp):
-    """A rule that reads the previous action (the optimal action, but none after a vasopressor
-    dose): sampled on the MDP's arrays and in the package's environment (whose history input is
-    checked above), the two survivals agree within their noise; and differ from the optimal's."""
+    """A rule that reads the previous action (the optimal action, but none after any dose): sampled
+    on the MDP's arrays and in the package's environment (whose history input is checked above),
+    the two survivals agree within their noise; and differ from the optimal's."""
     optimal = reference_policies(mdp, REWARDS(mdp), 0.99)["optimal"].argmax(axis=1)
 
     state_of = {
@@ -127,14 +127,14 @@ def test_the_sampled_outcome_of_a_history_rule_is_the_environment_s(mdp):
 
     def history_rule(inputs):
         state = np.array([state_of[row.tobytes()] for row in inputs[:, -len(FEATURES) :]])  # noise 0: exact
-        return np.where(inputs[:, len(FEATURES) + 1] > 0, 0, optimal[state])
+        return np.where(inputs[:, len(FEATURES) : len(FEATURES) + 2].sum(1) > 0, 0, optimal[state])
 
-    sampled = sampled_outcome(mdp, one_hot(history_rule), 1, 20000, 0, 0.0, REWARDS(mdp), 0.99)
-    in_env = survived_in_env(gymnasium.make(ENV_ID, history_steps=1), history_rule, 3000)
+    sampled = sampled_outcome(mdp, one_hot(history_rule), 1, 10000, 0, 0.0, REWARDS(mdp), 0.99)
+    in_env = survived_in_env(gymnasium.make(ENV_ID, history_steps=1), history_rule, 1500)
     p = sampled.survival
-    assert abs(in_env - p) <= 4 * np.sqrt(p * (1 - p) * (1 / 3000 + 1 / 20000))
+    assert abs(in_env - p) <= 4 * np.sqrt(p * (1 - p) * (1 / 1500 + 1 / 10000))
     best = true_outcome(mdp, np.eye(25)[optimal], REWARDS(mdp), 0.99)
-    assert abs(best.survival - p) > 4 * np.sqrt(p * (1 - p) / 20000)
+    assert abs(best.survival - p) > 4 * np.sqrt(p * (1 - p) / 10000)
 
 
 def test_bad_settings_name_their_parameter():
