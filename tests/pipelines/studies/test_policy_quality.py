@@ -34,6 +34,7 @@ TINY = dict(
 
 
 @pytest.mark.slow
+@pytest.mark.long  # the study end to end: about 2 minutes, apart from `make test`
 def test_report_has_every_variant_reference_and_checkpoint_and_resumes(tmp_path, monkeypatch):
     config = PolicyQualityConfig(**TINY)
     run, out = RunFolder(tmp_path / "run"), tmp_path / "reports"
