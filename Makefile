@@ -29,7 +29,8 @@ test: lint
 	$(BIN)/python -m pytest -q -m "not benchmark and not long"
 
 # the longest end-to-end runs (every stage killed and rerun, the tiny grid, the online learning runs,
-# the OPE study: about 5 minutes), apart so that `make test` stays under 10; CI runs it after `make test`
+# the policy-quality and OPE studies on both worlds: about 8 minutes), apart so that `make test` stays
+# under 10; CI runs it after `make test`
 test-long: setup
 	$(BIN)/python -m pytest -q -m long
 
