@@ -20,6 +20,7 @@ minigrid = stage_command(
     doc="""MiniGrid with episodic reward: PPO online with the preference reward and the baselines.
 
     Writes DIR/minigrid/<env>/<method>/ (curves.csv, runs.csv, figure.png, summary.md, policy weights).
-    `--seed N` is short for `--seeds N`.
+    `--seed N` is short for `--seeds N`. Each seed is kept as it finishes: rerun the same
+    command to go on after an interruption.
     """,
 )

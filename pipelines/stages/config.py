@@ -360,6 +360,14 @@ def distinct_methods_and_seeds(config: Any) -> Any:
     return config
 
 
+def online_workers_field() -> Any:
+    return pydantic.Field(
+        1,
+        ge=1,
+        description="runs (method x seed) at once, each in a process of its own with one torch thread",
+    )
+
+
 class MazeConfig(OnlineConfig):
     """maze: which methods and seeds, and the online run's settings (OnlineConfig's fields)."""
 
@@ -369,6 +377,7 @@ class MazeConfig(OnlineConfig):
     seeds: Seeds = pydantic.Field(
         default_factory=lambda: [0, 1, 2, 3, 4], description="one run per seed (Figure 2: five)"
     )
+    workers: int = online_workers_field()
 
     @pydantic.field_validator("methods", mode="before")
     @classmethod
@@ -392,11 +401,7 @@ class MiniGridConfig(MiniGridOnlineConfig):
     seeds: Seeds = pydantic.Field(
         default_factory=lambda: [0, 1, 2, 3, 4], description="one run per seed (Table 8: five)"
     )
-    workers: int = pydantic.Field(
-        1,
-        ge=1,
-        description="runs (method x seed) at once, each in a process of its own with one torch thread",
-    )
+    workers: int = online_workers_field()
 
     @pydantic.field_validator("methods", mode="before")
     @classmethod

@@ -1,7 +1,9 @@
 """Stage `maze`: the online PointMaze experiment (section 5.1, Figure 2) -> DIR/maze/<method>/.
 
 For each method and seed, SAC is trained online with that method's rewards and evaluated every
-`eval_every` steps. Each method's folder holds:
+`eval_every` steps; the runs (method x seed) go through the experiment executors' local process
+pool, `workers` at a time, and each is kept as it finishes, so that the command resumes where it
+stopped (pipelines/run/online_runs.py). Each method's folder holds:
 
 - `curves.csv`: seed, step, episodic_reward and success_rate of the evaluation episodes (and the
   success rate of the latest training episodes), with the maze and reward noise of the run;
@@ -9,7 +11,8 @@ For each method and seed, SAC is trained online with that method's rewards and e
   the final evaluation;
 - `figure.png` and `summary.md`: Figure-2-style curves (mean +- sd over seeds) and the summary
   table, for every method whose curves in DIR/maze/ share this run's maze and reward noise;
-- `actor-s<seed>.pt`: the trained actor's weights; `config.json`.
+- `actor-s<seed>.pt`: the trained actor's weights; `seeds/s<seed>.json`: the seed's curve and speed
+  with the key of its settings (what a resumed command reuses); `config.json`.
 """
 
 from __future__ import annotations
@@ -29,41 +32,62 @@ from pipelines.run.artifacts import (
     write_text,
 )
 from pipelines.run.online_curves import comparable_curves, learning_curves, summary_markdown, summary_table
-from pipelines.run.progress import progress_bar
+from pipelines.run.online_runs import run_online_jobs, seed_result_path
 from pipelines.stages.config import MazeConfig
+from sepsis_rl.maze.config import OnlineConfig
 from sepsis_rl.maze.online import run_online
-from sepsis_rl.runtime import save_tensors
+
+
+def maze_run(job: tuple[dict, str, int], progress=None) -> dict[str, Any]:
+    """One method and seed (a job of the executor): the curve, the speed and the actor's weights."""
+    online, method, seed = job
+    result = run_online(OnlineConfig(**online), method, seed, progress)
+    return {
+        "curve": result.curve,
+        "steps_per_second": result.steps_per_second,
+        "wall_seconds": result.wall_seconds,
+        "weights": {name: tensor.cpu() for name, tensor in result.agent.actor.state_dict().items()},
+    }
 
 
 def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
-    """Run every method over every seed and write DIR/maze/<method>/ for each."""
+    """Run every method over every seed (reusing the seeds already run with these settings) and
+    write DIR/maze/<method>/ for each."""
     torch.set_num_threads(1)  # networks this small gain nothing from intra-op threads; more only contend
-    online = config.online_config()
+    results = run_online_jobs(
+        maze_run,
+        config.online_config().model_dump(mode="json"),
+        config.methods,
+        config.seeds,
+        lambda method: run.maze / method,
+        "actor",
+        config.workers,
+        "maze",
+        config.steps,
+        quiet,
+    )
     outputs: list[Path] = []
     for method in config.methods:
         folder = run.maze / method
         curves, runs = [], []
         for seed in config.seeds:
-            with progress_bar(f"maze {method} seed {seed}", total=config.steps, quiet=quiet) as progress:
-                result = run_online(online, method, seed, progress)
+            result = results[method, seed]
             curves.append(
-                result.curve.assign(
+                result["curve"].assign(
                     method=method, maze=config.maze, reward_noise=config.reward_noise, seed=seed
                 )
             )
-            last = result.curve.iloc[-1]
+            last = result["curve"].iloc[-1]
             runs.append(
                 {
                     "seed": seed,
-                    "steps_per_second": result.steps_per_second,
-                    "wall_seconds": result.wall_seconds,
+                    "steps_per_second": result["steps_per_second"],
+                    "wall_seconds": result["wall_seconds"],
                     "final_success_rate": last["success_rate"],
                     "final_episodic_reward": last["episodic_reward"],
                 }
             )
-            actor_path = folder / f"actor-s{seed}.pt"
-            save_tensors(result.agent.actor.state_dict(), actor_path)
-            outputs.append(actor_path)
+            outputs += [folder / f"actor-s{seed}.pt", seed_result_path(folder, seed)]
         columns = [
             "method",
             "maze",

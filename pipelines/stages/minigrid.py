@@ -2,14 +2,16 @@
 
 For each method and seed, PPO is trained online with that method's rewards and evaluated every
 `eval_every` env steps; the runs (method x seed) go through the experiment executors' local process
-pool, `workers` at a time. Each method's folder holds:
+pool, `workers` at a time, and each is kept as it finishes, so that the command resumes where it
+stopped (pipelines/run/online_runs.py). Each method's folder holds:
 
 - `curves.csv`: seed, step, episodic_reward and success_rate of the evaluation episodes (and the
   success rate of the latest training episodes);
 - `runs.csv`: per seed, the training speed (env steps/s with PPO updates) and the final evaluation;
 - `figure.png` and `summary.md`: Table-8-style curves (mean +- sd over seeds) and the summary
   table, for every method whose curves are in DIR/minigrid/<env>/;
-- `policy-s<seed>.pt`: the trained actor-critic's weights; `config.json`.
+- `policy-s<seed>.pt`: the trained actor-critic's weights; `seeds/s<seed>.json`: the seed's curve and
+  speed with the key of its settings (what a resumed command reuses); `config.json`.
 """
 
 from __future__ import annotations
@@ -28,13 +30,10 @@ from pipelines.run.online_curves import (
     summary_markdown,
     summary_table,
 )
-from pipelines.run.progress import progress_bar
+from pipelines.run.online_runs import run_online_jobs, seed_result_path
 from pipelines.stages.config import MiniGridConfig
-from pipelines.studies.executors import LocalExecutor
-from sepsis_rl.errors import UserInputError
 from sepsis_rl.minigrid.config import MiniGridOnlineConfig
 from sepsis_rl.minigrid.online import run_online
-from sepsis_rl.runtime import save_tensors
 
 
 def minigrid_run(job: tuple[dict, str, int], progress=None) -> dict[str, Any]:
@@ -50,25 +49,22 @@ def minigrid_run(job: tuple[dict, str, int], progress=None) -> dict[str, Any]:
 
 
 def run_minigrid(config: MiniGridConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
-    """Run every method over every seed and write DIR/minigrid/<env>/<method>/ for each."""
+    """Run every method over every seed (reusing the seeds already run with these settings) and
+    write DIR/minigrid/<env>/<method>/ for each."""
     torch.set_num_threads(1)  # networks this small gain nothing from intra-op threads; more only contend
-    online = config.online_config().model_dump(mode="json")
-    jobs = [(online, method, seed) for method in config.methods for seed in config.seeds]
-    results: dict[tuple[str, int], dict] = {}
-    if config.workers == 1:
-        for job in jobs:
-            with progress_bar(
-                f"minigrid {job[1]} seed {job[2]}", total=config.steps, quiet=quiet
-            ) as progress:
-                results[job[1:]] = minigrid_run(job, progress)
-    else:
-        with progress_bar(f"minigrid {len(jobs)} runs", total=len(jobs), quiet=quiet) as progress:
-            for job, outcome in LocalExecutor(config.workers).map(minigrid_run, jobs):
-                if outcome.error is not None:
-                    raise UserInputError(f"minigrid {job[1]} seed {job[2]}: {outcome.error}")
-                results[job[1:]] = outcome.value
-                progress(len(results), len(jobs))
     task_folder = run.root / "minigrid" / config.env
+    results = run_online_jobs(
+        minigrid_run,
+        config.online_config().model_dump(mode="json"),
+        config.methods,
+        config.seeds,
+        lambda method: task_folder / method,
+        "policy",
+        config.workers,
+        "minigrid",
+        config.steps,
+        quiet,
+    )
     outputs: list[Path] = []
     for method in config.methods:
         folder = task_folder / method
@@ -86,9 +82,7 @@ def run_minigrid(config: MiniGridConfig, run: RunFolder, quiet: bool = False) ->
                     "final_episodic_reward": last["episodic_reward"],
                 }
             )
-            weights_path = folder / f"policy-s{seed}.pt"
-            save_tensors(result["weights"], weights_path)
-            outputs.append(weights_path)
+            outputs += [folder / f"policy-s{seed}.pt", seed_result_path(folder, seed)]
         outputs += [
             write_table(folder / "curves.csv", pd.concat(curves)[["method", "env", "seed", *CURVE_COLUMNS]]),
             write_table(folder / "runs.csv", pd.DataFrame(runs)),

@@ -43,8 +43,9 @@ Task = Literal["redbluedoors", "doorkey", "crossing", "doorkey-5x5"]
 
 # eq. 7's thresholds as on PointMaze; trajectories up to the longest step limit (640). Few and short
 # reward-model steps: a 640-step trajectory is 1,280 tokens, which makes the reward model most of the
-# preference method's time on CPU (benchmarks/minigrid_speed.py measures its share).
-ONLINE_PREFERENCE = {"eta1": 0.55, "eta2": 0.8, "batch_size": 8, "max_length": 640}
+# preference method's time on CPU (benchmarks/minigrid_speed.py measures its share). No dropout on
+# the attention weights, as in the authors' encoder layers: over 1,280 tokens it costs about 4x.
+ONLINE_PREFERENCE = {"eta1": 0.55, "eta2": 0.8, "batch_size": 8, "max_length": 640, "attention_dropout": 0.0}
 
 
 class MiniGridOnlineConfig(OnlineRewardModels):
@@ -62,8 +63,13 @@ class MiniGridOnlineConfig(OnlineRewardModels):
     eval_episodes: int = pydantic.Field(
         10, gt=0, description="episodes of the stochastic policy per evaluation"
     )
+    # per env frames rather than per PPO update, so that the reward model's training per frame is
+    # the same whatever the number of environments (2,048 frames: one update of the default 16 x 128)
+    reward_update_every: int = pydantic.Field(
+        2048, gt=0, description="env frames between reward-model trainings (at the next PPO update)"
+    )
     reward_update_steps: int = pydantic.Field(
-        2, gt=0, description="reward-model gradient steps per PPO update, before the rollout's GAE"
+        2, gt=0, description="reward-model gradient steps per training, before the rollout's GAE"
     )
     reward_initial_steps: int = pydantic.Field(
         10, gt=0, description="reward-model gradient steps of the first update (the first finished episodes)"

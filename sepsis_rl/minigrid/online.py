@@ -7,9 +7,10 @@ updates. The methods differ only in the rewards that enter GAE:
 - `ppo`: MiniGrid's episodic reward (0 at every step, 1 - 0.9 * steps / max_steps on success).
 - `preference`, `ircr`, `rrd-biased`, `rrd-unbiased`: every finished episode enters the episode
   store whole, with its discrete actions (the preference transformer embeds an action index as the
-  sepsis pipeline does). At the end of each rollout the reward model trains on the store
-  (sepsis_rl/online/credit.py); the episodes that ended in the rollout are relabelled with it and
-  their per-step rewards replace the episodic reward before GAE. Older stored episodes serve only
+  sepsis pipeline does). At the end of a rollout, once `reward_update_every` env frames have passed
+  since it last did, the reward model trains on the store (sepsis_rl/online/credit.py); at the end
+  of every rollout the episodes that ended in it are relabelled with the current model and their
+  per-step rewards replace the episodic reward before GAE. Older stored episodes serve only
   as the reward model's trajectory space: PPO reads no stored reward twice, so none is refreshed.
 
 An episode still running when the rollout ends keeps the environment's reward, 0, on its steps so
@@ -55,7 +56,11 @@ def run_online(
     store = EpisodeReplay(config.store_size, obs_dim, None) if credit is not None else None
     schedule = (
         CreditSchedule(
-            credit, 1, config.reward_update_steps, config.reward_initial_steps, relabel_per_update=0
+            credit,
+            config.reward_update_every,
+            config.reward_update_steps,
+            config.reward_initial_steps,
+            relabel_per_update=0,
         )
         if credit is not None
         else None
@@ -83,6 +88,7 @@ def run_online(
     n_updates = -(-config.steps // frames_per_update)
     started = time.perf_counter()
     evaluation_seconds, next_evaluation = 0.0, config.eval_every
+    next_reward_update = 0
     for update in range(1, n_updates + 1):
         ended = []  # (env, last rollout row, episode length) of the episodes that ended in this rollout
         for t in range(horizon):
@@ -118,7 +124,9 @@ def run_online(
             obs = next_obs
 
         if schedule is not None and store.n_episodes > 0:
-            schedule.update(store, relabel_stored=False)
+            if not schedule.fitted or update * frames_per_update >= next_reward_update:
+                schedule.update(store, relabel_stored=False)
+                next_reward_update = update * frames_per_update + config.reward_update_every
             new = store.n_episodes - len(ended) + np.arange(len(ended))  # the newest episodes are these
             schedule.stored(store, new)
             # their relabelled rewards replace the episodic reward on the rollout's rows

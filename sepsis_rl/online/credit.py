@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from sepsis_rl.online.episodes import EpisodeReplay
-from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.batch import TrajectoryBatch, TrajectorySource
 from sepsis_rl.reward.config import PreferenceConfig, RRDConfig
 from sepsis_rl.reward.ircr import ircr_rewards
 from sepsis_rl.reward.preference import PreferenceRewardModel
@@ -45,7 +45,7 @@ class CreditAssignment(Protocol):
 
     state_change: bool  # whether its trajectories carry [s, s - s'] as states
 
-    def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int) -> None:
+    def fit(self, trajectories: TrajectorySource, episodic_return: np.ndarray, n_steps: int) -> None:
         """Learn from the store's trajectory space (continue training for `n_steps`)."""
 
     def rewards(self, batch: TrajectoryBatch, episodic_return: np.ndarray) -> np.ndarray:
@@ -60,9 +60,9 @@ class PreferenceCredit:
     def __init__(self, config: PreferenceConfig, action_size: int, discrete: bool, device: torch.device):
         self.model = PreferenceRewardModel(config, action_size, discrete=discrete, device=device)
 
-    def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int) -> None:
+    def fit(self, trajectories: TrajectorySource, episodic_return: np.ndarray, n_steps: int) -> None:
         self.model.partial_fit(
-            batch, episodic_return, n_steps, low=episodic_return.min(), high=episodic_return.max()
+            trajectories, episodic_return, n_steps, low=episodic_return.min(), high=episodic_return.max()
         )
 
     def rewards(self, batch: TrajectoryBatch, episodic_return: np.ndarray) -> np.ndarray:
@@ -74,7 +74,7 @@ class IRCRCredit:
 
     state_change = False
 
-    def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int) -> None:
+    def fit(self, trajectories: TrajectorySource, episodic_return: np.ndarray, n_steps: int) -> None:
         self.low, self.high = float(episodic_return.min()), float(episodic_return.max())
 
     def rewards(self, batch: TrajectoryBatch, episodic_return: np.ndarray) -> np.ndarray:
@@ -91,8 +91,8 @@ class RRDCredit:
     ):
         self.model = RRDRewardModel(config, action_size, discrete=discrete, unbiased=unbiased, device=device)
 
-    def fit(self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int) -> None:
-        self.model.partial_fit(batch, episodic_return, n_steps)
+    def fit(self, trajectories: TrajectorySource, episodic_return: np.ndarray, n_steps: int) -> None:
+        self.model.partial_fit(trajectories, episodic_return, n_steps)
 
     def rewards(self, batch: TrajectoryBatch, episodic_return: np.ndarray) -> np.ndarray:
         return self.model.predict(batch)
@@ -170,8 +170,7 @@ class CreditSchedule:
         `relabel_stored` is false: PPO never reads a stored reward again)."""
         started = time.perf_counter()
         n_steps = self.update_steps if self.fitted else self.initial_steps
-        batch = store.trajectories(with_state_change=self.credit.state_change)
-        self.credit.fit(batch, store.episodic_returns, n_steps)
+        self.credit.fit(store.trajectory_source(self.credit.state_change), store.episodic_returns, n_steps)
         if relabel_stored:
             n_relabelled = min(self.relabel_per_update, store.n_episodes) if self.fitted else store.n_episodes
             relabel(self.credit, store, (self.cursor + np.arange(n_relabelled)) % store.n_episodes)

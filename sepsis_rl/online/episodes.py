@@ -9,6 +9,8 @@ of the offline policies is sepsis_rl/policy/replay.py.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from sepsis_rl.reward.batch import TrajectoryBatch
@@ -125,8 +127,28 @@ class EpisodeReplay:
         actions = np.where(mask if actions.ndim == 2 else mask[..., None], actions, 0).astype(actions.dtype)
         return TrajectoryBatch(states, actions, self.episode_lengths[episodes].copy())
 
+    def trajectory_source(self, with_state_change: bool = False) -> StoredTrajectories:
+        """Every stored episode for a reward model's `partial_fit`, padded only where drawn: the
+        whole store padded to its longest episode is hundreds of MB once most episodes are short."""
+        return StoredTrajectories(self, with_state_change)
+
     def set_rewards(self, per_step_rewards: np.ndarray, episodes: np.ndarray | None = None) -> None:
         """Overwrite the stored rewards of `episodes` (all by default) with [N,T] per-step values."""
         episodes = np.arange(self.n_episodes) if episodes is None else np.asarray(episodes)
         rows, mask = self._rows(episodes)
         self.rewards[rows[mask]] = np.asarray(per_step_rewards)[mask]
+
+
+@dataclass(frozen=True)
+class StoredTrajectories:
+    """The store's episodes as a TrajectorySource (sepsis_rl/reward/batch.py), as of its creation."""
+
+    store: EpisodeReplay
+    with_state_change: bool
+
+    @property
+    def lengths(self) -> np.ndarray:
+        return self.store.episode_lengths
+
+    def subset(self, indices: np.ndarray) -> TrajectoryBatch:
+        return self.store.trajectories(indices, self.with_state_change)

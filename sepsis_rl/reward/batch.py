@@ -7,10 +7,22 @@ and a length per trajectory. Rows past a trajectory's length are padding (zeros)
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
 from sepsis_rl.errors import UserInputError
+
+
+class TrajectorySource(Protocol):
+    """What an online `partial_fit` reads: every trajectory's length, and the few that its steps
+    draw as a batch. A TrajectoryBatch is one; the online loops' episode store is another, which
+    pads only the trajectories asked for."""
+
+    @property
+    def lengths(self) -> np.ndarray: ...
+
+    def subset(self, indices: np.ndarray) -> TrajectoryBatch: ...
 
 
 @dataclass(frozen=True)

@@ -45,7 +45,15 @@ class PreferenceConfig(RewardTrainingConfig):
     )
     n_heads: int = pydantic.Field(2, gt=0, description="attention heads (Table 5: 2)")
     n_layers: int = pydantic.Field(3, gt=0, description="transformer layers (Table 5: 3)")
-    dropout: float = pydantic.Field(0.1, ge=0, lt=1, description="embedding, attention, residual dropout")
+    dropout: float = pydantic.Field(
+        0.1, ge=0, lt=1, description="embedding and residual dropout (Table 5: 0.1)"
+    )
+    # Table 5 drops attention weights too; the authors' code does not (0.0 in every encoder layer).
+    # On CPU a dropout on the weights also forces attention onto its unfused path: about 4x slower
+    # on MiniGrid's 1,280-token trajectories (benchmarks/minigrid_speed.py).
+    attention_dropout: float = pydantic.Field(
+        0.1, ge=0, lt=1, description="dropout on the attention weights (Table 5: 0.1; the authors' code: 0)"
+    )
     max_length: int = pydantic.Field(256, gt=0, description="longest trajectory (positional encoding size)")
     class_weights: Literal["inverse", "paper"] = pydantic.Field(
         "inverse", description="w(x) of eq. 9: 1/count normalised, or the printed softmax of 1/count"

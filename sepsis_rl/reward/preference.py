@@ -16,13 +16,17 @@ import numpy as np
 import torch
 from torch import nn
 
-from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.batch import TrajectoryBatch, TrajectorySource
 from sepsis_rl.reward.config import SELECTION, PreferenceConfig
 from sepsis_rl.reward.labels import class_weights, preference_labels
 from sepsis_rl.reward.metrics import log_loss, macro_f1
 from sepsis_rl.reward.training import fit_with_early_stopping, in_chunks
 
 INFERENCE_CHUNK = 128  # trajectories per forward pass when predicting (small chunks stay in cache)
+# Training prefixes up to this many steps are packed into rows (pack_rows); longer ones go in pairs
+# (_summed_probabilities_in_pairs). Measured on CPU: packing is 2-5x faster for sepsis stays of 20
+# to 64 steps, pairs 1.7-2.5x faster from 256 steps on.
+PACKED_UP_TO = 128
 
 
 class CausalSelfAttention(nn.Module):
@@ -65,10 +69,12 @@ class CausalBlock(nn.Module):
     """One GPT-2-style layer: pre-norm causal self-attention and feed-forward, each added back
     through the residual; dropout on the attention weights and on both residual branches."""
 
-    def __init__(self, width: int, n_heads: int, feedforward_dim: int, dropout: float):
+    def __init__(
+        self, width: int, n_heads: int, feedforward_dim: int, dropout: float, attention_dropout: float
+    ):
         super().__init__()
         self.attention_norm = nn.LayerNorm(width)
-        self.attention = CausalSelfAttention(width, n_heads, dropout)
+        self.attention = CausalSelfAttention(width, n_heads, attention_dropout)
         self.feedforward_norm = nn.LayerNorm(width)
         self.feedforward = nn.Sequential(
             nn.Linear(width, feedforward_dim), nn.ReLU(inplace=True), nn.Linear(feedforward_dim, width)
@@ -96,7 +102,9 @@ class CausalPreferenceTransformer(nn.Module):
         )  # one per step, shared by s_t and a_t
         self.embedding_dropout = nn.Dropout(config.dropout)
         self.blocks = nn.ModuleList(
-            CausalBlock(width, config.n_heads, config.feedforward_dim, config.dropout)
+            CausalBlock(
+                width, config.n_heads, config.feedforward_dim, config.dropout, config.attention_dropout
+            )
             for _ in range(config.n_layers)
         )
         self.head = nn.Sequential(
@@ -212,22 +220,34 @@ class PreferenceRewardModel:
 
     def partial_fit(
         self,
-        batch: TrajectoryBatch,
+        trajectories: TrajectorySource,
         episodic_return: np.ndarray,
         n_steps: int,
         low: float | None = None,
         high: float | None = None,
     ) -> PreferenceRewardModel:
         """Algorithm 1, online: continue training for `n_steps` on the current replay buffer, with
-        labels against its trajectory space [low, high] (default: the returns given)."""
+        labels against its trajectory space [low, high] (default: the returns given). Only the
+        trajectories these steps draw are read (`trajectories.subset`): an online store holds
+        thousands, padded to its longest."""
         if self.network_ is None:
-            self._start(batch)
+            self._start(trajectories.subset(np.arange(1)))
         elif self.optimizer_ is None:  # loaded from a state dict: continue from its weights
             self._start_optimiser()
+        self._check_length(int(trajectories.lengths.max()))
         episodic_return = np.asarray(episodic_return, dtype=np.float64)
         self.low_ = float(episodic_return.min()) if low is None else float(low)
         self.high_ = float(episodic_return.max()) if high is None else float(high)
-        self._train_steps(self._training_data(batch, self.labels(episodic_return)), n_steps)
+        labels = self.labels(episodic_return)
+        label_data = self._label_data(labels)
+        chosen, prefix_lengths = self._draws(label_data["cumulative_sampling"], trajectories.lengths, n_steps)
+        drawn, position_in_drawn = np.unique(chosen, return_inverse=True)
+        data = {
+            **label_data,
+            **self._tensors(trajectories.subset(drawn)),
+            "labels": torch.as_tensor(labels[drawn], device=self.device),
+        }
+        self._train_steps(data, n_steps, (position_in_drawn.reshape(chosen.shape), prefix_lengths))
         return self
 
     def _start(self, batch: TrajectoryBatch) -> None:
@@ -245,11 +265,16 @@ class PreferenceRewardModel:
             self.network_.parameters(), lr=self.config.learning_rate, fused=True
         )
 
+    def _check_length(self, longest: int) -> None:
+        if longest > self.config.max_length:
+            raise ValueError(f"trajectories of {longest} steps exceed max_length {self.config.max_length}")
+
     def _training_data(self, batch: TrajectoryBatch, labels: np.ndarray) -> dict:
-        if batch.max_length > self.config.max_length:
-            raise ValueError(
-                f"trajectories of {batch.max_length} steps exceed max_length {self.config.max_length}"
-            )
+        self._check_length(batch.max_length)
+        return {**self._tensors(batch), **self._label_data(labels), "lengths_numpy": batch.lengths}
+
+    def _label_data(self, labels: np.ndarray) -> dict:
+        """eq. 9's class weights, the draws' inverse CDF (Algorithm 1) and eq. 10's loss weights."""
         weights = class_weights(labels, self.config.class_weights)
         sampling = weights[labels] if self.config.sampling == "weighted" else np.ones(len(labels))
         cumulative_sampling = np.cumsum(sampling)
@@ -258,8 +283,6 @@ class PreferenceRewardModel:
         ]  # inverse-CDF sampling (searchsorted); ends at exactly 1
         loss_weights = weights if self.config.loss_weights == "class" else np.ones_like(weights)
         return {
-            **self._tensors(batch),
-            "lengths_numpy": batch.lengths,
             "class_weights": weights,
             "cumulative_sampling": cumulative_sampling,
             "labels": torch.as_tensor(labels, device=self.device),
@@ -275,16 +298,43 @@ class PreferenceRewardModel:
 
     def _loss(self, data: dict, indices: np.ndarray, prefix_lengths: np.ndarray) -> torch.Tensor:
         """eq. 10 on the prefixes tau_1:n (n = prefix_lengths) of trajectories `indices`."""
-        inputs, prefix, step, slot = self._packed_prefixes(data, indices, prefix_lengths)
-        step_probabilities = torch.zeros((len(indices), int(prefix_lengths.max()), 3), device=self.device)
-        step_probabilities[prefix, step] = torch.softmax(self.network_(**inputs)[slot], dim=-1)
+        if prefix_lengths.max() > PACKED_UP_TO:
+            summed = self._summed_probabilities_in_pairs(data, indices, prefix_lengths)
+        else:
+            inputs, prefix, step, slot = self._packed_prefixes(data, indices, prefix_lengths)
+            step_probabilities = torch.zeros((len(indices), int(prefix_lengths.max()), 3), device=self.device)
+            step_probabilities[prefix, step] = torch.softmax(self.network_(**inputs)[slot], dim=-1)
+            summed = step_probabilities.sum(dim=1)
         # eq. 8: the prediction for tau_1:n is the mean of its n per-step probabilities
         lengths = torch.as_tensor(prefix_lengths, device=self.device)
-        trajectory_probabilities = step_probabilities.sum(dim=1) / lengths[:, None]
+        trajectory_probabilities = summed / lengths[:, None]
         labels = data["labels"][torch.as_tensor(indices, device=self.device)]
         probability_of_label = trajectory_probabilities.gather(1, labels[:, None]).squeeze(1)
         # eq. 10: -E[w(y) log P_traj(p_y | tau)], w from eq. 9 (1 with loss_weights "none")
         return -(data["loss_weights"][labels] * torch.log(probability_of_label.clamp_min(1e-12))).mean()
+
+    def _summed_probabilities_in_pairs(
+        self, data: dict, indices: np.ndarray, prefix_lengths: np.ndarray
+    ) -> torch.Tensor:
+        """[H,3] each prefix's per-step probabilities summed, from plain causal passes over the
+        prefixes two at a time in order of length (each pair cut to its longer prefix). Packed
+        rows need a dense mask, which costs a row's full width squared; without one attention
+        skips the masked half, about 2x faster from a few hundred steps on (MiniGrid's 640)."""
+        summed = torch.zeros((len(indices), 3), device=self.device)
+        by_length = np.argsort(prefix_lengths, kind="stable")
+        for pair in in_chunks(len(indices), 2):
+            rows = by_length[pair]
+            width = int(prefix_lengths[rows].max())
+            source = torch.as_tensor(indices[rows], device=self.device)
+            probabilities = torch.softmax(
+                self.network_(data["states"][source, :width], data["actions"][source, :width]), dim=-1
+            )
+            real = (
+                torch.arange(width, device=self.device)[None, :]
+                < torch.as_tensor(prefix_lengths[rows], device=self.device)[:, None]
+            )
+            summed[torch.as_tensor(rows, device=self.device)] = (probabilities * real[..., None]).sum(dim=1)
+        return summed
 
     def _packed_prefixes(self, data: dict, indices: np.ndarray, prefix_lengths: np.ndarray) -> tuple:
         """The prefixes packed several to a row of the longest one's width (pack_rows): the
@@ -310,14 +360,27 @@ class PreferenceRewardModel:
             inputs[name][slot] = data[name][source, step]
         return inputs, prefix, step, slot
 
-    def _train_steps(self, data: dict, n_steps: int) -> float:
-        """Algorithm 1's inner loop: H trajectories drawn uniformly or by w(y) (`sampling`), one
-        random prefix tau_1:n each (n uniform in 1..T, appendix B), one Adam step on eq. 10."""
-        self.network_.train()
+    def _draws(
+        self, cumulative_sampling: np.ndarray, lengths: np.ndarray, n_steps: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """[n_steps, H] trajectories drawn uniformly or by w(y) (`sampling`) and one random prefix
+        length n of each, uniform in 1..T (appendix B)."""
         # all steps' draws at once (64 uniforms a step, so n steps in one call or in two draw the same)
         uniforms = self.rng_.random((n_steps, 2, self.config.batch_size))
-        chosen = np.searchsorted(data["cumulative_sampling"], uniforms[:, 0], side="right")
-        prefix_lengths = 1 + (uniforms[:, 1] * data["lengths_numpy"][chosen]).astype(np.int64)
+        chosen = np.searchsorted(cumulative_sampling, uniforms[:, 0], side="right")
+        return chosen, 1 + (uniforms[:, 1] * lengths[chosen]).astype(np.int64)
+
+    def _train_steps(
+        self, data: dict, n_steps: int, draws: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> float:
+        """Algorithm 1's inner loop: one Adam step on eq. 10 per step's draws (`_draws` on `data`
+        unless given, as indices into `data`)."""
+        self.network_.train()
+        chosen, prefix_lengths = (
+            draws
+            if draws is not None
+            else self._draws(data["cumulative_sampling"], data["lengths_numpy"], n_steps)
+        )
         total = torch.zeros((), device=self.device)
         for step in range(n_steps):
             loss = self._loss(data, chosen[step], prefix_lengths[step])

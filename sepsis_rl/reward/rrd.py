@@ -11,7 +11,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from sepsis_rl.reward.batch import TrajectoryBatch
+from sepsis_rl.reward.batch import TrajectoryBatch, TrajectorySource
 from sepsis_rl.reward.config import RRDConfig
 from sepsis_rl.reward.training import fit_with_early_stopping, in_chunks, sequence_mask
 
@@ -114,14 +114,18 @@ class RRDRewardModel:
         return self
 
     def partial_fit(
-        self, batch: TrajectoryBatch, episodic_return: np.ndarray, n_steps: int
+        self, trajectories: TrajectorySource, episodic_return: np.ndarray, n_steps: int
     ) -> RRDRewardModel:
-        """Online: continue training for `n_steps` on the current replay buffer."""
+        """Online: continue training for `n_steps` on the current replay buffer. Only the
+        trajectories these steps draw are read (`trajectories.subset`)."""
         if self.network_ is None:
-            self._start(batch)
+            self._start(trajectories.subset(np.arange(1)))
         elif self.optimizer_ is None:  # loaded from a state dict: continue from its weights
             self._start_optimiser()
-        self._train_steps(self._tensors(batch, episodic_return), n_steps)
+        chosen = self.rng_.integers(0, len(trajectories.lengths), (n_steps, self.config.batch_size))
+        drawn, position_in_drawn = np.unique(chosen, return_inverse=True)
+        data = self._tensors(trajectories.subset(drawn), np.asarray(episodic_return)[drawn])
+        self._train_steps(data, n_steps, position_in_drawn.reshape(chosen.shape))
         return self
 
     def _start(self, batch: TrajectoryBatch) -> None:
@@ -147,27 +151,31 @@ class RRDRewardModel:
             "returns": torch.tensor(np.asarray(episodic_return, dtype=np.float32), device=self.device),
         }
 
-    def _train_steps(self, data: dict, n_steps: int) -> float:
-        """Each step: H trajectories uniformly, K = min(n_samples, T) of each one's steps without
-        replacement, one Adam step on the RRD loss."""
+    def _train_steps(self, data: dict, n_steps: int, chosen: np.ndarray | None = None) -> float:
+        """Each step: H trajectories uniformly (the rows of `chosen` where given, as indices into
+        `data`), K = min(n_samples, T) of each one's steps without replacement, one Adam step on
+        the RRD loss."""
         self.network_.train()
         generator = torch.Generator(device=self.device).manual_seed(int(self.rng_.integers(2**62)))
         total = 0.0
-        for _ in range(n_steps):
-            chosen = torch.as_tensor(
-                self.rng_.integers(0, len(data["lengths"]), self.config.batch_size), device=self.device
+        for step in range(n_steps):
+            picked = torch.as_tensor(
+                self.rng_.integers(0, len(data["lengths"]), self.config.batch_size)
+                if chosen is None
+                else chosen[step],
+                device=self.device,
             )
-            lengths = data["lengths"][chosen]
+            lengths = data["lengths"][picked]
             width = int(lengths.max())
             # a random order of each trajectory's real steps (padding sorts last); its first K are the sample
-            keys = torch.rand(len(chosen), width, generator=generator, device=self.device)
+            keys = torch.rand(len(picked), width, generator=generator, device=self.device)
             keys = keys.masked_fill(~sequence_mask(lengths, width), 2.0)
             n_samples = min(self.config.n_samples, width)
             sampled_steps = keys.argsort(dim=1)[:, :n_samples]
             sample_mask = sequence_mask(lengths.clamp_max(n_samples), n_samples)
-            rows = chosen[:, None]
+            rows = picked[:, None]
             rewards = self.network_(data["states"][rows, sampled_steps], data["actions"][rows, sampled_steps])
-            loss = rrd_loss(rewards, sample_mask, lengths, data["returns"][chosen], self.unbiased)
+            loss = rrd_loss(rewards, sample_mask, lengths, data["returns"][picked], self.unbiased)
             self.optimizer_.zero_grad(set_to_none=True)
             loss.backward()
             self.optimizer_.step()

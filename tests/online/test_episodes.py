@@ -83,3 +83,16 @@ def test_gamma_return_of_a_three_step_episode():
     from sepsis_rl.online.credit import gamma_return_rewards
 
     np.testing.assert_allclose(gamma_return_rewards(3, 2.0, 0.99), [2 * 0.99**2, 2 * 0.99, 2.0])
+
+
+def test_trajectory_source_pads_only_the_episodes_asked_for():
+    replay = EpisodeReplay(capacity=100, obs_dim=2, action_dim=2)
+    for episode_id, length in ((1, 3), (2, 9), (3, 2)):
+        add(replay, episode_id, length)
+    source = replay.trajectory_source(with_state_change=True)
+    assert source.lengths.tolist() == [3, 9, 2]
+    picked = source.subset(np.array([2, 0]))
+    assert picked.states.shape == (2, 3, 4)  # cut to the longer of the two, not the store's 9
+    np.testing.assert_array_equal(
+        picked.states, replay.trajectories(np.array([2, 0]), with_state_change=True).states
+    )

@@ -9,6 +9,7 @@ from sepsis_rl.errors import UserInputError
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.config import PreferenceConfig
 from sepsis_rl.reward.labels import BAD, GOOD, class_weights
+from sepsis_rl.reward import preference
 from sepsis_rl.reward.preference import PreferenceRewardModel, length_normalised, pack_rows
 
 SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2)
@@ -249,3 +250,43 @@ def test_packed_training_loss_equals_each_prefix_alone():
         prefix = TrajectoryBatch(batch.states[i : i + 1, :n], batch.actions[i : i + 1, :n], np.array([n]))
         alone.append(-weights[labels[i]] * np.log(model.predict_trajectory_proba(prefix)[0, labels[i]]))
     np.testing.assert_allclose(packed, np.mean(alone), rtol=1e-5)
+
+
+def test_long_prefixes_in_causal_pairs_give_the_packed_loss(monkeypatch):
+    rng = np.random.default_rng(6)
+    batch = random_batch(rng, 12, 9)
+    returns = np.linspace(-15, 15, 12)
+    model = untrained_model(batch, loss_weights="class")
+    model.network_.eval()  # no dropout: both ways of batching must agree
+    data = model._training_data(batch, model.labels(returns))
+    indices = rng.integers(0, 12, 7)  # odd: the last pair is a single prefix
+    prefix_lengths = 1 + (rng.random(7) * batch.lengths[indices]).astype(np.int64)
+    packed = model._loss(data, indices, prefix_lengths).item()
+    monkeypatch.setattr(preference, "PACKED_UP_TO", 0)
+    np.testing.assert_allclose(model._loss(data, indices, prefix_lengths).item(), packed, rtol=1e-5)
+
+
+class CountingSource:
+    """A TrajectorySource that records which trajectories a partial_fit asked for."""
+
+    def __init__(self, batch):
+        self.batch, self.asked = batch, []
+
+    @property
+    def lengths(self):
+        return self.batch.lengths
+
+    def subset(self, indices):
+        self.asked.append(np.asarray(indices))
+        return self.batch.subset(indices)
+
+
+def test_partial_fit_reads_only_the_drawn_trajectories_and_learns_as_from_the_whole_batch():
+    train, returns = early_action_data(0, 100)
+    config = PreferenceConfig(steps=1, seed=0, batch_size=4, **SMALL)
+    whole = PreferenceRewardModel(config, 5).partial_fit(train, returns, 3)
+    source = CountingSource(train)
+    drawn = PreferenceRewardModel(config, 5).partial_fit(source, returns, 3)
+    np.testing.assert_allclose(drawn.predict_proba(train), whole.predict_proba(train), atol=1e-6)
+    # one trajectory to build the network, then at most 3 steps x 4 draws
+    assert [len(asked) for asked in source.asked][0] == 1 and 1 <= len(source.asked[1]) <= 12

@@ -41,3 +41,27 @@ def test_rrd_recovers_a_dense_reward_from_returns_only(unbiased):
     assert (predicted[~mask] == 0).all()
     loaded = RRDRewardModel.from_state_dict(model.state_dict())
     np.testing.assert_allclose(loaded.predict(batch), predicted, atol=1e-6)
+
+
+def test_partial_fit_reads_only_the_drawn_trajectories():
+    rng = np.random.default_rng(1)
+    lengths = rng.integers(3, 11, 50)
+    mask = np.arange(10)[None, :] < lengths[:, None]
+    batch = TrajectoryBatch(
+        (rng.normal(size=(50, 10, 3)) * mask[..., None]).astype(np.float32),
+        rng.integers(0, 5, (50, 10)) * mask,
+        lengths,
+    )
+    asked = []
+
+    class Source:
+        lengths = batch.lengths
+
+        def subset(self, indices):
+            asked.append(len(indices))
+            return batch.subset(indices)
+
+    config = RRDConfig(steps=1, batch_size=4, n_samples=4, hidden_dim=8)
+    model = RRDRewardModel(config, 5).partial_fit(Source(), rng.normal(size=50), 2)
+    assert asked[0] == 1 and 1 <= asked[1] <= 8  # the network's shape, then 2 steps x 4 draws
+    assert np.isfinite(model.predict(batch)).all() and model.predict(batch)[~mask].sum() == 0
