@@ -6,10 +6,10 @@ import torch
 
 from sepsis_rl.config import build_config
 from sepsis_rl.errors import UserInputError
+from sepsis_rl.reward import preference
 from sepsis_rl.reward.batch import TrajectoryBatch
 from sepsis_rl.reward.config import PreferenceConfig
 from sepsis_rl.reward.labels import BAD, GOOD, class_weights
-from sepsis_rl.reward import preference
 from sepsis_rl.reward.preference import PreferenceRewardModel, length_normalised, pack_rows
 
 SMALL = dict(embed_dim=16, feedforward_dim=32, n_layers=2)
