@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 INTEROP := .venv-interop
 
-.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu ope-icu paper paper-small clean
+.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu ope-icu table8 paper paper-small clean
 
 setup: $(STAMP)
 
@@ -79,6 +79,16 @@ policy-quality-icu: setup
 # reports/icu_sepsis/ope.md: the OPE study on ICU-Sepsis, its zoo the policy-quality-icu run's policies
 ope-icu: policy-quality-icu
 	$(BIN)/sepsis-rl study ope --config pipelines/configs/ope_study_icu_sepsis.toml --run runs/icu-quality --out reports/icu_sepsis
+
+# reports/minigrid/table8.md: Table 8's three tasks, five seeds, every method (about two hours of 2
+# cores; each seed is kept as it finishes, so an interrupted make resumes), then its report
+TABLE8_STEPS ?= 500000
+table8: setup
+	for env in redbluedoors doorkey crossing; do \
+	  $(BIN)/sepsis-rl minigrid --method ppo,preference,rrd-unbiased,ircr --env $$env --steps $(TABLE8_STEPS) \
+	    --eval-every 50000 --seeds 0,1,2,3,4 --workers 2 --run runs/table8 --quiet || exit 1; \
+	done
+	$(BIN)/sepsis-rl study minigrid --run runs/table8 --out reports
 
 # reports/paper/: the paper's grid under our defaults and under the paper preset (each resuming
 # where it stopped), then their report side by side, its results copied to reports/paper/data/;

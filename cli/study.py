@@ -5,6 +5,7 @@ the command that regenerates it.
 - `study policy-quality`: every learner and reward in truth, on the simulator (reports/policy_quality.md),
 - `study ope`: which off-policy estimator and form track the truth (reports/ope.md).
 - `study paper-preset`: the paper preset's learner settings in truth (reports/paper_preset.md).
+- `study minigrid`: Table 8 against the paper (reports/minigrid/table8.md).
 
 A study's code is imported when it runs, so `sepsis-rl study --help` stays light.
 """
@@ -146,3 +147,28 @@ def paper_preset(
     settings = build_config(PaperPresetStudyConfig, config)
     command = f"sepsis-rl study paper-preset --config {config} --run {run} --out {out}"
     echo_summary({"written": str(build(settings, RunFolder(run), out, command, quiet))})
+
+
+@app.command("minigrid")
+@guarded
+def minigrid(
+    run: Annotated[
+        Path, typer.Option("--run", help="Run folder of the `sepsis-rl minigrid` commands (`make table8`).")
+    ] = Path("runs/table8"),
+    out: OutOption = REPORTS,
+    from_table: Annotated[
+        bool,
+        typer.Option(
+            "--from-table", help="Render from OUT/minigrid/data/ alone (the committed results tables)."
+        ),
+    ] = False,
+) -> None:
+    """Table 8 against the paper, paired over seeds: OUT/minigrid/table8.md.
+
+    Gathers every task's curves of --run into OUT/minigrid/data/ (a row per task, method, seed and
+    evaluation), then renders the report from those tables; --from-table renders them alone.
+    """
+    from pipelines.studies.minigrid_report import write_report
+
+    command = f"sepsis-rl study minigrid --from-table --out {out}"
+    echo_summary({"written": str(write_report(None if from_table else run, out, command))})

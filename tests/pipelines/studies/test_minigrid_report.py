@@ -1,0 +1,70 @@
+"""Table 8's report rendered from hand-made results tables: the paired verdicts, the paper's
+numbers beside ours, the missing task named; and gathered from a run folder's curves."""
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from cli.main import app
+from pipelines.studies.minigrid_report import final_rewards, render, write_report
+
+
+def hand_tables():
+    """doorkey only: preference ends at 0.9 on every seed, ppo at 0.1 + seed / 100, rrd-unbiased at
+    0.9 +- 0.1 (a tie within the seeds)."""
+    rows, runs = [], []
+    for seed in range(3):
+        finals = {"preference": 0.9, "ppo": 0.1 + seed / 100, "rrd-unbiased": 0.9 + (seed - 1) / 10}
+        for method, final in finals.items():
+            for step, value in ((0, 0.0), (1000, final)):
+                rows.append(("doorkey", method, seed, step, value, float(value > 0)))
+            runs.append(("doorkey", method, seed, 1000.0 + seed, 5.0))
+    curves = pd.DataFrame(rows, columns=["env", "method", "seed", "step", "episodic_reward", "success_rate"])
+    return curves, pd.DataFrame(runs, columns=["env", "method", "seed", "steps_per_second", "wall_seconds"])
+
+
+def test_final_rewards_and_their_mean_over_evaluations():
+    final = final_rewards(hand_tables()[0]).set_index(["method", "seed"])
+    assert final.loc[("ppo", 2), "episodic_reward"] == pytest.approx(0.12)
+    assert final.loc[("ppo", 2), "mean_over_evaluations"] == pytest.approx(0.06)  # (0 + 0.12) / 2
+
+
+def test_verdicts_come_from_paired_intervals_and_the_paper_sits_beside_ours():
+    markdown, _ = render(*hand_tables(), "sepsis-rl study minigrid --from-table --out reports")
+    lines = markdown.splitlines()
+    assert lines[2] == "`sepsis-rl study minigrid --from-table --out reports`"
+    above_ppo = next(line for line in lines if "Ours (preference) above PPO" in line)
+    # differences 0.80, 0.79, 0.78: mean 0.79, interval well above zero
+    assert "+0.790 [" in above_ppo and above_ppo.count("agrees") == 2
+    above_rrd = next(line for line in lines if "Ours (preference) above RRD" in line)
+    # differences +0.1, 0, -0.1: mean 0, the interval holds zero
+    assert "+0.000 [" in above_rrd and "inconclusive" in above_rrd and "agrees" not in above_rrd
+    paper_ppo = next(line for line in lines if line.startswith("| DoorKey (8x8) | PPO |"))
+    assert "0.118 ± 0.096 (3.5M)" in paper_ppo and "0.110 ± 0.010" in paper_ppo
+    assert "Not yet run: RedBlueDoors (8x8), SimpleCrossing (S11N5)" in markdown
+
+
+def test_write_report_gathers_a_run_folder_then_renders_from_the_tables(tmp_path):
+    curves, runs = hand_tables()
+    for method, frame in curves.groupby("method"):
+        folder = tmp_path / "run" / "minigrid" / "doorkey" / method
+        folder.mkdir(parents=True)
+        frame.assign(train_success_rate=0.0).to_csv(folder / "curves.csv", index=False)
+        speed = runs[runs["method"] == method][["seed", "steps_per_second", "wall_seconds"]]
+        speed.to_csv(folder / "runs.csv", index=False)
+    written = write_report(tmp_path / "run", tmp_path / "reports", "cmd")
+    assert (tmp_path / "reports" / "minigrid" / "figures" / "table8.png").is_file()
+    gathered = pd.read_csv(tmp_path / "reports" / "minigrid" / "data" / "curves.csv")
+    assert len(gathered) == len(curves)
+    first = written.read_text()
+    (tmp_path / "run").rename(tmp_path / "gone")  # the committed tables alone rebuild the same report
+    result = CliRunner().invoke(
+        app, ["study", "minigrid", "--from-table", "--out", str(tmp_path / "reports")]
+    )
+    assert result.exit_code == 0, result.output
+    assert written.read_text().splitlines()[3:] == first.splitlines()[3:]  # all but the command
+
+
+def test_from_table_without_tables_is_one_line_exit_2(tmp_path):
+    result = CliRunner().invoke(app, ["study", "minigrid", "--from-table", "--out", str(tmp_path)])
+    assert result.exit_code == 2 and "curves.csv: missing" in result.output
