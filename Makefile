@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 INTEROP := .venv-interop
 
-.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu ope-icu table8 paper paper-small clean
+.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu ope-icu table8 figure2 paper paper-small clean
 
 setup: $(STAMP)
 
@@ -89,6 +89,13 @@ table8: setup
 	    --eval-every 50000 --seeds 0,1,2,3,4 --workers 2 --run runs/table8 --quiet || exit 1; \
 	done
 	$(BIN)/sepsis-rl study minigrid --run runs/table8 --out reports
+
+# reports/maze/figure2.md: Figure 2's medium maze, five seeds, the episodic methods and the
+# gamma-return SAC (hours of 2 cores; resumes like table8), then its report
+figure2: setup
+	$(BIN)/sepsis-rl maze --method preference,sac,sac-gamma-return,ircr,rrd-biased,rrd-unbiased --maze medium \
+	  --steps 100000 --eval-every 5000 --seeds 0,1,2,3,4 --workers 2 --run runs/figure2 --quiet
+	$(BIN)/sepsis-rl study maze --run runs/figure2 --out reports
 
 # reports/paper/: the paper's grid under our defaults and under the paper preset (each resuming
 # where it stopped), then their report side by side, its results copied to reports/paper/data/;

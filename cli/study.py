@@ -5,7 +5,8 @@ the command that regenerates it.
 - `study policy-quality`: every learner and reward in truth, on the simulator (reports/policy_quality.md),
 - `study ope`: which off-policy estimator and form track the truth (reports/ope.md).
 - `study paper-preset`: the paper preset's learner settings in truth (reports/paper_preset.md).
-- `study minigrid`: Table 8 against the paper (reports/minigrid/table8.md).
+- `study minigrid`, `study maze`: Table 8 and Figure 2 against the paper (reports/minigrid/table8.md,
+  reports/maze/figure2.md).
 
 A study's code is imported when it runs, so `sepsis-rl study --help` stays light.
 """
@@ -149,6 +150,21 @@ def paper_preset(
     echo_summary({"written": str(build(settings, RunFolder(run), out, command, quiet))})
 
 
+def _online_report(name: str, run: Path, out: Path, from_table: bool) -> None:
+    from pipelines.studies.online_report import EXPERIMENTS, write_report
+
+    command = f"sepsis-rl study {name} --from-table --out {out}"
+    echo_summary({"written": str(write_report(EXPERIMENTS[name], None if from_table else run, out, command))})
+
+
+FromTableOption = Annotated[
+    bool,
+    typer.Option(
+        "--from-table", help="Render from OUT/<experiment>/data/ alone (the committed results tables)."
+    ),
+]
+
+
 @app.command("minigrid")
 @guarded
 def minigrid(
@@ -156,19 +172,28 @@ def minigrid(
         Path, typer.Option("--run", help="Run folder of the `sepsis-rl minigrid` commands (`make table8`).")
     ] = Path("runs/table8"),
     out: OutOption = REPORTS,
-    from_table: Annotated[
-        bool,
-        typer.Option(
-            "--from-table", help="Render from OUT/minigrid/data/ alone (the committed results tables)."
-        ),
-    ] = False,
+    from_table: FromTableOption = False,
 ) -> None:
     """Table 8 against the paper, paired over seeds: OUT/minigrid/table8.md.
 
     Gathers every task's curves of --run into OUT/minigrid/data/ (a row per task, method, seed and
     evaluation), then renders the report from those tables; --from-table renders them alone.
     """
-    from pipelines.studies.minigrid_report import write_report
+    _online_report("minigrid", run, out, from_table)
 
-    command = f"sepsis-rl study minigrid --from-table --out {out}"
-    echo_summary({"written": str(write_report(None if from_table else run, out, command))})
+
+@app.command("maze")
+@guarded
+def maze(
+    run: Annotated[
+        Path, typer.Option("--run", help="Run folder of the `sepsis-rl maze` commands (`make figure2`).")
+    ] = Path("runs/figure2"),
+    out: OutOption = REPORTS,
+    from_table: FromTableOption = False,
+) -> None:
+    """Figure 2 against the paper's claims, paired over seeds: OUT/maze/figure2.md.
+
+    Gathers the medium maze's curves of --run into OUT/maze/data/, then renders the report from
+    those tables; --from-table renders them alone.
+    """
+    _online_report("maze", run, out, from_table)

@@ -1,4 +1,4 @@
-"""Table 8's report rendered from hand-made results tables: the paired verdicts, the paper's
+"""The online reports rendered from hand-made results tables: the paired verdicts, the paper's
 numbers beside ours, the missing task named; and gathered from a run folder's curves."""
 
 import pandas as pd
@@ -6,7 +6,7 @@ import pytest
 from typer.testing import CliRunner
 
 from cli.main import app
-from pipelines.studies.minigrid_report import final_rewards, render, write_report
+from pipelines.studies.online_report import FIGURE2, TABLE8, final_rewards, render, write_report
 
 
 def hand_tables():
@@ -19,8 +19,8 @@ def hand_tables():
             for step, value in ((0, 0.0), (1000, final)):
                 rows.append(("doorkey", method, seed, step, value, float(value > 0)))
             runs.append(("doorkey", method, seed, 1000.0 + seed, 5.0))
-    curves = pd.DataFrame(rows, columns=["env", "method", "seed", "step", "episodic_reward", "success_rate"])
-    return curves, pd.DataFrame(runs, columns=["env", "method", "seed", "steps_per_second", "wall_seconds"])
+    curves = pd.DataFrame(rows, columns=["task", "method", "seed", "step", "episodic_reward", "success_rate"])
+    return curves, pd.DataFrame(runs, columns=["task", "method", "seed", "steps_per_second", "wall_seconds"])
 
 
 def test_final_rewards_and_their_mean_over_evaluations():
@@ -30,7 +30,7 @@ def test_final_rewards_and_their_mean_over_evaluations():
 
 
 def test_verdicts_come_from_paired_intervals_and_the_paper_sits_beside_ours():
-    markdown, _ = render(*hand_tables(), "sepsis-rl study minigrid --from-table --out reports")
+    markdown, _ = render(TABLE8, *hand_tables(), "sepsis-rl study minigrid --from-table --out reports")
     lines = markdown.splitlines()
     assert lines[2] == "`sepsis-rl study minigrid --from-table --out reports`"
     above_ppo = next(line for line in lines if "Ours (preference) above PPO" in line)
@@ -49,10 +49,12 @@ def test_write_report_gathers_a_run_folder_then_renders_from_the_tables(tmp_path
     for method, frame in curves.groupby("method"):
         folder = tmp_path / "run" / "minigrid" / "doorkey" / method
         folder.mkdir(parents=True)
-        frame.assign(train_success_rate=0.0).to_csv(folder / "curves.csv", index=False)
+        frame.drop(columns="task").assign(env="doorkey", train_success_rate=0.0).to_csv(
+            folder / "curves.csv", index=False
+        )
         speed = runs[runs["method"] == method][["seed", "steps_per_second", "wall_seconds"]]
         speed.to_csv(folder / "runs.csv", index=False)
-    written = write_report(tmp_path / "run", tmp_path / "reports", "cmd")
+    written = write_report(TABLE8, tmp_path / "run", tmp_path / "reports", "cmd")
     assert (tmp_path / "reports" / "minigrid" / "figures" / "table8.png").is_file()
     gathered = pd.read_csv(tmp_path / "reports" / "minigrid" / "data" / "curves.csv")
     assert len(gathered) == len(curves)
@@ -68,3 +70,19 @@ def test_write_report_gathers_a_run_folder_then_renders_from_the_tables(tmp_path
 def test_from_table_without_tables_is_one_line_exit_2(tmp_path):
     result = CliRunner().invoke(app, ["study", "minigrid", "--from-table", "--out", str(tmp_path)])
     assert result.exit_code == 2 and "curves.csv: missing" in result.output
+
+
+def test_figure2_reads_the_maze_folders_and_judges_every_claim(tmp_path):
+    curves, runs = hand_tables()
+    names = {"preference": "preference", "ppo": "sac", "rrd-unbiased": "rrd-unbiased"}
+    for ours, method in names.items():
+        folder = tmp_path / "run" / "maze" / method
+        folder.mkdir(parents=True)
+        frame = curves[curves["method"] == ours].drop(columns="task").assign(maze="medium", method=method)
+        frame.to_csv(folder / "curves.csv", index=False)
+        speed = runs[runs["method"] == ours][["seed", "steps_per_second", "wall_seconds"]]
+        speed.to_csv(folder / "runs.csv", index=False)
+    markdown = write_report(FIGURE2, tmp_path / "run", tmp_path / "reports", "cmd").read_text()
+    assert "| PointMaze (Medium) | Ours (preference) above SAC | 3 | +0.790 [" in markdown
+    # the claims whose methods did not run are left out, not judged
+    assert "above IRCR" not in markdown and "SAC with gamma-return above" not in markdown
