@@ -33,6 +33,13 @@ StudyRunOption = Annotated[
     Path, typer.Option("--run", help="Run folder of the study: its data, policies and cached results.")
 ]
 
+FromTableOption = Annotated[
+    bool,
+    typer.Option(
+        "--from-table", help="Render the report from OUT's data/ alone (its committed results tables)."
+    ),
+]
+
 
 def _only_option(what: str) -> Any:
     return Annotated[
@@ -80,6 +87,7 @@ def policy_quality(
     run: StudyRunOption = STUDY_RUN,
     out: OutOption = REPORTS,
     only: _only_option("variants") = None,
+    from_table: FromTableOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Every learner and reward in truth, on the simulator (or ICU-Sepsis): OUT/policy_quality.md.
@@ -88,14 +96,19 @@ def policy_quality(
     config's source says), trains every variant of the config (the algo x reward grid and its
     ablations) and scores each seed's greedy policy in truth (rolled out on the same new patients;
     on ICU-Sepsis exact, by dynamic programming), with the diagnostics that explain the ranking. Resumable: a variant whose settings are unchanged is
-    not trained again.
+    not trained again. Its results tables go to OUT/data/, from which --from-table rebuilds the report
+    in seconds.
     """
     from pipelines.run.artifacts import RunFolder
-    from pipelines.studies.policy_quality import PolicyQualityConfig, build_report
+    from pipelines.studies.policy_quality import PolicyQualityConfig, build_report, render_from_data
 
+    rebuild = f"sepsis-rl study policy-quality --from-table --out {out}"
+    if from_table:
+        echo_summary({"written": str(render_from_data(out, rebuild))})
+        return
     settings = build_config(PolicyQualityConfig, config)
     command = f"sepsis-rl study policy-quality --config {config} --run {run} --out {out}"
-    written = build_report(settings, RunFolder(run), out, command, quiet, only)
+    written = build_report(settings, RunFolder(run), out, rebuild, quiet, only, data_command=command)
     echo_summary(
         {"written": str(written)} if written is not None else {"computed": f"the variants matching {only}"}
     )
@@ -108,6 +121,7 @@ def ope(
     run: StudyRunOption = STUDY_RUN,
     out: OutOption = REPORTS,
     only: _only_option("zoo members") = None,
+    from_table: FromTableOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """Which off-policy estimator and policy form track the truth: OUT/ope.md.
@@ -115,14 +129,19 @@ def ope(
     The zoo is the policies of a `study policy-quality` run; per estimator and form: Spearman's
     rank correlation with the true value, the regret of deploying the top-estimated policy and the
     intervals' coverage. Resumable like policy-quality. Before parallel runs with --only, run once
-    with `--only none`, so that one process searches and caches the KNN counts.
+    with `--only none`, so that one process searches and caches the KNN counts. Its estimates go to
+    OUT/data/, from which --from-table rebuilds the report in seconds.
     """
     from pipelines.run.artifacts import RunFolder
-    from pipelines.studies.ope_study import OPEStudyConfig, run_study
+    from pipelines.studies.ope_study import OPEStudyConfig, render_from_data, run_study
 
+    rebuild = f"sepsis-rl study ope --from-table --out {out}"
+    if from_table:
+        echo_summary({"written": str(render_from_data(out, rebuild))})
+        return
     settings = build_config(OPEStudyConfig, config)
     command = f"sepsis-rl study ope --config {config} --run {run} --out {out}"
-    written = run_study(settings, RunFolder(run), out, command, quiet, only)
+    written = run_study(settings, RunFolder(run), out, rebuild, quiet, only, data_command=command)
     echo_summary(
         {"written": str(written)} if written is not None else {"computed": f"the members matching {only}"}
     )
@@ -155,14 +174,6 @@ def _online_report(name: str, run: Path, out: Path, from_table: bool) -> None:
 
     command = f"sepsis-rl study {name} --from-table --out {out}"
     echo_summary({"written": str(write_report(EXPERIMENTS[name], None if from_table else run, out, command))})
-
-
-FromTableOption = Annotated[
-    bool,
-    typer.Option(
-        "--from-table", help="Render from OUT/<experiment>/data/ alone (the committed results tables)."
-    ),
-]
 
 
 @app.command("minigrid")

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any, Literal
 
@@ -63,7 +63,7 @@ from sepsis_rl.cohort.simulator import Z_95
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import LoggedSteps, logged_steps
-from sepsis_rl.errors import ParameterError
+from sepsis_rl.errors import ParameterError, UserInputError
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.config import MODEL_ESTIMATORS, FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
@@ -220,8 +220,12 @@ def run_study(
     command: str,
     quiet: bool = False,
     only: str | None = None,
+    data_command: str | None = None,
 ) -> Path | None:
-    """Compute every (member, form) not cached yet and write the report; with `only`, just those members."""
+    """Compute every (member, form) not cached yet and write the report; with `only`, just those
+    members. The estimates and the report's context go to OUT/data/ (`render_from_data` rebuilds
+    the report from them); `command` heads the report, `data_command` (what made the estimates,
+    where it differs) follows it."""
     seed_everything(config.seed)
     torch.set_num_threads(1)  # FQE's network is small: more threads only contend (and far worse under load)
     context = load_context(config, run, quiet)
@@ -240,8 +244,65 @@ def run_study(
         results, [setting.form.describe() for setting in config.forms if setting.fqe_refits >= 2]
     )
     write_table(run.root / "ope_study" / "estimates.csv", table)
+    report_context = OPEReportContext(
+        world_title=context.world.title,
+        exact=isinstance(context.world, IcuSepsisWorld),
+        run_root=str(run.root),
+        test_stays=int(context.test.layout.shape[0]),
+        test_steps=len(context.test.actions),
+        n_neighbors=int(context.physician.selection.n_neighbors),
+        chosen_by=context.physician.selection.chosen_by,
+        member_kinds={
+            kind: int(count) for kind, count in pd.Series([m.kind for m in members]).value_counts().items()
+        },
+        truth_check=_truth_check(table, run, config),
+        data_command=data_command,
+    )
+    write_table(out / "data" / ESTIMATES_TABLE, table)
+    write_json(
+        out / "data" / CONTEXT_FILE, {"config": config.model_dump(mode="json"), **asdict(report_context)}
+    )
+    return _write(config, report_context, table, out, command)
+
+
+ESTIMATES_TABLE, CONTEXT_FILE = "ope_estimates.csv", "ope_context.json"
+
+
+@dataclass(frozen=True)
+class OPEReportContext:
+    """What the report reads besides the estimates table, kept beside it in OUT/data/: the world,
+    the run's test split and KNN physician, the zoo's kinds, the truth check, and the command that
+    made the table."""
+
+    world_title: str
+    exact: bool
+    run_root: str
+    test_stays: int
+    test_steps: int
+    n_neighbors: int
+    chosen_by: str
+    member_kinds: dict[str, int]
+    truth_check: str
+    data_command: str | None = None
+
+
+def render_from_data(out: Path, command: str) -> Path:
+    """The report again from OUT/data/ alone (what `run_study` committed there)."""
+    paths = [out / "data" / name for name in (ESTIMATES_TABLE, CONTEXT_FILE)]
+    for path in paths:
+        if not path.is_file():
+            raise UserInputError(f"{path}: missing (make it with the study's run: drop --from-table)")
+    stored = json.loads(paths[1].read_text())
+    config = OPEStudyConfig.model_validate(stored.pop("config"))
+    table = pd.read_csv(paths[0])
+    return _write(config, OPEReportContext(**stored), table, out, command)
+
+
+def _write(
+    config: OPEStudyConfig, context: OPEReportContext, table: pd.DataFrame, out: Path, command: str
+) -> Path:
     metrics = metric_table(table)
-    write_metrics(out, context.world.title, metrics)  # what evaluate's report reads (ope_accuracy.py)
+    write_metrics(out, context.world_title, metrics)  # what evaluate's report reads (ope_accuracy.py)
     figures = [
         scatter_figure(
             table[table["form"] == setting.form.describe()],
@@ -251,7 +312,7 @@ def run_study(
         )
         for setting in config.forms
     ]
-    return write_text(out / "ope.md", render(config, context, members, table, metrics, figures, out, command))
+    return write_text(out / "ope.md", render(config, context, table, metrics, figures, out, command))
 
 
 def load_context(config: OPEStudyConfig, run: RunFolder, quiet: bool) -> StudyContext:
@@ -709,22 +770,19 @@ def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
 
 def render(
     config: OPEStudyConfig,
-    context: StudyContext,
-    members: list[Member],
+    context: OPEReportContext,
     table: pd.DataFrame,
     metrics: pd.DataFrame,
     figures: list[Path],
     out: Path,
     command: str,
 ) -> str:
-    kinds = pd.Series([member.kind for member in members]).value_counts()
-    selection = context.physician.selection
+    kinds = pd.Series(context.member_kinds)
     truth_se = table["true_return_se"].median()
     mortality_se = 100 * np.sqrt(
         table["true_mortality"].median() * (1 - table["true_mortality"].median()) / config.rollout_patients
     )
-    exact = isinstance(context.world, IcuSepsisWorld)
-    if exact:
+    if context.exact:
         truth_line = (
             "- Truth: the form's exact discounted return (and mortality) on ICU-Sepsis's MDP, by dynamic "
             "programming of its per-state action distribution; a policy with history has none and is run on "
@@ -747,19 +805,24 @@ def render(
         )
     references = ", ".join(REFERENCE_NAMES[name] for name in config.references)
     lines = [
-        f"# Off-policy evaluation against the truth on {context.world.title}: which estimator and form to trust",
+        f"# Off-policy evaluation against the truth on {context.world_title}: which estimator and form to trust",
         "",
         f"Regenerate: `{command}`",
         "",
+        *(
+            [f"Its estimates table, in [data/](data/), comes from `{context.data_command}` (hours).", ""]
+            if context.data_command and context.data_command != command
+            else []
+        ),
         *recommendation_markdown(metrics),
     ]
     lines += [
         "",
         "## Setup",
         "",
-        f"- Run `{context.run.root}`: {context.test.layout.shape[0]} test stays ({len(context.test.actions)} steps), "
+        f"- Run `{context.run_root}`: {context.test_stays} test stays ({context.test_steps} steps), "
         f"reward `{EVAL_REWARD}`, gamma {GAMMA}.",
-        f"- Zoo: {len(members)} policies ({', '.join(f'{count} {kind}' for kind, count in kinds.items())}): "
+        f"- Zoo: {kinds.sum()} policies ({', '.join(f'{count} {kind}' for kind, count in kinds.items())}): "
         f"folders `{'`, `'.join(config.policies)}` under DIR/policies"
         + (f" (less `{'`, `'.join(config.exclude)}`)" if config.exclude else "")
         + f" and the references {references} (the run's KNN physician as a policy"
@@ -767,7 +830,7 @@ def render(
         + ").",
         f"- Forms: {', '.join(setting.form.describe() for setting in config.forms)}; estimate and truth score the "
         "same form.",
-        f"- pi_b: the run's KNN physician, k = {selection.n_neighbors} ({selection.chosen_by}), cached per split. "
+        f"- pi_b: the run's KNN physician, k = {context.n_neighbors} ({context.chosen_by}), cached per split. "
         f"Q-hat: FQE of each form on train ({config.fqe.n_iterations} iterations). Intervals: {config.bootstrap} "
         f"patient-level bootstrap resamples (seed {config.seed}), the same for every estimator.",
         "- `+ FQE refits`: the same estimate, its interval widened by the Q-model's error: the estimator "
@@ -780,7 +843,7 @@ def render(
             if setting.fqe_refits
         )
         + f", for the members matching `{'`, `'.join(config.refit_members)}`.",
-        (truth_line + _truth_check(table, context.run, config)).rstrip(),
+        (truth_line + context.truth_check).rstrip(),
         "- Regret: the true mortality of the policy with the highest estimate minus the lowest true mortality in the "
         "zoo (same form), in points. Coverage: share of policies whose 95% interval holds the true value (the "
         "lower bound: whose true value is at least the bound, a one-sided 95% claim). MAE: mean |estimate - true "

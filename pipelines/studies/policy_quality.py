@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
 
@@ -51,6 +52,7 @@ from sepsis_rl.config import StrictConfig
 from sepsis_rl.data.schema import REWARD_MODEL_OF, reward_column
 from sepsis_rl.data.table import read_trajectories
 from sepsis_rl.data.views import logged_steps
+from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.config import KNNBehaviourConfig, Selector
 from sepsis_rl.evaluation.diagnostics import diagnose
@@ -148,27 +150,97 @@ def build_report(
     command: str,
     quiet: bool = False,
     only: str | None = None,
+    data_command: str | None = None,
 ) -> Path | None:
-    """Run every variant not done yet and write the report; with `only`, just those variants (no report)."""
+    """Run every variant not done yet and write the report; with `only`, just those variants (no
+    report). The results tables and the report's context go to OUT/data/ (`render_from_data`
+    rebuilds the report from them); `command` heads the report, `data_command` (what made the
+    tables, where it differs) follows it."""
     prepare_run(config, run, quiet)
     world = world_of(run, config.rollout_patients, config.rollout_seed)
     references = reference_results(config, run, world)
-    context = _DiagnosticContext(run)
+    diagnostics = _DiagnosticContext(run)
     rows, curves = [], []
     for variant in config.grid():
         if only is not None and not fnmatch.fnmatch(variant.name, only):
             continue
-        result = variant_results(config, variant, run, world, context, quiet)
+        result = variant_results(config, variant, run, world, diagnostics, quiet)
         rows += result["seeds"]
         curves += result["curve"]
     if only is not None:
         return None
-    seeds = pd.DataFrame(rows)
+    seeds, curves = pd.DataFrame(rows), pd.DataFrame(curves)
     write_table(run.root / "quality" / "seeds.csv", seeds)
-    curves = pd.DataFrame(curves)
-    _figures(summarise(seeds), seeds, curves, references, out / "figures")
-    report = render(config, seeds, curves, references, context.physician_value, run, command, world)
-    return write_text(out / "policy_quality.md", report)
+    context = ReportContext.of(config, run, world, references, diagnostics.physician_value, data_command)
+    write_table(out / "data" / SEEDS_TABLE, seeds)
+    if not curves.empty:
+        write_table(out / "data" / CURVES_TABLE, curves)
+    write_json(out / "data" / CONTEXT_FILE, {"config": config.model_dump(mode="json"), **asdict(context)})
+    return _write(config, seeds, curves, context, out, command)
+
+
+def render_from_data(out: Path, command: str) -> Path:
+    """The report again from OUT/data/ alone (what `build_report` committed there)."""
+    paths = {name: out / "data" / name for name in (SEEDS_TABLE, CONTEXT_FILE)}
+    for path in paths.values():
+        if not path.is_file():
+            raise UserInputError(f"{path}: missing (make it with the study's run: drop --from-table)")
+    stored = json.loads(paths[CONTEXT_FILE].read_text())
+    config = PolicyQualityConfig.model_validate(stored.pop("config"))
+    curves_path = out / "data" / CURVES_TABLE
+    curves = pd.read_csv(curves_path) if curves_path.is_file() else pd.DataFrame()
+    return _write(config, pd.read_csv(paths[SEEDS_TABLE]), curves, ReportContext(**stored), out, command)
+
+
+def _write(
+    config: PolicyQualityConfig,
+    seeds: pd.DataFrame,
+    curves: pd.DataFrame,
+    context: ReportContext,
+    out: Path,
+    command: str,
+) -> Path:
+    _figures(summarise(seeds), seeds, curves, context.references, out / "figures")
+    return write_text(out / "policy_quality.md", render(config, seeds, curves, context, command))
+
+
+SEEDS_TABLE, CURVES_TABLE = "policy_quality_seeds.csv", "policy_quality_curves.csv"
+CONTEXT_FILE = "policy_quality_context.json"
+
+
+@dataclass(frozen=True)
+class ReportContext:
+    """What the report reads besides its results tables, kept beside them in OUT/data/: the
+    references' truths, the physicians' realised return on test, the reward models' val metrics
+    (as lines), the world, and the command that made the tables."""
+
+    references: dict[str, dict]
+    physician_value: float
+    reward_model_lines: str
+    world_title: str
+    world_description: str
+    exact: bool
+    data_command: str | None = None
+
+    @classmethod
+    def of(
+        cls,
+        config: PolicyQualityConfig,
+        run: RunFolder,
+        world: SimulatorWorld | IcuSepsisWorld,
+        references: dict[str, dict],
+        physician_value: float,
+        data_command: str | None = None,
+    ) -> ReportContext:
+        return cls(
+            references,
+            physician_value,
+            _reward_model_lines(run, {variant.reward for variant in config.grid()}),
+            world.title,
+            world.describe(),
+            isinstance(world, IcuSepsisWorld),
+            data_command,
+        )
 
 
 def prepare_run(config: PolicyQualityConfig, run: RunFolder, quiet: bool) -> None:
@@ -419,29 +491,31 @@ def render(
     config: PolicyQualityConfig,
     seeds: pd.DataFrame,
     curves: pd.DataFrame,
-    references: dict[str, dict],
-    physician_value: float,
-    run: RunFolder,
+    context: ReportContext,
     command: str,
-    world: SimulatorWorld | IcuSepsisWorld,
 ) -> str:
-    """The report's markdown from the seeds' results table (its figures are drawn apart);
-    `physician_value`: the logged test stays' mean discounted outcome return, beside WDR."""
+    """The report's markdown from the seeds' results table (its figures are drawn apart)."""
     summary = summarise(seeds)
+    references, exact = context.references, context.exact
     physician = references["physician"]["mortality"]
     grid = summary[summary["knob"] == "default"]
-    exact = isinstance(world, IcuSepsisWorld)
     logged = "logged on ICU-Sepsis's MDP by its physicians' policy" if exact else "simulated"
+    made_by = (
+        f"Its results tables, in [data/](data/), come from `{context.data_command}` (hours).\n"
+        if context.data_command and context.data_command != command
+        else ""
+    )
     lines = [
-        f"# Policy quality on {world.title}: true mortality and why\n",
+        f"# Policy quality on {context.world_title}: true mortality and why\n",
         f"Regenerate: `{command}`\n",
+        *([made_by] if made_by else []),
         f"One run of {config.patients:,} stays {logged} (seed {config.seed}); every policy trained on its train "
         f"split ({config.steps:,} gradient steps for the gradient learners; seeds {config.seeds}"
         + "".join(f", {algo}: seeds {seeds}" for algo, seeds in config.algo_seeds.items())
         + "".join(f"; {algo} with {settings}" for algo, settings in config.algo_configs.items())
-        + f") and {world.describe()}. Mortality is the mean over seeds; `seeds` is their range; each seed's "
+        + f") and {context.world_description}. Mortality is the mean over seeds; `seeds` is their range; each seed's "
         f"95% {'interval (the point, where exact)' if exact else 'Wilson interval'} is in "
-        f"`{run.root}/quality/seeds.csv`. References{'' if exact else ' on the same patients'}: "
+        f"[data/{SEEDS_TABLE}](data/{SEEDS_TABLE}). References{'' if exact else ' on the same patients'}: "
         f"{_reference_line(references)}.\n",
         "Diagnostics on the test split against the KNN physician policy: `unsupported` = share of test states "
         "whose greedy action has pi_b < 0.01; `pi_b(greedy)` = mean physician probability of the greedy action; "
@@ -450,10 +524,10 @@ def render(
         "the greedy and the logged action histograms; `agree` = share of states where greedy = logged; `WDR` = "
         "the greedy policy's value on the outcome reward (+-15 at the end of the stay, gamma 0.99) estimated "
         "by WDR on the test split, Q-hat by FQE on train (mean over seeds, in brackets their range; each seed's "
-        f"95% patient bootstrap interval in `seeds.csv`), against the physicians' realised "
-        f"{number(physician_value, 1)} there.\n",
+        f"95% patient bootstrap interval in the seeds table), against the physicians' realised "
+        f"{number(context.physician_value, 1)} there.\n",
         _findings(summary, seeds, physician, config, references if exact else None)
-        + _reward_model_lines(run, {variant.reward for variant in config.grid()}),
+        + context.reward_model_lines,
         "## Every algorithm x reward, defaults\n",
         "![true mortality](figures/policy_quality_mortality.png)\n",
         _pivot(grid, seeds, physician, config.rollout_patients),

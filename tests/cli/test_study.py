@@ -32,8 +32,8 @@ def test_the_toml_studies_get_their_config_run_and_regenerate_command(tmp_path, 
     calls = {}
 
     def recorded(name):
-        def study(config, run, out, command, quiet, only):
-            calls[name] = (config, run.root, out, command, quiet, only)
+        def study(config, run, out, command, quiet, only, data_command=None):
+            calls[name] = (config, run.root, out, command, quiet, only, data_command)
             return None if only else out / f"{name}.md"
 
         return study
@@ -45,20 +45,23 @@ def test_the_toml_studies_get_their_config_run_and_regenerate_command(tmp_path, 
     common = ["--config", str(config), "--run", str(tmp_path / "run"), "--out", str(tmp_path)]
     result = CliRunner().invoke(app, ["policy-quality", *common, "--only", "bcq-*", "--quiet"])
     assert result.exit_code == 0, result.output
-    settings, run, out, command, quiet, only = calls["policy_quality"]
+    settings, run, out, command, quiet, only, data_command = calls["policy_quality"]
     assert settings.rollout_patients == 7 and (run, out, quiet, only) == (
         tmp_path / "run",
         tmp_path,
         True,
         "bcq-*",
     )
-    assert command == f"sepsis-rl study policy-quality {' '.join(common)}"
+    # the report is headed by the command that rebuilds it from its committed tables
+    assert command == f"sepsis-rl study policy-quality --from-table --out {tmp_path}"
+    assert data_command == f"sepsis-rl study policy-quality {' '.join(common)}"
     assert "computed: the variants matching bcq-*" in result.output
     result = CliRunner().invoke(app, ["ope", *common])
     assert result.exit_code == 0, result.output
-    settings, run, out, command, quiet, only = calls["ope"]
+    settings, run, out, command, quiet, only, data_command = calls["ope"]
     assert settings.rollout_patients == 7 and (quiet, only) == (False, None)
-    assert command == f"sepsis-rl study ope {' '.join(common)}"
+    assert command == f"sepsis-rl study ope --from-table --out {tmp_path}"
+    assert data_command == f"sepsis-rl study ope {' '.join(common)}"
     assert f"written: {tmp_path / 'ope.md'}" in result.output
 
 

@@ -121,6 +121,9 @@ def test_study_end_to_end_on_a_tiny_run_and_resumes(tmp_path, monkeypatch):
     monkeypatch.setattr(worlds, "rollout", recomputed)
     monkeypatch.setattr(ope_study.RunFQE, "model_terms", recomputed)
     assert run_study(config, run, out, "the command", quiet=True).read_text() == report
+    # the committed tables alone rebuild it (no run folder read)
+    monkeypatch.setattr(ope_study, "load_context", recomputed)
+    assert ope_study.render_from_data(out, "the command").read_text() == report
 
 
 @pytest.mark.long

@@ -72,6 +72,9 @@ def test_report_has_every_variant_reference_and_checkpoint_and_resumes(tmp_path,
 
     monkeypatch.setattr(policy_quality, "run_train_policy", no_training)
     assert build_report(config, run, out, "the command", quiet=True).read_text() == report
+    # the committed tables alone rebuild it (no run folder read)
+    monkeypatch.setattr(policy_quality, "prepare_run", no_training)
+    assert policy_quality.render_from_data(out, "the command").read_text() == report
 
 
 @pytest.mark.long

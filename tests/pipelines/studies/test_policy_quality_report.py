@@ -6,7 +6,7 @@ import json
 import pandas as pd
 
 from pipelines.run.artifacts import RunFolder
-from pipelines.studies.policy_quality import PolicyQualityConfig, Variant, render
+from pipelines.studies.policy_quality import PolicyQualityConfig, ReportContext, Variant, render
 from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld
 
 CONFIG = PolicyQualityConfig(
@@ -54,10 +54,12 @@ def seeds_table(mortality: dict[str, tuple[float, float]]) -> pd.DataFrame:
     )
 
 
+def context(run, references=REFERENCES, world=SIMULATOR):
+    return ReportContext.of(CONFIG, run, world, references, 3.5)
+
+
 def report(tmp_path, mortality):
-    return render(
-        CONFIG, seeds_table(mortality), pd.DataFrame(), REFERENCES, 3.5, RunFolder(tmp_path), "CMD", SIMULATOR
-    )
+    return render(CONFIG, seeds_table(mortality), pd.DataFrame(), context(RunFolder(tmp_path)), "CMD")
 
 
 def line(text: str, start: str) -> str:
@@ -97,11 +99,8 @@ def test_results_stored_without_wdr_leave_its_cells_empty(tmp_path):
         CONFIG,
         seeds_table(MORTALITY).drop(columns="wdr"),
         pd.DataFrame(),
-        REFERENCES,
-        3.5,
-        RunFolder(tmp_path),
+        context(RunFolder(tmp_path)),
         "CMD",
-        SIMULATOR,
     )
     assert line(text, "| cql-hand |").endswith("| 0.50 |  |")
 
@@ -131,7 +130,7 @@ def test_the_findings_say_below_or_above_only_where_the_interval_is_apart(tmp_pa
 def test_one_seed_gives_a_difference_without_an_interval_and_no_verdict(tmp_path):
     seeds = seeds_table(MORTALITY)
     seeds = seeds[(seeds["variant"] != "d3qn-ec-preference-mu0") | (seeds["seed"] == 0)]
-    text = render(CONFIG, seeds, pd.DataFrame(), REFERENCES, 3.5, RunFolder(tmp_path), "CMD", SIMULATOR)
+    text = render(CONFIG, seeds, pd.DataFrame(), context(RunFolder(tmp_path)), "CMD")
     assert line(text, "- mu = 0").startswith(
         "- mu = 0 (d3qn-ec-preference-mu0 against d3qn-ec-preference): +3.0 points (1 seed: no interval), "
         "inconclusive;"
@@ -155,7 +154,7 @@ def test_on_icu_sepsis_exact_truths_add_no_binomial_part_and_the_goal_is_judged(
     sampled = seeds["variant"] == "cql-hand"  # a policy with history: its truth sampled on 4,000 stays
     seeds.loc[sampled, "truth_patients"] = 4000
     world = IcuSepsisWorld(0.0, 15.0, 4000, 1)  # the package's MDP is not loaded for a report
-    text = render(CONFIG, seeds, pd.DataFrame(), ICU_REFERENCES, 3.5, RunFolder(tmp_path), "CMD", world)
+    text = render(CONFIG, seeds, pd.DataFrame(), context(RunFolder(tmp_path), ICU_REFERENCES, world), "CMD")
     assert text.startswith("# Policy quality on ICU-Sepsis: true mortality and why")
     assert "References: physician 21.9% (survival 0.781), random 22.0% (survival 0.780)" in text
     assert line(text, "- Goal: d3qn-ec on the preference reward") == (
@@ -180,9 +179,35 @@ def test_a_reward_model_no_better_than_the_majority_label_is_said_so(tmp_path):
     (run.reward / "preference").mkdir(parents=True)
     metrics = {"val_log_loss": 0.629, "majority_log_loss": 0.523, "val_auc": 0.63}
     (run.reward / "preference" / "metrics.json").write_text(json.dumps(metrics))
-    text = render(CONFIG, seeds_table(MORTALITY), pd.DataFrame(), REFERENCES, 3.5, run, "CMD", SIMULATOR)
+    text = render(CONFIG, seeds_table(MORTALITY), pd.DataFrame(), context(run), "CMD")
     assert line(text, "- Reward model `preference`") == (
         "- Reward model `preference` on val: log-loss 0.629 against the majority label's 0.523, AUC 0.63: it does "
         "**not** beat the majority baseline, so the reward relabelled from it rests on little more than R_ep."
     )
     assert "Reward model" not in report(tmp_path / "none", MORTALITY)  # no model fitted: no line
+
+
+def test_the_committed_tables_alone_rebuild_the_report(tmp_path):
+    """build_report's OUT/data/ (seeds, context) -> render_from_data: the same report, headed by the
+    command that rebuilds it and naming the one that made the tables."""
+    from dataclasses import asdict
+
+    from pipelines.run.artifacts import write_json, write_table
+    from pipelines.studies.policy_quality import CONTEXT_FILE, SEEDS_TABLE, render_from_data
+
+    seeds = seeds_table(MORTALITY)
+    made = ReportContext.of(
+        CONFIG, RunFolder(tmp_path / "run"), SIMULATOR, REFERENCES, 3.5, "sepsis-rl study LONG"
+    )
+    write_table(tmp_path / "data" / SEEDS_TABLE, seeds)
+    write_json(tmp_path / "data" / CONTEXT_FILE, {"config": CONFIG.model_dump(mode="json"), **asdict(made)})
+    rebuilt = render_from_data(tmp_path, "sepsis-rl study policy-quality --from-table").read_text()
+    assert rebuilt == render(
+        CONFIG, seeds, pd.DataFrame(), made, "sepsis-rl study policy-quality --from-table"
+    )
+    assert rebuilt.splitlines()[2:5] == [
+        "Regenerate: `sepsis-rl study policy-quality --from-table`",
+        "",
+        "Its results tables, in [data/](data/), come from `sepsis-rl study LONG` (hours).",
+    ]
+    assert (tmp_path / "figures" / "policy_quality_mortality.png").is_file()
