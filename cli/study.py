@@ -169,42 +169,46 @@ def paper_preset(
     echo_summary({"written": str(build(settings, RunFolder(run), out, command, quiet))})
 
 
-def _online_report(name: str, run: Path, out: Path, from_table: bool) -> None:
-    from pipelines.studies.online_report import EXPERIMENTS, write_report
+def _online_command(name: str, make_target: str, default_run: str, doc: str) -> None:
+    """`study NAME`: one of the online experiments' reports (pipelines/studies/online_report.py)."""
 
-    command = f"sepsis-rl study {name} --from-table --out {out}"
-    echo_summary({"written": str(write_report(EXPERIMENTS[name], None if from_table else run, out, command))})
+    def command(
+        run: Annotated[
+            Path,
+            typer.Option(
+                "--run", help=f"Run folder of the `sepsis-rl {name}` commands (`make {make_target}`)."
+            ),
+        ] = Path(default_run),
+        out: OutOption = REPORTS,
+        from_table: FromTableOption = False,
+    ) -> None:
+        from pipelines.studies.online_report import EXPERIMENTS, write_report
+
+        rebuild = f"sepsis-rl study {name} --from-table --out {out}"
+        written = write_report(EXPERIMENTS[name], None if from_table else run, out, rebuild)
+        echo_summary({"written": str(written)})
+
+    command.__doc__ = doc
+    app.command(name)(guarded(command))
 
 
-@app.command("minigrid")
-@guarded
-def minigrid(
-    run: Annotated[
-        Path, typer.Option("--run", help="Run folder of the `sepsis-rl minigrid` commands (`make table8`).")
-    ] = Path("runs/table8"),
-    out: OutOption = REPORTS,
-    from_table: FromTableOption = False,
-) -> None:
+_online_command(
+    "minigrid",
+    "table8",
+    "runs/table8",
     """Table 8 against the paper, paired over seeds: OUT/minigrid/table8.md.
 
     Gathers every task's curves of --run into OUT/minigrid/data/ (a row per task, method, seed and
     evaluation), then renders the report from those tables; --from-table renders them alone.
-    """
-    _online_report("minigrid", run, out, from_table)
-
-
-@app.command("maze")
-@guarded
-def maze(
-    run: Annotated[
-        Path, typer.Option("--run", help="Run folder of the `sepsis-rl maze` commands (`make figure2`).")
-    ] = Path("runs/figure2"),
-    out: OutOption = REPORTS,
-    from_table: FromTableOption = False,
-) -> None:
+    """,
+)
+_online_command(
+    "maze",
+    "figure2",
+    "runs/figure2",
     """Figure 2 against the paper's claims, paired over seeds: OUT/maze/figure2.md.
 
     Gathers the medium maze's curves of --run into OUT/maze/data/, then renders the report from
     those tables; --from-table renders them alone.
-    """
-    _online_report("maze", run, out, from_table)
+    """,
+)

@@ -24,6 +24,26 @@ from sepsis_rl.runtime import save_tensors
 Job = tuple[dict, str, int]  # (the online settings as JSON, method, seed)
 
 
+def online_job(
+    run_online: Callable[..., Any],
+    config_class: type,
+    network: str,
+    job: Job,
+    progress: Callable[..., None] | None = None,
+) -> dict[str, Any]:
+    """One method and seed, a job of the executor (bind the first three with functools.partial):
+    the loop's curve and speed, and the weights of its agent's `network` (on the CPU)."""
+    settings, method, seed = job
+    result = run_online(config_class(**settings), method, seed, progress)
+    weights = getattr(result.agent, network).state_dict()
+    return {
+        "curve": result.curve,
+        "steps_per_second": result.steps_per_second,
+        "wall_seconds": result.wall_seconds,
+        "weights": {name: tensor.cpu() for name, tensor in weights.items()},
+    }
+
+
 def seed_result_path(method_folder: Path, seed: int) -> Path:
     return method_folder / "seeds" / f"s{seed}.json"
 

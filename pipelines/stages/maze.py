@@ -17,6 +17,7 @@ stopped (pipelines/run/online_runs.py). Each method's folder holds:
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -32,22 +33,10 @@ from pipelines.run.artifacts import (
     write_text,
 )
 from pipelines.run.online_curves import comparable_curves, learning_curves, summary_markdown, summary_table
-from pipelines.run.online_runs import run_online_jobs, seed_result_path
+from pipelines.run.online_runs import online_job, run_online_jobs, seed_result_path
 from pipelines.stages.config import MazeConfig
 from sepsis_rl.maze.config import OnlineConfig
 from sepsis_rl.maze.online import run_online
-
-
-def maze_run(job: tuple[dict, str, int], progress=None) -> dict[str, Any]:
-    """One method and seed (a job of the executor): the curve, the speed and the actor's weights."""
-    online, method, seed = job
-    result = run_online(OnlineConfig(**online), method, seed, progress)
-    return {
-        "curve": result.curve,
-        "steps_per_second": result.steps_per_second,
-        "wall_seconds": result.wall_seconds,
-        "weights": {name: tensor.cpu() for name, tensor in result.agent.actor.state_dict().items()},
-    }
 
 
 def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
@@ -55,7 +44,7 @@ def run_maze(config: MazeConfig, run: RunFolder, quiet: bool = False) -> dict[st
     write DIR/maze/<method>/ for each."""
     torch.set_num_threads(1)  # networks this small gain nothing from intra-op threads; more only contend
     results = run_online_jobs(
-        maze_run,
+        partial(online_job, run_online, OnlineConfig, "actor"),
         config.online_config().model_dump(mode="json"),
         config.methods,
         config.seeds,

@@ -16,6 +16,7 @@ stopped (pipelines/run/online_runs.py). Each method's folder holds:
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -30,22 +31,10 @@ from pipelines.run.online_curves import (
     summary_markdown,
     summary_table,
 )
-from pipelines.run.online_runs import run_online_jobs, seed_result_path
+from pipelines.run.online_runs import online_job, run_online_jobs, seed_result_path
 from pipelines.stages.config import MiniGridConfig
 from sepsis_rl.minigrid.config import MiniGridOnlineConfig
 from sepsis_rl.minigrid.online import run_online
-
-
-def minigrid_run(job: tuple[dict, str, int], progress=None) -> dict[str, Any]:
-    """One method and seed (a job of the executor): the curve, the speed and the weights."""
-    online, method, seed = job
-    result = run_online(MiniGridOnlineConfig(**online), method, seed, progress)
-    return {
-        "curve": result.curve,
-        "steps_per_second": result.steps_per_second,
-        "wall_seconds": result.wall_seconds,
-        "weights": {name: tensor.cpu() for name, tensor in result.agent.network.state_dict().items()},
-    }
 
 
 def run_minigrid(config: MiniGridConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
@@ -54,7 +43,7 @@ def run_minigrid(config: MiniGridConfig, run: RunFolder, quiet: bool = False) ->
     torch.set_num_threads(1)  # networks this small gain nothing from intra-op threads; more only contend
     task_folder = run.root / "minigrid" / config.env
     results = run_online_jobs(
-        minigrid_run,
+        partial(online_job, run_online, MiniGridOnlineConfig, "network"),
         config.online_config().model_dump(mode="json"),
         config.methods,
         config.seeds,

@@ -26,10 +26,10 @@ def fake_run(job, progress=None):
     }
 
 
-def run(tmp_path, settings):
+def run(tmp_path, settings, run_job=fake_run):
     CALLS.clear()
     return run_online_jobs(
-        fake_run,
+        run_job,
         settings,
         ["a", "b"],
         [0, 1],
@@ -58,19 +58,9 @@ def test_an_interrupted_command_resumes_after_its_last_finished_seed(tmp_path):
     with pytest.raises(RuntimeError):
         run(tmp_path, {"steps": 10, "fail_on": ["b", 0]})
     assert CALLS == [("a", 0), ("a", 1), ("b", 0)]
-    # same settings without the failure: only the unfinished seeds run (the key ignores nothing else)
-    settings = {"steps": 10, "fail_on": ["b", 0]}
-    CALLS.clear()
-    kept = run_online_jobs(
+    kept = run(  # the same settings, the job no longer failing: only the unfinished seeds run
+        tmp_path,
+        {"steps": 10, "fail_on": ["b", 0]},
         lambda job, progress=None: fake_run(({"steps": 10}, *job[1:]), progress),
-        settings,
-        ["a", "b"],
-        [0, 1],
-        lambda method: tmp_path / method,
-        "policy",
-        1,
-        "test",
-        10,
-        quiet=True,
     )
     assert CALLS == [("b", 0), ("b", 1)] and set(kept) == {("a", 0), ("a", 1), ("b", 0), ("b", 1)}
