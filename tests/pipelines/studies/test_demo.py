@@ -39,6 +39,7 @@ def test_shipped_demo_configs_are_valid():
 
 
 @pytest.mark.slow
+@pytest.mark.long  # every stage end to end: about 25 s, apart from `make test`
 def test_demo_runs_every_stage_and_reports_ground_truth(tmp_path):
     config_file = tmp_path / "tiny.toml"
     config_file.write_text(TINY)

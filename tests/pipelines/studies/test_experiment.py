@@ -283,6 +283,7 @@ def group_run(tmp_path_factory) -> RunFolder:
 
 
 @pytest.mark.slow
+@pytest.mark.long  # a seed group trained and evaluated end to end: about 20 s, apart from `make test`
 def test_a_group_trains_as_train_policy_of_its_seeds_and_evaluates_each_seed_as_alone(group_run, tmp_path):
     # a copy without the run's caches: FQE and the physician are fitted again for each seed alone
     run = RunFolder(tmp_path / "alone")
@@ -335,6 +336,7 @@ def test_a_group_trains_as_train_policy_of_its_seeds_and_evaluates_each_seed_as_
 
 
 @pytest.mark.slow
+@pytest.mark.long  # a seed group trained and evaluated end to end: about 20 s, apart from `make test`
 def test_a_killed_group_trains_and_evaluates_only_its_missing_seed(group_run, tmp_path):
     run = RunFolder(tmp_path / "run")
     shutil.copytree(group_run.root, run.root, symlinks=True)
