@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 INTEROP := .venv-interop
 
-.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu ope-icu table8 figure2 paper paper-small clean
+.PHONY: setup lint format test test-long bench-smoke interop-env test-interop test-fast demo bench docs reports policy-quality policy-quality-icu ope-icu baselines ope table8 figure2 paper paper-small clean
 
 setup: $(STAMP)
 
@@ -96,6 +96,14 @@ figure2: setup
 	$(BIN)/sepsis-rl maze --method preference,sac,sac-gamma-return,ircr,rrd-biased,rrd-unbiased --maze medium \
 	  --steps 100000 --eval-every 5000 --seeds 0,1,2,3,4 --workers 2 --run runs/figure2 --quiet
 	$(BIN)/sepsis-rl study maze --run runs/figure2 --out reports
+
+# reports/baselines/policy_quality.md: the paper's Figure 3 learners on the simulator (about 45 minutes)
+baselines: setup
+	$(BIN)/sepsis-rl study policy-quality --config pipelines/configs/baselines.toml --run runs/baselines --out reports/baselines
+
+# reports/ope.md: the OPE study on the simulator, its zoo the baselines run's policies
+ope: baselines
+	$(BIN)/sepsis-rl study ope --config pipelines/configs/ope_study_baselines.toml --run runs/baselines --out reports
 
 # reports/paper/: the paper's grid under our defaults and under the paper preset (each resuming
 # where it stopped), then their report side by side, its results copied to reports/paper/data/;

@@ -53,7 +53,7 @@ from pipelines.run.artifacts import (
 )
 from pipelines.run.behaviour_cache import RunPhysician, fit_run_physician
 from pipelines.run.fqe_cache import FQERequest, RunFQE, folder_identity
-from pipelines.run.ope_accuracy import MAX_REGRET, MIN_COVERAGE, MIN_SPEARMAN, write_metrics
+from pipelines.run.ope_accuracy import MAX_REGRET, MEASURED, MIN_COVERAGE, MIN_SPEARMAN, TABLE, write_metrics
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
@@ -678,6 +678,75 @@ def _criteria_verdicts(row: pd.Series) -> str:
     )
 
 
+def both_worlds_markdown(metrics: pd.DataFrame, world: str, folders: dict[str, Path] = MEASURED) -> list[str]:
+    """Every estimator and form of this study beside its row in each other world's committed metric
+    table (`folders`): the goals it meets on each, and those that meet every goal on all worlds."""
+    tables = {world: metrics}
+    for other, folder in folders.items():
+        if other != world and (folder / TABLE).is_file():
+            tables[other] = pd.read_csv(folder / TABLE)
+    missing = [other for other in folders if other not in tables]
+    keys = ["estimator", "form"]
+    joined = metrics[keys].copy()
+    for name, table in tables.items():
+        joined = joined.merge(
+            table[[*keys, "spearman", "regret", "coverage", "intervals", "criteria_met"]].add_prefix(
+                f"{name}|"
+            ),
+            left_on=keys,
+            right_on=[f"{name}|{key}" for key in keys],
+            how="left",
+        )
+    met = [f"{name}|criteria_met" for name in tables]
+    joined["all_met"] = (joined[met] == 3).all(axis=1)
+    joined["total"] = joined[met].fillna(0).sum(axis=1)
+    joined = joined.sort_values(["total", f"{world}|spearman"], ascending=[False, False])
+    winners = joined[joined["all_met"]]
+    lines = [
+        f"## On {' and '.join(tables)}",
+        "",
+        (
+            f"Every goal on {' and on '.join(tables)} (Spearman >= 0.8, regret <= 1 point, coverage >= 90%): "
+            + (
+                ", ".join(f"{LABELS[row.estimator]} ({row.form})" for row in winners.itertuples())
+                if len(winners)
+                else "no estimator and form meets them all, so `evaluate` keeps its headline and says which "
+                "goal it missed where (its trust line)"
+            )
+            + "."
+        ),
+        *(
+            [f"Not measured: {', '.join(missing)} (no `sepsis-rl study ope` table there yet)."]
+            if missing
+            else []
+        ),
+        "",
+    ]
+    header = ["estimator", "form", *[f"{name}: Spearman / regret / coverage" for name in tables], "goals met"]
+    rows = []
+    for row in joined.to_dict("records"):
+        cells = []
+        for name in tables:
+            if pd.isna(row[f"{name}|criteria_met"]):
+                cells.append("not measured")
+                continue
+            coverage = row[f"{name}|coverage"]
+            cells.append(
+                f"{number(row[f'{name}|spearman'])} / {number(row[f'{name}|regret'], 1)} / "
+                + (
+                    f"{percent(coverage)} (of {int(row[f'{name}|intervals'])})"
+                    if pd.notna(coverage)
+                    else "n/a"
+                )
+            )
+        goals = " + ".join(
+            f"{int(row[f'{name}|criteria_met'])}" if pd.notna(row[f"{name}|criteria_met"]) else "?"
+            for name in tables
+        )
+        rows.append([LABELS[row["estimator"]], row["form"], *cells, f"{goals} of 3"])
+    return [*lines, markdown_table(header, rows), ""]
+
+
 def _truth_check(table: pd.DataFrame, run: RunFolder, config: OPEStudyConfig) -> str:
     """Whether the greedy rollouts reproduce DIR/quality's mortality where it rolled out the same patients."""
     greedy = table[(table["form"] == "greedy") & (table["estimator"] == "wdr") & (table["kind"] == "policy")]
@@ -810,11 +879,13 @@ def render(
         f"Regenerate: `{command}`",
         "",
         *(
-            [f"Its estimates table, in [data/](data/), comes from `{context.data_command}` (hours).", ""]
+            [f"Its estimates table, in [data/](data/), comes from `{context.data_command}` (a long run).", ""]
             if context.data_command and context.data_command != command
             else []
         ),
         *recommendation_markdown(metrics),
+        "",
+        *both_worlds_markdown(metrics, context.world_title),
     ]
     lines += [
         "",

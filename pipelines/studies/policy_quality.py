@@ -501,7 +501,7 @@ def render(
     grid = summary[summary["knob"] == "default"]
     logged = "logged on ICU-Sepsis's MDP by its physicians' policy" if exact else "simulated"
     made_by = (
-        f"Its results tables, in [data/](data/), come from `{context.data_command}` (hours).\n"
+        f"Its results tables, in [data/](data/), come from `{context.data_command}` (a long run).\n"
         if context.data_command and context.data_command != command
         else ""
     )

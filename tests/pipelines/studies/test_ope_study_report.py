@@ -118,3 +118,34 @@ def test_a_tie_at_the_precision_shown_is_said_to_be_one():
         rows("greedy", "wdr", [2.5, 1.5, 3.5, 4.5], half_width=0.1),
     )
     assert "tie" not in apart
+
+
+def test_both_worlds_put_each_estimator_beside_its_row_on_the_other_world(tmp_path):
+    from pipelines.run.ope_accuracy import write_metrics
+    from pipelines.studies.ope_study import both_worlds_markdown
+
+    here = metric_table(
+        pd.concat(
+            [
+                rows("greedy", "wdr", [1.5, 2.5, 3.5, 4.5], half_width=1.0),  # every goal met here
+                rows("greedy", "dm", [4.0, 3.0, 2.0, 1.0], half_width=0.1),  # none
+            ],
+            ignore_index=True,
+        )
+    )
+    there = metric_table(rows("greedy", "wdr", [4.0, 3.0, 2.0, 1.0], half_width=0.1))  # wdr fails there
+    write_metrics(tmp_path / "icu", "ICU-Sepsis", there)
+    folders = {"the simulator": tmp_path / "sim", "ICU-Sepsis": tmp_path / "icu"}
+    text = "\n".join(both_worlds_markdown(here, "the simulator", folders))
+    assert "## On the simulator and ICU-Sepsis" in text
+    assert "no estimator and form meets them all" in text  # wdr meets all here, none there
+    assert "| WDR | greedy | 1.00 / 0.0 / 100.0% (of 4) | -1.00 / 30.0 / 0.0% (of 4) | 3 + 0 of 3 |" in text
+    assert "| DM | greedy | -1.00 / 30.0 / 0.0% (of 4) | not measured | 0 + ? of 3 |" in text
+    alone = "\n".join(
+        both_worlds_markdown(here, "the simulator", {"the simulator": tmp_path, "ICU-Sepsis": tmp_path / "x"})
+    )
+    assert (
+        "Not measured: ICU-Sepsis" in alone
+        and "Every goal on the simulator (" in alone
+        and "WDR (greedy)." in alone
+    )

@@ -208,6 +208,6 @@ def test_the_committed_tables_alone_rebuild_the_report(tmp_path):
     assert rebuilt.splitlines()[2:5] == [
         "Regenerate: `sepsis-rl study policy-quality --from-table`",
         "",
-        "Its results tables, in [data/](data/), come from `sepsis-rl study LONG` (hours).",
+        "Its results tables, in [data/](data/), come from `sepsis-rl study LONG` (a long run).",
     ]
     assert (tmp_path / "figures" / "policy_quality_mortality.png").is_file()
