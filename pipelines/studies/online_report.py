@@ -179,6 +179,28 @@ def _interval(difference) -> str:
     return f"{difference.mean:+.3f} [{difference.low:+.3f}, {difference.high:+.3f}]"
 
 
+LEARNED = 0.5  # a method has learned a task where its seeds' mean final success reaches this
+
+
+def _task_finding(experiment: OnlineExperiment, final: pd.DataFrame, task: str) -> str:
+    """The task's best method at the last evaluation, and whether any method learned it at all:
+    where none did, the claims are not tested at this budget (not contradicted either)."""
+    means = final[final["task"] == task].groupby("method")[["episodic_reward", "success_rate"]].mean()
+    top = means["episodic_reward"].max()
+    best = means[np.isclose(means["episodic_reward"], top)]  # ties named, not ranked
+    line = f"- {experiment.tasks[task]}: the highest final episodic reward is " + " and ".join(
+        f"{experiment.methods[method]}'s {row.episodic_reward:.3f} (success {100 * row.success_rate:.0f}%)"
+        for method, row in best.iterrows()
+    )
+    if means["success_rate"].max() < LEARNED:
+        return (
+            line
+            + f"; no method's seeds succeed {100 * LEARNED:.0f}% of the time at this budget, so the paper's "
+            "claims on this task are not tested here (neither confirmed nor contradicted)."
+        )
+    return line + "."
+
+
 def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFrame, command: str):
     """The report's markdown and its figure, from the two results tables."""
     final = final_rewards(curves)
@@ -265,6 +287,7 @@ def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFram
         ),
         "",
     ]
+    lines += ["## What the numbers say", "", *[_task_finding(experiment, final, task) for task in tasks], ""]
     missing = [task_names[task] for task in experiment.tasks if task not in tasks]
     if missing:
         lines += [

@@ -42,6 +42,21 @@ def test_verdicts_come_from_paired_intervals_and_the_paper_sits_beside_ours():
     paper_ppo = next(line for line in lines if line.startswith("| DoorKey (8x8) | PPO |"))
     assert "0.118 ± 0.096 (3.5M)" in paper_ppo and "0.110 ± 0.010" in paper_ppo
     assert "Not yet run: RedBlueDoors (8x8), SimpleCrossing (S11N5)" in markdown
+    # every method succeeds on every seed of the hand table (reward > 0): learned, so no caveat
+    assert (  # a tie, named as one
+        "- DoorKey (8x8): the highest final episodic reward is Ours (preference)'s 0.900 (success 100%) and "
+        "RRD (unbiased)'s 0.900 (success 100%)." in lines
+    )
+
+
+def test_a_task_no_method_learned_is_said_to_be_untested():
+    curves, runs = hand_tables()
+    curves["success_rate"] = 0.2  # no method's seeds succeed half the time
+    markdown, _ = render(TABLE8, curves, runs, "cmd")
+    assert (
+        "so the paper's claims on this task are not tested here (neither confirmed nor contradicted)"
+        in markdown
+    )
 
 
 def test_write_report_gathers_a_run_folder_then_renders_from_the_tables(tmp_path):
