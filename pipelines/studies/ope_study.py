@@ -793,17 +793,76 @@ def _tie_lines(metrics: pd.DataFrame) -> list[str]:
     ]
 
 
+def headline_row(metrics: pd.DataFrame) -> pd.Series | None:
+    """The metric row of `evaluate`'s defaults (its headline estimator, with the refits where it
+    has them, of its default form), or None where the study lacks it."""
+    defaults = EvaluateConfig()
+    estimator = defaults.headline_estimator + (
+        "_refit" if defaults.headline_estimator in MODEL_ESTIMATORS and defaults.fqe_refits >= 2 else ""
+    )
+    rows = metrics[(metrics["form"] == defaults.form.describe()) & (metrics["estimator"] == estimator)]
+    return None if rows.empty else rows.iloc[0]
+
+
+def why_missed(table: pd.DataFrame, row: pd.Series, test_stays: int) -> list[str]:
+    """Why an estimator and form misses each goal it misses, from its own estimates against the
+    truth: an error as wide as the zoo's spread of true values cannot rank it; an error of one sign
+    is a bias that the bootstrap's intervals do not see; regret follows from the ranking."""
+    group = table[(table["estimator"] == row["estimator"]) & (table["form"] == row["form"])]
+    group = group[np.isfinite(group["estimate"])]
+    error = group["estimate"] - group["true_return"]
+    reasons = []
+    if not row["spearman"] >= MIN_SPEARMAN:
+        weights = (
+            ""
+            if row["estimator"].startswith("dm")
+            else f"; its weights rest on a median of {row['median_ess']:.0f} effective stays of {test_stays}"
+        )
+        reasons.append(
+            f"Spearman {number(row['spearman'])}: its error (sd {number(error.std(ddof=1))} on the return "
+            f"scale) against the spread of the zoo's true values (sd {number(group['true_return'].std(ddof=1))})"
+            + weights
+        )
+    if not row["coverage"] >= MIN_COVERAGE:
+        half_width = ((group["high"] - group["low"]) / 2).median()
+        above = int((error > 0).sum())
+        side, count = ("above", above) if above * 2 >= len(error) else ("below", len(error) - above)
+        reasons.append(
+            f"coverage {percent(row['coverage'])}: its intervals' median half-width {number(half_width)} "
+            f"against its median absolute error {number(error.abs().median())}; it lies {side} the truth for "
+            f"{count} of {len(error)} policies (mean error {error.mean():+.2f}), a bias that resampling the "
+            "stays does not see"
+        )
+    if not row["regret"] <= MAX_REGRET:
+        reasons.append(
+            f"regret {number(row['regret'], 1)} points: the policy it ranks first is that much worse in truth "
+            "than the zoo's best"
+        )
+    return reasons
+
+
+def why_lines(table: pd.DataFrame, metrics: pd.DataFrame, test_stays: int) -> list[str]:
+    """Why `evaluate`'s headline and the study's recommendation miss the goals they miss here."""
+    lines = []
+    for name, row in (
+        ("`evaluate`'s headline", headline_row(metrics)),
+        ("The recommendation", recommendation(metrics)),
+    ):
+        if row is None:
+            continue
+        reasons = why_missed(table, row, test_stays)
+        if reasons:
+            lines.append(
+                f"- {name} ({LABELS[row['estimator']]}, {row['form']}) misses: " + "; ".join(reasons) + "."
+            )
+    return ["Why the goals are missed here:", "", *lines, ""] if lines else []
+
+
 def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
     """The report's verdict from the metric table alone: the recommended estimator and form, the criteria
     it meets and misses, what each other estimator reaches, and `evaluate`'s defaults against it."""
     best = recommendation(metrics)
-    defaults = EvaluateConfig()
-    default_estimator = defaults.headline_estimator + (
-        "_refit" if defaults.headline_estimator in MODEL_ESTIMATORS and defaults.fqe_refits >= 2 else ""
-    )
-    default_row = metrics[
-        (metrics["form"] == defaults.form.describe()) & (metrics["estimator"] == default_estimator)
-    ]
+    row = headline_row(metrics)
     lines = [
         f"Recommended: {LABELS[best['estimator']]}, {best['form']}: {_reaches(best)}",
         "",
@@ -821,8 +880,7 @@ def recommendation_markdown(metrics: pd.DataFrame) -> list[str]:
         lines.append(
             f"- {LABELS[estimator]}, {top['form']}: {_reaches(top)}, {top['criteria_met']} of 3 criteria{scored}"
         )
-    if not default_row.empty:
-        row = default_row.iloc[0]
+    if row is not None:
         same = row["estimator"] == best["estimator"] and row["form"] == best["form"]
         lines += [
             "",
@@ -885,6 +943,7 @@ def render(
         ),
         *recommendation_markdown(metrics),
         "",
+        *why_lines(table, metrics, context.test_stays),
         *both_worlds_markdown(metrics, context.world_title),
     ]
     lines += [

@@ -149,3 +149,28 @@ def test_both_worlds_put_each_estimator_beside_its_row_on_the_other_world(tmp_pa
         and "Every goal on the simulator (" in alone
         and "WDR (greedy)." in alone
     )
+
+
+def test_why_an_estimator_misses_its_goals_comes_from_its_own_errors():
+    from pipelines.studies.ope_study import why_missed
+
+    table = pd.concat(
+        [
+            rows("greedy", "dm", [4.0, 3.0, 2.0, 1.0], half_width=0.1),  # reversed, tight intervals
+            rows("greedy", "wdr", [1.5, 2.5, 3.5, 4.5], half_width=1.0),  # meets every goal
+        ],
+        ignore_index=True,
+    )
+    metrics = metric_table(table).set_index("estimator", drop=False)
+    assert why_missed(table, metrics.loc["wdr"], 100) == []
+    spearman, coverage, regret = why_missed(table, metrics.loc["dm"], 100)
+    # errors 3, 1, -1, -3 (sd 2.58) against true values 1..4 (sd 1.29); DM has no weights to cite
+    assert (
+        spearman
+        == "Spearman -1.00: its error (sd 2.58 on the return scale) against the spread of the zoo's true values (sd 1.29)"
+    )
+    assert coverage.startswith(
+        "coverage 0.0%: its intervals' median half-width 0.10 against its median absolute error 2.00"
+    )
+    assert "2 of 4 policies (mean error +0.00)" in coverage
+    assert regret.startswith("regret 30.0 points")
