@@ -76,7 +76,7 @@ from sepsis_rl.evaluation.estimators import (
 )
 from sepsis_rl.evaluation.forms import PolicyForm
 from sepsis_rl.evaluation.off_policy import EvaluationInput, evaluate_policy, logged_terms
-from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman
+from sepsis_rl.evaluation.ranking import coverage, regret_points, spearman, spearman_interval
 from sepsis_rl.markdown import markdown_table, number, percent
 from sepsis_rl.policy.base import Policy, logged_inputs
 from sepsis_rl.policy.reference import ObservationRule
@@ -603,6 +603,7 @@ def metric_table(table: pd.DataFrame) -> pd.DataFrame:
             "n": int(finite.sum()),
             "zoo": len(group),
             "spearman": spearman(estimates, truths),
+            **dict(zip(("spearman_low", "spearman_high"), spearman_interval(estimates, truths))),
             "regret": regret_points(estimates, group["true_mortality"].to_numpy()),
             "mae": float(np.mean(np.abs(estimates[finite] - truths[finite]))) if finite.any() else np.nan,
             "coverage": coverage(group["low"].to_numpy(), group["high"].to_numpy(), truths),
@@ -656,11 +657,15 @@ def _coverage(row: pd.Series) -> str:
     return percent(row["coverage"]) + (f" (of {row['intervals']})" if 0 < row["intervals"] < row["n"] else "")
 
 
+def _spearman(row: pd.Series) -> str:
+    """Spearman with its 95% interval over the zoo's policies, where the table has one."""
+    if pd.isna(row.get("spearman_low")):
+        return number(row["spearman"])
+    return f"{number(row['spearman'])} [{number(row['spearman_low'])}, {number(row['spearman_high'])}]"
+
+
 def _reaches(row: pd.Series) -> str:
-    return (
-        f"Spearman {number(row['spearman'])}, regret {number(row['regret'], 1)} points, "
-        f"coverage {_coverage(row)}"
-    )
+    return f"Spearman {_spearman(row)}, regret {number(row['regret'], 1)} points, coverage {_coverage(row)}"
 
 
 def _criteria_verdicts(row: pd.Series) -> str:
@@ -974,6 +979,9 @@ def render(
         )
         + f", for the members matching `{'`, `'.join(config.refit_members)}`.",
         (truth_line + context.truth_check).rstrip(),
+        "- Spearman's interval: the 2.5th to 97.5th percentile of Spearman over 1,000 resamples of the zoo's "
+        "policies with replacement, how far it could move with other, similar policies (the goals are judged "
+        "on the point).",
         "- Regret: the true mortality of the policy with the highest estimate minus the lowest true mortality in the "
         "zoo (same form), in points. Coverage: share of policies whose 95% interval holds the true value (the "
         "lower bound: whose true value is at least the bound, a one-sided 95% claim). MAE: mean |estimate - true "
@@ -990,14 +998,23 @@ def render(
         "## Every estimator and form",
         "",
         markdown_table(
-            ["form", "estimator", "n", "Spearman", "regret (points)", "MAE", "95% coverage", "median ESS"]
+            [
+                "form",
+                "estimator",
+                "n",
+                "Spearman [95% over policies]",
+                "regret (points)",
+                "MAE",
+                "95% coverage",
+            ]
+            + ["median ESS"]
             + ["criteria met"],
             (
                 [
                     row["form"],
                     LABELS[row["estimator"]],
                     f"{row['n']}/{row['zoo']}",
-                    number(row["spearman"]),
+                    _spearman(row),
                     number(row["regret"], 1),
                     number(row["mae"]),
                     _coverage(row),

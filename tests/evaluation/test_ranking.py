@@ -35,3 +35,19 @@ def test_coverage_counts_intervals_that_hold_the_truth():
     assert coverage(low, high, truths) == pytest.approx(2 / 3)  # the undefined interval is left out
     assert coverage(np.array([0.0, 3.0]), np.array([np.inf, np.inf]), truths[:2]) == pytest.approx(0.5)
     assert np.isnan(coverage(np.full(2, np.nan), np.full(2, np.nan), truths[:2]))
+
+
+def test_spearman_interval_over_resampled_policies():
+    from sepsis_rl.evaluation.ranking import spearman_interval
+
+    truths = np.arange(30.0)
+    # in order: every resample ranks perfectly, so the interval is the point
+    assert spearman_interval(truths * 2, truths) == pytest.approx((1.0, 1.0))
+    # noise about as large as the spread: an interval that holds the point and is wide
+    noisy = truths + np.random.default_rng(1).normal(0, 10, 30)
+    low, high = spearman_interval(noisy, truths)
+    assert low < spearman(noisy, truths) < high and high - low > 0.2
+    # few policies: wider than many of the same quality
+    few_low, few_high = spearman_interval(noisy[:8], truths[:8])
+    assert few_high - few_low > high - low
+    assert np.isnan(spearman_interval(np.array([1.0, np.nan, 2.0]), np.arange(3.0))[0])  # < 3 finite

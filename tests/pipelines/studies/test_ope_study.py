@@ -93,7 +93,7 @@ def test_study_end_to_end_on_a_tiny_run_and_resumes(tmp_path, monkeypatch):
     lines = report.splitlines()
     assert lines[2] == "Regenerate: `the command`"
     assert re.fullmatch(
-        r"Recommended: [^,]+, (greedy|mixture \(eps = 0\.5\)): Spearman -?\d\.\d\d, "
+        r"Recommended: [^,]+, (greedy|mixture \(eps = 0\.5\)): Spearman -?\d\.\d\d( \[-?\d\.\d\d, -?\d\.\d\d\])?, "
         r"regret -?\d+\.\d points, coverage (\d+\.\d%|n/a)",
         lines[4],
     )

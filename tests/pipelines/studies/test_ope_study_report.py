@@ -65,10 +65,12 @@ def test_the_most_criteria_win_and_the_words_say_which_were_met():
         rows("greedy", "wdr_lower_bound", [1.0, 2.0, 3.0, 4.0], half_width=0.0),  # not recommendable
     )
     assert text.startswith(
-        "Recommended: WDR, greedy: Spearman 1.00, regret 0.0 points, coverage 100.0%\n\n"
+        "Recommended: WDR, greedy: Spearman 1.00 [1.00, 1.00], regret 0.0 points, coverage 100.0%\n\n"
         "All three criteria are met (Spearman >= 0.8, regret <= 1 point, coverage >= 90%)."
     )
-    assert "- DM, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%, 2 of 3 criteria" in text
+    assert (
+        "- DM, greedy: Spearman 1.00 [1.00, 1.00], regret 0.0 points, coverage 0.0%, 2 of 3 criteria" in text
+    )
 
 
 def test_equal_criteria_go_to_the_higher_spearman_before_the_lower_regret():
@@ -80,12 +82,17 @@ def test_equal_criteria_go_to_the_higher_spearman_before_the_lower_regret():
             "greedy", "dr", [1.5, 2.5, 3.5, 5.5, 4.5], half_width=0.1
         ),  # Spearman 0.9, regret 10: 1 criterion
     )
-    assert text.startswith("Recommended: DR, greedy: Spearman 0.90, regret 10.0 points, coverage 0.0%")
+    # five policies: Spearman's interval over resampled policies is wide
+    assert text.startswith(
+        "Recommended: DR, greedy: Spearman 0.90 [0.11, 1.00], regret 10.0 points, coverage 0.0%"
+    )
     assert (
         "Criteria not all met: missed regret <= 1 point (10.0 points), coverage >= 90% (0.0%); met Spearman >= 0.8."
         in text
     )
-    assert "- DM, greedy: Spearman 0.70, regret 0.0 points, coverage 0.0%, 1 of 3 criteria" in text
+    assert (
+        "- DM, greedy: Spearman 0.70 [-0.67, 1.00], regret 0.0 points, coverage 0.0%, 1 of 3 criteria" in text
+    )
 
 
 def test_a_full_tie_goes_to_the_first_row_and_a_partial_estimator_says_so():
@@ -94,8 +101,12 @@ def test_a_full_tie_goes_to_the_first_row_and_a_partial_estimator_says_so():
         rows("greedy", "dm", [1.5, 2.5, 3.5, 4.5], half_width=0.1),  # the same numbers as dr
         rows("greedy", "wis", [np.nan, np.nan, 1.0, 4.0], half_width=2.0),
     )
-    assert text.startswith("Recommended: DR, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%")
-    assert "- DM, greedy: Spearman 1.00, regret 0.0 points, coverage 0.0%, 2 of 3 criteria" in text
+    assert text.startswith(
+        "Recommended: DR, greedy: Spearman 1.00 [1.00, 1.00], regret 0.0 points, coverage 0.0%"
+    )
+    assert (
+        "- DM, greedy: Spearman 1.00 [1.00, 1.00], regret 0.0 points, coverage 0.0%, 2 of 3 criteria" in text
+    )
     assert (
         "- WIS, greedy: Spearman n/a, regret 0.0 points, coverage 100.0%, 2 of 3 criteria; scores only 2 of 4 policies"
         in text
@@ -109,7 +120,7 @@ def test_a_tie_at_the_precision_shown_is_said_to_be_one():
         rows("greedy", "wdr", [2.5, 1.5, 3.5, 4.5], half_width=0.1),  # Spearman 0.8: not tied
     )
     assert tied.splitlines()[2] == (
-        "A tie at the precision shown, with DR, greedy (Spearman 1.00, regret 0.0 points, coverage 0.0%): "
+        "A tie at the precision shown, with DR, greedy (Spearman 1.00 [1.00, 1.00], regret 0.0 points, coverage 0.0%): "
         "as many criteria, the same Spearman and regret. The order picks the first by digits the report does "
         "not show: on these numbers it is a tie."
     )
