@@ -153,6 +153,7 @@ def paper_preset(
     config: StudyConfigOption = CONFIGS / "paper_preset.toml",
     run: StudyRunOption = Path("runs/paper-preset"),
     out: OutOption = REPORTS,
+    from_table: FromTableOption = False,
     quiet: QuietOption = False,
 ) -> None:
     """The paper preset's learner settings in truth, each against the product defaults: OUT/paper_preset.md.
@@ -162,11 +163,15 @@ def paper_preset(
     the seeds. Resumable like policy-quality.
     """
     from pipelines.run.artifacts import RunFolder
-    from pipelines.studies.paper_preset import PaperPresetStudyConfig, build
+    from pipelines.studies.paper_preset import PaperPresetStudyConfig, build, render_from_data
 
+    rebuild = f"sepsis-rl study paper-preset --from-table --out {out}"
+    if from_table:
+        echo_summary({"written": str(render_from_data(out, rebuild))})
+        return
     settings = build_config(PaperPresetStudyConfig, config)
     command = f"sepsis-rl study paper-preset --config {config} --run {run} --out {out}"
-    echo_summary({"written": str(build(settings, RunFolder(run), out, command, quiet))})
+    echo_summary({"written": str(build(settings, RunFolder(run), out, rebuild, quiet, data_command=command))})
 
 
 def _online_command(name: str, make_target: str, default_run: str, doc: str) -> None:

@@ -23,12 +23,13 @@ import numpy as np
 import pandas as pd
 import pydantic
 
-from pipelines.run.artifacts import RunFolder, write_text
+from pipelines.run.artifacts import RunFolder, write_json, write_table, write_text
 from pipelines.stages.presets import PAPER_ALGO_SETTINGS
 from pipelines.studies.policy_quality import PolicyQualityConfig, Variant, build_report, reference_results
+from pipelines.studies.worlds import world_of
 from sepsis_rl.config import StrictConfig
+from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.verdict import paired_difference
-from sepsis_rl.features.transform import CohortTransform
 from sepsis_rl.markdown import markdown_table, percent
 from sepsis_rl.policy.registry import ALGORITHMS
 
@@ -74,9 +75,16 @@ def variants(config: PaperPresetStudyConfig) -> dict[str, Variant]:
 
 
 def build(
-    config: PaperPresetStudyConfig, run: RunFolder, out: Path, command: str, quiet: bool = False
+    config: PaperPresetStudyConfig,
+    run: RunFolder,
+    out: Path,
+    command: str,
+    quiet: bool = False,
+    data_command: str | None = None,
 ) -> Path:
-    """Train and roll out every row not done yet (the policy-quality study's cache), write the report."""
+    """Train and roll out every row not done yet (the policy-quality study's cache), write the
+    report and, in OUT/data/, its results table and references (`render_from_data` rebuilds the
+    report from them); `data_command` (what made the table) follows `command` in the report."""
     rows = variants(config)
     quality = PolicyQualityConfig(
         patients=config.patients,
@@ -91,15 +99,52 @@ def build(
         device=config.device,
     )
     build_report(quality, run, out, command, quiet, only="*")  # every row, no policy-quality report
-    transform = CohortTransform.from_dict(json.loads(run.transform.read_text()))
-    references = reference_results(quality, run, transform)
-    mortality = {
-        knob: pd.DataFrame(
-            json.loads((run.root / "quality" / f"{variant.name}.json").read_text())["results"]["seeds"]
-        ).set_index("seed")["mortality"]
-        for knob, variant in rows.items()
+    references = reference_results(quality, run, world_of(run, config.rollout_patients, config.rollout_seed))
+    seeds = pd.DataFrame(
+        [
+            {"knob": knob, "variant": variant.name, "seed": row["seed"], "mortality": row["mortality"]}
+            for knob, variant in rows.items()
+            for row in json.loads((run.root / "quality" / f"{variant.name}.json").read_text())["results"][
+                "seeds"
+            ]
+        ]
+    )
+    write_table(out / "data" / SEEDS_TABLE, seeds)
+    context = {
+        "config": config.model_dump(mode="json"),
+        "references": references,
+        "data_command": data_command,
     }
-    return write_text(out / "paper_preset.md", render(config, rows, mortality, references, command))
+    write_json(out / "data" / CONTEXT_FILE, context)
+    return _write(config, seeds, references, out, command, data_command)
+
+
+SEEDS_TABLE, CONTEXT_FILE = "paper_preset_seeds.csv", "paper_preset_context.json"
+
+
+def render_from_data(out: Path, command: str) -> Path:
+    """The report again from OUT/data/ alone (what `build` committed there)."""
+    paths = [out / "data" / name for name in (SEEDS_TABLE, CONTEXT_FILE)]
+    for path in paths:
+        if not path.is_file():
+            raise UserInputError(f"{path}: missing (make it with the study's run: drop --from-table)")
+    stored = json.loads(paths[1].read_text())
+    config = PaperPresetStudyConfig.model_validate(stored["config"])
+    return _write(config, pd.read_csv(paths[0]), stored["references"], out, command, stored["data_command"])
+
+
+def _write(
+    config: PaperPresetStudyConfig,
+    seeds: pd.DataFrame,
+    references: dict[str, dict],
+    out: Path,
+    command: str,
+    data_command: str | None,
+) -> Path:
+    rows = variants(config)
+    mortality = {knob: group.set_index("seed")["mortality"] for knob, group in seeds.groupby("knob")}
+    report = render(config, rows, mortality, references, command, data_command)
+    return write_text(out / "paper_preset.md", report)
 
 
 def render(
@@ -108,6 +153,7 @@ def render(
     mortality: dict[str, pd.Series],
     references: dict[str, dict],
     command: str,
+    data_command: str | None = None,
 ) -> str:
     product = mortality["product"].loc[config.seeds].to_numpy()
     # the product row first, the reference every other row's difference is taken against
@@ -136,6 +182,11 @@ def render(
         [
             "# The paper preset's learner settings: measured effect\n",
             f"Regenerate: `{command}`\n",
+            *(
+                [f"Its results table, in [data/](data/), comes from `{data_command}` (a long run).\n"]
+                if data_command and data_command != command
+                else []
+            ),
             f"{config.algo} on the `{config.reward}` reward, one simulated run of {config.patients:,} stays "
             f"(seed {config.seed}; the reward model {config.reward_steps:,} steps, product settings), "
             f"{config.steps:,} gradient steps, seeds {config.seeds}; each seed's greedy policy rolled out on "

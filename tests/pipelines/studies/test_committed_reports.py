@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from pipelines.studies import ope_study, policy_quality
+from pipelines.studies import ope_study, paper_preset, policy_quality
 from pipelines.studies.online_report import TABLE8, write_report
 
 REPO = Path(__file__).resolve().parents[3]
@@ -15,6 +15,7 @@ REBUILDS = {  # report -> its folder's renderer from data/
     "reports/baselines/policy_quality.md": policy_quality.render_from_data,
     "reports/icu_sepsis/ope.md": ope_study.render_from_data,
     "reports/ope.md": ope_study.render_from_data,
+    "reports/paper_preset.md": paper_preset.render_from_data,
     "reports/minigrid/table8.md": lambda out, command: write_report(TABLE8, None, out.parent, command),
 }
 
