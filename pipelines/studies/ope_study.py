@@ -57,13 +57,13 @@ from pipelines.run.ope_accuracy import MAX_REGRET, MEASURED, MIN_COVERAGE, MIN_S
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
-from pipelines.studies.resumable import settings_key, stored_if_current
+from pipelines.studies.resumable import committed_data, settings_key, stored_if_current
 from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld, world_of
 from sepsis_rl.cohort.simulator import Z_95
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.data.table import read_trajectories, require_state_columns
 from sepsis_rl.data.views import LoggedSteps, logged_steps
-from sepsis_rl.errors import ParameterError, UserInputError
+from sepsis_rl.errors import ParameterError
 from sepsis_rl.evaluation.bootstrap import BootstrapResult, bootstrap, with_model_error
 from sepsis_rl.evaluation.config import MODEL_ESTIMATORS, FQEConfig, KNNBehaviourConfig
 from sepsis_rl.evaluation.estimators import (
@@ -288,13 +288,9 @@ class OPEReportContext:
 
 def render_from_data(out: Path, command: str) -> Path:
     """The report again from OUT/data/ alone (what `run_study` committed there)."""
-    paths = [out / "data" / name for name in (ESTIMATES_TABLE, CONTEXT_FILE)]
-    for path in paths:
-        if not path.is_file():
-            raise UserInputError(f"{path}: missing (make it with the study's run: drop --from-table)")
-    stored = json.loads(paths[1].read_text())
+    table_path, stored = committed_data(out, ESTIMATES_TABLE, CONTEXT_FILE)
     config = OPEStudyConfig.model_validate(stored.pop("config"))
-    table = pd.read_csv(paths[0])
+    table = pd.read_csv(table_path)
     return _write(config, OPEReportContext(**stored), table, out, command)
 
 

@@ -26,9 +26,9 @@ import pydantic
 from pipelines.run.artifacts import RunFolder, write_json, write_table, write_text
 from pipelines.stages.presets import PAPER_ALGO_SETTINGS
 from pipelines.studies.policy_quality import PolicyQualityConfig, Variant, build_report, reference_results
+from pipelines.studies.resumable import committed_data
 from pipelines.studies.worlds import world_of
 from sepsis_rl.config import StrictConfig
-from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.verdict import paired_difference
 from sepsis_rl.markdown import markdown_table, percent
 from sepsis_rl.policy.registry import ALGORITHMS
@@ -124,13 +124,9 @@ SEEDS_TABLE, CONTEXT_FILE = "paper_preset_seeds.csv", "paper_preset_context.json
 
 def render_from_data(out: Path, command: str) -> Path:
     """The report again from OUT/data/ alone (what `build` committed there)."""
-    paths = [out / "data" / name for name in (SEEDS_TABLE, CONTEXT_FILE)]
-    for path in paths:
-        if not path.is_file():
-            raise UserInputError(f"{path}: missing (make it with the study's run: drop --from-table)")
-    stored = json.loads(paths[1].read_text())
+    table_path, stored = committed_data(out, SEEDS_TABLE, CONTEXT_FILE)
     config = PaperPresetStudyConfig.model_validate(stored["config"])
-    return _write(config, pd.read_csv(paths[0]), stored["references"], out, command, stored["data_command"])
+    return _write(config, pd.read_csv(table_path), stored["references"], out, command, stored["data_command"])
 
 
 def _write(

@@ -46,13 +46,17 @@ from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.relabel import run_relabel
 from pipelines.stages.train_policy import policy_name, run_train_policy
-from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
+from pipelines.studies.resumable import (
+    committed_data,
+    resolved_algo_settings,
+    settings_key,
+    stored_if_current,
+)
 from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld, world_of
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.data.schema import REWARD_MODEL_OF, reward_column
 from sepsis_rl.data.table import read_trajectories
 from sepsis_rl.data.views import logged_steps
-from sepsis_rl.errors import UserInputError
 from sepsis_rl.evaluation.bootstrap import bootstrap
 from sepsis_rl.evaluation.config import KNNBehaviourConfig, Selector
 from sepsis_rl.evaluation.diagnostics import diagnose
@@ -181,15 +185,11 @@ def build_report(
 
 def render_from_data(out: Path, command: str) -> Path:
     """The report again from OUT/data/ alone (what `build_report` committed there)."""
-    paths = {name: out / "data" / name for name in (SEEDS_TABLE, CONTEXT_FILE)}
-    for path in paths.values():
-        if not path.is_file():
-            raise UserInputError(f"{path}: missing (make it with the study's run: drop --from-table)")
-    stored = json.loads(paths[CONTEXT_FILE].read_text())
+    seeds_path, stored = committed_data(out, SEEDS_TABLE, CONTEXT_FILE)
     config = PolicyQualityConfig.model_validate(stored.pop("config"))
     curves_path = out / "data" / CURVES_TABLE
     curves = pd.read_csv(curves_path) if curves_path.is_file() else pd.DataFrame()
-    return _write(config, pd.read_csv(paths[SEEDS_TABLE]), curves, ReportContext(**stored), out, command)
+    return _write(config, pd.read_csv(seeds_path), curves, ReportContext(**stored), out, command)
 
 
 def _write(

@@ -1,5 +1,8 @@
 """Resumable grids: a result file is reused only while the settings that made it are unchanged.
 
+A long study also keeps its results table and the report's context in OUT/data/, from which
+`--from-table` rebuilds its report (`committed_data`).
+
 Each result is stored as `{"key": ..., ...}`, the key a hash of every setting it depends on (an
 algorithm's settings with its defaults filled in, so a changed default makes a result stale).
 `pipelines.studies.policy_quality` and `pipelines.studies.experiment` both skip work this way.
@@ -12,6 +15,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from sepsis_rl.errors import UserInputError
 from sepsis_rl.policy.registry import ALGORITHMS
 
 
@@ -31,3 +35,13 @@ def stored_if_current(path: Path, key: str) -> dict[str, Any] | None:
 def resolved_algo_settings(algo: str, algo_config: dict[str, Any]) -> dict[str, Any]:
     """The algorithm's settings with its defaults filled in."""
     return ALGORITHMS[algo].config_class.model_validate(algo_config).model_dump(mode="json")
+
+
+def committed_data(out: Path, table: str, context: str) -> tuple[Path, dict[str, Any]]:
+    """A long study's results table OUT/data/<table> and its stored context OUT/data/<context>
+    (JSON), what `--from-table` rebuilds the report from; a one-line error names a missing file."""
+    paths = [out / "data" / name for name in (table, context)]
+    for path in paths:
+        if not path.is_file():
+            raise UserInputError(f"{path}: missing (make it with the study's run: drop --from-table)")
+    return paths[0], json.loads(paths[1].read_text())

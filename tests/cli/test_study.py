@@ -3,6 +3,7 @@ regenerates it, and bad input is one line with exit 2."""
 
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from cli.main import app as main_app
@@ -75,3 +76,12 @@ def test_policy_quality_help_shows_its_default_config_run_and_out():
         Path("reports"),
     ):
         assert str(default) in result.output
+
+
+@pytest.mark.parametrize("study", ["policy-quality", "ope", "paper-preset"])
+def test_from_table_without_the_committed_tables_is_one_line_exit_2(study, tmp_path):
+    result = CliRunner().invoke(app, [study, "--from-table", "--out", str(tmp_path)])
+    assert (
+        result.exit_code == 2 and "missing (make it with the study's run: drop --from-table)" in result.output
+    )
+    assert "Traceback" not in result.output
