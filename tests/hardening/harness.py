@@ -81,7 +81,8 @@ def run_files(run: Path, copied_from: Path | None = None) -> dict[str, str]:
     """sha256 of every file of the run a user sees (hidden checkpoints, caches and the lock aside),
     by path relative to the run, with the run's own path and name written as DIR (two runs live in
     two folders), and those of `copied_from` (the run it was copied from, whose files name it) too,
-    and timing columns left out; the manifest, which holds times, is checked apart."""
+    and timing columns (and an online seed's timing keys) left out; the manifest, which holds
+    times, is checked apart."""
     digests = {}
     for path in sorted(run.rglob("*")):
         relative = path.relative_to(run)
@@ -97,6 +98,9 @@ def run_files(run: Path, copied_from: Path | None = None) -> dict[str, str]:
         ):
             frame = pd.read_csv(path)
             data = frame.drop(columns=[c for c in TIMING_COLUMNS if c in frame]).to_csv(index=False).encode()
+        if path.suffix == ".json" and path.parent.name == "seeds":  # an online run's seed: its speed too
+            stored = {key: value for key, value in json.loads(data).items() if key not in TIMING_COLUMNS}
+            data = json.dumps(stored, sort_keys=True).encode()
         if path.suffix in (".json", ".md", ".csv"):
             for folder in (run,) if copied_from is None else (run, copied_from):
                 data = data.replace(str(folder).encode(), b"DIR").replace(folder.name.encode(), b"DIR")
