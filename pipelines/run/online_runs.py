@@ -100,7 +100,7 @@ def run_online_jobs(
         for job in pending:
             with progress_bar(f"{label} {job[1]} seed {job[2]}", total=total_steps, quiet=quiet) as progress:
                 keep(job, run_job(job, progress))
-    elif pending:
+    else:
         with progress_bar(f"{label} {len(pending)} runs", total=len(pending), quiet=quiet) as progress:
             for done, (job, outcome) in enumerate(LocalExecutor(workers).map(run_job, pending), start=1):
                 if outcome.error is not None:

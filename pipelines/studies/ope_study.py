@@ -57,7 +57,7 @@ from pipelines.run.ope_accuracy import MAX_REGRET, MEASURED, MIN_COVERAGE, MIN_S
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import EvaluateConfig
 from pipelines.stages.evaluate import SEED_SUFFIX, finite_or_none, paper_protocol
-from pipelines.studies.resumable import committed_data, settings_key, stored_if_current
+from pipelines.studies.resumable import commit_data, committed_data, made_by, settings_key, stored_if_current
 from pipelines.studies.worlds import IcuSepsisWorld, SimulatorWorld, world_of
 from sepsis_rl.cohort.simulator import Z_95
 from sepsis_rl.config import StrictConfig
@@ -258,10 +258,8 @@ def run_study(
         truth_check=_truth_check(table, run, config),
         data_command=data_command,
     )
-    write_table(out / "data" / ESTIMATES_TABLE, table)
-    write_json(
-        out / "data" / CONTEXT_FILE, {"config": config.model_dump(mode="json"), **asdict(report_context)}
-    )
+    stored = {"config": config.model_dump(mode="json"), **asdict(report_context)}
+    commit_data(out, ESTIMATES_TABLE, table, CONTEXT_FILE, stored)
     return _write(config, report_context, table, out, command)
 
 
@@ -938,8 +936,12 @@ def render(
         f"Regenerate: `{command}`",
         "",
         *(
-            [f"Its estimates table, in [data/](data/), comes from `{context.data_command}` (a long run).", ""]
-            if context.data_command and context.data_command != command
+            [line, ""]
+            if (
+                line := made_by(
+                    command, context.data_command, "Its estimates table, in [data/](data/), comes from"
+                )
+            )
             else []
         ),
         *recommendation_markdown(metrics),

@@ -23,10 +23,10 @@ import numpy as np
 import pandas as pd
 import pydantic
 
-from pipelines.run.artifacts import RunFolder, write_json, write_table, write_text
+from pipelines.run.artifacts import RunFolder, write_text
 from pipelines.stages.presets import PAPER_ALGO_SETTINGS
 from pipelines.studies.policy_quality import PolicyQualityConfig, Variant, build_report, reference_results
-from pipelines.studies.resumable import committed_data
+from pipelines.studies.resumable import commit_data, committed_data, made_by
 from pipelines.studies.worlds import world_of
 from sepsis_rl.config import StrictConfig
 from sepsis_rl.evaluation.verdict import paired_difference
@@ -109,13 +109,12 @@ def build(
             ]
         ]
     )
-    write_table(out / "data" / SEEDS_TABLE, seeds)
-    context = {
+    stored = {
         "config": config.model_dump(mode="json"),
         "references": references,
         "data_command": data_command,
     }
-    write_json(out / "data" / CONTEXT_FILE, context)
+    commit_data(out, SEEDS_TABLE, seeds, CONTEXT_FILE, stored)
     return _write(config, seeds, references, out, command, data_command)
 
 
@@ -179,8 +178,10 @@ def render(
             "# The paper preset's learner settings: measured effect\n",
             f"Regenerate: `{command}`\n",
             *(
-                [f"Its results table, in [data/](data/), comes from `{data_command}` (a long run).\n"]
-                if data_command and data_command != command
+                [f"{line}\n"]
+                if (
+                    line := made_by(command, data_command, "Its results table, in [data/](data/), comes from")
+                )
                 else []
             ),
             f"{config.algo} on the `{config.reward}` reward, one simulated run of {config.patients:,} stays "

@@ -47,7 +47,9 @@ from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.relabel import run_relabel
 from pipelines.stages.train_policy import policy_name, run_train_policy
 from pipelines.studies.resumable import (
+    commit_data,
     committed_data,
+    made_by,
     resolved_algo_settings,
     settings_key,
     stored_if_current,
@@ -176,10 +178,11 @@ def build_report(
     seeds, curves = pd.DataFrame(rows), pd.DataFrame(curves)
     write_table(run.root / "quality" / "seeds.csv", seeds)
     context = ReportContext.of(config, run, world, references, diagnostics.physician_value, data_command)
-    write_table(out / "data" / SEEDS_TABLE, seeds)
+    commit_data(
+        out, SEEDS_TABLE, seeds, CONTEXT_FILE, {"config": config.model_dump(mode="json"), **asdict(context)}
+    )
     if not curves.empty:
         write_table(out / "data" / CURVES_TABLE, curves)
-    write_json(out / "data" / CONTEXT_FILE, {"config": config.model_dump(mode="json"), **asdict(context)})
     return _write(config, seeds, curves, context, out, command)
 
 
@@ -500,15 +503,11 @@ def render(
     physician = references["physician"]["mortality"]
     grid = summary[summary["knob"] == "default"]
     logged = "logged on ICU-Sepsis's MDP by its physicians' policy" if exact else "simulated"
-    made_by = (
-        f"Its results tables, in [data/](data/), come from `{context.data_command}` (a long run).\n"
-        if context.data_command and context.data_command != command
-        else ""
-    )
+    tables_from = made_by(command, context.data_command, "Its results tables, in [data/](data/), come from")
     lines = [
         f"# Policy quality on {context.world_title}: true mortality and why\n",
         f"Regenerate: `{command}`\n",
-        *([made_by] if made_by else []),
+        *([f"{tables_from}\n"] if tables_from else []),
         f"One run of {config.patients:,} stays {logged} (seed {config.seed}); every policy trained on its train "
         f"split ({config.steps:,} gradient steps for the gradient learners; seeds {config.seeds}"
         + "".join(f", {algo}: seeds {seeds}" for algo, seeds in config.algo_seeds.items())

@@ -15,6 +15,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+import pandas as pd
+
+from pipelines.run.artifacts import write_json, write_table
 from sepsis_rl.errors import UserInputError
 from sepsis_rl.policy.registry import ALGORITHMS
 
@@ -35,6 +38,21 @@ def stored_if_current(path: Path, key: str) -> dict[str, Any] | None:
 def resolved_algo_settings(algo: str, algo_config: dict[str, Any]) -> dict[str, Any]:
     """The algorithm's settings with its defaults filled in."""
     return ALGORITHMS[algo].config_class.model_validate(algo_config).model_dump(mode="json")
+
+
+def commit_data(out: Path, table: str, frame: pd.DataFrame, context: str, stored: dict[str, Any]) -> None:
+    """A long study's results table and the report's context into OUT/data/ (`committed_data`
+    reads them back)."""
+    write_table(out / "data" / table, frame)
+    write_json(out / "data" / context, stored)
+
+
+def made_by(command: str, data_command: str | None, subject: str) -> str | None:
+    """The report's line naming the long run that made its tables (`subject`, e.g. "Its results
+    table, in [data/](data/), comes from"), where that differs from the command heading it."""
+    if not data_command or data_command == command:
+        return None
+    return f"{subject} `{data_command}` (a long run)."
 
 
 def committed_data(out: Path, table: str, context: str) -> tuple[Path, dict[str, Any]]:

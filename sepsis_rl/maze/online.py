@@ -107,7 +107,7 @@ def run_online(
 
         if step > warmup and replay.size > 0:
             if schedule and schedule.due(step - warmup - 1):
-                schedule.update(replay)
+                schedule.update(replay, step - warmup - 1)
             agent.update(*sample_batch(replay, config.sac.batch_size, rng, best_episodes))
 
         if step % config.eval_every == 0 or step == config.steps:

@@ -88,7 +88,6 @@ def run_online(
     n_updates = -(-config.steps // frames_per_update)
     started = time.perf_counter()
     evaluation_seconds, next_evaluation = 0.0, config.eval_every
-    next_reward_update = 0
     for update in range(1, n_updates + 1):
         ended = []  # (env, last rollout row, episode length) of the episodes that ended in this rollout
         for t in range(horizon):
@@ -124,9 +123,8 @@ def run_online(
             obs = next_obs
 
         if schedule is not None and store.n_episodes > 0:
-            if not schedule.fitted or update * frames_per_update >= next_reward_update:
-                schedule.update(store, relabel_stored=False)
-                next_reward_update = update * frames_per_update + config.reward_update_every
+            if schedule.due(update * frames_per_update):
+                schedule.update(store, update * frames_per_update, relabel_stored=False)
             new = store.n_episodes - len(ended) + np.arange(len(ended))  # the newest episodes are these
             schedule.stored(store, new)
             # their relabelled rewards replace the episodic reward on the rollout's rows

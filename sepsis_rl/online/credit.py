@@ -153,10 +153,13 @@ class CreditSchedule:
         self.update_every, self.update_steps = update_every, update_steps
         self.initial_steps, self.relabel_per_update = initial_steps, relabel_per_update
         self.fitted, self.cursor, self.seconds = False, 0, 0.0
+        self.next_due = 0  # env steps of training at which the next update is due
 
     def due(self, steps_since_start: int) -> bool:
-        """Whether an update is due after `steps_since_start` env steps of training (0 is the first)."""
-        return steps_since_start % self.update_every == 0
+        """Whether an update is due after `steps_since_start` env steps of training (0 is the first):
+        `update_every` steps after the last one, whether the loop asks every step (SAC) or every
+        rollout (PPO)."""
+        return steps_since_start >= self.next_due
 
     def stored(self, store: EpisodeReplay, episodes: np.ndarray) -> None:
         """New episodes at `episodes`: their rewards from the current model, once there is one."""
@@ -165,10 +168,12 @@ class CreditSchedule:
             relabel(self.credit, store, episodes)
             self.seconds += time.perf_counter() - started
 
-    def update(self, store: EpisodeReplay, relabel_stored: bool = True) -> None:
+    def update(self, store: EpisodeReplay, steps_since_start: int, relabel_stored: bool = True) -> None:
         """Train on the whole store, then relabel the next episodes of the round-robin (unless
-        `relabel_stored` is false: PPO never reads a stored reward again)."""
+        `relabel_stored` is false: PPO never reads a stored reward again); the next update is due
+        `update_every` env steps after `steps_since_start`."""
         started = time.perf_counter()
+        self.next_due = steps_since_start + self.update_every
         n_steps = self.update_steps if self.fitted else self.initial_steps
         self.credit.fit(store.trajectory_source(self.credit.state_change), store.episodic_returns, n_steps)
         if relabel_stored:
