@@ -91,10 +91,12 @@ table8: setup
 	$(BIN)/sepsis-rl study minigrid --run runs/table8 --out reports
 
 # reports/maze/figure2.md: Figure 2's medium maze, five seeds, the episodic methods and the
-# gamma-return SAC (hours of 2 cores; resumes like table8), then its report
+# gamma-return SAC (about 4 hours of 2 cores; resumes like table8; FIGURE2_SEEDS=0,1,2 runs the first
+# three of every method, and a later plain `make figure2` adds the others), then its report
+FIGURE2_SEEDS ?= 0,1,2,3,4
 figure2: setup
 	$(BIN)/sepsis-rl maze --method preference,sac,sac-gamma-return,ircr,rrd-biased,rrd-unbiased --maze medium \
-	  --steps 100000 --eval-every 5000 --seeds 0,1,2,3,4 --workers 2 --run runs/figure2 --quiet
+	  --steps 100000 --eval-every 5000 --seeds $(FIGURE2_SEEDS) --workers 2 --run runs/figure2 --quiet
 	$(BIN)/sepsis-rl study maze --run runs/figure2 --out reports
 
 # reports/baselines/policy_quality.md: the paper's Figure 3 learners on the simulator (about 45 minutes)

@@ -201,6 +201,14 @@ def _task_finding(experiment: OnlineExperiment, final: pd.DataFrame, task: str) 
     return line + "."
 
 
+def _seeds_run(final: pd.DataFrame) -> str:
+    """How many seeds each method ran: one number where they all ran the same seeds."""
+    counts = final.groupby(["task", "method"])["seed"].nunique()
+    if counts.min() == counts.max():
+        return f"{counts.min()} seeds of every method"
+    return f"{counts.min()} to {counts.max()} seeds a method (the table says which)"
+
+
 def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFrame, command: str):
     """The report's markdown and its figure, from the two results tables."""
     final = final_rewards(curves)
@@ -214,7 +222,7 @@ def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFram
         f"`{command}`",
         "",
         f"Rebuilt from the committed results tables in [data/](data/) (made by `{experiment.make_target}`:"
-        f" `sepsis-rl {experiment.name}` commands, five seeds, every method; the commands are in the"
+        f" `sepsis-rl {experiment.name}` commands, {_seeds_run(final)}; the commands are in the"
         f" Makefile). {experiment.learner}; each seed is measured at its last evaluation and by its mean"
         " over all evaluations (the area under its curve: how fast it learned).",
         "",

@@ -49,6 +49,13 @@ def test_verdicts_come_from_paired_intervals_and_the_paper_sits_beside_ours():
     )
 
 
+def test_the_seeds_each_method_ran_are_counted_not_assumed():
+    curves, runs = hand_tables()
+    assert "3 seeds of every method" in render(TABLE8, curves, runs, "cmd")[0]
+    fewer = curves[~((curves["method"] == "ppo") & (curves["seed"] == 2))]
+    assert "2 to 3 seeds a method" in render(TABLE8, fewer, runs, "cmd")[0]
+
+
 def test_a_task_no_method_learned_is_said_to_be_untested():
     curves, runs = hand_tables()
     curves["success_rate"] = 0.2  # no method's seeds succeed half the time
