@@ -4,8 +4,11 @@
 
 Measures, in one run: generating the 17,898-stay cohort (the physician's loop), the reference
 rollouts, and a closed-loop rollout under a learned-policy stand-in (a fixed linear Q over the
-fitted transform's states, so the time is the simulator's: charting, aggregate_to_steps and
-transform every 4 hours, not a network's). Writes reports/benchmarks/simulator.md.
+fitted transform's states, so the time is the simulator's: charting, aggregating and transforming
+every 4 hours, not a network's). That closed loop twice more, side by side: with the states kept
+window by window (`LatestInputs`, what `rollout` does) and rebuilt from the whole chart so far at
+every window (`latest_inputs`, the former path, reachable only here), which must treat alike.
+Writes reports/benchmarks/simulator.md.
 """
 
 from __future__ import annotations
@@ -20,7 +23,8 @@ import numpy as np
 from machine import load_note
 
 from pipelines.run.artifacts import write_text
-from sepsis_rl.cohort.simulator import generate_cohort, rollout
+from sepsis_rl.actions import bins_of
+from sepsis_rl.cohort.simulator import ClosedLoop, LatestInputs, generate_cohort, latest_inputs, rollout
 from sepsis_rl.features.aggregation import aggregate_to_steps
 from sepsis_rl.features.transform import CohortTransform, TransformConfig
 from sepsis_rl.markdown import markdown_table
@@ -48,6 +52,20 @@ class LinearQPolicy:
         return self.q_values(states).argmax(axis=1).astype(np.int64)
 
 
+def greedy_loop(policy, n_patients: int, seed: int, transform, kept: bool) -> np.ndarray:
+    """The closed loop under `policy`'s greedy action, its states kept window by window or rebuilt
+    from the whole chart at every window; each stay's in-hospital death."""
+    loop, inputs = ClosedLoop(n_patients, seed), LatestInputs(transform, transform.state_columns)
+    while not loop.finished:
+        view = loop.view()
+        states = (
+            inputs(view) if kept else latest_inputs(view.history(), transform, transform.state_columns)[1]
+        )
+        iv_bin, vaso_bin = bins_of(policy.greedy_action(states))
+        loop.treat(transform.iv_bin_median[iv_bin], transform.vaso_bin_median[vaso_bin])
+    return loop.died_in_hosp
+
+
 def timed(function, *args, **kwargs):
     started = time.perf_counter()
     result = function(*args, **kwargs)
@@ -73,6 +91,15 @@ def main() -> None:
     rows.append(
         ("rollout learned policy (closed loop via transform)", arguments.rollout_patients, seconds, None)
     )
+    died = {}
+    for kept, what in (
+        (True, "states kept window by window"),
+        (False, "states rebuilt from the whole chart"),
+    ):
+        died[kept], seconds = timed(greedy_loop, policy, arguments.rollout_patients, 1, transform, kept)
+        rows.append((f"learned policy's loop, {what}", arguments.rollout_patients, seconds, None))
+    if not np.array_equal(died[True], died[False]):
+        raise SystemExit("the two ways of building the states treated the patients differently")
 
     table = markdown_table(
         ["what", "patients", "seconds", "patients / s"],
@@ -81,7 +108,8 @@ def main() -> None:
             for what, patients, seconds, _ in rows
         ),
     )
-    ratio = rows[-1][2] / rows[1][2]
+    ratio = rows[-3][2] / rows[1][2]
+    speed_up = rows[-1][2] / rows[-2][2]
     text = "\n".join(
         [
             "# Simulator benchmark\n",
@@ -92,8 +120,9 @@ def main() -> None:
             table,
             "",
             f"Hourly rows generated: {rows[0][3]:,}. Closed loop under a learned policy / physician rollout "
-            f"(same patients): {ratio:.1f}x (the learned policy's states are rebuilt every 4 h from the whole "
-            "hourly chart so far with aggregate_to_steps + transform).\n",
+            f"(same patients): {ratio:.1f}x. States kept window by window against rebuilt from the whole "
+            f"chart at every window: {speed_up:.1f}x faster, the same deaths patient by patient (checked "
+            "in the run).\n",
         ]
     )
     write_text(arguments.out, text)

@@ -40,8 +40,8 @@ class WindowView:
 
     `recent` holds each observed column's mean over the previous window (for step 0: the
     admission hour), `last_known` its last measured value (NaN if never measured). `state` and
-    the hidden traits of `patients` are there for the oracle only; `history()` builds the hourly
-    chart so far of these stays (for a learned policy's state).
+    the hidden traits of `patients` are there for the oracle only; `history(since_hour=0)` builds
+    the hourly chart so far of these stays, from that hour on (for a learned policy's state).
     """
 
     step: int
@@ -52,7 +52,7 @@ class WindowView:
     last_known: dict[str, np.ndarray]
     previous_fluid_ml: np.ndarray  # total of the previous window
     previous_vaso_dose: np.ndarray
-    history: Callable[[], pd.DataFrame]
+    history: Callable[..., pd.DataFrame]
 
 
 def _sigmoid(x: np.ndarray) -> np.ndarray:

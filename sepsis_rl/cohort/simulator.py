@@ -57,15 +57,17 @@ from sepsis_rl.data.schema import (
     MAX_HOURS,
     MAX_STEPS,
     STAY_COLUMN,
+    STEP_COLUMN,
     TERMINAL_REWARD,
     TIME_COLUMN,
 )
 from sepsis_rl.data.views import history_states
 from sepsis_rl.errors import ParameterError, UserInputError
-from sepsis_rl.features.aggregation import aggregate_to_steps
+from sepsis_rl.features.aggregation import aggregate_to_steps, charted_steps
 from sepsis_rl.policy.base import Policy, history_steps
 
 REFERENCE_POLICIES = ("physician", "no-treatment", "random", "oracle")
+FEATURE_LIST = list(FEATURE_COLUMNS)
 
 
 class Stream(IntEnum):
@@ -243,10 +245,66 @@ def latest_inputs(
     return steps[latest], inputs[latest]
 
 
+class LatestInputs:
+    """What `latest_inputs` gives at each window of one closed loop, kept up to date window by
+    window: a step's hourly rows are aggregated once, when its window has closed, its features
+    carried forward from the stay's step before (as `aggregate_to_steps`' `complete_steps` does
+    over the whole chart), and only the new step is transformed. The same numbers as
+    `latest_inputs` on the chart so far (a test compares them), which re-aggregates every earlier
+    hour at every window: quadratic in the stay's length, most of a learned policy's rollout."""
+
+    def __init__(self, transform, columns: list[str], history_steps: int = 0) -> None:
+        self.transform, self.columns, self.history_steps = transform, columns, history_steps
+        self.closed_raw: pd.DataFrame | None = None  # the last closed window's raw steps (carry-forward)
+        self.closed: list[pd.DataFrame] = []  # each closed window's rows of the trajectory table
+
+    def __call__(self, view: WindowView) -> np.ndarray:
+        """float32 [stays in the ICU, inputs], in `view.stay_index` order. Before the first window
+        closes, the admission hour is step 0 (not kept: the closed window 0 replaces it)."""
+        window = max(view.step - 1, 0)
+        # one step a stay, every stay in the ICU has all its hours: no gap for complete_steps to fill
+        raw = charted_steps(view.history(since_hour=window * HOURS_PER_STEP))
+        if view.step == 0:
+            rows = self.transform.transform(raw)
+            return history_states(
+                rows[self.columns].to_numpy(np.float32),
+                rows["action"].to_numpy(),
+                rows[STAY_COLUMN].to_numpy(),
+                self.history_steps,
+            )
+        if self.closed_raw is not None:  # complete_steps' carry-forward from the stay's previous step
+            previous = self.closed_raw[self.closed_raw[STAY_COLUMN].isin(raw[STAY_COLUMN])]
+            features = raw[FEATURE_LIST].to_numpy()  # float64, as aggregate_to_steps gives them
+            carried = np.where(np.isnan(features), previous[FEATURE_LIST].to_numpy(), features)
+            # one block in place of the features: pandas sets a list of columns one by one
+            raw = pd.concat(
+                [
+                    raw.drop(columns=FEATURE_LIST),
+                    pd.DataFrame(carried, columns=FEATURE_LIST, index=raw.index),
+                ],
+                axis=1,
+            )
+        raw[STEP_COLUMN] = window
+        self.closed_raw = raw
+        self.closed.append(self.transform.transform(raw))
+        # a policy with history reads its stay's last history_steps steps too: the windows before
+        recent = pd.concat(self.closed[-(self.history_steps + 1) :])
+        recent = recent[recent[STAY_COLUMN].isin(raw[STAY_COLUMN])].sort_values(
+            [STAY_COLUMN, STEP_COLUMN], kind="stable"
+        )
+        inputs = history_states(
+            recent[self.columns].to_numpy(np.float32),
+            recent["action"].to_numpy(),
+            recent[STAY_COLUMN].to_numpy(),
+            self.history_steps,
+        )
+        return inputs[recent[STEP_COLUMN].to_numpy() == window]
+
+
 class _LearnedPolicy:
-    """A fitted Policy in the loop: hourly history -> aggregate_to_steps -> transform -> state of
-    the latest step (with the steps before it, for a policy with history) -> greedy bin (or a bin
-    sampled from `action_distribution`) -> the bin's median doses."""
+    """A fitted Policy in the loop: hourly chart -> its latest step's state, with the steps before
+    it for a policy with history (LatestInputs) -> greedy bin (or a bin sampled from
+    `action_distribution`) -> the bin's median doses."""
 
     def __init__(
         self,
@@ -258,11 +316,10 @@ class _LearnedPolicy:
     ) -> None:
         self.policy, self.transform = policy, transform
         self.n_patients, self.seed, self.action_distribution = n_patients, seed, action_distribution
+        self.inputs = LatestInputs(transform, transform.state_columns, history_steps(policy))
 
     def doses(self, view: WindowView) -> tuple[np.ndarray, np.ndarray]:
-        _, states = latest_inputs(
-            view.history(), self.transform, self.transform.state_columns, history_steps(self.policy)
-        )
+        states = self.inputs(view)
         if self.action_distribution is None:
             action = np.asarray(self.policy.greedy_action(states), dtype=np.int64)
         else:
@@ -416,7 +473,7 @@ class ClosedLoop:
             last_known=self.chart.last_known(active),
             previous_fluid_ml=self.window_fluid[active],
             previous_vaso_dose=self.window_vaso[active],
-            history=lambda: self.chart.history(active),
+            history=lambda since_hour=0: self.chart.history(active, since_hour),
         )
 
     def history(self, stay_index: np.ndarray) -> pd.DataFrame:
@@ -570,17 +627,19 @@ class _Chart:
     def last_known(self, active) -> dict[str, np.ndarray]:
         return {column: values[active] for column, values in self.known.items()}
 
-    def history(self, active) -> pd.DataFrame:
-        """The chart so far of the `active` stays in the hourly format (no outcome columns)."""
-        return self._frame(np.isin(np.concatenate([row["stay"] for row in self.rows]), active), None, {})
+    def history(self, active, since_hour: int = 0) -> pd.DataFrame:
+        """The chart so far of the `active` stays in the hourly format (no outcome columns), from
+        `since_hour` on."""
+        rows = self.rows[since_hour:]  # one row dict per hour, hour 0 first
+        return self._frame(rows, np.isin(np.concatenate([row["stay"] for row in rows]), active), None, {})
 
     def table(self, admission: np.ndarray, outcomes: dict[str, np.ndarray]) -> pd.DataFrame:
         """The whole chart in the hourly format with the outcome of each stay."""
-        return self._frame(None, admission, outcomes)
+        return self._frame(self.rows, None, admission, outcomes)
 
-    def _frame(self, keep, admission, outcomes) -> pd.DataFrame:
-        stay = np.concatenate([row["stay"] for row in self.rows])
-        hour = np.concatenate([row["hour"] for row in self.rows])
+    def _frame(self, rows, keep, admission, outcomes) -> pd.DataFrame:
+        stay = np.concatenate([row["stay"] for row in rows])
+        hour = np.concatenate([row["hour"] for row in rows])
         order = np.lexsort((hour, stay))
         if keep is not None:
             order = order[keep[order]]
@@ -592,7 +651,7 @@ class _Chart:
             TIME_COLUMN: (admission[stay] + hour * np.timedelta64(1, "h")).astype("datetime64[ns]"),
         }
         for column in HOURLY_COLUMNS[2:]:
-            values = np.concatenate([row[column] for row in self.rows])[order]
+            values = np.concatenate([row[column] for row in rows])[order]
             frame[column] = np.round(values, DECIMALS.get(column, 2)).astype(np.float32)
         for column, per_stay in outcomes.items():
             frame[column] = per_stay[stay].astype(np.int64)

@@ -43,10 +43,27 @@ def aggregate_to_steps(hourly: pd.DataFrame) -> pd.DataFrame:
     error cannot move a mean. Missing hourly doses count as no drug; `urine_output` stays NaN in a
     step where none was charted. Outcome columns present in the input are kept (first value of the
     stay)."""
+    hourly, steps = _first_steps(hourly)
+    outcomes = [column for column in OUTCOME_COLUMNS if column in hourly.columns]
+    stay_outcomes = hourly.groupby(STAY_COLUMN, sort=True)[outcomes].first() if outcomes else None
+    return complete_steps(_step_aggregates(hourly, steps), stay_outcomes)
+
+
+def charted_steps(hourly: pd.DataFrame) -> pd.DataFrame:
+    """`aggregate_to_steps` without its gap rows and outcomes: only the steps in which a stay has
+    hourly rows, sorted by (stay, step)."""
+    return _step_aggregates(*_first_steps(hourly))
+
+
+def _first_steps(hourly: pd.DataFrame) -> tuple[pd.DataFrame, np.ndarray]:
+    """The rows of the first MAX_STEPS steps and their step."""
     steps = step_index(hourly)
     within = steps < MAX_STEPS
-    hourly = hourly.loc[within]
-    keys = [hourly[STAY_COLUMN].to_numpy(), steps[within]]
+    return hourly.loc[within], steps[within]
+
+
+def _step_aggregates(hourly: pd.DataFrame, steps: np.ndarray) -> pd.DataFrame:
+    keys = [hourly[STAY_COLUMN].to_numpy(), steps]
     features = clip_to_bounds(hourly[list(FEATURE_COLUMNS)])
     aggregated = features.groupby(keys, sort=True).mean()
     aggregated[IV_FLUID_COLUMN] = hourly["input_hourly"].groupby(keys, sort=True).sum(min_count=0).to_numpy()
@@ -55,9 +72,7 @@ def aggregate_to_steps(hourly: pd.DataFrame) -> pd.DataFrame:
     )
     aggregated[URINE_COLUMN] = hourly["output_hourly"].groupby(keys, sort=True).sum(min_count=1).to_numpy()
     aggregated.index.names = [STAY_COLUMN, STEP_COLUMN]
-    outcomes = [column for column in OUTCOME_COLUMNS if column in hourly.columns]
-    stay_outcomes = hourly.groupby(STAY_COLUMN, sort=True)[outcomes].first() if outcomes else None
-    return complete_steps(aggregated.reset_index(), stay_outcomes)
+    return aggregated.reset_index()
 
 
 def step_start_times(cohort: pd.DataFrame, steps: pd.DataFrame, epoch_seconds: bool) -> pd.Series:

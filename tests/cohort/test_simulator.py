@@ -236,6 +236,22 @@ def test_closed_loop_state_is_the_transform_of_the_completed_windows(transform):
         assert np.allclose(states[:, index], expected[columns].to_numpy(np.float32), atol=1e-4)
 
 
+@pytest.mark.parametrize("history", [0, 2])
+def test_inputs_kept_window_by_window_are_those_of_the_whole_chart(transform, history):
+    """LatestInputs aggregates each window once and carries features forward itself; at every
+    window it must give exactly what latest_inputs computes from the chart so far."""
+    loop, rng = simulator.ClosedLoop(60, seed=5), np.random.default_rng(0)
+    kept = simulator.LatestInputs(transform, transform.state_columns, history)
+    in_icu = []
+    while not loop.finished:
+        view = loop.view()
+        expected = simulator.latest_inputs(view.history(), transform, transform.state_columns, history)[1]
+        np.testing.assert_array_equal(kept(view), expected)
+        in_icu.append(view.stay_index.size)
+        loop.treat(rng.uniform(0, 600, in_icu[-1]), rng.choice([0.0, 0.1, 0.6], in_icu[-1]))
+    assert len(in_icu) > 6 and in_icu[-1] < in_icu[0]  # stays left on the way: their rows dropped
+
+
 def test_closed_loop_gives_the_bins_median_doses_and_shares_the_patients(transform):
     always_nothing = RecordingPolicy(0, action_low=0, action_high=0)
     assert (
