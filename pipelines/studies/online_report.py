@@ -45,6 +45,9 @@ class OnlineExperiment:
     claims: tuple[tuple[str, str], ...]  # (a, b): the paper says a above b
     learner: str
     ylim: tuple[float, float]
+    # MiniGrid's reward is 0 on every failure, so where no method succeeds the claims compare
+    # zeros; PointMaze's is minus the final distance, which ranks methods that never arrive too
+    untested_without_success: bool
 
     def curve_files(self, run: Path) -> list[tuple[str, str, Path]]:
         """(task, method, curves.csv) of every method run in `run`."""
@@ -92,6 +95,7 @@ TABLE8 = OnlineExperiment(
     " rewards; the value is the average episodic reward of the evaluation episodes (1 - 0.9 steps / max"
     " steps on success, 0 on failure)",
     ylim=(-0.02, 1.0),
+    untested_without_success=True,
 )
 
 FIGURE2 = OnlineExperiment(
@@ -124,6 +128,7 @@ FIGURE2 = OnlineExperiment(
     learner="SAC (Table 2) learns from each method's rewards; the value is the average episodic reward of"
     " the deterministic evaluation episodes (+1 on reaching the goal, minus the final distance otherwise)",
     ylim=(-3.0, 1.05),
+    untested_without_success=False,
 )
 
 EXPERIMENTS = {experiment.name: experiment for experiment in (TABLE8, FIGURE2)}
@@ -192,7 +197,7 @@ def _task_finding(experiment: OnlineExperiment, final: pd.DataFrame, task: str) 
         f"{experiment.methods[method]}'s {row.episodic_reward:.3f} (success {100 * row.success_rate:.0f}%)"
         for method, row in best.iterrows()
     )
-    if means["success_rate"].max() < LEARNED:
+    if experiment.untested_without_success and means["success_rate"].max() < LEARNED:
         return (
             line
             + f"; no method's seeds succeed {100 * LEARNED:.0f}% of the time at this budget, so the paper's "

@@ -60,10 +60,10 @@ def test_a_task_no_method_learned_is_said_to_be_untested():
     curves, runs = hand_tables()
     curves["success_rate"] = 0.2  # no method's seeds succeed half the time
     markdown, _ = render(TABLE8, curves, runs, "cmd")
-    assert (
-        "so the paper's claims on this task are not tested here (neither confirmed nor contradicted)"
-        in markdown
-    )
+    untested = "so the paper's claims on this task are not tested here (neither confirmed nor contradicted)"
+    assert untested in markdown
+    # the maze's reward, minus the final distance, ranks methods that never reach the goal
+    assert untested not in render(FIGURE2, curves.assign(task="medium"), runs.assign(task="medium"), "cmd")[0]
 
 
 def test_write_report_gathers_a_run_folder_then_renders_from_the_tables(tmp_path):
