@@ -127,7 +127,7 @@ FIGURE2 = OnlineExperiment(
     ),
     learner="SAC (Table 2) learns from each method's rewards; the value is the average episodic reward of"
     " the deterministic evaluation episodes (+1 on reaching the goal, minus the final distance otherwise)",
-    ylim=(-3.0, 1.05),
+    ylim=(-3.6, 1.05),  # the untrained policies end about 3.2 from the goal
     untested_without_success=False,
 )
 
@@ -212,6 +212,27 @@ def _seeds_run(final: pd.DataFrame) -> str:
     if counts.min() == counts.max():
         return f"{counts.min()} seeds of every method"
     return f"{counts.min()} to {counts.max()} seeds a method (the table says which)"
+
+
+PLURAL = {"agrees": "agree", "contradicts": "contradict"}
+
+
+def _verdict_counts(claim_rows: list[list]) -> list[str]:
+    """How the claims came out, at the last evaluation and over all of them (columns 4 and 6)."""
+    if not claim_rows:
+        return []
+    counts = []
+    for column, when in ((4, "at the last evaluation"), (6, "averaged over the evaluations")):
+        verdicts = pd.Series([row[column] for row in claim_rows]).value_counts()
+        counts.append(
+            f"{when}: "
+            + ", ".join(
+                f"{verdicts[v]} {v if verdicts[v] == 1 else PLURAL.get(v, v)}"
+                for v in ("agrees", "inconclusive", "contradicts")
+                if v in verdicts
+            )
+        )
+    return [f"- Of the paper's {len(claim_rows)} claims judged here, {counts[0]}; {counts[1]}."]
 
 
 def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFrame, command: str):
@@ -300,7 +321,13 @@ def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFram
         ),
         "",
     ]
-    lines += ["## What the numbers say", "", *[_task_finding(experiment, final, task) for task in tasks], ""]
+    lines += [
+        "## What the numbers say",
+        "",
+        *[_task_finding(experiment, final, task) for task in tasks],
+        *_verdict_counts(claim_rows),
+        "",
+    ]
     missing = [task_names[task] for task in experiment.tasks if task not in tasks]
     if missing:
         lines += [

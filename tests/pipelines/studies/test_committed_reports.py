@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from pipelines.studies import ope_study, paper_preset, policy_quality
-from pipelines.studies.online_report import TABLE8, write_report
+from pipelines.studies.online_report import FIGURE2, TABLE8, write_report
 
 REPO = Path(__file__).resolve().parents[3]
 REBUILDS = {  # report -> its folder's renderer from data/
@@ -17,6 +17,7 @@ REBUILDS = {  # report -> its folder's renderer from data/
     "reports/ope.md": ope_study.render_from_data,
     "reports/paper_preset.md": paper_preset.render_from_data,
     "reports/minigrid/table8.md": lambda out, command: write_report(TABLE8, None, out.parent, command),
+    "reports/maze/figure2.md": lambda out, command: write_report(FIGURE2, None, out.parent, command),
 }
 
 

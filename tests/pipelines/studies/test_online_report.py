@@ -39,6 +39,10 @@ def test_verdicts_come_from_paired_intervals_and_the_paper_sits_beside_ours():
     above_rrd = next(line for line in lines if "Ours (preference) above RRD" in line)
     # differences +0.1, 0, -0.1: mean 0, the interval holds zero
     assert "+0.000 [" in above_rrd and "inconclusive" in above_rrd and "agrees" not in above_rrd
+    assert (
+        "- Of the paper's 2 claims judged here, at the last evaluation: 1 agrees, 1 inconclusive; "
+        "averaged over the evaluations: 1 agrees, 1 inconclusive." in lines
+    )
     paper_ppo = next(line for line in lines if line.startswith("| DoorKey (8x8) | PPO |"))
     assert "0.118 ± 0.096 (3.5M)" in paper_ppo and "0.110 ± 0.010" in paper_ppo
     assert "Not yet run: RedBlueDoors (8x8), SimpleCrossing (S11N5)" in markdown
