@@ -256,7 +256,7 @@ class LatestInputs:
     def __init__(self, transform, columns: list[str], history_steps: int = 0) -> None:
         self.transform, self.columns, self.history_steps = transform, columns, history_steps
         self.closed_raw: pd.DataFrame | None = None  # the last closed window's raw steps (carry-forward)
-        self.closed: list[pd.DataFrame] = []  # each closed window's rows of the trajectory table
+        self.closed: list[pd.DataFrame] = []  # the last closed windows' rows of the trajectory table
 
     def __call__(self, view: WindowView) -> np.ndarray:
         """float32 [stays in the ICU, inputs], in `view.stay_index` order. Before the first window
@@ -265,33 +265,29 @@ class LatestInputs:
         # one step a stay, every stay in the ICU has all its hours: no gap for complete_steps to fill
         raw = charted_steps(view.history(since_hour=window * HOURS_PER_STEP))
         if view.step == 0:
-            rows = self.transform.transform(raw)
-            return history_states(
-                rows[self.columns].to_numpy(np.float32),
-                rows["action"].to_numpy(),
-                rows[STAY_COLUMN].to_numpy(),
-                self.history_steps,
+            recent = self.transform.transform(raw)
+        else:
+            if self.closed_raw is not None:  # complete_steps' carry-forward from the stay's previous step
+                previous = self.closed_raw[self.closed_raw[STAY_COLUMN].isin(raw[STAY_COLUMN])]
+                features = raw[FEATURE_LIST].to_numpy()  # float64, as aggregate_to_steps gives them
+                carried = np.where(np.isnan(features), previous[FEATURE_LIST].to_numpy(), features)
+                # one block in place of the features: pandas sets a list of columns one by one
+                raw = pd.concat(
+                    [
+                        raw.drop(columns=FEATURE_LIST),
+                        pd.DataFrame(carried, columns=FEATURE_LIST, index=raw.index),
+                    ],
+                    axis=1,
+                )
+            raw[STEP_COLUMN] = window
+            self.closed_raw = raw
+            # a policy with history reads its stay's history_steps steps before this one too
+            earlier = self.closed[max(len(self.closed) - self.history_steps, 0) :]
+            self.closed = [*earlier, self.transform.transform(raw)]
+            recent = pd.concat(self.closed)
+            recent = recent[recent[STAY_COLUMN].isin(raw[STAY_COLUMN])].sort_values(
+                [STAY_COLUMN, STEP_COLUMN], kind="stable"
             )
-        if self.closed_raw is not None:  # complete_steps' carry-forward from the stay's previous step
-            previous = self.closed_raw[self.closed_raw[STAY_COLUMN].isin(raw[STAY_COLUMN])]
-            features = raw[FEATURE_LIST].to_numpy()  # float64, as aggregate_to_steps gives them
-            carried = np.where(np.isnan(features), previous[FEATURE_LIST].to_numpy(), features)
-            # one block in place of the features: pandas sets a list of columns one by one
-            raw = pd.concat(
-                [
-                    raw.drop(columns=FEATURE_LIST),
-                    pd.DataFrame(carried, columns=FEATURE_LIST, index=raw.index),
-                ],
-                axis=1,
-            )
-        raw[STEP_COLUMN] = window
-        self.closed_raw = raw
-        self.closed.append(self.transform.transform(raw))
-        # a policy with history reads its stay's last history_steps steps too: the windows before
-        recent = pd.concat(self.closed[-(self.history_steps + 1) :])
-        recent = recent[recent[STAY_COLUMN].isin(raw[STAY_COLUMN])].sort_values(
-            [STAY_COLUMN, STEP_COLUMN], kind="stable"
-        )
         inputs = history_states(
             recent[self.columns].to_numpy(np.float32),
             recent["action"].to_numpy(),
