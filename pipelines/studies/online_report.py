@@ -217,22 +217,23 @@ def _seeds_run(final: pd.DataFrame) -> str:
 PLURAL = {"agrees": "agree", "contradicts": "contradict"}
 
 
-def _verdict_counts(claim_rows: list[list]) -> list[str]:
-    """How the claims came out, at the last evaluation and over all of them (columns 4 and 6)."""
-    if not claim_rows:
+def _verdict_counts(verdicts: dict[str, list[str]]) -> list[str]:
+    """How the claims came out, one count per kind of verdict, for each measure of `verdicts`."""
+    if not any(verdicts.values()):
         return []
     counts = []
-    for column, when in ((4, "at the last evaluation"), (6, "averaged over the evaluations")):
-        verdicts = pd.Series([row[column] for row in claim_rows]).value_counts()
+    for when, given in verdicts.items():
+        tally = pd.Series(given).value_counts()
         counts.append(
             f"{when}: "
             + ", ".join(
-                f"{verdicts[v]} {v if verdicts[v] == 1 else PLURAL.get(v, v)}"
+                f"{tally[v]} {v if tally[v] == 1 else PLURAL.get(v, v)}"
                 for v in ("agrees", "inconclusive", "contradicts")
-                if v in verdicts
+                if v in tally
             )
         )
-    return [f"- Of the paper's {len(claim_rows)} claims judged here, {counts[0]}; {counts[1]}."]
+    n_claims = len(next(iter(verdicts.values())))
+    return [f"- Of the paper's {n_claims} claims judged here, {'; '.join(counts)}."]
 
 
 def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFrame, command: str):
@@ -286,6 +287,7 @@ def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFram
     ]
     lines += [markdown_table(header, rows), ""]
     claim_rows = []
+    verdicts = {"at the last evaluation": [], "averaged over the evaluations": []}
     for task in tasks:
         for better, worse in experiment.claims:
             a = final[(final["task"] == task) & (final["method"] == better)].set_index("seed")
@@ -294,11 +296,12 @@ def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFram
             if not seeds:
                 continue
             cells = []
-            for column in ("episodic_reward", "mean_over_evaluations"):
+            for column, given in zip(("episodic_reward", "mean_over_evaluations"), verdicts.values()):
                 difference = paired_difference(
                     a.loc[seeds, column].to_numpy(), b.loc[seeds, column].to_numpy()
                 )
-                cells += [_interval(difference), agreement(difference, +1)]
+                given.append(agreement(difference, +1))
+                cells += [_interval(difference), given[-1]]
             claim_rows.append([task_names[task], f"{names[better]} above {names[worse]}", len(seeds), *cells])
     lines += [
         "## The paper's claims, paired over seeds",
@@ -325,7 +328,7 @@ def render(experiment: OnlineExperiment, curves: pd.DataFrame, runs: pd.DataFram
         "## What the numbers say",
         "",
         *[_task_finding(experiment, final, task) for task in tasks],
-        *_verdict_counts(claim_rows),
+        *_verdict_counts(verdicts),
         "",
     ]
     missing = [task_names[task] for task in experiment.tasks if task not in tasks]
