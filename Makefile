@@ -109,13 +109,14 @@ ope: baselines
 
 # reports/paper/: the paper's grid under our defaults and under the paper preset (each resuming
 # where it stopped), then their report side by side, its results copied to reports/paper/data/;
-# PAPER_GRID=pipelines/configs/paper_small.toml for minutes
+# PAPER_GRID=pipelines/configs/paper_small.toml for minutes (reports/paper_small/)
 PAPER_GRID ?= pipelines/configs/paper.toml
 PAPER_RUN := runs/$(basename $(notdir $(PAPER_GRID)))
+PAPER_OUT := reports/$(basename $(notdir $(PAPER_GRID)))
 paper: setup
 	$(BIN)/sepsis-rl experiment $(PAPER_GRID) --run $(PAPER_RUN) --workers 2
 	$(BIN)/sepsis-rl experiment $(PAPER_GRID) --preset paper --run $(PAPER_RUN)-paper --workers 2
-	$(BIN)/sepsis-rl experiment report $(PAPER_RUN) $(PAPER_RUN)-paper --out reports/paper
+	$(BIN)/sepsis-rl experiment report $(PAPER_RUN) $(PAPER_RUN)-paper --out $(PAPER_OUT)
 
 # the paper's grid in small (minutes), then its report in runs/paper_small/report/
 paper-small: setup

@@ -100,7 +100,7 @@ def report(
         Path, typer.Option("--out", help="Folder of the report, its figures and data/ (the results it read).")
     ] = PAPER_REPORTS,
 ) -> None:
-    """Write the paper's Figure 3, Tables 1, 6, 7, Figure 4 and Figure 7 from a grid's results, beside the
+    """Write the paper's Figure 3, Tables 1, 6, 7 and Figures 4, 6, 7 from a grid's results, beside the
     paper's numbers; the results are copied to OUT/data/, from which the report rebuilds."""
     from pipelines.studies.paper_report import write_paper_report
 

@@ -24,6 +24,7 @@ The run folder (`--run DIR`):
     .../eval/<algo>-<reward>-s<seeds>/ a group's report, in its run folder (seeds joined: s0-1-2)
     DIR/experiment/results.parquet      one row per cell; curves.parquet: checkpoints along training;
                                         cohort.json: the test split's logged actions and dose bins
+                                        and its return -> mortality curve (Figure 6)
                                         (with grid.json, all `experiment report` reads)
 
 A cell id is `<setting>/<algo>-<reward>-s<seed>` (`<algo>-<reward>-s<seed>` on a logged reward).
@@ -637,8 +638,24 @@ def _write_tables(plan: GridPlan, root: Path) -> pd.DataFrame:
             "iv_fluid_ranges": iv_ranges,
             "vasopressor_ranges": vaso_ranges,
         }
+        curve = _mortality_curve(plan, root)
+        if curve is not None:
+            cohort["mortality_curve"] = curve
         write_json(root / "experiment" / "cohort.json", cohort)
     return results
+
+
+def _mortality_curve(plan: GridPlan, root: Path) -> dict[str, Any] | None:
+    """Figure 6's curve (the test stays' real mortality per return bin) as a group's report holds
+    it: every cell's evaluate fits the same one (one test split, the grid's evaluation reward)."""
+    for path in sorted(root.glob("eval/*/report.json")) + sorted(root.glob("settings/*/eval/*/report.json")):
+        report = json.loads(path.read_text())
+        if (
+            report.get("eval_reward") == reward_column(plan.evaluate.eval_reward)
+            and "mortality_curve" in report
+        ):
+            return report["mortality_curve"]
+    return None
 
 
 def _finished(root: Path, cell: Cell, key: str) -> bool:

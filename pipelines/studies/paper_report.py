@@ -10,7 +10,8 @@ rebuilds it from what is committed.
 Figure 3 (the paper's rows by its names, each mapped to an algorithm, reward and preset of ours),
 Table 1 (noise n), Table 6 (RRD on the one-step and the accumulated episodic return), Table 7
 ((eta1, eta2)), Tables 1 and 7 on both episodic returns, Figure 4 (greedy actions on the test
-split) and Figure 7 (along training). What paper.toml asks for and the run did not do (fewer
+split), Figure 6 (the test stays' mortality per return bin, the `bins` map) and Figure 7 (along
+training). What paper.toml asks for and the run did not do (fewer
 seeds, stays or steps; cells left out) is listed at the top.
 
 A claim compares two rows on their shared seeds (same seeds, same data): the mean difference with a
@@ -36,7 +37,9 @@ from pipelines.stages.presets import PRESETS
 from pipelines.studies.experiment import ExperimentConfig, GridPlan, grid_cells
 from sepsis_rl.data.schema import MAX_STEPS
 from sepsis_rl.errors import UserInputError
-from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps
+from sepsis_rl.evaluation.estimators import GAMMA
+from sepsis_rl.evaluation.mortality import MortalityCurve
+from sepsis_rl.evaluation.plots import action_bar_chart, action_heatmaps, mortality_curve_plot
 from sepsis_rl.evaluation.verdict import PairedDifference, agreement, paired_difference
 from sepsis_rl.files import atomic_path
 from sepsis_rl.markdown import markdown_table, number, percent
@@ -128,6 +131,7 @@ REQUIRED_COLUMNS = (
     "reward_majority_log_loss",
     "greedy_action_counts",
 )
+NOT_RUN = "None of this table's cells has run yet."
 GREEDY_TRUTH = "greedy_true_mortality"  # the deployed policy's, where the grid records it
 KNN_TRUTH = "physician_model_true_mortality"  # the KNN physician model in closed loop, where recorded
 
@@ -215,6 +219,7 @@ def write_paper_report(source: Path | list[Path], out: Path) -> dict[str, Any]:
         _table6(report),
         _table7(report),
         _figure4(report, figures),
+        _figure6(report, figures),
         _figure7(report, figures),
     ]
     path = write_text(out / "README.md", "\n".join(sections))
@@ -344,13 +349,18 @@ def _scale(report: ReportData) -> str:
         "where it stopped."
     )
     figure3 = _default_setting(ok[ok["blocks"].str.contains("figure3")])
-    ran = set(zip(figure3["algo"], figure3["reward"]))
-    not_run = [name for name, algo, reward, _ in PAPER_ROWS if (algo, reward) not in ran]
+    not_run = []
+    for preset, rows in figure3.groupby("preset"):
+        ran = set(zip(rows["algo"], rows["reward"]))
+        names = [name for name, algo, reward, _ in PAPER_ROWS if (algo, reward) not in ran]
+        not_run.append(f"{preset} {', '.join(names) if names else 'none'}")
     lines.append(
         f"\nPresets run: {', '.join(sorted(ok['preset'].unique()))}. Figure 3's rows not run here: "
-        + (", ".join(not_run) if not_run else "none")
+        + "; ".join(not_run)
         + "."
     )
+    if grid_file == "pipelines/configs/paper.toml":
+        lines.append(_still_to_run(ok, wanted))
     differences = _differences(config.model_dump(mode="json"), paper.model_dump(mode="json"))
     if differences:
         lines.append(
@@ -369,6 +379,34 @@ def _scale(report: ReportData) -> str:
             + "; ".join(f"`{row.cell}` ({row.error})" for row in failed.itertuples())
         )
     return "\n".join(lines) + "\n"
+
+
+def _still_to_run(ok: pd.DataFrame, wanted: dict) -> str:
+    """paper.toml's groups of seeds (reward setting, algorithm, reward) that have not run, per
+    preset and table, with how many of their seeds are missing and the sitting that runs them."""
+    lines = ["\n**Still to run** at this scale (group: seeds missing), by table and preset:\n"]
+    for preset in PRESETS:
+        done = set(ok.loc[ok["preset"] == preset, "cell"])
+        by_block: dict[str, dict[str, int]] = {}
+        for cell_id, cell in wanted.items():
+            if cell_id not in done:
+                block = cell.blocks[0]  # a group shared by several tables is listed under its first
+                by_block.setdefault(block, {})
+                by_block[block][cell.group_id] = by_block[block].get(cell.group_id, 0) + 1
+        if not by_block:
+            lines.append(f"- {preset}: nothing, every cell has run.")
+            continue
+        for block, groups in by_block.items():
+            lines.append(
+                f"- {preset}, {block}: "
+                + ", ".join(f"`{group}` ({seeds})" for group, seeds in groups.items())
+            )
+    lines.append(
+        "\nA sitting runs some of them and resumes the rest later: `sepsis-rl experiment pipelines/configs/paper.toml "
+        "--run runs/paper --only 'GROUP-s*,...' --workers 2` (product), the same with `--preset paper --run "
+        "runs/paper-paper` (paper); then `sepsis-rl experiment report runs/paper runs/paper-paper --out reports/paper`."
+    )
+    return "\n".join(lines)
 
 
 def _differences(ours: dict[str, Any], paper: dict[str, Any], prefix: str = "") -> list[tuple[str, Any, Any]]:
@@ -719,6 +757,8 @@ def _table1(report: ReportData) -> str:
             table,
             align="ll" + "r" * 9,
         )
+        if table
+        else NOT_RUN
     )
     if claims:
         lines += ["", "The paper: WDR falls as n grows (each n against n = 0, paired seeds):\n", *claims]
@@ -741,6 +781,8 @@ def _table6(report: ReportData) -> str:
         )
     lines.append(
         markdown_table(["reward", "R_ep", *SUMMARY_COLUMNS, "paper (PointMaze)"], table, align="ll" + "r" * 6)
+        if table
+        else NOT_RUN
     )
     for episodic in ("terminal", "hand-sum"):
         pair = [groups.get((reward, episodic)) for reward in ("rrd-unbiased", "rrd-biased")]
@@ -827,6 +869,8 @@ def _table7(report: ReportData) -> str:
             table,
             align="ll" + "r" * 9,
         )
+        if table
+        else NOT_RUN
     )
     if claims:
         lines += [
@@ -837,7 +881,7 @@ def _table7(report: ReportData) -> str:
     return "\n".join(lines) + "\n"
 
 
-# ---- Figures 4 and 7 ----------------------------------------------------------------------------
+# ---- Figures 4, 6 and 7 --------------------------------------------------------------------------
 def _shares(counts: np.ndarray) -> dict[str, np.ndarray]:
     """Per row of `counts` [n, 25]: the share of no treatment, of any and of high vasopressor."""
     share = counts / counts.sum(axis=1, keepdims=True)
@@ -928,6 +972,68 @@ def _figure4(report: ReportData, figures: Path) -> str:
                 points=True,
             ),
         ]
+    return "\n".join(lines) + "\n"
+
+
+def _figure6(report: ReportData, figures: Path) -> str:
+    """The test stays' real mortality per bin of their discounted return (the curve each cell's
+    evaluate fits, stored in cohort.json), read by the `bins` map at each Figure 3 row's mean WDR."""
+    lines = ["## Figure 6: the return -> mortality map\n"]
+    stored = (report.cohort or {}).get("mortality_curve")
+    if stored is None:
+        return (
+            "\n".join(lines)
+            + "\nNo mortality curve in cohort.json (a grid written before it was kept): not drawn.\n"
+        )
+    curve = MortalityCurve(
+        np.asarray(stored["bin_edges"], dtype=float),
+        np.asarray(stored["patients"], dtype=np.int64),
+        np.asarray(stored["deaths"], dtype=np.int64),
+    )
+    figure3 = _default_setting(report.ok[report.ok["blocks"].str.contains("figure3")])
+    values = {"Physician (observed)": float(figure3["physician_wdr"].mean())} if len(figure3) else {}
+    for preset, rows in figure3.groupby("preset"):
+        for key, name in ((OURS, "Ours"), (D3QN_EC, "D3QN-EC")):
+            group = rows[(rows["algo"] == key[0]) & (rows["reward"] == key[1])]
+            if len(group):
+                values[f"{name} ({preset})"] = float(group["wdr"].mean())
+    save_figure(
+        figures / "figure6_mortality.png", mortality_curve_plot(curve, "bins", curve.estimate, values)
+    )
+    filled = curve.patients > 0
+    lines += [
+        f"The test stays' real discounted return (the evaluation reward, gamma {GAMMA:g}) "
+        "in 30 bins over [-15, 15], the deaths of each bin; the `bins` map (the paper preset's) reads a value "
+        "by linear interpolation between the filled bins' centres. Each Figure 3 row's mean WDR is marked "
+        "(the product's estimated mortality in Figure 3 reads the `linear` map instead).\n",
+        "![return -> mortality](figures/figure6_mortality.png)\n",
+        markdown_table(
+            ["return bin", "stays", "deaths", "mortality"],
+            (
+                [f"[{low:+.0f}, {high:+.0f})", f"{patients:,}", f"{deaths:,}", percent(deaths / patients)]
+                for low, high, patients, deaths, kept in zip(
+                    curve.bin_edges[:-1], curve.bin_edges[1:], curve.patients, curve.deaths, filled
+                )
+                if kept
+            ),
+            align="lrrr",
+        ),
+    ]
+    if values:
+        lines += [
+            "",
+            "Read through the `bins` map: "
+            + "; ".join(
+                f"{name} {value:.2f} -> {percent(curve.estimate(value))}" for name, value in values.items()
+            )
+            + ".",
+        ]
+    if curve.degenerate:
+        lines.append(
+            "\nEvery filled bin is all deaths or all survivors: on a terminal-only reward the return separates "
+            "the outcomes, so the map is a straight line between the two clusters and the estimate is the value "
+            "rescaled (a graded curve, as the paper's Figure 6 draws, needs returns that do not separate the outcomes)."
+        )
     return "\n".join(lines) + "\n"
 
 

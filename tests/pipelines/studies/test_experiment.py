@@ -32,6 +32,7 @@ from pipelines.studies.experiment import (
     run_experiment,
 )
 from pipelines.studies.paper_report import write_paper_report
+from sepsis_rl.data.schema import DIED_COLUMN, STAY_COLUMN
 from sepsis_rl.errors import UserInputError
 
 
@@ -254,11 +255,29 @@ def test_a_tiny_grid_runs_resumes_after_a_lost_cell_and_reports(tmp_path):
     assert (learned["labels_changed"] == 0).all() and (learned["label_stays"] > 0).all()
     assert (learned["preset"] == "product").all()  # the grid's preset, which the report splits rows by
     report = (out / "README.md").read_text()
-    for section in ("Figure 3", "Table 1", "Table 6", "Table 7", "Figure 4", "Figure 7", "was cut"):
+    for section in (
+        "Figure 3",
+        "Table 1",
+        "Table 6",
+        "Table 7",
+        "Figure 4",
+        "Figure 6",
+        "Figure 7",
+        "was cut",
+    ):
         assert section in report
-    assert {"figure4_actions.png", "figure4_heatmaps.png", "figure7_training.png"} <= {
-        path.name for path in (out / "figures").iterdir()
-    }
+    assert {
+        "figure4_actions.png",
+        "figure4_heatmaps.png",
+        "figure6_mortality.png",
+        "figure7_training.png",
+    } <= {path.name for path in (out / "figures").iterdir()}
+    # Figure 6's curve is of every test stay, each counted once, its deaths those of the test split
+    cohort = json.loads((out / "data" / "cohort.json").read_text())
+    curve = cohort["mortality_curve"]
+    assert sum(curve["patients"]) == cohort["test_stays"]
+    test = pd.read_parquet(run.split("test")).groupby(STAY_COLUMN)[DIED_COLUMN].first()
+    assert sum(curve["deaths"]) == int(test.sum())
 
 
 GROUP = {

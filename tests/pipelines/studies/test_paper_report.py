@@ -1,6 +1,7 @@
 """The paper report on a hand-made results table: its numbers are the table's, a claim agrees or
 contradicts only where its paired interval excludes zero, ties are named, one seed gives no verdict;
-and reports/paper/README.md is what its committed results table rebuilds."""
+and reports/paper/README.md (Table 5's scale) and reports/paper_small/README.md are what their
+committed results tables rebuild."""
 
 import json
 import tomllib
@@ -65,11 +66,11 @@ def cells(
     ]
 
 
-def report(tmp_path: Path, rows: list[dict]) -> str:
+def report(tmp_path: Path, rows: list[dict], grid_file: str = "paper_small.toml") -> str:
     folder = tmp_path / "results"
     folder.mkdir()
     pd.DataFrame(rows).to_parquet(folder / "results.parquet")
-    grid = tomllib.loads((REPO / "pipelines/configs/paper_small.toml").read_text())
+    grid = tomllib.loads((REPO / "pipelines/configs" / grid_file).read_text())
     (folder / "grid.json").write_text(
         json.dumps(ExperimentConfig.model_validate(grid).model_dump(mode="json"))
     )
@@ -164,12 +165,31 @@ def test_a_setting_that_changes_no_label_is_the_default_not_ranked(tmp_path):
     assert "(0.3, 0.7) against (0.4, 0.6)" not in text
 
 
-def test_the_committed_report_is_what_its_committed_results_rebuild(tmp_path, monkeypatch):
-    committed = REPO / "reports" / "paper"
+def test_a_partial_run_of_paper_toml_lists_each_group_still_to_run_with_its_missing_seeds(tmp_path):
+    ours = [(0, 10.0, 0.10), (1, 10.4, 0.11)]  # 2 of paper.toml's 10 seeds, product preset only
+    text = report(tmp_path, cells("d3qn-ec", "preference", ours), grid_file="paper.toml")
+    product_figure3 = line(text, "- product, figure3: ")
+    assert product_figure3.startswith("- product, figure3: `terminal-n0-eta0.3-0.7/d3qn-ec-preference` (8), ")
+    assert "`d3qn-ec-hand` (10)" in product_figure3 and "`mb-ppo-hand` (10)" in product_figure3
+    assert "`terminal-n0-eta0.3-0.7/d3qn-ec-preference` (10)" in line(text, "- paper, figure3: ")
+    assert "`hand-sum-n0-eta0.3-0.7/d3qn-ec-rrd-biased` (10)" in line(text, "- product, table6: ")
+    assert "Figure 3's rows not run here: product D3QN-EC, D3QN-H," in text
+    # Table 6 has no cell: a sentence, not an empty table
+    table6 = text.split("## Table 6")[1].split("## Table 7")[0]
+    assert "None of this table's cells has run yet" in table6 and "| reward |" not in table6
+
+
+def test_a_grid_of_its_own_lists_nothing_still_to_run(figure3):
+    assert "**Still to run**" not in figure3  # paper_small.toml's run is not paper.toml's
+
+
+@pytest.mark.parametrize("name", ["paper", "paper_small"])
+def test_the_committed_report_is_what_its_committed_results_rebuild(name, tmp_path, monkeypatch):
+    committed = REPO / "reports" / name
     monkeypatch.chdir(REPO)
-    out = tmp_path / "paper"
-    write_paper_report(Path("reports/paper/data"), out)
-    rebuilt = (out / "README.md").read_text().replace(str(out), "reports/paper")
+    out = tmp_path / name
+    write_paper_report(Path(f"reports/{name}/data"), out)
+    rebuilt = (out / "README.md").read_text().replace(str(out), f"reports/{name}")
     assert rebuilt == (committed / "README.md").read_text()
 
 
