@@ -299,7 +299,13 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
             f"the groups {seconds(figure3_done):.0f} s one after another ({share_of(figure3_done)}), "
             f"about {wall / 60:.1f} minutes with {workers} worker(s)"
         )
-        if missing:
+        if missing and wall > 60 * GOALS_MINUTES["b"]:  # the groups run alone already exceed it
+            verdicts.append(
+                f"- {what}: {serial / 60:.1f} minutes so far; {parts}; the goal ({GOALS_MINUTES['b']} minutes) "
+                f"is missed by {wall / 60 - GOALS_MINUTES['b']:.1f} minutes already, before its other "
+                f"{missing} groups."
+            )
+        elif missing:
             verdicts.append(
                 f"- {what}: {serial / 60:.1f} minutes so far; {parts}; no verdict until its other "
                 f"{missing} groups have run (goal {GOALS_MINUTES['b']} minutes)."

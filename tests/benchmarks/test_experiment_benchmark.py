@@ -65,6 +65,16 @@ def test_the_paper_section_sums_what_ran_against_the_goals_and_estimates_what_is
     assert "| tabular-q-hand-s0 | 1 | 1 | 20 | 40 | 0 | 60 |" in text
 
 
+def test_b_is_missed_before_every_group_has_run_once_the_groups_run_exceed_the_goal():
+    slow = TIMING.copy()
+    ours = slow["name"] == f"{SETTING}/d3qn-ec-preference"
+    slow.loc[ours, ["train_seconds", "wall_seconds"]] = [2520.0, 2700.0]  # its group 2,700 s
+    text = benchmark.render_paper(slow, "`command`", "Machine.")
+    # 310 s of shared stages + 2700 + 60 s of groups on 1 worker = 3070 s = 51.2 minutes
+    assert "the goal (40 minutes) is missed by 11.2 minutes already, before its other 2 groups." in text
+    assert "no verdict until" not in text
+
+
 def test_with_every_group_of_figure3_run_b_gets_a_verdict_on_the_workers_wall_clock():
     done = TIMING.copy()
     done.loc[done["name"].isin(["tabular-q-hand-s1", "d3qn-hand"]), ["done", "train_seconds"]] = [True, 300.0]
