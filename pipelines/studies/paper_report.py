@@ -320,15 +320,15 @@ def _scale(report: ReportData) -> str:
         )
     paper = ExperimentConfig.model_validate(_read_toml(PAPER_CONFIG))
     wanted = {cell.id: cell for cell in grid_cells(paper)}
+    missing = _missing_cells(ok, wanted)
     ran_per_preset = []
     for preset in PRESETS:  # the paper's grid is wanted under each preset
-        done = set(ok.loc[ok["preset"] == preset, "cell"])
         by_block: dict[str, int] = {}
-        for cell_id, cell in wanted.items():
-            for block in cell.blocks if cell_id not in done else ():
+        for cell in missing[preset]:
+            for block in cell.blocks:
                 by_block[block] = by_block.get(block, 0) + 1
         ran_per_preset.append(
-            f"{preset} {len(done & set(wanted))}"
+            f"{preset} {len(wanted) - len(missing[preset])}"
             + (
                 " (missing per table: " + ", ".join(f"{b} {n}" for b, n in by_block.items()) + ")"
                 if by_block
@@ -360,7 +360,7 @@ def _scale(report: ReportData) -> str:
         + "."
     )
     if grid_file == "pipelines/configs/paper.toml":
-        lines.append(_still_to_run(ok, wanted))
+        lines.append(_still_to_run(missing))
     differences = _differences(config.model_dump(mode="json"), paper.model_dump(mode="json"))
     if differences:
         lines.append(
@@ -381,18 +381,25 @@ def _scale(report: ReportData) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _still_to_run(ok: pd.DataFrame, wanted: dict) -> str:
+def _missing_cells(ok: pd.DataFrame, wanted: dict) -> dict[str, list]:
+    """Per preset, paper.toml's cells (of `wanted`, by id) without a finished row in `ok`."""
+    missing = {}
+    for preset in PRESETS:
+        done = set(ok.loc[ok["preset"] == preset, "cell"])
+        missing[preset] = [cell for cell_id, cell in wanted.items() if cell_id not in done]
+    return missing
+
+
+def _still_to_run(missing: dict[str, list]) -> str:
     """paper.toml's groups of seeds (reward setting, algorithm, reward) that have not run, per
     preset and table, with how many of their seeds are missing and the sitting that runs them."""
     lines = ["\n**Still to run** at this scale (group: seeds missing), by table and preset:\n"]
-    for preset in PRESETS:
-        done = set(ok.loc[ok["preset"] == preset, "cell"])
+    for preset, cells in missing.items():
         by_block: dict[str, dict[str, int]] = {}
-        for cell_id, cell in wanted.items():
-            if cell_id not in done:
-                block = cell.blocks[0]  # a group shared by several tables is listed under its first
-                by_block.setdefault(block, {})
-                by_block[block][cell.group_id] = by_block[block].get(cell.group_id, 0) + 1
+        for cell in cells:
+            block = cell.blocks[0]  # a group shared by several tables is listed under its first
+            by_block.setdefault(block, {})
+            by_block[block][cell.group_id] = by_block[block].get(cell.group_id, 0) + 1
         if not by_block:
             lines.append(f"- {preset}: nothing, every cell has run.")
             continue
@@ -985,11 +992,7 @@ def _figure6(report: ReportData, figures: Path) -> str:
             "\n".join(lines)
             + "\nNo mortality curve in cohort.json (a grid written before it was kept): not drawn.\n"
         )
-    curve = MortalityCurve(
-        np.asarray(stored["bin_edges"], dtype=float),
-        np.asarray(stored["patients"], dtype=np.int64),
-        np.asarray(stored["deaths"], dtype=np.int64),
-    )
+    curve = MortalityCurve.from_dict(stored)
     figure3 = _default_setting(report.ok[report.ok["blocks"].str.contains("figure3")])
     values = {"Physician (observed)": float(figure3["physician_wdr"].mean())} if len(figure3) else {}
     for preset, rows in figure3.groupby("preset"):

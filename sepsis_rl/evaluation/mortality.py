@@ -77,6 +77,15 @@ class MortalityCurve:
             "degenerate": self.degenerate,
         }
 
+    @classmethod
+    def from_dict(cls, payload: dict) -> MortalityCurve:
+        """The curve `to_dict` wrote (its derived fields are recomputed, not read)."""
+        return cls(
+            np.asarray(payload["bin_edges"], dtype=np.float64),
+            np.asarray(payload["patients"], dtype=np.int64),
+            np.asarray(payload["deaths"], dtype=np.int64),
+        )
+
 
 def fit_mortality_curve(
     discounted_returns: np.ndarray,

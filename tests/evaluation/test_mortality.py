@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sepsis_rl.evaluation.mortality import estimated_mortality, fit_mortality_curve
+from sepsis_rl.evaluation.mortality import MortalityCurve, estimated_mortality, fit_mortality_curve
 
 
 def test_bins_and_interpolation_by_hand():
@@ -71,3 +71,12 @@ def test_maps_refit_on_each_resample():
     )
     with pytest.raises(ValueError, match="mapping"):
         estimated_mortality("spline", returns, died, [0.0])
+
+
+def test_a_curve_written_by_to_dict_reads_back_with_its_counts_and_estimates():
+    # deaths at -12 and -14, survivors at +13: three stays in three bins
+    curve = fit_mortality_curve(np.array([-12.5, -13.5, 13.2]), np.array([1, 1, 0]))
+    back = MortalityCurve.from_dict(curve.to_dict())
+    np.testing.assert_array_equal(back.patients, curve.patients)
+    np.testing.assert_array_equal(back.deaths, curve.deaths)
+    assert back.degenerate and back.estimate(0.0) == curve.estimate(0.0)
