@@ -51,7 +51,13 @@ from pipelines.stages.config import TrainPolicyConfig
 from pipelines.stages.evaluate import run_evaluate
 from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import LocalExecutor, RayExecutor
-from pipelines.studies.experiment import ExperimentConfig, RewardSetting, grid_timing, run_experiment
+from pipelines.studies.experiment import (
+    EVALUATE_PHASES,
+    ExperimentConfig,
+    RewardSetting,
+    grid_timing,
+    run_experiment,
+)
 from sepsis_rl.config import build_config
 from sepsis_rl.markdown import markdown_table
 
@@ -198,6 +204,8 @@ def paper_part(args: argparse.Namespace) -> str:
             run_experiment(config, run, LocalExecutor(args.workers), only=args.paper_only)
         table = grid_timing(config, run.root)
         table["workers"] = args.workers
+        if table_path.is_file():
+            table = keep_fresh_timings(pd.read_csv(table_path), table)
         table_path.parent.mkdir(parents=True, exist_ok=True)
         write_text(table_path, table.to_csv(index=False))
     timing = pd.read_csv(table_path)
@@ -208,6 +216,24 @@ def paper_part(args: argparse.Namespace) -> str:
         f"{_relative(table_path)}"
     )
     return render_paper(timing, command, _machine())
+
+
+def keep_fresh_timings(kept: pd.DataFrame, collected: pd.DataFrame) -> pd.DataFrame:
+    """`collected` (the run folder's timings now), except that a group measured in `kept` keeps
+    that time unless the collected one is fresh (its evaluate read no FQE fit from the cache): a
+    group rerun on cached fits, or one whose count predates the column, would otherwise replace a
+    fresh measurement by a shorter one."""
+    measured = kept[(kept["kind"] == "group") & kept["done"].astype(bool) & kept["wall_seconds"].notna()]
+    measured = measured.set_index("name")
+    if "fqe_fits_cached" not in measured:
+        measured = measured.assign(fqe_fits_cached=None)
+    rows = []
+    for row in collected.to_dict("records"):
+        fresh = row.get("fqe_fits_cached") == 0
+        if row["kind"] == "group" and row["name"] in measured.index and not fresh:
+            row = {**row, **measured.loc[row["name"]].to_dict(), "name": row["name"]}
+        rows.append(row)
+    return pd.DataFrame(rows, columns=collected.columns)
 
 
 def _relative(path: Path) -> str:
@@ -226,9 +252,10 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
     def share_of(frame: pd.DataFrame) -> str:
         total = frame[["train_seconds", "evaluate_seconds", "curve_seconds"]].sum()
         whole = float(total.sum()) or 1.0
-        return ", ".join(
+        shares = ", ".join(
             f"{name} {100 * total[f'{name}_seconds'] / whole:.0f}%" for name in ("train", "evaluate", "curve")
         )
+        return shares + _evaluate_split(frame)
 
     stage_rows = [
         [row.kind, row.name, _seconds(row.wall_seconds) if row.done else "not run"]
@@ -243,6 +270,7 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
             _seconds(row.evaluate_seconds),
             _seconds(row.curve_seconds),
             _seconds(row.wall_seconds),
+            _cached(getattr(row, "fqe_fits_cached", None)),
         ]
         for row in done.itertuples()
     ]
@@ -265,13 +293,16 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
         "",
         "Groups run (train-policy, evaluate and the training curves of Figure 7 where the block asks):\n",
         markdown_table(
-            ["group", "seeds", "threads", "train s", "evaluate s", "curves s", "wall s"],
+            ["group", "seeds", "threads", "train s", "evaluate s", "curves s", "wall s", "FQE fits cached"],
             group_rows,
-            align="lrrrrrr",
+            align="lrrrrrrr",
         )
         if group_rows
         else "No group has run yet.",
         "",
+        "A group's evaluate reads from the run's cache any FQE fit made before of the same policy "
+        "(docs/evaluation.md): a time with cached fits (last column; `?` where the run predates the "
+        "count) is below a fresh run's, so a collection replaces a kept time only by a fresh one.\n",
     ]
     verdicts = []
     if len(ours):
@@ -283,7 +314,7 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
                 GOALS_MINUTES["a"],
                 f"the group {seconds(ours):.0f} s ({share_of(ours)}), its reward setting "
                 f"{seconds(first_setting):.0f} s (all of that setting's reward models), preprocess and the "
-                f"KNN search {seconds(shared):.0f} s",
+                f"KNN search {seconds(shared):.0f} s" + _cache_note(ours),
             )
         )
     # (b) and (c) sum the groups one after another; `workers` groups at a time take about that
@@ -297,7 +328,7 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
         what = f"(b) Figure 3's learners, {len(figure3_done)} of its {len(figure3)} groups run"
         parts = (
             f"the groups {seconds(figure3_done):.0f} s one after another ({share_of(figure3_done)}), "
-            f"about {wall / 60:.1f} minutes with {workers} worker(s)"
+            f"about {wall / 60:.1f} minutes with {workers} worker(s)" + _cache_note(figure3_done)
         )
         if missing and wall > 60 * GOALS_MINUTES["b"]:  # the groups run alone already exceed it
             verdicts.append(
@@ -345,6 +376,36 @@ def _remaining(groups: pd.DataFrame, done: pd.DataFrame) -> tuple[float, int]:
 
 def _seconds(value) -> str:
     return "" if value is None or pd.isna(value) else f"{float(value):,.0f}"
+
+
+def _cached(value) -> str:
+    return "?" if value is None or pd.isna(value) else f"{int(value)}"
+
+
+def _evaluate_split(frame: pd.DataFrame) -> str:
+    """Evaluate's time by phase (its timing.json) over `frame`'s groups, where every one of them
+    stored it."""
+    columns = [f"evaluate_{phase}_seconds" for phase in EVALUATE_PHASES]
+    known = frame.reindex(columns=columns).apply(pd.to_numeric, errors="coerce")
+    if not len(frame) or known.isna().any(axis=None):
+        return ""
+    total = known.sum()
+    whole = float(total.sum()) or 1.0
+    return "; evaluate by phase: " + ", ".join(
+        f"{phase.replace('_', ' ')} {100 * total[column] / whole:.0f}%"
+        for phase, column in zip(EVALUATE_PHASES, columns)
+    )
+
+
+def _cache_note(frame: pd.DataFrame) -> str:
+    """What a sum of `frame`'s groups leaves out: the FQE fits some of them read from the cache."""
+    cached = pd.to_numeric(frame.get("fqe_fits_cached", pd.Series(dtype=float)), errors="coerce")
+    if not (cached > 0).any():
+        return ""
+    return (
+        f" ({int((cached > 0).sum())} of these groups read {int(cached.sum())} FQE fits from the cache: "
+        "a fresh run takes longer)"
+    )
 
 
 def _threads(value) -> str:

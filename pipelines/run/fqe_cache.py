@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Sequence
@@ -70,6 +70,9 @@ class RunFQE:
     seed: int
     device: str
     quiet: bool = True
+    # over this object's calls: fits made and fits read from the cache (a report's time holds only the first)
+    fitted: int = field(default=0, init=False)
+    cached: int = field(default=0, init=False)
 
     def model_terms(self, requests: Sequence[FQERequest]) -> list[list[ModelTerms]]:
         """The terms of every fit of every request, in the requests' order: read from the cache, and
@@ -101,6 +104,8 @@ class RunFQE:
             for (index, position, slot, key), terms in zip(missing, fitted):
                 write_cached(self.run, slot, key, {"q_hat": terms.q_hat, "v_hat": terms.v_hat})
                 found[index][position] = terms
+        self.fitted += len(missing)
+        self.cached += sum(map(len, found)) - len(missing)
         return found
 
     def _fit(self, policies: list[FQERequest], fits: list[FQEFit], total: int) -> list[ModelTerms]:

@@ -1,4 +1,4 @@
-"""Stage `evaluate`: policies -> DIR/eval/<name>/{report.md, report.json, steps.parquet, figures/*.png}.
+"""Stage `evaluate`: policies -> DIR/eval/<name>/{report.md, report.json, steps.parquet, timing.json, figures/*.png}.
 
 Off-policy evaluation on the test split against the KNN physician policy fitted on train (k chosen
 on val, the neighbour counts cached per run and split: pipelines/run/behaviour_cache.py), always on the
@@ -21,6 +21,8 @@ own action shares, in a row of its own (`physician_model`). On a run logged on I
 (`IcuSepsisTruth`), with the physicians', random and optimal policies as references; a policy
 with history (d3qn-h, tql-history) has no per-state distribution, and its truth is sampled on
 `ground_truth_patients` stays of the MDP (`sampled_outcome`).
+timing.json (apart from report.json, which the same inputs reproduce to the bit) says where the
+wall time went, by phase, and how many FQE fits were made and how many read from the run's cache.
 """
 
 from __future__ import annotations
@@ -28,8 +30,10 @@ from __future__ import annotations
 import glob
 import json
 import re
+import time
 import warnings
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, get_args
@@ -247,6 +251,8 @@ class ReportRow:
 
 def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) -> dict[str, Any]:
     """Fit pi_b, evaluate every policy folder, write the report, steps table and figures."""
+    started = time.perf_counter()
+    seconds: dict[str, float] = {}
     seed_everything(config.seed)
     device = str(resolve_device(config.device))
     reward = reward_column(config.eval_reward)
@@ -268,8 +274,9 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         warnings.warn(f"evaluate: replaces the report in {out}", UserWarning, stacklevel=2)
     form = config.form
 
-    physician = fit_run_physician(run, train, val, config.behaviour, device, quiet)
-    pi_b_all = physician.probabilities("test", test)
+    with _timed(seconds, "physician"):
+        physician = fit_run_physician(run, train, val, config.behaviour, device, quiet)
+        pi_b_all = physician.probabilities("test", test)
     pi_b = pi_b_all[np.arange(len(test.actions)), test.actions]  # the logged action's probability
     physician_terms = OffPolicyTerms.from_rows(test.layout, test.rewards, pi_b, pi_b)
     died = _stay_outcome(frames["test"], test.layout)
@@ -288,27 +295,29 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         quiet,
     )
     # every policy's fit and refits from the cache, those missing fitted as one stacked network
-    fits = (
-        fqe.model_terms(
-            [
-                FQERequest(folder.name, folder_identity(folder), policy, form, range(1 + config.refits))
-                for folder, policy in policies.items()
-            ]
+    with _timed(seconds, "fqe"):
+        fits = (
+            fqe.model_terms(
+                [
+                    FQERequest(folder.name, folder_identity(folder), policy, form, range(1 + config.refits))
+                    for folder, policy in policies.items()
+                ]
+            )
+            if config.wdr and config.q_model == "fqe"
+            else [[None]] * len(policies)
         )
-        if config.wdr and config.q_model == "fqe"
-        else [[None]] * len(policies)
-    )
     evaluations = {
         folder: _evaluate_folder(
             folder, policy, config, train, test, pi_b, policy_fits, pi_b_all if form.needs_behaviour else None
         )
         for (folder, policy), policy_fits in zip(policies.items(), fits)
     }
-    paper = (
-        paper_protocol(run, policies, physician, train, test, state_columns, device)
-        if config.protocol == "paper"
-        else {}
-    )
+    with _timed(seconds, "paper_protocol"):
+        paper = (
+            paper_protocol(run, policies, physician, train, test, state_columns, device)
+            if config.protocol == "paper"
+            else {}
+        )
 
     resamples = dict(n_patients=test.layout.shape[0], n_resamples=config.bootstrap, seed=config.seed)
     mortality_data = dict(mapping=config.mortality_map, returns=stay_returns, died=died)
@@ -345,11 +354,12 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
             feasible,
         )
     _add_diagnostics(rows, policies, run, test, pi_b_all)
-    physician_model = (
-        _add_ground_truth(rows, policies, config, truth_source, physician, quiet)
-        if config.ground_truth
-        else None
-    )
+    with _timed(seconds, "ground_truth"):
+        physician_model = (
+            _add_ground_truth(rows, policies, config, truth_source, physician, quiet)
+            if config.ground_truth
+            else None
+        )
 
     figures = _write_figures(
         out,
@@ -398,6 +408,12 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
     report["trust"] = _trust(config, form)
     json_path = write_json(out / "report.json", finite_or_none(report))
     markdown_path = write_text(out / "report.md", _markdown(finite_or_none(report), rows))
+    total = time.perf_counter() - started
+    timing = {
+        "seconds": {**seconds, "other": total - sum(seconds.values()), "total": total},
+        "fqe_fits": {"fitted": fqe.fitted, "cached": fqe.cached},
+    }
+    timing_path = write_json(out / "timing.json", timing)
     inputs = [*paths.values()] + [
         folder / name for folder in folders for name in ("config.json", "weights.pt")
     ]
@@ -407,12 +423,22 @@ def run_evaluate(config: EvaluateConfig, run: RunFolder, quiet: bool = False) ->
         config,
         config.seed,
         inputs=inputs,
-        outputs=[json_path, markdown_path, steps_path, *figures],
+        outputs=[json_path, markdown_path, steps_path, timing_path, *figures],
     )
     summary = {row.policy: _summary_line(row, report["estimator"]) for row in rows}
     if physician_model is not None:
         summary[PHYSICIAN_MODEL] = f"true {percent(physician_model['true_mortality'])}"
     return {"headline": report["headline"], **summary, "report": str(markdown_path)}
+
+
+@contextmanager
+def _timed(seconds: dict[str, float], phase: str):
+    """Adds the wall time of the block to `seconds[phase]`."""
+    started = time.perf_counter()
+    try:
+        yield
+    finally:
+        seconds[phase] = seconds.get(phase, 0.0) + time.perf_counter() - started
 
 
 def _setting_warnings(

@@ -338,14 +338,18 @@ def run_group(job: GroupJob) -> dict[str, Any]:
     run_evaluate(evaluate, run, quiet=True)
     evaluated = time.perf_counter()
     # the group's stages, each seed's cell stores them (benchmarks/experiment.py reads them)
+    out = run.eval / job.report_name
+    report = json.loads((out / "report.json").read_text())
+    evaluate_timing = json.loads((out / "timing.json").read_text())
     timing = {
         "group_seeds": len(job.cells),
         "threads": job.threads,
         "train_seconds": trained - started,
         "evaluate_seconds": evaluated - trained,
+        "evaluate_phases": evaluate_timing["seconds"],  # where evaluate's time went
+        # an evaluate that read FQE fits from the cache took less than a fresh one
+        "fqe_fits_cached": evaluate_timing["fqe_fits"]["cached"],
     }
-    out = run.eval / job.report_name
-    report = json.loads((out / "report.json").read_text())
     physician, *rows = report["rows"]
     row_of = {Path(row["folders"][0]).name: row for row in rows}
     steps = pd.read_parquet(out / "steps.parquet", columns=["policy", "greedy_action"])
@@ -808,12 +812,18 @@ def results_table(plan: GridPlan, root: Path) -> tuple[pd.DataFrame, pd.DataFram
     )
 
 
+EVALUATE_PHASES = ("physician", "fqe", "paper_protocol", "ground_truth", "other")  # evaluate's timing.json
+
+
 def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
     """Where a grid's time went, from what its stages and cells stored: one row per shared stage
     (preprocess, the KNN physician search, each reward setting's fits and relabel) and per group of
     seeds run together (its train-policy, its evaluate, its cells' training curves), with the
     blocks its cells feed. Rows of stages or groups not run (or stale) have `done` false and no
-    seconds; a group run before its timings were stored has none either."""
+    seconds; a group run before its timings were stored has none either. `fqe_fits_cached` counts
+    the FQE fits a group's evaluate read from the cache instead of fitting (its time is then not a
+    fresh run's; none where unknown); `evaluate_<phase>_seconds` split the evaluate's time by the
+    phases of its timing.json (EVALUATE_PHASES)."""
     plan = GridPlan(config, root, 1)
     rows: list[dict[str, Any]] = []
     shared = [("stage", "preprocess", plan.preprocess_key), ("stage", "physician", plan.physician_key)]
@@ -833,9 +843,18 @@ def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
         finished = [payload for payload in stored if payload is not None and payload["status"] == "ok"]
         timings = [payload["timing"] for payload in finished if "timing" in payload]
         # a group resumed after an interruption ran in several sittings: each sitting's stages once
-        sittings = {(timing["train_seconds"], timing["evaluate_seconds"]) for timing in timings}
+        sittings = {(timing["train_seconds"], timing["evaluate_seconds"]): timing for timing in timings}
         train = sum(seconds for seconds, _ in sittings) if timings else None
         evaluate = sum(seconds for _, seconds in sittings) if timings else None
+        # None where a sitting ran before the count was stored
+        cached = [timing.get("fqe_fits_cached") for timing in sittings.values()]
+        phases = [timing.get("evaluate_phases") for timing in sittings.values()]
+        phase_seconds = {
+            f"evaluate_{phase}_seconds": sum(sitting[phase] for sitting in phases)
+            if timings and None not in phases
+            else None
+            for phase in EVALUATE_PHASES
+        }
         curves = sum(timing.get("curve_seconds", 0.0) for timing in timings) if timings else None
         rows.append(
             {
@@ -851,6 +870,8 @@ def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
                 "evaluate_seconds": evaluate,
                 "curve_seconds": curves,
                 "wall_seconds": train + evaluate + curves if timings else None,
+                "fqe_fits_cached": sum(cached) if timings and None not in cached else None,
+                **phase_seconds,
             }
         )
     return pd.DataFrame(rows)

@@ -62,7 +62,41 @@ def test_the_paper_section_sums_what_ran_against_the_goals_and_estimates_what_is
     assert "about 23 minutes in all with 1 worker(s)" in text
     assert "(1 of them of a learner not yet measured, not counted)" in text
     assert "1 reward settings are still to fit" in text
-    assert "| tabular-q-hand-s0 | 1 | 1 | 20 | 40 | 0 | 60 |" in text
+    assert "| tabular-q-hand-s0 | 1 | 1 | 20 | 40 | 0 | 60 | ? |" in text  # no count of cached fits
+    assert "read" not in text.split("Against issue 20")[1]  # no group known to have read cached fits
+
+
+def test_a_group_rerun_on_cached_fqe_fits_is_flagged_and_never_replaces_a_fresh_time():
+    ours = f"{SETTING}/d3qn-ec-preference"
+    kept = TIMING.assign(fqe_fits_cached=None)
+    kept.loc[kept["name"] == "tabular-q-hand-s0", "fqe_fits_cached"] = 0
+    collected = kept.copy()
+    # ours rerun on its cached fits (shorter), tabular-q s0 rerun fresh (longer), d3qn run for the first time
+    collected.loc[collected["name"] == ours, ["evaluate_seconds", "wall_seconds", "fqe_fits_cached"]] = [
+        10.0, 340.0, 50,
+    ]  # fmt: skip
+    collected.loc[collected["name"] == "tabular-q-hand-s0", ["train_seconds", "wall_seconds"]] = [80.0, 120.0]
+    d3qn = collected["name"] == "d3qn-hand"
+    collected.loc[d3qn, ["done", "train_seconds", "evaluate_seconds"]] = [True, 1.0, 2.0]
+    collected.loc[d3qn, ["curve_seconds", "wall_seconds", "fqe_fits_cached"]] = [0.0, 3.0, 0]
+    merged = benchmark.keep_fresh_timings(kept, collected)
+    assert list(merged.columns) == list(collected.columns)
+    merged = merged.set_index("name")
+    assert merged.loc[ours, "wall_seconds"] == 480.0 and pd.isna(merged.loc[ours, "fqe_fits_cached"])
+    assert merged.loc["tabular-q-hand-s0", "wall_seconds"] == 120.0  # a fresh time replaces a kept one
+    assert merged.loc["d3qn-hand", "wall_seconds"] == 3.0 and merged.loc["d3qn-hand", "done"]
+
+    phases = {"physician": 1.0, "fqe": 2.0, "paper_protocol": 1.0, "ground_truth": 5.0, "other": 1.0}
+    for phase, seconds in phases.items():  # ours' evaluate of 10 s by phase
+        collected.loc[collected["name"] == ours, f"evaluate_{phase}_seconds"] = seconds
+    text = benchmark.render_paper(collected, "`command`", "Machine.")
+    assert f"| {ours} | 10 | 1 | 300 | 10 | 30 | 340 | 50 |" in text
+    # (a) splits its evaluate by phase; (b) cannot, tabular-q's group having no phases stored
+    assert (
+        "evaluate by phase: physician 10%, fqe 20%, paper protocol 10%, ground truth 50%, other 10%" in text
+    )
+    assert text.count("evaluate by phase") == 1
+    assert "(1 of these groups read 50 FQE fits from the cache: a fresh run takes longer)." in text
 
 
 def test_b_is_missed_before_every_group_has_run_once_the_groups_run_exceed_the_goal():

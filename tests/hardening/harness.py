@@ -82,13 +82,13 @@ def run_files(run: Path, copied_from: Path | None = None) -> dict[str, str]:
     by path relative to the run, with the run's own path and name written as DIR (two runs live in
     two folders), and those of `copied_from` (the run it was copied from, whose files name it) too,
     and timing columns (and an online seed's timing keys) left out; the manifest, which holds
-    times, is checked apart."""
+    times, is checked apart, and an evaluate's timing.json (wall times and cache counts only) is left out."""
     digests = {}
     for path in sorted(run.rglob("*")):
         relative = path.relative_to(run)
         if (
             not path.is_file()
-            or path.name == "manifest.json"
+            or path.name in ("manifest.json", "timing.json")
             or any(p.startswith(".") for p in relative.parts)
         ):
             continue

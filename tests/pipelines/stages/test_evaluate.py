@@ -424,10 +424,18 @@ def test_fqe_fits_are_cached_and_refits_widen_the_model_based_intervals(run_fold
     fits.clear()
     run_evaluate(config.model_copy(update={"fqe_refits": 0, "name": "no-refits"}), run_folder, quiet=True)
     assert fits == []
-    widened, narrow = (
-        json.loads((run_folder.eval / name / "report.json").read_text())["rows"][1]["estimators"]
+    reports = {
+        name: json.loads((run_folder.eval / name / "report.json").read_text())
         for name in ("refits", "no-refits")
-    )
+    }
+    # what each report paid for: three fits made, then one read from the cache
+    timing = {name: json.loads((run_folder.eval / name / "timing.json").read_text()) for name in reports}
+    assert timing["refits"]["fqe_fits"] == {"fitted": 3, "cached": 0}
+    assert timing["no-refits"]["fqe_fits"] == {"fitted": 0, "cached": 1}
+    phases = timing["refits"]["seconds"]
+    assert set(phases) == {"physician", "fqe", "paper_protocol", "ground_truth", "other", "total"}
+    assert phases["fqe"] > 0 and phases["total"] == pytest.approx(sum(phases.values()) - phases["total"])
+    widened, narrow = (reports[name]["rows"][1]["estimators"] for name in ("refits", "no-refits"))
     for name in ("wdr", "dr", "dm"):  # the model's error widens the interval around the same estimate
         assert widened[name]["value"] == narrow[name]["value"]
         assert widened[name]["interval"][0] < narrow[name]["interval"][0]

@@ -24,6 +24,7 @@ from pipelines.stages.evaluate import run_evaluate
 from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import ExecutionConfig, LocalExecutor, make_executor
 from pipelines.studies.experiment import (
+    EVALUATE_PHASES,
     Block,
     ExperimentConfig,
     GridPlan,
@@ -384,6 +385,13 @@ def test_a_killed_group_trains_and_evaluates_only_its_missing_seed(group_run, tm
         sum(sitting["evaluate_seconds"] for sitting in sittings)
     )
     assert (timing.loc[["preprocess", "physician"], "wall_seconds"] > 0).all()
+    # the first sitting fitted every FQE fit; the count of those read from the cache adds up
+    assert sittings[0]["fqe_fits_cached"] == 0
+    assert group["fqe_fits_cached"] == sum(sitting["fqe_fits_cached"] for sitting in sittings)
+    # evaluate's phases split its time (what is left, loading the policies, lies outside them)
+    phases = [group[f"evaluate_{phase}_seconds"] for phase in EVALUATE_PHASES]
+    assert min(phases) >= 0 and group["evaluate_fqe_seconds"] > 0
+    assert sum(phases) <= group["evaluate_seconds"]
 
 
 def _kill_first_cell(killed: list[int], stop: threading.Event) -> None:
