@@ -383,15 +383,20 @@ def _cached(value) -> str:
 
 
 def _evaluate_split(frame: pd.DataFrame) -> str:
-    """Evaluate's time by phase (its timing.json) over `frame`'s groups, where every one of them
-    stored it."""
+    """Evaluate's time by phase (its timing.json) over those of `frame`'s groups that stored it
+    (groups run before timing.json existed did not)."""
     columns = [f"evaluate_{phase}_seconds" for phase in EVALUATE_PHASES]
-    known = frame.reindex(columns=columns).apply(pd.to_numeric, errors="coerce")
-    if not len(frame) or known.isna().any(axis=None):
+    known = frame.reindex(columns=columns).apply(pd.to_numeric, errors="coerce").dropna()
+    if not len(known):
         return ""
     total = known.sum()
     whole = float(total.sum()) or 1.0
-    return "; evaluate by phase: " + ", ".join(
+    over = (
+        ""
+        if len(known) == len(frame)
+        else f", over the {len(known)} of these {len(frame)} groups that stored it"
+    )
+    return f"; evaluate by phase{over}: " + ", ".join(
         f"{phase.replace('_', ' ')} {100 * total[column] / whole:.0f}%"
         for phase, column in zip(EVALUATE_PHASES, columns)
     )

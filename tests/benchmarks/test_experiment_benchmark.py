@@ -91,11 +91,10 @@ def test_a_group_rerun_on_cached_fqe_fits_is_flagged_and_never_replaces_a_fresh_
         collected.loc[collected["name"] == ours, f"evaluate_{phase}_seconds"] = seconds
     text = benchmark.render_paper(collected, "`command`", "Machine.")
     assert f"| {ours} | 10 | 1 | 300 | 10 | 30 | 340 | 50 |" in text
-    # (a) splits its evaluate by phase; (b) cannot, tabular-q's group having no phases stored
-    assert (
-        "evaluate by phase: physician 10%, fqe 20%, paper protocol 10%, ground truth 50%, other 10%" in text
-    )
-    assert text.count("evaluate by phase") == 1
+    # (a) splits its evaluate by phase; (b) too, over the one of its groups that stored the phases
+    shares = "physician 10%, fqe 20%, paper protocol 10%, ground truth 50%, other 10%"
+    assert f"evaluate by phase: {shares}" in text
+    assert f"evaluate by phase, over the 1 of these 3 groups that stored it: {shares}" in text
     assert "(1 of these groups read 50 FQE fits from the cache: a fresh run takes longer)." in text
 
 
