@@ -48,11 +48,10 @@ from machine import load_note, shared_note, write_sections
 
 from pipelines.run.artifacts import RunFolder, write_text
 from pipelines.stages.config import TrainPolicyConfig
-from pipelines.stages.evaluate import run_evaluate
+from pipelines.stages.evaluate import EVALUATE_PHASES, run_evaluate
 from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import LocalExecutor, RayExecutor
 from pipelines.studies.experiment import (
-    EVALUATE_PHASES,
     ExperimentConfig,
     RewardSetting,
     grid_timing,

@@ -108,6 +108,8 @@ from sepsis_rl.policy.base import Policy, history_steps, logged_inputs
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.runtime import resolve_device, seed_everything
 
+# the phases timing.json splits evaluate's wall time into (`_timed`), "other" being the rest
+EVALUATE_PHASES = ("physician", "fqe", "paper_protocol", "ground_truth", "other")
 PHYSICIAN_MODEL = "physician model (KNN)"  # the KNN pi_b rolled out as a policy of its own
 SEED_SUFFIX = re.compile(r"(?P<group>.+)-s(?P<seed>\d+)")
 # the headline's advice for each rule of the verdict that a policy fails

@@ -59,7 +59,7 @@ from pipelines.stages.config import (
     RewardName,
     TrainPolicyConfig,
 )
-from pipelines.stages.evaluate import dose_ranges, paper_protocol, run_evaluate
+from pipelines.stages.evaluate import EVALUATE_PHASES, dose_ranges, paper_protocol, run_evaluate
 from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.presets import PresetName
@@ -810,9 +810,6 @@ def results_table(plan: GridPlan, root: Path) -> tuple[pd.DataFrame, pd.DataFram
     return results, pd.DataFrame(
         curves, columns=["cell", "algo", "reward", "seed", "step", "paper_wdr", "true_mortality"]
     )
-
-
-EVALUATE_PHASES = ("physician", "fqe", "paper_protocol", "ground_truth", "other")  # evaluate's timing.json
 
 
 def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:

@@ -20,11 +20,10 @@ from typer.testing import CliRunner
 from cli.main import app
 from pipelines.run.artifacts import RunFolder
 from pipelines.stages.config import EvaluateConfig, TrainPolicyConfig
-from pipelines.stages.evaluate import run_evaluate
+from pipelines.stages.evaluate import EVALUATE_PHASES, run_evaluate
 from pipelines.stages.train_policy import run_train_policy
 from pipelines.studies.executors import ExecutionConfig, LocalExecutor, make_executor
 from pipelines.studies.experiment import (
-    EVALUATE_PHASES,
     Block,
     ExperimentConfig,
     GridPlan,
