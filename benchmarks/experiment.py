@@ -260,9 +260,10 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
         [row.kind, row.name, _seconds(row.wall_seconds) if row.done else "not run"]
         for row in stages.itertuples()
     ]
+    copies = _copies(done)
     group_rows = [
         [
-            row.name,
+            f"{row.name} (copies {row.same_as}: the same reward)" if copies[row.Index] else row.name,
             int(row.seeds),
             _threads(row.threads),
             _seconds(row.train_seconds),
@@ -342,13 +343,15 @@ def render_paper(timing: pd.DataFrame, command: str, machine: str) -> str:
             )
         else:
             verdicts.append(_goal_line(what, wall, GOALS_MINUTES["b"], parts))
-    estimate, unmeasured = _remaining(groups, done)
+    estimate, unmeasured = _remaining(groups, done[~copies])
     measured_c = seconds(stages) + seconds(done)
     remaining_stages = len(stages) - int(stages["done"].astype(bool).sum())
     verdicts.append(
         f"- (c) the whole grid: {len(done)} of {len(groups)} groups and "
         f"{len(stages) - remaining_stages} of {len(stages)} shared stages run, {measured_c / 60:.1f} "
-        f"minutes measured one after another; the {len(groups) - len(done)} groups left would take about "
+        f"minutes measured one after another"
+        + (f" ({int(copies.sum())} of them copied from a twin setting's, no time)" if copies.any() else "")
+        + f"; the {len(groups) - len(done)} groups left would take about "
         f"{estimate / 60:.0f} more minutes at the measured groups' times of the same learner"
         + (f" ({unmeasured} of them of a learner not yet measured, not counted)" if unmeasured else "")
         + (f", and {remaining_stages} reward settings are still to fit" if remaining_stages else "")
@@ -364,10 +367,20 @@ def _goal_line(what: str, total: float, goal_minutes: float, parts: str) -> str:
     return f"- {what}: {total / 60:.1f} minutes (goal {goal_minutes}: {verdict}); {parts}."
 
 
-def _remaining(groups: pd.DataFrame, done: pd.DataFrame) -> tuple[float, int]:
+def _copies(done: pd.DataFrame) -> pd.Series:
+    """True for the groups that copied a twin setting's results (`grid_timing`'s `same_as`): they
+    took no time, and measure no learner's."""
+    same_as = done["same_as"] if "same_as" in done else pd.Series(None, index=done.index, dtype=object)
+    return same_as.notna()
+
+
+def _remaining(groups: pd.DataFrame, measured_groups: pd.DataFrame) -> tuple[float, int]:
     """Seconds the groups not run would take at the mean measured time of a group of the same
-    learner and number of seeds, and how many of them have no such measurement."""
-    measured = done.groupby(["algo", "seeds"])["wall_seconds"].mean()
+    learner and number of seeds (`measured_groups`: those run, copies left out), and how many of
+    them have no such measurement. A group that will copy a twin's is counted at full cost: that is
+    known only once its setting is fitted."""
+    measured = measured_groups.groupby(["algo", "seeds"])["wall_seconds"].mean()
+    done = groups[groups["done"].astype(bool) & groups["wall_seconds"].notna()]
     left = groups[~groups.index.isin(done.index)]
     known = [measured.get((row.algo, row.seeds)) for row in left.itertuples()]
     return float(sum(value for value in known if value is not None)), sum(value is None for value in known)

@@ -8,7 +8,10 @@ one (reward setting, algorithm, reward): `train-policy` of all its seeds at once
 for a gradient learner), then one `evaluate` of all its policies with WDR and the simulator's
 ground truth, a report row per seed, with the stages' own functions. The other learners (fqi-rf,
 tabular-q) have no stacked model: each of their seeds is a group of its own, so the pool runs them
-side by side. Cells that several blocks share (Figure 3's d3qn-ec/preference is Table 1's n = 0) run once.
+side by side. Cells that several blocks share (Figure 3's d3qn-ec/preference is Table 1's n = 0) run once,
+and so do cells whose settings give the same reward (`GridPlan.twins`: on the terminal +-15 the
+thresholds of Table 7 change no label): the later setting's cells copy the first's results, named
+in their `same_as`.
 
 The run folder (`--run DIR`):
 
@@ -36,6 +39,7 @@ missing; a failed cell is stored with its error and run again next time; the oth
 from __future__ import annotations
 
 import fnmatch
+import hashlib
 import json
 import shutil
 import time
@@ -44,6 +48,7 @@ from typing import Any, Literal
 
 import numpy as np
 import pandas as pd
+import pyarrow.parquet
 import pydantic
 import torch
 
@@ -531,6 +536,47 @@ class GridPlan:
             for members in groups.values()
         ]
 
+    def reward_digest(self, root: Path, setting: RewardSetting, reward: str) -> str | None:
+        """sha256 of the learned reward column a cell of this setting learns from, over the train,
+        val and test splits (all train-policy and evaluate read of the setting); None while the
+        setting is not fitted with its current key."""
+        if stored_if_current(_stage_path(root, setting.id), self.settings[setting.id].key) is None:
+            return None
+        run, column, digest = setting_folder(root, setting), reward_column(reward), hashlib.sha256()
+        for split in ("train", "val", "test"):
+            table = run.table_with_column(split, column)
+            if table is None:
+                return None
+            values = pyarrow.parquet.read_table(table, columns=[column]).column(0).to_numpy()
+            digest.update(np.ascontiguousarray(values, dtype=np.float64).tobytes())
+        return digest.hexdigest()
+
+    def twins(self, root: Path) -> dict[str, Cell]:
+        """Each cell whose reward column is, value for value, that of a cell of an earlier fitted
+        setting (the grid's order) with the same algorithm, reward and seed: that cell. Their
+        inputs are the same (the data, the reward, the seed, every config), and a run is
+        deterministic, so the grid copies the twin's result rather than train the same policy again
+        (on the terminal +-15 every (eta1, eta2) of Table 7 gives every stay the label of (0.3, 0.7):
+        the same reward model, the same reward)."""
+        first: dict[tuple[str, str], str] = {}  # (reward, digest) -> the first setting with it
+        twin_setting: dict[tuple[str, str], str] = {}  # (setting id, reward) -> that setting
+        learned = sorted({(cell.setting.id, cell.reward) for cell in self.cells if cell.setting})
+        order = {setting_id: index for index, setting_id in enumerate(self.settings)}
+        for setting_id, reward in sorted(learned, key=lambda pair: (order[pair[0]], pair[1])):
+            digest = self.reward_digest(root, self.settings[setting_id].setting, reward)
+            if digest is not None:
+                canonical = first.setdefault((reward, digest), setting_id)
+                if canonical != setting_id:
+                    twin_setting[(setting_id, reward)] = canonical
+        by_id = {cell.id: cell for cell in self.cells}
+        twins = {}
+        for cell in self.cells:
+            if cell.setting is not None and (cell.setting.id, cell.reward) in twin_setting:
+                twin = by_id.get(f"{twin_setting[(cell.setting.id, cell.reward)]}/{cell.name}")
+                if twin is not None and (twin.curve or not cell.curve):
+                    twins[cell.id] = twin
+        return twins
+
 
 def run_experiment(
     config: ExperimentConfig,
@@ -562,6 +608,8 @@ def run_experiment(
     ]
     preprocess_done = stored_if_current(_stage_path(run.root, "preprocess"), plan.preprocess_key) is not None
     if dry_run:
+        twins = plan.twins(run.root)  # among the settings fitted so far
+        to_copy = [cell for job in jobs for cell in job.cells if cell.id in twins]
         groups: dict[str, list[Cell]] = {}
         for cell in cells:
             groups.setdefault(cell.group_id, []).append(cell)
@@ -571,8 +619,9 @@ def run_experiment(
                 f"reward setting {job.setting.id}": "to run (" + ", ".join(job.methods) + ")"
                 for job in stale_settings
             },
-            **{group_id: _group_state(members, done) for group_id, members in groups.items()},
-            "cells": f"{len(cells)} ({len(done)} done, {todo} to run)",
+            **{group_id: _group_state(members, done, twins) for group_id, members in groups.items()},
+            "cells": f"{len(cells)} ({len(done)} done, {todo - len(to_copy)} to run"
+            + (f", {len(to_copy)} to copy from a twin)" if to_copy else ")"),
         }
     write_json(run.root / "experiment" / "grid.json", config.model_dump(mode="json"))
     if jobs and not preprocess_done:
@@ -595,7 +644,17 @@ def run_experiment(
     blocked = [job for job in jobs if job.setting is not None and job.setting.id in failed]
     for job in blocked:
         _store_failure(job, f"reward setting {job.setting.id} failed: {failed[job.setting.id]}")
-    runnable = [job for job in jobs if job not in blocked]
+    # a cell whose reward equals an earlier setting's is that setting's cell: run the twin (if it is
+    # not done) and copy its result
+    twins = plan.twins(run.root)
+    pending = [cell for job in jobs if job not in blocked for cell in job.cells]
+    copies = [cell for cell in pending if cell.id in twins]
+    to_run = {cell.id: cell for cell in pending if cell.id not in twins}
+    for cell in copies:
+        twin = twins[cell.id]
+        if not _finished(run.root, twin, plan.cell_key(twin)):
+            to_run.setdefault(twin.id, twin)
+    runnable = plan.group_jobs(list(to_run.values()))
     group_failures = 0
     with progress_bar("experiment groups", total=len(runnable), quiet=quiet) as progress:
         for index, (job, outcome) in enumerate(executor.map(run_group, runnable)):
@@ -604,23 +663,33 @@ def run_experiment(
                 group_failures += 1
             _write_tables(plan, run.root)  # after every group: an interrupted grid has its table too
             progress(index + 1, failed=group_failures)
+    for cell in copies:
+        _copy_twin(plan, run.root, cell, twins[cell.id])
     results = _write_tables(plan, run.root)
     errors = results[results["status"] == "failed"] if len(results) else results
+    copied = f", {len(copies)} copied from a twin with the same reward" if copies else ""
     return {
-        "cells": f"{len(cells)} ({len(done)} already finished and skipped, {todo} run)",
-        "groups": f"{len(jobs)} run",
+        "cells": f"{len(cells)} ({len(done)} already finished and skipped, {sum(len(job.cells) for job in runnable)} run{copied})",
+        "groups": f"{len(runnable)} run",
         "failed": len(errors),
         **{f"failed {row.cell}": row.error for row in errors.itertuples()},
         "results": str(run.root / "experiment" / "results.parquet"),
     }
 
 
-def _group_state(cells: list[Cell], done: set[str]) -> str:
-    """What `--dry-run` says of a group: which of its seeds are done and which are to run."""
+def _group_state(cells: list[Cell], done: set[str], twins: dict[str, Cell]) -> str:
+    """What `--dry-run` says of a group: which of its seeds are done and which are to run (or to be
+    copied from their twins)."""
     finished = ", ".join(str(cell.seed) for cell in cells if cell.id in done)
     missing = ", ".join(str(cell.seed) for cell in cells if cell.id not in done)
+    copied = [cell for cell in cells if cell.id not in done and cell.id in twins]
     if not missing:
         return f"done (seeds {finished})"
+    if copied:
+        twin = twins[copied[0].id].group_id
+        return f"the same reward as {twin}: seeds {missing} to copy from it" + (
+            f" (seeds {finished} done)" if finished else ""
+        )
     if not finished:
         return f"to run (seeds {missing})"
     return f"seeds {finished} done, {missing} to run"
@@ -665,6 +734,36 @@ def _mortality_curve(plan: GridPlan, root: Path) -> dict[str, Any] | None:
 def _finished(root: Path, cell: Cell, key: str) -> bool:
     stored = stored_if_current(_cell_path(root, cell), key)
     return stored is not None and stored["status"] == "ok"
+
+
+def _copy_twin(plan: GridPlan, root: Path, cell: Cell, twin: Cell) -> None:
+    """Store the twin's result as the cell's (`same_as` names it; no time spent), or the cell failed
+    where the twin has no result."""
+    key = plan.cell_key(cell)
+    stored = stored_if_current(_cell_path(root, twin), plan.cell_key(twin))
+    if stored is None or stored["status"] != "ok":
+        reason = (stored or {}).get("error", "not run")
+        error = f"its twin {twin.id} (the same reward) has no result: {reason}"
+        write_json(_cell_path(root, cell), {"key": key, "status": "failed", "error": error})
+        return
+    result = {
+        **stored["result"],
+        "wall_seconds": 0.0,
+        "curve": stored["result"]["curve"] if cell.curve else [],
+    }
+    timing = {
+        "threads": stored.get("timing", {}).get("threads"),
+        "same_as": twin.group_id,
+        "train_seconds": 0.0,
+        "evaluate_seconds": 0.0,
+        "evaluate_phases": dict.fromkeys(EVALUATE_PHASES, 0.0),
+        "fqe_fits_cached": 0,
+        "curve_seconds": 0.0,
+    }
+    write_json(
+        _cell_path(root, cell),
+        {"key": key, "status": "ok", "same_as": twin.id, "result": result, "timing": timing},
+    )
 
 
 def _store_failure(job: GroupJob, error: str) -> None:
@@ -785,6 +884,7 @@ def results_table(plan: GridPlan, root: Path) -> tuple[pd.DataFrame, pd.DataFram
                 "preset": plan.config.preset,
                 "status": stored["status"],
                 "error": stored.get("error"),
+                "same_as": stored.get("same_as"),
                 **{column: result.get(column, np.nan) for column in RESULT_COLUMNS},
                 # every true mortality of the row is of this many simulated patients, the same ones
                 "ground_truth_patients": plan.evaluate.ground_truth_patients,
@@ -820,7 +920,8 @@ def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
     seconds; a group run before its timings were stored has none either. `fqe_fits_cached` counts
     the FQE fits a group's evaluate read from the cache instead of fitting (its time is then not a
     fresh run's; none where unknown); `evaluate_<phase>_seconds` split the evaluate's time by the
-    phases of its timing.json (EVALUATE_PHASES)."""
+    phases of its timing.json (EVALUATE_PHASES); `same_as` names the group whose results a copied
+    group took (`GridPlan.twins`: it took no time)."""
     plan = GridPlan(config, root, 1)
     rows: list[dict[str, Any]] = []
     shared = [("stage", "preprocess", plan.preprocess_key), ("stage", "physician", plan.physician_key)]
@@ -853,6 +954,7 @@ def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
             for phase in EVALUATE_PHASES
         }
         curves = sum(timing.get("curve_seconds", 0.0) for timing in timings) if timings else None
+        twins = {timing["same_as"] for timing in timings if "same_as" in timing}
         rows.append(
             {
                 "kind": "group",
@@ -868,6 +970,8 @@ def grid_timing(config: ExperimentConfig, root: Path) -> pd.DataFrame:
                 "curve_seconds": curves,
                 "wall_seconds": train + evaluate + curves if timings else None,
                 "fqe_fits_cached": sum(cached) if timings and None not in cached else None,
+                # copied from its twin's cells (the same reward): it took no time of its own
+                "same_as": ", ".join(sorted(twins)) or None,
                 **phase_seconds,
             }
         )

@@ -433,16 +433,22 @@ def _differences(ours: dict[str, Any], paper: dict[str, Any], prefix: str = "") 
 def _cost(report: ReportData, paper: ExperimentConfig, wanted: dict) -> str:
     """The measured cost of this run from the rows' recorded seconds, and paper.toml's whole grid at
     this scale on one worker: each cell at the mean of its algorithm, each reward setting at the
-    mean of those timed."""
+    mean of those timed. A cell copied from its twin (`same_as`: the same reward) took no time and
+    times no algorithm."""
     ok = report.ok
     settings = ok.drop_duplicates("setting")["setting_wall_seconds"] if "setting_wall_seconds" in ok else []
     settings = pd.Series(settings, dtype=float).dropna()
     per_setting = float(settings.mean()) if len(settings) else float("nan")
-    per_algo = ok.groupby("algo")["wall_seconds"].mean()
+    copied = ok["same_as"].notna() if "same_as" in ok else pd.Series(False, index=ok.index)
+    ran = ok[~copied]
+    per_algo = ran.groupby("algo")["wall_seconds"].mean()
     cells_hours = sum(per_algo.get(cell.algo, per_algo.mean()) for cell in wanted.values()) / 3600
     settings_hours = len(GridPlan(paper, Path("."), 1).settings) * per_setting / 3600
+    copies = (
+        f" ({int(copied.sum())} more copied from a twin setting with the same reward)" if copied.any() else ""
+    )
     return (
-        f"\n**Cost.** {len(ok)} cells took {ok['wall_seconds'].sum() / 3600:.2f} worker-hours (per cell: "
+        f"\n**Cost.** {len(ran)} cells took {ran['wall_seconds'].sum() / 3600:.2f} worker-hours{copies} (per cell: "
         + ", ".join(f"{algo} {seconds:.0f} s" for algo, seconds in per_algo.items())
         + f"), reward settings {_duration(per_setting)} each ({len(settings)} timed). paper.toml's whole "
         f"grid at this scale: about {cells_hours + settings_hours:.1f} worker-hours; at Table 5's scale, the "

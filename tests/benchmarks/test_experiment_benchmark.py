@@ -156,3 +156,23 @@ def test_the_executors_section_compares_each_executor_with_the_local_pool():
     assert "| local | 4.00 | below the start's noise |" in text and "| ray | 3.00 | 0.5 |" in text
     assert "cells `d3qn*-hand-s*` (learners on the hand reward, 3 seeds), the shared stages made once" in text
     assert "before, 2 workers" in text
+
+
+def test_a_copied_group_costs_nothing_and_measures_no_learner():
+    copy = {
+        **group(
+            "terminal-n0-eta0.2-0.8/d3qn-ec-preference", "d3qn-ec", "preference", 10, True, 0.0, 0.0, 0.0
+        ),
+        "blocks": "table7",
+        "same_as": f"{SETTING}/d3qn-ec-preference",
+    }
+    text = benchmark.render_paper(pd.concat([TIMING, pd.DataFrame([copy])], ignore_index=True), "`c`", "M.")
+    assert (
+        f"| terminal-n0-eta0.2-0.8/d3qn-ec-preference (copies {SETTING}/d3qn-ec-preference: the same reward) "
+        "| 10 | 1 | 0 | 0 | 0 | 0 |"
+    ) in text
+    # (c): 3 of 6 groups, the copy's 0 s among them; the d3qn-ec group left is still estimated at
+    # the measured one's 480 s, not at the mean with the copy's 0 s
+    assert "3 of 6 groups and 3 of 4 shared stages run, 14.2 minutes measured one after another" in text
+    assert "(1 of them copied from a twin setting's, no time)" in text
+    assert "the 3 groups left would take about 9 more minutes" in text

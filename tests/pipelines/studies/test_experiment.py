@@ -148,6 +148,48 @@ def test_a_group_with_finished_seeds_runs_only_its_missing_ones(tmp_path):
     assert summary["cells"] == "3 (2 done, 1 to run)"
 
 
+def _fitted_setting(plan: GridPlan, setting_id: str, rewards: dict[str, list[float]]) -> None:
+    """A reward setting as fit_setting leaves it: its stage stored with its key, and its relabelled
+    splits holding these values of each learned reward column."""
+    root = plan.root
+    stage = root / "experiment" / "stages" / f"{setting_id}.json"
+    stage.parent.mkdir(parents=True, exist_ok=True)
+    stage.write_text(json.dumps({"key": plan.settings[setting_id].key}))
+    relabelled = root / "settings" / setting_id / "data" / "relabelled"
+    relabelled.mkdir(parents=True, exist_ok=True)
+    for split in ("train", "val", "test"):
+        frame = pd.DataFrame({f"reward_{name}": values for name, values in rewards.items()})
+        frame.to_parquet(relabelled / f"{split}.parquet")
+
+
+def test_a_cell_whose_setting_gives_the_same_reward_has_the_earlier_setting_s_cell_as_twin(tmp_path):
+    etas = [(0.3, 0.7), (0.2, 0.8), (0.1, 0.9), (0.4, 0.6)]
+    config = _config(blocks=[Block(name="table7", algos=["d3qn-ec"], rewards=["preference"], etas=etas)])
+    plan = GridPlan(config, tmp_path, 1)
+    _fitted_setting(plan, "terminal-n0-eta0.3-0.7", {"preference": [1.0, -2.0, 0.5]})
+    _fitted_setting(plan, "terminal-n0-eta0.2-0.8", {"preference": [1.0, -2.0, 0.5]})  # the same values
+    _fitted_setting(plan, "terminal-n0-eta0.1-0.9", {"preference": [1.0, -2.0, 0.5000001]})  # one differs
+    # (0.4, 0.6): not fitted, so not compared, whatever its files hold
+    _fitted_setting(plan, "terminal-n0-eta0.4-0.6", {"preference": [1.0, -2.0, 0.5]})
+    (tmp_path / "experiment" / "stages" / "terminal-n0-eta0.4-0.6.json").unlink()
+    twins = plan.twins(tmp_path)
+    assert {cell: twin.id for cell, twin in twins.items()} == {
+        "terminal-n0-eta0.2-0.8/d3qn-ec-preference-s0": "terminal-n0-eta0.3-0.7/d3qn-ec-preference-s0",
+        "terminal-n0-eta0.2-0.8/d3qn-ec-preference-s1": "terminal-n0-eta0.3-0.7/d3qn-ec-preference-s1",
+    }
+    # a setting refitted with another key is stale: no longer compared
+    stage = tmp_path / "experiment" / "stages" / "terminal-n0-eta0.2-0.8.json"
+    stage.write_text(json.dumps({"key": "older"}))
+    assert plan.twins(tmp_path) == {}
+    # a dry run names the copies and counts them apart
+    _fitted_setting(plan, "terminal-n0-eta0.2-0.8", {"preference": [1.0, -2.0, 0.5]})
+    summary = run_experiment(config, RunFolder(tmp_path), LocalExecutor(), dry_run=True)
+    assert summary["terminal-n0-eta0.2-0.8/d3qn-ec-preference"] == (
+        "the same reward as terminal-n0-eta0.3-0.7/d3qn-ec-preference: seeds 0, 1 to copy from it"
+    )
+    assert summary["cells"] == "8 (0 done, 6 to run, 2 to copy from a twin)"
+
+
 def test_without_ray_the_ray_executor_says_how_to_install_it(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "ray", None)  # import ray then fails
     with pytest.raises(UserInputError, match=r'pip install -e "\.\[ray\]"'):
@@ -278,6 +320,38 @@ def test_a_tiny_grid_runs_resumes_after_a_lost_cell_and_reports(tmp_path):
     assert sum(curve["patients"]) == cohort["test_stays"]
     test = pd.read_parquet(run.split("test")).groupby(STAY_COLUMN)[DIED_COLUMN].first()
     assert sum(curve["deaths"]) == int(test.sum())
+
+
+@pytest.mark.slow
+@pytest.mark.long  # two reward fits and a group end to end: about 30 s, apart from `make test`
+def test_a_setting_with_the_same_reward_copies_its_twin_s_results_without_training(tmp_path):
+    # on the terminal +-15 every stay is good or bad at (0.3, 0.7) and at (0.2, 0.8) alike
+    block = Block(name="table7", algos=["d3qn-ec"], rewards=["preference"], etas=[(0.2, 0.8), (0.3, 0.7)])
+    config = _config(**{**TINY, "blocks": [block]})
+    run = RunFolder(tmp_path / "run")
+    summary = run_experiment(config, run, LocalExecutor(workers=1), quiet=True)
+    assert summary["failed"] == 0, summary
+    # the first setting met is (0.2, 0.8): its cell runs and (0.3, 0.7)'s copies it
+    assert (
+        summary["cells"]
+        == "2 (0 already finished and skipped, 1 run, 1 copied from a twin with the same reward)"
+    )
+    assert summary["groups"] == "1 run"
+    assert not (run.root / "settings" / "terminal-n0-eta0.3-0.7" / "policies").exists()
+    results = pd.read_parquet(run.root / "experiment" / "results.parquet").set_index("setting")
+    copy, twin = results.loc["terminal-n0-eta0.3-0.7"], results.loc["terminal-n0-eta0.2-0.8"]
+    assert copy["same_as"] == "terminal-n0-eta0.2-0.8/d3qn-ec-preference-s0" and pd.isna(twin["same_as"])
+    for column in ("wdr", "true_mortality", "greedy_true_mortality", "paper_wdr", "ess"):
+        assert copy[column] == twin[column]
+    assert twin["labels_changed"] == 0 and copy["wall_seconds"] == 0
+    timing = grid_timing(config, run.root).set_index("name")
+    assert timing.loc["terminal-n0-eta0.3-0.7/d3qn-ec-preference-s0", "same_as"] == (
+        "terminal-n0-eta0.2-0.8/d3qn-ec-preference"
+    )
+    assert timing.loc["terminal-n0-eta0.3-0.7/d3qn-ec-preference-s0", "wall_seconds"] == 0
+    assert timing.loc["terminal-n0-eta0.2-0.8/d3qn-ec-preference-s0", "wall_seconds"] > 0
+    again = run_experiment(config, run, LocalExecutor(workers=1), quiet=True)
+    assert again["cells"] == "2 (2 already finished and skipped, 0 run)"
 
 
 GROUP = {
