@@ -37,6 +37,8 @@ states, actions, outcome weights) and the threshold are saved in weights.pt with
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from typing import Any, Callable
 
 import numpy as np
@@ -53,6 +55,15 @@ from sepsis_rl.policy.support import restrict
 KERNEL_NEIGHBORS = 300  # the paper's KNN physician's k (appendix D.3)
 QUERY_BLOCK = 5000  # states per neighbour query (bounds memory), as the KNN physician's
 OUTCOME_FLOOR = 1e-3  # eps: the worst outcome still counts a little, so K ranks by counts where all died
+SCORE_CACHE_SIZE = 4  # query sets whose K(s, .) are kept (evaluate asks each several times)
+
+
+def _digest(*arrays: np.ndarray) -> str:
+    digest = hashlib.blake2b(digest_size=16)
+    for array in arrays:
+        digest.update(str((array.dtype, array.shape)).encode())
+        digest.update(np.ascontiguousarray(array).tobytes())
+    return digest.hexdigest()
 
 
 class MoEConfig(D3QNConfig):
@@ -95,7 +106,14 @@ def gate_threshold(val_distances: np.ndarray, kernel_share: float) -> float:
 
 class KernelExpert:
     """K(s, a) of the k nearest training states, by the KNN physician's neighbour search
-    (sepsis_rl/neighbours.py), counted as its action counts are but weighted by outcome."""
+    (sepsis_rl/neighbours.py), counted as its action counts are but weighted by outcome.
+
+    The kernel does not depend on the seed, and evaluate asks every seed's policy (each loaded with
+    a kernel of its own) for the same states several times (FQE's targets, the greedy actions,
+    the allowed ones): `scores` keeps the last SCORE_CACHE_SIZE answers in one cache shared by
+    every kernel with the same training data, read-only, so each search is made once."""
+
+    _cache: OrderedDict[tuple[str, str, int, int], tuple[np.ndarray, np.ndarray]] = OrderedDict()
 
     def __init__(self, n_neighbors: int, device: str | torch.device = "cpu"):
         self.n_neighbors = n_neighbors
@@ -106,11 +124,26 @@ class KernelExpert:
         self.actions_ = np.asarray(actions, dtype=np.int64)
         self.weights_ = np.asarray(weights, dtype=np.float32)
         self.search_ = NeighbourSearch(self.states_, self.device)
+        self.digest_ = _digest(self.states_, self.actions_, self.weights_)
         return self
 
     def scores(self, states: np.ndarray, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
-        """K(s, .) as [N, n_actions] float64 and the distance to the k-th neighbour, [N]."""
+        """K(s, .) as [N, n_actions] float64 and the distance to the k-th neighbour, [N] (read-only
+        arrays: they may be another caller's too)."""
         states = np.asarray(states, dtype=np.float32)
+        key = (self.digest_, _digest(states), self.n_neighbors, n_actions)
+        if key in self._cache:
+            self._cache.move_to_end(key)
+            return self._cache[key]
+        answer = self._search(states, n_actions)
+        for array in answer:
+            array.setflags(write=False)
+        self._cache[key] = answer
+        while len(self._cache) > SCORE_CACHE_SIZE:
+            self._cache.popitem(last=False)
+        return answer
+
+    def _search(self, states: np.ndarray, n_actions: int) -> tuple[np.ndarray, np.ndarray]:
         scores, distances = [np.zeros((0, n_actions))], [np.zeros(0)]
         for start in range(0, len(states), QUERY_BLOCK):
             block = states[start : start + QUERY_BLOCK]

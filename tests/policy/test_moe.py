@@ -7,6 +7,7 @@ import pytest
 from sepsis_rl.data.table import validate_trajectories
 from sepsis_rl.data.views import transitions_from_table
 from sepsis_rl.errors import ParameterError
+from sepsis_rl.neighbours import NeighbourSearch
 from sepsis_rl.policy.moe import KernelExpert, MoE, MoEConfig, gate_threshold, outcome_weights
 from sepsis_rl.policy.registry import load_policy
 from sepsis_rl.policy.support import restrict
@@ -25,6 +26,33 @@ def test_the_kernel_expert_weighs_each_neighbours_action_by_its_outcome():
     assert np.allclose(scores[0], expected)
     assert distances[0] == pytest.approx(0.15, abs=1e-6)  # to the third nearest, 0.2
     assert np.argmax(scores[0]) == 7  # the most-taken action lost to the one whose patient did well
+
+
+def test_kernels_of_the_same_data_search_each_query_once_and_share_read_only_answers(monkeypatch):
+    rng = np.random.default_rng(0)
+    states, actions = rng.normal(size=(50, 3)).astype(np.float32), rng.integers(0, 5, 50)
+    weights = rng.uniform(size=50)
+    searches = []
+    nearest = NeighbourSearch.nearest
+    monkeypatch.setattr(
+        NeighbourSearch, "nearest", lambda self, q, k: searches.append(len(q)) or nearest(self, q, k)
+    )
+    queries = rng.normal(size=(7, 3)).astype(np.float32)
+    first = KernelExpert(4).fit(states, actions, weights)  # as two seeds' policies load their kernels
+    second = KernelExpert(4).fit(states.copy(), actions.copy(), weights.copy())
+    scores, distances = first.scores(queries, 5)
+    again, _ = second.scores(queries.copy(), 5)
+    assert searches == [7] and np.array_equal(again, scores)
+    with pytest.raises(ValueError, match="read-only"):
+        again[0, 0] = 1.0
+    # other queries, another k, other training data: each its own search, the same answer as alone
+    first.scores(queries[:3], 5)
+    KernelExpert(5).fit(states, actions, weights).scores(queries, 5)
+    other = KernelExpert(4).fit(states, actions, weights[::-1].copy())
+    other_scores, _ = other.scores(queries, 5)
+    assert searches == [7, 3, 7, 7]
+    assert np.allclose(other_scores, other._search(queries, 5)[0])
+    assert not np.allclose(other_scores, scores)
 
 
 def test_outcome_weights_rescale_the_returns_and_gate_threshold_reaches_both_ends():
