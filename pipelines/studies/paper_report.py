@@ -183,7 +183,7 @@ class ReportData:
             self.ok["preset"] = "product"
         if not self.curves.empty and "preset" not in self.curves:
             self.curves["preset"] = "product"
-        # Tables 1, 6, 7 and Figures 4, 7 are of one preset: the product's where it ran
+        # Figures 4 and 7 are of one preset: the product's where it ran (the tables show each)
         presets = set(self.ok["preset"])
         self.main_preset = "product" if "product" in presets else sorted(presets)[0]
         self.main = self.ok[self.ok["preset"] == self.main_preset]
@@ -718,179 +718,237 @@ def _figure3_claims(rows: dict[tuple[str, str], pd.DataFrame], preset: str, repo
 
 
 # ---- Tables 1, 6, 7 -----------------------------------------------------------------------------
-def _table1(report: ReportData) -> str:
-    ok, truth, patients = report.main, report.truth, report.patients
-    cells = ok[
-        ok["blocks"].str.contains("table1")
-        & (ok["eta1"] == DEFAULT_ETAS[0])
-        & (ok["eta2"] == DEFAULT_ETAS[1])
+EPISODIC_ORDER = {"terminal": 0, "hand-sum": 1}  # the paper's R_ep first
+
+
+def _presets(report: ReportData) -> list[tuple[str, pd.DataFrame]]:
+    """Each preset that ran with its rows, in Figure 3's order: the tables show them side by side
+    (a row per setting and preset) and judge each preset's claims on its own pairs."""
+    return [
+        (preset, report.ok[report.ok["preset"] == preset]) for preset in sorted(report.ok["preset"].unique())
     ]
+
+
+def _sorted_rows(rows: list[tuple[tuple, list[str]]]) -> list[list[str]]:
+    """A table's rows by their keys: each setting's presets next to each other."""
+    return [row for _, row in sorted(rows, key=lambda keyed: keyed[0])]
+
+
+def _preset_claims(intro: str, claims: dict[str, list[str]]) -> list[str]:
+    """The claims under `intro`, each preset's under its name."""
+    lines = []
+    for preset, found in claims.items():
+        if found:
+            lines += ["", f"Preset {preset}:", "", *found]
+    return ["", intro, *lines] if lines else []
+
+
+def _table1(report: ReportData) -> str:
+    truth, patients = report.truth, report.patients
     lines = [
         "## Table 1: noise n on the training stays' episodic return (d3qn-ec, preference reward)\n",
         "On both returns: the terminal +-15 (the paper's) and the accumulated one (the clipped sum of eq. 15's "
         "rewards), where noise can move a stay across a threshold. `labels changed`: the training stays whose "
         "label differs from n = 0's; the reward model's val log-loss beside it (the majority label's in brackets).\n",
     ]
-    table, claims = [], []
-    for episodic, by_return in cells.groupby("episodic", sort=False):
-        default = by_return[by_return["noise"] == 0]
-        for noise, group in by_return.groupby("noise"):
-            # the paper's R_ep is the terminal +-15
-            paper = (
-                PAPER_TABLE1.get(int(noise)) if episodic == "terminal" and float(noise).is_integer() else None
-            )
-            table.append(
-                [
-                    episodic,
-                    f"{noise:g}",
-                    _labels_cell(group),
-                    _reward_log_loss(group),
-                    *_summary_cells(group, truth),
+    rows, claims = [], {}
+    for preset, ok in _presets(report):
+        cells = ok[
+            ok["blocks"].str.contains("table1")
+            & (ok["eta1"] == DEFAULT_ETAS[0])
+            & (ok["eta2"] == DEFAULT_ETAS[1])
+        ]
+        found = claims.setdefault(preset, [])
+        for episodic, by_return in cells.groupby("episodic", sort=False):
+            default = by_return[by_return["noise"] == 0]
+            for noise, group in by_return.groupby("noise"):
+                # the paper's R_ep is the terminal +-15
+                paper = (
+                    PAPER_TABLE1.get(int(noise))
+                    if episodic == "terminal" and float(noise).is_integer()
+                    else None
+                )
+                rows.append(
+                    (
+                        (EPISODIC_ORDER.get(episodic, 2), episodic, noise, preset),
+                        [
+                            preset,
+                            episodic,
+                            f"{noise:g}",
+                            _labels_cell(group),
+                            _reward_log_loss(group),
+                            *_summary_cells(group, truth),
+                            f"{paper[0]:.2f} +- {paper[1]:.2f}" if paper else "",
+                        ],
+                    )
+                )
+                if noise == 0 or default.empty:
+                    continue
+                same = group["labels_changed"].iloc[0] == 0
+                label = f"{episodic}, n = {noise:g} against n = 0"
+                if same:
+                    label += (
+                        " (the same labels, so the same reward model; only eq. 11's R_ep factor is noised)"
+                    )
+                found += [
+                    _claim(f"{label}: WDR falls with the noise", *_paired(group, default, "wdr"), -1),
+                    _claim(
+                        f"{label}: true mortality rises with the noise",
+                        *_paired(group, default, truth),
+                        +1,
+                        patients,
+                    ),
                 ]
-                + [f"{paper[0]:.2f} +- {paper[1]:.2f}" if paper else ""]
-            )
-            if noise == 0 or default.empty:
-                continue
-            same = group["labels_changed"].iloc[0] == 0
-            label = f"{episodic}, n = {noise:g} against n = 0"
-            if same:
-                label += " (the same labels, so the same reward model; only eq. 11's R_ep factor is noised)"
-            claims += [
-                _claim(f"{label}: WDR falls with the noise", *_paired(group, default, "wdr"), -1),
-                _claim(
-                    f"{label}: true mortality rises with the noise",
-                    *_paired(group, default, truth),
-                    +1,
-                    patients,
-                ),
-            ]
     lines.append(
         markdown_table(
-            ["R_ep", "n", "labels changed", "reward val log-loss", *SUMMARY_COLUMNS, "paper WDR"],
-            table,
-            align="ll" + "r" * 9,
+            ["preset", "R_ep", "n", "labels changed", "reward val log-loss", *SUMMARY_COLUMNS, "paper WDR"],
+            _sorted_rows(rows),
+            align="lll" + "r" * 9,
         )
-        if table
+        if rows
         else NOT_RUN
     )
-    if claims:
-        lines += ["", "The paper: WDR falls as n grows (each n against n = 0, paired seeds):\n", *claims]
+    lines += _preset_claims("The paper: WDR falls as n grows (each n against n = 0, paired seeds):", claims)
     return "\n".join(lines) + "\n"
 
 
 def _table6(report: ReportData) -> str:
-    ok, truth, patients = report.main, report.truth, report.patients
-    cells = ok[ok["blocks"].str.contains("table6") & (ok["noise"] == 0)]
+    truth, patients = report.truth, report.patients
     lines = [
         "## Table 6: RRD on the one-step and the accumulated episodic return (d3qn-ec)\n",
         "The paper's Table 6 is PointMaze's (reward per episode); here the sepsis analogue: R_ep is the "
         "terminal +-15 (one-step) or the clipped sum of eq. 15's rewards (accumulated). Only the direction compares.\n",
     ]
-    groups, table = {}, []
-    for (reward, episodic), group in cells.groupby(["reward", "episodic"], sort=False):
-        groups[(reward, episodic)] = group
-        table.append(
-            [reward, episodic, *_summary_cells(group, truth), PAPER_TABLE6.get((reward, episodic), "")]
-        )
+    rows, claims, ties = [], {}, []
+    for preset, ok in _presets(report):
+        cells = ok[ok["blocks"].str.contains("table6") & (ok["noise"] == 0)]
+        groups = {}
+        for (reward, episodic), group in cells.groupby(["reward", "episodic"], sort=False):
+            groups[(reward, episodic)] = group
+            rows.append(
+                (
+                    (reward, EPISODIC_ORDER.get(episodic, 2), episodic, preset),
+                    [
+                        preset,
+                        reward,
+                        episodic,
+                        *_summary_cells(group, truth),
+                        PAPER_TABLE6.get((reward, episodic), ""),
+                    ],
+                )
+            )
+        for episodic in ("terminal", "hand-sum"):
+            pair = [groups.get((reward, episodic)) for reward in ("rrd-unbiased", "rrd-biased")]
+            if any(group is None for group in pair):
+                continue
+            a, b = _paired(*pair, truth)
+            if len(a) and paired_difference(a, b).ties:
+                ties.append(
+                    f"\nOn the {episodic} return rrd-biased and rrd-unbiased **tie** ({preset} preset): "
+                    "equal on every seed."
+                )
+        claims[preset] = [
+            _claim(
+                f"{reward}: the accumulated return gives a lower true mortality than the one-step one (the paper: "
+                "it is better; accumulated - one-step)",
+                *_paired(groups[(reward, "hand-sum")], groups[(reward, "terminal")], truth),
+                -1,
+                patients,
+            )
+            for reward in ("rrd-unbiased", "rrd-biased")
+            if (reward, "terminal") in groups and (reward, "hand-sum") in groups
+        ]
     lines.append(
-        markdown_table(["reward", "R_ep", *SUMMARY_COLUMNS, "paper (PointMaze)"], table, align="ll" + "r" * 6)
-        if table
+        markdown_table(
+            ["preset", "reward", "R_ep", *SUMMARY_COLUMNS, "paper (PointMaze)"],
+            _sorted_rows(rows),
+            align="lll" + "r" * 7,
+        )
+        if rows
         else NOT_RUN
     )
-    for episodic in ("terminal", "hand-sum"):
-        pair = [groups.get((reward, episodic)) for reward in ("rrd-unbiased", "rrd-biased")]
-        if any(group is None for group in pair):
-            continue
-        a, b = _paired(*pair, truth)
-        if len(a) and paired_difference(a, b).ties:
-            lines.append(
-                f"\nOn the {episodic} return rrd-biased and rrd-unbiased **tie**: equal on every seed."
-            )
-            if report.config.fit_reward.n_samples >= MAX_STEPS:
-                lines.append(
-                    f"RRD samples K = min({report.config.fit_reward.n_samples}, T) steps of each stay, and no stay "
-                    f"is longer than {MAX_STEPS} steps, so K = T, the unbiased loss's variance correction "
-                    "s^2 (1 - K/T) / K is 0 and the two losses are one (`[fit_reward] n_samples` below 18 would "
-                    "separate them). The paper's two PointMaze rows differ because its episodes are longer than K."
-                )
-    claims = [
-        _claim(
-            f"{reward}: the accumulated return gives a lower true mortality than the one-step one (the paper: "
-            "it is better; accumulated - one-step)",
-            *_paired(groups[(reward, "hand-sum")], groups[(reward, "terminal")], truth),
-            -1,
-            patients,
+    lines += ties
+    if ties and report.config.fit_reward.n_samples >= MAX_STEPS:
+        lines.append(
+            f"RRD samples K = min({report.config.fit_reward.n_samples}, T) steps of each stay, and no stay "
+            f"is longer than {MAX_STEPS} steps, so K = T, the unbiased loss's variance correction "
+            "s^2 (1 - K/T) / K is 0 and the two losses are one (`[fit_reward] n_samples` below 18 would "
+            "separate them). The paper's two PointMaze rows differ because its episodes are longer than K."
         )
-        for reward in ("rrd-unbiased", "rrd-biased")
-        if (reward, "terminal") in groups and (reward, "hand-sum") in groups
-    ]
-    if claims:
-        lines += ["", *claims]
+    lines += _preset_claims("The paper: the accumulated return is better (paired seeds):", claims)
     return "\n".join(lines) + "\n"
 
 
 def _table7(report: ReportData) -> str:
-    ok, truth, patients = report.main, report.truth, report.patients
-    cells = ok[ok["blocks"].str.contains("table7") & (ok["noise"] == 0)]
+    truth, patients = report.truth, report.patients
     lines = [
         "## Table 7: the label thresholds (eta1, eta2) (d3qn-ec, preference reward)\n",
         "On both returns, as Table 1. `labels changed`: the training stays whose label differs from "
         "(0.3, 0.7)'s; a setting that changes none is the default's reward model and policy, not a "
-        "setting of its own.\n",
+        "setting of its own (the grid copies its cells from (0.3, 0.7)'s where the reward is the same, "
+        "docs/experiments.md).\n",
     ]
-    table, claims = [], []
-    for episodic, by_return in cells.groupby("episodic", sort=False):
-        default = by_return[(by_return["eta1"] == DEFAULT_ETAS[0]) & (by_return["eta2"] == DEFAULT_ETAS[1])]
-        identical = []
-        for (eta1, eta2), group in by_return.groupby(["eta1", "eta2"]):
-            paper = PAPER_TABLE7.get((round(eta1, 2), round(eta2, 2))) if episodic == "terminal" else None
-            paper_cell = f"{paper[0]:.2f} +- {paper[1]:.2f}" if paper else ""
-            is_default = (eta1, eta2) == DEFAULT_ETAS
-            if not is_default and group["labels_changed"].iloc[0] == 0:
-                identical.append(f"({eta1:g}, {eta2:g})")
-                table.append(
-                    [episodic, f"({eta1:g}, {eta2:g})", _labels_cell(group), "identical to (0.3, 0.7)"]
-                    + [""] * 6
-                    + [paper_cell]
-                )
-                continue
-            table.append(
-                [episodic, f"({eta1:g}, {eta2:g})", _labels_cell(group), _reward_log_loss(group)]
-                + [*_summary_cells(group, truth), paper_cell]
-            )
-            if is_default or default.empty:
-                continue
-            label = f"{episodic}: (0.3, 0.7) against ({eta1:g}, {eta2:g})"
-            claims += [
-                _claim(f"{label}, WDR higher at (0.3, 0.7)", *_paired(default, group, "wdr"), +1),
-                _claim(
-                    f"{label}, true mortality lower at (0.3, 0.7)",
-                    *_paired(default, group, truth),
-                    -1,
-                    patients,
-                ),
+    rows, claims = [], {}
+    for preset, ok in _presets(report):
+        cells = ok[ok["blocks"].str.contains("table7") & (ok["noise"] == 0)]
+        found = claims.setdefault(preset, [])
+        for episodic, by_return in cells.groupby("episodic", sort=False):
+            default = by_return[
+                (by_return["eta1"] == DEFAULT_ETAS[0]) & (by_return["eta2"] == DEFAULT_ETAS[1])
             ]
-        if identical:
-            claims.append(
-                f"- {episodic}: {', '.join(identical)} change no stay's label: the same reward model and policy "
-                "as (0.3, 0.7), so not ranked. (On the terminal +-15, R_ep takes two values, which normalise to "
-                "0 and 1: every threshold in (0, 1) labels each death bad and each survivor good.)"
-            )
+            identical = []
+            for (eta1, eta2), group in by_return.groupby(["eta1", "eta2"]):
+                paper = PAPER_TABLE7.get((round(eta1, 2), round(eta2, 2))) if episodic == "terminal" else None
+                paper_cell = f"{paper[0]:.2f} +- {paper[1]:.2f}" if paper else ""
+                is_default = (eta1, eta2) == DEFAULT_ETAS
+                key = (EPISODIC_ORDER.get(episodic, 2), episodic, eta1, eta2, preset)
+                setting = [preset, episodic, f"({eta1:g}, {eta2:g})", _labels_cell(group)]
+                if not is_default and group["labels_changed"].iloc[0] == 0:
+                    identical.append(f"({eta1:g}, {eta2:g})")
+                    rows.append((key, [*setting, "identical to (0.3, 0.7)", *[""] * 6, paper_cell]))
+                    continue
+                rows.append(
+                    (key, [*setting, _reward_log_loss(group), *_summary_cells(group, truth), paper_cell])
+                )
+                if is_default or default.empty:
+                    continue
+                label = f"{episodic}: (0.3, 0.7) against ({eta1:g}, {eta2:g})"
+                found += [
+                    _claim(f"{label}, WDR higher at (0.3, 0.7)", *_paired(default, group, "wdr"), +1),
+                    _claim(
+                        f"{label}, true mortality lower at (0.3, 0.7)",
+                        *_paired(default, group, truth),
+                        -1,
+                        patients,
+                    ),
+                ]
+            if identical:
+                found.append(
+                    f"- {episodic}: {', '.join(identical)} change no stay's label: the same reward model and "
+                    "policy as (0.3, 0.7), so not ranked. (On the terminal +-15, R_ep takes two values, which "
+                    "normalise to 0 and 1: every threshold in (0, 1) labels each death bad and each survivor good.)"
+                )
     lines.append(
         markdown_table(
-            ["R_ep", "(eta1, eta2)", "labels changed", "reward val log-loss", *SUMMARY_COLUMNS, "paper WDR"],
-            table,
-            align="ll" + "r" * 9,
+            [
+                "preset",
+                "R_ep",
+                "(eta1, eta2)",
+                "labels changed",
+                "reward val log-loss",
+                *SUMMARY_COLUMNS,
+                "paper WDR",
+            ],
+            _sorted_rows(rows),
+            align="lll" + "r" * 9,
         )
-        if table
+        if rows
         else NOT_RUN
     )
-    if claims:
-        lines += [
-            "",
-            "The paper: (0.3, 0.7) is the best setting (against each setting that changes labels, paired seeds):\n",
-            *claims,
-        ]
+    lines += _preset_claims(
+        "The paper: (0.3, 0.7) is the best setting (against each setting that changes labels, paired seeds):",
+        claims,
+    )
     return "\n".join(lines) + "\n"
 
 

@@ -152,8 +152,8 @@ def test_a_setting_that_changes_no_label_is_the_default_not_ranked(tmp_path):
         ),
     ]
     text = report(tmp_path, rows)
-    assert line(text, "| terminal | (0.4, 0.6) |") == (
-        "| terminal | (0.4, 0.6) | 0 of 420 | identical to (0.3, 0.7) |  |  |  |  |  |  | 12.72 +- 0.41 |"
+    assert line(text, "| product | terminal | (0.4, 0.6) |") == (
+        "| product | terminal | (0.4, 0.6) | 0 of 420 | identical to (0.3, 0.7) |  |  |  |  |  |  | 12.72 +- 0.41 |"
     )
     assert line(text, "- terminal: (0.4, 0.6) change no stay's label").startswith(
         "- terminal: (0.4, 0.6) change no stay's label: the same reward model and policy as (0.3, 0.7), so not ranked."
@@ -163,6 +163,7 @@ def test_a_setting_that_changes_no_label_is_the_default_not_ranked(tmp_path):
         ": +2.10, 95% interval [+1.85, +2.35] (3 paired seeds): **agrees**."
     )
     assert "(0.3, 0.7) against (0.4, 0.6)" not in text
+    assert "\nPreset product:\n\n- terminal: (0.3, 0.7) against (0.1, 0.9)" in text  # claims by preset
 
 
 def test_a_partial_run_of_paper_toml_lists_each_group_still_to_run_with_its_missing_seeds(tmp_path):
@@ -193,9 +194,9 @@ def test_the_committed_report_is_what_its_committed_results_rebuild(name, tmp_pa
     assert rebuilt == (committed / "README.md").read_text()
 
 
-def test_two_presets_runs_are_reported_side_by_side_and_the_tables_read_the_product_s(tmp_path):
+def test_two_presets_runs_are_reported_side_by_side_in_figure3_and_the_tables(tmp_path):
     """Two grids' results (product, paper) merge into one data/ table, each row tagged by its run's
-    preset; Figure 3 judges each preset on its own pairs, Table 1 reads only the product's rows."""
+    preset; Figure 3 and Tables 1, 7 show a row per preset and judge each preset on its own pairs."""
     grid = ExperimentConfig.model_validate(
         tomllib.loads((REPO / "pipelines/configs/paper_small.toml").read_text())
     )
@@ -227,9 +228,13 @@ def test_two_presets_runs_are_reported_side_by_side_and_the_tables_read_the_prod
     product_row = line(text, "| Ours | d3qn-ec / preference / product |")
     paper_row = line(text, "| Ours | d3qn-ec / preference / paper |")
     assert "11.0%" in product_row and "16.0%" in paper_row
-    # Table 1 (noise 0 of the preference cells) averages the product's seeds alone: 11.0%
-    (table1,) = [row for row in text.split("## Table 1")[1].splitlines() if row.startswith("| terminal | 0 ")]
-    assert "11.0%" in table1 and "16.0%" not in table1
+    # Table 1 (noise 0 of the preference cells): a row per preset, each of its own seeds, side by side
+    table1 = text.split("## Table 1")[1].split("## Table 6")[0].splitlines()
+    rows = [row for row in table1 if row.startswith(("| paper | terminal | 0 ", "| product | terminal | 0 "))]
+    assert len(rows) == 2 and rows[0].startswith("| paper |")
+    assert "16.0%" in rows[0] and "11.0%" in rows[1]
+    table7 = text.split("## Table 7")[1].split("## Figure 4")[0]
+    assert "| paper | terminal | (0.3, 0.7) |" in table7 and "| product | terminal | (0.3, 0.7) |" in table7
     # the rebuild from data/ gives the same report
     write_paper_report(tmp_path / "out" / "data", tmp_path / "again")
     assert (tmp_path / "again" / "README.md").read_text().replace(
