@@ -183,10 +183,6 @@ class ReportData:
             self.ok["preset"] = "product"
         if not self.curves.empty and "preset" not in self.curves:
             self.curves["preset"] = "product"
-        # Figures 4 and 7 are of one preset: the product's where it ran (the tables show each)
-        presets = set(self.ok["preset"])
-        self.main_preset = "product" if "product" in presets else sorted(presets)[0]
-        self.main = self.ok[self.ok["preset"] == self.main_preset]
         self.patients = int(self.config.evaluate.ground_truth_patients)
         greedy = GREEDY_TRUTH in self.ok and self.ok[GREEDY_TRUTH].notna().any()
         self.truth = GREEDY_TRUTH if greedy else "true_mortality"
@@ -308,7 +304,7 @@ def _scale(report: ReportData) -> str:
         f"(the value through the `{evaluate.mortality_map}` return -> mortality map) and the true mortality "
         f"of {report.truth_form} in the simulator ({report.patients:,} new patients, the same for every cell).",
     ]
-    if "paper" in set(report.ok["preset"]) and report.main_preset != "paper":
+    if "paper" in set(report.ok["preset"]) and report.config.preset != "paper":
         paper_evaluate = PRESETS["paper"]["evaluate"]
         lines.append(
             "\nThat is the product preset's evaluation (data/grid.json). The `paper` rows take every stage's "
@@ -965,19 +961,21 @@ def _shares(counts: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def _figure4(report: ReportData, figures: Path) -> str:
-    """The greedy actions of ours and D3QN-EC on the test split beside the physicians' (mean counts over seeds)."""
+    """The greedy actions of ours and D3QN-EC on the test split beside the physicians' (mean counts
+    over seeds), under each preset."""
     if report.cohort is None:
         return "## Figure 4: actions on the test split\n\nNo cohort.json beside the results: not drawn.\n"
     physician = np.asarray(report.cohort["physician_action_counts"], dtype=float)
-    cells = _default_setting(report.main)
-    per_seed = {}
-    for key, name in ((D3QN_EC, "D3QN-EC"), (OURS, "Ours")):
-        group = cells[(cells["algo"] == key[0]) & (cells["reward"] == key[1])].sort_values("seed")
-        if len(group):
-            per_seed[name] = (
-                group["seed"].to_numpy(),
-                np.stack(group["greedy_action_counts"].to_list()).astype(float),
-            )
+    per_seed = {}  # "<name> (<preset>)" -> (seeds, [seeds, 25] counts)
+    for preset, ok in _presets(report):
+        cells = _default_setting(ok)
+        for key, name in ((D3QN_EC, "D3QN-EC"), (OURS, "Ours")):
+            group = cells[(cells["algo"] == key[0]) & (cells["reward"] == key[1])].sort_values("seed")
+            if len(group):
+                per_seed[f"{name} ({preset})"] = (
+                    group["seed"].to_numpy(),
+                    np.stack(group["greedy_action_counts"].to_list()).astype(float),
+                )
     counts = {"physician": physician, **{name: values.mean(axis=0) for name, (_, values) in per_seed.items()}}
     save_figure(figures / "figure4_actions.png", action_bar_chart(counts))
     heatmaps = action_heatmaps(
@@ -1006,14 +1004,16 @@ def _figure4(report: ReportData, figures: Path) -> str:
         table[-1].append(f"{distance[name].mean():.2f}")
     header = ["policy", "no treatment (action 0)", "any vasopressor", "high vasopressor (bins 3-4)"]
     lines.append(markdown_table([*header, "TV to the physicians"], table, align="lrrrr"))
-    if {"Ours", "D3QN-EC"} <= set(per_seed):
-        (ours_seeds, ours), (theirs_seeds, theirs) = per_seed["Ours"], per_seed["D3QN-EC"]
+    claims = {}
+    for preset, _ in _presets(report):
+        ours_name, theirs_name = f"Ours ({preset})", f"D3QN-EC ({preset})"
+        if not {ours_name, theirs_name} <= set(per_seed):
+            continue
+        (ours_seeds, ours), (theirs_seeds, theirs) = per_seed[ours_name], per_seed[theirs_name]
         shared = np.intersect1d(ours_seeds, theirs_seeds)
         pick = lambda seeds: np.isin(seeds, shared)  # noqa: E731  (the shared seeds' rows)
         ours_share, theirs_share = _shares(ours[pick(ours_seeds)]), _shares(theirs[pick(theirs_seeds)])
-        lines += [
-            "",
-            "Each on the shared seeds, as shares of the test steps (the physicians' are one number):\n",
+        claims[preset] = [
             _claim(
                 "Ours gives fewer no-treatment actions than the physicians (the paper: both learners do)",
                 ours_share["none"],
@@ -1030,8 +1030,8 @@ def _figure4(report: ReportData, figures: Path) -> str:
             ),
             _claim(
                 "Ours is closer to the physicians than D3QN-EC (total variation, ours - D3QN-EC)",
-                distance["Ours"][pick(ours_seeds)],
-                distance["D3QN-EC"][pick(theirs_seeds)],
+                distance[ours_name][pick(ours_seeds)],
+                distance[theirs_name][pick(theirs_seeds)],
                 -1,
                 points=True,
             ),
@@ -1043,6 +1043,9 @@ def _figure4(report: ReportData, figures: Path) -> str:
                 points=True,
             ),
         ]
+    lines += _preset_claims(
+        "Each on the shared seeds, as shares of the test steps (the physicians' are one number):", claims
+    )
     return "\n".join(lines) + "\n"
 
 
@@ -1106,8 +1109,6 @@ def _figure6(report: ReportData, figures: Path) -> str:
 
 def _figure7(report: ReportData, figures: Path) -> str:
     curves = report.curves
-    if not curves.empty:
-        curves = curves[curves["preset"] == report.main_preset]
     if curves.empty:
         return "## Figure 7: along training\n\nNo cell kept its checkpoints (`curves` in the grid).\n"
     import matplotlib
@@ -1116,13 +1117,17 @@ def _figure7(report: ReportData, figures: Path) -> str:
     import matplotlib.pyplot as plt
 
     table = (
-        curves.groupby(["algo", "reward", "step"])[["paper_wdr", "true_mortality"]]
+        curves.groupby(["preset", "algo", "reward", "step"])[["paper_wdr", "true_mortality"]]
         .agg(["mean", "std"])
         .reset_index()
     )
+
+    def method(preset: str, algo: str, reward: str) -> str:
+        return f"{PAPER_NAMES.get((algo, reward), f'{algo}/{reward}')} ({preset})"
+
     figure, axes = plt.subplots(1, 2, figsize=(11, 3.8))
-    for (algo, reward), group in table.groupby(["algo", "reward"]):
-        label = PAPER_NAMES.get((algo, reward), f"{algo}/{reward}")
+    for (preset, algo, reward), group in table.groupby(["preset", "algo", "reward"]):
+        label = method(preset, algo, reward)
         axes[0].plot(group["step"], group[("paper_wdr", "mean")], marker="o", label=label)
         axes[1].plot(group["step"], 100 * group[("true_mortality", "mean")], marker="o", label=label)
     axes[0].set_ylabel("paper WDR (own Q, learned reward), mean of seeds")
@@ -1141,34 +1146,31 @@ def _figure7(report: ReportData, figures: Path) -> str:
         markdown_table(
             ["method", "step", "paper WDR", "true mortality"],
             (
-                [
-                    PAPER_NAMES.get((row[0], row[1]), f"{row[0]}/{row[1]}"),
-                    f"{int(row[2]):,}",
-                    number(row[3]),
-                    percent(row[5]),
-                ]
-                for row in table.itertuples(index=False)  # algo, reward, step, then (mean, sd) of each
+                [method(row[0], row[1], row[2]), f"{int(row[3]):,}", number(row[4]), percent(row[6])]
+                for row in table.itertuples(index=False)  # preset, algo, reward, step, (mean, sd) of each
             ),
             align="lrrr",
         ),
     ]
-    last = curves[curves["step"] == curves["step"].max()]
-    ours = last[(last["algo"] == OURS[0]) & (last["reward"] == OURS[1])]
-    theirs = last[(last["algo"] == D3QN_EC[0]) & (last["reward"] == D3QN_EC[1])]
-    if len(ours) and len(theirs):
-        lines += [
-            "",
-            _claim(
-                "At the last step the paper's WDR of ours is above D3QN-EC's (the paper's Figure 7; the two are "
-                "on different reward scales, each policy's own learned reward, so this says little)",
-                *_paired(ours, theirs, "paper_wdr"),
-                +1,
-            ),
-            _claim(
-                "At the last step the greedy true mortality of ours is below D3QN-EC's (one scale)",
-                *_paired(ours, theirs, "true_mortality"),
-                -1,
-                int(report.config.curve_patients),
-            ),
-        ]
+    claims = {}
+    for preset, of_preset in curves.groupby("preset"):
+        last = of_preset[of_preset["step"] == of_preset["step"].max()]
+        ours = last[(last["algo"] == OURS[0]) & (last["reward"] == OURS[1])]
+        theirs = last[(last["algo"] == D3QN_EC[0]) & (last["reward"] == D3QN_EC[1])]
+        if len(ours) and len(theirs):
+            claims[preset] = [
+                _claim(
+                    "At the last step the paper's WDR of ours is above D3QN-EC's (the paper's Figure 7; the two "
+                    "are on different reward scales, each policy's own learned reward, so this says little)",
+                    *_paired(ours, theirs, "paper_wdr"),
+                    +1,
+                ),
+                _claim(
+                    "At the last step the greedy true mortality of ours is below D3QN-EC's (one scale)",
+                    *_paired(ours, theirs, "true_mortality"),
+                    -1,
+                    int(report.config.curve_patients),
+                ),
+            ]
+    lines += _preset_claims("Ours against D3QN-EC at the last checkpoint (paired seeds):", claims)
     return "\n".join(lines) + "\n"
