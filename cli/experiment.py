@@ -49,6 +49,7 @@ def run(
     address: config_option(ExecutionConfig, "address") = None,
     workers: config_option(ExecutionConfig, "workers") = None,
     retries: config_option(ExecutionConfig, "retries") = None,
+    threads: config_option(ExecutionConfig, "threads") = None,
     preset: config_option(PresetConfig, "preset") = None,
     only: Annotated[
         Optional[str],
@@ -75,7 +76,12 @@ def run(
         raise UserInputError(f"--preset: must be one of {', '.join(PRESETS)}, got {preset!r}")
     config = build_config(ExperimentConfig, grid, preset=preset)
     execution = build_config(
-        ExecutionConfig, executor=executor, address=address, workers=workers, retries=retries
+        ExecutionConfig,
+        executor=executor,
+        address=address,
+        workers=workers,
+        retries=retries,
+        threads=threads,
     )
     pool = make_executor(execution, config.cpus_per_cell, config.gpus_per_cell)
     folder = RunFolder(run_dir if run_dir is not None else Path("runs") / grid.stem)

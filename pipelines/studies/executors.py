@@ -23,7 +23,7 @@ from typing import Any, Callable, Iterable, Iterator, Literal, TypeVar
 import pydantic
 
 from sepsis_rl.config import StrictConfig
-from sepsis_rl.errors import UserInputError
+from sepsis_rl.errors import ParameterError, UserInputError
 
 Job = TypeVar("Job")
 
@@ -69,15 +69,21 @@ def _pool_worker_start() -> None:
 
 class LocalExecutor:
     """A pool of `workers` processes (spawned) on this machine; a job may use `threads_per_job`
-    torch threads, the cores shared among the workers (fewer workers than cores: several each)."""
+    torch threads: `threads`, or by default the cores shared among the workers (fewer workers than
+    cores: several each). Set `threads` where other work shares the machine: threads beyond the
+    free cores wait on each other and run slower than one."""
 
     name = "local"
 
-    def __init__(self, workers: int = 1, retries: int = 2) -> None:
-        self.workers, self.retries = workers, retries
+    def __init__(self, workers: int = 1, retries: int = 2, threads: int | None = None) -> None:
+        if threads is not None and threads < 1:
+            raise ParameterError("threads", f"must be at least 1, got {threads}")
+        self.workers, self.retries, self.threads = workers, retries, threads
 
     @property
     def threads_per_job(self) -> int:
+        if self.threads is not None:
+            return self.threads
         return max(1, (os.cpu_count() or 1) // self.workers)
 
     def map(self, function: Callable[[Job], Any], jobs: Iterable[Job]) -> Iterator[tuple[Job, Outcome]]:
@@ -169,6 +175,11 @@ class ExecutionConfig(StrictConfig):
         None, description="ray: the running cluster to join (auto, or HOST:PORT of `ray start --head`)"
     )
     retries: int = pydantic.Field(2, ge=0, description="times a cell whose worker process died is run again")
+    threads: int | None = pydantic.Field(
+        None,
+        ge=1,
+        description="local: torch threads of each job (default: the cores over the workers; 1 where other work shares the machine)",
+    )
 
 
 def make_executor(
@@ -178,5 +189,7 @@ def make_executor(
     if config.executor == "local":
         if config.address is not None:
             raise UserInputError("--address: only with --executor ray")
-        return LocalExecutor(config.workers, config.retries)
+        return LocalExecutor(config.workers, config.retries, config.threads)
+    if config.threads is not None:
+        raise UserInputError("--threads: only with --executor local (a Ray task's threads are its CPUs)")
     return RayExecutor(config.address, config.workers, cpus, gpus, config.retries)

@@ -228,6 +228,16 @@ def test_cli_errors_are_one_line(tmp_path):
     grid.write_text('[[blocks]]\nname = "x"\nalgos = ["bc"]\nrewards = ["hand"]\n')
     result = CliRunner().invoke(app, ["experiment", str(grid), "--address", "auto"])
     assert result.exit_code == 2 and "address" in result.output
+    for flags in (["--threads", "0"], ["--executor", "ray", "--threads", "1"]):
+        result = CliRunner().invoke(app, ["experiment", str(grid), "--dry-run", *flags])
+        assert result.exit_code == 2 and result.output.count("\n") == 1 and "threads" in result.output
+
+
+def test_a_job_s_threads_are_the_cores_over_the_workers_unless_given(monkeypatch):
+    monkeypatch.setattr(os, "cpu_count", lambda: 8)
+    assert [LocalExecutor(workers).threads_per_job for workers in (1, 3, 8, 16)] == [8, 2, 1, 1]
+    assert LocalExecutor(workers=1, threads=1).threads_per_job == 1  # one core left to other work
+    assert make_executor(ExecutionConfig(workers=2, threads=3)).threads_per_job == 3
 
 
 @pytest.mark.slow
