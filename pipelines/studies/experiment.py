@@ -145,7 +145,9 @@ class ExperimentConfig(StrictConfig):
         description="every reward model's training; method, noise, eta and episodic come from the grid",
     )
     steps: int = pydantic.Field(
-        70_000, gt=0, description="gradient steps of every gradient learner (Table 5)"
+        70_000,
+        gt=0,
+        description="gradient steps of every gradient learner (Table 5) whose algo_configs entry sets no steps of its own",
     )
     algo_configs: dict[str, dict[str, Any]] = pydantic.Field(
         {}, description="each algorithm's own settings, by --algo name (e.g. fqi-rf's n_trees)"
@@ -489,13 +491,16 @@ class GridPlan:
         """`train-policy` of these cells of one group, their seeds together."""
         config, cell = self.config, cells[0]
         gradient = issubclass(ALGORITHMS[cell.algo], GradientLearner)
+        algo_config = config.algo_configs.get(cell.algo, {})
+        # an algorithm's own length wins: mb-ppo's steps are PPO updates, not a Q-network's steps
+        steps = algo_config.get("steps", config.steps) if gradient else None
         return TrainPolicyConfig(
             algo=cell.algo,
             reward=cell.reward,
             seeds=[cell.seed for cell in cells],
-            steps=config.steps if gradient else None,
+            steps=steps,
             device=config.device,
-            algo_config=config.algo_configs.get(cell.algo, {}),
+            algo_config=algo_config,
             keep_checkpoints=gradient and cell.curve,
             preset=config.preset,
         )

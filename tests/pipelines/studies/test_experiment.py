@@ -93,6 +93,17 @@ def test_a_key_changes_with_what_the_cell_depends_on_and_only_that(tmp_path):
     assert all(base[cell] != mu[cell] for cell in base)
 
 
+def test_an_algorithm_s_own_steps_win_over_the_grid_s(tmp_path):
+    config = _config(
+        steps=500,
+        algo_configs={"mb-ppo": {"steps": 30}},
+        blocks=[Block(name="figure3", algos=["d3qn", "mb-ppo", "tabular-q"], rewards=["hand"])],
+    )
+    plan = GridPlan(config, tmp_path, 1)
+    steps = {cell.algo: plan.train_config([cell]).steps for cell in plan.cells}
+    assert steps == {"d3qn": 500, "mb-ppo": 30, "tabular-q": None}  # tabular-q has no gradient steps
+
+
 def test_grid_errors_name_the_key():
     with pytest.raises(Exception, match="algos"):
         _config(blocks=[Block(name="x", algos=["nope"], rewards=["hand"])])
