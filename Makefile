@@ -113,10 +113,14 @@ ope: baselines
 PAPER_GRID ?= pipelines/configs/paper.toml
 PAPER_RUN := runs/$(basename $(notdir $(PAPER_GRID)))
 PAPER_OUT := reports/$(basename $(notdir $(PAPER_GRID)))
+# PAPER_ONLY='GROUP-s*,...': one sitting's cells (the report's "Still to run"); the report merges
+# them into the results committed in $(PAPER_OUT)/data/, which the run folders need not hold
+PAPER_ONLY ?=
+PAPER_COMMITTED := $(if $(wildcard $(PAPER_OUT)/data/results.parquet),$(PAPER_OUT)/data)
 paper: setup
-	$(BIN)/sepsis-rl experiment $(PAPER_GRID) --run $(PAPER_RUN) --workers 2
-	$(BIN)/sepsis-rl experiment $(PAPER_GRID) --preset paper --run $(PAPER_RUN)-paper --workers 2
-	$(BIN)/sepsis-rl experiment report $(PAPER_RUN) $(PAPER_RUN)-paper --out $(PAPER_OUT)
+	$(BIN)/sepsis-rl experiment $(PAPER_GRID) --run $(PAPER_RUN) --workers 2 $(if $(PAPER_ONLY),--only '$(PAPER_ONLY)')
+	$(BIN)/sepsis-rl experiment $(PAPER_GRID) --preset paper --run $(PAPER_RUN)-paper --workers 2 $(if $(PAPER_ONLY),--only '$(PAPER_ONLY)')
+	$(BIN)/sepsis-rl experiment report $(PAPER_COMMITTED) $(PAPER_RUN) $(PAPER_RUN)-paper --out $(PAPER_OUT)
 
 # the paper's grid in small (minutes), then its report in runs/paper_small/report/
 paper-small: setup

@@ -99,7 +99,9 @@ def report(
         list[Path],
         typer.Argument(
             help="The grid's run folder, or a folder of its results (e.g. reports/paper/data), or its "
-            "results.parquet; several: runs of the grid under different presets (--preset), reported side by side."
+            "results.parquet; several: runs of the grid under different presets (--preset), reported side by side, "
+            "and the results reported before (e.g. reports/paper/data) beside a later sitting's runs; a cell in "
+            "several is the last one's."
         ),
     ],
     out: Annotated[

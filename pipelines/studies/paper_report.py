@@ -5,7 +5,8 @@ SOURCE is a grid's run folder (its DIR/experiment/), or a folder holding the res
 (results.parquet, one row per cell and seed; curves.parquet, grid.json and cohort.json beside
 it), or that results.parquet itself. The report copies those files to OUT/data/ and reads only
 them, so `sepsis-rl experiment report OUT/data --out OUT` (the command at the report's top)
-rebuilds it from what is committed.
+rebuilds it from what is committed. Several SOURCEs merge: runs under different presets, and the
+committed results beside a later sitting's run folders (which hold only that sitting's cells).
 
 Figure 3 (the paper's rows by its names, each mapped to an algorithm, reward and preset of ours),
 Table 1 (noise n), Table 6 (RRD on the one-step and the accumulated episodic return), Table 7
@@ -32,7 +33,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from pipelines.run.artifacts import save_figure, write_parquet, write_text
+from pipelines.run.artifacts import save_figure, write_json, write_parquet, write_text
 from pipelines.stages.presets import PRESETS
 from pipelines.studies.experiment import ExperimentConfig, GridPlan, grid_cells
 from sepsis_rl.data.schema import MAX_STEPS
@@ -228,33 +229,57 @@ def write_paper_report(source: Path | list[Path], out: Path) -> dict[str, Any]:
 
 
 def _merge_results(folders: list[Path], data: Path) -> None:
-    """One results table (and curves) in `data` from runs of the same grid that differ only in their
-    preset; the first run's grid.json and cohort.json stand for all (the same data)."""
+    """One results table (and curves) in `data` from several sources of the same grid on the same
+    data: runs under different presets, and the results committed before (e.g. reports/paper/data)
+    beside the runs of a later sitting, which need not hold the cells that table has. A cell (of a
+    preset) that several sources hold is the last one's, curves and all; the first source's
+    grid.json and cohort.json stand for all."""
     grids = [json.loads((folder / "grid.json").read_text()) for folder in folders]
-    presets = [grid.get("preset", "product") for grid in grids]
-    if len(set(presets)) < len(presets):
-        raise UserInputError(
-            f"{', '.join(map(str, folders))}: two runs of the same preset ({presets}); give one per preset"
-        )
-    for folder, grid in zip(folders[1:], grids[1:]):
+    cohorts = [_read_json(folder / "cohort.json") for folder in folders]
+    for folder, grid, cohort in zip(folders[1:], grids[1:], cohorts[1:]):
         if grid["preprocess"] != grids[0]["preprocess"]:
             raise UserInputError(
                 f"{folder / 'grid.json'}: its preprocess differs from {folders[0] / 'grid.json'}'s; the presets "
                 "must be compared on the same data"
             )
+        if (
+            cohort is not None
+            and cohorts[0] is not None
+            and cohort["physician_action_counts"] != cohorts[0]["physician_action_counts"]
+        ):
+            raise UserInputError(
+                f"{folder / 'cohort.json'}: its test split's logged actions differ from {folders[0] / 'cohort.json'}'s; "
+                "the results are not of the same data"
+            )
+    tables = {}
     for name in ("results.parquet", "curves.parquet"):
         frames = []
-        for folder, preset in zip(folders, presets):
+        for source, (folder, grid) in enumerate(zip(folders, grids)):
             if (folder / name).is_file():
                 frame = pd.read_parquet(folder / name)
-                frame["preset"] = preset
-                frames.append(frame)
-        if frames:
-            write_parquet(data / name, pd.concat(frames, ignore_index=True))
-    for name in ("grid.json", "cohort.json"):
-        if (folders[0] / name).is_file():
-            with atomic_path(data / name) as temporary:
-                shutil.copyfile(folders[0] / name, temporary)
+                if "preset" not in frame:  # a run's table names its preset; older ones its grid.json
+                    frame["preset"] = grid.get("preset", "product")
+                frames.append(frame.assign(source=source))
+        tables[name] = pd.concat(frames, ignore_index=True) if frames else None
+    results = tables["results.parquet"]
+    # a finished row wins over a failed one (a later sitting's failure does not undo a result)
+    results = results.assign(finished=results["status"] == "ok").sort_values(
+        ["finished", "source"], kind="stable"
+    )
+    results = results.drop_duplicates(["preset", "cell"], keep="last").sort_index().drop(columns="finished")
+    kept = pd.MultiIndex.from_frame(results[["preset", "cell", "source"]])
+    write_parquet(data / "results.parquet", results.drop(columns="source").reset_index(drop=True))
+    curves = tables["curves.parquet"]
+    if curves is not None:
+        curves = curves[pd.MultiIndex.from_frame(curves[["preset", "cell", "source"]]).isin(kept)]
+        write_parquet(data / "curves.parquet", curves.drop(columns="source").reset_index(drop=True))
+    for name, content in (("grid.json", grids[0]), ("cohort.json", cohorts[0])):
+        if content is not None:
+            write_json(data / name, content)
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 # ---- the scale ----------------------------------------------------------------------------------
@@ -341,8 +366,8 @@ def _scale(report: ReportData) -> str:
         )
         + ". All of paper.toml's cells at Table 5's scale under both presets: `make paper` (`sepsis-rl experiment "
         "pipelines/configs/paper.toml --run runs/paper`, the same with `--preset paper --run runs/paper-paper`, "
-        "then `sepsis-rl experiment report runs/paper runs/paper-paper --out reports/paper`); each grid resumes "
-        "where it stopped."
+        "then `sepsis-rl experiment report reports/paper/data runs/paper runs/paper-paper --out reports/paper`); "
+        "each grid resumes where it stopped, and the report keeps the committed cells a new run folder lacks."
     )
     figure3 = _default_setting(ok[ok["blocks"].str.contains("figure3")])
     not_run = []
@@ -405,9 +430,12 @@ def _still_to_run(missing: dict[str, list]) -> str:
                 + ", ".join(f"`{group}` ({seeds})" for group, seeds in groups.items())
             )
     lines.append(
-        "\nA sitting runs some of them and resumes the rest later: `sepsis-rl experiment pipelines/configs/paper.toml "
-        "--run runs/paper --only 'GROUP-s*,...' --workers 2` (product), the same with `--preset paper --run "
-        "runs/paper-paper` (paper); then `sepsis-rl experiment report runs/paper runs/paper-paper --out reports/paper`."
+        "\nA sitting runs some of them and resumes the rest later: `make paper PAPER_ONLY='GROUP-s*,...'` (both "
+        "presets, one after the other, two workers), or the two side by side on one core each, `sepsis-rl experiment "
+        "pipelines/configs/paper.toml --run runs/paper --only 'GROUP-s*,...' --workers 1 --threads 1` (product) and "
+        "the same with `--preset paper --run runs/paper-paper` (paper); then `sepsis-rl experiment report "
+        "reports/paper/data runs/paper runs/paper-paper --out reports/paper` (the committed results first: a cell "
+        "of a later source replaces its row)."
     )
     return "\n".join(lines)
 

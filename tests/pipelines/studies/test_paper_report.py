@@ -242,23 +242,94 @@ def test_two_presets_runs_are_reported_side_by_side_in_figure3_and_the_tables(tm
     ) == text
 
 
-def test_two_runs_of_one_preset_or_of_other_data_are_refused(tmp_path):
+def results_source(
+    folder: Path, rows: list[dict], preset: str = "product", curves: list[dict] = (), **cohort
+) -> Path:
+    """A folder of results as a run writes them: results.parquet, curves.parquet, grid.json (paper_small.toml
+    under `preset`) and, with `cohort`, cohort.json."""
+    folder.mkdir()
+    pd.DataFrame(rows).to_parquet(folder / "results.parquet")
+    columns = ["cell", "algo", "reward", "seed", "preset", "step", "paper_wdr", "true_mortality"]
+    pd.DataFrame(list(curves), columns=columns).to_parquet(folder / "curves.parquet")
     grid = ExperimentConfig.model_validate(
         tomllib.loads((REPO / "pipelines/configs/paper_small.toml").read_text())
     )
-    folders = []
-    for name, patients in (("a", 600), ("b", 700)):
-        folder = tmp_path / name
-        folder.mkdir()
-        pd.DataFrame(cells("d3qn-ec", "hand", [(0, 9.0, 0.12)])).to_parquet(folder / "results.parquet")
-        config = grid.model_dump(mode="json")
-        config["preprocess"]["patients"] = patients
-        (folder / "grid.json").write_text(json.dumps(config))
-        folders.append(folder)
-    with pytest.raises(UserInputError, match="two runs of the same preset"):
-        write_paper_report(folders, tmp_path / "out")
-    paper = json.loads((folders[1] / "grid.json").read_text())
-    paper["preset"] = "paper"
-    (folders[1] / "grid.json").write_text(json.dumps(paper))
+    (folder / "grid.json").write_text(
+        json.dumps(grid.model_copy(update={"preset": preset}).model_dump(mode="json"))
+    )
+    if cohort:
+        (folder / "cohort.json").write_text(json.dumps(cohort))
+    return folder
+
+
+def test_a_later_sitting_s_runs_add_to_the_committed_results_and_replace_only_their_own_cells(tmp_path):
+    """The committed table (both presets) and a new sitting's run folder, which holds only its own
+    cells: the merge keeps every committed row, adds the new ones, takes a cell held by both from the
+    later source (its curve too), and a failed row of the later source does not undo a finished one."""
+    cohort = json.loads((REPO / "reports/paper/data/cohort.json").read_text())
+    committed_rows = [
+        *cells("d3qn-ec", "hand", [(0, 9.0, 0.12), (1, 9.2, 0.10)]),
+        *[{**row, "preset": "paper"} for row in cells("d3qn-ec", "hand", [(0, 8.0, 0.2)])],
+    ]
+    committed_rows = [{"preset": "product", **row} for row in committed_rows]
+    curve = {
+        "algo": "d3qn-ec",
+        "reward": "hand",
+        "seed": 1,
+        "preset": "product",
+        "step": 100,
+        "true_mortality": 0.2,
+    }
+    committed = results_source(
+        tmp_path / "committed",
+        committed_rows,
+        curves=[{**curve, "cell": "d3qn-ec-hand-s1", "paper_wdr": 1.0}],
+        **cohort,
+    )
+    later_rows = [
+        *cells("d3qn-ec", "hand", [(1, 9.9, 0.11)]),  # seed 1 again: the later run's row wins
+        *cells("d3qn-ec", "preference", [(0, 10.0, 0.10), (1, 10.4, 0.11)]),
+        {
+            **cells("d3qn-ec", "hand", [(0, float("nan"), float("nan"))])[0],
+            "status": "failed",
+            "error": "killed",
+        },
+    ]
+    later = results_source(
+        tmp_path / "later",
+        later_rows,
+        curves=[{**curve, "cell": "d3qn-ec-hand-s1", "paper_wdr": 2.0}],
+        **cohort,
+    )
+    write_paper_report([committed, later], tmp_path / "out")
+    merged = pd.read_parquet(tmp_path / "out" / "data" / "results.parquet").set_index(["preset", "cell"])
+    assert sorted(merged.index) == sorted(
+        [("product", "d3qn-ec-hand-s0"), ("product", "d3qn-ec-hand-s1"), ("paper", "d3qn-ec-hand-s0")]
+        + [("product", f"terminal-n0-eta0.3-0.7/d3qn-ec-preference-s{seed}") for seed in (0, 1)]
+    )
+    assert merged.loc[("product", "d3qn-ec-hand-s1"), "wdr"] == 9.9
+    assert merged.loc[("product", "d3qn-ec-hand-s0"), ["status", "wdr"]].tolist() == ["ok", 9.0]
+    assert merged.loc[("paper", "d3qn-ec-hand-s0"), "wdr"] == 8.0
+    curves = pd.read_parquet(tmp_path / "out" / "data" / "curves.parquet")
+    assert curves["paper_wdr"].tolist() == [2.0]
+    # the merged data/ is a source of its own: the report rebuilds from it alone
+    write_paper_report(tmp_path / "out" / "data", tmp_path / "again")
+    assert len(pd.read_parquet(tmp_path / "again" / "data" / "results.parquet")) == 5
+
+
+def test_results_of_other_data_are_refused(tmp_path):
+    rows, cohort = (
+        cells("d3qn-ec", "hand", [(0, 9.0, 0.12)]),
+        {"test_stays": 3, "physician_action_counts": [1, 2]},
+    )
+    first = results_source(tmp_path / "a", rows, **cohort)
+    other_split = results_source(
+        tmp_path / "b", rows, "paper", **{**cohort, "physician_action_counts": [2, 1]}
+    )
+    with pytest.raises(UserInputError, match="logged actions differ"):
+        write_paper_report([first, other_split], tmp_path / "out")
+    grid = json.loads((other_split / "grid.json").read_text())
+    grid["preprocess"]["patients"] = 700
+    (other_split / "grid.json").write_text(json.dumps(grid))
     with pytest.raises(UserInputError, match="preprocess differs"):
-        write_paper_report(folders, tmp_path / "out")
+        write_paper_report([first, other_split], tmp_path / "out")
