@@ -218,19 +218,21 @@ def paper_part(args: argparse.Namespace) -> str:
 
 
 def keep_fresh_timings(kept: pd.DataFrame, collected: pd.DataFrame) -> pd.DataFrame:
-    """`collected` (the run folder's timings now), except that a group measured in `kept` keeps
-    that time unless the collected one is fresh (its evaluate read no FQE fit from the cache): a
-    group rerun on cached fits, or one whose count predates the column, would otherwise replace a
-    fresh measurement by a shorter one."""
-    measured = kept[(kept["kind"] == "group") & kept["done"].astype(bool) & kept["wall_seconds"].notna()]
-    measured = measured.set_index("name")
+    """`collected` (the run folder's timings now), except that a row measured in `kept` stays where
+    the run folder has not run it (a sitting in another or a new run folder must not erase what was
+    measured), and a group measured in `kept` keeps that time unless the collected one is fresh
+    (its evaluate read no FQE fit from the cache): a group rerun on cached fits, or one whose count
+    predates the column, would otherwise replace a fresh measurement by a shorter one."""
+    measured = kept[kept["done"].astype(bool) & kept["wall_seconds"].notna()]
+    measured = measured.set_index(["kind", "name"])
     if "fqe_fits_cached" not in measured:
         measured = measured.assign(fqe_fits_cached=None)
     rows = []
     for row in collected.to_dict("records"):
+        key = (row["kind"], row["name"])
         fresh = row.get("fqe_fits_cached") == 0
-        if row["kind"] == "group" and row["name"] in measured.index and not fresh:
-            row = {**row, **measured.loc[row["name"]].to_dict(), "name": row["name"]}
+        if key in measured.index and (not row["done"] or (row["kind"] == "group" and not fresh)):
+            row = {**row, **measured.loc[key].to_dict(), "kind": row["kind"], "name": row["name"]}
         rows.append(row)
     return pd.DataFrame(rows, columns=collected.columns)
 

@@ -98,6 +98,22 @@ def test_a_group_rerun_on_cached_fqe_fits_is_flagged_and_never_replaces_a_fresh_
     assert "(1 of these groups read 50 FQE fits from the cache: a fresh run takes longer)." in text
 
 
+def test_collecting_a_run_folder_that_lacks_a_measured_stage_or_group_keeps_its_measurement():
+    kept = TIMING.copy()
+    collected = TIMING.copy()  # a new run folder: nothing run yet
+    collected["done"] = False
+    collected["wall_seconds"] = None
+    merged = benchmark.keep_fresh_timings(kept, collected).set_index("name")
+    assert merged.loc["physician", "wall_seconds"] == 100.0 and merged.loc["physician", "done"]
+    assert merged.loc[SETTING, "wall_seconds"] == 200.0
+    assert merged.loc["tabular-q-hand-s0", "wall_seconds"] == 60.0
+    assert not merged.loc["terminal-n1-eta0.3-0.7", "done"]  # never measured: still not run
+    # a stage the new folder did run replaces the kept time
+    collected.loc[collected["name"] == "physician", ["done", "wall_seconds"]] = [True, 90.0]
+    merged = benchmark.keep_fresh_timings(kept, collected).set_index("name")
+    assert merged.loc["physician", "wall_seconds"] == 90.0
+
+
 def test_b_is_missed_before_every_group_has_run_once_the_groups_run_exceed_the_goal():
     slow = TIMING.copy()
     ours = slow["name"] == f"{SETTING}/d3qn-ec-preference"
