@@ -392,7 +392,7 @@ def _scale(report: ReportData) -> str:
             )
             + "."
         )
-    lines.append(_cost(report, paper, wanted))
+    lines.append(_cost(report, paper, wanted, missing))
     failed = results[results["status"] != "ok"]
     if len(failed):
         lines.append(
@@ -454,28 +454,62 @@ def _differences(ours: dict[str, Any], paper: dict[str, Any], prefix: str = "") 
     return found
 
 
-def _cost(report: ReportData, paper: ExperimentConfig, wanted: dict) -> str:
-    """The measured cost of this run from the rows' recorded seconds, and paper.toml's whole grid at
-    this scale on one worker: each cell at the mean of its algorithm, each reward setting at the
-    mean of those timed. A cell copied from its twin (`same_as`: the same reward) took no time and
-    times no algorithm."""
+def _cost(report: ReportData, paper: ExperimentConfig, wanted: dict, missing: dict[str, list]) -> str:
+    """The measured cost of this run from the rows' recorded seconds, and what paper.toml's grid
+    costs at this scale on one worker, per preset and still to run: each cell at the mean of its
+    algorithm's timed cells, each reward setting at the mean of those timed. A cell copied from its
+    twin (`same_as`: the same reward) took no time and times no algorithm; an algorithm with no
+    timed cell is named, not guessed."""
     ok = report.ok
-    settings = ok.drop_duplicates("setting")["setting_wall_seconds"] if "setting_wall_seconds" in ok else []
+    settings = (
+        ok.drop_duplicates(["preset", "setting"])["setting_wall_seconds"]
+        if "setting_wall_seconds" in ok
+        else []
+    )
     settings = pd.Series(settings, dtype=float).dropna()
-    per_setting = float(settings.mean()) if len(settings) else float("nan")
+    per_setting = float(settings.mean()) if len(settings) else 0.0
     copied = ok["same_as"].notna() if "same_as" in ok else pd.Series(False, index=ok.index)
-    ran = ok[~copied]
+    ran, copied_ids = ok[~copied], set(ok.loc[copied, "cell"])
     per_algo = ran.groupby("algo")["wall_seconds"].mean()
-    cells_hours = sum(per_algo.get(cell.algo, per_algo.mean()) for cell in wanted.values()) / 3600
-    settings_hours = len(GridPlan(paper, Path("."), 1).settings) * per_setting / 3600
+
+    def hours(cells: list) -> float:
+        return (
+            sum(per_algo[cell.algo] for cell in cells if cell.algo in per_algo and cell.id not in copied_ids)
+            / 3600
+        )
+
+    untimed = sorted({cell.algo for cell in wanted.values()} - set(per_algo.index))
+    grid_hours = (
+        hours(list(wanted.values())) + len(GridPlan(paper, Path("."), 1).settings) * per_setting / 3600
+    )
+    left_hours = 0.0
+    for preset, cells in missing.items():
+        fitted = set(ok.loc[ok["preset"] == preset, "setting"])
+        to_fit = {cell.setting.id for cell in cells if cell.setting is not None} - fitted
+        left_hours += hours(cells) + len(to_fit) * per_setting / 3600
+    untimed_note = ""
+    if untimed:
+        counts = " and ".join(
+            f"{algo}'s {sum(cell.algo == algo for cells in missing.values() for cell in cells)} cells"
+            for algo in untimed
+        )
+        untimed_note = f", {counts} not counted (none timed yet)"
     copies = (
         f" ({int(copied.sum())} more copied from a twin setting with the same reward)" if copied.any() else ""
     )
     return (
-        f"\n**Cost.** {len(ran)} cells took {ran['wall_seconds'].sum() / 3600:.2f} worker-hours{copies} (per cell: "
+        f"\n**Cost.** {len(ran)} cells of both presets took {ran['wall_seconds'].sum() / 3600:.2f} worker-hours"
+        f"{copies} (per cell: "
         + ", ".join(f"{algo} {seconds:.0f} s" for algo, seconds in per_algo.items())
-        + f"), reward settings {_duration(per_setting)} each ({len(settings)} timed). paper.toml's whole "
-        f"grid at this scale: about {cells_hours + settings_hours:.1f} worker-hours; at Table 5's scale, the "
+        + "), "
+        + (
+            f"reward settings {_duration(per_setting)} each ({len(settings)} timed)"
+            if len(settings)
+            else "no reward setting timed"
+        )
+        + ". At those costs paper.toml's "
+        f"grid at this scale takes about {grid_hours:.1f} worker-hours per preset, and the cells still to run "
+        f"about {left_hours:.1f} worker-hours in all{untimed_note}; at Table 5's scale, the "
         "cost of one cell is in [reports/benchmarks/experiment.md](../benchmarks/experiment.md)."
     )
 
