@@ -392,7 +392,9 @@ def _scale(report: ReportData) -> str:
             )
             + "."
         )
-    lines.append(_cost(report, paper, wanted, missing))
+    lines.append(
+        _cost(report, paper, wanted, missing if grid_file == "pipelines/configs/paper.toml" else None)
+    )
     failed = results[results["status"] != "ok"]
     if len(failed):
         lines.append(
@@ -454,12 +456,12 @@ def _differences(ours: dict[str, Any], paper: dict[str, Any], prefix: str = "") 
     return found
 
 
-def _cost(report: ReportData, paper: ExperimentConfig, wanted: dict, missing: dict[str, list]) -> str:
+def _cost(report: ReportData, paper: ExperimentConfig, wanted: dict, missing: dict[str, list] | None) -> str:
     """The measured cost of this run from the rows' recorded seconds, and what paper.toml's grid
-    costs at this scale on one worker, per preset and still to run: each cell at the mean of its
-    algorithm's timed cells, each reward setting at the mean of those timed. A cell copied from its
-    twin (`same_as`: the same reward) took no time and times no algorithm; an algorithm with no
-    timed cell is named, not guessed."""
+    costs at this scale on one worker, per preset and (`missing`: this run is paper.toml's) still to
+    run: each cell at the mean of its algorithm's timed cells, each reward setting at the mean of
+    those timed. A cell copied from its twin (`same_as`: the same reward) took no time and times no
+    algorithm; an algorithm with no timed cell is named, not guessed."""
     ok = report.ok
     settings = (
         ok.drop_duplicates(["preset", "setting"])["setting_wall_seconds"]
@@ -473,32 +475,38 @@ def _cost(report: ReportData, paper: ExperimentConfig, wanted: dict, missing: di
     per_algo = ran.groupby("algo")["wall_seconds"].mean()
 
     def hours(cells: list) -> float:
-        return (
-            sum(per_algo[cell.algo] for cell in cells if cell.algo in per_algo and cell.id not in copied_ids)
-            / 3600
-        )
+        timed = [cell for cell in cells if cell.algo in per_algo and cell.id not in copied_ids]
+        return sum(per_algo[cell.algo] for cell in timed) / 3600
 
-    untimed = sorted({cell.algo for cell in wanted.values()} - set(per_algo.index))
     grid_hours = (
         hours(list(wanted.values())) + len(GridPlan(paper, Path("."), 1).settings) * per_setting / 3600
     )
-    left_hours = 0.0
-    for preset, cells in missing.items():
-        fitted = set(ok.loc[ok["preset"] == preset, "setting"])
-        to_fit = {cell.setting.id for cell in cells if cell.setting is not None} - fitted
-        left_hours += hours(cells) + len(to_fit) * per_setting / 3600
-    untimed_note = ""
-    if untimed:
-        counts = " and ".join(
-            f"{algo}'s {sum(cell.algo == algo for cells in missing.values() for cell in cells)} cells"
+    left = ""
+    if missing is not None:
+        left_hours = 0.0
+        for preset, cells in missing.items():
+            fitted = set(ok.loc[ok["preset"] == preset, "setting"])
+            to_fit = {cell.setting.id for cell in cells if cell.setting is not None} - fitted
+            left_hours += hours(cells) + len(to_fit) * per_setting / 3600
+        left = f", and the cells still to run about {left_hours:.1f} worker-hours in all"
+    untimed = sorted({cell.algo for cell in wanted.values()} - set(per_algo.index))
+    untimed_note = (
+        ", "
+        + " and ".join(
+            f"{algo}'s {sum(cell.algo == algo for cell in wanted.values())} cells per preset"
             for algo in untimed
         )
-        untimed_note = f", {counts} not counted (none timed yet)"
+        + " not counted (none timed yet)"
+        if untimed
+        else ""
+    )
     copies = (
         f" ({int(copied.sum())} more copied from a twin setting with the same reward)" if copied.any() else ""
     )
+    presets = sorted(ok["preset"].unique())
+    of_presets = "both presets" if len(presets) == 2 else f"the {presets[0]} preset"
     return (
-        f"\n**Cost.** {len(ran)} cells of both presets took {ran['wall_seconds'].sum() / 3600:.2f} worker-hours"
+        f"\n**Cost.** {len(ran)} cells of {of_presets} took {ran['wall_seconds'].sum() / 3600:.2f} worker-hours"
         f"{copies} (per cell: "
         + ", ".join(f"{algo} {seconds:.0f} s" for algo, seconds in per_algo.items())
         + "), "
@@ -507,10 +515,9 @@ def _cost(report: ReportData, paper: ExperimentConfig, wanted: dict, missing: di
             if len(settings)
             else "no reward setting timed"
         )
-        + ". At those costs paper.toml's "
-        f"grid at this scale takes about {grid_hours:.1f} worker-hours per preset, and the cells still to run "
-        f"about {left_hours:.1f} worker-hours in all{untimed_note}; at Table 5's scale, the "
-        "cost of one cell is in [reports/benchmarks/experiment.md](../benchmarks/experiment.md)."
+        + f". At those costs paper.toml's grid at this scale takes about {grid_hours:.1f} worker-hours per preset"
+        f"{left}{untimed_note}; at Table 5's scale, the cost of one cell is in "
+        "[reports/benchmarks/experiment.md](../benchmarks/experiment.md)."
     )
 
 

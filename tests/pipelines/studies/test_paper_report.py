@@ -185,11 +185,13 @@ def test_the_cost_counts_each_cell_at_its_algorithm_s_time_and_names_the_untimed
     for row in rows:
         row["wall_seconds"] = 360.0
     cost = line(report(tmp_path, rows, grid_file="paper.toml"), "**Cost.** ")
-    assert cost.startswith("**Cost.** 2 cells of both presets took 0.20 worker-hours (per cell: d3qn 360 s)")
+    assert cost.startswith(
+        "**Cost.** 2 cells of the product preset took 0.20 worker-hours (per cell: d3qn 360 s)"
+    )
     assert "no reward setting timed" in cost
     # paper.toml has 10 d3qn-hand cells per preset: 1.0 h; left: 8 product + 10 paper at 360 s = 1.8 h
     assert "about 1.0 worker-hours per preset" in cost and "about 1.8 worker-hours in all" in cost
-    assert "fqi-rf's 20 cells" in cost and "d3qn's" not in cost
+    assert "fqi-rf's 10 cells per preset" in cost and "d3qn-ec's" in cost and "d3qn's" not in cost
 
 
 def test_a_grid_of_its_own_lists_nothing_still_to_run(figure3):
