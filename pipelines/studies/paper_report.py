@@ -380,7 +380,8 @@ def _scale(report: ReportData) -> str:
         + "; ".join(not_run)
         + "."
     )
-    if grid_file == "pipelines/configs/paper.toml":
+    of_paper_grid = grid_file == "pipelines/configs/paper.toml"
+    if of_paper_grid:
         lines.append(_still_to_run(missing))
     differences = _differences(config.model_dump(mode="json"), paper.model_dump(mode="json"))
     if differences:
@@ -392,9 +393,7 @@ def _scale(report: ReportData) -> str:
             )
             + "."
         )
-    lines.append(
-        _cost(report, paper, wanted, missing if grid_file == "pipelines/configs/paper.toml" else None)
-    )
+    lines.append(_cost(report, paper, wanted, missing if of_paper_grid else None))
     failed = results[results["status"] != "ok"]
     if len(failed):
         lines.append(
