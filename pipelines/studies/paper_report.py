@@ -815,7 +815,7 @@ def _table1(report: ReportData) -> str:
         "rewards), where noise can move a stay across a threshold. `labels changed`: the training stays whose "
         "label differs from n = 0's; the reward model's val log-loss beside it (the majority label's in brackets).\n",
     ]
-    rows, claims = [], {}
+    rows, claims, log_losses = [], {}, {}
     for preset, ok in _presets(report):
         cells = ok[
             ok["blocks"].str.contains("table1")
@@ -826,6 +826,7 @@ def _table1(report: ReportData) -> str:
         for episodic, by_return in cells.groupby("episodic", sort=False):
             default = by_return[by_return["noise"] == 0]
             for noise, group in by_return.groupby("noise"):
+                log_losses.setdefault(preset, {})[episodic, noise] = group["reward_val_log_loss"].iloc[0]
                 # the paper's R_ep is the terminal +-15
                 paper = (
                     PAPER_TABLE1.get(int(noise))
@@ -872,8 +873,43 @@ def _table1(report: ReportData) -> str:
         if rows
         else NOT_RUN
     )
+    lines += _reward_models_compared(log_losses)
     lines += _preset_claims("The paper: WDR falls as n grows (each n against n = 0, paired seeds):", claims)
     return "\n".join(lines) + "\n"
+
+
+def _reward_models_compared(log_losses: dict[str, dict[tuple, float]]) -> list[str]:
+    """The two presets' reward models on the settings both ran: the same stays and labels, fit-reward
+    differing only in its class and loss weights, so the val log-loss is the measured effect of those
+    two keys (docs/paper_preset.md). Compared as the table shows them (3 decimals)."""
+    if set(log_losses) != {"paper", "product"}:
+        return []
+    shared = [
+        setting
+        for setting in log_losses["paper"]
+        if setting in log_losses["product"]
+        and not pd.isna(log_losses["paper"][setting])
+        and not pd.isna(log_losses["product"][setting])
+    ]
+    if not shared:
+        return []
+    differences = np.array(
+        [
+            round(log_losses["paper"][setting], 3) - round(log_losses["product"][setting], 3)
+            for setting in shared
+        ]
+    ).round(3)
+    lower, higher = int((differences < 0).sum()), int((differences > 0).sum())
+    equal = len(shared) - lower - higher
+    return [
+        "",
+        "The reward model under the two presets (the same stays and labels; fit-reward differs only in "
+        "`class_weights` and `loss_weights`): the paper preset's val log-loss is the lower in "
+        f"{lower} of the {len(shared)} settings both ran, the higher in {higher}"
+        + (f", equal in {equal}" if equal else "")
+        + ". One fit per setting, so no interval; the log-loss is unweighted, which favours the model whose "
+        "training weighted the labels less unevenly.",
+    ]
 
 
 def _table6(report: ReportData) -> str:

@@ -24,6 +24,7 @@ def cells(
     seeds: list[tuple[int, float, float]],
     blocks: str = "",
     labels_changed: int = 0,
+    reward_val_log_loss: float = 0.39,
     **setting,
 ) -> list[dict]:
     """One results row per (seed, wdr, true mortality); a learned reward's rows get `setting`."""
@@ -57,7 +58,7 @@ def cells(
             "wall_seconds": 10.0,
             "labels_changed": None if logged else labels_changed,
             "label_stays": None if logged else 420,
-            "reward_val_log_loss": None if logged else 0.39,
+            "reward_val_log_loss": None if logged else reward_val_log_loss,
             "reward_majority_log_loss": None if logged else 0.40,
             "setting_wall_seconds": None if logged else 30.0,
             "greedy_action_counts": list(range(25)),
@@ -215,6 +216,9 @@ def test_two_presets_runs_are_reported_side_by_side_in_figure3_and_the_tables(tm
         tomllib.loads((REPO / "pipelines/configs/paper_small.toml").read_text())
     )
     runs = {}
+    # the reward model's val log-loss per (preset, R_ep): the paper's lower on terminal, equal on hand-sum
+    log_loss = {("product", "terminal"): 0.39, ("paper", "terminal"): 0.30, ("product", "hand-sum"): 0.35}
+    log_loss["paper", "hand-sum"] = 0.35
     for preset, shift in (("product", 0.0), ("paper", 0.05)):
         folder = tmp_path / preset
         folder.mkdir()
@@ -223,6 +227,15 @@ def test_two_presets_runs_are_reported_side_by_side_in_figure3_and_the_tables(tm
                 "d3qn-ec",
                 "preference",
                 [(0, 10.0, 0.10 + shift), (1, 10.4, 0.11 + shift), (2, 10.2, 0.12 + shift)],
+                reward_val_log_loss=log_loss[preset, "terminal"],
+            ),
+            *cells(
+                "d3qn-ec",
+                "preference",
+                [(0, 10.0, 0.10), (1, 10.4, 0.11)],
+                blocks="table1",
+                episodic="hand-sum",
+                reward_val_log_loss=log_loss[preset, "hand-sum"],
             ),
             *cells("d3qn-ec", "hand", [(0, 9.0, 0.12), (1, 9.2, 0.10), (2, 9.1, 0.13)]),
         ]
@@ -232,7 +245,7 @@ def test_two_presets_runs_are_reported_side_by_side_in_figure3_and_the_tables(tm
         runs[preset] = folder
     write_paper_report([runs["product"], runs["paper"]], tmp_path / "out")
     merged = pd.read_parquet(tmp_path / "out" / "data" / "results.parquet")
-    assert merged.groupby("preset").size().to_dict() == {"paper": 6, "product": 6}
+    assert merged.groupby("preset").size().to_dict() == {"paper": 8, "product": 8}
     text = (tmp_path / "out" / "README.md").read_text()
     assert "Presets run: paper, product." in text
     assert "The `paper` rows take every stage's values from the paper preset instead" in text
@@ -247,6 +260,10 @@ def test_two_presets_runs_are_reported_side_by_side_in_figure3_and_the_tables(tm
     rows = [row for row in table1 if row.startswith(("| paper | terminal | 0 ", "| product | terminal | 0 "))]
     assert len(rows) == 2 and rows[0].startswith("| paper |")
     assert "16.0%" in rows[0] and "11.0%" in rows[1]
+    assert (
+        "the paper preset's val log-loss is the lower in 1 of the 2 settings both ran, the higher in 0, equal in 1. "
+        "One fit per setting, so no interval" in text
+    )
     table7 = text.split("## Table 7")[1].split("## Figure 4")[0]
     assert "| paper | terminal | (0.3, 0.7) |" in table7 and "| product | terminal | (0.3, 0.7) |" in table7
     # the rebuild from data/ gives the same report
