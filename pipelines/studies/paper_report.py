@@ -884,28 +884,17 @@ def _reward_models_compared(log_losses: dict[str, dict[tuple, float]]) -> list[s
     two keys (docs/paper_preset.md). Compared as the table shows them (3 decimals)."""
     if set(log_losses) != {"paper", "product"}:
         return []
-    shared = [
-        setting
-        for setting in log_losses["paper"]
-        if setting in log_losses["product"]
-        and not pd.isna(log_losses["paper"][setting])
-        and not pd.isna(log_losses["product"][setting])
-    ]
-    if not shared:
+    paper, product = (pd.Series(log_losses[preset]).round(3) for preset in ("paper", "product"))
+    differences = (paper - product).dropna().round(3)  # aligned on (R_ep, n); a setting one lacks drops
+    if differences.empty:
         return []
-    differences = np.array(
-        [
-            round(log_losses["paper"][setting], 3) - round(log_losses["product"][setting], 3)
-            for setting in shared
-        ]
-    ).round(3)
     lower, higher = int((differences < 0).sum()), int((differences > 0).sum())
-    equal = len(shared) - lower - higher
+    equal = len(differences) - lower - higher
     return [
         "",
         "The reward model under the two presets (the same stays and labels; fit-reward differs only in "
         "`class_weights` and `loss_weights`): the paper preset's val log-loss is the lower in "
-        f"{lower} of the {len(shared)} settings both ran, the higher in {higher}"
+        f"{lower} of the {len(differences)} settings both ran, the higher in {higher}"
         + (f", equal in {equal}" if equal else "")
         + ". One fit per setting, so no interval; the log-loss is unweighted, which favours the model whose "
         "training weighted the labels less unevenly.",
