@@ -24,6 +24,8 @@ The run folder (`--run DIR`):
     DIR/experiment/grid.json            the grid's config
     DIR/experiment/stages/*.json        each shared stage's key: done when it matches
     DIR/experiment/cells/<cell id>.json each cell's result (or error) with its key
+    DIR/experiment/trained/<cell id>.json each cell's trained policy: its training key and the
+                                        sha256 of its folder's files
     .../eval/<algo>-<reward>-s<seeds>/ a group's report, in its run folder (seeds joined: s0-1-2)
     DIR/experiment/results.parquet      one row per cell; curves.parquet: checkpoints along training;
                                         cohort.json: the test split's logged actions and dose bins
@@ -33,7 +35,10 @@ The run folder (`--run DIR`):
 A cell id is `<setting>/<algo>-<reward>-s<seed>` (`<algo>-<reward>-s<seed>` on a logged reward).
 A cell whose stored key matches (a hash of every setting it depends on, upstream stages included)
 is skipped, so an interrupted grid resumes and a group trains and evaluates only its seeds still
-missing; a failed cell is stored with its error and run again next time; the others go on.
+missing; a failed cell is stored with its error and run again next time; the others go on. A group
+whose policies were all trained (their training keys match and their folders are the files then
+written) but whose evaluation was cut off is evaluated again without training again: an FQIRF seed
+trains for an hour.
 """
 
 from __future__ import annotations
@@ -52,7 +57,7 @@ import pyarrow.parquet
 import pydantic
 import torch
 
-from pipelines.run.artifacts import RunFolder, write_json, write_parquet
+from pipelines.run.artifacts import RunFolder, file_sha256, write_json, write_parquet
 from pipelines.run.behaviour_cache import fit_run_physician
 from pipelines.run.progress import progress_bar
 from pipelines.stages.config import (
@@ -271,6 +276,7 @@ class GroupJob(StrictConfig):
     root: Path  # the grid's run folder
     cells: list[Cell]
     keys: list[str]  # each cell's
+    train_keys: list[str]  # each cell's training: what its policy folder depends on
     train: TrainPolicyConfig
     evaluate: EvaluateConfig
     curve_patients: int
@@ -335,10 +341,17 @@ def run_group(job: GroupJob) -> dict[str, Any]:
     torch.set_num_threads(job.threads)
     started = time.perf_counter()
     run = setting_folder(job.root, job.setting)
-    run_train_policy(job.train, run, quiet=True)
+    folders = {cell.name: run.policies / cell.name for cell in job.cells}
+    if not all(
+        _trained(job.root, cell, key, folders[cell.name]) for cell, key in zip(job.cells, job.train_keys)
+    ):
+        run_train_policy(job.train, run, quiet=True)
+        for cell, key in zip(job.cells, job.train_keys):
+            write_json(
+                _trained_path(job.root, cell), {"key": key, "files": _folder_digest(folders[cell.name])}
+            )
     torch.set_num_threads(job.threads)  # train-policy keeps one thread (train_policy.py)
     trained = time.perf_counter()
-    folders = {cell.name: run.policies / cell.name for cell in job.cells}
     evaluate = job.evaluate.model_copy(
         update={"policies": [str(folder) for folder in folders.values()], "name": job.report_name}
     )
@@ -446,6 +459,26 @@ def _cell_path(root: Path, cell: Cell) -> Path:
     return root / "experiment" / "cells" / f"{cell.id}.json"
 
 
+def _trained_path(root: Path, cell: Cell) -> Path:
+    return root / "experiment" / "trained" / f"{cell.id}.json"
+
+
+def _folder_digest(folder: Path) -> dict[str, str]:
+    """sha256 of each file in a policy folder (its checkpoints too), by path inside it."""
+    return {
+        path.relative_to(folder).as_posix(): file_sha256(path)
+        for path in sorted(folder.rglob("*"))
+        if path.is_file()
+    }
+
+
+def _trained(root: Path, cell: Cell, key: str, folder: Path) -> bool:
+    """Whether the cell's policy folder is the one its grid trained with this training key: not
+    replaced since (by another grid or a train-policy by hand)."""
+    stored = stored_if_current(_trained_path(root, cell), key)
+    return stored is not None and folder.is_dir() and stored["files"] == _folder_digest(folder)
+
+
 class GridPlan:
     """The keys of the grid's stages and cells, and the jobs they make."""
 
@@ -508,18 +541,26 @@ class GridPlan:
     def cell_key(self, cell: Cell) -> str:
         """The hash of what the cell's result depends on. Not the seeds trained beside it: each seed of
         a stack is a network of its own, the same as trained alone up to float rounding."""
-        config = self.config
-        upstream = self.settings[cell.setting.id].key if cell.setting else self.preprocess_key
         return settings_key(
             {
-                "upstream": upstream,
-                "train": self.train_config([cell]).model_dump(mode="json"),
-                "algo_settings": resolved_algo_settings(cell.algo, config.algo_configs.get(cell.algo, {})),
+                **self._training_inputs(cell),
                 # nor how the report groups its rows: a seed's row has the numbers it has alone
                 "evaluate": self.evaluate.model_dump(mode="json", exclude={"policies", "name", "pool_seeds"}),
-                "curve_patients": config.curve_patients if cell.curve else None,
+                "curve_patients": self.config.curve_patients if cell.curve else None,
             }
         )
+
+    def train_key(self, cell: Cell) -> str:
+        """The hash of what the cell's policy folder depends on: its cell key less the evaluation."""
+        return settings_key(self._training_inputs(cell))
+
+    def _training_inputs(self, cell: Cell) -> dict[str, Any]:
+        upstream = self.settings[cell.setting.id].key if cell.setting else self.preprocess_key
+        return {
+            "upstream": upstream,
+            "train": self.train_config([cell]).model_dump(mode="json"),
+            "algo_settings": resolved_algo_settings(cell.algo, self.config.algo_configs.get(cell.algo, {})),
+        }
 
     def group_jobs(self, cells: list[Cell]) -> list[GroupJob]:
         """The cells by group, in the order first met: one job per group of a gradient learner (its
@@ -533,6 +574,7 @@ class GridPlan:
                 root=self.root,
                 cells=members,
                 keys=[self.cell_key(cell) for cell in members],
+                train_keys=[self.train_key(cell) for cell in members],
                 train=self.train_config(members),
                 evaluate=self.evaluate,
                 curve_patients=self.config.curve_patients,

@@ -93,6 +93,18 @@ def test_a_key_changes_with_what_the_cell_depends_on_and_only_that(tmp_path):
     assert all(base[cell] != mu[cell] for cell in base)
 
 
+def test_a_training_key_changes_with_the_training_and_not_with_the_evaluation(tmp_path):
+    def keys(config):
+        plan = GridPlan(config, tmp_path, 1)
+        return {cell.id: (plan.cell_key(cell), plan.train_key(cell)) for cell in plan.cells}
+
+    base = keys(_config())
+    evaluated = keys(_config(evaluate={"bootstrap": 70}))
+    assert all(base[cell][0] != evaluated[cell][0] and base[cell][1] == evaluated[cell][1] for cell in base)
+    longer = keys(_config(steps=1000))
+    assert all(base[cell][1] != longer[cell][1] for cell in base)
+
+
 def test_an_algorithm_s_own_steps_win_over_the_grid_s(tmp_path):
     config = _config(
         steps=500,
@@ -455,8 +467,9 @@ def test_a_killed_group_trains_and_evaluates_only_its_missing_seed(group_run, tm
     run = RunFolder(tmp_path / "run")
     shutil.copytree(group_run.root, run.root, symlinks=True)
     cells = run.root / "experiment" / "cells"
-    # as if the group's worker had been killed after storing seeds 0 and 2
+    # as if the group's worker had been killed after storing seeds 0 and 2, seed 1 not yet trained
     (cells / "d3qn-ec-hand-s1.json").unlink()
+    (run.root / "experiment" / "trained" / "d3qn-ec-hand-s1.json").unlink()
     weights = {seed: run.policies / f"d3qn-ec-hand-s{seed}" / "weights.pt" for seed in (0, 1, 2)}
     before = {seed: path.stat().st_mtime_ns for seed, path in weights.items()}
     summary = run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), quiet=True)
@@ -486,6 +499,32 @@ def test_a_killed_group_trains_and_evaluates_only_its_missing_seed(group_run, tm
     phases = [group[f"evaluate_{phase}_seconds"] for phase in EVALUATE_PHASES]
     assert min(phases) >= 0 and group["evaluate_fqe_seconds"] > 0
     assert sum(phases) <= group["evaluate_seconds"]
+
+
+@pytest.mark.slow
+@pytest.mark.long  # a seed evaluated again end to end: about 15 s, apart from `make test`
+def test_a_group_cut_off_in_its_evaluation_evaluates_again_without_training_again(group_run, tmp_path):
+    run = RunFolder(tmp_path / "run")
+    shutil.copytree(group_run.root, run.root, symlinks=True)
+    cell = run.root / "experiment" / "cells" / "d3qn-ec-hand-s1.json"
+    stored = json.loads(cell.read_text())["result"]
+    cell.unlink()  # its policy trained and recorded, its result not yet stored
+    folder = run.policies / "d3qn-ec-hand-s1"
+    before = {path.name: path.stat().st_mtime_ns for path in folder.iterdir()}
+    summary = run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), quiet=True)
+    assert summary["cells"] == "3 (2 already finished and skipped, 1 run)" and summary["failed"] == 0
+    assert {path.name: path.stat().st_mtime_ns for path in folder.iterdir()} == before
+    again = json.loads(cell.read_text())["result"]
+    assert again["true_mortality"] == stored["true_mortality"]
+    np.testing.assert_allclose(again["wdr"], stored["wdr"], rtol=ALONE_RTOL, atol=ALONE_ATOL)
+    # a folder changed since it was trained (a train-policy by hand) is not the grid's: trained again
+    cell.unlink()
+    curve = folder / "curve.csv"
+    trained_curve = curve.read_text()
+    curve.write_text(trained_curve + "\n")
+    run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), quiet=True)
+    assert (folder / "weights.pt").stat().st_mtime_ns != before["weights.pt"]
+    assert curve.read_text() == trained_curve
 
 
 def _kill_first_cell(killed: list[int], stop: threading.Event) -> None:
