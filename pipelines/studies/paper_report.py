@@ -382,7 +382,7 @@ def _scale(report: ReportData) -> str:
     )
     of_paper_grid = grid_file == "pipelines/configs/paper.toml"
     if of_paper_grid:
-        lines.append(_still_to_run(missing))
+        lines.append(_still_to_run(missing, wanted))
     differences = _differences(config.model_dump(mode="json"), paper.model_dump(mode="json"))
     if differences:
         lines.append(
@@ -412,33 +412,62 @@ def _missing_cells(ok: pd.DataFrame, wanted: dict) -> dict[str, list]:
     return missing
 
 
-def _still_to_run(missing: dict[str, list]) -> str:
+def _still_to_run(missing: dict[str, list], wanted: dict) -> str:
     """paper.toml's groups of seeds (reward setting, algorithm, reward) that have not run, per
-    preset and table, with how many of their seeds are missing and the sitting that runs them."""
+    preset and table, with their missing seeds, and per preset the command that runs exactly them."""
+    seeds_of: dict[str, int] = {}
+    for cell in wanted.values():
+        seeds_of[cell.group_id] = seeds_of.get(cell.group_id, 0) + 1
     lines = ["\n**Still to run** at this scale (group: seeds missing), by table and preset:\n"]
+    commands = []
     for preset, cells in missing.items():
-        by_block: dict[str, dict[str, int]] = {}
+        by_block: dict[str, dict[str, list[int]]] = {}
         for cell in cells:
             block = cell.blocks[0]  # a group shared by several tables is listed under its first
-            by_block.setdefault(block, {})
-            by_block[block][cell.group_id] = by_block[block].get(cell.group_id, 0) + 1
+            by_block.setdefault(block, {}).setdefault(cell.group_id, []).append(cell.seed)
         if not by_block:
             lines.append(f"- {preset}: nothing, every cell has run.")
             continue
+        globs = []
         for block, groups in by_block.items():
             lines.append(
                 f"- {preset}, {block}: "
-                + ", ".join(f"`{group}` ({seeds})" for group, seeds in groups.items())
+                + ", ".join(f"`{group}` (seeds {_seed_ranges(seeds)})" for group, seeds in groups.items())
             )
+            for group, seeds in groups.items():
+                every = len(seeds) == seeds_of[group]
+                globs += [f"{group}-s*"] if every else [f"{group}-s{seed}" for seed in seeds]
+        flags = "--run runs/paper" if preset == "product" else f"--preset {preset} --run runs/paper-{preset}"
+        commands.append(
+            f"- {preset}: `sepsis-rl experiment pipelines/configs/paper.toml {flags} "
+            f"--only '{','.join(globs)}' --workers 1 --threads 1`"
+        )
+    if commands:
+        lines.append(
+            "\nThe commands that run exactly these cells, one core each (the presets' run folders differ, so "
+            "the two can run side by side):\n"
+        )
+        lines += commands
     lines.append(
-        "\nA sitting runs some of them and resumes the rest later: `make paper PAPER_ONLY='GROUP-s*,...'` (both "
-        "presets, one after the other, two workers), or the two side by side on one core each, `sepsis-rl experiment "
-        "pipelines/configs/paper.toml --run runs/paper --only 'GROUP-s*,...' --workers 1 --threads 1` (product) and "
-        "the same with `--preset paper --run runs/paper-paper` (paper); then `sepsis-rl experiment report "
-        "reports/paper/data runs/paper runs/paper-paper --out reports/paper` (the committed results first: a cell "
-        "of a later source replaces its row)."
+        "\nThen `sepsis-rl experiment report reports/paper/data runs/paper runs/paper-paper --out reports/paper` "
+        "(the committed results first: a cell of a later source replaces its row). A sitting may run some of "
+        "them (`--only` takes any of these globs; `make paper PAPER_ONLY='...'` runs both presets one after "
+        "the other on two workers) and resume the rest later: an interrupted training goes on from its last "
+        "checkpoint in the run folder, and a group cut off in its evaluation is evaluated again without "
+        "training again."
     )
     return "\n".join(lines)
+
+
+def _seed_ranges(seeds: list[int]) -> str:
+    """1, 2, 3, 5 -> '1-3, 5'."""
+    runs: list[list[int]] = []
+    for seed in sorted(seeds):
+        if runs and seed == runs[-1][-1] + 1:
+            runs[-1].append(seed)
+        else:
+            runs.append([seed])
+    return ", ".join(f"{run[0]}-{run[-1]}" if len(run) > 1 else str(run[0]) for run in runs)
 
 
 def _differences(ours: dict[str, Any], paper: dict[str, Any], prefix: str = "") -> list[tuple[str, Any, Any]]:

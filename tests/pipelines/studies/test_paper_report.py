@@ -171,10 +171,25 @@ def test_a_partial_run_of_paper_toml_lists_each_group_still_to_run_with_its_miss
     ours = [(0, 10.0, 0.10), (1, 10.4, 0.11)]  # 2 of paper.toml's 10 seeds, product preset only
     text = report(tmp_path, cells("d3qn-ec", "preference", ours), grid_file="paper.toml")
     product_figure3 = line(text, "- product, figure3: ")
-    assert product_figure3.startswith("- product, figure3: `terminal-n0-eta0.3-0.7/d3qn-ec-preference` (8), ")
-    assert "`d3qn-ec-hand` (10)" in product_figure3 and "`mb-ppo-hand` (10)" in product_figure3
-    assert "`terminal-n0-eta0.3-0.7/d3qn-ec-preference` (10)" in line(text, "- paper, figure3: ")
-    assert "`hand-sum-n0-eta0.3-0.7/d3qn-ec-rrd-biased` (10)" in line(text, "- product, table6: ")
+    assert product_figure3.startswith(
+        "- product, figure3: `terminal-n0-eta0.3-0.7/d3qn-ec-preference` (seeds 2-9), "
+    )
+    assert "`d3qn-ec-hand` (seeds 0-9)" in product_figure3 and "`mb-ppo-hand` (seeds 0-9)" in product_figure3
+    assert "`terminal-n0-eta0.3-0.7/d3qn-ec-preference` (seeds 0-9)" in line(text, "- paper, figure3: ")
+    assert "`hand-sum-n0-eta0.3-0.7/d3qn-ec-rrd-biased` (seeds 0-9)" in line(text, "- product, table6: ")
+    # the commands name exactly the missing cells: a group's seeds left, or all of it by its glob
+    product = line(
+        text, "- product: `sepsis-rl experiment pipelines/configs/paper.toml --run runs/paper --only '"
+    )
+    only = product.split("--only '")[1].split("'")[0].split(",")
+    assert only[:9] == [f"terminal-n0-eta0.3-0.7/d3qn-ec-preference-s{seed}" for seed in range(2, 10)] + [
+        "d3qn-ec-hand-s*"
+    ]
+    paper = line(
+        text,
+        "- paper: `sepsis-rl experiment pipelines/configs/paper.toml --preset paper --run runs/paper-paper",
+    )
+    assert "'terminal-n0-eta0.3-0.7/d3qn-ec-preference-s*," in paper
     assert "Figure 3's rows not run here: product D3QN-EC, D3QN-H," in text
     # Table 6 has no cell: a sentence, not an empty table
     table6 = text.split("## Table 6")[1].split("## Table 7")[0]
