@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -415,9 +416,7 @@ def _missing_cells(ok: pd.DataFrame, wanted: dict) -> dict[str, list]:
 def _still_to_run(missing: dict[str, list], wanted: dict) -> str:
     """paper.toml's groups of seeds (reward setting, algorithm, reward) that have not run, per
     preset and table, with their missing seeds, and per preset the command that runs exactly them."""
-    seeds_of: dict[str, int] = {}
-    for cell in wanted.values():
-        seeds_of[cell.group_id] = seeds_of.get(cell.group_id, 0) + 1
+    seeds_of = Counter(cell.group_id for cell in wanted.values())
     lines = ["\n**Still to run** at this scale (group: seeds missing), by table and preset:\n"]
     commands = []
     for preset, cells in missing.items():
