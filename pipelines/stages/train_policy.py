@@ -399,12 +399,17 @@ def _length(algo_config: StrictConfig) -> int | None:
     return next((getattr(algo_config, key) for key in LENGTH_FIELDS if hasattr(algo_config, key)), None)
 
 
+def checkpoint_path(config: TrainPolicyConfig, run: RunFolder, seeds: list[int]) -> Path:
+    """Where the training of these seeds (one stack, or one seed) keeps its checkpoint."""
+    return run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
+
+
 def _checkpoint(
     algo_config, config: TrainPolicyConfig, run: RunFolder, seeds: list[int], device
 ) -> tuple[dict[str, Any] | None, Callable[[dict[str, Any]], None]]:
     """The checkpoint of these seeds: the state to resume from (None: start afresh) and the function
     that saves a state there, atomically, with the settings a resume must share."""
-    path = run.policies / ".checkpoints" / f"{config.stem}-s{'-'.join(map(str, seeds))}.pt"
+    path = checkpoint_path(config, run, seeds)
     resume_from, save_checkpoint = checkpoint(path, _resumable(algo_config), config.resume, device)
     if resume_from is not None:
         asked = _length(algo_config)

@@ -26,6 +26,8 @@ The run folder (`--run DIR`):
     DIR/experiment/cells/<cell id>.json each cell's result (or error) with its key
     DIR/experiment/trained/<cell id>.json each cell's trained policy: its training key and the
                                         sha256 of its folder's files
+    DIR/experiment/training/[<setting>/]<algo>-<reward>-s<seeds>.json a group's training under way:
+                                        its cells' training keys, written before it starts
     .../eval/<algo>-<reward>-s<seeds>/ a group's report, in its run folder (seeds joined: s0-1-2)
     DIR/experiment/results.parquet      one row per cell; curves.parquet: checkpoints along training;
                                         cohort.json: the test split's logged actions and dose bins
@@ -38,7 +40,9 @@ is skipped, so an interrupted grid resumes and a group trains and evaluates only
 missing; a failed cell is stored with its error and run again next time; the others go on. A group
 whose policies were all trained (their training keys match and their folders are the files then
 written) but whose evaluation was cut off is evaluated again without training again: an FQIRF seed
-trains for an hour.
+trains for an hour. A group cut off in its training resumes from its last checkpoint (train-policy's
+--resume) where the record of its training under way holds the same training keys; otherwise the
+checkpoint is removed and the group trains afresh.
 """
 
 from __future__ import annotations
@@ -74,7 +78,7 @@ from pipelines.stages.fit_reward import run_fit_reward
 from pipelines.stages.preprocess import run_preprocess
 from pipelines.stages.presets import PresetName
 from pipelines.stages.relabel import run_relabel
-from pipelines.stages.train_policy import policy_name, run_train_policy
+from pipelines.stages.train_policy import checkpoint_path, policy_name, run_train_policy
 from pipelines.studies.executors import LocalExecutor, RayExecutor
 from pipelines.studies.resumable import resolved_algo_settings, settings_key, stored_if_current
 from sepsis_rl.cohort.simulator import rollout
@@ -345,7 +349,7 @@ def run_group(job: GroupJob) -> dict[str, Any]:
     if not all(
         _trained(job.root, cell, key, folders[cell.name]) for cell, key in zip(job.cells, job.train_keys)
     ):
-        run_train_policy(job.train, run, quiet=True)
+        run_train_policy(_resumable_training(job, run), run, quiet=True)
         for cell, key in zip(job.cells, job.train_keys):
             write_json(
                 _trained_path(job.root, cell), {"key": key, "files": _folder_digest(folders[cell.name])}
@@ -461,6 +465,21 @@ def _cell_path(root: Path, cell: Cell) -> Path:
 
 def _trained_path(root: Path, cell: Cell) -> Path:
     return root / "experiment" / "trained" / f"{cell.id}.json"
+
+
+def _resumable_training(job: GroupJob, run: RunFolder) -> TrainPolicyConfig:
+    """The group's train-policy, resumed from its checkpoint where an earlier sitting of this very
+    training wrote it: a record of the group's training keys (which hold the data and reward the
+    checkpoint's own settings do not) is written before it starts, the stale checkpoint removed
+    first, so that no sitting resumes another training's state."""
+    folder = job.root / "experiment" / "training"
+    record = (folder if job.setting is None else folder / job.setting.id) / f"{job.report_name}.json"
+    key = settings_key({"train_keys": job.train_keys})
+    resume = stored_if_current(record, key) is not None
+    if not resume:
+        checkpoint_path(job.train, run, job.train.seeds).unlink(missing_ok=True)
+        write_json(record, {"key": key})
+    return job.train.model_copy(update={"resume": resume})
 
 
 def _folder_digest(folder: Path) -> dict[str, str]:

@@ -527,6 +527,42 @@ def test_a_group_cut_off_in_its_evaluation_evaluates_again_without_training_agai
     assert curve.read_text() == trained_curve
 
 
+@pytest.mark.slow
+@pytest.mark.long  # a group trained again from its checkpoint, twice: about 40 s, apart from `make test`
+def test_a_group_cut_off_in_its_training_resumes_its_own_checkpoint_only(group_run, tmp_path):
+    run = RunFolder(tmp_path / "run")
+    shutil.copytree(group_run.root, run.root, symlinks=True)
+    weights = {seed: run.policies / f"d3qn-ec-hand-s{seed}" / "weights.pt" for seed in (0, 1, 2)}
+    trained = {seed: torch.load(path, weights_only=True) for seed, path in weights.items()}
+    checkpoint = run.policies / ".checkpoints" / "d3qn-ec-hand-s0-1-2.pt"
+    state = torch.load(checkpoint, weights_only=True)
+    assert state["step"] == 30  # of 60: the group's last checkpoint
+    # a mark in the metrics it has summed since its last curve row: a training resumed from it
+    # writes another curve than the uninterrupted one, the same weights
+    trained_curve = (run.policies / "d3qn-ec-hand-s0" / "curve.csv").read_text()
+    metric = next(iter(state["window"]))
+    state["window"][metric] = state["window"][metric] + 1000.0
+
+    def cut_off_in_training(record: str | None) -> str:
+        """As if the group's worker died after its checkpoint at step 30; its curve after a rerun."""
+        for seed in (0, 1, 2):
+            (run.root / "experiment" / "cells" / f"d3qn-ec-hand-s{seed}.json").unlink()
+            (run.root / "experiment" / "trained" / f"d3qn-ec-hand-s{seed}.json").unlink()
+        torch.save(state, checkpoint)
+        if record is not None:
+            (run.root / "experiment" / "training" / "d3qn-ec-hand-s0-1-2.json").write_text(record)
+        summary = run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), quiet=True)
+        assert summary["groups"] == "1 run" and summary["failed"] == 0, summary
+        for seed, path in weights.items():  # a resumed fit takes the steps an uninterrupted one takes
+            resumed = torch.load(path, weights_only=True)
+            assert all(torch.equal(resumed[name], trained[seed][name]) for name in trained[seed]), seed
+        return (run.policies / "d3qn-ec-hand-s0" / "curve.csv").read_text()
+
+    assert cut_off_in_training(record=None) != trained_curve  # its record is the grid's: resumed
+    # a record of another training (other data or settings upstream): the checkpoint is not its own
+    assert cut_off_in_training(record='{"key": "another training"}') == trained_curve
+
+
 def _kill_first_cell(killed: list[int], stop: threading.Event) -> None:
     """SIGKILL the first Ray worker seen running a group (its process title is `ray::run_group`)."""
     while not stop.is_set() and not killed:
