@@ -467,19 +467,34 @@ def _trained_path(root: Path, cell: Cell) -> Path:
     return root / "experiment" / "trained" / f"{cell.id}.json"
 
 
-def _resumable_training(job: GroupJob, run: RunFolder) -> TrainPolicyConfig:
-    """The group's train-policy, resumed from its checkpoint where an earlier sitting of this very
-    training wrote it: a record of the group's training keys (which hold the data and reward the
-    checkpoint's own settings do not) is written before it starts, the stale checkpoint removed
-    first, so that no sitting resumes another training's state."""
+def _training_record(job: GroupJob) -> tuple[Path, str]:
+    """The record of the group's training under way and its key: the group's training keys, which
+    hold the data and reward that the checkpoint's own settings do not."""
     folder = job.root / "experiment" / "training"
     record = (folder if job.setting is None else folder / job.setting.id) / f"{job.report_name}.json"
-    key = settings_key({"train_keys": job.train_keys})
+    return record, settings_key({"train_keys": job.train_keys})
+
+
+def _resumable_training(job: GroupJob, run: RunFolder) -> TrainPolicyConfig:
+    """The group's train-policy, resumed from its checkpoint where an earlier sitting of this very
+    training wrote it: its record is written before it starts, the stale checkpoint removed first,
+    so that no sitting resumes another training's state."""
+    record, key = _training_record(job)
     resume = stored_if_current(record, key) is not None
     if not resume:
         checkpoint_path(job.train, run, job.train.seeds).unlink(missing_ok=True)
         write_json(record, {"key": key})
     return job.train.model_copy(update={"resume": resume})
+
+
+def _resumed_step(job: GroupJob) -> str | None:
+    """What `--dry-run` says of a group whose training resumes: the step of its checkpoint."""
+    record, key = _training_record(job)
+    path = checkpoint_path(job.train, setting_folder(job.root, job.setting), job.train.seeds)
+    if stored_if_current(record, key) is None or not path.is_file():
+        return None
+    step = torch.load(path, map_location="cpu", weights_only=True).get("step")
+    return "its checkpoint" if step is None else f"its checkpoint at step {step}"
 
 
 def _folder_digest(folder: Path) -> dict[str, str]:
@@ -686,6 +701,13 @@ def run_experiment(
                 for job in stale_settings
             },
             **{group_id: _group_state(members, done, twins) for group_id, members in groups.items()},
+            **{
+                f"training of {job.cells[0].group_id}-s{'-'.join(map(str, job.train.seeds))}": (
+                    f"resumes from {step}"
+                )
+                for job in jobs
+                if (step := _resumed_step(job)) is not None
+            },
             "cells": f"{len(cells)} ({len(done)} done, {todo - len(to_copy)} to run"
             + (f", {len(to_copy)} to copy from a twin)" if to_copy else ")"),
         }

@@ -551,6 +551,10 @@ def test_a_group_cut_off_in_its_training_resumes_its_own_checkpoint_only(group_r
         torch.save(state, checkpoint)
         if record is not None:
             (run.root / "experiment" / "training" / "d3qn-ec-hand-s0-1-2.json").write_text(record)
+        planned = run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), dry_run=True)
+        assert planned.get("training of d3qn-ec-hand-s0-1-2") == (
+            "resumes from its checkpoint at step 30" if record is None else None
+        )
         summary = run_experiment(_config(**GROUP), run, LocalExecutor(workers=1), quiet=True)
         assert summary["groups"] == "1 run" and summary["failed"] == 0, summary
         for seed, path in weights.items():  # a resumed fit takes the steps an uninterrupted one takes
